@@ -1,0 +1,153 @@
+"""The selector protocol: how a policy is asked whom a failed robot should call.
+
+A *selector* resolves one assistance request at a time. The simulator (or any
+other driver: a test, a replay of a logged ledger) calls
+
+1. ``bind(setting, rng)`` once, before the first request of a run. It fixes the
+   problem's shape (actors, subtask types, feature names) and hands the selector
+   its own random stream. Calling ``bind`` again resets all learnt state.
+2. ``select(request) -> Decision`` for each request, and then
+3. ``update(request, decision, reward)`` with the reward of the chosen actor only
+   (bandit feedback: the rewards of the other actors are never revealed).
+
+A selector never imports the simulator: everything it may know arrives in the
+``Setting`` and the ``Request``. Parameters go in the constructor (scikit-learn
+style) and must be plain values, so that a scenario YAML can name them; learnt
+state lives in attributes created by ``bind``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class Setting:
+    """What a selector knows about the problem before the first request.
+
+    Attributes:
+        actor_names: the actors, in the order of the rows of ``Request.contexts``.
+        actor_kinds: ``"crew"`` or ``"ground"`` for each actor.
+        subtask_names: the subtask types, indexed by ``Request.subtask``.
+        shared_features: names of the entries of ``Request.z``.
+        actor_features: names of the columns of ``Request.contexts``.
+        knowledge: privileged tables that some baselines are defined by, keyed by
+            name. The simulator fills in what a selector class lists in its
+            ``requires`` attribute: ``"success_failure_ratio"`` (array actors x
+            subtasks of the population's s/f counts, the "uninformed" prior the
+            study gives its static policy) and ``"informed_table"`` (array of one
+            actor index per subtask, from an omniscient pass). Learning policies
+            should leave it alone.
+    """
+
+    actor_names: tuple[str, ...]
+    actor_kinds: tuple[str, ...]
+    subtask_names: tuple[str, ...]
+    shared_features: tuple[str, ...]
+    actor_features: tuple[str, ...]
+    knowledge: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_actors(self) -> int:
+        return len(self.actor_names)
+
+    @property
+    def n_subtasks(self) -> int:
+        return len(self.subtask_names)
+
+
+@dataclass(frozen=True, slots=True)
+class Request:
+    """One assistance request, as the selector sees it.
+
+    Attributes:
+        subtask: index of the failed subtask's type in ``Setting.subtask_names``.
+        z: shared (environment) context, shape ``(k,)``.
+        contexts: one row of actor context per actor, shape ``(n_actors, d)``.
+            Rows follow ``Setting.actor_names``. Treat as read-only.
+        available: boolean mask, shape ``(n_actors,)``: who may be chosen now.
+            The selector must choose an available actor.
+        event: index of this request within the run (0, 1, 2, ...).
+        hours: mission time of the request in hours.
+    """
+
+    subtask: int
+    z: np.ndarray
+    contexts: np.ndarray
+    available: np.ndarray
+    event: int = 0
+    hours: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    """The selector's answer: the chosen actor and the probability of that choice.
+
+    ``probability`` is the probability with which the selector's own randomness
+    would have picked this actor for this request (1.0 for a deterministic
+    choice). It is logged so that a ledger supports off-policy evaluation.
+    """
+
+    actor: int
+    probability: float = 1.0
+
+
+@runtime_checkable
+class Selector(Protocol):
+    """The interface every policy implements (see the module docstring)."""
+
+    #: privileged tables this selector needs in ``Setting.knowledge``.
+    requires: ClassVar[frozenset[str]]
+
+    def bind(self, setting: Setting, rng: np.random.Generator) -> None: ...
+
+    def select(self, request: Request) -> Decision: ...
+
+    def update(self, request: Request, decision: Decision, reward: float) -> None: ...
+
+
+class BaseSelector:
+    """Convenience base class: stores the setting and the random stream.
+
+    Subclasses override ``bind`` (calling ``super().bind``) to create their state,
+    ``select``, and, if they learn, ``update``.
+    """
+
+    requires: ClassVar[frozenset[str]] = frozenset()
+
+    setting: Setting
+    rng: np.random.Generator
+
+    def bind(self, setting: Setting, rng: np.random.Generator) -> None:
+        self.setting = setting
+        self.rng = rng
+
+    def select(self, request: Request) -> Decision:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def update(self, request: Request, decision: Decision, reward: float) -> None:
+        """Non-learning selectors ignore feedback."""
+
+    def get_params(self) -> dict[str, Any]:
+        """The constructor parameters, as a scenario would write them."""
+        from policies.registry import constructor_parameters
+
+        return {name: getattr(self, name) for name in constructor_parameters(type(self))}
+
+    def __repr__(self) -> str:
+        params = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        return f"{type(self).__name__}({params})"
+
+
+def choose_among(scores: np.ndarray, available: np.ndarray) -> int:
+    """Index of the highest score among available actors; ties go to the lowest index.
+
+    The tie rule is deterministic so that a ledger depends only on the seeds.
+    """
+    if available.all():
+        return int(np.argmax(scores))
+    masked = np.where(available, scores, -np.inf)
+    return int(np.argmax(masked))
