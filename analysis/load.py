@@ -1,0 +1,195 @@
+"""Read simulator results (ledgers, sweeps, traces) into tidy DataFrames.
+
+Only the documented CSV columns (docs/ledger.md) are relied upon, so an analyst
+with nothing but the result folders can use this module.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+LEDGER_NAMES = ("ledger.csv", "ledger.csv.gz")
+TRACE_NAMES = ("trace.csv", "trace.csv.gz")
+SWEEP_NAME = "sweep.csv"
+
+# Repeated strings are stored as categories: a 500-run ledger has millions of rows
+# but only a handful of distinct policy/actor/location values.
+_CATEGORY_COLUMNS = ("policy", "robot", "subtask", "actor", "location", "oracle_actor")
+_INT_COLUMNS = {"run": "int32", "event": "int32", "seed": "int64"}
+_TRACE_CATEGORIES = ("actor", "kind", "location")
+
+# The columns the statistics and figures need; everything else (context features,
+# seeds, probabilities) is only read when asked for.
+STATS_COLUMNS = ("run", "policy", "event", "regret", "cum_regret", "reward", "asleep")
+FIGURE_COLUMNS = (*STATS_COLUMNS, "hours", "actor", "location")
+
+
+def ledger_file(path: str | Path) -> Path:
+    """The ledger file inside a study folder (or the path itself if it is a file)."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    for name in LEDGER_NAMES:
+        if (path / name).is_file():
+            return path / name
+    raise FileNotFoundError(f"no {' or '.join(LEDGER_NAMES)} in {path}")
+
+
+def is_sweep(path: str | Path) -> bool:
+    """A sweep folder is recognised by its sweep.csv index of cells."""
+    return (Path(path) / SWEEP_NAME).is_file()
+
+
+def _read_header(path: Path) -> list[str]:
+    return list(pd.read_csv(path, nrows=0).columns)
+
+
+def _as_bool(series: pd.Series) -> pd.Series:
+    if series.dtype == bool:
+        return series
+    # A writer may have used 0/1 or lower-case words; accept them rather than fail.
+    text = series.astype(str).str.strip().str.lower()
+    return text.isin(["true", "1", "1.0", "yes"])
+
+
+def _in_appearance_order(series: pd.Series) -> pd.Series:
+    """Categories ordered by first appearance, so group-bys keep the scenario's order."""
+    order = list(pd.unique(series))
+    return series.cat.reorder_categories(order) if len(order) else series
+
+
+def read_ledger(path: str | Path, columns: Iterable[str] | None = None) -> pd.DataFrame:
+    """Read one ledger file with compact dtypes; `columns` limits what is parsed."""
+    path = ledger_file(path)
+    header = _read_header(path)
+    if columns is None:
+        wanted = header
+    else:
+        wanted_set = set(columns)
+        missing = sorted(wanted_set - set(header))
+        # Absent optional columns are tolerated except those the statistics need.
+        needed_missing = [c for c in missing if c in ("run", "policy", "event")]
+        if needed_missing:
+            raise ValueError(f"{path}: ledger lacks required columns {needed_missing}")
+        wanted = [c for c in header if c in wanted_set]
+    dtype: dict[str, str] = {c: "category" for c in _CATEGORY_COLUMNS if c in wanted}
+    dtype.update({c: t for c, t in _INT_COLUMNS.items() if c in wanted})
+    for c in wanted:
+        if c not in dtype and c != "asleep":
+            dtype[c] = "float64"
+    frame = pd.read_csv(path, usecols=wanted, dtype=dtype)
+    if "asleep" in frame.columns:
+        frame["asleep"] = _as_bool(frame["asleep"])
+    for c in _CATEGORY_COLUMNS:
+        if c in frame.columns:
+            frame[c] = _in_appearance_order(frame[c])
+    return frame
+
+
+def read_sweep_index(path: str | Path) -> pd.DataFrame:
+    """The sweep's cell table: cell, swept field columns, n_actors, n_subtasks."""
+    index = pd.read_csv(Path(path) / SWEEP_NAME)
+    if "cell" not in index.columns:
+        raise ValueError(f"{path}/{SWEEP_NAME} has no 'cell' column")
+    index["cell"] = index["cell"].astype(str)
+    return index
+
+
+def iter_cells(
+    path: str | Path, columns: Iterable[str] | None = None
+) -> Iterator[tuple[dict, pd.DataFrame]]:
+    """Yield (cell row of sweep.csv, cell ledger) one cell at a time.
+
+    Analysing cell by cell keeps memory at one ledger even for large sweeps.
+    """
+    path = Path(path)
+    cols = None if columns is None else list(columns)
+    for row in read_sweep_index(path).to_dict("records"):
+        yield row, read_ledger(path / str(row["cell"]), cols)
+
+
+def _unify_categories(frames: list[pd.DataFrame]) -> list[pd.DataFrame]:
+    """Give every categorical column the same categories so concat keeps the dtype."""
+    if not frames:
+        return frames
+    out = [f.copy() for f in frames]
+    for col in out[0].columns:
+        if not all(isinstance(f[col].dtype, pd.CategoricalDtype) for f in out if col in f):
+            continue
+        cats: list = []
+        seen: set = set()
+        for f in out:
+            if col in f:
+                for c in f[col].cat.categories:
+                    if c not in seen:
+                        seen.add(c)
+                        cats.append(c)
+        for f in out:
+            if col in f:
+                f[col] = f[col].cat.set_categories(cats)
+    return out
+
+
+def load_sweep(path: str | Path, columns: Iterable[str] | None = None) -> pd.DataFrame:
+    """All cells' ledgers concatenated, with the sweep.csv columns prepended."""
+    index = read_sweep_index(path)
+    cell_columns = list(index.columns)
+    frames = []
+    for row, ledger in iter_cells(path, columns):
+        for pos, col in enumerate(cell_columns):
+            value = row[col]
+            if isinstance(value, str):
+                codes = np.zeros(len(ledger), dtype=np.int8)
+                column = pd.Categorical.from_codes(codes, categories=[value])
+            else:
+                column = np.full(len(ledger), value)
+            ledger.insert(pos, col, column)
+        frames.append(ledger)
+    if not frames:
+        raise ValueError(f"{path}/{SWEEP_NAME} lists no cells")
+    frame = pd.concat(_unify_categories(frames), ignore_index=True)
+    frame.attrs["cell_columns"] = cell_columns
+    return frame
+
+
+def load(path: str | Path, columns: Iterable[str] | None = None) -> pd.DataFrame:
+    """Load a ledger file, a study folder or a sweep folder into one DataFrame.
+
+    For a sweep the cell columns of sweep.csv come first and are listed in
+    ``frame.attrs["cell_columns"]``. Pass `columns` to parse only what you need.
+    """
+    path = Path(path)
+    if path.is_dir() and is_sweep(path):
+        return load_sweep(path, columns)
+    return read_ledger(path, columns)
+
+
+def trace_file(path: str | Path) -> Path | None:
+    """The trace file of a study folder, or None when the study wrote none."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    for name in TRACE_NAMES:
+        if (path / name).is_file():
+            return path / name
+    return None
+
+
+def load_trace(path: str | Path) -> pd.DataFrame:
+    """Read trace.csv (a file or a study folder) in long format, one row per sample."""
+    found = trace_file(path)
+    if found is None:
+        raise FileNotFoundError(f"no {' or '.join(TRACE_NAMES)} in {path}")
+    header = _read_header(found)
+    dtype = {c: "category" for c in _TRACE_CATEGORIES if c in header}
+    if "run" in header:
+        dtype["run"] = "int32"
+    frame = pd.read_csv(found, dtype=dtype)
+    for c in _TRACE_CATEGORIES:
+        if c in frame.columns:
+            frame[c] = _in_appearance_order(frame[c])
+    return frame

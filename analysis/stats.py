@@ -1,0 +1,573 @@
+"""Statistics of the study's experiments, computed from ledger columns only.
+
+Every aggregate is a vectorised group-by over (policy, run) or (policy, event);
+loops only run over policies or sweep cells, never over ledger rows.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+import pandas as pd
+from scipy import stats as sps
+
+DEFAULT_POLICY = "linucb_hybrid"
+DEFAULT_REFERENCE = "informed_static"
+DEFAULT_Z = 5.0
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def policy_order(ledger: pd.DataFrame) -> list[str]:
+    """Policies in order of first appearance (the scenario's order)."""
+    return [str(p) for p in pd.unique(ledger["policy"])]
+
+
+def _with_ordered_policy(ledger: pd.DataFrame, columns: list[str]) -> pd.DataFrame:
+    """The needed columns with `policy` as a category in appearance order.
+
+    Group-bys on it then come out in the scenario's order without re-sorting,
+    whatever dtype (str, object, category) the caller's frame used.
+    """
+    order = policy_order(ledger)
+    frame = ledger[columns]
+    col = frame["policy"]
+    if isinstance(col.dtype, pd.CategoricalDtype):
+        # Re-coding a category is cheap; converting millions of rows to str is not.
+        col = col.cat.rename_categories([str(c) for c in col.cat.categories])
+        frame["policy"] = col.cat.set_categories(order)
+    else:
+        frame["policy"] = pd.Categorical(col, categories=order)
+    return frame
+
+
+def per_run(ledger: pd.DataFrame) -> pd.DataFrame:
+    """One row per (policy, run): events, sums, final cumulative regret."""
+    cols = ["policy", "run", "event", "regret"]
+    cols += [c for c in ("cum_regret", "reward", "asleep") if c in ledger.columns]
+    frame = _with_ordered_policy(ledger, cols)
+    grouped = frame.groupby(["policy", "run"], observed=True, sort=True)
+    agg = {"events": ("event", "size"), "regret_sum": ("regret", "sum")}
+    if "reward" in frame:
+        agg["reward_sum"] = ("reward", "sum")
+    if "asleep" in frame:
+        agg["asleep_sum"] = ("asleep", "sum")
+    out = grouped.agg(**agg)
+    if "cum_regret" in frame:
+        # The row with the largest event index holds the run's final cumulative regret;
+        # this does not depend on the ledger's row order.
+        last = grouped["event"].idxmax()
+        out["final_cum_regret"] = frame.loc[last.to_numpy(), "cum_regret"].to_numpy()
+    else:
+        out["final_cum_regret"] = out["regret_sum"]
+    out["mean_regret"] = out["regret_sum"] / out["events"]
+    return out.reset_index()
+
+
+def t_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
+    """Mean and two-sided t confidence interval (NaN bounds with fewer than 2 values)."""
+    values = np.asarray(values, dtype=float)
+    n = len(values)
+    mean = float(values.mean()) if n else math.nan
+    if n < 2:
+        return mean, math.nan, math.nan
+    half = sps.t.ppf(0.5 + level / 2, n - 1) * values.std(ddof=1) / math.sqrt(n)
+    return mean, mean - half, mean + half
+
+
+def run_mean_ci(ledger: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
+    """Per policy: mean over runs of the run's mean regret per event, with t CI."""
+    runs = per_run(ledger)
+    rows = []
+    for policy, group in runs.groupby("policy", observed=True, sort=True):
+        mean, low, high = t_interval(group["mean_regret"].to_numpy(), level)
+        rows.append(
+            {
+                "policy": str(policy),
+                "runs": len(group),
+                "mean": mean,
+                "ci_low": low,
+                "ci_high": high,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+# --------------------------------------------------------------------------- curves
+
+
+def regret_curves(ledger: pd.DataFrame) -> pd.DataFrame:
+    """Per policy and event: mean and standard error over runs of cum_regret and regret.
+
+    Columns: policy, event, n, cum_regret_mean, cum_regret_se, regret_mean, regret_se
+    (and hours_mean when the ledger has `hours`). Standard errors are NaN where only
+    one run reached the event.
+    """
+    cols = ["policy", "event", "regret", "cum_regret"]
+    if "hours" in ledger.columns:
+        cols.append("hours")
+    frame = _with_ordered_policy(ledger, cols)
+    grouped = frame.groupby(["policy", "event"], observed=True, sort=True)
+    agg = {
+        "n": ("cum_regret", "count"),
+        "cum_regret_mean": ("cum_regret", "mean"),
+        "cum_regret_sd": ("cum_regret", "std"),
+        "regret_mean": ("regret", "mean"),
+        "regret_sd": ("regret", "std"),
+    }
+    if "hours" in frame:
+        agg["hours_mean"] = ("hours", "mean")
+    out = grouped.agg(**agg).reset_index()
+    root_n = np.sqrt(out["n"].to_numpy(dtype=float))
+    out["cum_regret_se"] = out.pop("cum_regret_sd") / root_n
+    out["regret_se"] = out.pop("regret_sd") / root_n
+    first = ["policy", "event", "n", "cum_regret_mean", "cum_regret_se", "regret_mean", "regret_se"]
+    return out[first + [c for c in out.columns if c not in first]]
+
+
+# --------------------------------------------------------------------------- summary
+
+
+SUMMARY_COLUMNS = (
+    "policy",
+    "runs",
+    "events_per_run",
+    "final_cum_regret",
+    "ci_low",
+    "ci_high",
+    "regret_per_event",
+    "mean_reward",
+    "asleep_share",
+    "rank",
+)
+
+
+def summary_table(ledger: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
+    """One row per policy, in the ledger's policy order, ranked by final mean regret.
+
+    - final_cum_regret: mean over runs of the run's last cum_regret, with a two-sided
+      t interval at `level` (ci_low, ci_high; NaN with a single run);
+    - events_per_run: mean number of events per run;
+    - regret_per_event, mean_reward, asleep_share: pooled over all the policy's events;
+    - rank: 1 = lowest final mean cumulative regret (ties share the lower rank).
+    """
+    runs = per_run(ledger)
+    rows = []
+    for policy, group in runs.groupby("policy", observed=True, sort=True):
+        mean, low, high = t_interval(group["final_cum_regret"].to_numpy(), level)
+        events = group["events"].sum()
+        rows.append(
+            {
+                "policy": str(policy),
+                "runs": len(group),
+                "events_per_run": float(group["events"].mean()),
+                "final_cum_regret": mean,
+                "ci_low": low,
+                "ci_high": high,
+                "regret_per_event": float(group["regret_sum"].sum() / events),
+                "mean_reward": float(group["reward_sum"].sum() / events)
+                if "reward_sum" in group
+                else math.nan,
+                "asleep_share": float(group["asleep_sum"].sum() / events)
+                if "asleep_sum" in group
+                else math.nan,
+            }
+        )
+    table = pd.DataFrame(rows, columns=list(SUMMARY_COLUMNS[:-1]))
+    table["rank"] = table["final_cum_regret"].rank(method="min").astype("Int64")
+    return table
+
+
+# --------------------------------------------------------------------------- ANOVA
+
+
+@dataclass(frozen=True, slots=True)
+class AnovaResult:
+    """One-way ANOVA of the runs' mean regret per event across policies."""
+
+    f: float
+    df_between: int
+    df_within: int
+    p: float
+    eta_squared: float
+    n_groups: int
+    n_obs: int
+
+    def text(self) -> str:
+        return (
+            f"F({self.df_between}, {self.df_within}) = {self.f:.4g}, "
+            f"p = {format_p(self.p)}, eta\u00b2 = {self.eta_squared:.3f}"
+        )
+
+
+def format_p(p: float) -> str:
+    if not np.isfinite(p):
+        return "n/a"
+    return "< 1e-16" if p < 1e-16 else f"{p:.3g}"
+
+
+def _groups(ledger: pd.DataFrame) -> tuple[list[str], list[np.ndarray]]:
+    runs = per_run(ledger)
+    names, groups = [], []
+    for policy, group in runs.groupby("policy", observed=True, sort=True):
+        names.append(str(policy))
+        groups.append(group["mean_regret"].to_numpy(dtype=float))
+    return names, groups
+
+
+def anova(ledger: pd.DataFrame) -> AnovaResult:
+    """One-way ANOVA, one observation per (policy, run): that run's mean regret per event.
+
+    eta squared = SS_between / SS_total. Undefined results (fewer than two policies,
+    or no variance at all) are NaN rather than an exception.
+    """
+    _, groups = _groups(ledger)
+    k = len(groups)
+    n = int(sum(len(g) for g in groups))
+    df_between, df_within = k - 1, n - k
+    if k < 2 or df_within < 1:
+        return AnovaResult(math.nan, df_between, df_within, math.nan, math.nan, k, n)
+    values = np.concatenate(groups)
+    grand = values.mean()
+    ss_total = float(((values - grand) ** 2).sum())
+    ss_between = float(sum(len(g) * (g.mean() - grand) ** 2 for g in groups))
+    eta = ss_between / ss_total if ss_total > 0 else math.nan
+    if ss_total - ss_between <= 0:
+        # Zero within-group variance: F is infinite or undefined; scipy would warn.
+        f = math.inf if ss_between > 0 else math.nan
+        p = 0.0 if ss_between > 0 else math.nan
+    else:
+        res = sps.f_oneway(*groups)
+        f, p = float(res.statistic), float(res.pvalue)
+    return AnovaResult(f, df_between, df_within, p, eta, k, n)
+
+
+# --------------------------------------------------------------------------- Tukey
+
+TUKEY_COLUMNS = ("policy_a", "policy_b", "mean_diff", "ci_low", "ci_high", "p", "significant")
+
+
+def tukey(ledger: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
+    """Tukey HSD on the runs' mean regret per event, one row per unordered pair.
+
+    mean_diff = mean(policy_a) - mean(policy_b); significant when p < 1 - level.
+    """
+    names, groups = _groups(ledger)
+    if len(groups) < 2 or any(len(g) < 2 for g in groups):
+        return pd.DataFrame(columns=list(TUKEY_COLUMNS))
+    res = sps.tukey_hsd(*groups)
+    ci = res.confidence_interval(confidence_level=level)
+    rows = [
+        {
+            "policy_a": names[i],
+            "policy_b": names[j],
+            "mean_diff": float(res.statistic[i, j]),
+            "ci_low": float(ci.low[i, j]),
+            "ci_high": float(ci.high[i, j]),
+            "p": float(res.pvalue[i, j]),
+            "significant": bool(res.pvalue[i, j] < 1 - level),
+        }
+        for i, j in combinations(range(len(names)), 2)
+    ]
+    return pd.DataFrame(rows, columns=list(TUKEY_COLUMNS))
+
+
+def compact_letters(means: dict[str, float], pairs: pd.DataFrame) -> dict[str, str]:
+    """Compact letter display: policies sharing a letter do not differ significantly.
+
+    Insert-and-absorb (Piepho 2004): start with one set of all policies, split every
+    set holding a significantly different pair, drop sets contained in others.
+    Letters are assigned from the lowest mean upwards.
+    """
+    names = sorted(means, key=lambda k: means[k])
+    sets: list[set[str]] = [set(names)]
+    for row in pairs.itertuples(index=False):
+        if not row.significant:
+            continue
+        a, b = str(row.policy_a), str(row.policy_b)
+        new_sets: list[set[str]] = []
+        for s in sets:
+            if a in s and b in s:
+                new_sets.extend([s - {a}, s - {b}])
+            else:
+                new_sets.append(s)
+        sets = [s for s in new_sets if s and not any(s < t for t in new_sets)]
+        sets = [s for i, s in enumerate(sets) if s not in sets[:i]]
+    sets.sort(key=lambda s: min(names.index(n) for n in s))
+    letters = {n: "" for n in names}
+    for i, s in enumerate(sets):
+        for n in s:
+            letters[n] += chr(ord("a") + i) if i < 26 else f"[{i}]"
+    return letters
+
+
+# --------------------------------------------------------------------------- crossover
+
+
+@dataclass(frozen=True, slots=True)
+class Crossover:
+    """Where `policy` becomes and stays significantly better than `reference`.
+
+    event is None when that never happens; reason always says why in words.
+    """
+
+    event: int | None
+    reason: str
+    policy: str
+    reference: str
+    z: float
+    hours: float | None = None
+
+
+def crossover(
+    curves: pd.DataFrame,
+    policy: str = DEFAULT_POLICY,
+    reference: str = DEFAULT_REFERENCE,
+    z: float = DEFAULT_Z,
+) -> Crossover:
+    """First event e such that, for every event from e to the last one,
+    mean_p + z*se_p < mean_r - z*se_r (cumulative regret, bands of z standard errors).
+
+    `curves` is `regret_curves(...)` output (a ledger is also accepted). Only events
+    both policies reached are compared. An earlier spell below the reference that is
+    later lost does not count: the crossing must be permanent.
+    """
+    if "cum_regret_mean" not in curves.columns:
+        curves = regret_curves(curves)
+    present = policy_order(curves) if len(curves) else []
+    for name in (policy, reference):
+        if name not in present:
+            return Crossover(
+                None,
+                f"policy {name!r} is not in the ledger (policies: {', '.join(present) or 'none'})",
+                policy,
+                reference,
+                z,
+            )
+    pol = curves[curves["policy"].astype(str) == policy].set_index("event")
+    ref = curves[curves["policy"].astype(str) == reference].set_index("event")
+    events = pol.index.intersection(ref.index).sort_values()
+    if len(events) == 0:
+        return Crossover(None, "the two policies share no event index", policy, reference, z)
+    pol, ref = pol.loc[events], ref.loc[events]
+    upper = pol["cum_regret_mean"].to_numpy() + z * pol["cum_regret_se"].to_numpy()
+    lower = ref["cum_regret_mean"].to_numpy() - z * ref["cum_regret_se"].to_numpy()
+    # NaN bands (a single run) compare False: no significance can be claimed.
+    below = upper < lower
+    ev = events.to_numpy()
+    if not below[-1]:
+        why = (
+            "the standard errors are undefined (one run)"
+            if np.isnan(upper[-1] + lower[-1])
+            else (
+                f"at the last event ({int(ev[-1])}) {policy} mean + {z:g} SE = {upper[-1]:.4g} "
+                f"is not below {reference} mean - {z:g} SE = {lower[-1]:.4g}"
+            )
+        )
+        ever = int(below.sum())
+        tail = f"; it was significantly below at {ever} earlier event(s)" if ever else ""
+        return Crossover(
+            None,
+            f"{policy} never stays significantly below {reference}: {why}{tail}",
+            policy,
+            reference,
+            z,
+        )
+    not_below = np.flatnonzero(~below)
+    start = 0 if len(not_below) == 0 else int(not_below[-1]) + 1
+    event = int(ev[start])
+    hours = None
+    if "hours_mean" in pol.columns:
+        hours = float(pol["hours_mean"].iloc[start])
+    reason = (
+        f"{policy} stays more than {z:g} SE below {reference} from event {event} "
+        f"through the last event ({int(ev[-1])})"
+    )
+    earlier = int(below[:start].sum())
+    if earlier:
+        reason += f"; {earlier} earlier event(s) below did not last"
+    return Crossover(event, reason, policy, reference, z, hours)
+
+
+# --------------------------------------------------------------------------- sweeps
+
+
+def cell_columns(sweep_ledger: pd.DataFrame) -> list[str]:
+    """The sweep.csv columns of a loaded sweep (those before `run` if attrs were lost)."""
+    cols = sweep_ledger.attrs.get("cell_columns")
+    if cols:
+        return list(cols)
+    columns = list(sweep_ledger.columns)
+    return columns[: columns.index("run")] if "run" in columns else ["cell"]
+
+
+def crossover_by_cell(
+    sweep_ledger: pd.DataFrame,
+    policy: str = DEFAULT_POLICY,
+    reference: str = DEFAULT_REFERENCE,
+    z: float = DEFAULT_Z,
+) -> pd.DataFrame:
+    """One row per sweep cell: its sweep.csv values, the crossover event (NaN if none), why."""
+    cols = cell_columns(sweep_ledger)
+    rows = []
+    for cell, ledger in sweep_ledger.groupby("cell", observed=True, sort=False):
+        rows.append(
+            cell_crossover_row(ledger, {c: ledger[c].iloc[0] for c in cols}, policy, reference, z)
+        )
+        rows[-1]["cell"] = str(cell)
+    return pd.DataFrame(rows)
+
+
+def cell_crossover_row(
+    ledger: pd.DataFrame, cell: dict, policy: str, reference: str, z: float
+) -> dict:
+    """The crossover of one cell's ledger as a table row (shared by in-memory and on-disk sweeps)."""
+    row = dict(cell)
+    # Cells whose sweep.csv lacks the counts get them from the ledger itself.
+    if "n_subtasks" not in row and "subtask" in ledger.columns:
+        row["n_subtasks"] = int(ledger["subtask"].nunique())
+    if "n_actors" not in row and "oracle_actor" in ledger.columns and "actor" in ledger.columns:
+        actors = pd.concat([ledger["actor"].astype(str), ledger["oracle_actor"].astype(str)])
+        row["n_actors"] = int(actors.nunique())
+    result = crossover(regret_curves(ledger), policy, reference, z)
+    row["crossover"] = math.nan if result.event is None else float(result.event)
+    row["reason"] = result.reason
+    return row
+
+
+@dataclass(frozen=True, slots=True)
+class ScalingFit:
+    """Least squares crossover ~ a + b*n_actors + c*n_subtasks over crossed cells."""
+
+    a: float
+    b: float
+    c: float
+    r_squared: float
+    n_used: int
+    n_not_crossed: int
+    note: str = ""
+
+    def text(self) -> str:
+        if not np.isfinite(self.a):
+            return f"no fit: {self.note}"
+        s = (
+            f"crossover = {self.a:.4g} + {self.b:.4g} n_actors + {self.c:.4g} n_subtasks "
+            f"(R\u00b2 = {self.r_squared:.3f}, {self.n_used} cells, {self.n_not_crossed} not crossed)"
+        )
+        return f"{s}; {self.note}" if self.note else s
+
+
+def scaling_fit(table: pd.DataFrame) -> ScalingFit:
+    """Fit the crossover event linearly in actor and subtask-type counts.
+
+    Cells that never crossed are left out (and counted). A predictor that does not
+    vary over the used cells cannot be estimated: its coefficient is NaN and the
+    fit uses the other one only.
+    """
+    crossed = table[np.isfinite(table["crossover"].to_numpy(dtype=float))]
+    n_not = len(table) - len(crossed)
+    names = ["n_actors", "n_subtasks"]
+    nan = math.nan
+    y = crossed["crossover"].to_numpy(dtype=float)
+    varying = [n for n in names if n in crossed and crossed[n].nunique() > 1]
+    if len(crossed) < len(varying) + 1 or len(crossed) == 0:
+        return ScalingFit(nan, nan, nan, nan, len(crossed), n_not, "too few crossed cells")
+    design = np.column_stack(
+        [np.ones(len(crossed))] + [crossed[n].to_numpy(dtype=float) for n in varying]
+    )
+    coef, *_ = np.linalg.lstsq(design, y, rcond=None)
+    fitted = design @ coef
+    ss_tot = float(((y - y.mean()) ** 2).sum())
+    ss_res = float(((y - fitted) ** 2).sum())
+    r2 = 1 - ss_res / ss_tot if ss_tot > 0 else nan
+    by_name = dict(zip(varying, coef[1:], strict=True))
+    fixed = [n for n in names if n not in varying]
+    note = f"{', '.join(fixed)} constant over crossed cells" if fixed else ""
+    return ScalingFit(
+        float(coef[0]),
+        float(by_name.get("n_actors", nan)),
+        float(by_name.get("n_subtasks", nan)),
+        r2,
+        len(crossed),
+        n_not,
+        note,
+    )
+
+
+def relative_final_regret(
+    sweep_ledger: pd.DataFrame,
+    policy: str = DEFAULT_POLICY,
+    reference: str = DEFAULT_REFERENCE,
+) -> pd.DataFrame:
+    """Per cell: final mean cumulative regret of policy / that of reference."""
+    cols = cell_columns(sweep_ledger)
+    rows = []
+    for _, ledger in sweep_ledger.groupby("cell", observed=True, sort=False):
+        row = {c: ledger[c].iloc[0] for c in cols}
+        row.update(relative_row(summary_table(ledger), policy, reference))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def relative_row(summary: pd.DataFrame, policy: str, reference: str) -> dict:
+    """final regret of policy, of reference, and their ratio from one summary table."""
+    final = dict(zip(summary["policy"], summary["final_cum_regret"], strict=True))
+    p, r = final.get(policy, math.nan), final.get(reference, math.nan)
+    return {
+        "policy_final": p,
+        "reference_final": r,
+        "ratio": p / r if r and np.isfinite(r) else math.nan,
+    }
+
+
+# --------------------------------------------------------------------------- robustness
+
+
+@dataclass(frozen=True, slots=True)
+class CrossoverComparison:
+    """Crossovers of two studies (e.g. baseline vs Dirichlet-perturbed actors)."""
+
+    a: Crossover
+    b: Crossover
+    difference: int | None  # b.event - a.event, None unless both crossed
+
+    def text(self, labels: tuple[str, str] = ("a", "b")) -> str:
+        def one(c: Crossover) -> str:
+            return "never" if c.event is None else f"event {c.event}"
+
+        diff = "n/a" if self.difference is None else f"{self.difference:+d} events"
+        return f"{labels[0]}: {one(self.a)}, {labels[1]}: {one(self.b)}, difference {diff}"
+
+
+def compare_crossover(
+    ledger_a: pd.DataFrame,
+    ledger_b: pd.DataFrame,
+    policy: str = DEFAULT_POLICY,
+    reference: str = DEFAULT_REFERENCE,
+    z: float = DEFAULT_Z,
+) -> CrossoverComparison:
+    """Crossover of each ledger and b - a (None when either never crossed)."""
+    a = crossover(regret_curves(ledger_a), policy, reference, z)
+    b = crossover(regret_curves(ledger_b), policy, reference, z)
+    diff = None if a.event is None or b.event is None else b.event - a.event
+    return CrossoverComparison(a, b, diff)
+
+
+# --------------------------------------------------------------------------- single runs
+
+
+def poor_choices(
+    ledger: pd.DataFrame, run: int | None = None, policy: str | None = None
+) -> pd.DataFrame:
+    """Events of one run (default: the first) where the chosen actor was asleep/off duty."""
+    if run is None:
+        run = int(ledger["run"].iloc[0])
+    mask = (ledger["run"] == run) & ledger["asleep"].astype(bool)
+    if policy is not None:
+        mask &= ledger["policy"].astype(str) == policy
+    wanted = ["run", "policy", "event", "hours", "actor", "location", "regret", "cum_regret"]
+    return ledger.loc[mask, [c for c in wanted if c in ledger.columns]].reset_index(drop=True)
