@@ -200,8 +200,14 @@ class AnovaResult:
     def text(self) -> str:
         return (
             f"F({self.df_between}, {self.df_within}) = {self.f:.4g}, "
-            f"p = {format_p(self.p)}, eta\u00b2 = {self.eta_squared:.3f}"
+            f"p {p_relation(self.p)}, eta\u00b2 = {self.eta_squared:.3f}"
         )
+
+
+def p_relation(p: float) -> str:
+    """'= 0.012' or '< 1e-16', for 'p <relation>' in running text."""
+    text = format_p(p)
+    return text if text.startswith("<") else f"= {text}"
 
 
 def format_p(p: float) -> str:
