@@ -1,0 +1,289 @@
+"""Crew members and ground controllers as SimPy processes (model-spec section 3).
+
+Each human runs three processes on the shared calendar: location (a Markov chain
+sampled by holding times for crew, duty shifts for controllers), meals and stress
+events. Nothing wakes on every tick: state that changes continuously (time awake,
+time in location, time since food, stress decay) is derived from the times of the
+last events when read, either for one tick (``state_at``) or for an array of ticks
+from the recorded history (``History.states_at``).
+
+Ordering within a tick: world events are scheduled with SimPy's URGENT priority and
+robots raise failures with NORMAL priority, so a location change, meal or stress
+event in a tick takes effect before a failure raised in the same tick.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import simpy
+from simpy.events import URGENT
+
+from mission.scenario import CREW_LOCATIONS, GROUND_LOCATIONS, Scenario
+
+#: every location code, crew first; index = code
+LOCATIONS = (*CREW_LOCATIONS, *GROUND_LOCATIONS)
+SLEEPING, HABITAT, EVA, ON_DUTY, OFF_DUTY = range(5)
+ASLEEP_CODES = (SLEEPING, OFF_DUTY)
+
+
+class UrgentTimeout(simpy.Event):
+    """A timeout processed before NORMAL events of the same instant."""
+
+    def __init__(self, env: simpy.Environment, delay: float):
+        super().__init__(env)
+        self._ok = True
+        self._value = None
+        env.schedule(self, URGENT, delay)
+
+
+def _succeed_urgently(event: simpy.Event) -> None:
+    event._ok = True
+    event._value = None
+    event.env.schedule(event, URGENT)
+
+
+@dataclass(frozen=True, slots=True)
+class ActorState:
+    """One human's state at one instant, in hours (stress in units)."""
+
+    location: int
+    time_awake: float
+    time_in_location: float
+    time_since_food: float
+    stress: float
+
+    @property
+    def asleep(self) -> bool:
+        return self.location in ASLEEP_CODES
+
+
+class Human:
+    """State and history common to crew and controllers."""
+
+    kind: str
+
+    def __init__(
+        self,
+        env: simpy.Environment,
+        name: str,
+        scenario: Scenario,
+        location: int,
+        meal_rng: np.random.Generator,
+        stress_rng: np.random.Generator,
+    ):
+        h = scenario.humans
+        self.env = env
+        self.name = name
+        self.hours_per_tick = scenario.clock.hours_per_tick
+        self.ticks_per_hour = scenario.clock.ticks_per_hour
+        self.meal_mean_ticks = h.meal_mean_hours * self.ticks_per_hour
+        self.stress_mean_ticks = h.stress_mean_hours * self.ticks_per_hour
+        self.stress_decay = h.stress_decay_per_tick
+        self.stress_step = h.stress_per_change
+        self.meal_rng = meal_rng
+        self.stress_rng = stress_rng
+        # current state, as event times (ticks)
+        self.location = location
+        self.awake = location not in ASLEEP_CODES
+        self.location_since = 0.0
+        self.awake_since = 0.0
+        self.last_meal = 0.0
+        self.stress_level = 0.0
+        self.stress_since = 0.0
+        self._woke = env.event()
+        # history, for vectorised reads
+        self.location_log: list[tuple[float, int, float]] = [(0.0, location, 0.0)]
+        self.meal_log: list[float] = [0.0]
+        self.stress_log: list[tuple[float, float]] = [(0.0, 0.0)]
+        env.process(self._meals())
+        env.process(self._stress_events())
+
+    # -- lazy reads ---------------------------------------------------------------------
+    def stress_at(self, tick: float) -> float:
+        return max(self.stress_level - self.stress_decay * (tick - self.stress_since), 0.0)
+
+    def state_at(self, tick: float) -> ActorState:
+        """State at ``tick`` (not before the last event), derived from event times."""
+        h = self.hours_per_tick
+        return ActorState(
+            location=self.location,
+            time_awake=(tick - self.awake_since) * h if self.awake else 0.0,
+            time_in_location=(tick - self.location_since) * h,
+            time_since_food=(tick - self.last_meal) * h,
+            stress=self.stress_at(tick),
+        )
+
+    # -- events -------------------------------------------------------------------------
+    def _add_stress(self, tick: float) -> None:
+        self.stress_level = self.stress_at(tick) + self.stress_step
+        self.stress_since = tick
+        self.stress_log.append((tick, self.stress_level))
+
+    def _move(self, new_location: int) -> None:
+        now = self.env.now
+        was_awake = self.awake
+        self.location = new_location
+        self.location_since = now
+        self.awake = new_location not in ASLEEP_CODES
+        if self.awake and not was_awake:
+            self.awake_since = now
+            woke, self._woke = self._woke, self.env.event()
+            _succeed_urgently(woke)
+        self._add_stress(now)
+        self.location_log.append((now, new_location, self.awake_since if self.awake else np.nan))
+
+    def _meals(self):
+        """Meals after exponential gaps; one due while asleep waits for waking."""
+        while True:
+            yield UrgentTimeout(self.env, self.meal_rng.exponential(self.meal_mean_ticks))
+            if not self.awake:
+                yield self._woke
+            self.last_meal = self.env.now
+            self.meal_log.append(self.env.now)
+
+    def _stress_events(self):
+        """Poisson stress events, independent of location."""
+        while True:
+            yield UrgentTimeout(self.env, self.stress_rng.exponential(self.stress_mean_ticks))
+            self._add_stress(self.env.now)
+
+    def history(self) -> History:
+        return History.from_human(self)
+
+
+class CrewMember(Human):
+    """Local crew: location is a Markov chain over sleeping/habitat/eva, one step per tick.
+
+    Instead of stepping every tick, the process samples how long the current state
+    lasts (geometric in ticks with parameter ``1 - p_stay``) and then the next state
+    from the row's off-diagonal entries renormalised: the same chain, far fewer events.
+    """
+
+    kind = "crew"
+
+    def __init__(
+        self,
+        env: simpy.Environment,
+        name: str,
+        scenario: Scenario,
+        transitions: np.ndarray,
+        initial_location: int,
+        location_rng: np.random.Generator,
+        meal_rng: np.random.Generator,
+        stress_rng: np.random.Generator,
+    ):
+        super().__init__(env, name, scenario, initial_location, meal_rng, stress_rng)
+        self.transitions = transitions
+        self.location_rng = location_rng
+        env.process(self._locations())
+
+    def _locations(self):
+        P = self.transitions
+        rng = self.location_rng
+        while True:
+            here = self.location
+            p_leave = 1.0 - P[here, here]
+            if p_leave <= 0.0:
+                return  # absorbing state
+            yield UrgentTimeout(self.env, float(rng.geometric(p_leave)))
+            row = P[here].copy()
+            row[here] = 0.0
+            cumulative = np.cumsum(row / row.sum())
+            nxt = int(np.searchsorted(cumulative, rng.random() * cumulative[-1], side="right"))
+            self._move(min(nxt, len(row) - 1))
+
+
+class GroundController(Human):
+    """Ground controller: ``on_duty_hours`` on, ``off_duty_hours`` off, repeating.
+
+    ``phase_hours`` is how far into its cycle (which starts on duty) the controller
+    is at t = 0. Every clock reads 0 at t = 0 whatever the phase (model-spec section 3).
+    """
+
+    kind = "ground"
+
+    def __init__(
+        self,
+        env: simpy.Environment,
+        name: str,
+        scenario: Scenario,
+        phase_hours: float,
+        meal_rng: np.random.Generator,
+        stress_rng: np.random.Generator,
+    ):
+        g = scenario.ground
+        cycle = g.cycle_hours
+        phase = phase_hours % cycle
+        on_duty = phase < g.on_duty_hours
+        super().__init__(
+            env, name, scenario, ON_DUTY if on_duty else OFF_DUTY, meal_rng, stress_rng
+        )
+        self.phase_hours = phase
+        first = (g.on_duty_hours - phase) if on_duty else (cycle - phase)
+        self.on_ticks = g.on_duty_hours * self.ticks_per_hour
+        self.off_ticks = g.off_duty_hours * self.ticks_per_hour
+        env.process(self._shifts(first * self.ticks_per_hour))
+
+    def _shifts(self, first_change: float):
+        yield UrgentTimeout(self.env, first_change)
+        while True:
+            going_on = self.location == OFF_DUTY
+            self._move(ON_DUTY if going_on else OFF_DUTY)
+            yield UrgentTimeout(self.env, self.on_ticks if going_on else self.off_ticks)
+
+
+@dataclass(frozen=True, slots=True)
+class History:
+    """One human's recorded event history, for reading states at many ticks at once."""
+
+    name: str
+    kind: str
+    location_ticks: np.ndarray
+    location_codes: np.ndarray
+    awake_since: np.ndarray  # NaN while asleep / off duty
+    meal_ticks: np.ndarray
+    stress_ticks: np.ndarray
+    stress_levels: np.ndarray
+    stress_decay: float
+    hours_per_tick: float
+
+    @classmethod
+    def from_human(cls, human: Human) -> History:
+        loc = np.array(human.location_log, dtype=float)
+        stress = np.array(human.stress_log, dtype=float)
+        awake0 = np.where(np.isin(loc[:, 1], ASLEEP_CODES), np.nan, loc[:, 2])
+        return cls(
+            name=human.name,
+            kind=human.kind,
+            location_ticks=loc[:, 0],
+            location_codes=loc[:, 1].astype(np.int64),
+            awake_since=awake0,
+            meal_ticks=np.array(human.meal_log, dtype=float),
+            stress_ticks=stress[:, 0],
+            stress_levels=stress[:, 1],
+            stress_decay=human.stress_decay,
+            hours_per_tick=human.hours_per_tick,
+        )
+
+    def states_at(self, ticks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Location codes ``(E,)`` and reward features ``(E, 4)`` at each tick.
+
+        Events at a tick count as before that tick's failure (``side='right'``);
+        the arithmetic is exactly ``Human.state_at``'s, element by element.
+        """
+        h = self.hours_per_tick
+        i = np.searchsorted(self.location_ticks, ticks, side="right") - 1
+        codes = self.location_codes[i]
+        since = self.awake_since[i]
+        awake = ~np.isnan(since)
+        time_awake = np.where(awake, (ticks - np.where(awake, since, 0.0)) * h, 0.0)
+        time_in_location = (ticks - self.location_ticks[i]) * h
+        m = np.searchsorted(self.meal_ticks, ticks, side="right") - 1
+        time_since_food = (ticks - self.meal_ticks[m]) * h
+        s = np.searchsorted(self.stress_ticks, ticks, side="right") - 1
+        stress = np.maximum(
+            self.stress_levels[s] - self.stress_decay * (ticks - self.stress_ticks[s]), 0.0
+        )
+        return codes, np.stack([time_awake, time_in_location, time_since_food, stress], axis=-1)

@@ -1,0 +1,246 @@
+"""The ``mission-sim`` command.
+
+    mission-sim SCENARIO.yaml [--runs N] [--seed S] [--out DIR] [--jobs J]
+                              [--resume] [--force] [--scheduler ADDR] [--no-figures]
+    mission-sim validate SCENARIO.yaml
+    mission-sim schema
+    mission-sim policies
+    mission-sim analyze RESULT_DIR
+
+Exit codes: 0 done; 1 some runs failed; 2 bad input (scenario, options, output
+folder); 130 interrupted (finished runs are kept: rerun with ``--resume``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from mission.scenario import Scenario, ScenarioError, load_scenario
+
+COMMANDS = ("run", "validate", "schema", "policies", "analyze")
+EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 1, 2, 130
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse's own exit code 2 is ours for bad input too
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_BAD_INPUT, f"mission-sim: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="mission-sim", description="Robots on a Mars mission: whom to ask for help."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    run = sub.add_parser("run", help="run a scenario (the default command)")
+    run.add_argument("scenario", type=Path, help="scenario YAML file")
+    run.add_argument("--runs", type=int, help="number of Monte Carlo runs (overrides the file)")
+    run.add_argument("--seed", type=int, help="study seed (overrides the file)")
+    run.add_argument("--out", type=Path, help="output folder (default results/<scenario name>)")
+    run.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
+    run.add_argument("--resume", action="store_true", help="run only the runs missing from --out")
+    run.add_argument("--force", action="store_true", help="overwrite another study's results")
+    run.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
+    run.add_argument("--no-figures", action="store_true", help="skip writing figures")
+    val = sub.add_parser("validate", help="check a scenario without running it")
+    val.add_argument("scenario", type=Path)
+    sub.add_parser("schema", help="print the JSON Schema of scenario files")
+    sub.add_parser("policies", help="list registered policies with parameters and defaults")
+    ana = sub.add_parser("analyze", help="analyse a result folder from its ledgers alone")
+    ana.add_argument("result", type=Path)
+    ana.add_argument("--no-figures", action="store_true")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] not in COMMANDS and not argv[0].startswith("-"):
+        argv.insert(0, "run")
+    args = build_parser().parse_args(argv)
+    out = Console()
+    err = Console(stderr=True)
+    try:
+        return {
+            "run": _run,
+            "validate": _validate,
+            "schema": _schema,
+            "policies": _policies,
+            "analyze": _analyze,
+        }[args.command](args, out, err)
+    except ScenarioError as exc:
+        for problem in exc.problems:
+            err.print(str(problem), markup=False, highlight=False)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        err.print("interrupted", markup=False)
+        return EXIT_INTERRUPTED
+
+
+def _overrides(args: argparse.Namespace) -> dict:
+    overrides = {}
+    if args.runs is not None:
+        overrides["runs"] = args.runs
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    return overrides
+
+
+def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
+    from mission.study import StudyError, run_study
+
+    if args.jobs is not None and args.jobs < 1:
+        err.print(f"--jobs: expected a number >= 1, got {args.jobs}")
+        return EXIT_BAD_INPUT
+    scenario = load_scenario(args.scenario, _overrides(args))
+    folder = args.out or Path(scenario.output.dir or Path("results") / scenario.name)
+    executor = None
+    address = args.scheduler or scenario.executor.dask
+    client = None
+    if address:
+        try:
+            from distributed import Client
+        except ImportError:
+            err.print("a Dask scheduler needs the 'dask' extra: pip install 'mission-sim[dask]'")
+            return EXIT_BAD_INPUT
+        client = Client(address)
+        executor = client.get_executor()
+    started = time.perf_counter()
+    progress, on_progress = _progress(out)
+    try:
+        with progress:
+            report = run_study(
+                scenario,
+                folder,
+                jobs=args.jobs,
+                executor=executor,
+                resume=args.resume,
+                force=args.force,
+                on_progress=on_progress,
+            )
+    except StudyError as exc:
+        err.print(str(exc), markup=False, highlight=False)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        from mission.study import finished_runs
+
+        kept = finished_runs(scenario, folder)
+        err.print(
+            f"interrupted: {kept} finished run(s) kept in {folder}; "
+            f"continue with: mission-sim {args.scenario} --out {folder} --resume",
+            markup=False,
+        )
+        return EXIT_INTERRUPTED
+    finally:
+        if client is not None:
+            client.close()
+    elapsed = time.perf_counter() - started
+    out.print(
+        f"{report.runs_done - report.runs_resumed} run(s) in {elapsed:.1f} s"
+        + (f" ({report.runs_resumed} resumed)" if report.runs_resumed else "")
+        + f" -> {folder}",
+        highlight=False,
+    )
+    for cell, run, error in report.failures:
+        err.print(f"run {run}{' of cell ' + cell if cell else ''} failed: {error}", markup=False)
+    _analyze_folder(folder, out, figures=not args.no_figures)
+    return EXIT_FAILED_RUNS if report.failures else 0
+
+
+def _progress(console: Console):
+    """A rich progress bar on a terminal; nothing elsewhere (CI logs stay clean)."""
+    import contextlib
+
+    if not console.is_terminal:
+        return contextlib.nullcontext(), None
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    progress = Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
+    )
+    task = progress.add_task("runs", total=None)
+
+    def update(done: int, total: int) -> None:
+        progress.update(task, completed=done, total=total)
+
+    return progress, update
+
+
+def _analyze_folder(folder: Path, out: Console, figures: bool) -> None:
+    import analysis
+    from analysis.report import render
+    from mission.ledger import atomic_write
+
+    report = analysis.analyze(folder)
+    render(report, out)
+    summary = getattr(report, "summary", None)
+    if summary is not None:
+        atomic_write(folder / "summary.csv", summary.to_csv(index=False, lineterminator="\n"))
+    if figures:
+        paths = analysis.write_figures(folder)
+        if paths:
+            out.print(f"{len(paths)} figure file(s) written to {folder}", highlight=False)
+
+
+def _validate(args: argparse.Namespace, out: Console, err: Console) -> int:
+    from mission.scenario import expand_sweep
+
+    scenario = load_scenario(args.scenario)
+    cells = expand_sweep(scenario)
+    extra = f", sweep of {len(cells)} cells" if scenario.sweep else ""
+    out.print(
+        f"{args.scenario}: ok ({len(scenario.actors)} actors, {len(scenario.subtasks)} subtask types, "
+        f"{len(scenario.policies)} policies, {scenario.runs} runs{extra})",
+        highlight=False,
+    )
+    return 0
+
+
+def _schema(args: argparse.Namespace, out: Console, err: Console) -> int:
+    print(json.dumps(Scenario.model_json_schema(), indent=2))
+    return 0
+
+
+def _policies(args: argparse.Namespace, out: Console, err: Console) -> int:
+    import inspect
+
+    from policies import registry
+
+    table = Table(title="registered policies")
+    table.add_column("name")
+    table.add_column("parameters (defaults)")
+    table.add_column("description")
+    for name, summary, params in registry.describe():
+        shown = ", ".join(
+            f"{k}" if v is inspect.Parameter.empty else f"{k}={v!r}" for k, v in params.items()
+        )
+        table.add_row(name, shown or "-", summary)
+    out.print(table)
+    return 0
+
+
+def _analyze(args: argparse.Namespace, out: Console, err: Console) -> int:
+    if not args.result.exists():
+        err.print(f"{args.result}: no such result folder or ledger", markup=False)
+        return EXIT_BAD_INPUT
+    try:
+        _analyze_folder(args.result, out, figures=not args.no_figures)
+    except (FileNotFoundError, ValueError) as exc:
+        err.print(f"{args.result}: {exc}", markup=False)
+        return EXIT_BAD_INPUT
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,167 @@
+"""The ledger: column order, CSV formatting, atomic files.
+
+Columns are documented in ``docs/ledger.md``. A run's rows are formatted to CSV
+text in the worker that produced them (formatting is the expensive part, so it
+runs in parallel); the parent only writes bytes, in run order, so the file is
+identical whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import os
+import shutil
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+BASE_COLUMNS = (
+    "run",
+    "seed",
+    "policy",
+    "event",
+    "tick",
+    "hours",
+    "robot",
+    "subtask",
+    "actor",
+    "location",
+    "asleep",
+    "probability",
+    "benefit",
+    "cost",
+    "reward",
+    "observed_reward",
+    "oracle_actor",
+    "oracle_reward",
+    "regret",
+    "cum_regret",
+)
+FLOAT_FORMAT = "%.10g"
+
+
+def column_order(columns: dict) -> list[str]:
+    """Base columns first, then any extra (context, task-mode) in insertion order."""
+    extra = [k for k in columns if k not in BASE_COLUMNS and not k.startswith("_")]
+    return [c for c in BASE_COLUMNS if c in columns] + extra
+
+
+def frame(columns: dict) -> pd.DataFrame:
+    """Columnar run output -> DataFrame with names instead of indices."""
+    labels = columns.get("_labels", {})
+    data = {}
+    for name in column_order(columns):
+        values = columns[name]
+        if name in labels:
+            values = pd.Categorical.from_codes(values, categories=list(labels[name]))
+        data[name] = values
+    return pd.DataFrame(data)
+
+
+def _strings(name: str, values: np.ndarray, labels: dict) -> list[str]:
+    """One column as CSV fields.
+
+    Each distinct value is formatted once and gathered: ticks, contexts, costs and
+    labels repeat across rows and policies, and formatting dominates writing.
+    Output is identical to pandas' ``to_csv(float_format=FLOAT_FORMAT)``.
+    """
+    if name in labels:
+        return np.asarray(labels[name], dtype=object)[values].tolist()
+    if values.dtype == bool:
+        return np.where(values, "True", "False").tolist()
+    unique, inverse = np.unique(values, return_inverse=True)
+    if values.dtype.kind in "iu":
+        text = list(map(str, unique.tolist()))
+    else:
+        text = list(map(_FLOAT_FIELD.format, unique.tolist()))
+    return np.asarray(text, dtype=object)[inverse].tolist()
+
+
+_FLOAT_FIELD = "{:" + FLOAT_FORMAT[1:] + "}"
+
+
+def format_rows(columns: dict) -> str:
+    """The rows of one run as CSV text, without header."""
+    labels = columns.get("_labels", {})
+    fields = [_strings(name, np.asarray(columns[name]), labels) for name in column_order(columns)]
+    if not fields or not fields[0]:
+        return ""
+    return "\n".join(map(",".join, zip(*fields, strict=True))) + "\n"
+
+
+def to_csv_text(columns: dict, header: bool) -> str:
+    """Reference formatter through pandas (tests check ``format_rows`` against it)."""
+    buffer = io.StringIO()
+    frame(columns).to_csv(
+        buffer, index=False, header=header, float_format=FLOAT_FORMAT, lineterminator="\n"
+    )
+    return buffer.getvalue()
+
+
+def header_line(columns: dict) -> str:
+    return ",".join(column_order(columns)) + "\n"
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_umask()  # what open() would give; mkstemp alone makes files 0600
+
+
+def atomic_write(path: Path, data: bytes | str) -> None:
+    """Write ``path`` so that it either has the new content whole or is untouched."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data.encode() if isinstance(data, str) else data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, _FILE_MODE)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def concatenate(target: Path, header: str, parts: Iterable[Path], compress: bool) -> None:
+    """Join the header and run parts, in order, into ``target`` atomically."""
+    target = Path(target)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as raw:
+            sink = (
+                gzip.GzipFile(fileobj=raw, mode="wb", compresslevel=6, mtime=0) if compress else raw
+            )
+            sink.write(header.encode())
+            for part in parts:
+                with open(part, "rb") as fh:
+                    shutil.copyfileobj(fh, sink, 1 << 20)
+            if compress:
+                sink.close()
+            raw.flush()
+            os.fsync(raw.fileno())
+        os.chmod(tmp, _FILE_MODE)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def trace_frame(
+    trace: dict, actor_names: tuple[str, ...], kinds: tuple[str, ...], locations
+) -> pd.DataFrame:
+    df = pd.DataFrame({k: v for k, v in trace.items()})
+    actor = np.asarray(trace["actor"])
+    df["actor"] = np.asarray(actor_names, dtype=object)[actor]
+    df.insert(4, "kind", np.asarray(kinds, dtype=object)[actor])
+    df["location"] = np.asarray(locations, dtype=object)[np.asarray(trace["location"])]
+    return df

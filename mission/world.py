@@ -1,0 +1,132 @@
+"""One run's exogenous world: seeds, humans on one SimPy calendar, the failure stream.
+
+Common random numbers (model-spec section 7): every source of randomness draws from
+its own stream, spawned from the run's seed with a fixed key, so that every policy
+of a run faces the same world and adding an actor or a policy leaves the other
+streams untouched.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import simpy
+
+from mission.actors import (
+    CREW_LOCATIONS,
+    CrewMember,
+    GroundController,
+    History,
+    Human,
+)
+from mission.clock import SolClock
+from mission.scenario import Scenario
+
+# stream keys: (source, index)
+FAILURES, LOCATION, MEALS, STRESS, PHASE, TRANSITIONS, NOISE, POLICY = range(8)
+
+
+def run_seed(study_seed: int, run: int) -> int:
+    """The seed of run ``run`` of a study: enough to repeat that run alone."""
+    seq = np.random.SeedSequence(study_seed, spawn_key=(run,))
+    return int(seq.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
+
+
+def stream(seed: int, source: int, index: int = 0) -> np.random.Generator:
+    """An independent generator for one source of randomness of one run."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(source, index)))
+
+
+def transition_matrix(table: dict[str, dict[str, float]]) -> np.ndarray:
+    return np.array([[table[r][c] for c in CREW_LOCATIONS] for r in CREW_LOCATIONS])
+
+
+def crew_transitions(scenario: Scenario, actor_index: int, seed: int) -> np.ndarray:
+    """The crew member's transition matrix for this run.
+
+    With ``crew.transition_prior`` each row is drawn from a Dirichlet centred on
+    the scenario's row (zero entries stay zero), the robustness experiment.
+    """
+    spec = scenario.actors[actor_index]
+    P = transition_matrix(spec.transitions or scenario.crew.transitions)
+    prior = scenario.crew.transition_prior
+    if prior is None:
+        return P
+    rng = stream(seed, TRANSITIONS, actor_index)
+    drawn = np.zeros_like(P)
+    for r in range(len(P)):
+        support = P[r] > 0
+        drawn[r, support] = rng.dirichlet(prior.concentration * P[r, support])
+    return drawn
+
+
+@dataclass(frozen=True, slots=True)
+class Failure:
+    """One assistance request raised by a robot."""
+
+    tick: float
+    robot: int
+    subtask: int
+
+
+def periodic_failures(scenario: Scenario, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Study mode: every robot fails every ``every_ticks``; types uniform.
+
+    Returns ticks, robot indices and subtask indices, in calendar order (robots in
+    scenario order within a tick). The first failure comes after one period.
+    """
+    f = scenario.failures
+    n_robots = len(f.robots)
+    end = scenario.clock.duration_ticks
+    ticks = np.arange(f.every_ticks, end + 1, f.every_ticks, dtype=np.float64)
+    ticks = np.repeat(ticks, n_robots)
+    robots = np.tile(np.arange(n_robots), len(ticks) // max(n_robots, 1))
+    types = stream(seed, FAILURES).integers(len(scenario.subtasks), size=len(ticks))
+    return ticks, robots, types
+
+
+class World:
+    """The humans of one run on one SimPy environment (no robots, no policies)."""
+
+    def __init__(self, scenario: Scenario, seed: int, env: simpy.Environment | None = None):
+        self.scenario = scenario
+        self.seed = seed
+        self.env = env or simpy.Environment()
+        self.clock = SolClock(self.env, scenario.clock)
+        self.humans: list[Human] = []
+        g = scenario.ground
+        for i, spec in enumerate(scenario.actors):
+            meal, stress = stream(seed, MEALS, i), stream(seed, STRESS, i)
+            if spec.kind == "crew":
+                start = spec.initial_location or scenario.crew.initial_location
+                human: Human = CrewMember(
+                    self.env,
+                    spec.name,
+                    scenario,
+                    crew_transitions(scenario, i, seed),
+                    CREW_LOCATIONS.index(start),
+                    stream(seed, LOCATION, i),
+                    meal,
+                    stress,
+                )
+            else:
+                phase = spec.phase_hours
+                if phase is None:
+                    phase = float(stream(seed, PHASE, i).uniform(0.0, g.cycle_hours))
+                human = GroundController(self.env, spec.name, scenario, phase, meal, stress)
+            self.humans.append(human)
+
+    def run_until(self, tick: float) -> None:
+        """Advance the calendar through ``tick`` (events at ``tick`` included)."""
+        self.env.run(until=tick + 1e-9)
+
+    def histories(self) -> list[History]:
+        return [h.history() for h in self.humans]
+
+
+def simulate_world(scenario: Scenario, seed: int, until: float) -> list[History]:
+    """Run the humans alone through ``until`` and return their histories."""
+    world = World(scenario, seed)
+    world.run_until(until)
+    return world.histories()
