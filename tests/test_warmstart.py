@@ -1,0 +1,183 @@
+"""Warm start from a ledger: primed policies equal policies that learnt online."""
+
+from __future__ import annotations
+
+import csv
+import gzip
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from policies import registry
+from policies.base import Decision, Request, Setting
+from policies.warmstart import ledger_requests
+
+LEARNING = [
+    "linucb_hybrid",
+    "linucb_disjoint",
+    "linucb_discounted",
+    "lints",
+    "epsilon_greedy",
+    "klempucb",
+]
+
+SETTING = Setting(
+    actor_names=("alice", "bob", "houston", "carol"),
+    actor_kinds=("crew", "crew", "ground", "crew"),
+    subtask_names=("drill", "navigate", "repair"),
+    shared_features=("season", "light"),
+    actor_features=("time_awake", "time_in_location", "time_since_food", "stress"),
+)
+
+LEDGER_COLUMNS = [
+    "run", "seed", "policy", "event", "tick", "hours", "robot", "subtask", "actor",
+    "location", "asleep", "probability", "benefit", "cost", "reward", "observed_reward",
+    "oracle_actor", "oracle_reward", "regret", "cum_regret",
+]  # fmt: skip
+
+
+def g10(x: float) -> float:
+    """A float as the ledger stores it (10 significant digits)."""
+    return float(f"{x:.10g}")
+
+
+def logged_stream(rows: int, seed: int):
+    """(request with full contexts, chosen actor, observed reward), values as logged."""
+    rng = np.random.default_rng(seed)
+    n, k, d = SETTING.n_actors, len(SETTING.shared_features), len(SETTING.actor_features)
+    theta = rng.normal(size=(SETTING.n_subtasks, n, d))
+    for t in range(rows):
+        j = int(rng.integers(SETTING.n_subtasks))
+        z = np.array([g10(v) for v in rng.uniform(0, 1, k)])
+        X = np.array([[g10(v) for v in row] for row in rng.normal(size=(n, d))])
+        actor = int(rng.integers(n))
+        reward = g10(X[actor] @ theta[j, actor] + 1.0 + rng.normal(scale=0.1))
+        request = Request(j, z, X, np.ones(n, dtype=bool), event=t, hours=0.25 * t)
+        yield request, actor, reward
+
+
+def write_ledger(path: Path, stream, compress: bool = False) -> None:
+    columns = LEDGER_COLUMNS + [f"z_{f}" for f in SETTING.shared_features]
+    columns += [f"x_{f}" for f in SETTING.actor_features]
+    opener = gzip.open if compress else open
+    with opener(path, "wt", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=columns)
+        writer.writeheader()
+        cum = 0.0
+        for request, actor, reward in stream:
+            cum += 0.1
+            row = {
+                "run": 0, "seed": 42, "policy": "random", "event": request.event,
+                "tick": 3 * request.event, "hours": request.hours, "robot": "r1",
+                "subtask": SETTING.subtask_names[request.subtask],
+                "actor": SETTING.actor_names[actor], "location": "habitat",
+                "asleep": False, "probability": 0.25, "benefit": 1.0, "cost": 2.0,
+                "reward": 0.5, "observed_reward": f"{reward:.10g}", "oracle_actor": "bob",
+                "oracle_reward": 0.6, "regret": 0.1, "cum_regret": f"{cum:.10g}",
+            }  # fmt: skip
+            for f, v in zip(SETTING.shared_features, request.z, strict=True):
+                row[f"z_{f}"] = f"{v:.10g}"
+            for f, v in zip(SETTING.actor_features, request.contexts[actor], strict=True):
+                row[f"x_{f}"] = f"{v:.10g}"
+            writer.writerow(row)
+
+
+def probe(seed: int) -> Request:
+    rng = np.random.default_rng(seed)
+    return Request(
+        1,
+        rng.uniform(0, 1, len(SETTING.shared_features)),
+        rng.normal(size=(SETTING.n_actors, len(SETTING.actor_features))),
+        np.ones(SETTING.n_actors, dtype=bool),
+    )
+
+
+@pytest.mark.parametrize("name", LEARNING)
+def test_primed_policy_equals_online_learner(name: str, tmp_path: Path) -> None:
+    path = tmp_path / "ledger.csv"
+    write_ledger(path, logged_stream(60, seed=3))
+    primed = registry.make(name, {"prior": str(path)})
+    primed.bind(SETTING, np.random.default_rng(9))
+    online = registry.make(name, {})
+    online.bind(SETTING, np.random.default_rng(9))
+    for request, actor, reward in logged_stream(60, seed=3):
+        # online sees every actor's context row; the ledger only the chosen one
+        online.update(request, Decision(actor, 0.25), reward)
+    fresh = registry.make(name, {})
+    fresh.bind(SETTING, np.random.default_rng(9))
+    for seed in range(3):
+        request = probe(seed)
+        p, o, f = primed.select(request), online.select(request), fresh.select(request)
+        assert p == o
+        # same operations on the same numbers: equal to rounding (rtol 1e-12)
+        np.testing.assert_allclose(primed.last_scores, online.last_scores, rtol=1e-12)
+        assert not np.allclose(primed.last_scores, fresh.last_scores)  # priming mattered
+        for policy, decision in ((primed, p), (online, o), (fresh, f)):
+            policy.update(request, decision, 1.0)
+
+
+def test_rebind_reprimes_from_scratch(tmp_path: Path) -> None:
+    path = tmp_path / "ledger.csv"
+    write_ledger(path, logged_stream(30, seed=4))
+    policy = registry.make("linucb_hybrid", {"prior": path})
+    policy.bind(SETTING, np.random.default_rng(0))
+    policy.select(probe(0))
+    before = policy.last_scores.copy()
+    policy.update(probe(0), Decision(2), 5.0)
+    policy.bind(SETTING, np.random.default_rng(0))
+    policy.select(probe(0))
+    np.testing.assert_array_equal(policy.last_scores, before)
+
+
+def test_list_of_paths_and_gzip(tmp_path: Path) -> None:
+    stream = list(logged_stream(40, seed=5))
+    write_ledger(tmp_path / "a.csv", stream[:25])
+    write_ledger(tmp_path / "b.csv.gz", stream[25:], compress=True)
+    write_ledger(tmp_path / "all.csv", stream)
+    split = registry.make("linucb_disjoint", {"prior": [tmp_path / "a.csv", tmp_path / "b.csv.gz"]})
+    whole = registry.make("linucb_disjoint", {"prior": tmp_path / "all.csv"})
+    split.bind(SETTING, np.random.default_rng(0))
+    whole.bind(SETTING, np.random.default_rng(0))
+    assert split.select(probe(1)) == whole.select(probe(1))
+    np.testing.assert_array_equal(split.last_scores, whole.last_scores)
+
+
+def test_replayed_requests_hold_only_the_chosen_row(tmp_path: Path) -> None:
+    path = tmp_path / "ledger.csv"
+    stream = list(logged_stream(5, seed=6))
+    write_ledger(path, stream)
+    replayed = list(ledger_requests(path, SETTING))
+    assert len(replayed) == 5
+    for (request, decision, reward), (orig, actor, r) in zip(replayed, stream, strict=True):
+        assert decision == Decision(actor, 0.25) and reward == r
+        assert request.subtask == orig.subtask and request.event == orig.event
+        np.testing.assert_array_equal(request.z, orig.z)
+        np.testing.assert_array_equal(request.contexts[actor], orig.contexts[actor])
+        others = np.delete(request.contexts, actor, axis=0)
+        assert not others.any() and request.available.sum() == 1
+
+
+def test_unknown_names_and_missing_columns_raise(tmp_path: Path) -> None:
+    path = tmp_path / "ledger.csv"
+    write_ledger(path, logged_stream(3, seed=7))
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    actor_col = header.index("actor")
+    row = lines[2].split(",")
+    row[actor_col] = "zorg"
+    (tmp_path / "bad_actor.csv").write_text("\n".join([lines[0], lines[1], ",".join(row)]) + "\n")
+    with pytest.raises(ValueError, match=r"bad_actor\.csv.*line 3.*'zorg'"):
+        registry.make("klempucb", {"prior": tmp_path / "bad_actor.csv"}).bind(
+            SETTING, np.random.default_rng(0)
+        )
+    row = lines[1].split(",")
+    row[header.index("subtask")] = "dance"
+    (tmp_path / "bad_subtask.csv").write_text("\n".join([lines[0], ",".join(row)]) + "\n")
+    with pytest.raises(ValueError, match=r"bad_subtask\.csv.*line 2.*subtask 'dance'"):
+        list(ledger_requests(tmp_path / "bad_subtask.csv", SETTING))
+    keep = [i for i, c in enumerate(header) if c != "x_stress"]
+    text = "\n".join(",".join(line.split(",")[i] for i in keep) for line in lines) + "\n"
+    (tmp_path / "no_stress.csv").write_text(text)
+    with pytest.raises(ValueError, match=r"no_stress\.csv.*x_stress"):
+        list(ledger_requests(tmp_path / "no_stress.csv", SETTING))
