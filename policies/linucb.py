@@ -22,31 +22,58 @@ from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec, with_intercept
 
 
+def _spd_inverse(A: np.ndarray, out: np.ndarray) -> None:
+    """Write the inverse of the small symmetric positive definite ``A`` (A0) to ``out``.
+
+    ``A`` is symmetrised first (``B^T C`` is symmetric only up to rounding). Closed
+    form for k <= 2, the usual case, where numpy's solve costs more in call
+    overhead than in arithmetic; a linear solve otherwise.
+    """
+    k = A.shape[0]
+    if k == 1:
+        out[0, 0] = 1.0 / A[0, 0]
+    elif k == 2:
+        (a, b), (c, d) = A.tolist()
+        b = 0.5 * (b + c)
+        A[0, 1] = A[1, 0] = b
+        det = a * d - b * b
+        out[0, 0], out[0, 1], out[1, 0], out[1, 1] = d / det, -b / det, -b / det, a / det
+    else:
+        A[...] = 0.5 * (A + A.T)
+        out[...] = np.linalg.solve(A, np.eye(k))
+
+
 class RidgeArms:
     """Per-arm ridge regressions, one set per subtask type (the disjoint model).
 
     For bandit ``j`` and arm ``a``: ``A = lam * I + sum x x^T``, ``b = sum r x``,
     ``theta = A^-1 b``. ``Ainv`` is maintained by Sherman-Morrison updates.
+    ``Ainv`` and ``theta`` are views into one array ``[A^-1 | theta]`` of shape
+    ``(n_subtasks, n_actors, d, d + 1)`` so that one batched product ``x^T [A^-1 | theta]``
+    yields both the variance and the mean term of every arm.
     """
 
     def __init__(self, n_subtasks: int, n_actors: int, d: int, lam: float) -> None:
-        self.Ainv = np.broadcast_to(np.eye(d) / lam, (n_subtasks, n_actors, d, d)).copy()
+        self.d = d
+        self.G = np.zeros((n_subtasks, n_actors, d, d + 1))
+        self.Ainv = self.G[..., :d]
+        self.Ainv[...] = np.eye(d) / lam
+        self.theta = self.G[..., d]
         self.b = np.zeros((n_subtasks, n_actors, d))
-        self.theta = np.zeros((n_subtasks, n_actors, d))
 
     def mean_and_variance(self, subtask: int, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``x_a . theta_a`` and ``x_a^T A_a^-1 x_a`` for every arm (rows of ``X``)."""
-        mean = np.einsum("nd,nd->n", X, self.theta[subtask])
-        AX = np.matmul(self.Ainv[subtask], X[:, :, None])[:, :, 0]
-        var = np.einsum("nd,nd->n", X, AX)
+        r = np.matmul(X[:, None, :], self.G[subtask])[:, 0, :]
+        var = (r[:, : self.d] * X).sum(axis=1)
         # Ainv is positive definite; a negative value is rounding only
-        return mean, np.maximum(var, 0.0)
+        np.maximum(var, 0.0, out=var)
+        return r[:, self.d], var
 
     def update(self, subtask: int, actor: int, x: np.ndarray, reward: float) -> None:
         Ainv = self.Ainv[subtask, actor]
         u = Ainv @ x
-        # outer(u, u) is exactly symmetric, so Ainv stays exactly symmetric
-        Ainv -= np.outer(u, u) / (1.0 + x @ u)
+        # u u^T is exactly symmetric, so Ainv stays exactly symmetric
+        Ainv -= (u[:, None] * u) / (1.0 + x @ u)
         b = self.b[subtask, actor]
         b += reward * x
         self.theta[subtask, actor] = Ainv @ b
@@ -83,7 +110,7 @@ class LinUCBDisjoint(LearningSelector):
     def select(self, request: Request) -> Decision:
         X = with_intercept(request.contexts, self.intercept)
         mean, var = self.model.mean_and_variance(request.subtask, X)
-        self.last_scores = mean + self.alpha * np.sqrt(var)
+        self.last_scores = mean + self.alpha * np.sqrt(var, out=var)
         return Decision(choose_among(self.last_scores, request.available), 1.0)
 
     def update(self, request: Request, decision: Decision, reward: float) -> None:
@@ -127,31 +154,35 @@ class LinUCBHybrid(LearningSelector):
         self.A0inv = self.A0.copy()
         self.b0 = np.zeros((S, k))
         self.beta = np.zeros((S, k))
-        self.Ainv = np.broadcast_to(np.eye(d), (S, n, d, d)).copy()
+        # [A_a^-1 | A_a^-1 B_a] in one array: one batched product x^T G gives both
+        # A_a^-1 x (A_a^-1 is symmetric) and u = B_a^T A_a^-1 x
+        self.G = np.zeros((S, n, d, d + k))
+        self.Ainv = self.G[..., :d]
+        self.Ainv[...] = np.eye(d)
+        self.C = self.G[..., d:]  # A_a^-1 B_a, refreshed for the arm an update touches
         self.B = np.zeros((S, n, d, k))
         self.b = np.zeros((S, n, d))
-        # cached products, refreshed for the one arm an update touches
-        self.C = np.zeros((S, n, d, k))  # A_a^-1 B_a
         self.Ab = np.zeros((S, n, d))  # A_a^-1 b_a
-        self._eye_k = np.eye(k)
         self.last_scores = np.zeros(n)
         self._warm_start()
 
     def scores(self, request: Request) -> np.ndarray:
         """The upper confidence bound of every actor for ``request``."""
-        j = request.subtask
+        j, d = request.subtask, self.d
         z = np.asarray(request.z, dtype=float)
         X = with_intercept(request.contexts, self.intercept)
-        C = self.C[j]
         beta = self.beta[j]
-        theta = self.Ab[j] - C @ beta  # (n, d)
-        u = np.matmul(X[:, None, :], C)[:, 0, :]  # B_a^T A_a^-1 x_a, (n, k)
+        R = np.matmul(X[:, None, :], self.G[j])[:, 0, :]  # [(A^-1 x)^T | u^T], (n, d + k)
+        u = R[:, d:]
         w = z - u
-        s = np.einsum("nk,nk->n", w @ self.A0inv[j], w)
-        AX = np.matmul(self.Ainv[j], X[:, :, None])[:, :, 0]
-        s += np.einsum("nd,nd->n", X, AX)
-        mean = z @ beta + np.einsum("nd,nd->n", X, theta)
-        return mean + self.alpha * np.sqrt(np.maximum(s, 0.0))
+        s = (R[:, :d] * X).sum(axis=1)
+        s += ((w @ self.A0inv[j]) * w).sum(axis=1)
+        np.maximum(s, 0.0, out=s)  # a sum of positive definite forms: clip rounding
+        # x . theta_a = x . A_a^-1 b_a - u . beta, with theta_a = A_a^-1 (b_a - B_a beta)
+        mean = (X * self.Ab[j]).sum(axis=1)
+        mean += z @ beta
+        mean -= u @ beta
+        return mean + self.alpha * np.sqrt(s, out=s)
 
     def select(self, request: Request) -> Decision:
         self.last_scores = self.scores(request)
@@ -167,18 +198,16 @@ class LinUCBHybrid(LearningSelector):
         A0 += B.T @ self.C[j, a]
         b0 += self.C[j, a].T @ b
         u = Ainv @ x
-        Ainv -= np.outer(u, u) / (1.0 + x @ u)
-        B += np.outer(x, z)
+        Ainv -= (u[:, None] * u) / (1.0 + x @ u)
+        B += x[:, None] * z
         b += r * x
         C = Ainv @ B
         self.C[j, a] = C
         self.Ab[j, a] = Ainv @ b
-        A0 += np.outer(z, z) - B.T @ C
+        A0 += z[:, None] * z - B.T @ C
         b0 += r * z - C.T @ b
         if self.k:
-            # B^T C is symmetric only up to rounding; keep A0 exactly symmetric
-            A0[...] = 0.5 * (A0 + A0.T)
-            self.A0inv[j] = np.linalg.solve(A0, self._eye_k)
+            _spd_inverse(A0, self.A0inv[j])
             self.beta[j] = self.A0inv[j] @ b0
 
 

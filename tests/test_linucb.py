@@ -72,12 +72,14 @@ def random_stream(seed: int, steps: int, n: int, k: int, d: int):
         yield Request(0, z, X, np.ones(n, dtype=bool), event=t), rewards
 
 
-def test_hybrid_matches_literal_algorithm_2() -> None:
-    n, k, d = 5, 2, 4
+@pytest.mark.parametrize(("k", "steps"), [(2, 2000), (1, 300), (3, 300)])
+def test_hybrid_matches_literal_algorithm_2(k: int, steps: int) -> None:
+    # k = 2 is the study's case; k = 1 and 3 take the other A0 inversion paths
+    n, d = 5, 4
     policy = LinUCBHybrid(alpha=0.7)
     policy.bind(make_setting(n, k, d), np.random.default_rng(0))
     literal = LiteralHybrid(n, k, d, alpha=0.7)
-    for request, rewards in random_stream(1, 2000, n, k, d):
+    for request, rewards in random_stream(1, steps, n, k, d):
         decision = policy.select(request)
         expected = literal.scores(request.z, request.contexts)
         # rank-one updates vs explicit inverses: agree to rounding (rtol 1e-9)
