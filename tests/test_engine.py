@@ -1,0 +1,157 @@
+"""Runs: common random numbers, determinism, the two engines, informed_static."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from conftest import small_scenario
+
+from mission import ledger
+from mission.run import Model, build_tape, run_live, run_study_mode
+from mission.study import run_study
+from mission.world import periodic_failures, run_seed, simulate_world
+from policies.base import BaseSelector, Decision
+from policies.registry import register
+
+
+@register("test_recorder")
+class Recorder(BaseSelector):
+    """Chooses by a fixed rotation and records every request it sees (test only).
+
+    Parameters:
+        offset: shift of the rotation, so that two recorders choose differently.
+    """
+
+    seen: list = []
+
+    def __init__(self, offset: int = 0):
+        self.offset = offset
+
+    def bind(self, setting, rng):
+        super().bind(setting, rng)
+        Recorder.seen.append([])
+
+    def select(self, request):
+        Recorder.seen[-1].append(
+            (request.subtask, request.z.copy(), request.contexts.copy(), request.hours)
+        )
+        available = np.flatnonzero(request.available)
+        return Decision(int(available[(request.event + self.offset) % len(available)]))
+
+
+def test_two_policies_in_one_run_face_the_same_world():
+    Recorder.seen = []
+    scenario = small_scenario(
+        policies=[
+            {"name": "test_recorder", "label": "a"},
+            {"name": "test_recorder", "label": "b", "offset": 1},
+        ]
+    )
+    run_live(scenario, 0)  # the live engine builds a separate world for each policy
+    first, second = Recorder.seen
+    assert len(first) == len(second) > 50
+    for (j1, z1, x1, h1), (j2, z2, x2, h2) in zip(first, second, strict=True):
+        assert j1 == j2 and h1 == h2  # same failure stream
+        np.testing.assert_array_equal(z1, z2)
+        np.testing.assert_array_equal(x1, x2)  # same locations, meals, stress for every actor
+
+
+def test_world_depends_on_the_run_seed_only():
+    scenario = small_scenario()
+    seed = run_seed(scenario.seed, 1)
+    a = simulate_world(scenario, seed, 2000)
+    b = simulate_world(scenario, seed, 2000)
+    c = simulate_world(scenario, run_seed(scenario.seed, 2), 2000)
+    for ha, hb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(ha.location_ticks, hb.location_ticks)
+        np.testing.assert_array_equal(ha.meal_ticks, hb.meal_ticks)
+        np.testing.assert_array_equal(ha.stress_ticks, hb.stress_ticks)
+    assert any(
+        len(ha.meal_ticks) != len(hc.meal_ticks) or (ha.meal_ticks != hc.meal_ticks).any()
+        for ha, hc in zip(a, c, strict=True)
+    )
+
+
+def test_fast_and_live_engines_write_identical_ledgers():
+    scenario = small_scenario(
+        policies=[{"name": "random"}, {"name": "informed_static"}, {"name": "uninformed_static"}],
+        rewards={"noise_sd": 0.01},
+        failures={"robots": ["R1", "R2"], "every_ticks": 2},
+    )
+    for run in range(2):
+        fast = ledger.format_rows(run_study_mode(scenario, run).columns)
+        live = ledger.format_rows(run_live(scenario, run).columns)
+        assert fast == live
+
+
+def test_fast_formatter_matches_pandas():
+    columns = run_study_mode(small_scenario(rewards={"noise_sd": 0.05}), 0).columns
+    assert ledger.format_rows(columns) == ledger.to_csv_text(columns, header=False)
+
+
+def test_same_seed_same_ledger_with_one_and_two_workers(tmp_path):
+    scenario = small_scenario(runs=4)
+    run_study(scenario, tmp_path / "one", jobs=1)
+    run_study(scenario, tmp_path / "two", jobs=2)
+    one = (tmp_path / "one" / "ledger.csv").read_bytes()
+    two = (tmp_path / "two" / "ledger.csv").read_bytes()
+    assert one == two
+    other = small_scenario(runs=4, seed=8)
+    run_study(other, tmp_path / "other", jobs=1)
+    assert (tmp_path / "other" / "ledger.csv").read_bytes() != one
+
+
+def test_ledger_loads_in_one_call_with_documented_columns(tmp_path):
+    scenario = small_scenario(runs=2)
+    run_study(scenario, tmp_path, jobs=1)
+    df = pd.read_csv(tmp_path / "ledger.csv")
+    doc = (Path(__file__).parents[1] / "docs" / "ledger.md").read_text()
+    for column in df.columns:
+        stem = column.split("_")[0] + "_" if column.startswith(("z_", "x_")) else column
+        assert f"`{stem}" in doc, f"column {column} is not documented in docs/ledger.md"
+    events = len(periodic_failures(scenario, run_seed(scenario.seed, 0))[0])
+    assert len(df) == events * len(scenario.policies) * scenario.runs
+    assert (df.groupby(["run", "policy", "event"]).size() == 1).all()  # one actor per event
+    assert (df["regret"] >= 0).all()
+    np.testing.assert_allclose(df["reward"], df["benefit"] / df["cost"], rtol=1e-8)
+
+
+def _omniscient_counts(scenario, run):
+    """The informed table, transcribed from model-spec section 6 independently."""
+    model = Model(scenario)
+    seed = run_seed(scenario.seed, run)
+    ticks, _, types = periodic_failures(scenario, seed)
+    tape = build_tape(
+        model, simulate_world(scenario, seed, scenario.clock.duration_ticks), ticks, types
+    )
+    proficiency = np.ones((model.n_actors, model.n_subtasks))
+    counts = np.zeros((model.n_subtasks, model.n_actors), dtype=int)
+    for e, j in enumerate(types):
+        rewards = tape.base[e] * proficiency[:, j] / tape.cost[e]
+        best = int(np.argmax(rewards))
+        counts[j, best] += 1
+        proficiency[best, j] += scenario.humans.proficiency_step
+    return counts
+
+
+def test_informed_static_uses_the_most_often_best_actor_of_the_omniscient_pass():
+    scenario = small_scenario(policies=[{"name": "informed_static"}], clock={"duration_days": 1.0})
+    for run in range(2):
+        counts = _omniscient_counts(scenario, run)
+        df = ledger.frame(run_study_mode(scenario, run).columns)
+        chosen = df.groupby("subtask", observed=True)["actor"].agg(lambda s: set(s))
+        for j, name in enumerate(scenario.subtask_names):
+            if name in chosen.index:
+                assert chosen[name] == {scenario.actor_names[int(np.argmax(counts[j]))]}
+
+
+def test_uninformed_static_uses_the_best_success_failure_ratio():
+    scenario = small_scenario(policies=[{"name": "uninformed_static"}])
+    model = Model(scenario)
+    ratio = model.population.success_failure_ratio
+    df = ledger.frame(run_study_mode(scenario, 0, model).columns)
+    for j, name in enumerate(scenario.subtask_names):
+        picked = set(df.loc[df["subtask"] == name, "actor"])
+        assert picked <= {scenario.actor_names[int(np.argmax(ratio[:, j]))]}
