@@ -22,7 +22,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from mission.scenario import Scenario, ScenarioError, load_scenario
+from mission.scenario import ScenarioError, expand_sweep, json_schema, load_scenario
 
 COMMANDS = ("run", "validate", "schema", "policies", "analyze")
 EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 1, 2, 130
@@ -64,8 +64,9 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] not in COMMANDS and not argv[0].startswith("-"):
         argv.insert(0, "run")
     args = build_parser().parse_args(argv)
-    out = Console()
-    err = Console(stderr=True)
+    # rich wraps to 80 columns when output is not a terminal; tables need more
+    out = Console() if sys.stdout.isatty() else Console(width=132)
+    err = Console(stderr=True) if sys.stderr.isatty() else Console(stderr=True, width=132)
     try:
         return {
             "run": _run,
@@ -76,11 +77,17 @@ def main(argv: list[str] | None = None) -> int:
         }[args.command](args, out, err)
     except ScenarioError as exc:
         for problem in exc.problems:
-            err.print(str(problem), markup=False, highlight=False)
+            _say(str(problem))
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        err.print("interrupted", markup=False)
+        _say("interrupted (nothing was running)")
         return EXIT_INTERRUPTED
+
+
+def _say(message: str) -> None:
+    """One diagnostic line on stderr, unwrapped: rich would break ``FILE:LINE: ...``
+    lines at the terminal width, and editors and tests match them whole."""
+    print(message, file=sys.stderr, flush=True)
 
 
 def _overrides(args: argparse.Namespace) -> dict:
@@ -96,7 +103,7 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
     from mission.study import StudyError, run_study
 
     if args.jobs is not None and args.jobs < 1:
-        err.print(f"--jobs: expected a number >= 1, got {args.jobs}")
+        _say(f"--jobs: got {args.jobs} (expected a whole number >= 1)")
         return EXIT_BAD_INPUT
     scenario = load_scenario(args.scenario, _overrides(args))
     folder = args.out or Path(scenario.output.dir or Path("results") / scenario.name)
@@ -107,7 +114,7 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
         try:
             from distributed import Client
         except ImportError:
-            err.print("a Dask scheduler needs the 'dask' extra: pip install 'mission-sim[dask]'")
+            _say("a Dask scheduler needs the 'dask' extra: pip install 'mission-sim[dask]'")
             return EXIT_BAD_INPUT
         client = Client(address)
         executor = client.get_executor()
@@ -125,16 +132,19 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
                 on_progress=on_progress,
             )
     except StudyError as exc:
-        err.print(str(exc), markup=False, highlight=False)
+        _say(str(exc))
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
+        import signal
+
         from mission.study import finished_runs
 
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut this short
         kept = finished_runs(scenario, folder)
-        err.print(
-            f"interrupted: {kept} finished run(s) kept in {folder}; "
-            f"continue with: mission-sim {args.scenario} --out {folder} --resume",
-            markup=False,
+        total = sum(c.scenario.runs for c in expand_sweep(scenario))
+        _say(
+            f"interrupted: {kept} of {total} run(s) finished and kept in {folder}; "
+            f"continue with: mission-sim {args.scenario} --out {folder} --resume"
         )
         return EXIT_INTERRUPTED
     finally:
@@ -148,7 +158,12 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
         highlight=False,
     )
     for cell, run, error in report.failures:
-        err.print(f"run {run}{' of cell ' + cell if cell else ''} failed: {error}", markup=False)
+        _say(f"run {run}{' of cell ' + cell if cell else ''} failed: {error}")
+    if report.failures:
+        _say(
+            f"{len(report.failures)} run(s) failed (listed in failed_runs.csv); the other runs' "
+            f"results are kept. Retry them with: mission-sim {args.scenario} --out {folder} --resume"
+        )
     _analyze_folder(folder, out, figures=not args.no_figures)
     return EXIT_FAILED_RUNS if report.failures else 0
 
@@ -194,8 +209,6 @@ def _analyze_folder(folder: Path, out: Console, figures: bool) -> None:
 
 
 def _validate(args: argparse.Namespace, out: Console, err: Console) -> int:
-    from mission.scenario import expand_sweep
-
     scenario = load_scenario(args.scenario)
     cells = expand_sweep(scenario)
     extra = f", sweep of {len(cells)} cells" if scenario.sweep else ""
@@ -208,7 +221,7 @@ def _validate(args: argparse.Namespace, out: Console, err: Console) -> int:
 
 
 def _schema(args: argparse.Namespace, out: Console, err: Console) -> int:
-    print(json.dumps(Scenario.model_json_schema(), indent=2))
+    print(json.dumps(json_schema(), indent=2))
     return 0
 
 
@@ -232,12 +245,12 @@ def _policies(args: argparse.Namespace, out: Console, err: Console) -> int:
 
 def _analyze(args: argparse.Namespace, out: Console, err: Console) -> int:
     if not args.result.exists():
-        err.print(f"{args.result}: no such result folder or ledger", markup=False)
+        _say(f"{args.result}: no such result folder or ledger")
         return EXIT_BAD_INPUT
     try:
         _analyze_folder(args.result, out, figures=not args.no_figures)
     except (FileNotFoundError, ValueError) as exc:
-        err.print(f"{args.result}: {exc}", markup=False)
+        _say(f"{args.result}: {exc}")
         return EXIT_BAD_INPUT
     return 0
 
