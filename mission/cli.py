@@ -2,7 +2,7 @@
 
     mission-sim SCENARIO.yaml [--runs N] [--seed S] [--out DIR] [--jobs J]
                               [--resume] [--force] [--scheduler ADDR] [--no-figures]
-    mission-sim validate SCENARIO.yaml
+    mission-sim validate SCENARIO.yaml [MORE.yaml ...]
     mission-sim schema
     mission-sim policies
     mission-sim analyze RESULT_DIR
@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
     run.add_argument("--no-figures", action="store_true", help="skip writing figures")
     val = sub.add_parser("validate", help="check a scenario without running it")
-    val.add_argument("scenario", type=Path)
+    val.add_argument("scenario", type=Path, nargs="+", help="one or more scenario files")
     sub.add_parser("schema", help="print the JSON Schema of scenario files")
     sub.add_parser("policies", help="list registered policies with parameters and defaults")
     ana = sub.add_parser("analyze", help="analyse a result folder from its ledgers alone")
@@ -209,15 +209,24 @@ def _analyze_folder(folder: Path, out: Console, figures: bool) -> None:
 
 
 def _validate(args: argparse.Namespace, out: Console, err: Console) -> int:
-    scenario = load_scenario(args.scenario)
-    cells = expand_sweep(scenario)
-    extra = f", sweep of {len(cells)} cells" if scenario.sweep else ""
-    out.print(
-        f"{args.scenario}: ok ({len(scenario.actors)} actors, {len(scenario.subtasks)} subtask types, "
-        f"{len(scenario.policies)} policies, {scenario.runs} runs{extra})",
-        highlight=False,
-    )
-    return 0
+    status = 0
+    for path in args.scenario:
+        # each file is reported whole (every problem), then the next one
+        try:
+            scenario = load_scenario(path)
+            cells = expand_sweep(scenario)
+        except ScenarioError as exc:
+            for problem in exc.problems:
+                _say(str(problem))
+            status = EXIT_BAD_INPUT
+            continue
+        extra = f", sweep of {len(cells)} cells" if scenario.sweep else ""
+        print(
+            f"{path}: ok ({len(scenario.actors)} actors, {len(scenario.subtasks)} subtask types, "
+            f"{len(scenario.policies)} policies, {scenario.runs} runs{extra})",
+            flush=True,
+        )
+    return status
 
 
 def _schema(args: argparse.Namespace, out: Console, err: Console) -> int:

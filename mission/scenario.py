@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import difflib
 import hashlib
+import inspect
 import json
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -27,6 +28,8 @@ from pydantic import (
     field_validator,
     model_validator,
 )
+
+from mission.options import Assistance, Drift, LightTime, Schedule, Tasks, check_options
 
 CREW_LOCATIONS = ("sleeping", "habitat", "eva")
 GROUND_LOCATIONS = ("on_duty", "off_duty")
@@ -47,6 +50,19 @@ POLICY_ACTOR_FEATURES = (
     "is_crew",
 )
 ROW_SUM_TOLERANCE = 1e-6
+
+
+class FieldIssues(ValueError):
+    """A validator's problems, each at a sub-path of the field it checks.
+
+    pydantic would report a validator's ``ValueError`` once, at the field; carrying
+    ``(subpath, message)`` pairs lets every problem be reported at its own line.
+    """
+
+    def __init__(self, issues: list[tuple[tuple, str]]):
+        self.issues = list(issues)
+        super().__init__("; ".join(msg for _, msg in self.issues))
+
 
 DEFAULT_TRANSITIONS = {
     "sleeping": {"sleeping": 0.99, "habitat": 0.01, "eva": 0.0},
@@ -90,30 +106,43 @@ Transitions = dict[str, dict[str, Probability]]
 
 
 def check_transitions(table: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
-    """A full crew transition table whose rows sum to 1 (within ROW_SUM_TOLERANCE)."""
-    problems = []
-    for row in CREW_LOCATIONS:
-        if row not in table:
-            problems.append(f"row {row!r} is missing (rows: {', '.join(CREW_LOCATIONS)})")
-            continue
-        for col in CREW_LOCATIONS:
-            if col not in table[row]:
-                problems.append(f"entry {row}->{col} is missing")
-        for col in table[row]:
-            if col not in CREW_LOCATIONS:
-                problems.append(f"unknown location {col!r} in row {row!r}")
-        total = sum(table[row].values())
-        if abs(total - 1.0) > ROW_SUM_TOLERANCE:
-            problems.append(
-                f"row {row!r} sums to {total:.6g} (expected 1 within {ROW_SUM_TOLERANCE:g})"
-            )
+    """A full crew transition table whose rows sum to 1 (within ROW_SUM_TOLERANCE).
+
+    Raises ``FieldIssues`` (a ``ValueError``) naming every bad row or entry.
+    """
+    issues: list[tuple[tuple, str]] = []
+    expected_rows = ", ".join(CREW_LOCATIONS)
     for row in table:
         if row not in CREW_LOCATIONS:
-            problems.append(
-                f"unknown location {row!r} (expected one of {', '.join(CREW_LOCATIONS)})"
+            issues.append(((row,), f"unknown location {row!r} (expected rows {expected_rows})"))
+    for row in CREW_LOCATIONS:
+        if row not in table:
+            issues.append(((), f"row {row!r} is missing (expected rows {expected_rows})"))
+            continue
+        entries = table[row]
+        bad = [c for c in entries if c not in CREW_LOCATIONS]
+        for col in bad:
+            issues.append(
+                ((row, col), f"unknown location {col!r} (expected columns {expected_rows})")
             )
-    if problems:
-        raise ValueError("; ".join(problems))
+        missing = [c for c in CREW_LOCATIONS if c not in entries]
+        for col in missing:
+            issues.append(
+                ((row,), f"entry {row}->{col} is missing (expected all of {expected_rows})")
+            )
+        if bad or missing:
+            continue
+        total = sum(entries.values())
+        if abs(total - 1.0) > ROW_SUM_TOLERANCE:
+            issues.append(
+                (
+                    (row,),
+                    f"row {row!r} sums to {total:.10g} "
+                    f"(expected 1 within tolerance {ROW_SUM_TOLERANCE:g})",
+                )
+            )
+    if issues:
+        raise FieldIssues(issues)
     return {r: {c: float(table[r][c]) for c in CREW_LOCATIONS} for r in CREW_LOCATIONS}
 
 
@@ -178,7 +207,9 @@ class ActorSpec(Strict):
                 "initial_location and transitions apply to crew only (ground controllers follow duty shifts)"
             )
         if self.kind == "crew" and self.phase_hours is not None:
-            raise ValueError("phase_hours applies to ground controllers only")
+            raise ValueError(
+                "phase_hours given for a crew member (expected it on ground controllers only)"
+            )
         return self
 
 
@@ -201,9 +232,9 @@ class Failures(Strict):
     @classmethod
     def _robots(cls, v: list[str]) -> list[str]:
         if not v:
-            raise ValueError("at least one robot is needed")
+            raise ValueError("no robots (expected at least one robot name)")
         if len(set(v)) != len(v):
-            raise ValueError("robot names must be unique")
+            raise ValueError("a robot name is listed twice (expected unique robot names)")
         return v
 
 
@@ -228,7 +259,7 @@ class Rewards(Strict):
     def _range(cls, v: tuple) -> tuple:
         lo, hi = v
         if lo <= 0 or hi < lo:
-            raise ValueError(f"expected [low, high] with 0 < low <= high, got [{lo}, {hi}]")
+            raise ValueError(f"got [{lo}, {hi}] (expected [low, high] with 0 < low <= high)")
         return v
 
 
@@ -248,7 +279,7 @@ class Context(Strict):
                 f"(expected any of {', '.join(POLICY_ACTOR_FEATURES)})"
             )
         if len(set(v)) != len(v):
-            raise ValueError("a feature is listed twice")
+            raise ValueError("a feature is listed twice (expected each feature once)")
         return v
 
 
@@ -272,23 +303,46 @@ class PolicySpec(BaseModel):
     def _known(self) -> PolicySpec:
         from policies import registry
 
+        known = registry.names()
         try:
             cls = registry.get(self.name)
         except registry.UnknownPolicyError:
-            near = difflib.get_close_matches(self.name, registry.names(), n=1)
+            near = difflib.get_close_matches(self.name, known, n=1)
             hint = f"did you mean {near[0]!r}? " if near else ""
-            raise ValueError(
-                f"unknown policy {self.name!r} ({hint}known: {', '.join(registry.names())})"
+            raise FieldIssues(
+                [(("name",), f"unknown policy {self.name!r} ({hint}known: {', '.join(known)})")]
             ) from None
         accepted = registry.constructor_parameters(cls)
+        issues: list[tuple[tuple, str]] = []
         for key in self.params:
             if key not in accepted:
                 near = difflib.get_close_matches(key, list(accepted), n=1)
                 hint = f"did you mean {near[0]!r}? " if near else ""
-                raise ValueError(
-                    f"policy {self.name!r} takes no parameter {key!r} "
-                    f"({hint}it takes: {', '.join(accepted) or 'none'})"
+                issues.append(
+                    (
+                        (key,),
+                        f"policy {self.name!r} takes no parameter {key!r} "
+                        f"({hint}it takes: {', '.join(accepted) or 'none'})",
+                    )
                 )
+        for key, default in accepted.items():
+            if default is inspect.Parameter.empty and key not in self.params:
+                issues.append(((), f"policy {self.name!r} needs parameter {key!r} (none given)"))
+        if not issues:
+            # build it once now, so that a value the constructor rejects is reported
+            # here and not as a failed run in every worker
+            try:
+                registry.make(self.name, self.params)
+            except Exception as exc:  # noqa: BLE001 - any constructor complaint is bad input
+                issues.append(
+                    (
+                        (),
+                        f"policy {self.name!r} rejected its parameters: {exc} "
+                        f"(parameters: {', '.join(accepted) or 'none'})",
+                    )
+                )
+        if issues:
+            raise FieldIssues(issues)
         return self
 
 
@@ -317,10 +371,14 @@ class Sweep(Strict):
     @classmethod
     def _nonempty(cls, v: dict[str, list[Any]]) -> dict[str, list[Any]]:
         if not v:
-            raise ValueError("the grid names no field")
-        for path, values in v.items():
-            if not values:
-                raise ValueError(f"{path}: no values")
+            raise ValueError("the grid names no field (expected field.path: [values, ...])")
+        issues = [
+            ((path,), "no values (expected a non-empty list)")
+            for path, values in v.items()
+            if not values
+        ]
+        if issues:
+            raise FieldIssues(issues)
         return v
 
 
@@ -362,6 +420,12 @@ class Scenario(Strict):
     analysis: Analysis = Field(default_factory=Analysis)
     executor: Executor = Field(default_factory=Executor)
     sweep: Sweep | None = None
+    # beyond the study (mission.options): each absent by default, the study's model
+    tasks: Tasks | None = None
+    assistance: Assistance | None = None
+    light_time: LightTime | None = None
+    drift: Drift | None = None
+    schedule: Schedule | None = None
 
     #: the mapping this scenario was validated from (sweeps edit it per cell)
     _source: dict = PrivateAttr(default_factory=dict)
@@ -378,44 +442,81 @@ class Scenario(Strict):
             return v
         if isinstance(v, int):
             if v <= 0:
-                raise ValueError(f"expected a positive number of subtask types, got {v}")
+                raise ValueError(
+                    f"got {v} (expected a positive number of subtask types, or a list of names)"
+                )
             return [{"name": f"type-{i + 1}"} for i in range(v)]
         if isinstance(v, list):
             return [{"name": s} if isinstance(s, str) else s for s in v]
+        return v
+
+    @field_validator("policies", mode="before")
+    @classmethod
+    def _policy_names(cls, v: Any) -> Any:
+        # `policies: [random, informed_static]` is shorthand for `- name: random`, ...
+        if isinstance(v, list):
+            return [{"name": p} if isinstance(p, str) else p for p in v]
         return v
 
     @field_validator("actors")
     @classmethod
     def _unique_actors(cls, v: list[ActorSpec]) -> list[ActorSpec]:
         if not v:
-            raise ValueError("no actors: at least one crew member or ground controller is needed")
-        seen: set[str] = set()
-        for a in v:
-            if a.name in seen:
-                raise ValueError(f"actor name {a.name!r} is used twice")
-            seen.add(a.name)
+            raise ValueError("no actors (expected at least one crew member or ground controller)")
+        first: dict[str, int] = {}
+        issues: list[tuple[tuple, str]] = []
+        for i, a in enumerate(v):
+            if a.name in first:
+                issues.append(
+                    ((i,), f"actor name {a.name!r} is used twice (expected unique actor names)")
+                )
+            first.setdefault(a.name, i)
+        if issues:
+            raise FieldIssues(issues)
         return v
 
     @field_validator("subtasks")
     @classmethod
     def _unique_subtasks(cls, v: list[SubtaskType]) -> list[SubtaskType]:
         if not v:
-            raise ValueError("at least one subtask type is needed")
-        names = [s.name for s in v]
-        if len(set(names)) != len(names):
-            raise ValueError("subtask type names must be unique")
+            raise ValueError("no subtask types (expected at least one)")
+        seen: set[str] = set()
+        issues: list[tuple[tuple, str]] = []
+        for i, sub in enumerate(v):
+            if sub.name in seen:
+                issues.append(
+                    ((i,), f"subtask type {sub.name!r} is listed twice (expected unique names)")
+                )
+            seen.add(sub.name)
+        if issues:
+            raise FieldIssues(issues)
         return v
 
     @field_validator("policies")
     @classmethod
     def _unique_labels(cls, v: list[PolicySpec]) -> list[PolicySpec]:
         if not v:
-            raise ValueError("at least one policy is needed")
-        labels = [p.display for p in v]
-        for label in labels:
-            if labels.count(label) > 1:
-                raise ValueError(f"policy {label!r} appears twice: give each a distinct 'label'")
+            raise ValueError("no policies (expected at least one)")
+        seen: set[str] = set()
+        issues: list[tuple[tuple, str]] = []
+        for i, p in enumerate(v):
+            if p.display in seen:
+                issues.append(
+                    (
+                        (i,),
+                        f"policy {p.display!r} appears twice "
+                        "(expected a distinct 'label' for each repeat)",
+                    )
+                )
+            seen.add(p.display)
+        if issues:
+            raise FieldIssues(issues)
         return v
+
+    @model_validator(mode="after")
+    def _options(self) -> Scenario:
+        check_options(self)
+        return self
 
     # -- derived views -----------------------------------------------------------------
     @property
@@ -450,32 +551,67 @@ class Scenario(Strict):
 
 def expand_actors(v: Any) -> Any:
     """Accept ``{crew: 2, ground: [Earth-1, {...}]}`` or a list of actor mappings."""
+    return _expand_actors(v)[0]
+
+
+def _expand_actors(v: Any) -> tuple[Any, list[tuple]]:
+    """The actor list and, for each actor, the path below ``actors`` it came from.
+
+    Error locations from pydantic index the expanded list; the origins map them
+    back to the YAML the analyst wrote (``actors.ground[1]``, not ``actors[3]``).
+    """
     if not isinstance(v, dict):
-        return v
-    unknown = [k for k in v if k not in ("crew", "ground")]
-    if unknown:
-        raise ValueError(f"unknown actor kind(s) {unknown} (expected 'crew' and/or 'ground')")
+        return v, [(i,) for i in range(len(v))] if isinstance(v, list) else []
+    issues: list[tuple[tuple, str]] = []
+    for k in v:
+        if k not in ("crew", "ground"):
+            near = difflib.get_close_matches(str(k), ["crew", "ground"], n=1)
+            hint = f"did you mean {near[0]!r}? " if near else ""
+            issues.append(
+                ((k,), f"unknown actor kind {k!r} ({hint}expected 'crew' and/or 'ground')")
+            )
     out: list[Any] = []
+    origins: list[tuple] = []
+    expected = "expected a count >= 0 or a list of names"
     for kind in ("crew", "ground"):
         entry = v.get(kind, 0)
-        if isinstance(entry, bool):
-            raise ValueError(f"{kind}: expected a count or a list of names")
-        if isinstance(entry, int):
+        if entry is None:
+            entry = 0
+        if isinstance(entry, bool) or not isinstance(entry, int | list):
+            issues.append(((kind,), f"got {_describe(entry)} ({expected})"))
+        elif isinstance(entry, int):
             if entry < 0:
-                raise ValueError(f"{kind}: expected a count >= 0, got {entry}")
+                issues.append(((kind,), f"got {entry} ({expected})"))
+                continue
             prefix = "Crew" if kind == "crew" else "Ground"
             out.extend({"name": f"{prefix}-{i + 1}", "kind": kind} for i in range(entry))
-        elif isinstance(entry, list):
-            for item in entry:
+            origins.extend((kind,) for _ in range(entry))
+        else:
+            for i, item in enumerate(entry):
                 if isinstance(item, str):
                     out.append({"name": item, "kind": kind})
                 elif isinstance(item, dict):
                     out.append({**item, "kind": kind})
                 else:
-                    raise ValueError(f"{kind}: expected names or mappings, got {item!r}")
-        else:
-            raise ValueError(f"{kind}: expected a count or a list of names")
-    return out
+                    issues.append(
+                        ((kind, i), f"got {_describe(item)} (expected a name or a mapping)")
+                    )
+                    continue
+                origins.append((kind, i))
+    if issues:
+        raise FieldIssues(issues)
+    return out, origins
+
+
+def _describe(value: Any) -> str:
+    """A value as an error message shows it: scalars as written, containers by kind."""
+    if isinstance(value, dict):
+        return "a mapping"
+    if isinstance(value, list | tuple):
+        return "a list"
+    if value is None:
+        return "nothing (null)"
+    return repr(value)
 
 
 # --------------------------------------------------------------------------------------
@@ -504,28 +640,58 @@ class ScenarioError(Exception):
         super().__init__("\n".join(str(p) for p in self.problems))
 
 
-class _NoDuplicatesLoader(yaml.SafeLoader):
-    """Safe loader (no arbitrary objects) that also refuses duplicate keys."""
-
-
-def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False):
-    seen: dict[Any, int] = {}
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(
-                None,
-                None,
-                f"key {key!r} appears twice (first on line {seen[key] + 1})",
-                key_node.start_mark,
-            )
-        seen[key] = key_node.start_mark.line
-    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
-
-
-_NoDuplicatesLoader.add_constructor(
-    yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping
+# YAML tags a scenario may use: plain data only. Anything else (``!!python/object``,
+# custom ``!tags``) is refused before any object is constructed.
+_SAFE_TAGS = frozenset(
+    f"tag:yaml.org,2002:{t}" for t in ("str", "int", "float", "bool", "null", "map", "seq")
 )
+
+
+def _scan_nodes(node: yaml.Node, source: str, path: tuple = ()) -> list[Problem]:
+    """Unsafe tags and duplicate keys anywhere in the composed document, all of them."""
+    problems: list[Problem] = []
+    line = node.start_mark.line + 1
+    if node.tag not in _SAFE_TAGS:
+        tag = node.tag.replace("tag:yaml.org,2002:", "!!")
+        problems.append(
+            Problem(
+                source,
+                line,
+                _dotted(path),
+                f"YAML tag {tag!r} is not allowed (expected plain YAML: mappings, lists, "
+                "text, numbers, true/false; tags that build objects are refused)",
+            )
+        )
+        return problems
+    if isinstance(node, yaml.MappingNode):
+        seen: dict[str, int] = {}
+        for key_node, value_node in node.value:
+            key = key_node.value
+            key_line = key_node.start_mark.line + 1
+            if not isinstance(key_node, yaml.ScalarNode):
+                problems.append(
+                    Problem(
+                        source, key_line, _dotted(path), "a key is not plain text (expected a name)"
+                    )
+                )
+                continue
+            if key in seen:
+                problems.append(
+                    Problem(
+                        source,
+                        key_line,
+                        _dotted((*path, key)),
+                        f"key {key!r} appears twice (expected once; first on line {seen[key]})",
+                    )
+                )
+            else:
+                seen[key] = key_line
+            problems.extend(_scan_nodes(key_node, source, path))
+            problems.extend(_scan_nodes(value_node, source, (*path, key)))
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            problems.extend(_scan_nodes(item, source, (*path, i)))
+    return problems
 
 
 def _line_map(node: yaml.Node | None, path: tuple = (), out: dict | None = None) -> dict:
@@ -536,7 +702,7 @@ def _line_map(node: yaml.Node | None, path: tuple = (), out: dict | None = None)
     out.setdefault(path, node.start_mark.line + 1)
     if isinstance(node, yaml.MappingNode):
         for key_node, value_node in node.value:
-            key = key_node.value
+            key = _scalar_key(key_node)
             out[(*path, key)] = key_node.start_mark.line + 1
             _line_map(value_node, (*path, key), out)
     elif isinstance(node, yaml.SequenceNode):
@@ -545,36 +711,90 @@ def _line_map(node: yaml.Node | None, path: tuple = (), out: dict | None = None)
     return out
 
 
+def _scalar_key(key_node: yaml.Node) -> Any:
+    """The key as the loaded mapping will hold it (``1:`` is the int 1, not '1')."""
+    if key_node.tag == "tag:yaml.org,2002:str" or not isinstance(key_node, yaml.ScalarNode):
+        return key_node.value
+    try:
+        return yaml.safe_load(key_node.value)
+    except yaml.YAMLError:
+        return key_node.value
+
+
 def _read_yaml(path: Path) -> tuple[Any, dict]:
     source = str(path)
     if not path.exists():
-        raise ScenarioError([Problem(source, None, "", "no such file")])
+        raise ScenarioError(
+            [Problem(source, None, "", "no such file (expected a scenario YAML file)")]
+        )
     if path.is_dir():
-        raise ScenarioError([Problem(source, None, "", "is a folder, expected a YAML file")])
+        raise ScenarioError(
+            [Problem(source, None, "", "is a folder (expected a scenario YAML file)")]
+        )
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError([Problem(source, None, "", f"cannot be read: {exc}")]) from None
-    if not text.strip():
         raise ScenarioError(
-            [Problem(source, None, "", "file is empty (expected a scenario mapping)")]
+            [Problem(source, None, "", f"cannot be read: {exc} (expected UTF-8 text)")]
+        ) from None
+    if not text.strip() or all(
+        not ln.strip() or ln.lstrip().startswith("#") for ln in text.splitlines()
+    ):
+        raise ScenarioError(
+            [
+                Problem(
+                    source,
+                    None,
+                    "",
+                    "file is empty (expected a scenario mapping with at least name and actors)",
+                )
+            ]
         )
     try:
+        # compose only: builds YAML nodes, never Python objects
         node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.load(text, Loader=_NoDuplicatesLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark else None
         what = exc.problem or "invalid YAML"
-        if "could not determine a constructor" in str(exc):
-            what = f"{what}: tags that build Python objects are not allowed in scenarios"
-        raise ScenarioError([Problem(source, line, "", f"YAML error: {what}")]) from None
-    except yaml.YAMLError as exc:
-        raise ScenarioError([Problem(source, None, "", f"YAML error: {exc}")]) from None
-    if not isinstance(data, dict):
+        context = ""
+        if exc.context and exc.context_mark is not None:
+            context = f" ({exc.context}, which starts on line {exc.context_mark.line + 1})"
         raise ScenarioError(
-            [Problem(source, 1, "", f"expected a mapping of fields, got {type(data).__name__}")]
+            [Problem(source, line, "", f"YAML syntax error: {what}{context}")]
+        ) from None
+    except yaml.YAMLError as exc:
+        raise ScenarioError([Problem(source, None, "", f"YAML syntax error: {exc}")]) from None
+    if node is None:
+        raise ScenarioError(
+            [
+                Problem(
+                    source,
+                    None,
+                    "",
+                    "file is empty (expected a scenario mapping with at least name and actors)",
+                )
+            ]
         )
+    problems = _scan_nodes(node, source)
+    if problems:
+        raise ScenarioError(problems)
+    if not isinstance(node, yaml.MappingNode):
+        kind = "a list" if isinstance(node, yaml.SequenceNode) else f"the value {node.value!r}"
+        raise ScenarioError(
+            [
+                Problem(
+                    source,
+                    node.start_mark.line + 1,
+                    "",
+                    f"got {kind} (expected a mapping of fields such as name: and actors:)",
+                )
+            ]
+        )
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:  # pragma: no cover - compose and scan accepted it
+        raise ScenarioError([Problem(source, None, "", f"YAML error: {exc}")]) from None
     return data, _line_map(node)
 
 
@@ -586,21 +806,61 @@ def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> 
     path = Path(path)
     data, lines = _read_yaml(path)
     for dotted, value in (overrides or {}).items():
-        set_path(data, dotted, value)
-    return _validate(data, str(path), lines)
+        try:
+            set_path(data, dotted, value)
+        except KeyError:
+            raise ScenarioError(
+                [
+                    Problem(
+                        str(path),
+                        None,
+                        dotted,
+                        "cannot be overridden here (its parent is not a mapping)",
+                    )
+                ]
+            ) from None
+    scenario = _validate(data, str(path), lines)
+    if scenario.sweep is not None:
+        # every cell is validated now, so that no combination fails after runs started
+        line = lines.get(("sweep", "grid")) or lines.get(("sweep",))
+        try:
+            expand_sweep(scenario)
+        except ScenarioError as exc:
+            raise ScenarioError(
+                [
+                    Problem(
+                        str(path),
+                        line,
+                        "sweep.grid",
+                        f"cell {p.file.split(' cell ', 1)[-1]}: {p.path}: {p.message}",
+                    )
+                    for p in exc.problems
+                ]
+            ) from None
+    return scenario
 
 
 def _validate(data: dict[str, Any], source: str, lines: dict) -> Scenario:
     problems: list[Problem] = []
     try:
+        origins = _expand_actors(data.get("actors"))[1] if isinstance(data, dict) else []
+    except FieldIssues:
+        origins = []
+    scenario = None
+    try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
         for err in exc.errors():
-            problems.append(_problem(err, source, lines))
-        scenario = None
-    if scenario is not None and scenario.sweep is not None:
-        for dotted, values in scenario.sweep.grid.items():
-            problems.extend(_check_sweep_path(data, dotted, values, source, lines))
+            problems.extend(_problems(err, source, lines, origins))
+    sweep = data.get("sweep") if isinstance(data, dict) else None
+    grid = sweep.get("grid") if isinstance(sweep, dict) else None
+    if isinstance(grid, dict):
+        for dotted, values in grid.items():
+            problems.extend(
+                _check_sweep_path(
+                    data, str(dotted), values, source, lines, check_values=scenario is not None
+                )
+            )
     if problems:
         raise ScenarioError(_dedupe(problems))
     assert scenario is not None
@@ -614,7 +874,8 @@ def _dedupe(problems: list[Problem]) -> list[Problem]:
         if str(p) not in seen:
             seen.add(str(p))
             out.append(p)
-    return out
+    # file order: the analyst reads them top to bottom; stable within a line
+    return sorted(out, key=lambda p: p.line or 0)
 
 
 def _model_for(loc: tuple) -> type[BaseModel] | None:
@@ -643,61 +904,128 @@ def _first_model(ann: Any) -> type[BaseModel] | None:
     return None
 
 
+def _number_kind(bound: Any) -> str:
+    return (
+        "a whole number" if isinstance(bound, int) and not isinstance(bound, bool) else "a number"
+    )
+
+
+def _bound(bound: Any) -> str:
+    return f"{bound:g}" if isinstance(bound, float) else str(bound)
+
+
 def _expected(err: dict) -> str:
     kind = err["type"]
     ctx = err.get("ctx") or {}
     if kind == "greater_than":
-        return f"expected a number > {ctx.get('gt')}"
+        return f"expected {_number_kind(ctx.get('gt'))} > {_bound(ctx.get('gt'))}"
     if kind == "greater_than_equal":
-        return f"expected a number >= {ctx.get('ge')}"
+        return f"expected {_number_kind(ctx.get('ge'))} >= {_bound(ctx.get('ge'))}"
     if kind == "less_than_equal":
-        return f"expected a number <= {ctx.get('le')}"
+        return f"expected {_number_kind(ctx.get('le'))} <= {_bound(ctx.get('le'))}"
+    if kind == "less_than":
+        return f"expected {_number_kind(ctx.get('lt'))} < {_bound(ctx.get('lt'))}"
     if kind in ("int_type", "int_parsing", "int_from_float"):
         return "expected a whole number"
-    if kind in ("float_type", "float_parsing"):
+    if kind in ("float_type", "float_parsing", "finite_number"):
         return "expected a number"
     if kind in ("bool_type", "bool_parsing"):
         return "expected true or false"
-    if kind in ("string_type",):
+    if kind == "string_type":
         return "expected text"
+    if kind == "string_too_short":
+        return "expected non-empty text"
+    if kind == "string_pattern_mismatch":
+        return "expected letters, digits, '_', '.' or '-' only"
     if kind in ("list_type", "tuple_type"):
         return "expected a list"
+    if kind in ("too_short", "too_long"):
+        return f"expected {ctx.get('min_length', ctx.get('max_length'))} item(s)"
     if kind in ("dict_type", "model_type", "model_attributes_type"):
         return "expected a mapping"
     if kind == "literal_error":
-        return f"expected {ctx.get('expected')}"
+        return f"expected one of {ctx.get('expected')}"
     if kind == "missing":
         return "this field is required"
     return ""
 
 
-def _problem(err: dict, source: str, lines: dict) -> Problem:
+_MODEL_NAMES = frozenset(
+    {
+        "Clock",
+        "TransitionPrior",
+        "Crew",
+        "Ground",
+        "Humans",
+        "ActorSpec",
+        "SubtaskType",
+        "Failures",
+        "Rewards",
+        "Context",
+        "PolicySpec",
+        "Output",
+        "Analysis",
+        "Sweep",
+        "Executor",
+        "Scenario",
+    }
+)
+
+
+def _clean_loc(raw: tuple, origins: list[tuple]) -> tuple:
+    # pydantic inserts validator and union-member tags into loc; they name no YAML key
     loc = tuple(
-        p for p in err["loc"] if not (isinstance(p, str) and ("[" in p or "function-" in p))
+        p
+        for p in raw
+        if not (isinstance(p, str) and ("[" in p or p.startswith("function-") or p in _MODEL_NAMES))
     )
-    # pydantic adds union-member tags such as 'TransitionPrior' to loc; drop class names
-    loc = tuple(p for p in loc if not (isinstance(p, str) and p[:1].isupper() and p not in lines))
-    path = _dotted(loc)
-    line = None
+    if len(loc) >= 2 and loc[0] == "actors" and isinstance(loc[1], int) and loc[1] < len(origins):
+        loc = ("actors", *origins[loc[1]], *loc[2:])
+    return loc
+
+
+def _line_for(loc: tuple, lines: dict) -> int | None:
     for cut in range(len(loc), -1, -1):
         if loc[:cut] in lines:
-            line = lines[loc[:cut]]
-            break
+            return lines[loc[:cut]]
+    return None
+
+
+def _problems(err: dict, source: str, lines: dict, origins: list[tuple]) -> list[Problem]:
+    """One pydantic error as one or more ``Problem`` s at the right YAML lines."""
+    error = (err.get("ctx") or {}).get("error")
+    if isinstance(error, FieldIssues):
+        base = tuple(err["loc"])
+        out = []
+        for sub, message in error.issues:
+            loc = _clean_loc((*base, *sub), origins)
+            out.append(Problem(source, _line_for(loc, lines), _dotted(loc), message))
+        return out
+    return [_problem(err, source, lines, origins)]
+
+
+def _problem(err: dict, source: str, lines: dict, origins: list[tuple] | None = None) -> Problem:
+    loc = _clean_loc(tuple(err["loc"]), origins or [])
+    path = _dotted(loc)
+    line = _line_for(loc, lines)
     kind = err["type"]
     if kind == "extra_forbidden":
-        owner = _model_for(loc)
+        owner = _model_for(_clean_loc(tuple(err["loc"]), []))
         fields = list(owner.model_fields) if owner else []
         near = difflib.get_close_matches(str(loc[-1]), fields, n=1)
-        hint = f"did you mean {near[0]!r}?" if near else f"known keys: {', '.join(fields)}"
-        return Problem(source, line, path, f"unknown key ({hint})")
+        hint = f"did you mean {near[0]!r}?" if near else f"expected one of: {', '.join(fields)}"
+        return Problem(source, line, path, f"unknown key {loc[-1]!r} ({hint})")
+    if kind == "missing":
+        return Problem(source, line, path, "missing (this field is required)")
+    expected = _expected(err)
     msg = err["msg"]
     if msg.startswith("Value error, "):
-        msg = msg[len("Value error, ") :]
-    expected = _expected(err)
-    if kind != "missing" and "input" in err and not isinstance(err["input"], dict | list):
-        msg = f"{msg}, got {err['input']!r}"
-    if expected and expected not in msg:
-        msg = f"{msg} ({expected})"
+        return Problem(source, line, path, msg[len("Value error, ") :])
+    if expected:
+        got = _describe(err.get("input"))
+        return Problem(source, line, path, f"got {got} ({expected})")
+    if "input" in err:
+        msg = f"{msg}, got {_describe(err['input'])}"
     return Problem(source, line, path, msg)
 
 
@@ -727,59 +1055,85 @@ def set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
     node[parts[-1]] = value
 
 
-def field_exists(dotted: str) -> bool:
-    """Whether a dotted path names a scenario field (``actors.crew`` included)."""
+def _path_problem(dotted: str) -> str | None:
+    """Why a dotted path names no scenario field, or None if it names one."""
     parts = dotted.split(".")
     if parts[0] == "actors" and len(parts) == 2 and parts[1] in ("crew", "ground"):
-        return True
+        return None
     model: Any = Scenario
     for i, part in enumerate(parts):
-        fields = getattr(model, "model_fields", None)
-        if fields is None or part not in fields:
-            return False
+        fields = getattr(model, "model_fields", None) or {}
+        if part not in fields:
+            owner = ".".join(parts[:i]) or "a scenario"
+            near = difflib.get_close_matches(part, list(fields), n=1)
+            if near:
+                hint = "did you mean " + repr(".".join([*parts[:i], near[0]])) + "?"
+            else:
+                hint = f"{owner} fields: {', '.join(fields)}" if fields else "it has no fields"
+            return f"names no field: {owner} has no {part!r} ({hint})"
         if i < len(parts) - 1:
-            model = _first_model(fields[part].annotation)
+            ann = fields[part].annotation
+            if getattr(ann, "__origin__", None) is dict:
+                return None  # a key inside a table (crew.transitions.habitat.eva)
+            model = _first_model(ann)
             if model is None:
-                return False
-    return True
+                return f"names no field: {'.'.join(parts[: i + 1])} has no sub-fields"
+    return None
+
+
+def field_exists(dotted: str) -> bool:
+    """Whether a dotted path names a scenario field (``actors.crew`` included)."""
+    return _path_problem(dotted) is None
 
 
 def _check_sweep_path(
-    data: dict, dotted: str, values: list, source: str, lines: dict
+    data: dict, dotted: str, values: Any, source: str, lines: dict, check_values: bool = True
 ) -> list[Problem]:
     line = lines.get(("sweep", "grid", dotted)) or lines.get(("sweep", "grid"))
     where = f"sweep.grid.{dotted}"
-    if dotted.startswith(("sweep", "runs", "seed", "output", "executor")):
-        return [Problem(source, line, where, "this field cannot be swept")]
-    if not field_exists(dotted):
-        parts = dotted.split(".")
-        top = difflib.get_close_matches(parts[0], list(Scenario.model_fields), n=1)
-        hint = f" (did you mean {top[0]!r}...?)" if top and top[0] != parts[0] else ""
-        return [Problem(source, line, where, f"names no scenario field{hint}")]
+    if dotted.split(".")[0] in ("sweep", "runs", "seed", "output", "executor", "name"):
+        return [
+            Problem(
+                source,
+                line,
+                where,
+                "this field cannot be swept (expected a model field such as clock.duration_days)",
+            )
+        ]
+    why = _path_problem(dotted)
+    if why is not None:
+        return [Problem(source, line, where, why)]
+    if not check_values or not isinstance(values, list):
+        return []  # the grid's own type errors come from the model
     problems = []
+    if dotted.startswith("actors.") and not isinstance(data.get("actors"), dict):
+        return [
+            Problem(
+                source,
+                line,
+                where,
+                "sweeping actor counts needs 'actors' as {crew: N, ground: M}",
+            )
+        ]
     for value in values:
         cell = copy.deepcopy(data)
         cell.pop("sweep", None)
-        if dotted.startswith("actors."):
-            actors = cell.get("actors")
-            if not isinstance(actors, dict):
-                return [
-                    Problem(
-                        source,
-                        line,
-                        where,
-                        "sweeping actor counts needs 'actors' as {crew: N, ground: M}",
-                    )
-                ]
-        set_path(cell, dotted, value)
+        try:
+            set_path(cell, dotted, value)
+        except KeyError:
+            return [Problem(source, line, where, "its parent in the scenario is not a mapping")]
+        try:
+            origins = _expand_actors(cell.get("actors"))[1]
+        except FieldIssues:
+            origins = []
         try:
             Scenario.model_validate(cell)
         except ValidationError as exc:
             for err in exc.errors():
-                p = _problem(err, source, lines)
-                problems.append(
-                    Problem(source, line, where, f"value {value!r}: {p.path}: {p.message}")
-                )
+                for p in _problems(err, source, lines, origins):
+                    problems.append(
+                        Problem(source, line, where, f"value {value!r}: {p.path}: {p.message}")
+                    )
     return problems
 
 
@@ -824,3 +1178,51 @@ def expand_sweep(scenario: Scenario) -> list[Cell]:
         data["name"] = scenario.name
         cells.append(Cell(name, values, _validate(data, f"{scenario.name} cell {name}", {})))
     return cells
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema of scenario files, for editors.
+
+    The models' schema plus the shorthands the validators accept: ``actors`` as
+    ``{crew: N | [names], ground: ...}``, ``subtasks`` as a count or a list of
+    names, ``policies`` as a list of names.
+    """
+    schema = Scenario.model_json_schema()
+    props = schema["properties"]
+    group = {
+        "anyOf": [
+            {"type": "integer", "minimum": 0},
+            {
+                "type": "array",
+                "items": {"anyOf": [{"type": "string", "minLength": 1}, {"type": "object"}]},
+            },
+        ]
+    }
+    props["actors"] = {
+        "title": "Actors",
+        "anyOf": [
+            props["actors"],
+            {
+                "type": "object",
+                "properties": {"crew": group, "ground": group},
+                "additionalProperties": False,
+            },
+        ],
+    }
+    props["subtasks"] = {
+        **{k: v for k, v in props["subtasks"].items() if k != "type" and k != "items"},
+        "anyOf": [
+            {"type": "integer", "minimum": 1},
+            {
+                "type": "array",
+                "items": {"anyOf": [{"type": "string"}, props["subtasks"].get("items", {})]},
+            },
+        ],
+    }
+    props["policies"] = {
+        **{k: v for k, v in props["policies"].items() if k != "type" and k != "items"},
+        "type": "array",
+        "items": {"anyOf": [{"type": "string"}, props["policies"].get("items", {})]},
+    }
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    return schema

@@ -1,0 +1,2 @@
+name: custom_tag
+actors: !include actors.yaml

@@ -1,0 +1,3 @@
+name: duplicate_policy
+actors: {crew: 1, ground: 1}
+policies: [random, informed_static, random]

@@ -1,0 +1,2 @@
+actors: {crew: 1}
+runs: 2

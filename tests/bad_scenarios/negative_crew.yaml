@@ -1,0 +1,4 @@
+name: negative_crew
+actors:
+  crew: -1
+  ground: 2

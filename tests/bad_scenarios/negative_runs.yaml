@@ -1,0 +1,3 @@
+name: negative_runs
+actors: {crew: 1}
+runs: -3

@@ -1,0 +1,5 @@
+name: unknown_policy
+actors: {crew: 1}
+policies:
+  - name: random
+  - name: linucb_hybird

@@ -1,0 +1,4 @@
+name: unknown_top
+actors: {crew: 1}
+polices:
+  - name: random

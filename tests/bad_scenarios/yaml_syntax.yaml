@@ -1,0 +1,3 @@
+name: yaml_syntax
+actors: {crew: 1
+runs: 2

@@ -1,0 +1,3 @@
+name: zero_subtasks
+actors: {crew: 1}
+subtasks: 0
