@@ -22,9 +22,12 @@ from mission.actors import (
 )
 from mission.clock import SolClock
 from mission.scenario import Scenario
+from mission.schedule import ScheduledCrew, follows_schedule
 
 # stream keys: (source, index)
 FAILURES, LOCATION, MEALS, STRESS, PHASE, TRANSITIONS, NOISE, POLICY = range(8)
+# beyond the study (mission.tasks, mission.drift); appended so the keys above never move
+TASK_DURATION, TASK_FAILURE, HELP_TIME, DRIFT, TASK_NOISE = range(8, 13)
 
 
 def run_seed(study_seed: int, run: int) -> int:
@@ -98,9 +101,11 @@ class World:
         g = scenario.ground
         for i, spec in enumerate(scenario.actors):
             meal, stress = stream(seed, MEALS, i), stream(seed, STRESS, i)
-            if spec.kind == "crew":
+            if spec.kind == "crew" and follows_schedule(scenario, spec.name):
+                human: Human = ScheduledCrew(self.env, spec.name, scenario, meal, stress)
+            elif spec.kind == "crew":
                 start = spec.initial_location or scenario.crew.initial_location
-                human: Human = CrewMember(
+                human = CrewMember(
                     self.env,
                     spec.name,
                     scenario,
