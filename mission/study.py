@@ -29,6 +29,8 @@ from mission.scenario import Cell, Scenario, expand_sweep
 
 MANIFEST = "study.json"
 PARTS = ".parts"
+MARKERS = ".running"
+FAILED = "failed_runs.csv"
 MAX_ATTEMPTS = 2  # a run is retried once, then reported as failed
 
 
@@ -127,6 +129,12 @@ class CellOutput:
             return set()
         return {int(p.stem.split("-")[1]) for p in self.parts.glob("run-*.csv")}
 
+    @property
+    def complete(self) -> bool:
+        """The ledger holds every run: written last, after any failure list, and a
+        failure list is removed only once a full ledger replaced the partial one."""
+        return self.ledger_path.exists() and not (self.folder / FAILED).exists()
+
 
 @dataclass
 class StudyReport:
@@ -138,6 +146,8 @@ class StudyReport:
     runs_done: int = 0
     runs_resumed: int = 0
     failures: list[tuple[str, int, str]] = field(default_factory=list)
+    #: (cell, run, exit code) each time a worker process died running a run
+    crashes: list[tuple[str, int, int | None]] = field(default_factory=list)
     interrupted: bool = False
 
     @property
@@ -150,19 +160,29 @@ def finished_runs(scenario: Scenario, out: Path) -> int:
     total = 0
     for cell in expand_sweep(scenario):
         c = CellOutput(cell, out / cell.name if cell.name else out, scenario.output.compress)
-        total += cell.scenario.runs if c.ledger_path.exists() else len(c.done_runs())
+        total += cell.scenario.runs if c.complete else len(c.done_runs())
     return total
 
 
 def _manifest(scenario: Scenario) -> dict[str, Any]:
-    return {"scenario": scenario.name, "fingerprint": scenario.fingerprint(), "runs": scenario.runs}
+    return {
+        "scenario": scenario.name,
+        "fingerprint": scenario.fingerprint(),
+        "seed": scenario.seed,
+        "runs": scenario.runs,
+    }
 
 
 def prepare_output(scenario: Scenario, out: Path, resume: bool, force: bool) -> None:
-    """Check the output folder: refuse to mix studies, clear it for a fresh start."""
+    """Check the output folder: refuse to mix studies, clear it for a fresh start.
+
+    ``resume`` continues the study in ``out`` (an absent or empty folder simply
+    starts it); ``force`` replaces another study's results, but never the contents
+    of a folder that is not a mission-sim study at all.
+    """
     manifest_path = out / MANIFEST
     if out.exists() and not out.is_dir():
-        raise StudyError(f"{out}: exists and is not a folder")
+        raise StudyError(f"{out}: exists and is not a folder (expected an output folder)")
     existing = None
     if manifest_path.exists():
         try:
@@ -171,20 +191,34 @@ def prepare_output(scenario: Scenario, out: Path, resume: bool, force: bool) -> 
             existing = {}
     non_empty = out.exists() and any(out.iterdir())
     mine = _manifest(scenario)
-    if resume:
+    if resume and non_empty:
         if existing is None:
             raise StudyError(f"{out}: nothing to resume (no {MANIFEST} in this folder)")
         if existing.get("fingerprint") != mine["fingerprint"]:
+            what = "scenario"
+            if existing.get("seed") != mine["seed"]:
+                what = f"seed (was {existing.get('seed')}, now {mine['seed']})"
+            elif existing.get("runs") != mine["runs"]:
+                what = f"number of runs (was {existing.get('runs')}, now {mine['runs']})"
+            elif existing.get("scenario") != mine["scenario"]:
+                what = f"scenario (was {existing.get('scenario')!r}, now {mine['scenario']!r})"
             raise StudyError(
-                f"{out}: cannot resume: the scenario or its seed changed since this study was started "
-                "(use a new --out, or --force to start over)"
+                f"{out}: cannot resume: the {what} changed since this study was started "
+                "(resume with the same scenario and seed, use a new --out, or --force to start over)"
             )
+        _clean_stale(out)
         return
-    foreign = existing is None or existing.get("fingerprint") != mine["fingerprint"]
-    if non_empty and not force and foreign:
+    if non_empty and existing is None:
+        raise StudyError(
+            f"{out}: folder is not empty and is not a mission-sim study (no {MANIFEST}); "
+            "refusing to delete its contents, even with --force (choose a new or empty --out)"
+        )
+    foreign = existing is not None and existing.get("fingerprint") != mine["fingerprint"]
+    if non_empty and foreign and not force:
         raise StudyError(
             f"{out}: folder is not empty and holds another study's results "
-            "(choose another --out, or pass --force to overwrite)"
+            f"({existing.get('scenario')!r}, seed {existing.get('seed')}) "
+            "(choose another --out, --resume to continue the same study, or --force to overwrite)"
         )
     if non_empty:
         for child in out.iterdir():
@@ -194,6 +228,14 @@ def prepare_output(scenario: Scenario, out: Path, resume: bool, force: bool) -> 
                 child.unlink()
     out.mkdir(parents=True, exist_ok=True)
     ledger.atomic_write(manifest_path, json.dumps(mine, indent=2) + "\n")
+
+
+def _clean_stale(out: Path) -> None:
+    """Remove what a killed study may leave: half-written temporary files (never
+    under a final name: writes are atomic) and in-progress markers."""
+    shutil.rmtree(out / MARKERS, ignore_errors=True)
+    for tmp in out.rglob(".*.tmp"):
+        tmp.unlink(missing_ok=True)
 
 
 def _write_cell_metadata(c: CellOutput) -> None:
@@ -229,8 +271,18 @@ def _write_sweep_index(out: Path, cells: list[CellOutput]) -> None:
 # running
 
 
-def _local_executor(jobs: int) -> cf.Executor:
-    if jobs <= 1:
+def _ignore_sigint() -> None:
+    # Ctrl-C reaches the whole process group; the parent alone decides what stops
+    # (and workers would otherwise each print a KeyboardInterrupt traceback)
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _local_executor(jobs: int, isolate: bool = False) -> cf.Executor:
+    """In-process for one job; a process pool otherwise, or whenever ``isolate``
+    (a run that may kill its process must not take the study with it)."""
+    if jobs <= 1 and not isolate:
         return InlineExecutor()
     import multiprocessing as mp
 
@@ -238,7 +290,7 @@ def _local_executor(jobs: int) -> cf.Executor:
     # because workers only run pure computations.
     method = "fork" if "fork" in mp.get_all_start_methods() else None
     ctx = mp.get_context(method) if method else None
-    return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+    return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_ignore_sigint)
 
 
 class InlineExecutor(cf.Executor):
@@ -248,6 +300,8 @@ class InlineExecutor(cf.Executor):
         future: cf.Future = cf.Future()
         try:
             future.set_result(fn(*args, **kwargs))
+        except (KeyboardInterrupt, SystemExit):
+            raise  # stop now, not after every other submitted task has run
         except BaseException as exc:  # noqa: BLE001 - handed to the caller via the future
             future.set_exception(exc)
         return future
@@ -281,6 +335,9 @@ def run_study(
     pending: list[Task] = []
     report = StudyReport(out, outputs, runs_total=sum(c.cell.scenario.runs for c in outputs))
     for c in outputs:
+        if resume and c.complete:
+            report.runs_resumed += c.cell.scenario.runs
+            continue
         done = c.done_runs() if resume else set()
         report.runs_resumed += len(done)
         if not resume and c.parts.exists():
@@ -296,8 +353,9 @@ def run_study(
     by_name = {c.cell.name: c for c in outputs}
 
     jobs = jobs or os.cpu_count() or 1
+    results = _run_tasks(pending, executor, jobs, report)
     try:
-        for result in _run_tasks(pending, executor, jobs, report):
+        for result in results:
             c = by_name[result.cell]
             if result.error is not None:
                 report.failures.append((result.cell, result.run, result.error))
@@ -311,12 +369,30 @@ def run_study(
             report.runs_done += 1
             if on_progress:
                 on_progress(report.runs_done, report.runs_total)
-    except KeyboardInterrupt:
+    except BaseException:
+        # Ctrl-C (or any error): stop the workers now; finished runs are on disk
         report.interrupted = True
+        _quiet_sigint(results.close)
         raise
     finally:
+        results.close()
         _finish(outputs, report)
     return report
+
+
+def _quiet_sigint(action: Callable[[], None]) -> None:
+    """Run a short clean-up without a second Ctrl-C interrupting it half-way."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        action()
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        action()
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _top_resolved(scenario: Scenario) -> str:
@@ -328,9 +404,16 @@ def _top_resolved(scenario: Scenario) -> str:
 
 
 def _finish(outputs: list[CellOutput], report: StudyReport) -> None:
-    """Join each complete cell's parts into its ledger; record failures."""
+    """Join each complete cell's parts into its ledger; record failures.
+
+    Order matters for resume: the failure list is written before a partial ledger,
+    and removed only after the full ledger, so ``CellOutput.complete`` never
+    mistakes a partial ledger for a whole one.
+    """
     failed = {(cell, run) for cell, run, _ in report.failures}
     for c in outputs:
+        if c.complete and not c.parts.exists():
+            continue  # finished by an earlier invocation (resume)
         runs = c.cell.scenario.runs
         done = c.done_runs()
         missing = [r for r in range(runs) if r not in done]
@@ -338,22 +421,28 @@ def _finish(outputs: list[CellOutput], report: StudyReport) -> None:
             continue  # incomplete: keep the parts for --resume
         header_path = c.parts / "header.csv"
         if not done or not header_path.exists():
+            if missing:
+                _write_failures(c, report)
             continue
         header = header_path.read_text()
-        ledger.concatenate(c.ledger_path, header, [c.part(r) for r in sorted(done)], c.compress)
         if missing:
-            ledger.atomic_write(
-                c.folder / "failed_runs.csv",
-                "run,error\n"
-                + "".join(
-                    f"{run},{json.dumps(err)}\n"
-                    for cell, run, err in report.failures
-                    if cell == c.cell.name
-                ),
-            )
-        else:
+            _write_failures(c, report)
+        ledger.concatenate(c.ledger_path, header, [c.part(r) for r in sorted(done)], c.compress)
+        if not missing:
+            (c.folder / FAILED).unlink(missing_ok=True)
             shutil.rmtree(c.parts, ignore_errors=True)
-            (c.folder / "failed_runs.csv").unlink(missing_ok=True)
+
+
+def _write_failures(c: CellOutput, report: StudyReport) -> None:
+    ledger.atomic_write(
+        c.folder / FAILED,
+        "run,error\n"
+        + "".join(
+            f"{run},{json.dumps(err)}\n"
+            for cell, run, err in report.failures
+            if cell == c.cell.name
+        ),
+    )
 
 
 def _run_tasks(
@@ -365,9 +454,11 @@ def _run_tasks(
     culprit is unknown. Runs that had started (a marker file says so) count an
     attempt and are retried alone in a one-worker pool, where a second crash names
     the run exactly; runs that had not started are resubmitted without penalty.
+    A run that crashes a process is never retried in the study's own process.
     """
     attempts = {(t.cell, t.run): 0 for t in tasks}
-    markers = report.out / ".running"
+    markers = report.out / MARKERS
+    isolate = executor is None and jobs > 1
     queue = list(tasks)
     while queue:
         fresh = [t for t in queue if attempts[(t.cell, t.run)] == 0]
@@ -376,7 +467,7 @@ def _run_tasks(
         batches = ([fresh] if fresh else []) + [[t] for t in suspects]
         for batch in batches:
             width = jobs if batch is fresh else 1
-            for task, result in _run_batch(batch, executor, width, markers):
+            for task, result, exit_code in _run_batch(batch, executor, width, markers, isolate):
                 key = (task.cell, task.run)
                 if result is None or result.error is not None:
                     started = result is not None or _marker(markers, task).exists()
@@ -385,10 +476,13 @@ def _run_tasks(
                         queue.append(task)
                         continue
                     attempts[key] += 1
+                    if result is None:
+                        report.crashes.append((task.cell, task.run, exit_code))
                     if attempts[key] < MAX_ATTEMPTS:
                         queue.append(task)
                         continue
                     if result is None:
+                        code = f" (exit code {exit_code})" if exit_code is not None else ""
                         result = TaskResult(
                             task.cell,
                             task.run,
@@ -397,7 +491,8 @@ def _run_tasks(
                             None,
                             None,
                             None,
-                            error="the worker process running this run died",
+                            error=f"the worker process running this run died{code}; "
+                            f"tried {attempts[key]} times",
                         )
                 yield result
     shutil.rmtree(markers, ignore_errors=True)
@@ -407,33 +502,75 @@ def _marker(folder: Path, task: Task) -> Path:
     return folder / f"{task.cell or '_'}-{task.run:06d}"
 
 
+def _dead_exit_code(pool: cf.Executor) -> int | None:
+    """The exit code of the worker that died (exact in a one-worker pool)."""
+    processes = getattr(pool, "_processes", None) or {}
+    codes = [p.exitcode for p in list(processes.values()) if p.exitcode is not None]
+    # the pool SIGTERMs the survivors once one dies; the culprit is the other one
+    culprits = [c for c in codes if c != -15]
+    return (culprits or codes or [None])[0]
+
+
 def _run_batch(
-    batch: list[Task], executor: cf.Executor | None, width: int, markers: Path
-) -> Iterator[tuple[Task, TaskResult | None]]:
-    """(task, result) as each finishes; result None when its worker process died."""
+    batch: list[Task], executor: cf.Executor | None, width: int, markers: Path, isolate: bool
+) -> Iterator[tuple[Task, TaskResult | None, int | None]]:
+    """(task, result, exit code) as each finishes; result None when its worker died.
+
+    Tasks are submitted a few at a time, so that results are committed as they
+    arrive whatever the executor (the in-process one runs a task on submit) and an
+    interrupted study has no backlog to cancel.
+    """
     markers.mkdir(parents=True, exist_ok=True)
-    pool = executor or _local_executor(min(width, len(batch)))
-    try:
-        futures = {
-            pool.submit(
-                execute_marked, t, str(_marker(markers, t)) if executor is None else None
-            ): t
-            for t in batch
-        }
-        for future in cf.as_completed(futures):
-            task = futures[future]
+    pool = executor or _local_executor(min(width, len(batch)), isolate)
+    window = max(2 * width, 64) if executor is not None else 2 * width
+    todo = iter(batch)
+    running: dict[cf.Future, Task] = {}
+    finished = False
+
+    unsent: list[Task] = []
+
+    def refill() -> None:
+        for task in todo:
+            marker = str(_marker(markers, task)) if executor is None else None
             try:
-                yield task, future.result()
-            except cf.process.BrokenProcessPool:
-                yield task, None
-            except Exception as exc:  # the executor itself failed this task
-                yield (
-                    task,
-                    TaskResult(task.cell, task.run, None, 0, None, None, None, error=repr(exc)),
-                )
+                running[pool.submit(execute_marked, task, marker)] = task
+            except (cf.process.BrokenProcessPool, RuntimeError):
+                # a worker died: this pool takes no more work; the caller resubmits
+                unsent.append(task)
+                unsent.extend(todo)
+                return
+            if len(running) >= window:
+                break
+
+    try:
+        refill()
+        while running:
+            done, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+            for future in done:
+                task = running.pop(future)
+                try:
+                    yield task, future.result(), None
+                except cf.process.BrokenProcessPool:
+                    yield task, None, _dead_exit_code(pool)
+                except Exception as exc:  # the executor itself failed this task
+                    result = TaskResult(
+                        task.cell, task.run, None, 0, None, None, None, error=repr(exc)
+                    )
+                    yield task, result, None
+            refill()
+        for task in unsent:
+            yield task, None, None  # never started: resubmitted without counting an attempt
+        finished = True
     finally:
         if executor is None:
+            if not finished:
+                # interrupted: do not wait for runs in progress, they are not kept anyway
+                for process in list((getattr(pool, "_processes", None) or {}).values()):
+                    process.terminate()
             pool.shutdown(wait=True, cancel_futures=True)
+        else:
+            for future in running:
+                future.cancel()
 
 
 def execute_marked(task: Task, marker: str | None) -> TaskResult:
