@@ -90,14 +90,24 @@ class Model:
         )
 
     def event_arrays(
-        self, ticks: np.ndarray, codes: np.ndarray, state: np.ndarray, types: np.ndarray
+        self,
+        ticks: np.ndarray,
+        codes: np.ndarray,
+        state: np.ndarray,
+        types: np.ndarray,
+        weights: np.ndarray | None = None,
     ) -> EventArrays:
-        """Reward-model and context arrays for requests at ``ticks`` of ``types``."""
+        """Reward-model and context arrays for requests at ``ticks`` of ``types``.
+
+        ``weights`` ``(n, A, 6)`` replaces the population's fixed weights per event
+        (drifting humans, ``mission.drift``); None is the study's model.
+        """
         s = self.scenario
         n, A = codes.shape
         z = environment(s.clock, ticks)
         features = np.concatenate([np.broadcast_to(z[:, None, :], (n, A, 2)), state], axis=-1)
-        weights = self.population.weights[:, types, :].transpose(1, 0, 2)
+        if weights is None:
+            weights = self.population.weights[:, types, :].transpose(1, 0, 2)
         base = base_benefit(features, weights)
         asleep = np.isin(codes, ASLEEP_CODES)
         cost = assistance_cost(
@@ -264,6 +274,10 @@ def run_study_mode(scenario: Scenario, run: int, model: Model | None = None) -> 
     ticks, robots, types = periodic_failures(scenario, seed)
     histories = simulate_world(scenario, seed, scenario.clock.duration_ticks)
     tape = build_tape(model, histories, ticks, types)
+    if scenario.drift is not None:  # drifting humans; absent, the tape is untouched
+        from mission.drift import drifted
+
+        tape = drifted(model, tape, ticks, types, seed)
     noise = _noise(scenario, seed, len(ticks), model.n_actors)
     hours = ticks * scenario.clock.hours_per_tick
     hours_list = hours.tolist()
@@ -403,6 +417,11 @@ def run_live(scenario: Scenario, run: int, model: Model | None = None) -> RunRes
     ticks_all, robots_all, types_all = periodic_failures(scenario, seed)
     noise = _noise(scenario, seed, len(ticks_all), model.n_actors)
     hpt = scenario.clock.hours_per_tick
+    drift_path = None
+    if scenario.drift is not None:  # drifting humans, as in run_study_mode
+        from mission.drift import DriftPath
+
+        drift_path = DriftPath(scenario, model.population, seed)
 
     def live(assignment: Assignment) -> Assignment:
         world = World(scenario, seed)
@@ -416,7 +435,10 @@ def run_live(scenario: Scenario, run: int, model: Model | None = None) -> RunRes
             state = np.array(
                 [[[s.time_awake, s.time_in_location, s.time_since_food, s.stress] for s in states]]
             )
-            arrays = model.event_arrays(np.array([now]), codes, state, np.array([subtask]))
+            weights = None if drift_path is None else drift_path.weights([now], [subtask])
+            arrays = model.event_arrays(
+                np.array([now]), codes, state, np.array([subtask]), weights=weights
+            )
             if noise is not None:
                 assignment.noise = noise[e]
             assignment.assign(e, subtask, arrays, 0, now * hpt)
@@ -455,6 +477,10 @@ def run_engine(scenario: Scenario, run: int, model: Model | None = None) -> RunR
     """One run with the right engine: fast in study mode, live otherwise."""
     if scenario.failures.mode == "periodic":
         return run_study_mode(scenario, run, model)
+    if scenario.failures.mode == "tasks":  # robots with task queues: mission.tasks
+        from mission.tasks import run_tasks
+
+        return run_tasks(scenario, run, model)
     return run_live(scenario, run, model)
 
 
