@@ -157,6 +157,11 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
         + f" -> {folder}",
         highlight=False,
     )
+    for cell, run, exit_code in report.crashes:
+        code = f" (exit code {exit_code})" if exit_code is not None else ""
+        _say(
+            f"a worker process died{code} while running run {run}{' of cell ' + cell if cell else ''}"
+        )
     for cell, run, error in report.failures:
         _say(f"run {run}{' of cell ' + cell if cell else ''} failed: {error}")
     if report.failures:

@@ -502,10 +502,13 @@ def _marker(folder: Path, task: Task) -> Path:
     return folder / f"{task.cell or '_'}-{task.run:06d}"
 
 
-def _dead_exit_code(pool: cf.Executor) -> int | None:
+def _dead_exit_code(processes: dict) -> int | None:
     """The exit code of the worker that died (exact in a one-worker pool)."""
-    processes = getattr(pool, "_processes", None) or {}
-    codes = [p.exitcode for p in list(processes.values()) if p.exitcode is not None]
+    codes = []
+    for process in list(processes.values()):
+        process.join(timeout=5)  # the pool may not have reaped it yet
+        if process.exitcode is not None:
+            codes.append(process.exitcode)
     # the pool SIGTERMs the survivors once one dies; the culprit is the other one
     culprits = [c for c in codes if c != -15]
     return (culprits or codes or [None])[0]
@@ -526,6 +529,8 @@ def _run_batch(
     todo = iter(batch)
     running: dict[cf.Future, Task] = {}
     finished = False
+    # the pool forgets its processes once broken; keep our own references
+    processes: dict = {}
 
     unsent: list[Task] = []
 
@@ -534,6 +539,7 @@ def _run_batch(
             marker = str(_marker(markers, task)) if executor is None else None
             try:
                 running[pool.submit(execute_marked, task, marker)] = task
+                processes.update(getattr(pool, "_processes", None) or {})
             except (cf.process.BrokenProcessPool, RuntimeError):
                 # a worker died: this pool takes no more work; the caller resubmits
                 unsent.append(task)
@@ -551,7 +557,7 @@ def _run_batch(
                 try:
                     yield task, future.result(), None
                 except cf.process.BrokenProcessPool:
-                    yield task, None, _dead_exit_code(pool)
+                    yield task, None, _dead_exit_code(processes)
                 except Exception as exc:  # the executor itself failed this task
                     result = TaskResult(
                         task.cell, task.run, None, 0, None, None, None, error=repr(exc)
@@ -566,7 +572,8 @@ def _run_batch(
             if not finished:
                 # interrupted: do not wait for runs in progress, they are not kept anyway
                 for process in list((getattr(pool, "_processes", None) or {}).values()):
-                    process.terminate()
+                    if process.exitcode is None:
+                        process.terminate()
             pool.shutdown(wait=True, cancel_futures=True)
         else:
             for future in running:
