@@ -2,45 +2,107 @@
 
 from __future__ import annotations
 
-from typing import ClassVar
-
 import numpy as np
 
 from policies.base import BaseSelector, Decision, Request, Setting
+from policies.lanes import OneLane
 from policies.registry import register
+
+#: random draws are taken from each lane's generator in blocks of this many
+RANDOM_BLOCK = 256
 
 
 @register("random")
-class RandomSelector(BaseSelector):
-    """Uniform choice among the available actors."""
+class RandomSelector(OneLane, BaseSelector):
+    """Uniform choice among the available actors.
 
-    def select(self, request: Request) -> Decision:
-        available = np.flatnonzero(request.available)
-        pick = int(available[self.rng.integers(len(available))])
-        return Decision(pick, 1.0 / len(available))
+    When every actor is available the draws come from the policy's generator in
+    blocks of ``RANDOM_BLOCK`` (one numpy call per block instead of per request);
+    otherwise one draw over the available actors.
+    """
+
+    def bind(self, setting: Setting, rng: np.random.Generator) -> None:
+        super().bind(setting, rng)
+        self._bind_lane()
+
+    def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> RandomLanes:
+        return RandomLanes(settings[0].n_actors, rngs)
+
+    select = OneLane._lane_select
+
+    def update(self, request: Request, decision: Decision, reward: float) -> None:
+        """Random choice learns nothing."""
 
 
-class StaticTable(BaseSelector):
+class RandomLanes:
+    def __init__(self, n_actors: int, rngs: list[np.random.Generator]):
+        self.n_actors = n_actors
+        self.rngs = rngs
+        self.block = np.empty((len(rngs), 0), dtype=np.int64)
+        self.used = np.zeros(len(rngs), dtype=np.int64)
+        self.rr = np.arange(len(rngs))
+
+    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
+        if available is not None:
+            return self._among(available)
+        if self.block.shape[1] == 0 or self.used[0] == self.block.shape[1]:
+            self.block = np.stack([g.integers(self.n_actors, size=RANDOM_BLOCK) for g in self.rngs])
+            self.used[:] = 0
+        actors = self.block[self.rr, self.used]
+        self.used += 1
+        return actors, np.full(len(self.rngs), 1.0 / self.n_actors)
+
+    def _among(self, available: np.ndarray):
+        actors = np.empty(len(self.rngs), dtype=np.int64)
+        probabilities = np.empty(len(self.rngs))
+        for r, g in enumerate(self.rngs):
+            choices = np.flatnonzero(available[r])
+            actors[r] = choices[g.integers(len(choices))]
+            probabilities[r] = 1.0 / len(choices)
+        return actors, probabilities
+
+    def update_lanes(self, subtasks, z, contexts, actors, rewards):
+        pass
+
+
+class StaticTable(OneLane, BaseSelector):
     """One fixed actor per subtask type; falls back to the next best if unavailable."""
-
-    table_key: ClassVar[str]
 
     def bind(self, setting: Setting, rng: np.random.Generator) -> None:
         super().bind(setting, rng)
         self.preference = self._preference(setting)
+        self._bind_lane()
 
     def _preference(self, setting: Setting) -> np.ndarray:
         """Actors ranked per subtask type, best first; shape (n_subtasks, n_actors)."""
         raise NotImplementedError
 
-    def select(self, request: Request) -> Decision:
-        ranked = self.preference[request.subtask]
-        if request.available[ranked[0]]:
-            return Decision(int(ranked[0]))
-        for actor in ranked:
-            if request.available[actor]:
-                return Decision(int(actor))
-        raise ValueError("no actor is available")
+    def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> StaticLanes:
+        return StaticLanes(np.stack([self._preference(s) for s in settings]))
+
+    select = OneLane._lane_select
+
+    def update(self, request: Request, decision: Decision, reward: float) -> None:
+        """A fixed table learns nothing."""
+
+
+class StaticLanes:
+    def __init__(self, preference: np.ndarray):
+        self.preference = preference  # (R, n_subtasks, n_actors)
+        self.rr = np.arange(len(preference))
+        self.ones = np.ones(len(preference))
+
+    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
+        ranked = self.preference[self.rr, subtasks]  # (R, n_actors)
+        if available is None:
+            return ranked[:, 0], self.ones
+        ok = np.take_along_axis(available, ranked, axis=1)
+        if not ok.any(axis=1).all():
+            raise ValueError("no actor is available")
+        return ranked[self.rr, ok.argmax(axis=1)], self.ones
+
+    def update_lanes(self, subtasks, z, contexts, actors, rewards):
+        pass
 
 
 @register("uninformed_static")

@@ -26,11 +26,10 @@ to +inf at M when ``p(M) > 0``. Hence:
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from policies.base import Decision, Request, Setting
+from policies.base import Setting
+from policies.lanes import OneLane
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec
 
@@ -65,28 +64,46 @@ def kl_upper_bounds(
     eps = np.broadcast_to(np.asarray(eps, dtype=float), P.shape[:1])
     n = P.shape[0]
     M = v[-1]
-    gap = M - v  # >= 0, zero only in the last column
-    mean = P @ v
+    # Sparse layout: only the (row, support point) pairs that carry mass, in row
+    # then support order. Sums per row are np.bincount over that list, which adds
+    # strictly in order: the result equals the dense sum (zero terms change no
+    # bit) and each row is independent of the other rows and of their number, so
+    # many runs can share one call (policies.lanes) and an empirical distribution
+    # with few occupied bins costs little.
+    rows, cols = np.nonzero(P)
+    p = P[rows, cols]
+    gap = M - v[cols]  # >= 0, zero only at the support point M
+
+    def row_sum(values: np.ndarray, which: np.ndarray = rows, size: int = n) -> np.ndarray:
+        return np.bincount(which, weights=values, minlength=size)
+
+    mean = row_sum(p * v[cols])
     U = mean.copy()
     mu = np.full(n, np.nan)
-
-    pM = P[:, -1]
-    A_M = P[:, :-1] @ np.log(gap[:-1])
-    B_M = P[:, :-1] @ (1.0 / gap[:-1])
+    below = gap > 0
+    pM = row_sum(np.where(below, 0.0, p))
     with np.errstate(divide="ignore"):
+        safe_gap = np.where(below, gap, 1.0)
+        A_M = row_sum(np.where(below, p * np.log(safe_gap), 0.0))
+        B_M = row_sum(np.where(below, p / safe_gap, 0.0))
         f_M = np.where(pM > 0, np.inf, A_M + np.log(B_M))
     positive = eps > 0
     at_top = positive & (pM >= 1.0)
     U[at_top] = M
     boundary = positive & ~at_top & (f_M <= eps)
     U[boundary] = M - np.exp(A_M[boundary] - eps[boundary])
-    interior = np.flatnonzero(positive & ~at_top & ~boundary)
+    is_interior = positive & ~at_top & ~boundary
+    interior = np.flatnonzero(is_interior)
     if interior.size == 0:
         return U, mu
 
-    Pi, ei = P[interior], eps[interior]
+    m = interior.size
+    position = np.cumsum(is_interior) - 1  # row -> index among interior rows
+    keep = is_interior[rows]
+    ri, pi, gi, vi = position[rows[keep]], p[keep], gap[keep], v[cols[keep]]
+    ei = eps[interior]
     # start: the asymptotic root f(mu) ~ var / (2 (mu - mean)^2), or the caller's
-    var = Pi @ (v * v) - mean[interior] ** 2
+    var = row_sum(pi * (vi * vi), ri, m) - mean[interior] ** 2
     s = mean[interior] + np.sqrt(np.maximum(var, 0.0) / (2.0 * ei)) - M
     s = np.maximum(s, 1e-3 * (M - v[0]))
     if mu_start is not None:
@@ -95,31 +112,33 @@ def kl_upper_bounds(
         s = np.where(good, start, s)
     lo = np.zeros_like(s)  # f(M + lo) > eps: true at 0 for interior rows
     hi = np.full_like(s, np.inf)
+    active = np.ones(m, dtype=bool)
     for _ in range(max_iter):
-        Y = s[:, None] + gap[None, :]
-        W = Pi / Y
-        B = W.sum(axis=1)
-        C = (W / Y).sum(axis=1)
-        g = (Pi * np.log(Y)).sum(axis=1) + np.log(B) - ei
-        hi = np.where(g < 0, np.minimum(hi, s), hi)
-        lo = np.where(g > 0, np.maximum(lo, s), lo)
+        Y = s[ri] + gi
+        W = pi / Y
+        B = row_sum(W, ri, m)
+        C = row_sum(W / Y, ri, m)
+        g = row_sum(pi * np.log(Y), ri, m) + np.log(B) - ei
+        hi = np.where(active & (g < 0), np.minimum(hi, s), hi)
+        lo = np.where(active & (g > 0), np.maximum(lo, s), lo)
         fp = B - C / B  # < 0 unless p is a point mass, excluded above
         with np.errstate(divide="ignore", invalid="ignore"):
             new = s - g / fp
         bad = ~((new > lo) & (new < hi))
         if bad.any():
             finite_hi = np.isfinite(hi)
-            geometric = np.sqrt(lo * np.where(finite_hi, hi, 1.0))
+            with np.errstate(invalid="ignore"):
+                geometric = np.sqrt(lo * np.where(finite_hi, hi, 1.0))
             bisect = np.where(lo > 0, np.where(hi > 4 * lo, geometric, 0.5 * (lo + hi)), 1e-3 * hi)
             new = np.where(bad, np.where(finite_hi, bisect, 4.0 * s), new)
         done = (np.abs(new - s) <= rtol * new) | (g == 0)
-        s = new
-        if done.all():
+        s = np.where(active, new, s)
+        active &= ~done
+        if not active.any():
             break
-    Y = s[:, None] + gap[None, :]
-    W = Pi / Y
+    W = pi / (s[ri] + gi)
     # sum q_i v_i with q = W / sum W: no cancellation, unlike mu - 1/B
-    U[interior] = (W @ v) / W.sum(axis=1)
+    U[interior] = row_sum(W * vi, ri, m) / row_sum(W, ri, m)
     mu[interior] = M + s
     return U, mu
 
@@ -131,7 +150,7 @@ def kl_upper_bound(p: np.ndarray, v: np.ndarray, eps: float) -> float:
 
 
 @register("klempucb")
-class KLEmpUCB(LearningSelector):
+class KLEmpUCB(OneLane, LearningSelector):
     """KL-empirical UCB (Cappé et al. 2013), non-contextual, one bandit per subtask type.
 
     Rewards are clipped to ``[0, reward_max]`` and discretised into ``bins`` equal
@@ -146,7 +165,8 @@ class KLEmpUCB(LearningSelector):
     as any actor has a finite index, and log(t) > 0); an actor never tried has
     index +inf, and the lowest-index untried available actor is chosen. The
     context is ignored. The bound is solved by :func:`kl_upper_bounds`, warm-started
-    from each actor's previous dual solution.
+    from each actor's previous dual solution. Runs in lanes (:mod:`policies.lanes`):
+    the scalar selector is one lane.
 
     Parameters:
         c: exploration scale multiplying log(t), default 5.0.
@@ -165,46 +185,78 @@ class KLEmpUCB(LearningSelector):
 
     def bind(self, setting: Setting, rng: np.random.Generator) -> None:
         super().bind(setting, rng)
-        if self.reward_max <= 0 or self.bins < 1:
-            raise ValueError("klempucb needs reward_max > 0 and bins >= 1")
-        S, n = setting.n_subtasks, setting.n_actors
-        width = self.reward_max / self.bins
-        self.support = np.append((np.arange(self.bins) + 0.5) * width, float(self.reward_max))
-        self.counts = np.zeros((S, n, self.bins + 1))
-        self.pulls = np.zeros((S, n), dtype=np.int64)
-        self.t = np.ones(S, dtype=np.int64)
-        self.mu = np.full((S, n), np.nan)  # previous dual solutions, warm starts
-        self.last_scores = np.full(n, np.inf)
+        self._bind_lane()
         self._warm_start()
 
-    def indices(self, subtask: int, actors: np.ndarray) -> np.ndarray:
-        """The current index of each actor in ``actors`` (all tried) for ``subtask``."""
-        N = self.pulls[subtask, actors].astype(float)
-        P = self.counts[subtask, actors] / N[:, None]
-        eps = self.c * math.log(self.t[subtask]) / N
-        U, mu = kl_upper_bounds(P, self.support, eps, mu_start=self.mu[subtask, actors])
-        self.mu[subtask, actors] = mu
-        return U
+    def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> KLLanes:
+        if self.reward_max <= 0 or self.bins < 1:
+            raise ValueError("klempucb needs reward_max > 0 and bins >= 1")
+        return KLLanes(settings[0], len(settings), self.c, self.reward_max, self.bins)
 
-    def select(self, request: Request) -> Decision:
-        j = request.subtask
-        available = np.asarray(request.available, dtype=bool)
-        untried = available & (self.pulls[j] == 0)
-        scores = np.full(len(available), -np.inf)
-        if untried.any():
-            scores[untried] = np.inf
-            self.last_scores = scores
-            return Decision(int(np.argmax(untried)), 1.0)
-        actors = np.flatnonzero(available)
-        scores[actors] = self.indices(j, actors)
+    # the single lane's state, for inspection
+    support = property(lambda self: self.lane.support)
+    counts = property(lambda self: self.lane.counts[0])
+    pulls = property(lambda self: self.lane.pulls[0])
+    t = property(lambda self: self.lane.t[0])
+    mu = property(lambda self: self.lane.mu[0])
+    last_scores = property(lambda self: self.lane.last_scores[0])
+
+    select = OneLane._lane_select
+    update = OneLane._lane_update
+
+
+class KLLanes:
+    """R lanes of KL-empirical UCB; state arrays carry a leading lane axis."""
+
+    def __init__(self, setting: Setting, R: int, c: float, reward_max: float, bins: int):
+        S, n = setting.n_subtasks, setting.n_actors
+        self.c, self.reward_max, self.bins = c, float(reward_max), bins
+        width = self.reward_max / bins
+        self.support = np.append((np.arange(bins) + 0.5) * width, self.reward_max)
+        self.counts = np.zeros((R, S, n, bins + 1))
+        self.pulls = np.zeros((R, S, n), dtype=np.int64)
+        self.t = np.ones((R, S), dtype=np.int64)
+        self.mu = np.full((R, S, n), np.nan)  # previous dual solutions, warm starts
+        self.last_scores = np.full((R, n), np.inf)
+        self.rr = np.arange(R)
+
+    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
+        rr, j = self.rr, subtasks
+        pulls = self.pulls[rr, j]  # (R, n)
+        if available is None:
+            available = np.ones(pulls.shape, dtype=bool)
+        untried = available & (pulls == 0)
+        exploring = untried.any(axis=1)
+        scores = np.where(untried, np.inf, -np.inf)
+        actors = untried.argmax(axis=1)  # lowest-index untried available actor
+        known = np.flatnonzero(~exploring)
+        if known.size:
+            jk = j[known]
+            N = pulls[known].astype(float)  # (m, n), all >= 1 where available
+            N_safe = np.maximum(N, 1.0)
+            P = self.counts[known, jk] / N_safe[..., None]
+            eps = self.c * np.log(self.t[known, jk])[:, None] / N_safe
+            n_actors = N.shape[1]
+            U, mu = kl_upper_bounds(
+                P.reshape(-1, P.shape[-1]),
+                self.support,
+                eps.reshape(-1),
+                mu_start=self.mu[known, jk].reshape(-1),
+            )
+            U = U.reshape(-1, n_actors)
+            tried = N > 0
+            self.mu[known, jk] = np.where(tried, mu.reshape(-1, n_actors), self.mu[known, jk])
+            U = np.where(available[known], U, -np.inf)
+            scores[known] = U
+            # ties: lowest index (argmax returns the first maximum)
+            actors[known] = U.argmax(axis=1)
         self.last_scores = scores
-        # ties: lowest index (argmax returns the first maximum)
-        return Decision(int(np.argmax(scores)), 1.0)
+        return actors, np.ones(len(actors))
 
-    def update(self, request: Request, decision: Decision, reward: float) -> None:
-        j, a = request.subtask, decision.actor
-        r = min(max(float(reward), 0.0), float(self.reward_max))
-        i = min(int(r * self.bins / self.reward_max), self.bins - 1)
-        self.counts[j, a, i] += 1.0
-        self.pulls[j, a] += 1
-        self.t[j] += 1
+    def update_lanes(self, subtasks, z, contexts, actors, rewards):
+        rr, j, a = self.rr, subtasks, actors
+        r = np.clip(np.asarray(rewards, dtype=float), 0.0, self.reward_max)
+        i = np.minimum((r * self.bins / self.reward_max).astype(np.int64), self.bins - 1)
+        self.counts[rr, j, a, i] += 1.0
+        self.pulls[rr, j, a] += 1
+        self.t[rr, j] += 1

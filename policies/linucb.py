@@ -18,29 +18,9 @@ from __future__ import annotations
 import numpy as np
 
 from policies.base import Decision, Request, Setting, choose_among
+from policies.lanes import OneLane
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec, with_intercept
-
-
-def _spd_inverse(A: np.ndarray, out: np.ndarray) -> None:
-    """Write the inverse of the small symmetric positive definite ``A`` (A0) to ``out``.
-
-    ``A`` is symmetrised first (``B^T C`` is symmetric only up to rounding). Closed
-    form for k <= 2, the usual case, where numpy's solve costs more in call
-    overhead than in arithmetic; a linear solve otherwise.
-    """
-    k = A.shape[0]
-    if k == 1:
-        out[0, 0] = 1.0 / A[0, 0]
-    elif k == 2:
-        (a, b), (c, d) = A.tolist()
-        b = 0.5 * (b + c)
-        A[0, 1] = A[1, 0] = b
-        det = a * d - b * b
-        out[0, 0], out[0, 1], out[1, 0], out[1, 1] = d / det, -b / det, -b / det, a / det
-    else:
-        A[...] = 0.5 * (A + A.T)
-        out[...] = np.linalg.solve(A, np.eye(k))
 
 
 class RidgeArms:
@@ -119,7 +99,7 @@ class LinUCBDisjoint(LearningSelector):
 
 
 @register("linucb_hybrid")
-class LinUCBHybrid(LearningSelector):
+class LinUCBHybrid(OneLane, LearningSelector):
     """Hybrid LinUCB (Li et al. 2010, Algorithm 2): shared beta on z plus theta per actor.
 
     Model ``E[r] = z . beta + x_a . theta_a`` with shared features ``z = request.z``
@@ -130,8 +110,9 @@ class LinUCBHybrid(LearningSelector):
     evaluated as ``(z - u)^T A0^-1 (z - u) + x^T A_a^-1 x`` with
     ``u = B_a^T A_a^-1 x``, which is the paper's four-term expression regrouped.
     ``A_a^-1`` is updated by Sherman-Morrison; ``A0`` (k x k, not a rank-one
-    update) is re-solved once per update, never per decision. After ``select`` the
-    scores of all actors are in ``last_scores``.
+    update) is re-inverted once per update, never per decision. After ``select``
+    the scores of all actors are in ``last_scores``. Runs in lanes
+    (:mod:`policies.lanes`): the scalar selector is one lane.
 
     Parameters:
         alpha: width of the confidence bound (exploration), default 1.0.
@@ -146,69 +127,124 @@ class LinUCBHybrid(LearningSelector):
 
     def bind(self, setting: Setting, rng: np.random.Generator) -> None:
         super().bind(setting, rng)
-        S, n = setting.n_subtasks, setting.n_actors
-        k = len(setting.shared_features)
-        d = len(setting.actor_features) + bool(self.intercept)
-        self.k, self.d = k, d
-        self.A0 = np.broadcast_to(np.eye(k), (S, k, k)).copy()
-        self.A0inv = self.A0.copy()
-        self.b0 = np.zeros((S, k))
-        self.beta = np.zeros((S, k))
-        # [A_a^-1 | A_a^-1 B_a] in one array: one batched product x^T G gives both
-        # A_a^-1 x (A_a^-1 is symmetric) and u = B_a^T A_a^-1 x
-        self.G = np.zeros((S, n, d, d + k))
-        self.Ainv = self.G[..., :d]
-        self.Ainv[...] = np.eye(d)
-        self.C = self.G[..., d:]  # A_a^-1 B_a, refreshed for the arm an update touches
-        self.B = np.zeros((S, n, d, k))
-        self.b = np.zeros((S, n, d))
-        self.Ab = np.zeros((S, n, d))  # A_a^-1 b_a
-        self.last_scores = np.zeros(n)
+        self._bind_lane()
         self._warm_start()
 
-    def scores(self, request: Request) -> np.ndarray:
-        """The upper confidence bound of every actor for ``request``."""
-        j, d = request.subtask, self.d
-        z = np.asarray(request.z, dtype=float)
-        X = with_intercept(request.contexts, self.intercept)
-        beta = self.beta[j]
-        R = np.matmul(X[:, None, :], self.G[j])[:, 0, :]  # [(A^-1 x)^T | u^T], (n, d + k)
-        u = R[:, d:]
-        w = z - u
-        s = (R[:, :d] * X).sum(axis=1)
-        s += ((w @ self.A0inv[j]) * w).sum(axis=1)
+    def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> HybridLanes:
+        return HybridLanes(settings[0], len(settings), self.alpha, self.intercept)
+
+    @property
+    def last_scores(self) -> np.ndarray:
+        return self.lane.last_scores[0]
+
+    select = OneLane._lane_select
+    update = OneLane._lane_update
+
+
+def _sym_inverse(A: np.ndarray) -> np.ndarray:
+    """Inverses of a stack of small symmetric positive definite matrices ``(..., k, k)``.
+
+    ``A`` is symmetrised first (``B^T C`` is symmetric only up to rounding). Closed
+    form for k <= 2 (the usual case), element-wise so that each matrix's result is
+    independent of the stack; LAPACK (one matrix at a time) otherwise.
+    """
+    k = A.shape[-1]
+    if k == 0:
+        return A.copy()
+    if k == 1:
+        return 1.0 / A
+    if k == 2:
+        a, d = A[..., 0, 0], A[..., 1, 1]
+        b = 0.5 * (A[..., 0, 1] + A[..., 1, 0])
+        det = a * d - b * b
+        out = np.empty_like(A)
+        out[..., 0, 0] = d / det
+        out[..., 0, 1] = out[..., 1, 0] = -b / det
+        out[..., 1, 1] = a / det
+        return out
+    sym = 0.5 * (A + np.swapaxes(A, -1, -2))
+    flat = sym.reshape(-1, k, k)
+    eye = np.eye(k)
+    return np.stack([np.linalg.solve(m, eye) for m in flat]).reshape(A.shape)
+
+
+class HybridLanes:
+    """R lanes of hybrid LinUCB, state with a leading lane axis.
+
+    Shapes (R lanes, S subtask bandits, n actors, k shared and d actor features):
+    ``A0``, ``A0inv`` (R, S, k, k); ``b0``, ``beta`` (R, S, k); ``Ainv`` (R, S, n, d, d);
+    ``C = A_a^-1 B_a`` (R, S, n, d, k); ``B`` (R, S, n, d, k); ``b``, ``Ab = A_a^-1 b_a``
+    (R, S, n, d). Products are element-wise multiplications summed along one axis.
+    """
+
+    def __init__(self, setting: Setting, R: int, alpha: float, intercept: bool):
+        S, n = setting.n_subtasks, setting.n_actors
+        k = len(setting.shared_features)
+        d = len(setting.actor_features) + bool(intercept)
+        self.k, self.d, self.alpha, self.intercept = k, d, alpha, intercept
+        self.rr = np.arange(R)
+        self.A0 = np.broadcast_to(np.eye(k), (R, S, k, k)).copy()
+        self.A0inv = self.A0.copy()
+        self.b0 = np.zeros((R, S, k))
+        self.beta = np.zeros((R, S, k))
+        self.Ainv = np.broadcast_to(np.eye(d), (R, S, n, d, d)).copy()
+        self.C = np.zeros((R, S, n, d, k))
+        self.B = np.zeros((R, S, n, d, k))
+        self.b = np.zeros((R, S, n, d))
+        self.Ab = np.zeros((R, S, n, d))
+        self.last_scores = np.zeros((R, n))
+
+    def scores(self, subtasks: np.ndarray, z: np.ndarray, contexts: np.ndarray) -> np.ndarray:
+        rr, j = self.rr, subtasks
+        X = with_intercept(contexts, self.intercept)  # (R, n, d)
+        Ainv = self.Ainv[rr, j]  # (R, n, d, d)
+        C = self.C[rr, j]  # (R, n, d, k)
+        beta = self.beta[rr, j]  # (R, k)
+        Xc = X[..., :, None]
+        Ax = (Xc * Ainv).sum(axis=-2)  # x^T A^-1 (A^-1 symmetric), (R, n, d)
+        u = (Xc * C).sum(axis=-2)  # u = B^T A^-1 x, (R, n, k)
+        w = z[:, None, :] - u
+        wA = (w[..., :, None] * self.A0inv[rr, j][:, None]).sum(axis=-2)
+        s = (Ax * X).sum(axis=-1) + (wA * w).sum(axis=-1)
         np.maximum(s, 0.0, out=s)  # a sum of positive definite forms: clip rounding
         # x . theta_a = x . A_a^-1 b_a - u . beta, with theta_a = A_a^-1 (b_a - B_a beta)
-        mean = (X * self.Ab[j]).sum(axis=1)
-        mean += z @ beta
-        mean -= u @ beta
+        mean = (X * self.Ab[rr, j]).sum(axis=-1)
+        mean += (z * beta).sum(axis=-1)[:, None]
+        mean -= (u * beta[:, None, :]).sum(axis=-1)
         return mean + self.alpha * np.sqrt(s, out=s)
 
-    def select(self, request: Request) -> Decision:
-        self.last_scores = self.scores(request)
-        return Decision(choose_among(self.last_scores, request.available), 1.0)
+    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
+        scores = self.scores(subtasks, z, contexts)
+        self.last_scores = scores
+        if available is not None:
+            scores = np.where(available, scores, -np.inf)
+        return scores.argmax(axis=1), np.ones(len(scores))
 
-    def update(self, request: Request, decision: Decision, reward: float) -> None:
-        j, a, r = request.subtask, decision.actor, float(reward)
-        z = np.asarray(request.z, dtype=float)
-        x = with_intercept(request.contexts[a], self.intercept)
-        A0, b0 = self.A0[j], self.b0[j]
-        Ainv, B, b = self.Ainv[j, a], self.B[j, a], self.b[j, a]
+    def update_lanes(self, subtasks, z, contexts, actors, rewards):
+        rr, j, a = self.rr, subtasks, actors
+        x = with_intercept(contexts[rr, a], self.intercept)  # (R, d)
+        r = np.asarray(rewards, dtype=float)
+        Ainv, B, b, C = self.Ainv[rr, j, a], self.B[rr, j, a], self.b[rr, j, a], self.C[rr, j, a]
+        A0, b0 = self.A0[rr, j], self.b0[rr, j]
         # Algorithm 2, lines 17-22
-        A0 += B.T @ self.C[j, a]
-        b0 += self.C[j, a].T @ b
-        u = Ainv @ x
-        Ainv -= (u[:, None] * u) / (1.0 + x @ u)
-        B += x[:, None] * z
-        b += r * x
-        C = Ainv @ B
-        self.C[j, a] = C
-        self.Ab[j, a] = Ainv @ b
-        A0 += z[:, None] * z - B.T @ C
-        b0 += r * z - C.T @ b
+        A0 += (B[..., :, :, None] * C[..., :, None, :]).sum(axis=-3)  # B^T A^-1 B
+        b0 += (C * b[..., None]).sum(axis=-2)  # B^T A^-1 b
+        u = (Ainv * x[:, None, :]).sum(axis=-1)
+        xu = (x * u).sum(axis=-1)
+        Ainv -= (u[:, :, None] * u[:, None, :]) / (1.0 + xu)[:, None, None]
+        B += x[:, :, None] * z[:, None, :]
+        b += r[:, None] * x
+        C = (Ainv[..., :, :, None] * B[..., None, :, :]).sum(axis=-2)
+        Ab = (Ainv * b[:, None, :]).sum(axis=-1)
+        A0 += z[:, :, None] * z[:, None, :] - (B[..., :, :, None] * C[..., :, None, :]).sum(axis=-3)
+        b0 += r[:, None] * z - (C * b[..., None]).sum(axis=-2)
+        self.Ainv[rr, j, a], self.B[rr, j, a], self.b[rr, j, a] = Ainv, B, b
+        self.C[rr, j, a], self.Ab[rr, j, a] = C, Ab
+        self.A0[rr, j], self.b0[rr, j] = A0, b0
         if self.k:
-            _spd_inverse(A0, self.A0inv[j])
-            self.beta[j] = self.A0inv[j] @ b0
+            A0inv = _sym_inverse(A0)
+            self.A0inv[rr, j] = A0inv
+            self.beta[rr, j] = (A0inv * b0[:, None, :]).sum(axis=-1)
 
 
 @register("linucb_discounted")

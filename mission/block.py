@@ -1,0 +1,170 @@
+"""The fast study-mode engine: a block of runs stepped in lockstep.
+
+In study mode (``failures.mode: periodic``) help is instantaneous and only
+proficiency depends on the policy's choices, so the world of a run is the same for
+every policy by construction (common random numbers). Each run's humans are
+simulated once on their own SimPy calendar and their histories read at every
+failure tick in one vectorised step (a *tape*, ``mission.run.build_tape``). Every
+run of a study has the same failure ticks, so the tapes of a block of runs stack
+into arrays with a leading run axis, and each policy replays them with one *lane*
+per run (``policies.lanes``): request e of every run of the block, then request
+e + 1. The bookkeeping below is element-wise across lanes, and lane-native policies
+are too, so a run's ledger rows do not depend on which block it was in, nor on the
+block size (tested against single runs and against the live engine).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mission.run import (
+    EventArrays,
+    Model,
+    PolicyError,
+    RunResult,
+    _knowledge,
+    _needs_informed,
+    _noise,
+    _trace,
+    assemble,
+    build_tape,
+)
+from mission.scenario import Scenario
+from mission.world import POLICY, periodic_failures, run_seed, simulate_world, stream
+from policies import registry
+from policies.lanes import LaneSelector, lanes_of
+
+
+@dataclass
+class LaneRecords:
+    """One run's decisions of one policy, in the columns ``assemble`` reads."""
+
+    records: dict[str, np.ndarray]
+
+
+def _stack(tapes: list[EventArrays]) -> EventArrays:
+    return EventArrays(*(np.stack([getattr(t, f) for t in tapes]) for f in EventArrays.__slots__))
+
+
+def replay(
+    model: Model,
+    tape: EventArrays,
+    types: np.ndarray,
+    hours: list[float],
+    noise: np.ndarray | None,
+    lanes: LaneSelector | None,
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Replay stacked tapes ``(R, E, ...)`` with one policy (``None``: the omniscient pass).
+
+    Returns the records, each ``(R, E)`` (``context`` ``(R, E, d)``), and how often
+    each actor was the oracle's best per subtask type ``(R, n_subtasks, n_actors)``.
+    """
+    R, E, A = tape.base.shape
+    h = model.scenario.humans
+    step, cap = h.proficiency_step, h.proficiency_cap
+    proficiency = np.full((R, A, model.n_subtasks), h.proficiency_start)
+    best_counts = np.zeros((R, model.n_subtasks, A), dtype=np.int64)
+    rr = np.arange(R)
+    d = tape.context.shape[-1]
+    rec = {
+        "actor": np.empty((R, E), dtype=np.int64),
+        "probability": np.empty((R, E)),
+        "benefit": np.empty((R, E)),
+        "cost": np.empty((R, E)),
+        "reward": np.empty((R, E)),
+        "observed_reward": np.empty((R, E)),
+        "oracle_actor": np.empty((R, E), dtype=np.int64),
+        "oracle_reward": np.empty((R, E)),
+        "context": np.empty((R, E, d)),
+    }
+    ones = np.ones(R)
+    column = model.proficiency_column
+    for e in range(E):
+        j = types[:, e]
+        prof = proficiency[rr, :, j]  # (R, A)
+        base, cost = tape.base[:, e], tape.cost[:, e]
+        rewards = base * prof / cost
+        best = rewards.argmax(axis=1)
+        context = tape.context[:, e]
+        if column is not None:
+            context = context.copy()
+            context[:, :, column] = prof
+        if lanes is None:
+            actors, probabilities = best, ones
+        else:
+            z = tape.policy_z[:, e]
+            actors, probabilities = lanes.select_lanes(j, z, context, e, hours[e])
+            actors = np.asarray(actors, dtype=np.int64)
+            if actors.min() < 0 or actors.max() >= A:
+                raise PolicyError(f"policy chose an actor outside 0..{A - 1} at event {e}")
+        reward = rewards[rr, actors]
+        observed = reward if noise is None else reward + noise[:, e][rr, actors]
+        if lanes is not None:
+            lanes.update_lanes(j, z, context, actors, observed)
+        chosen_prof = prof[rr, actors]
+        rec["actor"][:, e] = actors
+        rec["probability"][:, e] = probabilities
+        rec["benefit"][:, e] = base[rr, actors] * chosen_prof
+        rec["cost"][:, e] = cost[rr, actors]
+        rec["reward"][:, e] = reward
+        rec["observed_reward"][:, e] = observed
+        rec["oracle_actor"][:, e] = best
+        rec["oracle_reward"][:, e] = rewards[rr, best]
+        rec["context"][:, e] = context[rr, actors]
+        grown = chosen_prof + step
+        proficiency[rr, actors, j] = grown if cap is None else np.minimum(grown, cap)
+        best_counts[rr, j, best] += 1
+    return rec, best_counts
+
+
+def run_block(scenario: Scenario, runs: list[int], model: Model | None = None) -> list[RunResult]:
+    """Runs ``runs`` of a study-mode scenario in lockstep; one ``RunResult`` per run."""
+    if scenario.failures.mode != "periodic":
+        raise ValueError("the block engine runs study mode (failures.mode: periodic) only")
+    model = model or Model(scenario)
+    seeds = [run_seed(scenario.seed, r) for r in runs]
+    tapes, types, noises = [], [], []
+    ticks = robots = None
+    for seed in seeds:
+        ticks, robots, run_types = periodic_failures(scenario, seed)
+        histories = simulate_world(scenario, seed, scenario.clock.duration_ticks)
+        tape = build_tape(model, histories, ticks, run_types)
+        if getattr(scenario, "drift", None) is not None:  # drifting humans (mission.drift)
+            from mission.drift import drifted
+
+            tape = drifted(model, tape, ticks, run_types, seed)
+        tapes.append(tape)
+        types.append(run_types)
+        noises.append(_noise(scenario, seed, len(ticks), model.n_actors))
+    stacked = _stack(tapes)
+    all_types = np.stack(types)
+    noise = None if noises[0] is None else np.stack(noises)
+    hours = (ticks * scenario.clock.hours_per_tick).tolist()
+
+    informed = [None] * len(runs)
+    if _needs_informed(scenario):
+        _, counts = replay(model, stacked, all_types, hours, noise, None)
+        informed = list(counts)
+    knowledge = [_knowledge(model, informed[r]) for r in range(len(runs))]
+    per_policy = []
+    for p, spec in enumerate(scenario.policies):
+        selector = registry.make(spec.name, spec.params)
+        needs = getattr(selector, "requires", ())
+        settings = [model.setting({k: kn[k] for k in needs}) for kn in knowledge]
+        rngs = [stream(seed, POLICY, p) for seed in seeds]
+        lanes = lanes_of(selector, settings, rngs)
+        per_policy.append(replay(model, stacked, all_types, hours, noise, lanes)[0])
+
+    results = []
+    events = np.arange(len(ticks))
+    for i, (run, seed) in enumerate(zip(runs, seeds, strict=True)):
+        outcomes = [
+            LaneRecords({"event": events, **{k: v[i] for k, v in rec.items()}})
+            for rec in per_policy
+        ]
+        columns = assemble(scenario, model, run, seed, ticks, robots, types[i], tapes[i], outcomes)
+        trace = _trace(scenario, run, ticks, tapes[i]) if scenario.output.trace_run == run else None
+        results.append(RunResult(run, seed, columns, trace))
+    return results

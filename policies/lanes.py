@@ -1,0 +1,153 @@
+"""Lanes: one policy resolving the same request of several independent runs at once.
+
+In study mode every Monte Carlo run has the same number of requests at the same
+ticks, so a block of R runs can be stepped in lockstep: request e of run 0, of
+run 1, ... of run R-1, then request e + 1. A *lane* is one run's copy of a policy.
+A policy whose arithmetic is written for a leading lane axis does the work of R
+decisions in one numpy step, which is where the engine's speed comes from.
+
+Contract: lane r must behave exactly as a scalar selector bound with
+``settings[r]`` and ``rngs[r]``, to the last bit, whatever R is. Native lane
+implementations therefore use only element-wise operations and reductions along
+one axis (never a BLAS product whose rounding could depend on the batch shape),
+and their scalar selectors run the same code with one lane. Tests check both.
+
+Every selector works in lanes: ``lanes_of`` uses a class's native implementation
+when it has one (a ``lanes`` method) and otherwise ``ScalarLanes``, which loops
+over R ordinary selectors.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Protocol
+
+import numpy as np
+
+from policies.base import Decision, Request, Setting
+
+
+class LaneSelector(Protocol):
+    """R independent copies of a policy, stepped together."""
+
+    def select_lanes(
+        self,
+        subtasks: np.ndarray,
+        z: np.ndarray,
+        contexts: np.ndarray,
+        event: int,
+        hours: float,
+        available: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Chosen actor ``(R,)`` and its probability ``(R,)`` for each lane.
+
+        ``subtasks`` is ``(R,)``, ``z`` is ``(R, k)``, ``contexts`` is ``(R, n_actors, d)``,
+        ``available`` is ``(R, n_actors)`` or None when every actor is available.
+        """
+        ...
+
+    def update_lanes(
+        self,
+        subtasks: np.ndarray,
+        z: np.ndarray,
+        contexts: np.ndarray,
+        actors: np.ndarray,
+        rewards: np.ndarray,
+    ) -> None:
+        """Feed back each lane's reward of its chosen actor (``contexts`` as in select)."""
+        ...
+
+
+class ScalarLanes:
+    """Lanes made of R ordinary selectors (any third-party policy works this way)."""
+
+    def __init__(self, template, settings: list[Setting], rngs: list[np.random.Generator]):
+        self.selectors = []
+        for setting, rng in zip(settings, rngs, strict=True):
+            selector = copy.deepcopy(template)
+            selector.bind(setting, rng)
+            self.selectors.append(selector)
+        self.n_actors = settings[0].n_actors
+        self._all = np.ones(self.n_actors, dtype=bool)
+        self._requests: list[Request] = []
+        self._decisions: list[Decision] = []
+
+    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
+        actors = np.empty(len(self.selectors), dtype=np.int64)
+        probabilities = np.empty(len(self.selectors))
+        self._requests, self._decisions = [], []
+        for r, selector in enumerate(self.selectors):
+            mask = self._all if available is None else available[r]
+            request = Request(int(subtasks[r]), z[r], contexts[r], mask, event, hours)
+            decision = selector.select(request)
+            actor = decision.actor
+            if not (0 <= actor < self.n_actors and mask[actor]):
+                raise ValueError(f"policy chose actor {actor!r}, which is not available")
+            actors[r], probabilities[r] = actor, decision.probability
+            self._requests.append(request)
+            self._decisions.append(decision)
+        return actors, probabilities
+
+    def update_lanes(self, subtasks, z, contexts, actors, rewards):
+        for selector, request, decision, reward in zip(
+            self.selectors, self._requests, self._decisions, rewards.tolist(), strict=True
+        ):
+            selector.update(request, decision, reward)
+
+
+def lanes_of(selector, settings: list[Setting], rngs: list[np.random.Generator]) -> LaneSelector:
+    """R lanes of ``selector`` (an unbound instance carrying its parameters)."""
+    native = getattr(selector, "lanes", None)
+    if native is None:
+        return ScalarLanes(selector, settings, rngs)  # each copy warm-starts in bind
+    lanes = native(settings, rngs)
+    prior = getattr(selector, "prior", None)
+    if prior is not None:
+        from policies.warmstart import ledger_requests
+
+        R = len(settings)
+        for request, decision, reward in ledger_requests(prior, settings[0]):
+            lanes.update_lanes(
+                np.full(R, request.subtask),
+                np.broadcast_to(np.asarray(request.z, dtype=float), (R, len(request.z))),
+                np.broadcast_to(request.contexts, (R, *request.contexts.shape)),
+                np.full(R, decision.actor),
+                np.full(R, float(reward)),
+            )
+    return lanes
+
+
+class OneLane:
+    """Mixin for selectors with a native lane implementation: the scalar API on one lane.
+
+    Subclasses implement ``lanes(settings, rngs)`` and call ``self._bind_lane()``
+    from ``bind`` (after ``super().bind``); ``select``/``update`` then run the lane
+    code with R = 1, so the scalar and the lane results are the same numbers.
+    """
+
+    lane: object
+
+    def _bind_lane(self) -> None:
+        self.lane = self.lanes([self.setting], [self.rng])
+
+    def _lane_select(self, request: Request) -> Decision:
+        available = np.asarray(request.available, dtype=bool)
+        actors, probabilities = self.lane.select_lanes(
+            np.array([request.subtask]),
+            np.asarray(request.z, dtype=float)[None],
+            np.asarray(request.contexts, dtype=float)[None],
+            request.event,
+            request.hours,
+            None if available.all() else available[None],
+        )
+        return Decision(int(actors[0]), float(probabilities[0]))
+
+    def _lane_update(self, request: Request, decision: Decision, reward: float) -> None:
+        a = decision.actor
+        self.lane.update_lanes(
+            np.array([request.subtask]),
+            np.asarray(request.z, dtype=float)[None],
+            np.asarray(request.contexts, dtype=float)[None],
+            np.array([a]),
+            np.array([float(reward)]),
+        )
