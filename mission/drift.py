@@ -26,12 +26,13 @@ if TYPE_CHECKING:
 
 
 class DriftPath:
-    """Reward weights of one run over time: ``(grid, actors, subtasks, 6)``.
+    """Reward weights of one run over time.
 
-    Grid point ``g`` holds the weights from hour ``g * step_hours`` on. Each step
-    adds ``N(0, sd_per_sol^2 * step_hours / hours_per_day)`` to every weight, then
-    clips to [0, 1]; a ``DriftStep`` at sol ``s`` applies from the first grid point
-    at or after hour ``s * hours_per_day``.
+    ``grid[k]`` ``(actors, subtasks, 6)`` holds from hour ``hours[k]`` until the
+    next breakpoint. Breakpoints are every ``step_hours`` (where each weight gets
+    ``N(0, sd_per_sol^2 * step_hours / hours_per_day)`` added, then is clipped to
+    [0, 1]) and the exact time of each ``DriftStep`` (sol ``s`` starts at hour
+    ``s * hours_per_day``). An event exactly at a breakpoint sees the new weights.
     """
 
     def __init__(
@@ -40,38 +41,41 @@ class DriftPath:
         drift = scenario.drift
         assert drift is not None
         clock = scenario.clock
-        self.step_ticks = drift.step_hours * clock.ticks_per_hour
-        # task-mode help can end after the mission; the tail keeps indices in range
-        hours = clock.duration_days * clock.hours_per_day + tail_hours
-        n = int(math.ceil(hours / drift.step_hours)) + 1
+        self.hours_per_tick = clock.hours_per_tick
+        # task-mode help can end after the mission; the tail keeps the walk going
+        end = clock.duration_days * clock.hours_per_day + tail_hours
+        n_walk = int(math.ceil(end / drift.step_hours)) + 1
+        events: dict[float, list] = {g * drift.step_hours: [] for g in range(n_walk)}
+        for step in drift.steps:
+            events.setdefault(step.sol * clock.hours_per_day, []).append(step)
+        walk_at = {g * drift.step_hours for g in range(1, n_walk)}
         rng = stream(seed, DRIFT)
         sd = drift.sd_per_sol * math.sqrt(drift.step_hours / clock.hours_per_day)
         names = scenario.actor_names
-        at: dict[int, list] = {}
-        for step in drift.steps:
-            g = int(math.ceil(step.sol * clock.hours_per_day / drift.step_hours - 1e-9))
-            at.setdefault(g, []).append(step)
         shape = population.weights.shape
-        grid = np.empty((n, *shape))
+        hours = sorted(events)
+        grid = np.empty((len(hours), *shape))
         w = population.weights.copy()
-        for g in range(n):
-            if g > 0 and sd > 0:
+        for k, hour in enumerate(hours):
+            if hour in walk_at and sd > 0:
                 w = np.clip(w + rng.normal(0.0, sd, size=shape), 0.0, 1.0)
-            for step in at.get(g, ()):
+            for step in events[hour]:
                 a = names.index(step.actor)
                 if step.change == "scale":
                     w[a] = np.clip(w[a] * step.scale, 0.0, 1.0)
                 else:
                     s, f = population.successes[a], population.failures[a]
                     w[a] = rng.beta(s[:, None], f[:, None], size=shape[1:])
-            grid[g] = w
+            grid[k] = w
+        self.hours = np.array(hours)
         self.grid = grid
 
     def weights(self, ticks: np.ndarray, types: np.ndarray) -> np.ndarray:
         """Weights ``(n, actors, 6)`` for requests at ``ticks`` of ``types``."""
-        g = np.floor(np.asarray(ticks, dtype=float) / self.step_ticks + 1e-9).astype(np.int64)
-        g = np.clip(g, 0, len(self.grid) - 1)
-        return self.grid[g, :, np.asarray(types), :]
+        hours = np.asarray(ticks, dtype=float) * self.hours_per_tick
+        k = np.searchsorted(self.hours, hours, side="right") - 1
+        k = np.clip(k, 0, len(self.grid) - 1)
+        return self.grid[k, :, np.asarray(types), :]
 
 
 def drifted(
