@@ -2,12 +2,13 @@
 
 Two engines share every piece of arithmetic:
 
-* ``run_study_mode`` (the fast path). In study mode help is instantaneous and only
-  proficiency depends on the policy's choices, so the world is the same for every
-  policy by construction (common random numbers). The humans are simulated once on
-  the SimPy calendar; their recorded histories are read at every failure tick in
-  one vectorised step (a *tape*); then each policy replays the tape, keeping only
-  its own proficiency table and learner state.
+* ``run_study_mode`` (the fast path, ``mission.block``). In study mode help is
+  instantaneous and only proficiency depends on the policy's choices, so the world
+  is the same for every policy by construction (common random numbers). The humans
+  are simulated once on the SimPy calendar; their recorded histories are read at
+  every failure tick in one vectorised step (a *tape*); then each policy replays
+  the tape, keeping only its own proficiency table and learner state, for a whole
+  block of runs at once.
 * ``run_live`` (the general path). Robots are SimPy processes that raise failures
   on the calendar; each request is resolved when it happens from the humans' lazy
   state. Each policy gets its own world. Task mode (choices that feed back into the
@@ -25,7 +26,7 @@ from mission.actors import ASLEEP_CODES, EVA, LOCATIONS, History
 from mission.clock import environment
 from mission.rewards import Population, assistance_cost, base_benefit, draw_population
 from mission.scenario import REWARD_ACTOR_FEATURES, Scenario
-from mission.world import NOISE, POLICY, World, periodic_failures, run_seed, simulate_world, stream
+from mission.world import NOISE, POLICY, World, periodic_failures, run_seed, stream
 from policies import registry
 from policies.base import Request, Setting
 
@@ -266,41 +267,10 @@ def _needs_informed(scenario: Scenario) -> bool:
 
 
 def run_study_mode(scenario: Scenario, run: int, model: Model | None = None) -> RunResult:
-    """The fast engine: one world simulation serves every policy of the run."""
-    if scenario.failures.mode != "periodic":
-        raise ValueError("the fast engine runs study mode (failures.mode: periodic) only")
-    model = model or Model(scenario)
-    seed = run_seed(scenario.seed, run)
-    ticks, robots, types = periodic_failures(scenario, seed)
-    histories = simulate_world(scenario, seed, scenario.clock.duration_ticks)
-    tape = build_tape(model, histories, ticks, types)
-    if scenario.drift is not None:  # drifting humans; absent, the tape is untouched
-        from mission.drift import drifted
+    """The fast engine for one run: a block of one (``mission.block``)."""
+    from mission.block import run_block
 
-        tape = drifted(model, tape, ticks, types, seed)
-    noise = _noise(scenario, seed, len(ticks), model.n_actors)
-    hours = ticks * scenario.clock.hours_per_tick
-    hours_list = hours.tolist()
-    types_list = types.tolist()
-
-    def replay(assignment: Assignment) -> Assignment:
-        for e in range(len(ticks)):
-            if noise is not None:
-                assignment.noise = noise[e]
-            assignment.assign(e, types_list[e], tape, e, hours_list[e])
-        return assignment
-
-    informed = None
-    if _needs_informed(scenario):
-        informed = replay(Assignment(model, None, omniscient=True)).best_counts
-    knowledge = _knowledge(model, informed)
-    outcomes = []
-    for p in range(len(scenario.policies)):
-        selector = make_selector(scenario, model, p, seed, knowledge)
-        outcomes.append(replay(Assignment(model, selector)))
-    columns = assemble(scenario, model, run, seed, ticks, robots, types, tape, outcomes)
-    trace = _trace(scenario, run, ticks, tape) if scenario.output.trace_run == run else None
-    return RunResult(run, seed, columns, trace)
+    return run_block(scenario, [run], model)[0]
 
 
 def _noise(scenario: Scenario, seed: int, n_events: int, n_actors: int) -> np.ndarray | None:
