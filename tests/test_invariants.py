@@ -31,9 +31,10 @@ FAILURE_MODES = ["periodic"]
 def transition_rows(draw) -> dict[str, dict[str, float]]:
     table = {}
     for row in CREW_LOCATIONS:
-        weights = draw(
-            st.lists(st.integers(0, 50), min_size=3, max_size=3).filter(lambda w: sum(w) > 0)
-        )
+        weights = draw(st.lists(st.integers(0, 50), min_size=3, max_size=3))
+        if sum(weights) == 0:
+            weights = [0, 0, 0]
+            weights[CREW_LOCATIONS.index(row)] = 1  # an absorbing row is a valid row
         probs = [w / sum(weights) for w in weights]
         probs[-1] = max(0.0, 1.0 - probs[0] - probs[1])  # exact row sum, within tolerance
         table[row] = dict(zip(CREW_LOCATIONS, probs, strict=True))
