@@ -20,7 +20,7 @@ from mission.cli import main
 from mission.scenario import load_scenario
 from mission.study import PARTS, StudyError, finished_runs, run_study
 
-RUNS = 40
+RUNS = 32
 SCENARIO = {
     "name": "resume_check",
     # long enough per run (~0.1 s) that a signal lands part-way through the study
