@@ -38,14 +38,26 @@ class StudyError(RuntimeError):
     """The study cannot start (output folder conflicts, changed scenario on resume)."""
 
 
+#: most runs one task steps in lockstep (study mode, ``mission.block``)
+MAX_BLOCK = 32
+
+
 @dataclass(frozen=True, slots=True)
 class Task:
-    """One run of one cell, as plain picklable data."""
+    """A block of runs of one cell, as plain picklable data."""
 
     cell: str
-    run: int
+    runs: tuple[int, ...]
     scenario: dict[str, Any]
     fingerprint: str
+
+    @property
+    def run(self) -> int:
+        return self.runs[0]
+
+    def alone(self) -> list[Task]:
+        """One task per run (a failed block's runs are retried one by one)."""
+        return [Task(self.cell, (r,), self.scenario, self.fingerprint) for r in self.runs]
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,8 +75,9 @@ class TaskResult:
 _MODEL_CACHE: dict[str, Any] = {}
 
 
-def execute(task: Task) -> TaskResult:
+def execute(task: Task) -> list[TaskResult]:
     """Run one task (in whatever process the executor chose) and format its rows."""
+    from mission.block import run_block
     from mission.run import Model, run_engine
 
     try:
@@ -75,30 +88,49 @@ def execute(task: Task) -> TaskResult:
             _MODEL_CACHE.clear()  # one scenario at a time is enough; keeps memory flat
             _MODEL_CACHE[task.fingerprint] = entry
         scenario, model = entry
-        result = run_engine(scenario, task.run, model)
-        trace_csv = None
-        if result.trace is not None:
-            trace = ledger.trace_frame(
-                result.trace,
-                scenario.actor_names,
-                tuple(a.kind for a in scenario.actors),
-                LOCATIONS,
-            )
-            trace_csv = trace.to_csv(
-                index=False, float_format=ledger.FLOAT_FORMAT, lineterminator="\n"
-            )
-        return TaskResult(
-            task.cell,
-            task.run,
-            result.seed,
-            result.n_rows,
-            ledger.format_rows(result.columns),
-            ledger.header_line(result.columns),
-            trace_csv,
-        )
+        if scenario.failures.mode == "periodic":
+            results = run_block(scenario, list(task.runs), model)
+        else:
+            results = [run_engine(scenario, r, model) for r in task.runs]
+        return [_formatted(task.cell, scenario, result) for result in results]
     except Exception as exc:  # a failed run is recorded, not fatal to the batch
         detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
-        return TaskResult(task.cell, task.run, None, 0, None, None, None, error=detail)
+        return [
+            TaskResult(task.cell, r, None, 0, None, None, None, error=detail) for r in task.runs
+        ]
+
+
+def _formatted(cell: str, scenario: Scenario, result) -> TaskResult:
+    trace_csv = None
+    if result.trace is not None:
+        trace = ledger.trace_frame(
+            result.trace,
+            scenario.actor_names,
+            tuple(a.kind for a in scenario.actors),
+            LOCATIONS,
+        )
+        trace_csv = trace.to_csv(index=False, float_format=ledger.FLOAT_FORMAT, lineterminator="\n")
+    return TaskResult(
+        cell,
+        result.run,
+        result.seed,
+        result.n_rows,
+        ledger.format_rows(result.columns),
+        ledger.header_line(result.columns),
+        trace_csv,
+    )
+
+
+def blocks(runs: list[int], jobs: int, lockstep: bool) -> list[tuple[int, ...]]:
+    """Split runs into tasks: blocks of up to MAX_BLOCK, at least two per worker.
+
+    Blocking changes no result (a run's rows do not depend on its block), only
+    how work is shared out and how often finished runs reach the disk.
+    """
+    if not lockstep or not runs:
+        return [(r,) for r in runs]
+    size = max(1, min(MAX_BLOCK, -(-len(runs) // (2 * max(jobs, 1)))))
+    return [tuple(runs[i : i + size]) for i in range(0, len(runs), size)]
 
 
 # ----------------------------------------------------------------------------------------
@@ -332,6 +364,7 @@ def run_study(
     if scenario.sweep is not None:
         _write_sweep_index(out, outputs)
 
+    jobs = jobs or os.cpu_count() or 1
     pending: list[Task] = []
     report = StudyReport(out, outputs, runs_total=sum(c.cell.scenario.runs for c in outputs))
     for c in outputs:
@@ -344,15 +377,14 @@ def run_study(
             shutil.rmtree(c.parts)
         data = c.cell.scenario.model_dump(mode="json")
         fp = c.cell.scenario.fingerprint()
-        pending.extend(
-            Task(c.cell.name, r, data, fp) for r in range(c.cell.scenario.runs) if r not in done
-        )
+        todo = [r for r in range(c.cell.scenario.runs) if r not in done]
+        lockstep = c.cell.scenario.failures.mode == "periodic"
+        pending.extend(Task(c.cell.name, b, data, fp) for b in blocks(todo, jobs, lockstep))
     report.runs_done = report.runs_resumed
     if on_progress:
         on_progress(report.runs_done, report.runs_total)
     by_name = {c.cell.name: c for c in outputs}
 
-    jobs = jobs or os.cpu_count() or 1
     results = _run_tasks(pending, executor, jobs, report)
     try:
         for result in results:
@@ -456,50 +488,60 @@ def _run_tasks(
     the run exactly; runs that had not started are resubmitted without penalty.
     A run that crashes a process is never retried in the study's own process.
     """
-    attempts = {(t.cell, t.run): 0 for t in tasks}
+    attempts = {(t.cell, r): 0 for t in tasks for r in t.runs}
     markers = report.out / MARKERS
     isolate = executor is None and jobs > 1
     queue = list(tasks)
+
+    def failed(cell: str, run: int, error: str) -> TaskResult:
+        return TaskResult(cell, run, None, 0, None, None, None, error=error)
+
     while queue:
-        fresh = [t for t in queue if attempts[(t.cell, t.run)] == 0]
-        suspects = [t for t in queue if attempts[(t.cell, t.run)] > 0]
+        fresh = [t for t in queue if all(attempts[(t.cell, r)] == 0 for r in t.runs)]
+        suspects = [t for t in queue if any(attempts[(t.cell, r)] > 0 for r in t.runs)]
         queue = []
         batches = ([fresh] if fresh else []) + [[t] for t in suspects]
         for batch in batches:
             width = jobs if batch is fresh else 1
-            for task, result, exit_code in _run_batch(batch, executor, width, markers, isolate):
-                key = (task.cell, task.run)
-                if result is None or result.error is not None:
-                    started = result is not None or _marker(markers, task).exists()
+            for task, results, exit_code in _run_batch(batch, executor, width, markers, isolate):
+                if results is None:  # the worker process died
+                    started = _marker(markers, task).exists()
                     _marker(markers, task).unlink(missing_ok=True)
                     if not started:
                         queue.append(task)
                         continue
-                    attempts[key] += 1
-                    if result is None:
-                        report.crashes.append((task.cell, task.run, exit_code))
-                    if attempts[key] < MAX_ATTEMPTS:
-                        queue.append(task)
-                        continue
-                    if result is None:
+                    for one in task.alone():  # retried one by one: a crash then names its run
+                        key = (one.cell, one.run)
+                        attempts[key] += 1
+                        if len(task.runs) == 1:
+                            report.crashes.append((one.cell, one.run, exit_code))
+                        if attempts[key] < MAX_ATTEMPTS:
+                            queue.append(one)
+                            continue
                         code = f" (exit code {exit_code})" if exit_code is not None else ""
-                        result = TaskResult(
-                            task.cell,
-                            task.run,
-                            None,
-                            0,
-                            None,
-                            None,
-                            None,
-                            error=f"the worker process running this run died{code}; "
+                        yield failed(
+                            one.cell,
+                            one.run,
+                            f"the worker process running this run died{code}; "
                             f"tried {attempts[key]} times",
                         )
-                yield result
+                    continue
+                _marker(markers, task).unlink(missing_ok=True)
+                for result in results:
+                    key = (task.cell, result.run)
+                    if result.error is not None:
+                        attempts[key] += 1
+                        if attempts[key] < MAX_ATTEMPTS:
+                            queue.append(
+                                Task(task.cell, (result.run,), task.scenario, task.fingerprint)
+                            )
+                            continue
+                    yield result
     shutil.rmtree(markers, ignore_errors=True)
 
 
 def _marker(folder: Path, task: Task) -> Path:
-    return folder / f"{task.cell or '_'}-{task.run:06d}"
+    return folder / f"{task.cell or '_'}-{task.run:06d}-{len(task.runs)}"
 
 
 def _dead_exit_code(processes: dict) -> int | None:
@@ -516,8 +558,8 @@ def _dead_exit_code(processes: dict) -> int | None:
 
 def _run_batch(
     batch: list[Task], executor: cf.Executor | None, width: int, markers: Path, isolate: bool
-) -> Iterator[tuple[Task, TaskResult | None, int | None]]:
-    """(task, result, exit code) as each finishes; result None when its worker died.
+) -> Iterator[tuple[Task, list[TaskResult] | None, int | None]]:
+    """(task, results, exit code) as each finishes; results None when its worker died.
 
     Tasks are submitted a few at a time, so that results are committed as they
     arrive whatever the executor (the in-process one runs a task on submit) and an
@@ -559,10 +601,11 @@ def _run_batch(
                 except cf.process.BrokenProcessPool:
                     yield task, None, _dead_exit_code(processes)
                 except Exception as exc:  # the executor itself failed this task
-                    result = TaskResult(
-                        task.cell, task.run, None, 0, None, None, None, error=repr(exc)
-                    )
-                    yield task, result, None
+                    failures = [
+                        TaskResult(task.cell, r, None, 0, None, None, None, error=repr(exc))
+                        for r in task.runs
+                    ]
+                    yield task, failures, None
             refill()
         for task in unsent:
             yield task, None, None  # never started: resubmitted without counting an attempt
@@ -580,7 +623,7 @@ def _run_batch(
                 future.cancel()
 
 
-def execute_marked(task: Task, marker: str | None) -> TaskResult:
+def execute_marked(task: Task, marker: str | None) -> list[TaskResult]:
     """``execute`` with a marker file present while the run is in progress."""
     if marker is None:
         return execute(task)
