@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from policies.base import Decision, Request, Setting, choose_among
-from policies.linucb import RidgeArms
+from policies.base import Setting
+from policies.lanes import OneLane
+from policies.linucb import RidgeLanes, _masked_argmax
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec, with_intercept
 
 
 @register("epsilon_greedy")
-class EpsilonGreedy(LearningSelector):
+class EpsilonGreedy(OneLane, LearningSelector):
     """Epsilon-greedy: the best predicted actor, or with probability epsilon a uniform one.
 
     Per subtask type and actor a, a ridge regression ``theta_a = (lambda_ I + sum x x^T)^-1
@@ -20,7 +21,7 @@ class EpsilonGreedy(LearningSelector):
     ``1 - epsilon`` the best predicted available actor is chosen (ties: lowest
     index), otherwise one drawn uniformly among the available actors (from
     ``self.rng``). ``Decision.probability`` is ``1 - epsilon + epsilon / n_available``
-    for the greedy actor and ``epsilon / n_available`` for any other.
+    for the greedy actor and ``epsilon / n_available`` for any other. Runs in lanes.
 
     Parameters:
         epsilon: exploration probability, in [0, 1], default 0.1.
@@ -43,28 +44,46 @@ class EpsilonGreedy(LearningSelector):
 
     def bind(self, setting: Setting, rng: np.random.Generator) -> None:
         super().bind(setting, rng)
-        if not 0.0 <= self.epsilon <= 1.0:
-            raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
-        d = len(setting.actor_features) + bool(self.intercept)
-        self.model = RidgeArms(setting.n_subtasks, setting.n_actors, d, float(self.lambda_))
-        self.last_scores = np.zeros(setting.n_actors)
+        self._bind_lane()
         self._warm_start()
 
-    def select(self, request: Request) -> Decision:
-        X = with_intercept(request.contexts, self.intercept)
-        j = request.subtask
-        self.last_scores = np.einsum("nd,nd->n", X, self.model.theta[j])
-        available = np.asarray(request.available, dtype=bool)
-        greedy = choose_among(self.last_scores, available)
-        n_available = int(available.sum())
-        share = self.epsilon / n_available
-        if self.rng.random() < self.epsilon:
-            actor = int(np.flatnonzero(available)[self.rng.integers(n_available)])
-        else:
-            actor = greedy
-        probability = 1.0 - self.epsilon + share if actor == greedy else share
-        return Decision(actor, probability)
+    def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> GreedyLanes:
+        if not 0.0 <= self.epsilon <= 1.0:
+            raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
+        return GreedyLanes(settings[0], rngs, self.epsilon, float(self.lambda_), self.intercept)
 
-    def update(self, request: Request, decision: Decision, reward: float) -> None:
-        x = with_intercept(request.contexts[decision.actor], self.intercept)
-        self.model.update(request.subtask, decision.actor, x, float(reward))
+    @property
+    def last_scores(self) -> np.ndarray:
+        return self.lane.last_scores[0]
+
+    select = OneLane._lane_select
+    update = OneLane._lane_update
+
+
+class GreedyLanes:
+    def __init__(self, setting, rngs, epsilon: float, lam: float, intercept: bool):
+        d = len(setting.actor_features) + bool(intercept)
+        R = len(rngs)
+        self.model = RidgeLanes(R, setting.n_subtasks, setting.n_actors, d, lam)
+        self.rngs, self.epsilon, self.intercept = rngs, epsilon, intercept
+        self.last_scores = np.zeros((R, setting.n_actors))
+
+    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
+        X = with_intercept(contexts, self.intercept)
+        self.last_scores = self.model.mean(subtasks, X)
+        greedy = _masked_argmax(self.last_scores, available)
+        R, n = self.last_scores.shape
+        actors = greedy.copy()
+        probabilities = np.empty(R)
+        eps = self.epsilon
+        for r, rng in enumerate(self.rngs):  # each lane's own stream, as a scalar selector
+            choices = np.arange(n) if available is None else np.flatnonzero(available[r])
+            share = eps / len(choices)
+            if rng.random() < eps:
+                actors[r] = choices[rng.integers(len(choices))]
+            probabilities[r] = 1.0 - eps + share if actors[r] == greedy[r] else share
+        return actors, probabilities
+
+    def update_lanes(self, subtasks, z, contexts, actors, rewards):
+        x = with_intercept(contexts[self.model.rr, actors], self.intercept)
+        self.model.update(subtasks, actors, x, rewards)

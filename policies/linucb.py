@@ -23,51 +23,66 @@ from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec, with_intercept
 
 
-class RidgeArms:
-    """Per-arm ridge regressions, one set per subtask type (the disjoint model).
+class RidgeLanes:
+    """Per-arm ridge regressions for R lanes, one set per subtask type (the disjoint model).
 
-    For bandit ``j`` and arm ``a``: ``A = lam * I + sum x x^T``, ``b = sum r x``,
-    ``theta = A^-1 b``. ``Ainv`` is maintained by Sherman-Morrison updates.
-    ``Ainv`` and ``theta`` are views into one array ``[A^-1 | theta]`` of shape
-    ``(n_subtasks, n_actors, d, d + 1)`` so that one batched product ``x^T [A^-1 | theta]``
-    yields both the variance and the mean term of every arm.
+    For lane r, bandit ``j`` and arm ``a``: ``A = lam * I + sum x x^T``, ``b = sum r x``,
+    ``theta = A^-1 b``; ``Ainv`` (R, S, n, d, d) is maintained by Sherman-Morrison
+    updates. Products are element-wise multiplications summed along one axis, so a
+    lane's numbers do not depend on how many lanes there are.
     """
 
-    def __init__(self, n_subtasks: int, n_actors: int, d: int, lam: float) -> None:
-        self.d = d
-        self.G = np.zeros((n_subtasks, n_actors, d, d + 1))
-        self.Ainv = self.G[..., :d]
-        self.Ainv[...] = np.eye(d) / lam
-        self.theta = self.G[..., d]
-        self.b = np.zeros((n_subtasks, n_actors, d))
+    def __init__(self, R: int, n_subtasks: int, n_actors: int, d: int, lam: float) -> None:
+        self.rr = np.arange(R)
+        self.Ainv = np.broadcast_to(np.eye(d) / lam, (R, n_subtasks, n_actors, d, d)).copy()
+        self.b = np.zeros((R, n_subtasks, n_actors, d))
+        self.theta = np.zeros((R, n_subtasks, n_actors, d))
 
-    def mean_and_variance(self, subtask: int, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``x_a . theta_a`` and ``x_a^T A_a^-1 x_a`` for every arm (rows of ``X``)."""
-        r = np.matmul(X[:, None, :], self.G[subtask])[:, 0, :]
-        var = (r[:, : self.d] * X).sum(axis=1)
+    def mean(self, subtasks: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """``x_a . theta_a`` for every lane and arm; ``X`` is (R, n, d)."""
+        return (X * self.theta[self.rr, subtasks]).sum(axis=-1)
+
+    def mean_and_variance(
+        self, subtasks: np.ndarray, X: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``x_a . theta_a`` and ``x_a^T A_a^-1 x_a`` for every lane and arm, (R, n) each."""
+        Ax = (X[..., :, None] * self.Ainv[self.rr, subtasks]).sum(axis=-2)
+        var = (Ax * X).sum(axis=-1)
         # Ainv is positive definite; a negative value is rounding only
         np.maximum(var, 0.0, out=var)
-        return r[:, self.d], var
+        return self.mean(subtasks, X), var
 
-    def update(self, subtask: int, actor: int, x: np.ndarray, reward: float) -> None:
-        Ainv = self.Ainv[subtask, actor]
-        u = Ainv @ x
+    def update(
+        self, subtasks: np.ndarray, actors: np.ndarray, x: np.ndarray, r: np.ndarray
+    ) -> None:
+        """One observation per lane: features ``x`` (R, d) of the chosen arm, reward ``r``."""
+        idx = (self.rr, subtasks, actors)
+        Ainv = self.Ainv[idx]
+        u = (Ainv * x[:, None, :]).sum(axis=-1)
+        xu = (x * u).sum(axis=-1)
         # u u^T is exactly symmetric, so Ainv stays exactly symmetric
-        Ainv -= (u[:, None] * u) / (1.0 + x @ u)
-        b = self.b[subtask, actor]
-        b += reward * x
-        self.theta[subtask, actor] = Ainv @ b
+        Ainv -= (u[:, :, None] * u[:, None, :]) / (1.0 + xu)[:, None, None]
+        b = self.b[idx] + np.asarray(r, dtype=float)[:, None] * x
+        self.Ainv[idx], self.b[idx] = Ainv, b
+        self.theta[idx] = (Ainv * b[:, None, :]).sum(axis=-1)
+
+
+def _masked_argmax(scores: np.ndarray, available: np.ndarray | None) -> np.ndarray:
+    """Per lane, the best available actor; ties go to the lowest index."""
+    if available is not None:
+        scores = np.where(available, scores, -np.inf)
+    return scores.argmax(axis=1)
 
 
 @register("linucb_disjoint")
-class LinUCBDisjoint(LearningSelector):
+class LinUCBDisjoint(OneLane, LearningSelector):
     """Disjoint LinUCB (Li et al. 2010, Algorithm 1): one ridge model per actor and subtask.
 
     The features of actor a are its context row ``request.contexts[a]`` only (the
     shared context ``z`` is not used: it is the same for every actor, so it cannot
     change which actor is best under a per-actor model without interactions), plus
     a constant 1 if ``intercept``. Ridge identity prior (``A_a = I``, ``b_a = 0``).
-    Score ``x . theta_a + alpha * sqrt(x^T A_a^-1 x)``.
+    Score ``x . theta_a + alpha * sqrt(x^T A_a^-1 x)``. Runs in lanes.
 
     Parameters:
         alpha: width of the confidence bound (exploration), default 1.0.
@@ -82,20 +97,36 @@ class LinUCBDisjoint(LearningSelector):
 
     def bind(self, setting: Setting, rng: np.random.Generator) -> None:
         super().bind(setting, rng)
-        d = len(setting.actor_features) + bool(self.intercept)
-        self.model = RidgeArms(setting.n_subtasks, setting.n_actors, d, 1.0)
-        self.last_scores = np.zeros(setting.n_actors)
+        self._bind_lane()
         self._warm_start()
 
-    def select(self, request: Request) -> Decision:
-        X = with_intercept(request.contexts, self.intercept)
-        mean, var = self.model.mean_and_variance(request.subtask, X)
-        self.last_scores = mean + self.alpha * np.sqrt(var, out=var)
-        return Decision(choose_among(self.last_scores, request.available), 1.0)
+    def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> DisjointLanes:
+        return DisjointLanes(settings[0], len(settings), self.alpha, self.intercept)
 
-    def update(self, request: Request, decision: Decision, reward: float) -> None:
-        x = with_intercept(request.contexts[decision.actor], self.intercept)
-        self.model.update(request.subtask, decision.actor, x, float(reward))
+    @property
+    def last_scores(self) -> np.ndarray:
+        return self.lane.last_scores[0]
+
+    select = OneLane._lane_select
+    update = OneLane._lane_update
+
+
+class DisjointLanes:
+    def __init__(self, setting: Setting, R: int, alpha: float, intercept: bool):
+        d = len(setting.actor_features) + bool(intercept)
+        self.model = RidgeLanes(R, setting.n_subtasks, setting.n_actors, d, 1.0)
+        self.alpha, self.intercept = alpha, intercept
+        self.last_scores = np.zeros((R, setting.n_actors))
+
+    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
+        X = with_intercept(contexts, self.intercept)
+        mean, var = self.model.mean_and_variance(subtasks, X)
+        self.last_scores = mean + self.alpha * np.sqrt(var, out=var)
+        return _masked_argmax(self.last_scores, available), np.ones(len(mean))
+
+    def update_lanes(self, subtasks, z, contexts, actors, rewards):
+        x = with_intercept(contexts[self.model.rr, actors], self.intercept)
+        self.model.update(subtasks, actors, x, rewards)
 
 
 @register("linucb_hybrid")

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import ndtr
 
-from policies.base import Decision, Request, Setting, choose_among
-from policies.linucb import RidgeArms
+from policies.base import Setting
+from policies.lanes import OneLane
+from policies.linucb import RidgeLanes, _masked_argmax
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec, with_intercept
 
@@ -48,7 +49,7 @@ def argmax_probability(
 
 
 @register("lints")
-class LinearThompson(LearningSelector):
+class LinearThompson(OneLane, LearningSelector):
     """Linear Thompson sampling (Agrawal and Goyal 2013) with one ridge model per actor.
 
     Model, per subtask type and actor a: ``r = x . theta_a + noise`` with features
@@ -80,20 +81,44 @@ class LinearThompson(LearningSelector):
 
     def bind(self, setting: Setting, rng: np.random.Generator) -> None:
         super().bind(setting, rng)
-        d = len(setting.actor_features) + bool(self.intercept)
-        self.model = RidgeArms(setting.n_subtasks, setting.n_actors, d, 1.0)
-        self.last_scores = np.zeros(setting.n_actors)
+        self._bind_lane()
         self._warm_start()
 
-    def select(self, request: Request) -> Decision:
-        X = with_intercept(request.contexts, self.intercept)
-        mean, var = self.model.mean_and_variance(request.subtask, X)
-        sd = self.v * np.sqrt(var)
-        self.last_scores = mean + sd * self.rng.standard_normal(len(mean))
-        available = np.asarray(request.available, dtype=bool)
-        actor = choose_among(self.last_scores, available)
-        return Decision(actor, argmax_probability(mean, sd, actor, available))
+    def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> ThompsonLanes:
+        return ThompsonLanes(settings[0], rngs, self.v, self.intercept)
 
-    def update(self, request: Request, decision: Decision, reward: float) -> None:
-        x = with_intercept(request.contexts[decision.actor], self.intercept)
-        self.model.update(request.subtask, decision.actor, x, float(reward))
+    @property
+    def last_scores(self) -> np.ndarray:
+        return self.lane.last_scores[0]
+
+    select = OneLane._lane_select
+    update = OneLane._lane_update
+
+
+class ThompsonLanes:
+    def __init__(
+        self, setting: Setting, rngs: list[np.random.Generator], v: float, intercept: bool
+    ):
+        d = len(setting.actor_features) + bool(intercept)
+        R = len(rngs)
+        self.model = RidgeLanes(R, setting.n_subtasks, setting.n_actors, d, 1.0)
+        self.rngs, self.v, self.intercept = rngs, v, intercept
+        self.last_scores = np.zeros((R, setting.n_actors))
+
+    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
+        X = with_intercept(contexts, self.intercept)
+        mean, var = self.model.mean_and_variance(subtasks, X)
+        sd = self.v * np.sqrt(var)
+        R, n = mean.shape
+        noise = np.stack([rng.standard_normal(n) for rng in self.rngs])
+        self.last_scores = mean + sd * noise
+        actors = _masked_argmax(self.last_scores, available)
+        mask = np.ones((R, n), dtype=bool) if available is None else available
+        probabilities = np.array(
+            [argmax_probability(mean[r], sd[r], int(actors[r]), mask[r]) for r in range(R)]
+        )
+        return actors, probabilities
+
+    def update_lanes(self, subtasks, z, contexts, actors, rewards):
+        x = with_intercept(contexts[self.model.rr, actors], self.intercept)
+        self.model.update(subtasks, actors, x, rewards)
