@@ -202,15 +202,33 @@ def _analyze_folder(folder: Path, out: Console, figures: bool) -> None:
     from analysis.report import render
     from mission.ledger import atomic_write
 
-    report = analysis.analyze(folder)
+    settings = _analysis_settings(folder)
+    report = analysis.analyze(folder, **settings)
     render(report, out)
     summary = getattr(report, "summary", None)
     if summary is not None:
         atomic_write(folder / "summary.csv", summary.to_csv(index=False, lineterminator="\n"))
     if figures:
-        paths = analysis.write_figures(folder)
+        paths = analysis.write_figures(folder, **settings)
         if paths:
             out.print(f"{len(paths)} figure file(s) written to {folder}", highlight=False)
+
+
+def _analysis_settings(folder: Path) -> dict:
+    """The scenario's ``analysis`` block (crossover pair, z), from the saved resolved file.
+
+    Only the YAML is read (no validation), so an analyst's folder of CSVs with a
+    hand-edited or missing scenario file still analyses with the defaults.
+    """
+    import yaml
+
+    resolved = folder / "scenario.resolved.yaml"
+    try:
+        block = (yaml.safe_load(resolved.read_text()) or {}).get("analysis") or {}
+    except (OSError, yaml.YAMLError, AttributeError):
+        return {}
+    names = {"crossover_policy": "policy", "crossover_reference": "reference", "z": "z"}
+    return {names[k]: v for k, v in block.items() if k in names and v is not None}
 
 
 def _validate(args: argparse.Namespace, out: Console, err: Console) -> int:

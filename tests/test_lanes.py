@@ -25,6 +25,7 @@ ALL_POLICIES = [
     {"name": "lints"},
     {"name": "epsilon_greedy"},
     {"name": "klempucb"},
+    {"name": "proficiency_ucb"},
 ]
 
 

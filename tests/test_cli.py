@@ -1,0 +1,78 @@
+"""The command line as a user meets it: run, outputs, analyze, policies, schema."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import yaml
+
+from mission.cli import main
+
+SCENARIO = {
+    "name": "cli_small",
+    "actors": {"crew": 2, "ground": 2},
+    "clock": {"duration_days": 0.2},
+    "policies": [{"name": "random"}, {"name": "informed_static"}, {"name": "linucb_hybrid"}],
+    "runs": 3,
+    "seed": 11,
+    "analysis": {"crossover_policy": "random", "crossover_reference": "informed_static", "z": 2.0},
+}
+
+
+def _write(tmp_path, data=SCENARIO):
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_run_writes_ledger_summary_resolved_scenario_and_figures(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main([str(_write(tmp_path)), "--out", str(out), "--jobs", "1"]) == 0
+    printed = capsys.readouterr().out
+    ledger = pd.read_csv(out / "ledger.csv")
+    assert len(ledger) == 3 * 3 * ledger["event"].nunique()
+    summary = pd.read_csv(out / "summary.csv")
+    assert list(summary["policy"]) == ["random", "informed_static", "linucb_hybrid"]
+    # the table printed names each policy and the analysis block's crossover pair
+    for name in ("random", "informed_static", "linucb_hybrid"):
+        assert name in printed
+    assert "random" in printed.split("Crossover")[-1]
+    assert list((out / "figures").glob("*.png"))
+    # the resolved scenario repeats the study exactly
+    again = tmp_path / "again"
+    assert main([str(out / "scenario.resolved.yaml"), "--out", str(again), "--jobs", "2"]) == 0
+    assert (again / "ledger.csv").read_bytes() == (out / "ledger.csv").read_bytes()
+
+
+def test_analyze_reproduces_the_summary_the_run_wrote(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main([str(_write(tmp_path)), "--out", str(out), "--no-figures"]) == 0
+    first = (out / "summary.csv").read_text()
+    capsys.readouterr()
+    assert main(["analyze", str(out), "--no-figures"]) == 0
+    assert (out / "summary.csv").read_text() == first
+    assert "ANOVA" in capsys.readouterr().out
+
+
+def test_runs_and_seed_options_override_the_file(tmp_path):
+    out = tmp_path / "out"
+    assert (
+        main(
+            [str(_write(tmp_path)), "--out", str(out), "--runs", "2", "--seed", "5", "--no-figures"]
+        )
+        == 0
+    )
+    resolved = yaml.safe_load((out / "scenario.resolved.yaml").read_text())
+    assert resolved["runs"] == 2 and resolved["seed"] == 5
+    assert sorted(pd.read_csv(out / "ledger.csv")["run"].unique()) == [0, 1]
+
+
+def test_policies_and_schema(capsys):
+    assert main(["policies"]) == 0
+    listed = capsys.readouterr().out
+    for name in ("linucb_hybrid", "klempucb", "alpha", "informed_static"):
+        assert name in listed
+    assert main(["schema"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    assert "actors" in schema["properties"] and "policies" in schema["properties"]
