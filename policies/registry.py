@@ -24,6 +24,7 @@ _BUILTIN_MODULES = (
     "policies.klucb",
     "policies.thompson",
     "policies.greedy",
+    "policies.exploit",
 )
 _loaded = False
 
