@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from policies.base import BaseSelector, Decision, Request, Setting
+from policies.base import BaseSelector, Setting
 from policies.lanes import OneLane
 from policies.registry import register
 
@@ -21,17 +21,8 @@ class RandomSelector(OneLane, BaseSelector):
     otherwise one draw over the available actors.
     """
 
-    def bind(self, setting: Setting, rng: np.random.Generator) -> None:
-        super().bind(setting, rng)
-        self._bind_lane()
-
     def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> RandomLanes:
         return RandomLanes(settings[0].n_actors, rngs)
-
-    select = OneLane._lane_select
-
-    def update(self, request: Request, decision: Decision, reward: float) -> None:
-        """Random choice learns nothing."""
 
 
 class RandomLanes:
@@ -68,22 +59,12 @@ class RandomLanes:
 class StaticTable(OneLane, BaseSelector):
     """One fixed actor per subtask type; falls back to the next best if unavailable."""
 
-    def bind(self, setting: Setting, rng: np.random.Generator) -> None:
-        super().bind(setting, rng)
-        self.preference = self._preference(setting)
-        self._bind_lane()
-
     def _preference(self, setting: Setting) -> np.ndarray:
         """Actors ranked per subtask type, best first; shape (n_subtasks, n_actors)."""
         raise NotImplementedError
 
     def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> StaticLanes:
         return StaticLanes(np.stack([self._preference(s) for s in settings]))
-
-    select = OneLane._lane_select
-
-    def update(self, request: Request, decision: Decision, reward: float) -> None:
-        """A fixed table learns nothing."""
 
 
 class StaticLanes:

@@ -42,22 +42,10 @@ class EpsilonGreedy(OneLane, LearningSelector):
         self.intercept = intercept
         self.prior = prior
 
-    def bind(self, setting: Setting, rng: np.random.Generator) -> None:
-        super().bind(setting, rng)
-        self._bind_lane()
-        self._warm_start()
-
     def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> GreedyLanes:
         if not 0.0 <= self.epsilon <= 1.0:
             raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
         return GreedyLanes(settings[0], rngs, self.epsilon, float(self.lambda_), self.intercept)
-
-    @property
-    def last_scores(self) -> np.ndarray:
-        return self.lane.last_scores[0]
-
-    select = OneLane._lane_select
-    update = OneLane._lane_update
 
 
 class GreedyLanes:

@@ -183,11 +183,6 @@ class KLEmpUCB(OneLane, LearningSelector):
         self.bins = bins
         self.prior = prior
 
-    def bind(self, setting: Setting, rng: np.random.Generator) -> None:
-        super().bind(setting, rng)
-        self._bind_lane()
-        self._warm_start()
-
     def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> KLLanes:
         if self.reward_max <= 0 or self.bins < 1:
             raise ValueError("klempucb needs reward_max > 0 and bins >= 1")
@@ -199,10 +194,6 @@ class KLEmpUCB(OneLane, LearningSelector):
     pulls = property(lambda self: self.lane.pulls[0])
     t = property(lambda self: self.lane.t[0])
     mu = property(lambda self: self.lane.mu[0])
-    last_scores = property(lambda self: self.lane.last_scores[0])
-
-    select = OneLane._lane_select
-    update = OneLane._lane_update
 
 
 class KLLanes:

@@ -120,17 +120,27 @@ def lanes_of(selector, settings: list[Setting], rngs: list[np.random.Generator])
 class OneLane:
     """Mixin for selectors with a native lane implementation: the scalar API on one lane.
 
-    Subclasses implement ``lanes(settings, rngs)`` and call ``self._bind_lane()``
-    from ``bind`` (after ``super().bind``); ``select``/``update`` then run the lane
-    code with R = 1, so the scalar and the lane results are the same numbers.
+    Subclasses implement ``lanes(settings, rngs)``. ``bind`` makes one lane (after
+    the next class's ``bind``, and then replays a warm-start ledger if the selector
+    has one), and ``select``/``update`` run the lane code with R = 1, so the scalar
+    and the lane results are the same numbers.
     """
 
     lane: object
 
-    def _bind_lane(self) -> None:
-        self.lane = self.lanes([self.setting], [self.rng])
+    def bind(self, setting: Setting, rng: np.random.Generator) -> None:
+        super().bind(setting, rng)
+        self.lane = self.lanes([setting], [rng])
+        warm_start = getattr(self, "_warm_start", None)
+        if warm_start is not None:
+            warm_start()
 
-    def _lane_select(self, request: Request) -> Decision:
+    @property
+    def last_scores(self) -> np.ndarray:
+        """Every actor's score at the last ``select``, where the policy has scores."""
+        return self.lane.last_scores[0]
+
+    def select(self, request: Request) -> Decision:
         available = np.asarray(request.available, dtype=bool)
         actors, probabilities = self.lane.select_lanes(
             np.array([request.subtask]),
@@ -142,12 +152,11 @@ class OneLane:
         )
         return Decision(int(actors[0]), float(probabilities[0]))
 
-    def _lane_update(self, request: Request, decision: Decision, reward: float) -> None:
-        a = decision.actor
+    def update(self, request: Request, decision: Decision, reward: float) -> None:
         self.lane.update_lanes(
             np.array([request.subtask]),
             np.asarray(request.z, dtype=float)[None],
             np.asarray(request.contexts, dtype=float)[None],
-            np.array([a]),
+            np.array([decision.actor]),
             np.array([float(reward)]),
         )

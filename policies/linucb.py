@@ -95,20 +95,8 @@ class LinUCBDisjoint(OneLane, LearningSelector):
         self.intercept = intercept
         self.prior = prior
 
-    def bind(self, setting: Setting, rng: np.random.Generator) -> None:
-        super().bind(setting, rng)
-        self._bind_lane()
-        self._warm_start()
-
     def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> DisjointLanes:
         return DisjointLanes(settings[0], len(settings), self.alpha, self.intercept)
-
-    @property
-    def last_scores(self) -> np.ndarray:
-        return self.lane.last_scores[0]
-
-    select = OneLane._lane_select
-    update = OneLane._lane_update
 
 
 class DisjointLanes:
@@ -156,20 +144,8 @@ class LinUCBHybrid(OneLane, LearningSelector):
         self.intercept = intercept
         self.prior = prior
 
-    def bind(self, setting: Setting, rng: np.random.Generator) -> None:
-        super().bind(setting, rng)
-        self._bind_lane()
-        self._warm_start()
-
     def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> HybridLanes:
         return HybridLanes(settings[0], len(settings), self.alpha, self.intercept)
-
-    @property
-    def last_scores(self) -> np.ndarray:
-        return self.lane.last_scores[0]
-
-    select = OneLane._lane_select
-    update = OneLane._lane_update
 
 
 def _sym_inverse(A: np.ndarray) -> np.ndarray:

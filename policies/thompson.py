@@ -79,20 +79,8 @@ class LinearThompson(OneLane, LearningSelector):
         self.intercept = intercept
         self.prior = prior
 
-    def bind(self, setting: Setting, rng: np.random.Generator) -> None:
-        super().bind(setting, rng)
-        self._bind_lane()
-        self._warm_start()
-
     def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> ThompsonLanes:
         return ThompsonLanes(settings[0], rngs, self.v, self.intercept)
-
-    @property
-    def last_scores(self) -> np.ndarray:
-        return self.lane.last_scores[0]
-
-    select = OneLane._lane_select
-    update = OneLane._lane_update
 
 
 class ThompsonLanes:
