@@ -87,7 +87,15 @@ _FLOAT_FIELD = "{:" + FLOAT_FORMAT[1:] + "}"
 def format_rows(columns: dict) -> str:
     """The rows of one run as CSV text, without header."""
     labels = columns.get("_labels", {})
-    fields = [_strings(name, np.asarray(columns[name]), labels) for name in column_order(columns)]
+    fields = []
+    done: dict[str, list[str]] = {}
+    for name in column_order(columns):
+        values = np.asarray(columns[name])
+        if name == "observed_reward" and np.array_equal(values, columns.get("reward")):
+            done[name] = done["reward"]  # no observation noise: the same text
+        else:
+            done[name] = _strings(name, values, labels)
+        fields.append(done[name])
     if not fields or not fields[0]:
         return ""
     return "\n".join(map(",".join, zip(*fields, strict=True))) + "\n"
