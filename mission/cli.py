@@ -142,10 +142,13 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut this short
         kept = finished_runs(scenario, folder)
         total = sum(c.scenario.runs for c in expand_sweep(scenario))
-        _say(
-            f"interrupted: {kept} of {total} run(s) finished and kept in {folder}; "
-            f"continue with: mission-sim {args.scenario} --out {folder} --resume"
-        )
+        if kept >= total:
+            _say(f"interrupted after all {total} run(s) finished; results are in {folder}")
+        else:
+            _say(
+                f"interrupted: {kept} of {total} run(s) finished and kept in {folder}; "
+                f"continue with: mission-sim {args.scenario} --out {folder} --resume"
+            )
         return EXIT_INTERRUPTED
     finally:
         if client is not None:

@@ -385,8 +385,10 @@ def run_study(
         on_progress(report.runs_done, report.runs_total)
     by_name = {c.cell.name: c for c in outputs}
 
-    results = _run_tasks(pending, executor, jobs, report)
+    interrupts = _DeferredInterrupt()
+    results = _run_tasks(pending, executor, jobs, report, interrupts)
     try:
+        interrupts.__enter__()
         for result in results:
             c = by_name[result.cell]
             if result.error is not None:
@@ -408,8 +410,52 @@ def run_study(
         raise
     finally:
         results.close()
+        interrupts.__exit__()
         _finish(outputs, report)
     return report
+
+
+class _DeferredInterrupt:
+    """Ctrl-C while a process pool is up is noted and raised at the next safe point.
+
+    A ``KeyboardInterrupt`` landing inside ``concurrent.futures`` (holding one of
+    its locks, half-way through a submit) can leave the pool unable to shut down;
+    raised from our own wait loop instead, the pool is stopped cleanly. Outside a
+    pool (in-process runs) Ctrl-C interrupts at once, as usual. A SIGINT that the
+    caller chose to ignore stays ignored.
+    """
+
+    def __init__(self) -> None:
+        self.defer = False
+        self.pending = False
+        self._previous: Any = None
+
+    def __enter__(self) -> _DeferredInterrupt:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.getsignal(signal.SIGINT)
+            if previous is not signal.SIG_IGN:
+                self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.defer:
+            self.pending = True
+        else:
+            raise KeyboardInterrupt
+
+    def check(self) -> None:
+        if self.pending:
+            self.pending = False
+            raise KeyboardInterrupt
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
 
 
 def _quiet_sigint(action: Callable[[], None]) -> None:
@@ -478,7 +524,11 @@ def _write_failures(c: CellOutput, report: StudyReport) -> None:
 
 
 def _run_tasks(
-    tasks: list[Task], executor: cf.Executor | None, jobs: int, report: StudyReport
+    tasks: list[Task],
+    executor: cf.Executor | None,
+    jobs: int,
+    report: StudyReport,
+    interrupts: _DeferredInterrupt | None = None,
 ) -> Iterator[TaskResult]:
     """Yield results as tasks finish, retrying each failed or crashed run once.
 
@@ -503,7 +553,9 @@ def _run_tasks(
         batches = ([fresh] if fresh else []) + [[t] for t in suspects]
         for batch in batches:
             width = jobs if batch is fresh else 1
-            for task, results, exit_code in _run_batch(batch, executor, width, markers, isolate):
+            for task, results, exit_code in _run_batch(
+                batch, executor, width, markers, isolate, interrupts
+            ):
                 if results is None:  # the worker process died
                     started = _marker(markers, task).exists()
                     _marker(markers, task).unlink(missing_ok=True)
@@ -557,7 +609,12 @@ def _dead_exit_code(processes: dict) -> int | None:
 
 
 def _run_batch(
-    batch: list[Task], executor: cf.Executor | None, width: int, markers: Path, isolate: bool
+    batch: list[Task],
+    executor: cf.Executor | None,
+    width: int,
+    markers: Path,
+    isolate: bool,
+    interrupts: _DeferredInterrupt | None = None,
 ) -> Iterator[tuple[Task, list[TaskResult] | None, int | None]]:
     """(task, results, exit code) as each finishes; results None when its worker died.
 
@@ -566,7 +623,13 @@ def _run_batch(
     interrupted study has no backlog to cancel.
     """
     markers.mkdir(parents=True, exist_ok=True)
+    interrupts = interrupts or _DeferredInterrupt()
+    if interrupts.pending:
+        interrupts.check()
+    interrupts.defer = True  # from here until the pool is shut down
     pool = executor or _local_executor(min(width, len(batch)), isolate)
+    if isinstance(pool, InlineExecutor):
+        interrupts.defer = False  # no pool internals to protect: stop mid-run
     window = max(2 * width, 64) if executor is not None else 2 * width
     todo = iter(batch)
     running: dict[cf.Future, Task] = {}
@@ -593,7 +656,8 @@ def _run_batch(
     try:
         refill()
         while running:
-            done, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+            done, _ = cf.wait(running, timeout=0.1, return_when=cf.FIRST_COMPLETED)
+            interrupts.check()
             for future in done:
                 task = running.pop(future)
                 try:
@@ -613,14 +677,29 @@ def _run_batch(
     finally:
         if executor is None:
             if not finished:
-                # interrupted: do not wait for runs in progress, they are not kept anyway
-                for process in list((getattr(pool, "_processes", None) or {}).values()):
-                    if process.exitcode is None:
-                        process.terminate()
+                _stop_workers(pool, processes)
             pool.shutdown(wait=True, cancel_futures=True)
         else:
             for future in running:
                 future.cancel()
+        interrupts.defer = False
+
+
+def _stop_workers(pool: cf.Executor, processes: dict) -> None:
+    """Interrupted: stop runs in progress now (they would not be kept anyway)."""
+    workers = {**processes, **(getattr(pool, "_processes", None) or {})}
+    for process in workers.values():
+        if process.exitcode is None:
+            process.terminate()
+    for process in workers.values():
+        process.join(timeout=10)
+    # A worker killed half-way through sending its result leaves the pool's reader
+    # thread waiting for bytes that never come, and shutdown() waiting for it
+    # forever. The workers are gone, so closing our own copy of the pipe's write end
+    # turns that wait into end-of-file, which the pool handles as a broken pool.
+    writer = getattr(getattr(pool, "_result_queue", None), "_writer", None)
+    if writer is not None:
+        writer.close()
 
 
 def execute_marked(task: Task, marker: str | None) -> list[TaskResult]:
