@@ -7,16 +7,20 @@ Notebook API::
     results = mission.run(scenario, runs=5)      # in memory
     results.ledger                                # tidy pandas DataFrame
     mission.run_study(scenario, "results/x")      # streamed to disk, like the CLI
+
+Names are imported on first use, so that ``mission-sim`` starts (and answers
+Ctrl-C) before pandas and the simulator are loaded.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
+if TYPE_CHECKING:
+    import pandas as pd
 
-from mission.scenario import Scenario, ScenarioError, expand_sweep, load_scenario
-from mission.study import run_study
+    from mission.scenario import Scenario
 
 __all__ = [
     "Results",
@@ -27,6 +31,22 @@ __all__ = [
     "run",
     "run_study",
 ]
+
+_LAZY = {
+    "Scenario": "mission.scenario",
+    "ScenarioError": "mission.scenario",
+    "expand_sweep": "mission.scenario",
+    "load_scenario": "mission.scenario",
+    "run_study": "mission.study",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'mission' has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -43,13 +63,19 @@ def run(scenario: Scenario, runs: int | None = None) -> Results:
     Meant for small experiments in a notebook; use ``run_study`` (or the CLI) for
     large studies, which streams runs to disk in parallel.
     """
+    import pandas as pd
+
     from mission import ledger
+    from mission.block import run_block
     from mission.run import Model, run_engine
 
     if scenario.sweep is not None:
         raise ValueError("mission.run takes a single scenario; expand_sweep() gives its cells")
     model = Model(scenario)
-    frames = [
-        ledger.frame(run_engine(scenario, r, model).columns) for r in range(runs or scenario.runs)
-    ]
+    indices = list(range(runs or scenario.runs))
+    if scenario.failures.mode == "periodic":
+        results = run_block(scenario, indices, model)
+    else:
+        results = [run_engine(scenario, r, model) for r in indices]
+    frames = [ledger.frame(r.columns) for r in results]
     return Results(scenario, pd.concat(frames, ignore_index=True))
