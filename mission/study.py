@@ -14,6 +14,7 @@ runs whatever the study size.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import dataclasses
 import json
 import os
 import shutil
@@ -38,8 +39,13 @@ class StudyError(RuntimeError):
     """The study cannot start (output folder conflicts, changed scenario on resume)."""
 
 
-#: most runs one task steps in lockstep (study mode, ``mission.block``)
-MAX_BLOCK = 32
+#: most runs one task steps in lockstep (study mode, ``mission.block``): wider blocks
+#: amortise numpy's per-call cost over more runs (measured here: 0.23 s per run of the
+#: baseline with 8 lanes, 0.08 s with 32, 0.05 s with 96)
+MAX_BLOCK = 128
+#: bytes a block's stacked tapes may take per worker (about 90 bytes per request and actor)
+BLOCK_BYTES = 150 * 2**20
+TAPE_BYTES_PER_EVENT_ACTOR = 90
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,6 +56,10 @@ class Task:
     runs: tuple[int, ...]
     scenario: dict[str, Any]
     fingerprint: str
+    #: the cell's output folder when the worker shares the study's disk (local
+    #: processes): the worker then commits each run's part itself, so a block's
+    #: text never crosses processes nor sits in memory all at once
+    folder: str | None = None
 
     @property
     def run(self) -> int:
@@ -57,7 +67,7 @@ class Task:
 
     def alone(self) -> list[Task]:
         """One task per run (a failed block's runs are retried one by one)."""
-        return [Task(self.cell, (r,), self.scenario, self.fingerprint) for r in self.runs]
+        return [dataclasses.replace(self, runs=(r,)) for r in self.runs]
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,6 +80,7 @@ class TaskResult:
     header: str | None
     trace_csv: str | None
     error: str | None = None
+    written: bool = False  # the worker committed the part itself (Task.folder)
 
 
 _MODEL_CACHE: dict[str, Any] = {}
@@ -92,7 +103,13 @@ def execute(task: Task) -> list[TaskResult]:
             results = run_block(scenario, list(task.runs), model)
         else:
             results = [run_engine(scenario, r, model) for r in task.runs]
-        return [_formatted(task.cell, scenario, result) for result in results]
+        out = []
+        for result in results:
+            formatted = _formatted(task.cell, scenario, result)
+            if task.folder is not None:
+                formatted = commit_part(Path(task.folder), formatted)
+            out.append(formatted)
+        return out
     except Exception as exc:  # a failed run is recorded, not fatal to the batch
         detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
         return [
@@ -121,15 +138,36 @@ def _formatted(cell: str, scenario: Scenario, result) -> TaskResult:
     )
 
 
-def blocks(runs: list[int], jobs: int, lockstep: bool) -> list[tuple[int, ...]]:
-    """Split runs into tasks: blocks of up to MAX_BLOCK, at least two per worker.
+def part_path(folder: Path, run: int) -> Path:
+    return folder / PARTS / f"run-{run:06d}.csv"
 
-    Blocking changes no result (a run's rows do not depend on its block), only
-    how work is shared out and how often finished runs reach the disk.
+
+def commit_part(folder: Path, result: TaskResult) -> TaskResult:
+    """Write one finished run's part (and header, trace) atomically; drop its text."""
+    parts = folder / PARTS
+    parts.mkdir(parents=True, exist_ok=True)
+    if not (parts / "header.csv").exists():
+        ledger.atomic_write(parts / "header.csv", result.header or "")
+    if result.trace_csv is not None:
+        ledger.atomic_write(folder / "trace.csv", result.trace_csv)
+    ledger.atomic_write(part_path(folder, result.run), result.csv or "")
+    return dataclasses.replace(result, csv=None, header=None, trace_csv=None, written=True)
+
+
+def blocks(
+    runs: list[int], jobs: int, lockstep: bool, events_x_actors: int = 0
+) -> list[tuple[int, ...]]:
+    """Split runs into tasks: blocks of up to MAX_BLOCK runs, at least two per worker.
+
+    A block's tapes must also fit in BLOCK_BYTES (``events_x_actors`` is one run's
+    requests times actors). Blocking changes no result (a run's rows do not depend
+    on its block), only how work is shared out and how often finished runs reach
+    the disk.
     """
     if not lockstep or not runs:
         return [(r,) for r in runs]
-    size = max(1, min(MAX_BLOCK, -(-len(runs) // (2 * max(jobs, 1)))))
+    by_memory = BLOCK_BYTES // max(events_x_actors * TAPE_BYTES_PER_EVENT_ACTOR, 1)
+    size = max(1, min(MAX_BLOCK, by_memory, -(-len(runs) // (2 * max(jobs, 1)))))
     return [tuple(runs[i : i + size]) for i in range(0, len(runs), size)]
 
 
@@ -378,8 +416,14 @@ def run_study(
         data = c.cell.scenario.model_dump(mode="json")
         fp = c.cell.scenario.fingerprint()
         todo = [r for r in range(c.cell.scenario.runs) if r not in done]
-        lockstep = c.cell.scenario.failures.mode == "periodic"
-        pending.extend(Task(c.cell.name, b, data, fp) for b in blocks(todo, jobs, lockstep))
+        cell = c.cell.scenario
+        lockstep = cell.failures.mode == "periodic"
+        per_run = cell.clock.duration_ticks // cell.failures.every_ticks * len(cell.actors)
+        per_run *= len(cell.failures.robots)
+        local = str(c.folder) if executor is None else None
+        pending.extend(
+            Task(c.cell.name, b, data, fp, local) for b in blocks(todo, jobs, lockstep, per_run)
+        )
     report.runs_done = report.runs_resumed
     if on_progress:
         on_progress(report.runs_done, report.runs_total)
@@ -394,12 +438,8 @@ def run_study(
             if result.error is not None:
                 report.failures.append((result.cell, result.run, result.error))
                 continue
-            c.parts.mkdir(parents=True, exist_ok=True)
-            if result.run == 0 or not (c.parts / "header.csv").exists():
-                ledger.atomic_write(c.parts / "header.csv", result.header or "")
-            if result.trace_csv is not None:
-                ledger.atomic_write(c.folder / "trace.csv", result.trace_csv)
-            ledger.atomic_write(c.part(result.run), result.csv or "")
+            if not result.written:
+                commit_part(c.folder, result)
             report.runs_done += 1
             if on_progress:
                 on_progress(report.runs_done, report.runs_total)
@@ -584,9 +624,7 @@ def _run_tasks(
                     if result.error is not None:
                         attempts[key] += 1
                         if attempts[key] < MAX_ATTEMPTS:
-                            queue.append(
-                                Task(task.cell, (result.run,), task.scenario, task.fingerprint)
-                            )
+                            queue.append(dataclasses.replace(task, runs=(result.run,)))
                             continue
                     yield result
     shutil.rmtree(markers, ignore_errors=True)
@@ -598,9 +636,17 @@ def _marker(folder: Path, task: Task) -> Path:
 
 def _dead_exit_code(processes: dict) -> int | None:
     """The exit code of the worker that died (exact in a one-worker pool)."""
+    import time
+
     codes = []
     for process in list(processes.values()):
         process.join(timeout=5)  # the pool may not have reaped it yet
+        # The pool's own thread may reap the child between our waitpid and its
+        # bookkeeping (our join then sees ECHILD and no code); its code lands on the
+        # shared Process object a moment later.
+        deadline = time.monotonic() + 2.0
+        while process.exitcode is None and time.monotonic() < deadline:
+            time.sleep(0.01)
         if process.exitcode is not None:
             codes.append(process.exitcode)
     # the pool SIGTERMs the survivors once one dies; the culprit is the other one
@@ -631,6 +677,8 @@ def _run_batch(
     if isinstance(pool, InlineExecutor):
         interrupts.defer = False  # no pool internals to protect: stop mid-run
     window = max(2 * width, 64) if executor is not None else 2 * width
+    if isinstance(pool, InlineExecutor):
+        window = 1  # it runs a task on submit: submit the next only when asked
     todo = iter(batch)
     running: dict[cf.Future, Task] = {}
     finished = False
