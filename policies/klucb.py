@@ -70,8 +70,10 @@ def kl_upper_bounds(
     # bit) and each row is independent of the other rows and of their number, so
     # many runs can share one call (policies.lanes) and an empirical distribution
     # with few occupied bins costs little.
-    rows, cols = np.nonzero(P)
-    p = P[rows, cols]
+    # flatnonzero of a boolean mask is several times faster than nonzero of floats
+    flat = np.flatnonzero(P.ravel() != 0.0)
+    rows, cols = np.divmod(flat, P.shape[1])
+    p = P.ravel()[flat]
     gap = M - v[cols]  # >= 0, zero only at the support point M
 
     def row_sum(values: np.ndarray, which: np.ndarray = rows, size: int = n) -> np.ndarray:
