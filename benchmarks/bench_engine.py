@@ -16,6 +16,7 @@ import argparse
 import datetime as dt
 import os
 import platform
+import re
 import resource
 import subprocess
 import sys
@@ -52,8 +53,23 @@ def events_per_second(actors: dict, policy: str, runs: int, days: float) -> floa
     return sum(r.n_rows for r in results) / elapsed
 
 
-def study(actors: dict, runs: int, jobs: int, days: float) -> tuple[float, float]:
-    """Wall time (s) and peak memory (MiB, largest process) of a CLI study."""
+def seconds_per_run(actors: dict, runs: int, days: float) -> float:
+    """One worker, the study's five policies, rows formatted: the cost of one run."""
+    from mission.ledger import format_rows
+
+    scenario = load_scenario(
+        ROOT / "scenarios" / "mars_sol.yaml",
+        {"actors": actors, "clock.duration_days": days, "output.trace_run": None},
+    )
+    model = Model(scenario)
+    started = time.perf_counter()
+    for result in run_block(scenario, list(range(runs)), model):
+        format_rows(result.columns)
+    return (time.perf_counter() - started) / runs
+
+
+def study(actors: dict, runs: int, jobs: int, days: float) -> tuple[float, float, float]:
+    """Wall time (s), time of the runs alone (s) and peak memory (MiB) of a CLI study."""
     with tempfile.TemporaryDirectory() as tmp:
         scenario_file = Path(tmp) / "bench.yaml"
         data = yaml.safe_load((ROOT / "scenarios" / "mars_sol.yaml").read_text())
@@ -76,10 +92,12 @@ def study(actors: dict, runs: int, jobs: int, days: float) -> tuple[float, float
         ]
         started = time.perf_counter()
         before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-        subprocess.run(command, check=True, capture_output=True, cwd=ROOT)
+        done = subprocess.run(command, check=True, capture_output=True, cwd=ROOT, text=True)
         elapsed = time.perf_counter() - started
         peak = max(before, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024
-        return elapsed, peak
+        # the CLI reports "N run(s) in S s": the runs without start-up and analysis
+        found = re.search(r"run\(s\) in ([0-9.]+) s", done.stdout)
+        return elapsed, float(found.group(1)) if found else float("nan"), peak
 
 
 def main() -> None:
@@ -110,26 +128,40 @@ def main() -> None:
         lines.append(f"| {policy} | {rates[0]:,.0f} | {rates[1]:,.0f} |")
         print(lines[-1], flush=True)
     lines.append("")
+    lines += [
+        f"## cost of one run (5 study policies, rows formatted), one worker, block of {block}",
+        "",
+        "| actors | sols | requests per policy | seconds per run |",
+        "|---|---|---|---|",
+    ]
+    for size, sols in (("2+2", days / 2), ("2+2", days), ("10+10", days)):
+        cost = seconds_per_run(SIZES[size], block, sols)
+        requests = int(round(sols * 24.66 * 12))
+        lines.append(f"| {size} | {sols:g} | {requests} | {cost:.4f} |")
+        print(lines[-1], flush=True)
+    lines.append("")
     runs = 4 if quick else 500
     lines += [
         f"## CLI study, {runs} runs x 7 sols x the study's 5 policies (ledger + analysis)",
         "",
-        "| actors | jobs | wall time (s) | peak memory of one process (MiB) |",
-        "|---|---|---|---|",
+        "| actors | jobs | wall time, end to end (s) | of which the runs (s) | peak memory of one process (MiB) |",
+        "|---|---|---|---|---|",
     ]
     for size in SIZES:
-        elapsed, peak = study(SIZES[size], runs, 2, days)
-        lines.append(f"| {size} | 2 | {elapsed:.1f} | {peak:.0f} |")
+        elapsed, running, peak = study(SIZES[size], runs, 2, days)
+        lines.append(f"| {size} | 2 | {elapsed:.1f} | {running:.1f} | {peak:.0f} |")
         print(lines[-1], flush=True)
     if not quick:  # a speed-up of tiny studies measures process start-up only
         speed_runs = 128
-        one, _ = study(SIZES["2+2"], speed_runs, 1, days)
-        two, _ = study(SIZES["2+2"], speed_runs, 2, days)
+        one, one_runs, _ = study(SIZES["2+2"], speed_runs, 1, days)
+        two, two_runs, _ = study(SIZES["2+2"], speed_runs, 2, days)
         lines += [
             "",
             f"## parallel speed-up, 2+2, {speed_runs} runs",
             "",
-            f"1 worker {one:.1f} s, 2 workers {two:.1f} s: speed-up {one / two:.2f}x",
+            f"runs alone: 1 worker {one_runs:.1f} s, 2 workers {two_runs:.1f} s, "
+            f"speed-up {one_runs / two_runs:.2f}x; end to end (start-up and analysis are "
+            f"serial): {one:.1f} s vs {two:.1f} s, {one / two:.2f}x",
         ]
         print(lines[-1])
     text = "\n".join(lines) + "\n"
