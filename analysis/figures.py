@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import zlib
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -18,6 +19,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from analysis.labels import cell_labels, field_name, label_columns  # noqa: E402
 from analysis.load import (  # noqa: E402
     FIGURE_COLUMNS,
     STATS_COLUMNS,
@@ -31,6 +33,7 @@ from analysis.stats import (  # noqa: E402
     DEFAULT_POLICY,
     DEFAULT_REFERENCE,
     DEFAULT_Z,
+    SCALING_FACTORS,
     AnovaResult,
     Crossover,
     ScalingFit,
@@ -46,6 +49,7 @@ from analysis.stats import (  # noqa: E402
     scaling_fit,
     summary_table,
     tukey,
+    varying_factors,
 )
 
 # Fixed colours for the known policies so every figure (and every study) agrees;
@@ -296,40 +300,54 @@ def actor_trace(
 # --------------------------------------------------------------------------- Fig. 8
 
 
+_FACTOR_LABELS = {"n_actors": "number of actors", "n_subtasks": "number of subtask types"}
+
+
 def scaling(
     cells: pd.DataFrame,
     out_dir: str | Path,
     fit: ScalingFit | None = None,
     name: str = "crossover_scaling",
+    factors: Sequence[str] | None = None,
 ) -> list[Path]:
-    """Crossover event vs actor count and vs subtask-type count, with the linear fit."""
-    fit = fit if fit is not None else scaling_fit(cells)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
+    """Crossover event vs each count that varies (actors, subtask types), with the linear fit.
+
+    One panel per count in `factors` (default: those that differ between cells).
+    """
+    factors = list(varying_factors(cells) if factors is None else factors)
+    if not factors:
+        raise ValueError(
+            f"{' and '.join(SCALING_FACTORS)} are the same in every cell: nothing to scale against"
+        )
+    fit = fit if fit is not None else scaling_fit(cells, factors)
+    fig, axes = plt.subplots(
+        1, len(factors), figsize=(5.5 * len(factors), 4.5), sharey=True, squeeze=False
+    )
     crossed = cells[np.isfinite(cells["crossover"].to_numpy(dtype=float))]
     never = cells[~np.isfinite(cells["crossover"].to_numpy(dtype=float))]
-    plots = (
-        ("n_actors", "n_subtasks", "number of actors"),
-        ("n_subtasks", "n_actors", "number of subtask types"),
-    )
     cmap = plt.get_cmap("viridis")
-    for ax, (xcol, group_col, xlabel) in zip(axes, plots, strict=True):
-        levels = sorted(cells[group_col].unique())
+    for ax, xcol in zip(axes[0], factors, strict=True):
+        # Points of the same other count share a colour (and a fitted line).
+        group_col = next(f for f in SCALING_FACTORS if f != xcol)
+        levels = sorted(cells[group_col].unique()) if group_col in cells else [None]
         for i, level in enumerate(levels):
             colour = cmap(i / max(len(levels) - 1, 1))
-            part = crossed[crossed[group_col] == level].sort_values(xcol)
+            part = crossed if level is None else crossed[crossed[group_col] == level]
+            part = part.sort_values(xcol)
             ax.scatter(
                 part[xcol],
                 part["crossover"],
                 color=colour,
                 s=40,
                 zorder=3,
-                label=f"{group_col} = {level}",
+                label=f"{group_col} = {level}" if level is not None else None,
             )
             if np.isfinite(fit.a):
                 xs = np.linspace(cells[xcol].min(), cells[xcol].max(), 50)
                 b = 0.0 if math.isnan(fit.b) else fit.b
                 c = 0.0 if math.isnan(fit.c) else fit.c
-                na, ns = (xs, level) if xcol == "n_actors" else (level, xs)
+                other = 0.0 if level is None else level
+                na, ns = (xs, other) if xcol == "n_actors" else (other, xs)
                 ax.plot(xs, fit.a + b * na + c * ns, color=colour, lw=1, ls="--")
         if len(never):
             ymax = crossed["crossover"].max() if len(crossed) else 1.0
@@ -341,28 +359,66 @@ def scaling(
                 s=40,
                 label="never crossed (plotted at top)",
             )
-        ax.set_xlabel(xlabel)
+        ax.set_xlabel(_FACTOR_LABELS[xcol])
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, frameon=False)
-    axes[0].set_ylabel("crossover (assignment event)")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8, frameon=False)
+    axes[0][0].set_ylabel("crossover (assignment event)")
     fig.suptitle(f"Crossover scaling: {fit.text()}", fontsize=10)
     fig.tight_layout()
     return _save(fig, Path(out_dir), name)
 
 
-def _label_columns(cells: pd.DataFrame) -> list[str]:
-    """Swept field paths that vary; the derived counts only if those do not tell cells apart."""
-    meta = {"cell", "crossover", "reason", "policy_final", "reference_final", "ratio"}
-    varying = [c for c in cells.columns if c not in meta and cells[c].nunique() > 1]
-    fields = [c for c in varying if c not in ("n_actors", "n_subtasks")]
-    if fields and not cells.duplicated(fields).any():
-        return fields
-    return varying
+def _overlapping(fig: plt.Figure, ax: plt.Axes, angle: float) -> bool:
+    """Whether neighbouring x tick labels would overlap (the canvas must be drawn).
+
+    Horizontal labels: their boxes intersect. Rotated labels are parallel strips;
+    their axis-aligned boxes overlap long before the text does, so compare the gap
+    between strips (tick spacing times sin(angle)) with the text's line height.
+    """
+    labels = [t for t in ax.get_xticklabels() if t.get_text()]
+    if len(labels) < 2:
+        return False
+    if angle == 0:
+        boxes = [t.get_window_extent() for t in labels]
+        return any(a.overlaps(b) for a, b in zip(boxes, boxes[1:], strict=False))
+    xs = np.sort(ax.transData.transform([(t.get_position()[0], 0) for t in labels])[:, 0])
+    spacing = float(np.diff(xs).min())
+    lines = max(t.get_text().count("\n") + 1 for t in labels)
+    # 1.2 line spacing plus a little air between neighbours.
+    height = lines * labels[0].get_fontsize() * 1.3 * fig.dpi / 72
+    return spacing * math.sin(math.radians(angle)) < height
 
 
-def _cell_label(row: pd.Series, swept: list[str]) -> str:
-    return "\n".join(f"{c}={row[c]}" for c in swept) if swept else str(row["cell"])
+def fit_tick_labels(fig: plt.Figure, ax: plt.Axes, flat: Sequence[str] | None = None) -> float:
+    """Rotate the x tick labels until neighbours no longer overlap; returns the angle used.
+
+    Tried in turn: horizontal, 35 degrees, vertical. Rotated labels are anchored at
+    their right end so each still points at its tick. Stacked (multi-line) labels
+    read badly when rotated: `flat` gives one-line versions to use then.
+    """
+    ticks = ax.get_xticks()
+    current = ax.get_xticklabels()
+    stacked = [t.get_text() for t in current]
+    size = current[0].get_fontsize() if current else None
+    angle = 0.0
+    for angle in (0.0, 35.0, 90.0):
+        texts = stacked if angle == 0 or flat is None else list(flat)
+        # set_xticks, not Text.set_text: the tick formatter would redraw the old text.
+        ax.set_xticks(
+            ticks,
+            texts,
+            fontsize=size,
+            rotation=angle,
+            ha="center" if angle == 0 else "right",
+            va="top" if angle == 0 else "center",
+            rotation_mode="default" if angle == 0 else "anchor",
+        )
+        fig.canvas.draw()
+        if not _overlapping(fig, ax, angle):
+            break
+    return angle
 
 
 def relative_regret(
@@ -379,7 +435,7 @@ def relative_regret(
     by the swept values (sweep.csv columns other than cell and the counts by default).
     """
     if swept is None:
-        swept = _label_columns(cells)
+        swept = label_columns(cells)
     fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(cells) + 2), 4.8))
     x = np.arange(len(cells))
     ratio = cells["ratio"].to_numpy(dtype=float)
@@ -398,13 +454,23 @@ def relative_regret(
             fontsize=8,
         )
     ax.axhline(1.0, color="black", lw=1, ls="--", label=f"equal to {reference}")
-    ax.set_xticks(x, [_cell_label(row, swept) for _, row in cells.iterrows()], fontsize=8)
+    # One line per swept field (all named in the axis label); only plain numbers get
+    # their field name, so long labels of lists and mappings are not made longer.
+    if swept:
+        ticks = cell_labels(cells, swept, names="scalars")
+        flat = cell_labels(cells, swept, sep=" | ", names="scalars")
+    else:
+        ticks = flat = [str(c) for c in cells["cell"]]
+    ax.set_xticks(x, ticks, fontsize=8)
     ax.set_ylabel(f"final regret, {policy} / {reference}")
-    ax.set_xlabel("sweep cell")
+    ax.set_xlabel(
+        "sweep cell" + (f" ({' / '.join(field_name(c) for c in swept)})" if swept else "")
+    )
     ax.set_title(f"Final mean cumulative regret of {policy} relative to {reference}")
     ax.legend(frameon=False, fontsize=9)
     ax.grid(axis="y", alpha=0.3)
     ax.set_ylim(0, max(1.2, float(np.nanmax(ratio)) * 1.15 if np.isfinite(ratio).any() else 1.2))
+    fit_tick_labels(fig, ax, flat)
     return _save(fig, Path(out_dir), name)
 
 
@@ -444,7 +510,9 @@ def _sweep_figures(
         rows.append(row)
     cells = pd.DataFrame(rows)
     paths: list[Path] = []
-    if {"n_actors", "n_subtasks"} <= set(cells.columns):
-        paths += scaling(cells, out)
+    # A sweep over anything but the counts has nothing to plot against them.
+    factors = varying_factors(cells)
+    if factors:
+        paths += scaling(cells, out, factors=factors)
     paths += relative_regret(cells, out, policy, reference)
     return paths

@@ -11,11 +11,19 @@ import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
+from analysis.labels import (
+    DERIVED_COLUMNS,
+    META_COLUMNS,
+    field_name,
+    label_columns,
+    value_labels,
+)
 from analysis.load import STATS_COLUMNS, is_sweep, iter_cells, load, read_sweep_index
 from analysis.stats import (
     DEFAULT_POLICY,
     DEFAULT_REFERENCE,
     DEFAULT_Z,
+    SCALING_FACTORS,
     AnovaResult,
     Crossover,
     ScalingFit,
@@ -29,6 +37,7 @@ from analysis.stats import (
     scaling_fit,
     summary_table,
     tukey,
+    varying_factors,
 )
 
 
@@ -44,7 +53,9 @@ class Report:
     crossover: Crossover | None = None
     letters: dict[str, str] = field(default_factory=dict)
     cells: pd.DataFrame | None = None  # per-cell crossover and relative regret
-    fit: ScalingFit | None = None
+    fit: ScalingFit | None = None  # None when no count varies between cells
+    # The counts (n_actors, n_subtasks) that vary between cells: the fit uses only these.
+    scaling_factors: tuple[str, ...] = ()
     # Whether summary.csv (written by the CLI) equals the recomputed summary; None if absent.
     summary_matches_file: bool | None = None
 
@@ -110,12 +121,16 @@ def _analyze_sweep(path: Path, policy: str, reference: str, z: float, level: flo
     if len(summary):
         summary = summary[["cell", *[c for c in summary.columns if c != "cell"]]]
     known = [m for m in matches if m is not None]
+    # sweep.csv always has the counts; fitting against counts that are the same in
+    # every cell (a sweep over a model parameter) would report a meaningless fit.
+    factors = varying_factors(cells) if len(cells) else []
     return Report(
         kind="sweep",
         path=path,
         summary=summary,
         cells=cells,
-        fit=scaling_fit(cells) if len(cells) else None,
+        fit=scaling_fit(cells, factors) if factors else None,
+        scaling_factors=tuple(factors),
         summary_matches_file=all(known) if known else None,
     )
 
@@ -193,14 +208,60 @@ def _crossover_line(result: Crossover) -> str:
     return f"[bold]Crossover[/bold]: event {result.event}{when} - {result.reason}"
 
 
-def _cells_table(cells: pd.DataFrame) -> Table:
+# Width of one swept value in the cell table: a 132-column terminal holds a few
+# swept fields next to the counts and the crossover columns.
+_TABLE_LABEL_WIDTH = 24
+# Folder names up to this long are shown; longer ones (old slugs of lists and
+# mappings) would crowd out the values, so rows are numbered in sweep.csv order.
+_TABLE_CELL_WIDTH = 24
+
+
+def _cells_table(cells: pd.DataFrame) -> tuple[Table, str | None]:
+    """One row per cell: short labels of the swept values, varying counts, crossover, ratio.
+
+    Raw JSON values are long (sweep.csv has them). Also returns a line naming the
+    counts that are the same in every cell (None if there are none).
+    """
+    swept = label_columns(cells)
+    fields = [c for c in swept if c not in DERIVED_COLUMNS]
+    counts = [c for c in DERIVED_COLUMNS if c in cells.columns]
+    # The counts the scaling fit uses are shown whenever they vary; crew and ground
+    # counts only when they are needed to tell cells apart.
+    shown_counts = [
+        c for c in counts if c in swept or (c in SCALING_FACTORS and c in varying_factors(cells))
+    ]
+    constant = [c for c in counts if cells[c].nunique() <= 1]
+    results = [c for c in ("crossover", "ratio") if c in cells.columns]
+    # A swept field with one value in the grid tells no cells apart: it joins the note.
+    same = [
+        c
+        for c in cells.columns
+        if c not in META_COLUMNS and c not in DERIVED_COLUMNS and c not in swept
+    ]
+    note = None
+    if (constant or same) and len(cells):
+        parts = [f"{field_name(c)}={value_labels(cells[c].tolist())[0]}" for c in same]
+        parts += [f"{c}={cells[c].iloc[0]}" for c in constant]
+        note = ", ".join(parts) + " in every cell"
+        if not varying_factors(cells):
+            note += ": no scaling fit"
+    names = [str(c) for c in cells["cell"]]
+    show_names = _show_names(cells)
     table = Table(title="Crossover per sweep cell")
-    shown = [c for c in cells.columns if c not in ("reason", "policy_final", "reference_final")]
-    for name in shown:
-        table.add_column(name, justify="left" if name == "cell" else "right")
-    for row in cells[shown].itertuples(index=False):
-        values = []
-        for name, value in zip(shown, row, strict=True):
+    if show_names:
+        table.add_column("cell", no_wrap=True, overflow="ellipsis")
+    else:
+        table.add_column("#", justify="right", no_wrap=True)
+    labels = {c: value_labels(cells[c].tolist(), _TABLE_LABEL_WIDTH) for c in fields}
+    for c in fields:
+        table.add_column(field_name(c), no_wrap=True, overflow="ellipsis")
+    for c in [*shown_counts, *results]:
+        table.add_column(c, justify="right", no_wrap=True)
+    for i, row in enumerate(cells.to_dict("records")):
+        values = [names[i] if show_names else str(i)]
+        values += [labels[c][i] for c in fields]
+        for name in [*shown_counts, *results]:
+            value = row[name]
             if name == "crossover":
                 values.append("never" if not np.isfinite(value) else str(int(value)))
             elif isinstance(value, float):
@@ -208,7 +269,28 @@ def _cells_table(cells: pd.DataFrame) -> Table:
             else:
                 values.append(str(value))
         table.add_row(*values)
-    return table
+    return table, note
+
+
+def _show_names(cells: pd.DataFrame) -> bool:
+    """Whether the cell table shows folder names (else row numbers, in sweep.csv order)."""
+    fields = [c for c in label_columns(cells) if c not in DERIVED_COLUMNS]
+    # Without a varying swept field the folder name is the only label, shown in full.
+    return not fields or max((len(str(c)) for c in cells["cell"]), default=0) <= _TABLE_CELL_WIDTH
+
+
+def _fit_line(report: Report) -> str | None:
+    """The scaling fit, saying which counts it uses; None for a study."""
+    if report.kind != "sweep" or report.cells is None or not len(report.cells):
+        return None
+    if report.fit is None:
+        return None  # the line under the cell table says the counts are constant
+    fixed = [f for f in SCALING_FACTORS if f not in report.scaling_factors]
+    scope = ""
+    if fixed:
+        same = ", ".join(f"{f}={report.cells[f].iloc[0]}" for f in fixed if f in report.cells)
+        scope = f" on {', '.join(report.scaling_factors)} only ({same} in every cell)"
+    return f"[bold]Scaling fit[/bold]{scope}: {report.fit.text()}"
 
 
 def render(report: Report, console: Console | None = None) -> None:
@@ -231,12 +313,18 @@ def render(report: Report, console: Console | None = None) -> None:
             console.print(_crossover_line(report.crossover))
         return
     if report.cells is not None:
-        console.print(_cells_table(report.cells))
-        for row in report.cells.itertuples(index=False):
+        table, note = _cells_table(report.cells)
+        console.print(table)
+        if note:
+            console.print(f"  {note}")
+        numbered = not _show_names(report.cells)
+        for i, row in enumerate(report.cells.itertuples(index=False)):
             if not np.isfinite(row.crossover):
-                console.print(f"  {row.cell}: never crossed - {row.reason}")
-    if report.fit is not None:
-        console.print(f"[bold]Scaling fit[/bold]: {report.fit.text()}")
+                where = f"#{i} {row.cell}" if numbered else str(row.cell)
+                console.print(f"  {where}: never crossed - {row.reason}")
+    line = _fit_line(report)
+    if line is not None:
+        console.print(line)
 
 
 def sweep_cells(path: str | Path) -> pd.DataFrame:

@@ -7,6 +7,7 @@ loops only run over policies or sweep cells, never over ledger rows.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import combinations
 
@@ -445,9 +446,16 @@ def cell_crossover_row(
     return row
 
 
+# The counts a sweep's crossover is fitted against (columns of sweep.csv).
+SCALING_FACTORS = ("n_actors", "n_subtasks")
+
+
 @dataclass(frozen=True, slots=True)
 class ScalingFit:
-    """Least squares crossover ~ a + b*n_actors + c*n_subtasks over crossed cells."""
+    """Least squares crossover ~ a + b*n_actors + c*n_subtasks over crossed cells.
+
+    A count left out of the fit (constant, or not asked for) has a NaN coefficient.
+    """
 
     a: float
     b: float
@@ -460,23 +468,41 @@ class ScalingFit:
     def text(self) -> str:
         if not np.isfinite(self.a):
             return f"no fit: {self.note}"
+        terms = "".join(
+            f" + {coef:.4g} {name}"
+            for coef, name in ((self.b, "n_actors"), (self.c, "n_subtasks"))
+            if np.isfinite(coef)
+        )
         s = (
-            f"crossover = {self.a:.4g} + {self.b:.4g} n_actors + {self.c:.4g} n_subtasks "
+            f"crossover = {self.a:.4g}{terms} "
             f"(R\u00b2 = {self.r_squared:.3f}, {self.n_used} cells, {self.n_not_crossed} not crossed)"
         )
         return f"{s}; {self.note}" if self.note else s
 
 
-def scaling_fit(table: pd.DataFrame) -> ScalingFit:
+def varying_factors(table: pd.DataFrame) -> list[str]:
+    """The counts of SCALING_FACTORS that differ between the table's cells.
+
+    A sweep over anything else (a model parameter, a seed) keeps both counts fixed,
+    and a fit against a constant says nothing.
+    """
+    return [n for n in SCALING_FACTORS if n in table and table[n].nunique() > 1]
+
+
+def scaling_fit(table: pd.DataFrame, factors: Sequence[str] | None = None) -> ScalingFit:
     """Fit the crossover event linearly in actor and subtask-type counts.
 
-    Cells that never crossed are left out (and counted). A predictor that does not
-    vary over the used cells cannot be estimated: its coefficient is NaN and the
-    fit uses the other one only.
+    `factors` limits the fit to some of SCALING_FACTORS (default: both). Cells that
+    never crossed are left out (and counted). A predictor that does not vary over
+    the used cells cannot be estimated: its coefficient is NaN and the fit uses the
+    other one only.
     """
     crossed = table[np.isfinite(table["crossover"].to_numpy(dtype=float))]
     n_not = len(table) - len(crossed)
-    names = ["n_actors", "n_subtasks"]
+    names = list(SCALING_FACTORS if factors is None else factors)
+    unknown = sorted(set(names) - set(SCALING_FACTORS))
+    if unknown:
+        raise ValueError(f"cannot fit against {unknown}; known: {list(SCALING_FACTORS)}")
     nan = math.nan
     y = crossed["crossover"].to_numpy(dtype=float)
     varying = [n for n in names if n in crossed and crossed[n].nunique() > 1]

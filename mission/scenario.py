@@ -1150,9 +1150,60 @@ class Cell:
     scenario: Scenario
 
 
+# Longest slug of one swept value before the cell name uses its grid index instead:
+# folder names stay readable in a shell and well under path-length limits.
+_SLUG_MAX = 40
+
+
+def _slug_text(text: str) -> str:
+    """Keep characters safe in file names on every platform; others become ``_``."""
+    return "".join(ch if ch.isalnum() or ch in "-.+" else "_" for ch in text).strip("_")
+
+
+def _slug_part(value: Any) -> str:
+    """A value nested in a list or mapping: floats without a trailing ``.0`` (2.0 -> 2)."""
+    if isinstance(value, dict) and not value:
+        return "default"
+    if isinstance(value, list | tuple) and not value:
+        return "empty"
+    if isinstance(value, dict):
+        return "+".join(f"{_slug_text(str(k))}-{_slug_part(v)}" for k, v in value.items())
+    if isinstance(value, list | tuple):
+        return "+".join(_slug_part(v) for v in value)
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))
+    return _slug_text(value if isinstance(value, str) else json.dumps(value))
+
+
 def _slug(value: Any) -> str:
+    """Folder-name text of one swept value.
+
+    Scalars keep the text they always had (existing sweep folders still resume);
+    ``{}`` is ``default`` (the scenario's own values), a mapping ``key-value`` pairs
+    and a list its elements, both joined by ``+``.
+    """
+    if isinstance(value, dict | list):
+        return _slug_part(value) or "x"
     text = json.dumps(value) if not isinstance(value, str) else value
     return "".join(ch if ch.isalnum() or ch in "-." else "_" for ch in text).strip("_") or "x"
+
+
+def _grid_slugs(values: list[Any]) -> list[str]:
+    """One distinct, short slug per value of one grid key.
+
+    A slug longer than ``_SLUG_MAX`` becomes the value's grid index (``v0``, ``v1``;
+    sweep.csv still holds the full value); two values with the same slug get their
+    index appended so their cells never share a folder.
+    """
+    slugs = [_slug(v) for v in values]
+    slugs = [s if len(s) <= _SLUG_MAX else f"v{i}" for i, s in enumerate(slugs)]
+    # Repeated: a suffixed slug may equal another value's own slug ("a_b-1").
+    while len(set(slugs)) < len(slugs):
+        counts: dict[str, int] = {}
+        for s in slugs:
+            counts[s] = counts.get(s, 0) + 1
+        slugs = [s if counts[s] == 1 else f"{s}-{i}" for i, s in enumerate(slugs)]
+    return slugs
 
 
 def expand_sweep(scenario: Scenario) -> list[Cell]:
@@ -1167,14 +1218,24 @@ def expand_sweep(scenario: Scenario) -> list[Cell]:
         return [Cell("", {}, scenario)]
     grid = scenario.sweep.grid
     keys = list(grid)
+    slugs = {k: _grid_slugs(grid[k]) for k in keys}
     cells = []
-    for combo in itertools.product(*(grid[k] for k in keys)):
+    seen: set[str] = set()
+    # Indices rather than values: the same value may appear twice in a key's list.
+    for n, combo in enumerate(itertools.product(*(range(len(grid[k])) for k in keys))):
         data = copy.deepcopy(scenario._source)
         data.pop("sweep", None)
-        values = dict(zip(keys, combo, strict=True))
+        values = {k: grid[k][i] for k, i in zip(keys, combo, strict=True)}
         for dotted, value in values.items():
             set_path(data, dotted, value)
-        name = "__".join(f"{k.split('.')[-1]}={_slug(v)}" for k, v in values.items())
+        name = "__".join(
+            f"{k.split('.')[-1]}={slugs[k][i]}" for k, i in zip(keys, combo, strict=True)
+        )
+        # Distinct slugs per key already make names distinct, unless two keys end in the
+        # same field name and a slug contains "__"; the cell's position settles that.
+        while name in seen:
+            name = f"{name}__{n}"
+        seen.add(name)
         data["name"] = scenario.name
         cells.append(Cell(name, values, _validate(data, f"{scenario.name} cell {name}", {})))
     return cells

@@ -149,3 +149,45 @@ def write_sweep(
     index = pd.DataFrame(cells)
     index.to_csv(folder / "sweep.csv", index=False)
     return folder, index
+
+
+# The sensitivity.yaml grid: mappings and lists, as _write_sweep_index stores them (JSON).
+HUMANS = ({}, {"proficiency_cap": 2.0}, {"proficiency_cap": 10.0}, {"proficiency_step": 0.01})
+CONTEXTS = (
+    ["time_awake", "time_in_location", "time_since_food", "stress"],
+    ["time_awake", "time_in_location", "time_since_food", "stress", "proficiency"],
+    ["time_awake", "time_in_location", "time_since_food", "stress", "proficiency", "asleep"],
+)
+
+
+def write_value_sweep(
+    folder: Path,
+    humans: tuple[dict, ...] = HUMANS,
+    contexts: tuple[list[str], ...] = CONTEXTS,
+    n_actors: tuple[int, ...] = (20,),
+    runs: int = 3,
+    events: int = 150,
+) -> tuple[Path, pd.DataFrame]:
+    """A sweep over list and mapping values (and optionally actor counts), subtasks fixed.
+
+    Cell folders get long names like the old slugs of such values, so the analysis
+    must not rely on them for labels.
+    """
+    import json
+
+    cells = []
+    k = 0
+    for na in n_actors:
+        for h in humans:
+            for ctx in contexts:
+                cell = f"cell_{k}_" + "_".join(ctx)
+                ledger = make_ledger(runs=runs, events=events, seed=k, scale=5.0 + k + 0.5 * na)
+                write_study(folder / cell, ledger)
+                row = {"cell": cell, "humans": json.dumps(h), "context.actor": json.dumps(ctx)}
+                row.update({"n_actors": na, "n_crew": na // 2, "n_ground": na - na // 2})
+                row["n_subtasks"] = 9
+                cells.append(row)
+                k += 1
+    index = pd.DataFrame(cells)
+    index.to_csv(folder / "sweep.csv", index=False)
+    return folder, index

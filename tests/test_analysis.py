@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -19,7 +20,14 @@ from analysis.stats import (
 )
 
 try:
-    from analysis_fixtures import make_ledger, make_trace, write_ledger, write_study, write_sweep
+    from analysis_fixtures import (
+        make_ledger,
+        make_trace,
+        write_ledger,
+        write_study,
+        write_sweep,
+        write_value_sweep,
+    )
 except ImportError:  # tests/ imported as a package
     from tests.analysis_fixtures import (
         make_ledger,
@@ -27,6 +35,7 @@ except ImportError:  # tests/ imported as a package
         write_ledger,
         write_study,
         write_sweep,
+        write_value_sweep,
     )
 
 
@@ -327,3 +336,125 @@ def test_analyze_sweep(tmp_path):
     console = Console(record=True, width=140)
     render(report, console)
     assert "cell_0_0" in console.export_text()
+
+
+# --------------------------------------------------------------------------- sweeps over values
+
+
+def _render_text(report, width: int = 132) -> str:
+    from rich.console import Console
+
+    console = Console(record=True, width=width)
+    render(report, console)
+    return console.export_text()
+
+
+def test_no_scaling_fit_when_counts_are_constant(tmp_path):
+    # A sweep over a model parameter and a context list: counts are the same everywhere.
+    folder, index = write_value_sweep(tmp_path / "sweep", runs=2, events=120)
+    report = analyze(folder)
+    assert report.fit is None and report.scaling_factors == ()
+    assert len(report.cells) == len(index)
+    text = _render_text(report)
+    assert "Scaling fit" not in text
+    assert "no scaling fit" in text and "n_subtasks=9 in every cell" in text
+    # Short labels, not the JSON text of sweep.csv, and every line fits 132 columns.
+    assert "default" in text and "+proficiency+asleep" in text and "proficiency_cap=2" in text
+    assert '["time_awake"' not in text and "{}" not in text
+    table = text.split("Crossover per sweep cell", 1)[1]
+    rows = [line for line in table.splitlines() if line.startswith("│")]
+    assert len(rows) == len(index), "a cell's row wrapped onto a second line"
+    assert max(map(len, text.splitlines())) <= 132
+
+
+def test_scaling_fit_of_actors_only_when_only_actors_vary(tmp_path):
+    folder, _ = write_value_sweep(
+        tmp_path / "sweep",
+        humans=({}, {"proficiency_cap": 2.0}),
+        contexts=(["time_awake", "stress"],),
+        n_actors=(4, 8, 12),
+        runs=2,
+        events=200,
+    )
+    report = analyze(folder)
+    assert report.scaling_factors == ("n_actors",)
+    assert report.fit is not None and np.isfinite(report.fit.a)
+    assert np.isfinite(report.fit.b) and math.isnan(report.fit.c)
+    assert "n_subtasks" not in report.fit.text()  # no "+ nan n_subtasks" term
+    text = _render_text(report)
+    assert "Scaling fit on n_actors only (n_subtasks=9 in every cell)" in text
+
+
+def test_scaling_fit_restricted_to_given_factors():
+    rows = [
+        {"n_actors": na, "n_subtasks": ns, "crossover": 5 + 2 * na + 3 * ns}
+        for na in (2, 4, 6)
+        for ns in (1, 2)
+    ]
+    fit = scaling_fit(pd.DataFrame(rows), ["n_actors"])
+    assert fit.b == pytest.approx(2.0) and math.isnan(fit.c)
+    with pytest.raises(ValueError, match="n_crew"):
+        scaling_fit(pd.DataFrame(rows), ["n_crew"])
+
+
+def test_value_labels_of_lists_mappings_and_scalars():
+    from analysis.labels import cell_labels, parse_value, truncate, value_labels
+
+    base = ["time_awake", "time_in_location", "time_since_food", "stress"]
+    lists = [base, [*base, "proficiency"], [*base, "proficiency", "asleep", "loc_eva"]]
+    # As read back from sweep.csv (JSON text), repeated once per other swept value.
+    text = [json.dumps(v) for v in lists]
+    assert (
+        value_labels([*text, *text]) == ["base", "+proficiency", "+proficiency+asleep+loc_eva"] * 2
+    )
+    assert value_labels(text, width=12) == ["base", "+proficiency", "+proficienc\u2026"]
+    maps = ["{}", '{"proficiency_cap": 2.0}', '{"proficiency_step": 0.01, "proficiency_cap": 5}']
+    assert value_labels(maps) == [
+        "default",
+        "proficiency_cap=2",
+        "proficiency_step=0.01, prof\u2026",
+    ]
+    assert value_labels(maps, width=60)[2] == "proficiency_step=0.01, proficiency_cap=5"
+    assert value_labels([math.nan, '{"concentration": 10.0}']) == ["none", "concentration=10"]
+    assert value_labels([1, 2.5, True]) == ["1", "2.5", "true"]
+    # Lists without shared elements are shown whole; reordered lists are not "base" twice.
+    assert value_labels(['["a", "b"]', '["c"]']) == ["a+b", "c"]
+    assert value_labels(['["a", "b"]', '["b", "a"]']) == ["a+b", "b+a"]
+    assert parse_value("not json {") == "not json {" and parse_value("[1, 2]") == [1, 2]
+    assert truncate("abcdef", 4) == "abc\u2026" and truncate("abc", 4) == "abc"
+    cells = pd.DataFrame(
+        {
+            "cell": ["c0", "c1", "c2", "c3"],
+            "humans": ["{}", "{}", '{"proficiency_cap": 2}', '{"proficiency_cap": 2}'],
+            "rewards.population_seed": [1, 2, 1, 2],
+            "n_actors": [4, 4, 4, 4],
+        }
+    )
+    assert cell_labels(cells, sep=" | ") == [
+        "humans=default | population_seed=1",
+        "humans=default | population_seed=2",
+        "humans: proficiency_cap=2 | population_seed=1",
+        "humans: proficiency_cap=2 | population_seed=2",
+    ]
+    assert cell_labels(cells, sep=" | ", names="scalars")[2] == (
+        "proficiency_cap=2 | population_seed=1"
+    )
+
+
+def test_label_columns_add_counts_only_to_tell_cells_apart():
+    from analysis.labels import label_columns
+
+    # actors.crew fixes n_actors; only the subtask count separates the rest.
+    cells = pd.DataFrame(
+        {
+            "cell": list("abcd"),
+            "actors.crew": [2, 2, 4, 4],
+            "n_actors": [4, 4, 8, 8],
+            "n_crew": [2, 2, 4, 4],
+            "n_ground": [2, 2, 4, 4],
+            "n_subtasks": [3, 5, 3, 5],
+            "crossover": [1.0, 2.0, 3.0, 4.0],
+        }
+    )
+    assert label_columns(cells) == ["actors.crew", "n_subtasks"]
+    assert label_columns(cells.drop(columns="actors.crew")) == ["n_actors", "n_subtasks"]

@@ -2,15 +2,28 @@
 
 from __future__ import annotations
 
+import pandas as pd
 import pytest
 
 from analysis import write_figures
 from analysis.figures import policy_colour
 
 try:
-    from analysis_fixtures import make_ledger, make_trace, write_study, write_sweep
+    from analysis_fixtures import (
+        make_ledger,
+        make_trace,
+        write_study,
+        write_sweep,
+        write_value_sweep,
+    )
 except ImportError:  # tests/ imported as a package
-    from tests.analysis_fixtures import make_ledger, make_trace, write_study, write_sweep
+    from tests.analysis_fixtures import (
+        make_ledger,
+        make_trace,
+        write_study,
+        write_sweep,
+        write_value_sweep,
+    )
 
 
 def _names(paths):
@@ -53,3 +66,78 @@ def test_sweep_figures(tmp_path):
 def test_policy_colours_are_stable_and_distinct():
     assert policy_colour("linucb_hybrid") != policy_colour("informed_static")
     assert policy_colour("my_new_policy") == policy_colour("my_new_policy")
+
+
+def test_value_sweep_has_no_scaling_figure(tmp_path):
+    folder, _ = write_value_sweep(tmp_path / "sweep", runs=2, events=120)
+    paths = write_figures(folder, tmp_path / "out")
+    assert _names(paths) == {"relative_regret.png", "relative_regret.svg"}
+    _check(paths)
+
+
+def test_scaling_figure_of_actors_only(tmp_path):
+    folder, _ = write_value_sweep(
+        tmp_path / "sweep",
+        humans=({}, {"proficiency_cap": 2.0}),
+        contexts=(["time_awake", "stress"],),
+        n_actors=(4, 8),
+        runs=2,
+        events=150,
+    )
+    paths = write_figures(folder, tmp_path / "out")
+    assert "crossover_scaling.png" in _names(paths)
+    _check(paths)
+
+
+def _tick_texts(ax):
+    return [t.get_text() for t in ax.get_xticklabels()]
+
+
+def test_relative_regret_ticks_are_short_and_never_overlap(tmp_path, monkeypatch):
+    import matplotlib.pyplot as plt
+
+    from analysis import figures
+    from analysis.stats import cell_crossover_row, relative_row, summary_table
+
+    folder, index = write_value_sweep(tmp_path / "sweep", runs=2, events=120)
+    rows = []
+    for cell in index.to_dict("records"):
+        ledger = make_ledger(runs=2, events=60, seed=len(rows))
+        row = cell_crossover_row(ledger, cell, "linucb_hybrid", "informed_static", 5.0)
+        row.update(relative_row(summary_table(ledger), "linucb_hybrid", "informed_static"))
+        rows.append(row)
+    cells = pd.DataFrame(rows)
+    seen = {}
+
+    def keep(fig, out_dir, name):  # inspect the figure instead of closing it
+        seen["fig"] = fig
+        return []
+
+    monkeypatch.setattr(figures, "_save", keep)
+    figures.relative_regret(cells, tmp_path)
+    fig = seen["fig"]
+    ax = fig.axes[0]
+    texts = _tick_texts(ax)
+    assert len(texts) == len(cells) and len(set(texts)) == len(texts)
+    assert all(len(line) <= 60 for t in texts for line in t.splitlines())
+    assert not any("[" in t or "{" in t for t in texts), texts
+    assert "default | base" in texts and "proficiency_cap=2 | +proficiency" in texts
+    angle = ax.get_xticklabels()[0].get_rotation()
+    assert angle > 0, "twelve long labels need rotating"
+    assert not figures._overlapping(fig, ax, angle)
+    plt.close(fig)
+
+
+def test_fit_tick_labels_keeps_short_labels_horizontal():
+    import matplotlib.pyplot as plt
+
+    from analysis.figures import _overlapping, fit_tick_labels
+
+    fig, ax = plt.subplots(figsize=(6, 3))
+    ax.bar(range(3), [1, 2, 3])
+    ax.set_xticks(range(3), ["a", "b", "c"])
+    assert fit_tick_labels(fig, ax) == 0.0
+    ax.set_xticks(range(3), ["a very long label " * 3] * 3)
+    angle = fit_tick_labels(fig, ax)
+    assert angle > 0 and not _overlapping(fig, ax, angle)
+    plt.close(fig)
