@@ -152,7 +152,7 @@ def main() -> None:
         lines.append(f"| {size} | 2 | {elapsed:.1f} | {running:.1f} | {peak:.0f} |")
         print(lines[-1], flush=True)
     if not quick:  # a speed-up of tiny studies measures process start-up only
-        speed_runs = 128
+        speed_runs = 512  # blocks of 128 runs with 1 worker and with 2: a like-for-like pair
         one, one_runs, _ = study(SIZES["2+2"], speed_runs, 1, days)
         two, two_runs, _ = study(SIZES["2+2"], speed_runs, 2, days)
         lines += [

@@ -4,7 +4,9 @@ Usage: ``python benchmarks/bench_policies.py [--quick]``. For each policy and ea
 actor count, a random stream (k = 2 shared features, d = 4 actor features, 3
 subtask types, about 80% of actors available) is pre-generated; the script times
 ``blocks`` blocks of ``decisions`` select+update pairs and prints the median cost
-per pair in microseconds. ``--quick`` runs tiny sizes (a smoke test for CI).
+per pair in microseconds; then the cost per decision when 32 runs share each step
+(``policies.lanes``, what the study-mode engine does). ``--quick`` runs tiny sizes
+(a smoke test for CI).
 """
 
 from __future__ import annotations
@@ -70,6 +72,32 @@ def bench(name: str, n: int, blocks: int, decisions: int, warmup: int) -> float:
     return float(np.median(costs))
 
 
+def bench_lanes(name: str, n: int, lanes: int, steps: int) -> float:
+    """Microseconds per decision+update when ``lanes`` runs share each step (all available)."""
+    from policies.lanes import lanes_of
+
+    rng = np.random.default_rng(12345)
+    setting = make_setting(n, rng)
+    policy = registry.make(name, {})
+    runs = lanes_of(policy, [setting] * lanes, [np.random.default_rng(r) for r in range(lanes)])
+    theta = rng.normal(size=(SUBTASKS, n, D))
+    stream = [
+        (
+            rng.integers(SUBTASKS, size=lanes),
+            rng.normal(size=(lanes, K)),
+            rng.normal(size=(lanes, n, D)),
+        )
+        for _ in range(steps)
+    ]
+    rr = np.arange(lanes)
+    start = time.perf_counter()
+    for e, (j, z, X) in enumerate(stream):
+        actors, _ = runs.select_lanes(j, z, X, e, 0.0)
+        reward = np.clip(1.0 + 0.3 * (X[rr, actors] * theta[j, actors]).sum(axis=1), 0.0, 2.5)
+        runs.update_lanes(j, z, X, actors, reward)
+    return (time.perf_counter() - start) / (steps * lanes) * 1e6
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny sizes, for CI")
@@ -80,6 +108,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'policy':<20}" + "".join(f"{f'{n} actors':>12}" for n in actor_counts) + "   ratio")
     for name in registry.names():
         costs = [bench(name, n, blocks, decisions, warmup) for n in actor_counts]
+        cells = "".join(f"{c:12.1f}" for c in costs)
+        print(f"{name:<20}{cells}   {costs[1] / costs[0]:5.2f}x", flush=True)
+    lanes, steps = (4, 20) if args.quick else (32, 400)
+    print(f"\nin lanes (the study-mode engine): us per decision+update, {lanes} runs per step")
+    print(f"{'policy':<20}" + "".join(f"{f'{n} actors':>12}" for n in actor_counts) + "   ratio")
+    for name in registry.names():
+        costs = [bench_lanes(name, n, lanes, steps) for n in actor_counts]
         cells = "".join(f"{c:12.1f}" for c in costs)
         print(f"{name:<20}{cells}   {costs[1] / costs[0]:5.2f}x", flush=True)
     return 0
