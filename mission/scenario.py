@@ -64,6 +64,18 @@ class FieldIssues(ValueError):
         super().__init__("; ".join(msg for _, msg in self.issues))
 
 
+def _refuse_repeats(names: list[str], message: str) -> None:
+    """FieldIssues at every list position whose name appeared earlier in the list."""
+    seen: set[str] = set()
+    issues = []
+    for i, name in enumerate(names):
+        if name in seen:
+            issues.append(((i,), message.format(name)))
+        seen.add(name)
+    if issues:
+        raise FieldIssues(issues)
+
+
 DEFAULT_TRANSITIONS = {
     "sleeping": {"sleeping": 0.99, "habitat": 0.01, "eva": 0.0},
     "habitat": {"sleeping": 0.01, "habitat": 0.98, "eva": 0.01},
@@ -463,16 +475,9 @@ class Scenario(Strict):
     def _unique_actors(cls, v: list[ActorSpec]) -> list[ActorSpec]:
         if not v:
             raise ValueError("no actors (expected at least one crew member or ground controller)")
-        first: dict[str, int] = {}
-        issues: list[tuple[tuple, str]] = []
-        for i, a in enumerate(v):
-            if a.name in first:
-                issues.append(
-                    ((i,), f"actor name {a.name!r} is used twice (expected unique actor names)")
-                )
-            first.setdefault(a.name, i)
-        if issues:
-            raise FieldIssues(issues)
+        _refuse_repeats(
+            [a.name for a in v], "actor name {!r} is used twice (expected unique actor names)"
+        )
         return v
 
     @field_validator("subtasks")
@@ -480,16 +485,9 @@ class Scenario(Strict):
     def _unique_subtasks(cls, v: list[SubtaskType]) -> list[SubtaskType]:
         if not v:
             raise ValueError("no subtask types (expected at least one)")
-        seen: set[str] = set()
-        issues: list[tuple[tuple, str]] = []
-        for i, sub in enumerate(v):
-            if sub.name in seen:
-                issues.append(
-                    ((i,), f"subtask type {sub.name!r} is listed twice (expected unique names)")
-                )
-            seen.add(sub.name)
-        if issues:
-            raise FieldIssues(issues)
+        _refuse_repeats(
+            [sub.name for sub in v], "subtask type {!r} is listed twice (expected unique names)"
+        )
         return v
 
     @field_validator("policies")
@@ -497,20 +495,10 @@ class Scenario(Strict):
     def _unique_labels(cls, v: list[PolicySpec]) -> list[PolicySpec]:
         if not v:
             raise ValueError("no policies (expected at least one)")
-        seen: set[str] = set()
-        issues: list[tuple[tuple, str]] = []
-        for i, p in enumerate(v):
-            if p.display in seen:
-                issues.append(
-                    (
-                        (i,),
-                        f"policy {p.display!r} appears twice "
-                        "(expected a distinct 'label' for each repeat)",
-                    )
-                )
-            seen.add(p.display)
-        if issues:
-            raise FieldIssues(issues)
+        _refuse_repeats(
+            [p.display for p in v],
+            "policy {!r} appears twice (expected a distinct 'label' for each repeat)",
+        )
         return v
 
     @model_validator(mode="after")
