@@ -32,6 +32,7 @@ from analysis.stats import (
     compact_letters,
     crossover,
     format_p,
+    per_run,
     regret_curves,
     relative_row,
     scaling_fit,
@@ -90,15 +91,16 @@ def analyze(
     if path.is_dir() and is_sweep(path):
         return _analyze_sweep(path, policy, reference, z, level)
     ledger = load(path, columns=(*STATS_COLUMNS, "hours"))
-    summary = summary_table(ledger, level)
-    pairs = tukey(ledger, level)
+    runs = per_run(ledger)  # shared by the summary, the ANOVA and Tukey
+    summary = summary_table(ledger, level, runs)
+    pairs = tukey(ledger, level, runs)
     means = dict(zip(summary["policy"], summary["regret_per_event"], strict=True))
     folder = path if path.is_dir() else path.parent
     return Report(
         kind="study",
         path=path,
         summary=summary,
-        anova=anova(ledger),
+        anova=anova(ledger, runs),
         tukey=pairs,
         crossover=crossover(regret_curves(ledger), policy, reference, z),
         letters=compact_letters(means, pairs) if len(pairs) else {},

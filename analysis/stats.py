@@ -147,7 +147,9 @@ SUMMARY_COLUMNS = (
 )
 
 
-def summary_table(ledger: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
+def summary_table(
+    ledger: pd.DataFrame, level: float = 0.95, runs: pd.DataFrame | None = None
+) -> pd.DataFrame:
     """One row per policy, in the ledger's policy order, ranked by final mean regret.
 
     - final_cum_regret: mean over runs of the run's last cum_regret, with a two-sided
@@ -155,8 +157,10 @@ def summary_table(ledger: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
     - events_per_run: mean number of events per run;
     - regret_per_event, mean_reward, asleep_share: pooled over all the policy's events;
     - rank: 1 = lowest final mean cumulative regret (ties share the lower rank).
+
+    ``runs`` is ``per_run(ledger)`` when the caller has it already.
     """
-    runs = per_run(ledger)
+    runs = per_run(ledger) if runs is None else runs
     rows = []
     for policy, group in runs.groupby("policy", observed=True, sort=True):
         mean, low, high = t_interval(group["final_cum_regret"].to_numpy(), level)
@@ -217,8 +221,10 @@ def format_p(p: float) -> str:
     return "< 1e-16" if p < 1e-16 else f"{p:.3g}"
 
 
-def _groups(ledger: pd.DataFrame) -> tuple[list[str], list[np.ndarray]]:
-    runs = per_run(ledger)
+def _groups(
+    ledger: pd.DataFrame, runs: pd.DataFrame | None = None
+) -> tuple[list[str], list[np.ndarray]]:
+    runs = per_run(ledger) if runs is None else runs
     names, groups = [], []
     for policy, group in runs.groupby("policy", observed=True, sort=True):
         names.append(str(policy))
@@ -226,13 +232,13 @@ def _groups(ledger: pd.DataFrame) -> tuple[list[str], list[np.ndarray]]:
     return names, groups
 
 
-def anova(ledger: pd.DataFrame) -> AnovaResult:
+def anova(ledger: pd.DataFrame, runs: pd.DataFrame | None = None) -> AnovaResult:
     """One-way ANOVA, one observation per (policy, run): that run's mean regret per event.
 
     eta squared = SS_between / SS_total. Undefined results (fewer than two policies,
     or no variance at all) are NaN rather than an exception.
     """
-    _, groups = _groups(ledger)
+    _, groups = _groups(ledger, runs)
     k = len(groups)
     n = int(sum(len(g) for g in groups))
     df_between, df_within = k - 1, n - k
@@ -258,12 +264,14 @@ def anova(ledger: pd.DataFrame) -> AnovaResult:
 TUKEY_COLUMNS = ("policy_a", "policy_b", "mean_diff", "ci_low", "ci_high", "p", "significant")
 
 
-def tukey(ledger: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
+def tukey(
+    ledger: pd.DataFrame, level: float = 0.95, runs: pd.DataFrame | None = None
+) -> pd.DataFrame:
     """Tukey HSD on the runs' mean regret per event, one row per unordered pair.
 
     mean_diff = mean(policy_a) - mean(policy_b); significant when p < 1 - level.
     """
-    names, groups = _groups(ledger)
+    names, groups = _groups(ledger, runs)
     if len(groups) < 2 or any(len(g) < 2 for g in groups):
         return pd.DataFrame(columns=list(TUKEY_COLUMNS))
     res = sps.tukey_hsd(*groups)
