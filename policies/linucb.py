@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from policies.base import Decision, Request, Setting, choose_among
+from policies.base import Setting
 from policies.lanes import OneLane
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec, with_intercept
@@ -255,7 +255,7 @@ class HybridLanes:
 
 
 @register("linucb_discounted")
-class LinUCBDiscounted(LearningSelector):
+class LinUCBDiscounted(OneLane, LearningSelector):
     """Discounted LinUCB (D-LinUCB, Russac et al. 2019), one model per actor and subtask.
 
     For drifting actors: observations are down-weighted by ``gamma`` per decision.
@@ -283,9 +283,6 @@ class LinUCBDiscounted(LearningSelector):
         prior: ledger CSV path (or list of paths) to warm-start from, default None.
     """
 
-    # rebase the rescaled sums when gamma^t falls below this (gamma^2t stays > 1e-200)
-    _REBASE = 1e-100
-
     def __init__(
         self,
         gamma: float = 0.99,
@@ -300,61 +297,73 @@ class LinUCBDiscounted(LearningSelector):
         self.intercept = intercept
         self.prior = prior
 
-    def bind(self, setting: Setting, rng: np.random.Generator) -> None:
-        super().bind(setting, rng)
+    def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> DiscountedLanes:
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
+        return DiscountedLanes(
+            settings[0], len(settings), self.gamma, self.lambda_, self.alpha, self.intercept
+        )
+
+
+class DiscountedLanes:
+    """R lanes of D-LinUCB; see :class:`LinUCBDiscounted` for the model and numerics."""
+
+    # rebase the rescaled sums when gamma^t falls below this (gamma^2t stays > 1e-200)
+    _REBASE = 1e-100
+
+    def __init__(
+        self, setting: Setting, R: int, gamma: float, lam: float, alpha: float, intercept: bool
+    ):
         S, n = setting.n_subtasks, setting.n_actors
-        d = len(setting.actor_features) + bool(self.intercept)
-        self.scale = np.ones(S)  # gamma^t since the last rebase, per bandit
-        self.Mu = np.zeros((S, n, d, d))  # (V - lambda I) / scale
-        self.Mtu = np.zeros((S, n, d, d))  # (V~ - lambda I) / scale^2
-        self.bu = np.zeros((S, n, d))  # b / scale
+        d = len(setting.actor_features) + bool(intercept)
+        self.gamma, self.lam, self.alpha, self.intercept = gamma, lam, alpha, intercept
+        self.rr = np.arange(R)
+        self.scale = np.ones((R, S))  # gamma^t since the last rebase, per lane and bandit
+        self.Mu = np.zeros((R, S, n, d, d))  # (V - lambda I) / scale
+        self.Mtu = np.zeros((R, S, n, d, d))  # (V~ - lambda I) / scale^2
+        self.bu = np.zeros((R, S, n, d))  # b / scale
         # eigendecomposition of Mu = Q diag(e) Q^T, and Mtu, bu in that basis
-        self.Q = np.broadcast_to(np.eye(d), (S, n, d, d)).copy()
-        self.e = np.zeros((S, n, d))
-        self.Pt = np.zeros((S, n, d, d))  # Q^T Mtu Q
-        self.qb = np.zeros((S, n, d))  # Q^T bu
-        self.last_scores = np.zeros(n)
-        self._warm_start()
+        self.Q = np.broadcast_to(np.eye(d), (R, S, n, d, d)).copy()
+        self.e = np.zeros((R, S, n, d))
+        self.Pt = np.zeros((R, S, n, d, d))  # Q^T Mtu Q
+        self.qb = np.zeros((R, S, n, d))  # Q^T bu
+        self.last_scores = np.zeros((R, n))
 
-    def scores(self, request: Request) -> np.ndarray:
-        """The upper confidence bound of every actor for ``request``."""
-        j = request.subtask
-        X = with_intercept(request.contexts, self.intercept)
-        scale = self.scale[j]
-        c = np.matmul(X[:, None, :], self.Q[j])[:, 0, :]  # Q^T x, (n, d)
-        g = c / (scale * self.e[j] + self.lambda_)  # Q^T V^-1 x
-        mean = scale * np.einsum("nd,nd->n", g, self.qb[j])
-        Pg = np.matmul(self.Pt[j], g[:, :, None])[:, :, 0]
-        width2 = self.lambda_ * np.einsum("nd,nd->n", g, g)
-        width2 += scale * scale * np.einsum("nd,nd->n", g, Pg)
-        return mean + self.alpha * np.sqrt(np.maximum(width2, 0.0))
+    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
+        rr, j = self.rr, subtasks
+        X = with_intercept(contexts, self.intercept)
+        scale = self.scale[rr, j][:, None]  # (R, 1)
+        c = (X[..., :, None] * self.Q[rr, j]).sum(axis=-2)  # Q^T x, (R, n, d)
+        g = c / (scale[..., None] * self.e[rr, j] + self.lam)  # Q^T V^-1 x
+        mean = scale * (g * self.qb[rr, j]).sum(axis=-1)
+        Pg = (self.Pt[rr, j] * g[..., None, :]).sum(axis=-1)
+        width2 = self.lam * (g * g).sum(axis=-1) + scale * scale * (g * Pg).sum(axis=-1)
+        self.last_scores = mean + self.alpha * np.sqrt(np.maximum(width2, 0.0))
+        return _masked_argmax(self.last_scores, available), np.ones(len(X))
 
-    def select(self, request: Request) -> Decision:
-        self.last_scores = self.scores(request)
-        return Decision(choose_among(self.last_scores, request.available), 1.0)
-
-    def update(self, request: Request, decision: Decision, reward: float) -> None:
-        j, a = request.subtask, decision.actor
-        x = with_intercept(request.contexts[a], self.intercept)
-        self.scale[j] *= self.gamma
-        if self.scale[j] < self._REBASE:
-            s = self.scale[j]
-            self.Mu[j] *= s
-            self.Mtu[j] *= s * s
-            self.bu[j] *= s
-            self.e[j] *= s
-            self.Pt[j] *= s * s
-            self.qb[j] *= s
-            self.scale[j] = 1.0
-        s = self.scale[j]
-        xx = np.outer(x, x)
-        self.Mu[j, a] += xx / s
-        self.Mtu[j, a] += xx / (s * s)
-        self.bu[j, a] += (float(reward) / s) * x
-        e, Q = np.linalg.eigh(self.Mu[j, a])
-        self.e[j, a] = np.maximum(e, 0.0)  # Mu is PSD; clip rounding
-        self.Q[j, a] = Q
-        self.Pt[j, a] = Q.T @ self.Mtu[j, a] @ Q
-        self.qb[j, a] = Q.T @ self.bu[j, a]
+    def update_lanes(self, subtasks, z, contexts, actors, rewards):
+        rr, j, a = self.rr, subtasks, actors
+        x = with_intercept(contexts[rr, a], self.intercept)  # (R, d)
+        self.scale[rr, j] *= self.gamma
+        for r in np.flatnonzero(self.scale[rr, j] < self._REBASE):
+            jr = j[r]
+            f = self.scale[r, jr]
+            self.Mu[r, jr] *= f
+            self.Mtu[r, jr] *= f * f
+            self.bu[r, jr] *= f
+            self.e[r, jr] *= f
+            self.Pt[r, jr] *= f * f
+            self.qb[r, jr] *= f
+            self.scale[r, jr] = 1.0
+        s = self.scale[rr, j]
+        xx = x[:, :, None] * x[:, None, :]
+        Mu = self.Mu[rr, j, a] + xx / s[:, None, None]
+        Mtu = self.Mtu[rr, j, a] + xx / (s * s)[:, None, None]
+        bu = self.bu[rr, j, a] + (np.asarray(rewards, dtype=float) / s)[:, None] * x
+        e, Q = np.linalg.eigh(Mu)  # one LAPACK call per matrix: lanes stay independent
+        MtQ = (Mtu[..., :, :, None] * Q[..., None, :, :]).sum(axis=-2)
+        self.Mu[rr, j, a], self.Mtu[rr, j, a], self.bu[rr, j, a] = Mu, Mtu, bu
+        self.e[rr, j, a] = np.maximum(e, 0.0)  # Mu is PSD; clip rounding
+        self.Q[rr, j, a] = Q
+        self.Pt[rr, j, a] = (Q[..., :, :, None] * MtQ[..., :, None, :]).sum(axis=-3)
+        self.qb[rr, j, a] = (Q * bu[..., :, None]).sum(axis=-2)
