@@ -8,13 +8,15 @@ identical whatever the number of workers.
 
 from __future__ import annotations
 
+import contextlib
 import gzip
 import io
 import os
 import shutil
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 import pandas as pd
@@ -123,14 +125,19 @@ def _umask() -> int:
 _FILE_MODE = 0o666 & ~_umask()  # what open() would give; mkstemp alone makes files 0600
 
 
-def atomic_write(path: Path, data: bytes | str) -> None:
-    """Write ``path`` so that it either has the new content whole or is untouched."""
+@contextlib.contextmanager
+def _atomic_file(path: Path) -> Iterator[IO[bytes]]:
+    """A binary file that appears under ``path`` whole, or not at all.
+
+    Written to a temporary file beside ``path``, flushed to disk, then renamed
+    over it; on any error the temporary file is removed and ``path`` is untouched.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(data.encode() if isinstance(data, str) else data)
+            yield fh
             fh.flush()
             os.fsync(fh.fileno())
         os.chmod(tmp, _FILE_MODE)
@@ -140,28 +147,22 @@ def atomic_write(path: Path, data: bytes | str) -> None:
         raise
 
 
+def atomic_write(path: Path, data: bytes | str) -> None:
+    """Write ``path`` so that it either has the new content whole or is untouched."""
+    with _atomic_file(path) as fh:
+        fh.write(data.encode() if isinstance(data, str) else data)
+
+
 def concatenate(target: Path, header: str, parts: Iterable[Path], compress: bool) -> None:
     """Join the header and run parts, in order, into ``target`` atomically."""
-    target = Path(target)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as raw:
-            sink = (
-                gzip.GzipFile(fileobj=raw, mode="wb", compresslevel=6, mtime=0) if compress else raw
-            )
-            sink.write(header.encode())
-            for part in parts:
-                with open(part, "rb") as fh:
-                    shutil.copyfileobj(fh, sink, 1 << 20)
-            if compress:
-                sink.close()
-            raw.flush()
-            os.fsync(raw.fileno())
-        os.chmod(tmp, _FILE_MODE)
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with _atomic_file(target) as raw:
+        sink = gzip.GzipFile(fileobj=raw, mode="wb", compresslevel=6, mtime=0) if compress else raw
+        sink.write(header.encode())
+        for part in parts:
+            with open(part, "rb") as fh:
+                shutil.copyfileobj(fh, sink, 1 << 20)
+        if compress:
+            sink.close()
 
 
 def trace_frame(
