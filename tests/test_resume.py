@@ -250,3 +250,26 @@ def test_concatenate_failure_leaves_no_truncated_ledger(tmp_path):
         ledger.concatenate(target, "h\n", [good, tmp_path / "missing.csv"], compress=False)
     assert not target.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run-0.csv"]
+
+
+@pytest.mark.parametrize("kernel_copy", [True, False])
+def test_concatenate_joins_header_and_parts_in_order(tmp_path, monkeypatch, kernel_copy):
+    # The in-kernel copy and the fallback through Python must give the same bytes,
+    # including parts that are empty and a part larger than one copy buffer.
+    calls = []
+    if kernel_copy:
+        real = ledger.os.copy_file_range
+        monkeypatch.setattr(
+            ledger.os, "copy_file_range", lambda *a: calls.append(a) or real(*a), raising=True
+        )
+    else:
+        monkeypatch.delattr(ledger.os, "copy_file_range", raising=False)
+    texts = ["0,a\n", "", "2,c\n" * 300_000, "3,d\n"]
+    parts = []
+    for i, text in enumerate(texts):
+        parts.append(tmp_path / f"run-{i}.csv")
+        parts[-1].write_text(text)
+    target = tmp_path / "ledger.csv"
+    ledger.concatenate(target, "run,x\n", parts, compress=False)
+    assert target.read_text() == "run,x\n" + "".join(texts)
+    assert bool(calls) == kernel_copy
