@@ -85,7 +85,10 @@ def _save(fig: plt.Figure, out_dir: Path, name: str) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / f"{name}.png", out_dir / f"{name}.svg"]
     fig.savefig(paths[0], dpi=150, bbox_inches="tight")
-    fig.savefig(paths[1], bbox_inches="tight")
+    # no date and fixed element ids: the same ledger gives the same bytes, so
+    # figures can be compared (and kept under version control) like the ledger
+    with plt.rc_context({"svg.hashsalt": name}):
+        fig.savefig(paths[1], bbox_inches="tight", metadata={"Date": None})
     plt.close(fig)
     return paths
 
@@ -483,13 +486,19 @@ def write_figures(
     policy: str = DEFAULT_POLICY,
     reference: str = DEFAULT_REFERENCE,
     z: float = DEFAULT_Z,
+    ledger: pd.DataFrame | None = None,
 ) -> list[Path]:
-    """Write every figure that applies to a study or sweep folder (default: <dir>/figures)."""
+    """Write every figure that applies to a study or sweep folder (default: <dir>/figures).
+
+    ``ledger``: the study's ledger (at least ``FIGURE_COLUMNS``), when the caller
+    already has it in memory; otherwise it is read from ``result_dir``.
+    """
     result_dir = Path(result_dir)
     out = Path(out_dir) if out_dir is not None else result_dir / "figures"
     if is_sweep(result_dir):
         return _sweep_figures(result_dir, out, policy, reference, z)
-    ledger = load(result_dir, columns=FIGURE_COLUMNS)
+    if ledger is None:
+        ledger = load(result_dir, columns=FIGURE_COLUMNS)
     curves = regret_curves(ledger)
     cross = crossover(curves, policy, reference, z)
     paths = cumulative_regret(curves, out, cross, z)
