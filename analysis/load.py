@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -21,6 +22,9 @@ SWEEP_NAME = "sweep.csv"
 _CATEGORY_COLUMNS = ("policy", "robot", "subtask", "actor", "location", "oracle_actor")
 _INT_COLUMNS = {"run": "int32", "event": "int32", "seed": "int64"}
 _TRACE_CATEGORIES = ("actor", "kind", "location")
+
+# What a writer may have put for a missing number (ours writes "nan")
+_MISSING_NUMBER = ["", "nan", "NaN", "NAN", "-nan", "NA", "N/A", "n/a", "null", "NULL", "None"]
 
 # The columns the statistics and figures need; everything else (context features,
 # seeds, probabilities) is only read when asked for.
@@ -81,13 +85,42 @@ def read_ledger(path: str | Path, columns: Iterable[str] | None = None) -> pd.Da
     for c in wanted:
         if c not in dtype and c != "asleep":
             dtype[c] = "float64"
-    frame = pd.read_csv(path, usecols=wanted, dtype=dtype)
+    # Only numbers may be missing: an actor or subtask may well be named "NA" or
+    # "null", which pandas would otherwise read as a missing value.
+    missing = {c: _MISSING_NUMBER for c in wanted if dtype.get(c) == "float64"}
+    frame = pd.read_csv(path, usecols=wanted, dtype=dtype, keep_default_na=False, na_values=missing)
     if "asleep" in frame.columns:
         frame["asleep"] = _as_bool(frame["asleep"])
     for c in _CATEGORY_COLUMNS:
         if c in frame.columns:
             frame[c] = _in_appearance_order(frame[c])
     return frame
+
+
+def frame_from_columns(columns: dict[str, Any]) -> pd.DataFrame:
+    """A ledger DataFrame from columns a study kept in memory.
+
+    ``columns`` maps each column, in ledger order, to its values, labelled ones as
+    ``(codes, labels)`` (``mission.ledger.ColumnStore``). The result equals what
+    ``read_ledger`` gives for the same columns of the written ledger, dtypes and
+    category order included (tested), so analysing a study that just finished
+    need not parse its ledger. The arrays are used, not copied.
+    """
+    if not columns:
+        raise ValueError("no columns to analyse")
+    data: dict[str, Any] = {}
+    for name, values in columns.items():
+        if isinstance(values, tuple):
+            codes, labels = values
+            column = pd.Series(pd.Categorical.from_codes(codes, categories=list(labels)))
+            data[name] = _in_appearance_order(column.cat.remove_unused_categories())
+        elif name in _INT_COLUMNS:
+            data[name] = values.astype(_INT_COLUMNS[name], copy=False)
+        elif values.dtype == bool:
+            data[name] = values
+        else:
+            data[name] = values.astype(np.float64, copy=False)
+    return pd.DataFrame(data, copy=False)
 
 
 def read_sweep_index(path: str | Path) -> pd.DataFrame:

@@ -85,12 +85,18 @@ def analyze(
     reference: str = DEFAULT_REFERENCE,
     z: float = DEFAULT_Z,
     level: float = 0.95,
+    ledger: pd.DataFrame | None = None,
 ) -> Report:
-    """Summary, ANOVA, Tukey HSD and crossover of a study; per-cell crossovers and fit of a sweep."""
+    """Summary, ANOVA, Tukey HSD and crossover of a study; per-cell crossovers and fit of a sweep.
+
+    ``ledger``: the study's ledger (at least ``STATS_COLUMNS``), when the caller
+    already has it in memory; otherwise it is read from ``result_dir``.
+    """
     path = Path(result_dir)
     if path.is_dir() and is_sweep(path):
         return _analyze_sweep(path, policy, reference, z, level)
-    ledger = load(path, columns=(*STATS_COLUMNS, "hours"))
+    if ledger is None:
+        ledger = load(path, columns=(*STATS_COLUMNS, "hours"))
     runs = per_run(ledger)  # shared by the summary, the ANOVA and Tukey
     summary = summary_table(ledger, level, runs)
     pairs = tukey(ledger, level, runs)

@@ -120,6 +120,9 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
         executor = client.get_executor()
     started = time.perf_counter()
     progress, on_progress = _progress(out)
+    # the analysis columns come back from the workers too: the analysis then need
+    # not parse the ledger just written (a 500-run ledger is 1.2 GB of text)
+    keep = () if scenario.sweep is not None else _analysis_columns(not args.no_figures)
     try:
         with progress:
             report = run_study(
@@ -130,6 +133,7 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
                 resume=args.resume,
                 force=args.force,
                 on_progress=on_progress,
+                keep=keep,
             )
     except StudyError as exc:
         _say(str(exc))
@@ -172,7 +176,7 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
             f"{len(report.failures)} run(s) failed (listed in failed_runs.csv); the other runs' "
             f"results are kept. Retry them with: mission-sim {args.scenario} --out {folder} --resume"
         )
-    _analyze_folder(folder, out, figures=not args.no_figures)
+    _analyze_folder(folder, out, figures=not args.no_figures, kept=report.take_kept())
     return EXIT_FAILED_RUNS if report.failures else 0
 
 
@@ -200,19 +204,32 @@ def _progress(console: Console):
     return progress, update
 
 
-def _analyze_folder(folder: Path, out: Console, figures: bool) -> None:
+def _analysis_columns(figures: bool) -> tuple[str, ...]:
+    from analysis.load import FIGURE_COLUMNS, STATS_COLUMNS
+
+    return FIGURE_COLUMNS if figures else (*STATS_COLUMNS, "hours")
+
+
+def _analyze_folder(folder: Path, out: Console, figures: bool, kept: dict | None = None) -> None:
+    """Report, summary.csv and figures; ``kept``: the study's columns in memory, if any."""
     import analysis
+    from analysis.load import frame_from_columns, is_sweep, load
     from analysis.report import render
     from mission.ledger import atomic_write
 
     settings = _analysis_settings(folder)
-    report = analysis.analyze(folder, **settings)
+    ledger = None
+    if kept is not None:
+        ledger = frame_from_columns(kept)
+    elif not is_sweep(folder):  # read once for both the report and the figures
+        ledger = load(folder, columns=_analysis_columns(figures))
+    report = analysis.analyze(folder, ledger=ledger, **settings)
     render(report, out)
     summary = getattr(report, "summary", None)
     if summary is not None:
         atomic_write(folder / "summary.csv", summary.to_csv(index=False, lineterminator="\n"))
     if figures:
-        paths = analysis.write_figures(folder, **settings)
+        paths = analysis.write_figures(folder, ledger=ledger, **settings)
         if paths:
             out.print(f"{len(paths)} figure file(s) written to {folder}", highlight=False)
 

@@ -16,7 +16,7 @@ import shutil
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 import pandas as pd
@@ -64,23 +64,23 @@ def frame(columns: dict) -> pd.DataFrame:
     return pd.DataFrame(data)
 
 
-def _strings(name: str, values: np.ndarray, labels: dict) -> list[str]:
-    """One column as CSV fields.
+def _fields(name: str, values: np.ndarray, labels: dict) -> tuple[np.ndarray, np.ndarray]:
+    """One column as (distinct CSV fields, index of each row's field).
 
     Each distinct value is formatted once and gathered: ticks, contexts, costs and
     labels repeat across rows and policies, and formatting dominates writing.
     Output is identical to pandas' ``to_csv(float_format=FLOAT_FORMAT)``.
     """
     if name in labels:
-        return np.asarray(labels[name], dtype=object)[values].tolist()
+        return np.asarray(labels[name], dtype=object), values
     if values.dtype == bool:
-        return np.where(values, "True", "False").tolist()
+        return np.array(["False", "True"], dtype=object), values.astype(np.intp)
     unique, inverse = np.unique(values, return_inverse=True)
     if values.dtype.kind in "iu":
         text = list(map(str, unique.tolist()))
     else:
         text = list(map(_FLOAT_FIELD.format, unique.tolist()))
-    return np.asarray(text, dtype=object)[inverse].tolist()
+    return np.asarray(text, dtype=object), inverse
 
 
 _FLOAT_FIELD = "{:" + FLOAT_FORMAT[1:] + "}"
@@ -88,19 +88,74 @@ _FLOAT_FIELD = "{:" + FLOAT_FORMAT[1:] + "}"
 
 def format_rows(columns: dict) -> str:
     """The rows of one run as CSV text, without header."""
+    return _format(columns)[0]
+
+
+def format_and_read_back(columns: dict, keep: Iterable[str]) -> tuple[str, dict]:
+    """``format_rows`` and the ``keep`` columns as a reader of that text gets them.
+
+    The analysis of a study that just ran can then skip parsing the ledger it wrote
+    (``read_back``).
+    """
+    rows, fields = _format(columns)
+    wanted = set(keep)
+    return rows, read_back({k: f for k, f in fields.items() if k in wanted}, columns)
+
+
+def _format(columns: dict) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
     labels = columns.get("_labels", {})
     fields = []
-    done: dict[str, list[str]] = {}
+    done: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for name in column_order(columns):
         values = np.asarray(columns[name])
         if name == "observed_reward" and np.array_equal(values, columns.get("reward")):
             done[name] = done["reward"]  # no observation noise: the same text
         else:
-            done[name] = _strings(name, values, labels)
-        fields.append(done[name])
+            done[name] = _fields(name, values, labels)
+        text, index = done[name]
+        fields.append(text[index].tolist())
     if not fields or not fields[0]:
-        return ""
-    return "\n".join(map(",".join, zip(*fields, strict=True))) + "\n"
+        return "", done
+    return "\n".join(map(",".join, zip(*fields, strict=True))) + "\n", done
+
+
+def read_back(fields: dict[str, tuple[np.ndarray, np.ndarray]], columns: dict) -> dict:
+    """What ``pandas.read_csv`` makes of formatted columns, without the text.
+
+    Floats are parsed from their formatted text (ten significant digits, not the
+    full value), by pandas' own parser, once per distinct field; labels stay codes
+    with their label list (``(codes, labels)``); integers and booleans are exact.
+    """
+    labels = columns.get("_labels", {})
+    out: dict = {}
+    floats = [k for k in fields if k not in labels and np.asarray(columns[k]).dtype.kind == "f"]
+    if floats:
+        texts = np.concatenate([fields[k][0] for k in floats])
+        parsed = (
+            pd.read_csv(io.StringIO("\n".join(texts.tolist())), header=None, dtype=np.float64)
+            .iloc[:, 0]
+            .to_numpy()
+        )
+        start = 0
+        for k in floats:
+            text, index = fields[k]
+            out[k] = parsed[start : start + len(text)][index]
+            start += len(text)
+    for k in fields:
+        if k in labels:
+            out[k] = (_compact(np.asarray(columns[k])), tuple(labels[k]))
+        elif k not in out:
+            values = np.asarray(columns[k])
+            out[k] = _compact(values) if values.dtype.kind in "iu" else values
+    return {k: out[k] for k in fields}
+
+
+def _compact(values: np.ndarray) -> np.ndarray:
+    """Integers in the narrowest type that holds them (these arrays cross processes)."""
+    if not len(values):
+        return values
+    narrow = np.result_type(np.min_scalar_type(values.min()), np.min_scalar_type(values.max()))
+    return values.astype(narrow) if narrow.itemsize < values.dtype.itemsize else values
 
 
 def to_csv_text(columns: dict, header: bool) -> str:
@@ -206,3 +261,94 @@ def trace_frame(
     df.insert(4, "kind", np.asarray(kinds, dtype=object)[actor])
     df["location"] = np.asarray(locations, dtype=object)[np.asarray(trace["location"])]
     return df
+
+
+class ColumnStore:
+    """Runs' columns (``read_back`` output) joined into one array per column.
+
+    Runs arrive in any order, each as many small arrays; holding those until the
+    end would keep the study's columns in the allocator's small-object heap twice
+    over. Here each run is copied into large arrays at once (grown by doubling)
+    and the pieces are dropped; ``columns`` puts the rows in run order.
+
+    ``budget`` caps the bytes held; past it the store empties itself and
+    ``columns`` returns None (the caller then reads the ledger instead).
+    """
+
+    def __init__(self, budget: int, rows_hint: int = 0) -> None:
+        self.budget = budget
+        self.rows_hint = rows_hint
+        self.labels: dict[str, tuple[str, ...]] = {}
+        self.arrays: dict[str, np.ndarray] | None = {}
+        self.size = 0
+        self.spans: dict[int, tuple[int, int]] = {}  # run -> (first row, rows)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self.arrays or {}).values())
+
+    def add(self, run: int, columns: dict[str, Any]) -> None:
+        if self.arrays is None or run in self.spans:
+            return
+        plain = {}
+        for name, value in columns.items():
+            if isinstance(value, tuple):
+                value, labels = value
+                if self.labels.setdefault(name, labels) != labels:
+                    self.drop()  # runs disagree on labels: not one categorical column
+                    return
+            plain[name] = np.asarray(value)
+        rows = len(next(iter(plain.values()), ()))
+        if self.arrays and set(plain) != set(self.arrays):
+            self.drop()
+            return
+        for name, value in plain.items():
+            self._reserve(name, value.dtype, self.size + rows)
+            if self.arrays is None:
+                return
+            self.arrays[name][self.size : self.size + rows] = value
+        self.spans[run] = (self.size, rows)
+        self.size += rows
+
+    def _reserve(self, name: str, dtype: np.dtype, rows: int) -> None:
+        held = self.arrays.get(name)
+        want = np.result_type(held.dtype, dtype) if held is not None else dtype
+        if held is not None and len(held) >= rows and want == held.dtype:
+            return
+        capacity = max(rows, self.rows_hint, 2 * len(held) if held is not None else 0)
+        grown = np.empty(capacity, dtype=want)
+        if held is not None:
+            grown[: self.size] = held[: self.size]
+        self.arrays[name] = grown
+        if self.nbytes > self.budget:
+            self.drop()
+
+    def drop(self) -> None:
+        self.arrays = None
+        self.spans.clear()
+
+    def columns(self, runs: int) -> dict[str, Any] | None:
+        """Columns of runs ``0 .. runs-1`` in run order; None unless all were added.
+
+        Hands the arrays over: the store is empty afterwards.
+        """
+        if self.arrays is None or sorted(self.spans) != list(range(runs)):
+            return None
+        starts = [self.spans[r][0] for r in range(runs)]
+        in_order = all(a <= b for a, b in zip(starts, starts[1:], strict=False))
+        order = None
+        if not in_order:
+            order = np.concatenate(
+                [np.arange(s, s + n) for s, n in (self.spans[r] for r in range(runs))]
+            )
+        out: dict[str, Any] = {}
+        for name in list(self.arrays):
+            held = self.arrays.pop(name)
+            if order is not None:
+                values = held[order]
+            else:  # trim the spare capacity, if any
+                values = held if len(held) == self.size else held[: self.size].copy()
+            del held
+            out[name] = (values, self.labels[name]) if name in self.labels else values
+        self.drop()
+        return out

@@ -46,6 +46,9 @@ MAX_BLOCK = 128
 #: bytes a block's stacked tapes may take per worker (about 90 bytes per request and actor)
 BLOCK_BYTES = 150 * 2**20
 TAPE_BYTES_PER_EVENT_ACTOR = 90
+#: most bytes of ledger columns a study hands back in memory (``run_study(keep=...)``);
+#: the 500-run baseline's ten analysis columns take about 230 MB
+KEEP_BYTES = 384 * 2**20
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,6 +63,8 @@ class Task:
     #: processes): the worker then commits each run's part itself, so a block's
     #: text never crosses processes nor sits in memory all at once
     folder: str | None = None
+    #: ledger columns the worker also returns as values (``ledger.read_back``)
+    keep: tuple[str, ...] = ()
 
     @property
     def run(self) -> int:
@@ -81,6 +86,8 @@ class TaskResult:
     trace_csv: str | None
     error: str | None = None
     written: bool = False  # the worker committed the part itself (Task.folder)
+    #: the Task's ``keep`` columns, as read back from this run's ledger text
+    kept: dict[str, Any] | None = None
 
 
 _MODEL_CACHE: dict[str, Any] = {}
@@ -105,7 +112,7 @@ def execute(task: Task) -> list[TaskResult]:
             results = [run_engine(scenario, r, model) for r in task.runs]
         out = []
         for result in results:
-            formatted = _formatted(task.cell, scenario, result)
+            formatted = _formatted(task.cell, scenario, result, task.keep)
             if task.folder is not None:
                 formatted = commit_part(Path(task.folder), formatted)
             out.append(formatted)
@@ -117,7 +124,7 @@ def execute(task: Task) -> list[TaskResult]:
         ]
 
 
-def _formatted(cell: str, scenario: Scenario, result) -> TaskResult:
+def _formatted(cell: str, scenario: Scenario, result, keep: tuple[str, ...] = ()) -> TaskResult:
     trace_csv = None
     if result.trace is not None:
         trace = ledger.trace_frame(
@@ -127,14 +134,20 @@ def _formatted(cell: str, scenario: Scenario, result) -> TaskResult:
             LOCATIONS,
         )
         trace_csv = trace.to_csv(index=False, float_format=ledger.FLOAT_FORMAT, lineterminator="\n")
+    kept = None
+    if keep:
+        csv, kept = ledger.format_and_read_back(result.columns, keep)
+    else:
+        csv = ledger.format_rows(result.columns)
     return TaskResult(
         cell,
         result.run,
         result.seed,
         result.n_rows,
-        ledger.format_rows(result.columns),
+        csv,
         ledger.header_line(result.columns),
         trace_csv,
+        kept=kept,
     )
 
 
@@ -219,10 +232,22 @@ class StudyReport:
     #: (cell, run, exit code) each time a worker process died running a run
     crashes: list[tuple[str, int, int | None]] = field(default_factory=list)
     interrupted: bool = False
+    #: cell -> the columns ``run_study(keep=...)`` asked for (see ``take_kept``)
+    kept: dict[str, ledger.ColumnStore] = field(default_factory=dict, repr=False)
 
     @property
     def ok(self) -> bool:
         return not self.failures and not self.interrupted
+
+    def take_kept(self, cell: str = "") -> dict[str, Any] | None:
+        """The kept columns of every run of ``cell``, in ledger order, handed over.
+
+        None when any run is missing: runs resumed from an earlier invocation,
+        failed runs, or columns that would pass KEEP_BYTES. Read the ledger then.
+        """
+        store = self.kept.pop(cell, None)
+        total = next((c.cell.scenario.runs for c in self.cells if c.cell.name == cell), None)
+        return None if store is None or total is None else store.columns(total)
 
 
 def finished_runs(scenario: Scenario, out: Path) -> int:
@@ -385,11 +410,14 @@ def run_study(
     resume: bool = False,
     force: bool = False,
     on_progress: Callable[[int, int], None] | None = None,
+    keep: tuple[str, ...] = (),
 ) -> StudyReport:
     """Run every run of every cell, streaming results to ``out``.
 
     ``executor`` (any ``concurrent.futures.Executor``) overrides ``jobs``; the
-    default is a process pool with one worker per core (``jobs``).
+    default is a process pool with one worker per core (``jobs``). ``keep`` names
+    ledger columns to hand back in memory as well (``StudyReport.take_kept``), as
+    long as they fit in KEEP_BYTES.
     """
     out = Path(out)
     prepare_output(scenario, out, resume, force)
@@ -405,6 +433,13 @@ def run_study(
     jobs = jobs or os.cpu_count() or 1
     pending: list[Task] = []
     report = StudyReport(out, outputs, runs_total=sum(c.cell.scenario.runs for c in outputs))
+    if keep and sum(_kept_bytes_estimate(c.cell.scenario, keep) for c in outputs) > KEEP_BYTES:
+        keep = ()
+    if keep:
+        report.kept = {
+            c.cell.name: ledger.ColumnStore(KEEP_BYTES, _rows_estimate(c.cell.scenario))
+            for c in outputs
+        }
     for c in outputs:
         if resume and c.complete:
             report.runs_resumed += c.cell.scenario.runs
@@ -422,7 +457,8 @@ def run_study(
         per_run *= len(cell.failures.robots)
         local = str(c.folder) if executor is None else None
         pending.extend(
-            Task(c.cell.name, b, data, fp, local) for b in blocks(todo, jobs, lockstep, per_run)
+            Task(c.cell.name, b, data, fp, local, keep)
+            for b in blocks(todo, jobs, lockstep, per_run)
         )
     report.runs_done = report.runs_resumed
     if on_progress:
@@ -440,6 +476,7 @@ def run_study(
                 continue
             if not result.written:
                 commit_part(c.folder, result)
+            _keep(report, result)
             report.runs_done += 1
             if on_progress:
                 on_progress(report.runs_done, report.runs_total)
@@ -453,6 +490,28 @@ def run_study(
         interrupts.__exit__()
         _finish(outputs, report)
     return report
+
+
+def _rows_estimate(scenario: Scenario) -> int:
+    """Ledger rows of a cell in study mode (0 where it depends on the run: task mode)."""
+    if scenario.failures.mode != "periodic":
+        return 0
+    events = scenario.clock.duration_ticks // max(scenario.failures.every_ticks, 1)
+    return events * len(scenario.failures.robots) * len(scenario.policies) * scenario.runs
+
+
+def _kept_bytes_estimate(scenario: Scenario, keep: tuple[str, ...]) -> int:
+    """About the bytes the kept columns of a cell take (floats 8, codes and counters 1-4).
+
+    Used to skip keeping up front when it cannot fit; ``ColumnStore`` holds the exact cap.
+    """
+    return _rows_estimate(scenario) * 6 * len(keep)
+
+
+def _keep(report: StudyReport, result: TaskResult) -> None:
+    store = report.kept.get(result.cell)
+    if store is not None and result.kept is not None:
+        store.add(result.run, result.kept)
 
 
 class _DeferredInterrupt:

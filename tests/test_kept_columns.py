@@ -1,0 +1,104 @@
+"""Columns a study hands back in memory equal those read from the ledger it wrote.
+
+The command line analyses a study that just finished from these columns instead
+of parsing its ledger; every number and figure must be the same either way.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+import yaml
+
+from analysis.load import FIGURE_COLUMNS, frame_from_columns, read_ledger
+from mission import study
+from mission.cli import main
+from mission.study import run_study
+from tests.conftest import small_scenario
+from tests.test_tasks import task_scenario
+
+POLICIES = [
+    {"name": "random"},
+    {"name": "informed_static"},
+    {"name": "linucb_hybrid"},
+    {"name": "klempucb"},
+]
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_kept_columns_equal_the_ledger_read_back(tmp_path, jobs):
+    scenario = small_scenario(policies=POLICIES, runs=5)
+    report = run_study(scenario, tmp_path, jobs=jobs, keep=FIGURE_COLUMNS)
+    kept = report.take_kept()
+    assert kept is not None
+    from_memory = frame_from_columns(kept)
+    from_disk = read_ledger(tmp_path, FIGURE_COLUMNS)
+    # exact: floats are the values parsed from the ledger's 10-digit text, not the
+    # simulator's full-precision ones, and categories keep the ledger's order
+    pd.testing.assert_frame_equal(from_memory, from_disk, check_exact=True)
+    assert (from_memory["regret"] >= 0).all()
+
+
+def test_kept_columns_of_task_mode_equal_the_ledger(tmp_path):
+    scenario = task_scenario(policies=POLICIES[:2], runs=2)
+    report = run_study(scenario, tmp_path, jobs=1, keep=FIGURE_COLUMNS)
+    from_memory = frame_from_columns(report.take_kept())
+    pd.testing.assert_frame_equal(
+        from_memory, read_ledger(tmp_path, FIGURE_COLUMNS), check_exact=True
+    )
+
+
+def test_nothing_is_kept_past_the_memory_cap(tmp_path, monkeypatch):
+    monkeypatch.setattr(study, "KEEP_BYTES", 1000)
+    report = run_study(small_scenario(runs=2), tmp_path, jobs=1, keep=FIGURE_COLUMNS)
+    assert report.take_kept() is None  # the analysis then reads the ledger
+
+
+def test_resumed_runs_are_not_kept(tmp_path):
+    scenario = small_scenario(runs=3)
+    run_study(scenario, tmp_path, jobs=1)
+    report = run_study(scenario, tmp_path, jobs=1, resume=True, keep=FIGURE_COLUMNS)
+    assert report.take_kept() is None
+
+
+def test_run_and_analyze_write_identical_summary_and_figures(tmp_path, capsys):
+    scenario = {
+        "name": "kept",
+        "actors": {"crew": 2, "ground": 2},
+        "clock": {"duration_days": 0.3},
+        "policies": POLICIES,
+        "runs": 4,
+        "seed": 3,
+    }
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(scenario))
+    out = tmp_path / "out"
+    assert main([str(path), "--out", str(out), "--jobs", "2"]) == 0
+    printed_by_run = capsys.readouterr().out
+    written = {p.name: p.read_bytes() for p in [out / "summary.csv", *(out / "figures").iterdir()]}
+    assert len(written) > 4
+    assert main(["analyze", str(out)]) == 0
+    printed_by_analyze = capsys.readouterr().out
+    again = {p.name: p.read_bytes() for p in [out / "summary.csv", *(out / "figures").iterdir()]}
+    assert again == written
+    # the same tables, but for the run's own first line ("N run(s) in ...")
+    assert printed_by_run.split("\n", 1)[1] == printed_by_analyze
+
+
+def test_labels_that_look_missing_are_read_as_names(tmp_path):
+    # pandas reads "NA" and "null" as missing unless told otherwise
+    scenario = small_scenario(
+        actors=[
+            {"name": "NA", "kind": "crew"},
+            {"name": "null", "kind": "crew"},
+            {"name": "Earth-1", "kind": "ground"},
+        ],
+        runs=2,
+    )
+    report = run_study(scenario, tmp_path, jobs=1, keep=FIGURE_COLUMNS)
+    from_disk = read_ledger(tmp_path, FIGURE_COLUMNS)
+    assert set(from_disk["actor"].cat.categories) <= {"NA", "null", "Earth-1"}
+    assert from_disk["actor"].notna().all()
+    pd.testing.assert_frame_equal(
+        frame_from_columns(report.take_kept()), from_disk, check_exact=True
+    )
