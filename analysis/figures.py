@@ -9,6 +9,7 @@ import math
 import zlib
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -42,6 +43,7 @@ from analysis.stats import (  # noqa: E402
     compact_letters,
     crossover,
     p_relation,
+    per_run,
     policy_order,
     regret_curves,
     relative_row,
@@ -51,6 +53,9 @@ from analysis.stats import (  # noqa: E402
     tukey,
     varying_factors,
 )
+
+if TYPE_CHECKING:
+    from analysis.report import Report
 
 # Fixed colours for the known policies so every figure (and every study) agrees;
 # unknown labels get a stable colour from their name.
@@ -155,11 +160,16 @@ def regret_per_event(
     pairs: pd.DataFrame | None = None,
     level: float = 0.95,
     name: str = "regret_per_event",
+    runs: pd.DataFrame | None = None,
 ) -> list[Path]:
-    """Mean regret per event per policy with t CIs over runs, ANOVA and Tukey letters."""
-    table = run_mean_ci(ledger, level)
-    result = result if result is not None else anova(ledger)
-    pairs = pairs if pairs is not None else tukey(ledger, level)
+    """Mean regret per event per policy with t CIs over runs, ANOVA and Tukey letters.
+
+    ``runs`` is ``per_run(ledger)`` when the caller has it already.
+    """
+    runs = per_run(ledger) if runs is None else runs
+    table = run_mean_ci(ledger, level, runs)
+    result = result if result is not None else anova(ledger, runs)
+    pairs = pairs if pairs is not None else tukey(ledger, level, runs)
     letters = (
         compact_letters(dict(zip(table["policy"], table["mean"], strict=True)), pairs)
         if len(pairs)
@@ -487,11 +497,14 @@ def write_figures(
     reference: str = DEFAULT_REFERENCE,
     z: float = DEFAULT_Z,
     ledger: pd.DataFrame | None = None,
+    report: Report | None = None,
 ) -> list[Path]:
     """Write every figure that applies to a study or sweep folder (default: <dir>/figures).
 
     ``ledger``: the study's ledger (at least ``FIGURE_COLUMNS``), when the caller
-    already has it in memory; otherwise it is read from ``result_dir``.
+    already has it in memory; otherwise it is read from ``result_dir``. ``report``:
+    ``analyze``'s result for the same ledger and settings, whose per-run table,
+    curves and tests are then reused rather than computed again.
     """
     result_dir = Path(result_dir)
     out = Path(out_dir) if out_dir is not None else result_dir / "figures"
@@ -499,10 +512,15 @@ def write_figures(
         return _sweep_figures(result_dir, out, policy, reference, z)
     if ledger is None:
         ledger = load(result_dir, columns=FIGURE_COLUMNS)
-    curves = regret_curves(ledger)
-    cross = crossover(curves, policy, reference, z)
+    if report is not None and report.curves is not None and report.runs is not None:
+        curves, runs, result, pairs = report.curves, report.runs, report.anova, report.tukey
+    else:
+        curves, runs, result, pairs = regret_curves(ledger), per_run(ledger), None, None
+    cross = report.crossover if report is not None else None
+    if cross is None or (cross.policy, cross.reference, cross.z) != (policy, reference, z):
+        cross = crossover(curves, policy, reference, z)
     paths = cumulative_regret(curves, out, cross, z)
-    paths += regret_per_event(ledger, out)
+    paths += regret_per_event(ledger, out, result, pairs, runs=runs)
     paths += single_run(ledger, out)
     if result_dir.is_dir() and trace_file(result_dir) is not None:
         paths += actor_trace(load_trace(result_dir), out)

@@ -59,6 +59,9 @@ class Report:
     scaling_factors: tuple[str, ...] = ()
     # Whether summary.csv (written by the CLI) equals the recomputed summary; None if absent.
     summary_matches_file: bool | None = None
+    # A study's per-run table and regret curves (figures reuse them); None for a sweep.
+    runs: pd.DataFrame | None = field(default=None, repr=False)
+    curves: pd.DataFrame | None = field(default=None, repr=False)
 
 
 def _matches(computed: pd.DataFrame, path: Path) -> bool | None:
@@ -102,15 +105,18 @@ def analyze(
     pairs = tukey(ledger, level, runs)
     means = dict(zip(summary["policy"], summary["regret_per_event"], strict=True))
     folder = path if path.is_dir() else path.parent
+    curves = regret_curves(ledger)
     return Report(
         kind="study",
         path=path,
         summary=summary,
         anova=anova(ledger, runs),
         tukey=pairs,
-        crossover=crossover(regret_curves(ledger), policy, reference, z),
+        crossover=crossover(curves, policy, reference, z),
         letters=compact_letters(means, pairs) if len(pairs) else {},
         summary_matches_file=_matches(summary, folder / "summary.csv"),
+        runs=runs,
+        curves=curves,
     )
 
 

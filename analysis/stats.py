@@ -80,9 +80,14 @@ def t_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, f
     return mean, mean - half, mean + half
 
 
-def run_mean_ci(ledger: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
-    """Per policy: mean over runs of the run's mean regret per event, with t CI."""
-    runs = per_run(ledger)
+def run_mean_ci(
+    ledger: pd.DataFrame, level: float = 0.95, runs: pd.DataFrame | None = None
+) -> pd.DataFrame:
+    """Per policy: mean over runs of the run's mean regret per event, with t CI.
+
+    ``runs`` is ``per_run(ledger)`` when the caller has it already.
+    """
+    runs = per_run(ledger) if runs is None else runs
     rows = []
     for policy, group in runs.groupby("policy", observed=True, sort=True):
         mean, low, high = t_interval(group["mean_regret"].to_numpy(), level)

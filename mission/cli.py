@@ -229,7 +229,7 @@ def _analyze_folder(folder: Path, out: Console, figures: bool, kept: dict | None
     if summary is not None:
         atomic_write(folder / "summary.csv", summary.to_csv(index=False, lineterminator="\n"))
     if figures:
-        paths = analysis.write_figures(folder, ledger=ledger, **settings)
+        paths = analysis.write_figures(folder, ledger=ledger, report=report, **settings)
         if paths:
             out.print(f"{len(paths)} figure file(s) written to {folder}", highlight=False)
 

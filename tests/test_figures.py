@@ -141,3 +141,22 @@ def test_fit_tick_labels_keeps_short_labels_horizontal():
     angle = fit_tick_labels(fig, ax)
     assert angle > 0 and not _overlapping(fig, ax, angle)
     plt.close(fig)
+
+
+def test_figures_from_a_report_equal_figures_computed_afresh(tmp_path):
+    # the CLI hands write_figures the ledger and analyze()'s report; the files must
+    # be the bytes write_figures makes on its own from the folder
+    from analysis import analyze
+    from analysis.load import FIGURE_COLUMNS, load
+
+    study = write_study(tmp_path / "study", make_ledger(runs=4, events=30))
+    alone = {p.name: p.read_bytes() for p in write_figures(study, tmp_path / "alone")}
+    ledger = load(study, columns=FIGURE_COLUMNS)
+    shared = write_figures(
+        study, tmp_path / "shared", ledger=ledger, report=analyze(study, ledger=ledger)
+    )
+    assert {p.name: p.read_bytes() for p in shared} == alone
+    # a report made for another crossover pair is not reused for this one
+    other = analyze(study, ledger=ledger, policy="random", reference="informed_static", z=2.0)
+    again = write_figures(study, tmp_path / "again", ledger=ledger, report=other)
+    assert {p.name: p.read_bytes() for p in again} == alone
