@@ -69,7 +69,8 @@ def _fields(name: str, values: np.ndarray, labels: dict) -> tuple[np.ndarray, np
 
     Each distinct value is formatted once and gathered: ticks, contexts, costs and
     labels repeat across rows and policies, and formatting dominates writing.
-    Output is identical to pandas' ``to_csv(float_format=FLOAT_FORMAT)``.
+    Output is identical to pandas' ``to_csv(float_format=FLOAT_FORMAT)`` for
+    finite values (tested); a NaN, which no ledger column holds, would be "nan".
     """
     if name in labels:
         return np.asarray(labels[name], dtype=object), values
@@ -79,11 +80,10 @@ def _fields(name: str, values: np.ndarray, labels: dict) -> tuple[np.ndarray, np
     if values.dtype.kind in "iu":
         text = list(map(str, unique.tolist()))
     else:
-        text = list(map(_FLOAT_FIELD.format, unique.tolist()))
+        # one %-operation for all values: a quarter faster than a call per value
+        text = ((FLOAT_FORMAT + "\n") * len(unique) % tuple(unique.tolist())).split("\n")
+        text.pop()
     return np.asarray(text, dtype=object), inverse
-
-
-_FLOAT_FIELD = "{:" + FLOAT_FORMAT[1:] + "}"
 
 
 def format_rows(columns: dict) -> str:

@@ -1,0 +1,50 @@
+"""The ledger's CSV text: the fast formatter writes what pandas would write."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mission import ledger
+from mission.block import run_block
+from mission.run import Model
+from mission.tasks import run_tasks
+from tests.conftest import small_scenario
+from tests.test_tasks import task_scenario
+
+POLICIES = [{"name": "random"}, {"name": "informed_static"}, {"name": "klempucb"}]
+
+
+def test_study_rows_equal_pandas_to_csv():
+    scenario = small_scenario(policies=POLICIES, runs=2)
+    for result in run_block(scenario, [0, 1], Model(scenario)):
+        assert ledger.format_rows(result.columns) == ledger.to_csv_text(
+            result.columns, header=False
+        )
+
+
+def test_task_mode_rows_equal_pandas_to_csv():
+    scenario = task_scenario(policies=POLICIES[:2])
+    result = run_tasks(scenario, 0, Model(scenario))
+    assert ledger.format_rows(result.columns) == ledger.to_csv_text(result.columns, header=False)
+
+
+finite = st.floats(allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(finite, min_size=1, max_size=40),
+    st.lists(st.integers(-(2**62), 2**62), min_size=1, max_size=40),
+)
+def test_any_finite_floats_and_integers_equal_pandas(floats, ints):
+    n = min(len(floats), len(ints))
+    columns = {
+        "run": np.asarray(ints[:n], dtype=np.int64),
+        "reward": np.asarray(floats[:n], dtype=np.float64),
+        "asleep": np.arange(n) % 2 == 0,
+        "actor": np.arange(n) % 2,
+        "_labels": {"actor": ("Hab-1", "Earth-1")},
+    }
+    assert ledger.format_rows(columns) == ledger.to_csv_text(columns, header=False)
