@@ -67,18 +67,16 @@ def replay(
     proficiency = np.full((R, A, model.n_subtasks), h.proficiency_start)
     best_counts = np.zeros((R, model.n_subtasks, A), dtype=np.int64)
     rr = np.arange(R)
-    d = tape.context.shape[-1]
-    rec = {
-        "actor": np.empty((R, E), dtype=np.int64),
-        "probability": np.empty((R, E)),
-        "benefit": np.empty((R, E)),
-        "cost": np.empty((R, E)),
-        "reward": np.empty((R, E)),
-        "observed_reward": np.empty((R, E)),
-        "oracle_actor": np.empty((R, E), dtype=np.int64),
-        "oracle_reward": np.empty((R, E)),
-        "context": np.empty((R, E, d)),
-    }
+    # Rows are filled one event at a time, so they are kept event-major (E, R) and
+    # turned around once at the end. What the choice does not feed back into
+    # (cost, benefit, context of the chosen actor) is gathered after the loop.
+    actor = np.empty((E, R), dtype=np.int64)
+    probability = np.empty((E, R))
+    chosen_proficiency = np.empty((E, R))
+    reward_of = np.empty((E, R))
+    observed_of = np.empty((E, R))
+    oracle_actor = np.empty((E, R), dtype=np.int64)
+    oracle_reward = np.empty((E, R))
     ones = np.ones(R)
     column = model.proficiency_column
     for e in range(E):
@@ -87,13 +85,13 @@ def replay(
         base, cost = tape.base[:, e], tape.cost[:, e]
         rewards = base * prof / cost
         best = rewards.argmax(axis=1)
-        context = tape.context[:, e]
-        if column is not None:
-            context = context.copy()
-            context[:, :, column] = prof
         if lanes is None:
             actors, probabilities = best, ones
         else:
+            context = tape.context[:, e]
+            if column is not None:
+                context = context.copy()
+                context[:, :, column] = prof
             z = tape.policy_z[:, e]
             actors, probabilities = lanes.select_lanes(j, z, context, e, hours[e])
             actors = np.asarray(actors, dtype=np.int64)
@@ -104,18 +102,38 @@ def replay(
         if lanes is not None:
             lanes.update_lanes(j, z, context, actors, observed)
         chosen_prof = prof[rr, actors]
-        rec["actor"][:, e] = actors
-        rec["probability"][:, e] = probabilities
-        rec["benefit"][:, e] = base[rr, actors] * chosen_prof
-        rec["cost"][:, e] = cost[rr, actors]
-        rec["reward"][:, e] = reward
-        rec["observed_reward"][:, e] = observed
-        rec["oracle_actor"][:, e] = best
-        rec["oracle_reward"][:, e] = rewards[rr, best]
-        rec["context"][:, e] = context[rr, actors]
+        actor[e] = actors
+        probability[e] = probabilities
+        chosen_proficiency[e] = chosen_prof
+        reward_of[e] = reward
+        observed_of[e] = observed
+        oracle_actor[e] = best
+        oracle_reward[e] = rewards[rr, best]
         grown = chosen_prof + step
         proficiency[rr, actors, j] = grown if cap is None else np.minimum(grown, cap)
         best_counts[rr, j, best] += 1
+
+    actor = actor.T
+    chosen_proficiency = chosen_proficiency.T
+
+    def chosen(values: np.ndarray) -> np.ndarray:  # (R, E, A, ...) -> (R, E, ...)
+        index = actor.reshape(R, E, 1, *([1] * (values.ndim - 3)))
+        return np.take_along_axis(values, index, axis=2)[:, :, 0]
+
+    context = chosen(tape.context)
+    if column is not None:
+        context[:, :, column] = chosen_proficiency
+    rec = {
+        "actor": np.ascontiguousarray(actor),
+        "probability": np.ascontiguousarray(probability.T),
+        "benefit": chosen(tape.base) * chosen_proficiency,
+        "cost": chosen(tape.cost),
+        "reward": np.ascontiguousarray(reward_of.T),
+        "observed_reward": np.ascontiguousarray(observed_of.T),
+        "oracle_actor": np.ascontiguousarray(oracle_actor.T),
+        "oracle_reward": np.ascontiguousarray(oracle_reward.T),
+        "context": context,
+    }
     return rec, best_counts
 
 
