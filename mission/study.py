@@ -501,11 +501,12 @@ def _rows_estimate(scenario: Scenario) -> int:
 
 
 def _kept_bytes_estimate(scenario: Scenario, keep: tuple[str, ...]) -> int:
-    """About the bytes the kept columns of a cell take (floats 8, codes and counters 1-4).
+    """About the bytes the kept columns of a cell take (floats 8, codes and counters 1-4;
+    the baseline's ten analysis columns average 4.4).
 
     Used to skip keeping up front when it cannot fit; ``ColumnStore`` holds the exact cap.
     """
-    return _rows_estimate(scenario) * 6 * len(keep)
+    return _rows_estimate(scenario) * 5 * len(keep)
 
 
 def _keep(report: StudyReport, result: TaskResult) -> None:
