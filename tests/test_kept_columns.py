@@ -6,12 +6,13 @@ of parsing its ledger; every number and figure must be the same either way.
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
 
 from analysis.load import FIGURE_COLUMNS, frame_from_columns, read_ledger
-from mission import study
+from mission import ledger, study
 from mission.cli import main
 from mission.study import run_study
 from tests.conftest import small_scenario
@@ -102,3 +103,48 @@ def test_labels_that_look_missing_are_read_as_names(tmp_path):
     pd.testing.assert_frame_equal(
         frame_from_columns(report.take_kept()), from_disk, check_exact=True
     )
+
+
+def _run_columns(run: int, rows: int) -> dict:
+    return {
+        "run": np.full(rows, run, dtype=np.uint8 if run < 256 else np.uint16),
+        "regret": np.arange(rows, dtype=np.float64) + run,
+        "actor": (np.arange(rows, dtype=np.int8) % 2, ("Hab-1", "Earth-1")),
+    }
+
+
+def test_column_store_puts_runs_in_order_whatever_their_arrival():
+    store = ledger.ColumnStore(budget=10**6, rows_hint=2)  # a small hint: it must grow
+    arrival = [3, 0, 257, 2, 1] + list(range(4, 257)) + [258]
+    rows = {r: 1 + r % 3 for r in arrival}
+    for r in arrival:
+        store.add(r, _run_columns(r, rows[r]))
+    out = store.columns(259)
+    expected = [np.full(rows[r], r) for r in range(259)]
+    # run 257 arrived as uint16 after uint8 runs: the column widened, values intact
+    assert np.array_equal(out["run"], np.concatenate(expected))
+    assert np.array_equal(
+        out["regret"], np.concatenate([np.arange(rows[r]) + r for r in range(259)])
+    )
+    codes, labels = out["actor"]
+    assert labels == ("Hab-1", "Earth-1") and len(codes) == len(out["run"])
+
+
+def test_column_store_gives_nothing_when_a_run_is_missing_or_labels_disagree():
+    store = ledger.ColumnStore(budget=10**6)
+    store.add(0, _run_columns(0, 3))
+    assert store.columns(2) is None
+    store = ledger.ColumnStore(budget=10**6)
+    store.add(0, _run_columns(0, 3))
+    other = _run_columns(1, 3)
+    other["actor"] = (other["actor"][0], ("Hab-1", "Hab-2"))
+    store.add(1, other)
+    assert store.columns(2) is None
+
+
+def test_column_store_gives_up_past_its_budget():
+    store = ledger.ColumnStore(budget=200)
+    store.add(0, _run_columns(0, 5))
+    assert store.nbytes <= 200
+    store.add(1, _run_columns(1, 50))
+    assert store.columns(2) is None and store.nbytes == 0
