@@ -20,13 +20,12 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from analysis.digest import digest_frame, read_digest  # noqa: E402
 from analysis.labels import cell_labels, field_name, label_columns  # noqa: E402
 from analysis.load import (  # noqa: E402
-    FIGURE_COLUMNS,
     STATS_COLUMNS,
     is_sweep,
     iter_cells,
-    load,
     load_trace,
     trace_file,
 )
@@ -45,7 +44,6 @@ from analysis.stats import (  # noqa: E402
     p_relation,
     per_run,
     policy_order,
-    regret_curves,
     relative_row,
     run_mean_ci,
     scaling_fit,
@@ -501,27 +499,26 @@ def write_figures(
 ) -> list[Path]:
     """Write every figure that applies to a study or sweep folder (default: <dir>/figures).
 
-    ``ledger``: the study's ledger (at least ``FIGURE_COLUMNS``), when the caller
-    already has it in memory; otherwise it is read from ``result_dir``. ``report``:
-    ``analyze``'s result for the same ledger and settings, whose per-run table,
-    curves and tests are then reused rather than computed again.
+    A study's ledger is read a group of runs at a time (``analysis.digest``);
+    ``ledger`` (at least ``DIGEST_COLUMNS``): the same when the caller already has it
+    in memory. ``report``: ``analyze``'s result for the same ledger, whose digest and
+    tests are then reused rather than computed again.
     """
     result_dir = Path(result_dir)
     out = Path(out_dir) if out_dir is not None else result_dir / "figures"
     if is_sweep(result_dir):
         return _sweep_figures(result_dir, out, policy, reference, z)
-    if ledger is None:
-        ledger = load(result_dir, columns=FIGURE_COLUMNS)
-    if report is not None and report.curves is not None and report.runs is not None:
-        curves, runs, result, pairs = report.curves, report.runs, report.anova, report.tukey
+    if report is not None and report.digest is not None:
+        digest, result, pairs = report.digest, report.anova, report.tukey
     else:
-        curves, runs, result, pairs = regret_curves(ledger), per_run(ledger), None, None
+        digest = digest_frame(ledger) if ledger is not None else read_digest(result_dir)
+        result, pairs = None, None
     cross = report.crossover if report is not None else None
     if cross is None or (cross.policy, cross.reference, cross.z) != (policy, reference, z):
-        cross = crossover(curves, policy, reference, z)
-    paths = cumulative_regret(curves, out, cross, z)
-    paths += regret_per_event(ledger, out, result, pairs, runs=runs)
-    paths += single_run(ledger, out)
+        cross = crossover(digest.curves, policy, reference, z)
+    paths = cumulative_regret(digest.curves, out, cross, z)
+    paths += regret_per_event(None, out, result, pairs, runs=digest.runs)
+    paths += single_run(digest.first_run, out)
     if result_dir.is_dir() and trace_file(result_dir) is not None:
         paths += actor_trace(load_trace(result_dir), out)
     return paths

@@ -69,6 +69,20 @@ def _in_appearance_order(series: pd.Series) -> pd.Series:
 def read_ledger(path: str | Path, columns: Iterable[str] | None = None) -> pd.DataFrame:
     """Read one ledger file with compact dtypes; `columns` limits what is parsed."""
     path = ledger_file(path)
+    return _tidy(pd.read_csv(path, **_csv_options(path, columns)))
+
+
+def read_ledger_chunks(
+    path: str | Path, columns: Iterable[str] | None = None, rows: int = 500_000
+) -> Iterator[pd.DataFrame]:
+    """``read_ledger`` a chunk of ``rows`` rows at a time (categories per chunk)."""
+    path = ledger_file(path)
+    with pd.read_csv(path, chunksize=rows, **_csv_options(path, columns)) as reader:
+        for chunk in reader:
+            yield _tidy(chunk)
+
+
+def _csv_options(path: Path, columns: Iterable[str] | None) -> dict[str, Any]:
     header = _read_header(path)
     if columns is None:
         wanted = header
@@ -88,12 +102,16 @@ def read_ledger(path: str | Path, columns: Iterable[str] | None = None) -> pd.Da
     # Only numbers may be missing: an actor or subtask may well be named "NA" or
     # "null", which pandas would otherwise read as a missing value.
     missing = {c: _MISSING_NUMBER for c in wanted if dtype.get(c) == "float64"}
-    frame = pd.read_csv(path, usecols=wanted, dtype=dtype, keep_default_na=False, na_values=missing)
+    return {"usecols": wanted, "dtype": dtype, "keep_default_na": False, "na_values": missing}
+
+
+def _tidy(frame: pd.DataFrame) -> pd.DataFrame:
+    """Booleans as booleans; categories without unused values, in order of appearance."""
     if "asleep" in frame.columns:
         frame["asleep"] = _as_bool(frame["asleep"])
     for c in _CATEGORY_COLUMNS:
         if c in frame.columns:
-            frame[c] = _in_appearance_order(frame[c])
+            frame[c] = _in_appearance_order(frame[c].cat.remove_unused_categories())
     return frame
 
 

@@ -11,6 +11,7 @@ import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
+from analysis.digest import StudyDigest, digest_frame, read_digest
 from analysis.labels import (
     DERIVED_COLUMNS,
     META_COLUMNS,
@@ -18,7 +19,7 @@ from analysis.labels import (
     label_columns,
     value_labels,
 )
-from analysis.load import STATS_COLUMNS, is_sweep, iter_cells, load, read_sweep_index
+from analysis.load import STATS_COLUMNS, is_sweep, iter_cells, read_sweep_index
 from analysis.stats import (
     DEFAULT_POLICY,
     DEFAULT_REFERENCE,
@@ -32,8 +33,6 @@ from analysis.stats import (
     compact_letters,
     crossover,
     format_p,
-    per_run,
-    regret_curves,
     relative_row,
     scaling_fit,
     summary_table,
@@ -59,9 +58,8 @@ class Report:
     scaling_factors: tuple[str, ...] = ()
     # Whether summary.csv (written by the CLI) equals the recomputed summary; None if absent.
     summary_matches_file: bool | None = None
-    # A study's per-run table and regret curves (figures reuse them); None for a sweep.
-    runs: pd.DataFrame | None = field(default=None, repr=False)
-    curves: pd.DataFrame | None = field(default=None, repr=False)
+    # A study's per-run table, curves and first run (the figures reuse them); None for a sweep.
+    digest: StudyDigest | None = field(default=None, repr=False)
 
 
 def _matches(computed: pd.DataFrame, path: Path) -> bool | None:
@@ -89,34 +87,34 @@ def analyze(
     z: float = DEFAULT_Z,
     level: float = 0.95,
     ledger: pd.DataFrame | None = None,
+    digest: StudyDigest | None = None,
 ) -> Report:
     """Summary, ANOVA, Tukey HSD and crossover of a study; per-cell crossovers and fit of a sweep.
 
-    ``ledger``: the study's ledger (at least ``STATS_COLUMNS``), when the caller
-    already has it in memory; otherwise it is read from ``result_dir``.
+    A study's ledger is read a group of runs at a time (``analysis.digest``), so memory
+    does not grow with the number of runs. ``ledger`` (at least ``DIGEST_COLUMNS``) or
+    its ``digest``: the same when the caller already has it in memory.
     """
     path = Path(result_dir)
     if path.is_dir() and is_sweep(path):
         return _analyze_sweep(path, policy, reference, z, level)
-    if ledger is None:
-        ledger = load(path, columns=(*STATS_COLUMNS, "hours"))
-    runs = per_run(ledger)  # shared by the summary, the ANOVA and Tukey
-    summary = summary_table(ledger, level, runs)
-    pairs = tukey(ledger, level, runs)
+    if digest is None:
+        digest = digest_frame(ledger) if ledger is not None else read_digest(path)
+    runs = digest.runs  # shared by the summary, the ANOVA and Tukey
+    summary = summary_table(None, level, runs)
+    pairs = tukey(None, level, runs)
     means = dict(zip(summary["policy"], summary["regret_per_event"], strict=True))
     folder = path if path.is_dir() else path.parent
-    curves = regret_curves(ledger)
     return Report(
         kind="study",
         path=path,
         summary=summary,
-        anova=anova(ledger, runs),
+        anova=anova(None, runs),
         tukey=pairs,
-        crossover=crossover(curves, policy, reference, z),
+        crossover=crossover(digest.curves, policy, reference, z),
         letters=compact_letters(means, pairs) if len(pairs) else {},
         summary_matches_file=_matches(summary, folder / "summary.csv"),
-        runs=runs,
-        curves=curves,
+        digest=digest,
     )
 
 

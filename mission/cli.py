@@ -122,7 +122,7 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
     progress, on_progress = _progress(out)
     # the analysis columns come back from the workers too: the analysis then need
     # not parse the ledger just written (a 500-run ledger is 1.2 GB of text)
-    keep = () if scenario.sweep is not None else _analysis_columns(not args.no_figures)
+    keep = () if scenario.sweep is not None else _analysis_columns()
     try:
         with progress:
             report = run_study(
@@ -204,32 +204,33 @@ def _progress(console: Console):
     return progress, update
 
 
-def _analysis_columns(figures: bool) -> tuple[str, ...]:
-    from analysis.load import FIGURE_COLUMNS, STATS_COLUMNS
+def _analysis_columns() -> tuple[str, ...]:
+    from analysis.digest import DIGEST_COLUMNS
 
-    return FIGURE_COLUMNS if figures else (*STATS_COLUMNS, "hours")
+    return DIGEST_COLUMNS
 
 
 def _analyze_folder(folder: Path, out: Console, figures: bool, kept: dict | None = None) -> None:
-    """Report, summary.csv and figures; ``kept``: the study's columns in memory, if any."""
+    """Report, summary.csv and figures; ``kept``: the study's columns in memory, if any.
+
+    Without them, a study's ledger is read once, a group of runs at a time, for both
+    the report and the figures.
+    """
     import analysis
-    from analysis.load import frame_from_columns, is_sweep, load
+    from analysis.digest import digest_frame
+    from analysis.load import frame_from_columns
     from analysis.report import render
     from mission.ledger import atomic_write
 
     settings = _analysis_settings(folder)
-    ledger = None
-    if kept is not None:
-        ledger = frame_from_columns(kept)
-    elif not is_sweep(folder):  # read once for both the report and the figures
-        ledger = load(folder, columns=_analysis_columns(figures))
-    report = analysis.analyze(folder, ledger=ledger, **settings)
+    digest = digest_frame(frame_from_columns(kept)) if kept is not None else None
+    report = analysis.analyze(folder, digest=digest, **settings)
     render(report, out)
     summary = getattr(report, "summary", None)
     if summary is not None:
         atomic_write(folder / "summary.csv", summary.to_csv(index=False, lineterminator="\n"))
     if figures:
-        paths = analysis.write_figures(folder, ledger=ledger, report=report, **settings)
+        paths = analysis.write_figures(folder, report=report, **settings)
         if paths:
             out.print(f"{len(paths)} figure file(s) written to {folder}", highlight=False)
 

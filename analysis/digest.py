@@ -1,0 +1,211 @@
+"""A study reduced to what its statistics and figures need, in bounded memory.
+
+Every number ``analyze`` reports and every study figure comes from three things: the
+per-run table (``stats.per_run``), the regret curves over runs (``stats.regret_curves``)
+and the rows of one run (the single-run figure). None needs the whole ledger at once, so
+a ledger is read a group of whole runs at a time (``read_digest``) and memory stays at
+one group however many runs the study has; a study still in memory is cut into the same
+groups (``digest_frame``), so both give the same numbers to the last bit.
+
+Curves of several groups are combined with the pairwise update of Chan, Golub and
+LeVeque (1983) for means and sums of squared deviations; a study that fits in one
+group (up to ``GROUP_ROWS`` rows) gets exactly ``regret_curves`` of its ledger.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis.load import STATS_COLUMNS, _tidy, _unify_categories, read_ledger_chunks
+from analysis.stats import _with_ordered_policy, per_run, regret_curves
+
+#: the ledger columns a digest reads
+DIGEST_COLUMNS = (*STATS_COLUMNS, "hours")
+#: rows of whole runs analysed at a time (about 90 MB of analysis columns)
+GROUP_ROWS = 2_000_000
+_CHUNK_ROWS = 500_000  # rows parsed per read_csv chunk
+
+
+@dataclass(frozen=True)
+class StudyDigest:
+    """What the statistics and figures of one study need.
+
+    ``runs``: ``per_run`` of the ledger; ``curves``: ``regret_curves`` of it (combined
+    over groups of runs); ``first_run``: the ledger rows of its first run.
+    """
+
+    runs: pd.DataFrame
+    curves: pd.DataFrame
+    first_run: pd.DataFrame
+
+
+def digest_groups(groups: Iterable[pd.DataFrame]) -> StudyDigest:
+    """Digest a ledger given as consecutive groups of whole runs (in ledger order)."""
+    tables, moments, first_run = [], None, None
+    order: list[str] = []
+    count = 0
+    for group in groups:
+        if not len(group):
+            continue
+        count += 1
+        if first_run is None:
+            first = group["run"].iloc[0]
+            first_run = group[group["run"] == first].reset_index(drop=True)
+        order += [p for p in map(str, pd.unique(group["policy"])) if p not in order]
+        tables.append(per_run(group))
+        part = _moments(group)
+        moments = part if moments is None else _combine(moments, part)
+        single = group if count == 1 else None
+    if first_run is None:
+        raise ValueError("the ledger has no rows")
+    runs = pd.concat(tables, ignore_index=True) if len(tables) > 1 else tables[0]
+    runs["policy"] = pd.Categorical(runs["policy"].astype(str), categories=order)
+    runs = runs.sort_values(["policy", "run"], kind="stable").reset_index(drop=True)
+    # one group: the curves are regret_curves itself (not the moments route)
+    curves = regret_curves(single) if count == 1 else _curves(moments, order)
+    return StudyDigest(runs, curves, first_run)
+
+
+def _moments(group: pd.DataFrame) -> pd.DataFrame:
+    """Per (policy, event): count, mean and sum of squared deviations of one group."""
+    cols = ["policy", "event", "regret", "cum_regret"]
+    if "hours" in group.columns:
+        cols.append("hours")
+    frame = _with_ordered_policy(group, cols)
+    grouped = frame.groupby(["policy", "event"], observed=True, sort=True)
+    agg = {
+        "n": ("cum_regret", "count"),
+        "cum_mean": ("cum_regret", "mean"),
+        "cum_var": ("cum_regret", "var"),
+        "reg_mean": ("regret", "mean"),
+        "reg_var": ("regret", "var"),
+    }
+    if "hours" in frame:
+        agg["hours_mean"] = ("hours", "mean")
+    out = grouped.agg(**agg).reset_index()
+    out["policy"] = out["policy"].astype(str)
+    n = out["n"].to_numpy(dtype=float)
+    for name in ("cum", "reg"):
+        var = out.pop(f"{name}_var").to_numpy()
+        out[f"{name}_m2"] = np.where(n > 1, var * (n - 1), 0.0)
+    return out.set_index(["policy", "event"])
+
+
+def _combine(a: pd.DataFrame, b: pd.DataFrame) -> pd.DataFrame:
+    """Moments of two groups together (Chan et al.'s pairwise update)."""
+    index = a.index.union(b.index, sort=False)
+    a, b = a.reindex(index), b.reindex(index)
+    na = a["n"].fillna(0).to_numpy(dtype=float)
+    nb = b["n"].fillna(0).to_numpy(dtype=float)
+    n = na + nb
+    out = pd.DataFrame(index=index)
+    out["n"] = n.astype(np.int64)
+    for name in ("cum", "reg"):
+        ma, mb = a[f"{name}_mean"].to_numpy(), b[f"{name}_mean"].to_numpy()
+        qa, qb = a[f"{name}_m2"].to_numpy(), b[f"{name}_m2"].to_numpy()
+        only_a, only_b = nb == 0, na == 0
+        delta = mb - ma
+        mean = ma + delta * (nb / np.where(n > 0, n, 1))
+        m2 = qa + qb + delta * delta * (na * nb / np.where(n > 0, n, 1))
+        out[f"{name}_mean"] = np.where(only_a, ma, np.where(only_b, mb, mean))
+        out[f"{name}_m2"] = np.where(only_a, qa, np.where(only_b, qb, m2))
+    if "hours_mean" in a.columns:
+        ha, hb = a["hours_mean"].to_numpy(), b["hours_mean"].to_numpy()
+        weighted = (np.nan_to_num(ha) * na + np.nan_to_num(hb) * nb) / np.where(n > 0, n, 1)
+        out["hours_mean"] = np.where(nb == 0, ha, np.where(na == 0, hb, weighted))
+    return out
+
+
+def _curves(moments: pd.DataFrame, order: list[str]) -> pd.DataFrame:
+    """``regret_curves``' columns from combined moments."""
+    out = moments.reset_index()
+    out["policy"] = pd.Categorical(out["policy"], categories=order)
+    out = out.sort_values(["policy", "event"], kind="stable").reset_index(drop=True)
+    n = out["n"].to_numpy(dtype=float)
+    root_n = np.sqrt(n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for name, column in (("cum", "cum_regret"), ("reg", "regret")):
+            sd = np.where(n > 1, np.sqrt(out.pop(f"{name}_m2").to_numpy() / (n - 1)), np.nan)
+            out[f"{column}_mean"] = out.pop(f"{name}_mean")
+            out[f"{column}_se"] = sd / root_n
+    first = ["policy", "event", "n", "cum_regret_mean", "cum_regret_se", "regret_mean", "regret_se"]
+    return out[first + [c for c in out.columns if c not in first]]
+
+
+# --------------------------------------------------------------------------- groups
+
+
+def _group_boundaries(run: np.ndarray) -> np.ndarray:
+    """Row positions where a new run starts (the ledger holds each run's rows together)."""
+    return np.flatnonzero(np.r_[True, run[1:] != run[:-1]])
+
+
+def _runs_per_group(rows_of_first_run: int) -> int:
+    return max(1, GROUP_ROWS // max(rows_of_first_run, 1))
+
+
+def frame_groups(ledger: pd.DataFrame) -> Iterator[pd.DataFrame]:
+    """A ledger in memory as the groups of whole runs ``read_digest`` would read."""
+    starts = _group_boundaries(ledger["run"].to_numpy())
+    ends = np.r_[starts[1:], len(ledger)]
+    size = _runs_per_group(int(ends[0] - starts[0])) if len(starts) else 1
+    for i in range(0, len(starts), size):
+        group = ledger.iloc[starts[i] : ends[min(i + size, len(starts)) - 1]]
+        yield _tidy(group.reset_index(drop=True))
+
+
+def digest_frame(ledger: pd.DataFrame) -> StudyDigest:
+    """Digest of a ledger already in memory (same groups, same numbers as ``read_digest``)."""
+    return digest_groups(frame_groups(ledger))
+
+
+def file_groups(
+    path: str | Path, columns: Iterable[str] = DIGEST_COLUMNS
+) -> Iterator[pd.DataFrame]:
+    """A ledger file as consecutive groups of whole runs, parsed a chunk at a time."""
+    pending: list[pd.DataFrame] = []
+    starts: list[int] = []  # rows (counted from the first pending row) where runs begin
+    held = 0  # rows pending
+    last_run = None
+    size = None
+    for chunk in read_ledger_chunks(path, columns, _CHUNK_ROWS):
+        run = chunk["run"].to_numpy()
+        begins = _group_boundaries(run)
+        if last_run is not None and run[0] == last_run:
+            begins = begins[1:]  # the previous chunk's last run goes on
+        starts += (begins + held).tolist()
+        held += len(chunk)
+        last_run = run[-1]
+        pending.append(chunk)
+        if size is None and len(starts) > 1:
+            size = _runs_per_group(starts[1] - starts[0])
+        # the last run may go on in the next chunk: only the groups before it are whole
+        if size is None or len(starts) - 1 < size:
+            continue
+        frame = _join(pending)
+        while len(starts) - 1 >= size:
+            cut = starts[size]
+            yield _tidy(frame.iloc[:cut].reset_index(drop=True))
+            frame = frame.iloc[cut:]
+            starts = [s - cut for s in starts[size:]]
+            held -= cut
+        pending = [frame.reset_index(drop=True)]
+    if held:
+        yield _tidy(_join(pending).reset_index(drop=True))
+
+
+def _join(frames: list[pd.DataFrame]) -> pd.DataFrame:
+    # one set of categories first, or concat would fall back to strings
+    return (
+        frames[0] if len(frames) == 1 else pd.concat(_unify_categories(frames), ignore_index=True)
+    )
+
+
+def read_digest(path: str | Path) -> StudyDigest:
+    """Digest of a study's ledger file, read in groups of whole runs."""
+    return digest_groups(file_groups(path))

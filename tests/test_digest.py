@@ -1,0 +1,65 @@
+"""A ledger read a group of runs at a time gives the statistics of the whole ledger."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis import digest as digest_module
+from analysis.digest import DIGEST_COLUMNS, digest_frame, read_digest
+from analysis.load import read_ledger
+from analysis.stats import per_run, regret_curves
+
+try:
+    from analysis_fixtures import make_ledger, write_study
+except ImportError:  # tests/ imported as a package
+    from tests.analysis_fixtures import make_ledger, write_study
+
+
+@pytest.fixture
+def study(tmp_path):
+    ledger = make_ledger(runs=9, events=40)
+    ledger.loc[ledger["run"] == 4, "regret"] *= 3.0  # groups that differ
+    return write_study(tmp_path / "study", ledger)
+
+
+@pytest.mark.parametrize("group_rows, chunk_rows", [(10**9, 10**9), (400, 333), (1, 97)])
+def test_groups_of_runs_give_the_whole_ledgers_statistics(
+    study, monkeypatch, group_rows, chunk_rows
+):
+    # chunks of 333 or 97 rows cut runs in two; groups of 400 rows hold a few runs,
+    # groups of 1 row hold one run each
+    monkeypatch.setattr(digest_module, "GROUP_ROWS", group_rows)
+    monkeypatch.setattr(digest_module, "_CHUNK_ROWS", chunk_rows)
+    whole = read_ledger(study, DIGEST_COLUMNS)
+    from_file = read_digest(study)
+    from_memory = digest_frame(whole)
+    # the file and the frame are cut into the same groups: identical to the last bit
+    for name in ("runs", "curves", "first_run"):
+        pd.testing.assert_frame_equal(
+            getattr(from_file, name), getattr(from_memory, name), check_exact=True
+        )
+    # one group: per_run and regret_curves of the whole ledger, exactly; several: the
+    # same up to rounding (pandas' grouped sums are not always added in row order,
+    # and curves combine moments)
+    one_group = group_rows > len(whole)
+    exact = {"check_exact": True} if one_group else {"check_exact": False, "rtol": 1e-12}
+    pd.testing.assert_frame_equal(from_file.runs, per_run(whole), **exact)
+    pd.testing.assert_frame_equal(from_file.curves, regret_curves(whole), **exact)
+    first = whole[whole["run"] == whole["run"].iloc[0]].reset_index(drop=True)
+    pd.testing.assert_frame_equal(from_file.first_run, first, check_exact=True)
+
+
+def test_combined_standard_errors_match_a_direct_computation(monkeypatch, tmp_path):
+    # known answer: per event, the runs' cum_regret values are 0, 1, ..., R-1 shifted
+    runs, events = 7, 5
+    ledger = make_ledger(runs=runs, events=events, policies=("random",))
+    ledger["cum_regret"] = ledger["run"] + ledger["event"] * 10.0
+    folder = write_study(tmp_path / "known", ledger)
+    monkeypatch.setattr(digest_module, "GROUP_ROWS", 2 * events)  # two runs per group
+    curves = read_digest(folder).curves
+    values = np.arange(runs, dtype=float)
+    assert np.allclose(curves["cum_regret_mean"], values.mean() + 10.0 * np.arange(events))
+    assert np.allclose(curves["cum_regret_se"], values.std(ddof=1) / np.sqrt(runs))
+    assert (curves["n"] == runs).all()
