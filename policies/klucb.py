@@ -26,12 +26,198 @@ to +inf at M when ``p(M) > 0``. Hence:
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from policies.base import Setting
 from policies.lanes import OneLane
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec
+
+
+def _sums(terms: np.ndarray) -> np.ndarray:
+    """Sums over axis -2 of a C-contiguous ``(..., K, w)`` array, strictly in order.
+
+    That is the order np.bincount adds a distribution's entries in (from 0.0),
+    so a dense layout, support points down axis -2, gives the same bits as a
+    sparse one: the extra terms are zeros, which change no partial sum (those are
+    never -0.0). NumPy sums along a slow axis naively, element by element (the
+    pairwise summation of ``np.sum`` is only along the fast axis), but at
+    ``w == 1`` that axis drops out and the sum would become pairwise.
+    """
+    if terms.shape[-1] > 1:
+        return np.add.reduce(terms, axis=-2, initial=0.0)
+    K = terms.shape[-2]
+    lead = terms.shape[:-2]
+    L = int(np.prod(lead, dtype=np.intp))
+    which = np.repeat(np.arange(L), K)
+    return np.bincount(which, weights=terms.reshape(-1), minlength=L).reshape(*lead, 1)
+
+
+class _Support:
+    """What the solver derives from a support ``v`` alone, computed once per support."""
+
+    def __init__(self, v: np.ndarray):
+        self.v = v
+        self.M = v[-1]
+        self.gap = self.M - v  # >= 0, zero only at the support point M
+        self.below = self.gap > 0
+        self.top = np.flatnonzero(~self.below)
+        self.safe_gap = np.where(self.below, self.gap, 1.0)
+        with np.errstate(divide="ignore"):
+            self.factors = np.stack([v, v * v, np.log(self.safe_gap)], axis=1)  # (K, 3)
+        # Zero-mass terms are exact zeros as long as their other factor is finite:
+        # always so in the sums of _row_stats when v * v is finite, and in the
+        # iteration when moreover mu - M stays in (s_lo, s_hi), so Y = mu - v is
+        # finite and positive. Outside that (never in practice) they are zeroed.
+        self.finite = bool(np.isfinite(v * v).all())
+        self.s_lo = -self.gap.min()
+        self.s_hi = 2.0**1000 if self.finite else -np.inf
+
+
+def _row_stats(PT: np.ndarray, sup: _Support) -> np.ndarray:
+    """Per-distribution sums that do not depend on the radius, shape ``(5, n)``.
+
+    ``PT`` holds the distributions as columns, shape ``(K, n)``. Rows of the
+    result: the mean ``sum p v``, ``sum p v^2``, ``A_M = sum_{v < M} p log(M - v)``,
+    ``B_M = sum_{v < M} p / (M - v)`` and the mass ``p(M)`` on ``M``. Each column's
+    result depends on that column alone, so a caller may compute some now and
+    others later.
+    """
+    K, n = PT.shape
+    terms = np.empty((4, K, n))
+    for i in range(3):
+        np.multiply(PT, sup.factors[:, i : i + 1], out=terms[i])
+    np.divide(PT, sup.safe_gap[:, None], out=terms[3])
+    terms[2:, ~sup.below] = 0.0
+    if not sup.finite:
+        np.copyto(terms, 0.0, where=PT == 0.0)
+    stats = np.empty((5, n))
+    stats[:4] = _sums(terms)
+    stats[4] = 0.0
+    for k in sup.top:  # in support order, like the other sums
+        stats[4] += PT[k]
+    return stats
+
+
+def _bounds(
+    stats: np.ndarray,
+    interior_columns: Callable[[np.ndarray], np.ndarray],
+    sup: _Support,
+    eps: np.ndarray,
+    mu_start: np.ndarray | None = None,
+    rtol: float = 1e-9,
+    max_iter: int = 200,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`kl_upper_bounds` from :func:`_row_stats`.
+
+    ``interior_columns(rows)`` gives the distributions of those rows as columns,
+    shape ``(K, len(rows))``, C-contiguous: only the rows without a closed form
+    need them.
+    """
+    mean, S2, A_M, B_M, pM = stats
+    n = mean.size
+    M = sup.M
+    U = mean.copy()
+    mu = np.full(n, np.nan)
+    with np.errstate(divide="ignore"):
+        f_M = np.where(pM > 0, np.inf, A_M + np.log(B_M))
+    positive = eps > 0
+    at_top = positive & (pM >= 1.0)
+    U[at_top] = M
+    open_ = positive & ~at_top
+    boundary = open_ & (f_M <= eps)
+    U[boundary] = M - np.exp(A_M[boundary] - eps[boundary])
+    interior = np.flatnonzero(open_ & ~boundary)
+    if interior.size == 0:
+        return U, mu
+
+    m = interior.size
+    Pi = interior_columns(interior)
+    vi, gi = sup.v, sup.gap
+    # support points no interior row uses would only add zeros (M, in the policy)
+    used = Pi.any(axis=1)
+    if 8 * used.sum() < 7 * used.size:
+        Pi, vi, gi = Pi[used], vi[used], gi[used]
+    Kc = Pi.shape[0]
+    G = np.empty((Kc, m))
+    G[:] = gi[:, None]
+    ei = eps[interior]
+    # start: the asymptotic root f(mu) ~ var / (2 (mu - mean)^2), or the caller's
+    var = S2[interior] - mean[interior] ** 2
+    s = mean[interior] + np.sqrt(np.maximum(var, 0.0) / (2.0 * ei)) - M
+    s = np.maximum(s, 1e-3 * (M - sup.v[0]))
+    if mu_start is not None:
+        start = np.asarray(mu_start, dtype=float)[interior] - M
+        good = np.isfinite(start) & (start > 0)
+        s = np.where(good, start, s)
+
+    # Work arrays are carved C-contiguous out of flat buffers, at the working
+    # set's width w: ufuncs then run as one flat loop.
+    Yflat, Lflat, Sflat = np.empty(Kc * m), np.empty(Kc * m), np.empty(3 * Kc * m)
+
+    def shifted(Pa: np.ndarray, Ga: np.ndarray, sa: np.ndarray) -> np.ndarray:
+        """``Y = mu - v`` for the rows of ``Pa``, or 1 at a zero mass if that is unsafe."""
+        Y = Yflat[: Pa.size].reshape(Pa.shape)
+        np.add(Ga, sa, out=Y)
+        if not (sa.min() > sup.s_lo and sa.max() < sup.s_hi):  # nan fails too
+            np.copyto(Y, 1.0, where=Pa == 0.0)
+        return Y
+
+    # The rows still iterating form a shrinking working set: each row's arithmetic
+    # is the same whatever the others do, so dropping converged rows keeps every bit.
+    s_final = np.empty(m)
+    rows = np.arange(m)
+    Pa, Ga, ea = Pi, G, ei
+    lo = np.zeros_like(s)  # f(M + lo) > eps: true at 0 for interior rows
+    hi = np.full_like(s, np.inf)
+    # One errstate for the whole loop (entering one costs as much as a step here);
+    # it silences the divisions of a degenerate Newton step, which the bracket
+    # then replaces, as the narrower contexts of the reference did.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(max_iter):
+            Y = shifted(Pa, Ga, s)
+            terms = Sflat[: 3 * Pa.size].reshape(3, *Pa.shape)
+            np.divide(Pa, Y, out=terms[0])
+            np.divide(terms[0], Y, out=terms[1])
+            np.multiply(Pa, np.log(Y, out=Lflat[: Pa.size].reshape(Pa.shape)), out=terms[2])
+            B, C, A = _sums(terms)
+            g = A + np.log(B) - ea
+            hi = np.where(g < 0, np.minimum(hi, s), hi)
+            lo = np.where(g > 0, np.maximum(lo, s), lo)
+            fp = B - C / B  # < 0 unless p is a point mass, excluded above
+            new = s - g / fp
+            inside = (new > lo) & (new < hi)
+            if not inside.all():
+                finite_hi = np.isfinite(hi)
+                geometric = np.sqrt(lo * np.where(finite_hi, hi, 1.0))
+                bisect = np.where(
+                    lo > 0, np.where(hi > 4 * lo, geometric, 0.5 * (lo + hi)), 1e-3 * hi
+                )
+                new = np.where(inside, new, np.where(finite_hi, bisect, 4.0 * s))
+            done = np.abs(new - s) <= rtol * new
+            done |= g == 0
+            s = new
+            if done.any():
+                s_final[rows[done]] = s[done]
+                going = np.flatnonzero(~done)
+                if going.size == 0:
+                    break
+                rows, s, lo, hi, ea = rows[going], s[going], lo[going], hi[going], ea[going]
+                Pa, Ga = np.take(Pa, going, axis=1), np.ascontiguousarray(Ga[:, : going.size])
+        else:
+            s_final[rows] = s
+    s = s_final
+    Y = shifted(Pi, G, s)
+    terms = Sflat[: 2 * Pi.size].reshape(2, *Pi.shape)
+    np.divide(Pi, Y, out=terms[0])
+    np.multiply(terms[0], vi[:, None], out=terms[1])
+    den, num = _sums(terms)
+    # sum q_i v_i with q = W / sum W: no cancellation, unlike mu - 1/B
+    U[interior] = num / den
+    mu[interior] = M + s
+    return U, mu
 
 
 def kl_upper_bounds(
@@ -58,91 +244,24 @@ def kl_upper_bounds(
     Returns:
         ``(U, mu)``: the bounds and the dual solutions ``mu*`` (``nan`` where the
         bound is closed-form: boundary case, zero radius or all mass on ``M``).
+
+    Each row's result depends on that row alone, bit for bit, so many runs can
+    share one call (policies.lanes).
     """
     P = np.atleast_2d(np.asarray(P, dtype=float))
-    v = np.asarray(v, dtype=float)
     eps = np.broadcast_to(np.asarray(eps, dtype=float), P.shape[:1])
-    n = P.shape[0]
-    M = v[-1]
-    # Sparse layout: only the (row, support point) pairs that carry mass, in row
-    # then support order. Sums per row are np.bincount over that list, which adds
-    # strictly in order: the result equals the dense sum (zero terms change no
-    # bit) and each row is independent of the other rows and of their number, so
-    # many runs can share one call (policies.lanes) and an empirical distribution
-    # with few occupied bins costs little.
-    # flatnonzero of a boolean mask is several times faster than nonzero of floats
-    flat = np.flatnonzero(P.ravel() != 0.0)
-    rows, cols = np.divmod(flat, P.shape[1])
-    p = P.ravel()[flat]
-    gap = M - v[cols]  # >= 0, zero only at the support point M
-
-    def row_sum(values: np.ndarray, which: np.ndarray = rows, size: int = n) -> np.ndarray:
-        return np.bincount(which, weights=values, minlength=size)
-
-    mean = row_sum(p * v[cols])
-    U = mean.copy()
-    mu = np.full(n, np.nan)
-    below = gap > 0
-    pM = row_sum(np.where(below, 0.0, p))
-    with np.errstate(divide="ignore"):
-        safe_gap = np.where(below, gap, 1.0)
-        A_M = row_sum(np.where(below, p * np.log(safe_gap), 0.0))
-        B_M = row_sum(np.where(below, p / safe_gap, 0.0))
-        f_M = np.where(pM > 0, np.inf, A_M + np.log(B_M))
-    positive = eps > 0
-    at_top = positive & (pM >= 1.0)
-    U[at_top] = M
-    boundary = positive & ~at_top & (f_M <= eps)
-    U[boundary] = M - np.exp(A_M[boundary] - eps[boundary])
-    is_interior = positive & ~at_top & ~boundary
-    interior = np.flatnonzero(is_interior)
-    if interior.size == 0:
-        return U, mu
-
-    m = interior.size
-    position = np.cumsum(is_interior) - 1  # row -> index among interior rows
-    keep = is_interior[rows]
-    ri, pi, gi, vi = position[rows[keep]], p[keep], gap[keep], v[cols[keep]]
-    ei = eps[interior]
-    # start: the asymptotic root f(mu) ~ var / (2 (mu - mean)^2), or the caller's
-    var = row_sum(pi * (vi * vi), ri, m) - mean[interior] ** 2
-    s = mean[interior] + np.sqrt(np.maximum(var, 0.0) / (2.0 * ei)) - M
-    s = np.maximum(s, 1e-3 * (M - v[0]))
-    if mu_start is not None:
-        start = np.asarray(mu_start, dtype=float)[interior] - M
-        good = np.isfinite(start) & (start > 0)
-        s = np.where(good, start, s)
-    lo = np.zeros_like(s)  # f(M + lo) > eps: true at 0 for interior rows
-    hi = np.full_like(s, np.inf)
-    active = np.ones(m, dtype=bool)
-    for _ in range(max_iter):
-        Y = s[ri] + gi
-        W = pi / Y
-        B = row_sum(W, ri, m)
-        C = row_sum(W / Y, ri, m)
-        g = row_sum(pi * np.log(Y), ri, m) + np.log(B) - ei
-        hi = np.where(active & (g < 0), np.minimum(hi, s), hi)
-        lo = np.where(active & (g > 0), np.maximum(lo, s), lo)
-        fp = B - C / B  # < 0 unless p is a point mass, excluded above
-        with np.errstate(divide="ignore", invalid="ignore"):
-            new = s - g / fp
-        bad = ~((new > lo) & (new < hi))
-        if bad.any():
-            finite_hi = np.isfinite(hi)
-            with np.errstate(invalid="ignore"):
-                geometric = np.sqrt(lo * np.where(finite_hi, hi, 1.0))
-            bisect = np.where(lo > 0, np.where(hi > 4 * lo, geometric, 0.5 * (lo + hi)), 1e-3 * hi)
-            new = np.where(bad, np.where(finite_hi, bisect, 4.0 * s), new)
-        done = (np.abs(new - s) <= rtol * new) | (g == 0)
-        s = np.where(active, new, s)
-        active &= ~done
-        if not active.any():
-            break
-    W = pi / (s[ri] + gi)
-    # sum q_i v_i with q = W / sum W: no cancellation, unlike mu - 1/B
-    U[interior] = row_sum(W * vi, ri, m) / row_sum(W, ri, m)
-    mu[interior] = M + s
-    return U, mu
+    sup = _Support(np.asarray(v, dtype=float))
+    # distributions as columns, so that sums over the support run down the slow axis
+    PT = np.ascontiguousarray(P.T)
+    return _bounds(
+        _row_stats(PT, sup),
+        lambda rows: np.take(PT, rows, axis=1),
+        sup,
+        eps,
+        mu_start,
+        rtol,
+        max_iter,
+    )
 
 
 def kl_upper_bound(p: np.ndarray, v: np.ndarray, eps: float) -> float:

@@ -137,3 +137,218 @@ def test_index_matches_definition_and_discretisation() -> None:
     assert policy.last_scores[0] == pytest.approx(expected, abs=1e-10)
     # the other subtask bandit has learnt nothing: untried actors first
     assert policy.select(Request(0, np.zeros(1), np.zeros((2, 1)), available)).actor == 0
+
+
+# --- the optimised solver against the implementation it replaced -------------
+# Copied verbatim from policies/klucb.py before the dense rewrite (sparse layout,
+# np.bincount sums, the whole interior set every iteration); the rewrite must give
+# the same bits, so every ledger stays the same.
+
+
+def _reference_kl_upper_bounds(
+    P: np.ndarray,
+    v: np.ndarray,
+    eps: np.ndarray,
+    mu_start: np.ndarray | None = None,
+    rtol: float = 1e-9,
+    max_iter: int = 200,
+) -> tuple[np.ndarray, np.ndarray]:
+    """KL upper confidence bounds of several distributions on one support.
+
+    Args:
+        P: distributions, shape ``(n, K)`` (rows sum to 1), on the support ``v``.
+        v: support values, shape ``(K,)``, strictly increasing; ``v[-1]`` is the
+            upper bound ``M`` of the rewards (its mass may be zero).
+        eps: KL radii, shape ``(n,)``; ``eps <= 0`` gives the empirical mean.
+        mu_start: optional starting points of the dual variable (a previous
+            solution, from the second return value); ``nan`` entries are ignored.
+        rtol: the iteration stops once a Newton step moves ``mu - M`` by less than
+            this fraction (the error left is then of the order of its square).
+        max_iter: cap on iterations (the bracket guarantees progress regardless).
+
+    Returns:
+        ``(U, mu)``: the bounds and the dual solutions ``mu*`` (``nan`` where the
+        bound is closed-form: boundary case, zero radius or all mass on ``M``).
+    """
+    P = np.atleast_2d(np.asarray(P, dtype=float))
+    v = np.asarray(v, dtype=float)
+    eps = np.broadcast_to(np.asarray(eps, dtype=float), P.shape[:1])
+    n = P.shape[0]
+    M = v[-1]
+    # Sparse layout: only the (row, support point) pairs that carry mass, in row
+    # then support order. Sums per row are np.bincount over that list, which adds
+    # strictly in order: the result equals the dense sum (zero terms change no
+    # bit) and each row is independent of the other rows and of their number, so
+    # many runs can share one call (policies.lanes) and an empirical distribution
+    # with few occupied bins costs little.
+    # flatnonzero of a boolean mask is several times faster than nonzero of floats
+    flat = np.flatnonzero(P.ravel() != 0.0)
+    rows, cols = np.divmod(flat, P.shape[1])
+    p = P.ravel()[flat]
+    gap = M - v[cols]  # >= 0, zero only at the support point M
+
+    def row_sum(values: np.ndarray, which: np.ndarray = rows, size: int = n) -> np.ndarray:
+        return np.bincount(which, weights=values, minlength=size)
+
+    mean = row_sum(p * v[cols])
+    U = mean.copy()
+    mu = np.full(n, np.nan)
+    below = gap > 0
+    pM = row_sum(np.where(below, 0.0, p))
+    with np.errstate(divide="ignore"):
+        safe_gap = np.where(below, gap, 1.0)
+        A_M = row_sum(np.where(below, p * np.log(safe_gap), 0.0))
+        B_M = row_sum(np.where(below, p / safe_gap, 0.0))
+        f_M = np.where(pM > 0, np.inf, A_M + np.log(B_M))
+    positive = eps > 0
+    at_top = positive & (pM >= 1.0)
+    U[at_top] = M
+    boundary = positive & ~at_top & (f_M <= eps)
+    U[boundary] = M - np.exp(A_M[boundary] - eps[boundary])
+    is_interior = positive & ~at_top & ~boundary
+    interior = np.flatnonzero(is_interior)
+    if interior.size == 0:
+        return U, mu
+
+    m = interior.size
+    position = np.cumsum(is_interior) - 1  # row -> index among interior rows
+    keep = is_interior[rows]
+    ri, pi, gi, vi = position[rows[keep]], p[keep], gap[keep], v[cols[keep]]
+    ei = eps[interior]
+    # start: the asymptotic root f(mu) ~ var / (2 (mu - mean)^2), or the caller's
+    var = row_sum(pi * (vi * vi), ri, m) - mean[interior] ** 2
+    s = mean[interior] + np.sqrt(np.maximum(var, 0.0) / (2.0 * ei)) - M
+    s = np.maximum(s, 1e-3 * (M - v[0]))
+    if mu_start is not None:
+        start = np.asarray(mu_start, dtype=float)[interior] - M
+        good = np.isfinite(start) & (start > 0)
+        s = np.where(good, start, s)
+    lo = np.zeros_like(s)  # f(M + lo) > eps: true at 0 for interior rows
+    hi = np.full_like(s, np.inf)
+    active = np.ones(m, dtype=bool)
+    for _ in range(max_iter):
+        Y = s[ri] + gi
+        W = pi / Y
+        B = row_sum(W, ri, m)
+        C = row_sum(W / Y, ri, m)
+        g = row_sum(pi * np.log(Y), ri, m) + np.log(B) - ei
+        hi = np.where(active & (g < 0), np.minimum(hi, s), hi)
+        lo = np.where(active & (g > 0), np.maximum(lo, s), lo)
+        fp = B - C / B  # < 0 unless p is a point mass, excluded above
+        with np.errstate(divide="ignore", invalid="ignore"):
+            new = s - g / fp
+        bad = ~((new > lo) & (new < hi))
+        if bad.any():
+            finite_hi = np.isfinite(hi)
+            with np.errstate(invalid="ignore"):
+                geometric = np.sqrt(lo * np.where(finite_hi, hi, 1.0))
+            bisect = np.where(lo > 0, np.where(hi > 4 * lo, geometric, 0.5 * (lo + hi)), 1e-3 * hi)
+            new = np.where(bad, np.where(finite_hi, bisect, 4.0 * s), new)
+        done = (np.abs(new - s) <= rtol * new) | (g == 0)
+        s = np.where(active, new, s)
+        active &= ~done
+        if not active.any():
+            break
+    W = pi / (s[ri] + gi)
+    # sum q_i v_i with q = W / sum W: no cancellation, unlike mu - 1/B
+    U[interior] = row_sum(W * vi, ri, m) / row_sum(W, ri, m)
+    mu[interior] = M + s
+    return U, mu
+
+
+def random_block(rng: np.random.Generator, n: int, K: int) -> tuple[np.ndarray, ...]:
+    """Distributions, support and radii mixing every regime of the solver."""
+    if rng.random() < 0.5:
+        v = np.append((np.arange(K - 1) + 0.5) * (2.5 / (K - 1)), 2.5)  # the policy's
+    else:
+        v = np.sort(rng.choice(np.linspace(-3.0, 4.0, 400), K, replace=False))
+    P = rng.dirichlet(np.full(K, rng.choice([0.05, 0.3, 1.0, 5.0])), size=n)
+    P[rng.random((n, K)) < rng.uniform(0.0, 0.8)] = 0.0
+    kind = rng.integers(0, 7, n)
+    P[kind == 0, -1] = 0.0  # no mass on M: boundary or interior
+    P[kind == 1] = np.eye(K)[rng.integers(0, K - 1, (kind == 1).sum())]  # point mass below M
+    P[kind == 2] = np.eye(K)[-1]  # all mass on M
+    P[kind == 3] = 0.0  # an actor never tried (its row is all zero)
+    counts = rng.integers(0, 40, (n, K)) * (rng.random((n, K)) < 0.4)
+    empirical = counts.sum(axis=1) > 0
+    P[(kind == 4) & empirical] = (counts / np.maximum(counts.sum(1), 1)[:, None])[
+        (kind == 4) & empirical
+    ]
+    sums = P.sum(axis=1, keepdims=True)
+    P = np.where(sums > 0, P / np.where(sums > 0, sums, 1.0), 0.0)
+    eps = rng.choice([0.0, -0.5, 1e-12, 1e-3, 0.05, 0.3, 1.0, 5.0, 60.0], n)
+    eps = np.where(rng.random(n) < 0.5, rng.uniform(1e-4, 3.0, n), eps)
+    return P, v, eps
+
+
+def reference(
+    P: np.ndarray, v: np.ndarray, eps: np.ndarray, **kwargs
+) -> tuple[np.ndarray, np.ndarray]:
+    """The reference, except that a call in which no row has any mass gets one row
+    with mass added (and dropped again): there np.bincount over no entries made the
+    reference's ``U`` integer, truncating the bounds of the empty rows; with any
+    other row beside them it gives them the values the new code does."""
+    if P.any():
+        return _reference_kl_upper_bounds(P, v, eps, **kwargs)
+    P1 = np.vstack([P, np.eye(P.shape[1])[:1]])
+    eps1 = np.append(eps, 1.0)
+    if kwargs.get("mu_start") is not None:
+        kwargs = {**kwargs, "mu_start": np.append(kwargs["mu_start"], np.nan)}
+    U, mu = _reference_kl_upper_bounds(P1, v, eps1, **kwargs)
+    return U[:-1], mu[:-1]
+
+
+def assert_same(got: tuple[np.ndarray, np.ndarray], want: tuple[np.ndarray, np.ndarray]) -> None:
+    assert got[0].dtype == want[0].dtype == float and got[1].dtype == want[1].dtype == float
+    assert np.array_equal(got[0], want[0], equal_nan=True)
+    assert np.array_equal(got[1], want[1], equal_nan=True)
+
+
+def test_solver_bitwise_equal_to_reference() -> None:
+    rng = np.random.default_rng(20240601)
+    regimes = np.zeros(3, dtype=int)  # closed form, Newton, warm-started Newton
+    with np.errstate(all="ignore"):  # the junk warm starts warn in both
+        for trial in range(400):
+            n = int(rng.choice([1, 1, 2, 3, 7, 40, 300]))
+            K = int(rng.choice([2, 3, 5, 12, 51]))
+            P, v, eps = random_block(rng, n, K)
+            kwargs = {}
+            if trial % 7 == 0:
+                kwargs = {
+                    "rtol": float(rng.choice([0.0, 1e-3, 1e-12])),
+                    "max_iter": int(rng.choice([0, 1, 3, 50])),
+                }
+            want = reference(P, v, eps, **kwargs)
+            assert_same(kl_upper_bounds(P, v, eps, **kwargs), want)
+            regimes[0] += int(np.isnan(want[1]).sum())
+            regimes[1] += int(np.isfinite(want[1]).sum())
+            # warm starts: a previous solution at another radius, or junk to ignore
+            start = want[1] * rng.choice([1.0, 1.0 + 1e-9, 0.9, 1.5], n)
+            start[rng.random(n) < 0.2] = rng.choice([np.nan, -1.0, v[-1], v[-1] + 1e-300, 1e6])
+            eps2 = eps * rng.choice([0.5, 0.999, 1.0, 2.0], n)
+            want = reference(P, v, eps2, mu_start=start, **kwargs)
+            assert_same(kl_upper_bounds(P, v, eps2, mu_start=start, **kwargs), want)
+            regimes[2] += int(np.isfinite(want[1]).sum())
+    assert regimes.min() > 500  # every regime was exercised
+
+
+def test_solver_rows_are_independent() -> None:
+    """A row's bits do not depend on the other rows of the call (nor on their number)."""
+    rng = np.random.default_rng(3)
+    P, v, eps = random_block(rng, 60, 51)
+    U, mu = kl_upper_bounds(P, v, eps)
+    for rows in (slice(0, 1), slice(5, 7), slice(10, 13), slice(None, None, 2)):
+        assert_same(kl_upper_bounds(P[rows], v, eps[rows]), (U[rows], mu[rows]))
+
+
+def test_solver_unsafe_dual_values_match_reference() -> None:
+    """Huge supports, and radii so small that mu - M overflows: zero masses are zeroed."""
+    rng = np.random.default_rng(11)
+    with np.errstate(all="ignore"):
+        for _ in range(25):
+            P, v, eps = random_block(rng, 20, 6)
+            for scale in (1e160, 1e-160):
+                want = reference(P, v * scale, eps)
+                assert_same(kl_upper_bounds(P, v * scale, eps), want)
+            tiny = np.full(20, 1e-320)
+            assert_same(kl_upper_bounds(P, v, tiny), reference(P, v, tiny))
