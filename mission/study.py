@@ -47,8 +47,9 @@ MAX_BLOCK = 128
 BLOCK_BYTES = 150 * 2**20
 TAPE_BYTES_PER_EVENT_ACTOR = 90
 #: most bytes of ledger columns a study hands back in memory (``run_study(keep=...)``);
-#: the 500-run baseline's ten analysis columns take about 230 MB
-KEEP_BYTES = 384 * 2**20
+#: the 500-run baseline's eight digest columns take about 210 MiB, and the analysis
+#: peaks near 750 MiB with them (the 1 GiB budget leaves room for about 550 runs)
+KEEP_BYTES = 256 * 2**20
 
 
 @dataclass(frozen=True, slots=True)
@@ -502,11 +503,11 @@ def _rows_estimate(scenario: Scenario) -> int:
 
 def _kept_bytes_estimate(scenario: Scenario, keep: tuple[str, ...]) -> int:
     """About the bytes the kept columns of a cell take (floats 8, codes and counters 1-4;
-    the baseline's ten analysis columns average 4.4).
+    the baseline's eight digest columns average 5.3).
 
     Used to skip keeping up front when it cannot fit; ``ColumnStore`` holds the exact cap.
     """
-    return _rows_estimate(scenario) * 5 * len(keep)
+    return _rows_estimate(scenario) * 6 * len(keep)
 
 
 def _keep(report: StudyReport, result: TaskResult) -> None:
