@@ -318,23 +318,38 @@ class KLEmpUCB(OneLane, LearningSelector):
 
 
 class KLLanes:
-    """R lanes of KL-empirical UCB; state arrays carry a leading lane axis."""
+    """R lanes of KL-empirical UCB; state arrays carry a leading lane axis.
+
+    ``counts`` must change through :meth:`update_lanes` only: the solver's
+    radius-free sums of each distribution are kept until its counts change.
+    """
 
     def __init__(self, setting: Setting, R: int, c: float, reward_max: float, bins: int):
         S, n = setting.n_subtasks, setting.n_actors
         self.c, self.reward_max, self.bins = c, float(reward_max), bins
         width = self.reward_max / bins
         self.support = np.append((np.arange(bins) + 0.5) * width, self.reward_max)
+        self._support = _Support(self.support)
         self.counts = np.zeros((R, S, n, bins + 1))
         self.pulls = np.zeros((R, S, n), dtype=np.int64)
         self.t = np.ones((R, S), dtype=np.int64)
         self.mu = np.full((R, S, n), np.nan)  # previous dual solutions, warm starts
         self.last_scores = np.full((R, n), np.inf)
         self.rr = np.arange(R)
+        # _row_stats of each (lane, subtask, actor) distribution, flat, valid where
+        # fresh: an update changes one distribution per lane, the others are reused
+        self.stats = np.empty((5, R * S * n))
+        self.fresh = np.zeros(R * S * n, dtype=bool)
+
+    def _distributions(self, cells: np.ndarray, N_safe: np.ndarray) -> np.ndarray:
+        """The empirical distributions of flat cells as columns, shape ``(K, len(cells))``."""
+        counts = np.take(self.counts.reshape(-1, self.bins + 1), cells, axis=0)
+        return np.ascontiguousarray((counts / N_safe[:, None]).T)
 
     def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
-        rr, j = self.rr, subtasks
-        pulls = self.pulls[rr, j]  # (R, n)
+        S, n = self.pulls.shape[1:]
+        lane_task = self.rr * S + subtasks  # flat (lane, subtask)
+        pulls = np.take(self.pulls.reshape(-1, n), lane_task, axis=0)  # (R, n)
         if available is None:
             available = np.ones(pulls.shape, dtype=bool)
         untried = available & (pulls == 0)
@@ -343,22 +358,27 @@ class KLLanes:
         actors = untried.argmax(axis=1)  # lowest-index untried available actor
         known = np.flatnonzero(~exploring)
         if known.size:
-            jk = j[known]
+            cells = ((lane_task[known] * n)[:, None] + np.arange(n)).ravel()
             N = pulls[known].astype(float)  # (m, n), all >= 1 where available
             N_safe = np.maximum(N, 1.0)
-            P = self.counts[known, jk] / N_safe[..., None]
-            eps = self.c * np.log(self.t[known, jk])[:, None] / N_safe
-            n_actors = N.shape[1]
-            U, mu = kl_upper_bounds(
-                P.reshape(-1, P.shape[-1]),
-                self.support,
-                eps.reshape(-1),
-                mu_start=self.mu[known, jk].reshape(-1),
+            eps = self.c * np.log(self.t.reshape(-1)[lane_task[known]])[:, None] / N_safe
+            N_safe = N_safe.ravel()
+            stale = np.flatnonzero(~self.fresh[cells])
+            if stale.size:
+                PT = self._distributions(cells[stale], N_safe[stale])
+                self.stats[:, cells[stale]] = _row_stats(PT, self._support)
+                self.fresh[cells[stale]] = True
+            mu_flat = self.mu.reshape(-1)
+            U, mu = _bounds(
+                self.stats[:, cells],
+                lambda rows: self._distributions(cells[rows], N_safe[rows]),
+                self._support,
+                eps.ravel(),
+                mu_start=mu_flat[cells],
             )
-            U = U.reshape(-1, n_actors)
-            tried = N > 0
-            self.mu[known, jk] = np.where(tried, mu.reshape(-1, n_actors), self.mu[known, jk])
-            U = np.where(available[known], U, -np.inf)
+            tried = np.flatnonzero(N.ravel() > 0)
+            mu_flat[cells[tried]] = mu[tried]
+            U = np.where(available[known], U.reshape(-1, n), -np.inf)
             scores[known] = U
             # ties: lowest index (argmax returns the first maximum)
             actors[known] = U.argmax(axis=1)
@@ -369,6 +389,10 @@ class KLLanes:
         rr, j, a = self.rr, subtasks, actors
         r = np.clip(np.asarray(rewards, dtype=float), 0.0, self.reward_max)
         i = np.minimum((r * self.bins / self.reward_max).astype(np.int64), self.bins - 1)
-        self.counts[rr, j, a, i] += 1.0
-        self.pulls[rr, j, a] += 1
-        self.t[rr, j] += 1
+        S, n = self.pulls.shape[1:]
+        lane_task = rr * S + j
+        cell = lane_task * n + a  # flat (lane, subtask, actor): one index array, not three
+        self.counts.reshape(-1)[cell * (self.bins + 1) + i] += 1.0
+        self.pulls.reshape(-1)[cell] += 1
+        self.fresh[cell] = False
+        self.t.reshape(-1)[lane_task] += 1

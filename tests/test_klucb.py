@@ -256,6 +256,63 @@ def _reference_kl_upper_bounds(
     return U, mu
 
 
+class _ReferenceLanes:
+    """The lane code as it was before the stats cache, on the reference solver."""
+
+    def __init__(self, setting: Setting, R: int, c: float, reward_max: float, bins: int):
+        S, n = setting.n_subtasks, setting.n_actors
+        self.c, self.reward_max, self.bins = c, float(reward_max), bins
+        width = self.reward_max / bins
+        self.support = np.append((np.arange(bins) + 0.5) * width, self.reward_max)
+        self.counts = np.zeros((R, S, n, bins + 1))
+        self.pulls = np.zeros((R, S, n), dtype=np.int64)
+        self.t = np.ones((R, S), dtype=np.int64)
+        self.mu = np.full((R, S, n), np.nan)  # previous dual solutions, warm starts
+        self.last_scores = np.full((R, n), np.inf)
+        self.rr = np.arange(R)
+
+    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
+        rr, j = self.rr, subtasks
+        pulls = self.pulls[rr, j]  # (R, n)
+        if available is None:
+            available = np.ones(pulls.shape, dtype=bool)
+        untried = available & (pulls == 0)
+        exploring = untried.any(axis=1)
+        scores = np.where(untried, np.inf, -np.inf)
+        actors = untried.argmax(axis=1)  # lowest-index untried available actor
+        known = np.flatnonzero(~exploring)
+        if known.size:
+            jk = j[known]
+            N = pulls[known].astype(float)  # (m, n), all >= 1 where available
+            N_safe = np.maximum(N, 1.0)
+            P = self.counts[known, jk] / N_safe[..., None]
+            eps = self.c * np.log(self.t[known, jk])[:, None] / N_safe
+            n_actors = N.shape[1]
+            U, mu = _reference_kl_upper_bounds(
+                P.reshape(-1, P.shape[-1]),
+                self.support,
+                eps.reshape(-1),
+                mu_start=self.mu[known, jk].reshape(-1),
+            )
+            U = U.reshape(-1, n_actors)
+            tried = N > 0
+            self.mu[known, jk] = np.where(tried, mu.reshape(-1, n_actors), self.mu[known, jk])
+            U = np.where(available[known], U, -np.inf)
+            scores[known] = U
+            # ties: lowest index (argmax returns the first maximum)
+            actors[known] = U.argmax(axis=1)
+        self.last_scores = scores
+        return actors, np.ones(len(actors))
+
+    def update_lanes(self, subtasks, z, contexts, actors, rewards):
+        rr, j, a = self.rr, subtasks, actors
+        r = np.clip(np.asarray(rewards, dtype=float), 0.0, self.reward_max)
+        i = np.minimum((r * self.bins / self.reward_max).astype(np.int64), self.bins - 1)
+        self.counts[rr, j, a, i] += 1.0
+        self.pulls[rr, j, a] += 1
+        self.t[rr, j] += 1
+
+
 def random_block(rng: np.random.Generator, n: int, K: int) -> tuple[np.ndarray, ...]:
     """Distributions, support and radii mixing every regime of the solver."""
     if rng.random() < 0.5:
@@ -352,3 +409,34 @@ def test_solver_unsafe_dual_values_match_reference() -> None:
                 assert_same(kl_upper_bounds(P, v * scale, eps), want)
             tiny = np.full(20, 1e-320)
             assert_same(kl_upper_bounds(P, v, tiny), reference(P, v, tiny))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lanes_bitwise_equal_to_reference(seed: int) -> None:
+    """The cached per-distribution sums and flat indexing change no decision, score or mu."""
+    rng = np.random.default_rng(seed)
+    R, S, n = 9, 3, 4
+    setting_ = Setting(
+        actor_names=tuple(f"a{i}" for i in range(n)),
+        actor_kinds=("crew",) * n,
+        subtask_names=tuple(f"s{j}" for j in range(S)),
+        shared_features=("z0",),
+        actor_features=("x0",),
+    )
+    fast = KLEmpUCB(c=2.0, bins=12).lanes([setting_] * R, [rng] * R)
+    reference = _ReferenceLanes(setting_, R, 2.0, 2.5, 12)
+    means = rng.uniform(0.3, 2.2, (R, S, n))
+    for event in range(400):
+        j = rng.integers(0, S, R)
+        available = rng.random((R, n)) < 0.8 if event % 3 else None
+        if available is not None:
+            available[np.arange(R), rng.integers(0, n, R)] = True
+        a_fast, _ = fast.select_lanes(j, None, None, event, 0.0, available)
+        a_ref, _ = reference.select_lanes(j, None, None, event, 0.0, available)
+        assert np.array_equal(a_fast, a_ref)
+        assert np.array_equal(fast.last_scores, reference.last_scores)
+        rewards = means[np.arange(R), j, a_ref] + rng.normal(0.0, 0.6, R)
+        fast.update_lanes(j, None, None, a_fast, rewards)
+        reference.update_lanes(j, None, None, a_ref, rewards)
+    assert np.array_equal(fast.mu, reference.mu, equal_nan=True)
+    assert np.array_equal(fast.counts, reference.counts)
