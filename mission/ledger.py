@@ -76,10 +76,15 @@ def _fields(name: str, values: np.ndarray, labels: dict) -> tuple[np.ndarray, np
         return np.asarray(labels[name], dtype=object), values
     if values.dtype == bool:
         return np.array(["False", "True"], dtype=object), values.astype(np.intp)
-    unique, inverse = np.unique(values, return_inverse=True)
     if values.dtype.kind in "iu":
+        unique, inverse = np.unique(values, return_inverse=True)
         text = list(map(str, unique.tolist()))
     else:
+        # distinct bit patterns, not values: -0.0 equals 0.0 but is written "-0"
+        bits, inverse = np.unique(
+            values.astype(np.float64, copy=False).view(np.int64), return_inverse=True
+        )
+        unique = bits.view(np.float64)
         # one %-operation for all values: a quarter faster than a call per value
         text = ((FLOAT_FORMAT + "\n") * len(unique) % tuple(unique.tolist())).split("\n")
         text.pop()

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from mission import ledger
@@ -34,6 +34,7 @@ finite = st.floats(allow_nan=False, allow_infinity=False)
 
 
 @settings(max_examples=60, deadline=None)
+@example([-0.0, 0.0, 1e-300, -1e300, 0.1 + 0.2], [0, -1, 2**62])  # "-0" is not "0"
 @given(
     st.lists(finite, min_size=1, max_size=40),
     st.lists(st.integers(-(2**62), 2**62), min_size=1, max_size=40),
