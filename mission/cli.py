@@ -134,6 +134,7 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
                 force=args.force,
                 on_progress=on_progress,
                 keep=keep,
+                background=True,
             )
     except StudyError as exc:
         _say(str(exc))
@@ -176,7 +177,13 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
             f"{len(report.failures)} run(s) failed (listed in failed_runs.csv); the other runs' "
             f"results are kept. Retry them with: mission-sim {args.scenario} --out {folder} --resume"
         )
-    _analyze_folder(folder, out, figures=not args.no_figures, kept=report.take_kept())
+    kept = report.take_kept()
+    if kept is None:
+        report.wait()  # the analysis reads the ledger
+    try:
+        _analyze_folder(folder, out, figures=not args.no_figures, kept=kept)
+    finally:
+        report.wait()
     return EXIT_FAILED_RUNS if report.failures else 0
 
 

@@ -18,6 +18,7 @@ import dataclasses
 import json
 import os
 import shutil
+import threading
 import traceback
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -235,10 +236,18 @@ class StudyReport:
     interrupted: bool = False
     #: cell -> the columns ``run_study(keep=...)`` asked for (see ``take_kept``)
     kept: dict[str, ledger.ColumnStore] = field(default_factory=dict, repr=False)
+    _finisher: _Finisher | None = field(default=None, repr=False)
 
     @property
     def ok(self) -> bool:
         return not self.failures and not self.interrupted
+
+    def wait(self) -> None:
+        """Until the ledgers are written (``run_study(background=True)``); re-raises its error."""
+        finisher = self._finisher
+        if finisher is not None:
+            self._finisher = None
+            finisher.join()
 
     def take_kept(self, cell: str = "") -> dict[str, Any] | None:
         """The kept columns of every run of ``cell``, in ledger order, handed over.
@@ -412,13 +421,15 @@ def run_study(
     force: bool = False,
     on_progress: Callable[[int, int], None] | None = None,
     keep: tuple[str, ...] = (),
+    background: bool = False,
 ) -> StudyReport:
     """Run every run of every cell, streaming results to ``out``.
 
     ``executor`` (any ``concurrent.futures.Executor``) overrides ``jobs``; the
     default is a process pool with one worker per core (``jobs``). ``keep`` names
     ledger columns to hand back in memory as well (``StudyReport.take_kept``), as
-    long as they fit in KEEP_BYTES.
+    long as they fit in KEEP_BYTES. With ``background``, the parts are joined into
+    the ledger in a thread after return: call ``StudyReport.wait()`` before reading it.
     """
     out = Path(out)
     prepare_output(scenario, out, resume, force)
@@ -489,8 +500,36 @@ def run_study(
     finally:
         results.close()
         interrupts.__exit__()
-        _finish(outputs, report)
+        if not (background and not report.interrupted):
+            _finish(outputs, report)
+    if background:
+        # joining 1.2 GB of parts is kernel copying and disk waits, not Python: the
+        # caller's analysis (from the kept columns) runs meanwhile on the other core
+        report._finisher = _Finisher(outputs, report)
     return report
+
+
+class _Finisher:
+    """``_finish`` in a thread; ``join`` waits for it and re-raises what it raised."""
+
+    def __init__(self, outputs: list[CellOutput], report: StudyReport) -> None:
+        self.error: BaseException | None = None
+        # not a daemon: an interpreter exiting (even on Ctrl-C) lets it complete
+        self.thread = threading.Thread(
+            target=self._run, args=(outputs, report), name="mission-sim-finish"
+        )
+        self.thread.start()
+
+    def _run(self, outputs: list[CellOutput], report: StudyReport) -> None:
+        try:
+            _finish(outputs, report)
+        except BaseException as exc:  # handed to join()
+            self.error = exc
+
+    def join(self) -> None:
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
 
 
 def _rows_estimate(scenario: Scenario) -> int:

@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from analysis.digest import DIGEST_COLUMNS as DIGEST
 from analysis.load import FIGURE_COLUMNS, frame_from_columns, read_ledger
 from mission import ledger, study
 from mission.cli import main
@@ -148,3 +149,27 @@ def test_column_store_gives_up_past_its_budget():
     assert store.nbytes <= 200
     store.add(1, _run_columns(1, 50))
     assert store.columns(2) is None and store.nbytes == 0
+
+
+def test_a_ledger_joined_in_the_background_is_the_same_file(tmp_path):
+    scenario = small_scenario(policies=POLICIES, runs=4)
+    run_study(scenario, tmp_path / "now", jobs=2)
+    report = run_study(scenario, tmp_path / "later", jobs=2, background=True, keep=DIGEST)
+    assert report.take_kept() is not None  # usable before the ledger exists
+    report.wait()
+    assert (tmp_path / "later" / "ledger.csv").read_bytes() == (
+        tmp_path / "now" / "ledger.csv"
+    ).read_bytes()
+    assert not (tmp_path / "later" / ".parts").exists()
+
+
+def test_an_error_joining_in_the_background_reaches_wait(tmp_path, monkeypatch):
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(study.ledger, "concatenate", broken)
+    report = run_study(small_scenario(runs=2), tmp_path, jobs=1, background=True)
+    with pytest.raises(OSError, match="disk full"):
+        report.wait()
+    assert not (tmp_path / "ledger.csv").exists()
+    assert len(list((tmp_path / ".parts").glob("run-*.csv"))) == 2  # kept for --resume
