@@ -7,7 +7,8 @@
 An *event* is one assignment decision of one policy. Per-policy figures time one
 worker replaying a block of runs with that policy alone (world simulation and
 tape included); the study figures run the CLI end to end (ledger written,
-analysis done, figures skipped) in a subprocess and read its peak memory.
+analysis and figures done: the README's command) in a subprocess and read its
+peak memory.
 """
 
 from __future__ import annotations
@@ -88,7 +89,6 @@ def study(actors: dict, runs: int, jobs: int, days: float) -> tuple[float, float
             str(jobs),
             "--out",
             str(Path(tmp) / "out"),
-            "--no-figures",
         ]
         started = time.perf_counter()
         before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
@@ -142,7 +142,7 @@ def main() -> None:
     lines.append("")
     runs = 4 if quick else 500
     lines += [
-        f"## CLI study, {runs} runs x 7 sols x the study's 5 policies (ledger + analysis)",
+        f"## CLI study, {runs} runs x {days:g} sols x the study's 5 policies (ledger, analysis, figures)",
         "",
         "| actors | jobs | wall time, end to end (s) | of which the runs (s) | peak memory of one process (MiB) |",
         "|---|---|---|---|---|",
