@@ -21,7 +21,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.load import STATS_COLUMNS, _tidy, _unify_categories, read_ledger_chunks
+from analysis.load import (
+    STATS_COLUMNS,
+    _tidy,
+    _unify_categories,
+    read_ledger_chunks,
+    read_sweep_index,
+)
 from analysis.stats import _with_ordered_policy, per_run, regret_curves
 
 #: the ledger columns a digest reads
@@ -209,3 +215,10 @@ def _join(frames: list[pd.DataFrame]) -> pd.DataFrame:
 def read_digest(path: str | Path) -> StudyDigest:
     """Digest of a study's ledger file, read in groups of whole runs."""
     return digest_groups(file_groups(path))
+
+
+def cell_digests(path: str | Path) -> Iterator[tuple[dict, StudyDigest]]:
+    """(cell row of sweep.csv, digest of its ledger), one cell at a time."""
+    path = Path(path)
+    for row in read_sweep_index(path).to_dict("records"):
+        yield row, read_digest(path / str(row["cell"]))

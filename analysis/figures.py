@@ -20,12 +20,10 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from analysis.digest import digest_frame, read_digest  # noqa: E402
+from analysis.digest import cell_digests, digest_frame, read_digest  # noqa: E402
 from analysis.labels import cell_labels, field_name, label_columns  # noqa: E402
 from analysis.load import (  # noqa: E402
-    STATS_COLUMNS,
     is_sweep,
-    iter_cells,
     load_trace,
     trace_file,
 )
@@ -528,9 +526,9 @@ def _sweep_figures(
     result_dir: Path, out: Path, policy: str, reference: str, z: float
 ) -> list[Path]:
     rows = []
-    for cell, ledger in iter_cells(result_dir, STATS_COLUMNS):
-        row = cell_crossover_row(ledger, cell, policy, reference, z)
-        row.update(relative_row(summary_table(ledger), policy, reference))
+    for cell, digest in cell_digests(result_dir):
+        row = cell_crossover_row(None, cell, policy, reference, z, curves=digest.curves)
+        row.update(relative_row(summary_table(None, runs=digest.runs), policy, reference))
         rows.append(row)
     cells = pd.DataFrame(rows)
     paths: list[Path] = []

@@ -11,7 +11,7 @@ import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
-from analysis.digest import StudyDigest, digest_frame, read_digest
+from analysis.digest import StudyDigest, cell_digests, digest_frame, read_digest
 from analysis.labels import (
     DERIVED_COLUMNS,
     META_COLUMNS,
@@ -19,7 +19,7 @@ from analysis.labels import (
     label_columns,
     value_labels,
 )
-from analysis.load import STATS_COLUMNS, is_sweep, iter_cells, read_sweep_index
+from analysis.load import is_sweep, read_sweep_index
 from analysis.stats import (
     DEFAULT_POLICY,
     DEFAULT_REFERENCE,
@@ -119,12 +119,12 @@ def analyze(
 
 
 def _analyze_sweep(path: Path, policy: str, reference: str, z: float, level: float) -> Report:
-    # One cell in memory at a time: a sweep of 500-run cells would not fit at once.
+    # One cell's digest at a time, each read a group of runs at a time (analysis.digest)
     rows, summaries, matches = [], [], []
-    for cell, ledger in iter_cells(path, STATS_COLUMNS):
-        summary = summary_table(ledger, level)
+    for cell, digest in cell_digests(path):
+        summary = summary_table(None, level, digest.runs)
         matches.append(_matches(summary, path / str(cell["cell"]) / "summary.csv"))
-        row = cell_crossover_row(ledger, cell, policy, reference, z)
+        row = cell_crossover_row(None, cell, policy, reference, z, curves=digest.curves)
         row.update(relative_row(summary, policy, reference))
         rows.append(row)
         summaries.append(summary.assign(cell=str(cell["cell"])))

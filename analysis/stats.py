@@ -443,17 +443,27 @@ def crossover_by_cell(
 
 
 def cell_crossover_row(
-    ledger: pd.DataFrame, cell: dict, policy: str, reference: str, z: float
+    ledger: pd.DataFrame | None,
+    cell: dict,
+    policy: str,
+    reference: str,
+    z: float,
+    curves: pd.DataFrame | None = None,
 ) -> dict:
-    """The crossover of one cell's ledger as a table row (shared by in-memory and on-disk sweeps)."""
+    """The crossover of one cell's ledger as a table row (shared by in-memory and on-disk sweeps).
+
+    ``curves``: the cell's ``regret_curves`` when the caller has them (the ledger is
+    then only asked for counts that sweep.csv lacks, and may be None).
+    """
     row = dict(cell)
+    columns = ledger.columns if ledger is not None else ()
     # Cells whose sweep.csv lacks the counts get them from the ledger itself.
-    if "n_subtasks" not in row and "subtask" in ledger.columns:
+    if "n_subtasks" not in row and "subtask" in columns:
         row["n_subtasks"] = int(ledger["subtask"].nunique())
-    if "n_actors" not in row and "oracle_actor" in ledger.columns and "actor" in ledger.columns:
+    if "n_actors" not in row and "oracle_actor" in columns and "actor" in columns:
         actors = pd.concat([ledger["actor"].astype(str), ledger["oracle_actor"].astype(str)])
         row["n_actors"] = int(actors.nunique())
-    result = crossover(regret_curves(ledger), policy, reference, z)
+    result = crossover(regret_curves(ledger) if curves is None else curves, policy, reference, z)
     row["crossover"] = math.nan if result.event is None else float(result.event)
     row["reason"] = result.reason
     return row
