@@ -28,7 +28,7 @@ from analysis.load import (
     read_ledger_chunks,
     read_sweep_index,
 )
-from analysis.stats import _with_ordered_policy, per_run, regret_curves
+from analysis.stats import event_moments, per_run, regret_curves
 
 #: the ledger columns a digest reads
 DIGEST_COLUMNS = (*STATS_COLUMNS, "hours")
@@ -79,25 +79,12 @@ def digest_groups(groups: Iterable[pd.DataFrame]) -> StudyDigest:
 
 def _moments(group: pd.DataFrame) -> pd.DataFrame:
     """Per (policy, event): count, mean and sum of squared deviations of one group."""
-    cols = ["policy", "event", "regret", "cum_regret"]
-    if "hours" in group.columns:
-        cols.append("hours")
-    frame = _with_ordered_policy(group, cols)
-    grouped = frame.groupby(["policy", "event"], observed=True, sort=True)
-    agg = {
-        "n": ("cum_regret", "count"),
-        "cum_mean": ("cum_regret", "mean"),
-        "cum_var": ("cum_regret", "var"),
-        "reg_mean": ("regret", "mean"),
-        "reg_var": ("regret", "var"),
-    }
-    if "hours" in frame:
-        agg["hours_mean"] = ("hours", "mean")
-    out = grouped.agg(**agg).reset_index()
+    out = event_moments(group, "var")
     out["policy"] = out["policy"].astype(str)
     n = out["n"].to_numpy(dtype=float)
-    for name in ("cum", "reg"):
-        var = out.pop(f"{name}_var").to_numpy()
+    for name, column in (("cum", "cum_regret"), ("reg", "regret")):
+        var = out.pop(f"{column}_var").to_numpy()
+        out[f"{name}_mean"] = out.pop(f"{column}_mean")
         out[f"{name}_m2"] = np.where(n > 1, var * (n - 1), 0.0)
     return out.set_index(["policy", "event"])
 

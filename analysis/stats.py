@@ -106,6 +106,24 @@ def run_mean_ci(
 # --------------------------------------------------------------------------- curves
 
 
+def event_moments(ledger: pd.DataFrame, spread: str) -> pd.DataFrame:
+    """Per policy and event: n, and the mean and ``spread`` ("std" or "var") over runs
+    of cum_regret and regret (columns ``cum_regret_mean``, ``cum_regret_<spread>``, ...),
+    and hours_mean when the ledger has `hours`."""
+    cols = ["policy", "event", "regret", "cum_regret"]
+    if "hours" in ledger.columns:
+        cols.append("hours")
+    frame = _with_ordered_policy(ledger, cols)
+    grouped = frame.groupby(["policy", "event"], observed=True, sort=True)
+    agg = {"n": ("cum_regret", "count")}
+    for column in ("cum_regret", "regret"):
+        agg[f"{column}_mean"] = (column, "mean")
+        agg[f"{column}_{spread}"] = (column, spread)
+    if "hours" in frame:
+        agg["hours_mean"] = ("hours", "mean")
+    return grouped.agg(**agg).reset_index()
+
+
 def regret_curves(ledger: pd.DataFrame) -> pd.DataFrame:
     """Per policy and event: mean and standard error over runs of cum_regret and regret.
 
@@ -113,24 +131,10 @@ def regret_curves(ledger: pd.DataFrame) -> pd.DataFrame:
     (and hours_mean when the ledger has `hours`). Standard errors are NaN where only
     one run reached the event.
     """
-    cols = ["policy", "event", "regret", "cum_regret"]
-    if "hours" in ledger.columns:
-        cols.append("hours")
-    frame = _with_ordered_policy(ledger, cols)
-    grouped = frame.groupby(["policy", "event"], observed=True, sort=True)
-    agg = {
-        "n": ("cum_regret", "count"),
-        "cum_regret_mean": ("cum_regret", "mean"),
-        "cum_regret_sd": ("cum_regret", "std"),
-        "regret_mean": ("regret", "mean"),
-        "regret_sd": ("regret", "std"),
-    }
-    if "hours" in frame:
-        agg["hours_mean"] = ("hours", "mean")
-    out = grouped.agg(**agg).reset_index()
+    out = event_moments(ledger, "std")
     root_n = np.sqrt(out["n"].to_numpy(dtype=float))
-    out["cum_regret_se"] = out.pop("cum_regret_sd") / root_n
-    out["regret_se"] = out.pop("regret_sd") / root_n
+    out["cum_regret_se"] = out.pop("cum_regret_std") / root_n
+    out["regret_se"] = out.pop("regret_std") / root_n
     first = ["policy", "event", "n", "cum_regret_mean", "cum_regret_se", "regret_mean", "regret_se"]
     return out[first + [c for c in out.columns if c not in first]]
 
