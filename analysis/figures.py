@@ -150,7 +150,7 @@ def cumulative_regret(
 
 
 def regret_per_event(
-    ledger: pd.DataFrame,
+    ledger: pd.DataFrame | None,
     out_dir: str | Path,
     result: AnovaResult | None = None,
     pairs: pd.DataFrame | None = None,
@@ -160,7 +160,8 @@ def regret_per_event(
 ) -> list[Path]:
     """Mean regret per event per policy with t CIs over runs, ANOVA and Tukey letters.
 
-    ``runs`` is ``per_run(ledger)`` when the caller has it already.
+    ``runs`` is ``per_run(ledger)`` when the caller has it already (``ledger`` may
+    then be None).
     """
     runs = per_run(ledger) if runs is None else runs
     table = run_mean_ci(ledger, level, runs)

@@ -81,11 +81,12 @@ def t_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, f
 
 
 def run_mean_ci(
-    ledger: pd.DataFrame, level: float = 0.95, runs: pd.DataFrame | None = None
+    ledger: pd.DataFrame | None, level: float = 0.95, runs: pd.DataFrame | None = None
 ) -> pd.DataFrame:
     """Per policy: mean over runs of the run's mean regret per event, with t CI.
 
-    ``runs`` is ``per_run(ledger)`` when the caller has it already.
+    ``runs`` is ``per_run(ledger)`` when the caller has it already (``ledger`` may
+    then be None).
     """
     runs = per_run(ledger) if runs is None else runs
     rows = []
@@ -157,7 +158,7 @@ SUMMARY_COLUMNS = (
 
 
 def summary_table(
-    ledger: pd.DataFrame, level: float = 0.95, runs: pd.DataFrame | None = None
+    ledger: pd.DataFrame | None, level: float = 0.95, runs: pd.DataFrame | None = None
 ) -> pd.DataFrame:
     """One row per policy, in the ledger's policy order, ranked by final mean regret.
 
@@ -167,7 +168,8 @@ def summary_table(
     - regret_per_event, mean_reward, asleep_share: pooled over all the policy's events;
     - rank: 1 = lowest final mean cumulative regret (ties share the lower rank).
 
-    ``runs`` is ``per_run(ledger)`` when the caller has it already.
+    ``runs`` is ``per_run(ledger)`` when the caller has it already (``ledger`` may
+    then be None).
     """
     runs = per_run(ledger) if runs is None else runs
     rows = []
@@ -231,7 +233,7 @@ def format_p(p: float) -> str:
 
 
 def _groups(
-    ledger: pd.DataFrame, runs: pd.DataFrame | None = None
+    ledger: pd.DataFrame | None, runs: pd.DataFrame | None = None
 ) -> tuple[list[str], list[np.ndarray]]:
     runs = per_run(ledger) if runs is None else runs
     names, groups = [], []
@@ -241,7 +243,7 @@ def _groups(
     return names, groups
 
 
-def anova(ledger: pd.DataFrame, runs: pd.DataFrame | None = None) -> AnovaResult:
+def anova(ledger: pd.DataFrame | None, runs: pd.DataFrame | None = None) -> AnovaResult:
     """One-way ANOVA, one observation per (policy, run): that run's mean regret per event.
 
     eta squared = SS_between / SS_total. Undefined results (fewer than two policies,
@@ -274,7 +276,7 @@ TUKEY_COLUMNS = ("policy_a", "policy_b", "mean_diff", "ci_low", "ci_high", "p", 
 
 
 def tukey(
-    ledger: pd.DataFrame, level: float = 0.95, runs: pd.DataFrame | None = None
+    ledger: pd.DataFrame | None, level: float = 0.95, runs: pd.DataFrame | None = None
 ) -> pd.DataFrame:
     """Tukey HSD on the runs' mean regret per event, one row per unordered pair.
 

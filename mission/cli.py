@@ -122,7 +122,9 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
     progress, on_progress = _progress(out)
     # the analysis columns come back from the workers too: the analysis then need
     # not parse the ledger just written (a 500-run ledger is 1.2 GB of text)
-    keep = () if scenario.sweep is not None else _analysis_columns()
+    from analysis.digest import DIGEST_COLUMNS
+
+    keep = () if scenario.sweep is not None else DIGEST_COLUMNS
     try:
         with progress:
             report = run_study(
@@ -209,12 +211,6 @@ def _progress(console: Console):
         progress.update(task, completed=done, total=total)
 
     return progress, update
-
-
-def _analysis_columns() -> tuple[str, ...]:
-    from analysis.digest import DIGEST_COLUMNS
-
-    return DIGEST_COLUMNS
 
 
 def _analyze_folder(folder: Path, out: Console, figures: bool, kept: dict | None = None) -> None:

@@ -465,8 +465,7 @@ def run_study(
         todo = [r for r in range(c.cell.scenario.runs) if r not in done]
         cell = c.cell.scenario
         lockstep = cell.failures.mode == "periodic"
-        per_run = cell.clock.duration_ticks // cell.failures.every_ticks * len(cell.actors)
-        per_run *= len(cell.failures.robots)
+        per_run = _requests_per_run(cell) * len(cell.actors)
         local = str(c.folder) if executor is None else None
         pending.extend(
             Task(c.cell.name, b, data, fp, local, keep)
@@ -500,7 +499,7 @@ def run_study(
     finally:
         results.close()
         interrupts.__exit__()
-        if not (background and not report.interrupted):
+        if report.interrupted or not background:
             _finish(outputs, report)
     if background:
         # joining 1.2 GB of parts is kernel copying and disk waits, not Python: the
@@ -532,12 +531,20 @@ class _Finisher:
             raise self.error
 
 
+def _requests_per_run(scenario: Scenario) -> int:
+    """Failure requests of one run in study mode (every robot every ``every_ticks``)."""
+    return (
+        scenario.clock.duration_ticks
+        // scenario.failures.every_ticks
+        * len(scenario.failures.robots)
+    )
+
+
 def _rows_estimate(scenario: Scenario) -> int:
     """Ledger rows of a cell in study mode (0 where it depends on the run: task mode)."""
     if scenario.failures.mode != "periodic":
         return 0
-    events = scenario.clock.duration_ticks // max(scenario.failures.every_ticks, 1)
-    return events * len(scenario.failures.robots) * len(scenario.policies) * scenario.runs
+    return _requests_per_run(scenario) * len(scenario.policies) * scenario.runs
 
 
 def _kept_bytes_estimate(scenario: Scenario, keep: tuple[str, ...]) -> int:
