@@ -107,21 +107,61 @@ def format_and_read_back(columns: dict, keep: Iterable[str]) -> tuple[str, dict]
     return rows, read_back({k: f for k, f in fields.items() if k in wanted}, columns)
 
 
+#: each column's fields as last formatted in this process. The request times and the
+#: shared context (event, tick, hours, z_*) are the same in every run of a study, so a
+#: worker formats them once; a column is reused only when its bytes are identical.
+_LAST: dict[str, tuple[np.ndarray, tuple | None, tuple[np.ndarray, np.ndarray], list[str]]] = {}
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    """Identical dtype, shape and bytes (unlike ``==``, tells -0.0 from 0.0)."""
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+#: neighbouring reused columns joined into one field each, as last joined
+_LAST_JOINED: dict[tuple[str, ...], tuple[list[list[str]], list[str]]] = {}
+
+
 def _format(columns: dict) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
     labels = columns.get("_labels", {})
-    fields = []
+    fields: list[list[str]] = []
+    reused: list[tuple[str, list[str]]] = []  # the current stretch of reused columns
     done: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for name in column_order(columns):
-        values = np.asarray(columns[name])
-        if name == "observed_reward" and np.array_equal(values, columns.get("reward")):
+        values = np.ascontiguousarray(columns[name])
+        label = tuple(labels[name]) if name in labels else None
+        last = _LAST.get(name)
+        if last is not None and last[1] == label and _same(last[0], values):
+            done[name] = last[2]
+            reused.append((name, last[3]))
+            continue
+        fields += _joined(reused)
+        reused = []
+        if name == "observed_reward" and _same(values, np.asarray(columns.get("reward"))):
             done[name] = done["reward"]  # no observation noise: the same text
         else:
             done[name] = _fields(name, values, labels)
         text, index = done[name]
-        fields.append(text[index].tolist())
+        strings = text[index].tolist()
+        _LAST[name] = (values.copy(), label, done[name], strings)
+        fields.append(strings)
+    fields += _joined(reused)
     if not fields or not fields[0]:
         return "", done
     return "\n".join(map(",".join, zip(*fields, strict=True))) + "\n", done
+
+
+def _joined(stretch: list[tuple[str, list[str]]]) -> list[list[str]]:
+    """Neighbouring reused columns as one field list, itself reused when it can be."""
+    if len(stretch) < 2:
+        return [strings for _, strings in stretch]
+    key = tuple(name for name, _ in stretch)
+    lists = [strings for _, strings in stretch]
+    last = _LAST_JOINED.get(key)
+    if last is None or any(a is not b for a, b in zip(last[0], lists, strict=True)):
+        last = (lists, list(map(",".join, zip(*lists, strict=True))))
+        _LAST_JOINED[key] = last
+    return [last[1]]
 
 
 def read_back(fields: dict[str, tuple[np.ndarray, np.ndarray]], columns: dict) -> dict:

@@ -49,3 +49,23 @@ def test_any_finite_floats_and_integers_equal_pandas(floats, ints):
         "_labels": {"actor": ("Hab-1", "Earth-1")},
     }
     assert ledger.format_rows(columns) == ledger.to_csv_text(columns, header=False)
+
+
+def test_columns_reused_from_the_previous_run_only_when_their_bytes_are_identical():
+    # a worker formats the columns every run shares (event, tick, z_...) once; a
+    # column that changed in any way, even 0.0 to -0.0 or in place, is formatted anew
+    scenario = small_scenario(policies=POLICIES, runs=2)
+    first, second = run_block(scenario, [0, 1], Model(scenario))
+    for result in (first, second, first):
+        assert ledger.format_rows(result.columns) == ledger.to_csv_text(
+            result.columns, header=False
+        )
+    columns = dict(first.columns)
+    columns["tick"] = np.asarray(columns["tick"], dtype=float).copy()
+    ledger.format_rows(columns)
+    columns["tick"][0] = -0.0  # was 0.0: equal, but written "-0"
+    columns["tick"][-1] += 1.0  # changed in place, same array object
+    assert ledger.format_rows(columns) == ledger.to_csv_text(columns, header=False)
+    relabelled = dict(first.columns, _labels=dict(first.columns["_labels"]))
+    relabelled["_labels"]["policy"] = tuple(f"p{i}" for i in range(len(POLICIES)))
+    assert ledger.format_rows(relabelled) == ledger.to_csv_text(relabelled, header=False)
