@@ -2,23 +2,43 @@
 
 Depends only on pandas, numpy, scipy, matplotlib and rich, never on the simulator,
 so anyone holding the CSV result folders can run it.
+
+The names below are imported on first use: ``analysis.load`` alone needs only
+pandas, while statistics and figures bring in scipy and matplotlib (about a
+second, and memory that the simulator's worker processes, forked before the
+analysis, do not need).
 """
 
-from analysis.figures import write_figures
-from analysis.load import load, load_trace
-from analysis.report import Report, analyze, render
-from analysis.stats import anova, crossover, regret_curves, summary_table, tukey
+from __future__ import annotations
 
-__all__ = [
-    "Report",
-    "analyze",
-    "anova",
-    "crossover",
-    "load",
-    "load_trace",
-    "regret_curves",
-    "render",
-    "summary_table",
-    "tukey",
-    "write_figures",
-]
+import importlib
+from typing import Any
+
+_HOMES = {
+    "Report": "analysis.report",
+    "analyze": "analysis.report",
+    "render": "analysis.report",
+    "write_figures": "analysis.figures",
+    "load": "analysis.load",
+    "load_trace": "analysis.load",
+    "anova": "analysis.stats",
+    "crossover": "analysis.stats",
+    "regret_curves": "analysis.stats",
+    "summary_table": "analysis.stats",
+    "tukey": "analysis.stats",
+}
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str) -> Any:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'analysis' has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_HOMES})

@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.load import (
-    STATS_COLUMNS,
+    DIGEST_COLUMNS,
     _tidy,
     _unify_categories,
     read_ledger_chunks,
@@ -30,8 +30,6 @@ from analysis.load import (
 )
 from analysis.stats import event_moments, per_run, regret_curves
 
-#: the ledger columns a digest reads
-DIGEST_COLUMNS = (*STATS_COLUMNS, "hours")
 #: rows of whole runs analysed at a time (about 90 MB of analysis columns)
 GROUP_ROWS = 2_000_000
 _CHUNK_ROWS = 500_000  # rows parsed per read_csv chunk

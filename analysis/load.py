@@ -30,6 +30,8 @@ _MISSING_NUMBER = ["", "nan", "NaN", "NAN", "-nan", "NA", "N/A", "n/a", "null", 
 # seeds, probabilities) is only read when asked for.
 STATS_COLUMNS = ("run", "policy", "event", "regret", "cum_regret", "reward", "asleep")
 FIGURE_COLUMNS = (*STATS_COLUMNS, "hours", "actor", "location")
+#: what a study's digest reads (``analysis.digest``): every statistic and study figure
+DIGEST_COLUMNS = (*STATS_COLUMNS, "hours")
 
 
 def ledger_file(path: str | Path) -> Path:

@@ -122,7 +122,7 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
     progress, on_progress = _progress(out)
     # the analysis columns come back from the workers too: the analysis then need
     # not parse the ledger just written (a 500-run ledger is 1.2 GB of text)
-    from analysis.digest import DIGEST_COLUMNS
+    from analysis.load import DIGEST_COLUMNS
 
     keep = () if scenario.sweep is not None else DIGEST_COLUMNS
     try:
