@@ -14,9 +14,12 @@ folder); 130 interrupted (finished runs are kept: rerun with ``--resume``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import signal
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from rich.console import Console
@@ -142,12 +145,10 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
         _say(str(exc))
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        import signal
-
         from mission.study import finished_runs
 
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut this short
-        kept = finished_runs(scenario, folder)
+        with _ignoring_sigint():  # a second Ctrl-C must not cut this short
+            kept = finished_runs(scenario, folder)
         total = sum(c.scenario.runs for c in expand_sweep(scenario))
         if kept >= total:
             _say(f"interrupted after all {total} run(s) finished; results are in {folder}")
@@ -184,15 +185,30 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
         report.wait()  # the analysis reads the ledger
     try:
         _analyze_folder(folder, out, figures=not args.no_figures, kept=kept)
+    except KeyboardInterrupt:
+        with _ignoring_sigint():  # let the ledger be finished
+            report.wait()
+        _say(
+            f"interrupted during the analysis; the study's results are complete in {folder}; "
+            f"analyse them with: mission-sim analyze {folder}"
+        )
+        return EXIT_INTERRUPTED
     finally:
         report.wait()
     return EXIT_FAILED_RUNS if report.failures else 0
 
 
+@contextlib.contextmanager
+def _ignoring_sigint() -> Iterator[None]:
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _progress(console: Console):
     """A rich progress bar on a terminal; nothing elsewhere (CI logs stay clean)."""
-    import contextlib
-
     if not console.is_terminal:
         return contextlib.nullcontext(), None
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn

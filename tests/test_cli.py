@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 
 import pandas as pd
 import yaml
@@ -76,3 +77,20 @@ def test_policies_and_schema(capsys):
     assert main(["schema"]) == 0
     schema = json.loads(capsys.readouterr().out)
     assert "actors" in schema["properties"] and "policies" in schema["properties"]
+
+
+def test_ctrl_c_during_the_analysis_still_leaves_the_whole_ledger(tmp_path, capsys, monkeypatch):
+    from mission import cli
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_analyze_folder", interrupted)
+    out = tmp_path / "out"
+    assert main([str(_write(tmp_path)), "--out", str(out), "--jobs", "2"]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted during the analysis" in err and f"mission-sim analyze {out}" in err
+    ledger = pd.read_csv(out / "ledger.csv")  # joined in the background, finished anyway
+    assert sorted(ledger["run"].unique()) == [0, 1, 2]
+    assert not (out / ".parts").exists()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
