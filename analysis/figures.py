@@ -85,11 +85,13 @@ def policy_colour(policy: str) -> str | tuple:
 def _save(fig: plt.Figure, out_dir: Path, name: str) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / f"{name}.png", out_dir / f"{name}.svg"]
-    fig.savefig(paths[0], dpi=150, bbox_inches="tight")
+    # the tight box is measured once (a full draw) and used for both files
+    box = fig.get_tightbbox().padded(plt.rcParams["savefig.pad_inches"])
+    fig.savefig(paths[0], dpi=150, bbox_inches=box)
     # no date and fixed element ids: the same ledger gives the same bytes, so
     # figures can be compared (and kept under version control) like the ledger
     with plt.rc_context({"svg.hashsalt": name}):
-        fig.savefig(paths[1], bbox_inches="tight", metadata={"Date": None})
+        fig.savefig(paths[1], bbox_inches=box, metadata={"Date": None})
     plt.close(fig)
     return paths
 
