@@ -13,6 +13,7 @@ runs whatever the study size.
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures as cf
 import dataclasses
 import json
@@ -112,18 +113,33 @@ def execute(task: Task) -> list[TaskResult]:
             results = run_block(scenario, list(task.runs), model)
         else:
             results = [run_engine(scenario, r, model) for r in task.runs]
-        out = []
-        for result in results:
-            formatted = _formatted(task.cell, scenario, result, task.keep)
-            if task.folder is not None:
-                formatted = commit_part(Path(task.folder), formatted)
-            out.append(formatted)
-        return out
+        if task.folder is None:
+            return [_formatted(task.cell, scenario, r, task.keep) for r in results]
+        return _format_and_commit(task, scenario, results)
     except Exception as exc:  # a failed run is recorded, not fatal to the batch
         detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
         return [
             TaskResult(task.cell, r, None, 0, None, None, None, error=detail) for r in task.runs
         ]
+
+
+def _format_and_commit(task: Task, scenario: Scenario, results: list) -> list[TaskResult]:
+    """Format each run and commit its part, in run order.
+
+    A part's write and fsync wait on the disk without holding the GIL, so one
+    writer thread commits a run while the next is formatted (at most two parts wait).
+    """
+    folder = Path(task.folder)
+    out: list[TaskResult] = []
+    with cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="mission-sim-commit") as writer:
+        waiting: collections.deque[cf.Future] = collections.deque()
+        for result in results:
+            formatted = _formatted(task.cell, scenario, result, task.keep)
+            waiting.append(writer.submit(commit_part, folder, formatted))
+            if len(waiting) > 2:
+                out.append(waiting.popleft().result())
+        out.extend(future.result() for future in waiting)
+    return out
 
 
 def _formatted(cell: str, scenario: Scenario, result, keep: tuple[str, ...] = ()) -> TaskResult:
