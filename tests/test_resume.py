@@ -273,3 +273,27 @@ def test_concatenate_joins_header_and_parts_in_order(tmp_path, monkeypatch, kern
     ledger.concatenate(target, "run,x\n", parts, compress=False)
     assert target.read_text() == "run,x\n" + "".join(texts)
     assert bool(calls) == kernel_copy
+
+
+def test_a_part_that_cannot_be_written_fails_its_task_and_nothing_else(tmp_path, monkeypatch):
+    # parts are committed from a writer thread inside the worker: its error must still
+    # reach the study as failed runs (recorded, retried), never as silently missing parts
+    from conftest import small_scenario
+
+    from mission import study as study_module
+
+    real = study_module.commit_part
+
+    def full_disk(folder, result):
+        if result.run == 1:
+            raise OSError("No space left on device")
+        return real(folder, result)
+
+    monkeypatch.setattr(study_module, "commit_part", full_disk)
+    scenario = small_scenario(runs=3)
+    report = run_study(scenario, tmp_path, jobs=1)
+    failed = sorted(run for _, run, _ in report.failures)
+    assert failed and 1 in failed
+    assert all("No space left on device" in error for _, _, error in report.failures)
+    done = sorted(int(p.stem.split("-")[1]) for p in (tmp_path / PARTS).glob("run-*.csv"))
+    assert set(done) | set(failed) == {0, 1, 2} and 1 not in done
