@@ -14,13 +14,15 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+# Imported now, not on first use: the submodule analysis.load shares the function's
+# name, and importing it would otherwise leave ``analysis.load`` the module.
+from analysis.load import load, load_trace
+
 _HOMES = {
     "Report": "analysis.report",
     "analyze": "analysis.report",
     "render": "analysis.report",
     "write_figures": "analysis.figures",
-    "load": "analysis.load",
-    "load_trace": "analysis.load",
     "anova": "analysis.stats",
     "crossover": "analysis.stats",
     "regret_curves": "analysis.stats",
@@ -28,7 +30,19 @@ _HOMES = {
     "tukey": "analysis.stats",
 }
 
-__all__ = sorted(_HOMES)
+__all__ = [
+    "Report",
+    "analyze",
+    "anova",
+    "crossover",
+    "load",
+    "load_trace",
+    "regret_curves",
+    "render",
+    "summary_table",
+    "tukey",
+    "write_figures",
+]
 
 
 def __getattr__(name: str) -> Any:

@@ -458,3 +458,18 @@ def test_label_columns_add_counts_only_to_tell_cells_apart():
     )
     assert label_columns(cells) == ["actors.crew", "n_subtasks"]
     assert label_columns(cells.drop(columns="actors.crew")) == ["n_actors", "n_subtasks"]
+
+
+def test_package_names_are_the_functions_whatever_was_imported_first():
+    import importlib
+    import subprocess
+    import sys
+
+    # a fresh interpreter: the submodule analysis.load imported before the name
+    code = (
+        "import analysis.load, analysis.digest\n"
+        "from analysis import load, analyze, write_figures\n"
+        "assert callable(load) and callable(analyze) and callable(write_figures), load\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+    assert callable(importlib.import_module("analysis").load)
