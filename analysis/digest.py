@@ -51,27 +51,29 @@ class StudyDigest:
 def digest_groups(groups: Iterable[pd.DataFrame]) -> StudyDigest:
     """Digest a ledger given as consecutive groups of whole runs (in ledger order)."""
     tables, moments, first_run = [], None, None
+    # the first group is held until a second one comes: a study of one group gets
+    # regret_curves itself, and its moments are never computed
+    first_group = None
     order: list[str] = []
-    count = 0
     for group in groups:
         if not len(group):
             continue
-        count += 1
         if first_run is None:
             first = group["run"].iloc[0]
             first_run = group[group["run"] == first].reset_index(drop=True)
+            first_group = group
+        else:
+            if moments is None:
+                moments, first_group = _moments(first_group), None
+            moments = _combine(moments, _moments(group))
         order += [p for p in map(str, pd.unique(group["policy"])) if p not in order]
         tables.append(per_run(group))
-        part = _moments(group)
-        moments = part if moments is None else _combine(moments, part)
-        single = group if count == 1 else None
     if first_run is None:
         raise ValueError("the ledger has no rows")
     runs = pd.concat(tables, ignore_index=True) if len(tables) > 1 else tables[0]
     runs["policy"] = pd.Categorical(runs["policy"].astype(str), categories=order)
     runs = runs.sort_values(["policy", "run"], kind="stable").reset_index(drop=True)
-    # one group: the curves are regret_curves itself (not the moments route)
-    curves = regret_curves(single) if count == 1 else _curves(moments, order)
+    curves = regret_curves(first_group) if moments is None else _curves(moments, order)
     return StudyDigest(runs, curves, first_run)
 
 
