@@ -96,6 +96,20 @@ def _save(fig: plt.Figure, out_dir: Path, name: str) -> list[Path]:
     return paths
 
 
+def _save_regret_axes(
+    fig: plt.Figure, ax: plt.Axes, xlabel: str, title: str, path: Path
+) -> list[Path]:
+    """The cumulative-regret figures' shared frame (labels, grid, legend outside, origin)."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("cumulative regret (reward units)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
+    ax.set_xlim(left=0)
+    ax.set_ylim(bottom=0)
+    return _save(fig, path.parent, path.name)
+
+
 # --------------------------------------------------------------------------- Fig. 6a/c
 
 
@@ -138,14 +152,13 @@ def cumulative_regret(
             va="top",
             fontsize=9,
         )
-    ax.set_xlabel("assignment event (index within run)")
-    ax.set_ylabel("cumulative regret (reward units)")
-    ax.set_title(f"{title} ({runs} runs, bands \u00b1{z:g} SE)")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
-    ax.set_xlim(left=0)
-    ax.set_ylim(bottom=0)
-    return _save(fig, Path(out_dir), name)
+    return _save_regret_axes(
+        fig,
+        ax,
+        "assignment event (index within run)",
+        f"{title} ({runs} runs, bands \u00b1{z:g} SE)",
+        Path(out_dir) / name,
+    )
 
 
 # --------------------------------------------------------------------------- Fig. 6b/d
@@ -236,14 +249,9 @@ def single_run(
                 )
     if marked:
         ax.scatter([], [], marker="x", color="black", label="asleep / off-duty actor chosen")
-    ax.set_xlabel("mission time (hours)" if use_hours else "assignment event (index within run)")
-    ax.set_ylabel("cumulative regret (reward units)")
-    ax.set_title(f"Run {run}: cumulative regret and poor choices")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
-    ax.set_xlim(left=0)
-    ax.set_ylim(bottom=0)
-    return _save(fig, Path(out_dir), name)
+    xlabel = "mission time (hours)" if use_hours else "assignment event (index within run)"
+    title = f"Run {run}: cumulative regret and poor choices"
+    return _save_regret_axes(fig, ax, xlabel, title, Path(out_dir) / name)
 
 
 # --------------------------------------------------------------------------- Fig. 5
