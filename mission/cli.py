@@ -308,7 +308,9 @@ def _policies(args: argparse.Namespace, out: Console, err: Console) -> int:
     table.add_column("description")
     for name, summary, params in registry.describe():
         shown = ", ".join(
-            f"{k}" if v is inspect.Parameter.empty else f"{k}={v!r}" for k, v in params.items()
+            (p.name if p.default is inspect.Parameter.empty else f"{p.name}={p.default!r}")
+            + (f" ({p.expected})" if p.kind != "any" else "")
+            for p in params.values()
         )
         table.add_row(name, shown or "-", summary)
     out.print(table)

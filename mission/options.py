@@ -9,16 +9,81 @@ by ``check_options`` once the whole scenario is known.
 
 from __future__ import annotations
 
+import re
 from typing import TYPE_CHECKING, Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
 
 if TYPE_CHECKING:
     from mission.scenario import Scenario
 
-PositiveFloat = Annotated[float, Field(gt=0)]
-NonNegativeFloat = Annotated[float, Field(ge=0)]
-Name = Annotated[str, Field(min_length=1)]
+# --------------------------------------------------------------------------------------
+# names that reach a file
+
+#: the longest name: a ledger column of names stays narrow, a sweep folder short
+NAME_MAX = 64
+#: every name that reaches a file (actors, subtasks, robots, policy labels, goals,
+#: tasks, the scenario): written unquoted into CSV ledgers and into folder names
+NAME_PATTERN = re.compile(rf"[A-Za-z][A-Za-z0-9_.-]{{0,{NAME_MAX - 1}}}")
+NAME_RULE = (
+    f"a name of 1 to {NAME_MAX} characters starting with a letter; "
+    "allowed characters: letters A-Z a-z, digits 0-9, '_', '.', '-'"
+)
+#: names pandas.read_csv turns into a missing value, a number or a boolean (compared
+#: case-insensitively): a column holding only such a name would not read back as text
+RESERVED_NAMES = frozenset({"na", "nan", "null", "none", "nat", "true", "false", "inf", "infinity"})
+
+
+def check_name(value: str) -> str:
+    """``value`` if it is a safe name (``NAME_PATTERN``, not reserved); else ValueError."""
+    if not isinstance(value, str) or NAME_PATTERN.fullmatch(value) is None:
+        raise ValueError(f"got {value!r} (expected {NAME_RULE})")
+    if value.casefold() in RESERVED_NAMES:
+        raise ValueError(
+            f"got {value!r} (expected a name pandas reads back as text, not one of "
+            f"{', '.join(sorted(RESERVED_NAMES))} in any case; {NAME_RULE})"
+        )
+    return value
+
+
+Name = Annotated[str, AfterValidator(check_name)]
+
+
+def bounded(lo: float, hi: float, *, lo_open: bool = False) -> object:
+    """A finite float in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``)."""
+    low = {"gt": lo} if lo_open else {"ge": lo}
+    return Annotated[float, Field(le=hi, allow_inf_nan=False, **low)]
+
+
+def bounded_int(lo: int, hi: int) -> object:
+    return Annotated[int, Field(ge=lo, le=hi)]
+
+
+# Physical bounds of the options' numbers (docs/model.md "Bounds"). Each is far
+# beyond any mission studied and keeps every loop count finite and small.
+#: a subtask, a help, a schedule offset: at most a year (in minutes/hours)
+MINUTES_MAX = 525_600.0
+HOURS_MAX = 8_760.0
+#: a sol or synodic period in days, an orbit radius in AU, a cost factor
+DAYS_MAX = 100_000.0
+AU_MAX = 100.0
+FACTOR_MAX = 1e6
+
+PositiveFloat = bounded(0.0, FACTOR_MAX, lo_open=True)
+NonNegativeFloat = bounded(0.0, FACTOR_MAX)
+Minutes = bounded(0.0, MINUTES_MAX)
+PositiveMinutes = bounded(0.0, MINUTES_MAX, lo_open=True)
+Hours = bounded(0.0, HOURS_MAX)
+SignedHours = bounded(-HOURS_MAX, HOURS_MAX)
+#: at least 36 seconds: steps per run stay bounded by the mission's length
+StepHours = bounded(0.01, HOURS_MAX)
+Days = bounded(0.0, DAYS_MAX)
+PositiveDays = bounded(0.0, DAYS_MAX, lo_open=True)
+SignedDays = bounded(-DAYS_MAX, DAYS_MAX)
+Radius = bounded(0.0, AU_MAX, lo_open=True)
+CoefficientOfVariation = bounded(0.0, 100.0, lo_open=True)
+#: weights live in [0, 1]: a larger step per sol is clipped to the bounds at once
+DriftSd = bounded(0.0, 10.0)
 
 #: one astronomical unit divided by the speed of light, in minutes (IAU 2012 au)
 AU_LIGHT_MINUTES = 149_597_870_700.0 / 299_792_458.0 / 60.0
@@ -26,7 +91,7 @@ AU_LIGHT_MINUTES = 149_597_870_700.0 / 299_792_458.0 / 60.0
 
 class _Strict(BaseModel):
     # the same policy as mission.scenario.Strict (kept local to avoid an import cycle)
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 # --------------------------------------------------------------------------------------
@@ -83,7 +148,7 @@ class Tasks(_Strict):
     plans: dict[Name, Plan] = Field(default_factory=dict)
     default: Plan | None = None
     duration_distribution: Literal["fixed", "exponential", "lognormal"] = "lognormal"
-    duration_cv: PositiveFloat = 0.5
+    duration_cv: CoefficientOfVariation = 0.5
 
 
 # --------------------------------------------------------------------------------------
@@ -94,9 +159,9 @@ class HelpTime(_Strict):
     """How long one assistance takes (the actor is busy for it)."""
 
     distribution: Literal["fixed", "exponential", "lognormal"] = "exponential"
-    mean_minutes: NonNegativeFloat = 15.0
+    mean_minutes: Minutes = 15.0
     #: lognormal only; default half the mean
-    sd_minutes: PositiveFloat | None = None
+    sd_minutes: PositiveMinutes | None = None
 
 
 class KindHelpTimes(_Strict):
@@ -137,10 +202,10 @@ class LightTime(_Strict):
     """
 
     enabled: bool = True
-    synodic_period_days: PositiveFloat = 779.94
-    phase_days: float = 0.0
-    earth_radius_au: PositiveFloat = 1.0
-    mars_radius_au: PositiveFloat = 1.524
+    synodic_period_days: PositiveDays = 779.94
+    phase_days: SignedDays = 0.0
+    earth_radius_au: Radius = 1.0
+    mars_radius_au: Radius = 1.524
 
 
 # --------------------------------------------------------------------------------------
@@ -152,7 +217,7 @@ class DriftStep(_Strict):
     multiplied by ``scale`` (an injury: < 1), or redrawn from the actor's Beta
     (a new crew member)."""
 
-    sol: NonNegativeFloat
+    sol: Days
     actor: Name
     change: Literal["scale", "redraw"] = "scale"
     scale: NonNegativeFloat = 0.5
@@ -166,8 +231,8 @@ class Drift(_Strict):
     add step changes. Weights are read at the hour grid point at or before the event.
     """
 
-    sd_per_sol: NonNegativeFloat = 0.0
-    step_hours: PositiveFloat = 1.0
+    sd_per_sol: DriftSd = 0.0
+    step_hours: StepHours = 1.0
     steps: list[DriftStep] = Field(default_factory=list)
 
 
@@ -176,7 +241,7 @@ class Drift(_Strict):
 
 
 class ScheduleEntry(_Strict):
-    start_hour: NonNegativeFloat
+    start_hour: Hours
     location: Literal["sleeping", "habitat", "eva"]
 
 
@@ -191,7 +256,7 @@ class Schedule(_Strict):
 
     timeline: list[ScheduleEntry] = Field(min_length=1)
     crew: list[Name] | None = None
-    offset_hours: dict[Name, float] = Field(default_factory=dict)
+    offset_hours: dict[Name, SignedHours] = Field(default_factory=dict)
 
     @field_validator("timeline")
     @classmethod

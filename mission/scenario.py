@@ -29,7 +29,21 @@ from pydantic import (
     model_validator,
 )
 
-from mission.options import Assistance, Drift, LightTime, Schedule, Tasks, check_options
+from mission.options import (
+    FACTOR_MAX,
+    HOURS_MAX,
+    MINUTES_MAX,
+    Assistance,
+    Drift,
+    LightTime,
+    Name,
+    Schedule,
+    Tasks,
+    bounded,
+    bounded_int,
+    check_name,
+    check_options,
+)
 
 CREW_LOCATIONS = ("sleeping", "habitat", "eva")
 GROUND_LOCATIONS = ("on_duty", "off_duty")
@@ -82,24 +96,58 @@ DEFAULT_TRANSITIONS = {
     "eva": {"sleeping": 0.0, "habitat": 0.03, "eva": 0.97},
 }
 
-PositiveFloat = Annotated[float, Field(gt=0)]
-NonNegativeFloat = Annotated[float, Field(ge=0)]
+# Bounds of every number (docs/model.md "Bounds"): physical limits far beyond any
+# mission studied, chosen so that every loop of a run (ticks, events, actors,
+# subtask types, policies) has a finite, small count.
+PositiveFloat = bounded(0.0, FACTOR_MAX, lo_open=True)
+NonNegativeFloat = bounded(0.0, FACTOR_MAX)
+Probability = bounded(0.0, 1.0)
+#: a human's mean time between meals or stress events, a shift: 36 seconds to a year
+HumanHours = bounded(0.01, HOURS_MAX)
 PositiveInt = Annotated[int, Field(gt=0)]
-Probability = Annotated[float, Field(ge=0, le=1)]
+#: seeds: numpy's SeedSequence takes non-negative integers; below 2^63 a seed also
+#: fits the int64 column a ledger or manifest is read back into
+SEED_MAX = 2**63 - 1
+Seed = bounded_int(0, SEED_MAX)
+
+#: at most this many ticks per run (a 7-sol study at 5-minute ticks has 2,071)
+MAX_TICKS = 10_000_000
+MAX_ACTORS = 1_000
+MAX_SUBTASKS = 1_000
+MAX_ROBOTS = 1_000
+MAX_POLICIES = 100
+MAX_RUNS = 1_000_000
+#: the largest ledger a study may plan (estimated: rows x bytes per row)
+MAX_LEDGER_BYTES = 10**12
+#: bytes of one ledger row with the default columns (measured: 230 to 260)
+LEDGER_ROW_BYTES = 250
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class Clock(Strict):
     """Time (model-spec section 2)."""
 
-    tick_minutes: PositiveFloat = 5.0
-    hours_per_day: PositiveFloat = 24.66
-    days_per_year: PositiveFloat = 668.6
-    start_day: NonNegativeFloat = 0.0
-    duration_days: PositiveFloat = 7.0
+    # a tick: from 6 seconds to a day
+    tick_minutes: bounded(0.1, 1440.0) = 5.0
+    # a day: an hour to a year (Venus's is 2,802 hours)
+    hours_per_day: bounded(1.0, HOURS_MAX) = 24.66
+    days_per_year: bounded(1.0, 100_000.0) = 668.6
+    start_day: bounded(0.0, 1_000_000.0) = 0.0
+    duration_days: bounded(0.0, 100_000.0, lo_open=True) = 7.0
+
+    @model_validator(mode="after")
+    def _ticks(self) -> Clock:
+        ticks = self.duration_days * self.hours_per_day * self.ticks_per_hour
+        if ticks > MAX_TICKS:
+            raise ValueError(
+                f"duration_days x hours_per_day / tick_minutes is {ticks:.4g} ticks "
+                f"(expected at most {MAX_TICKS:,} ticks per run: shorten the mission "
+                "or lengthen tick_minutes)"
+            )
+        return self
 
     @property
     def ticks_per_hour(self) -> float:
@@ -162,7 +210,7 @@ class TransitionPrior(Strict):
     """Robustness: each crew member's table drawn per run from a Dirichlet per row,
     centred on the scenario's table, with this concentration (larger = closer)."""
 
-    concentration: PositiveFloat = 100.0
+    concentration: bounded(0.0, 1e9, lo_open=True) = 100.0
 
 
 class Crew(Strict):
@@ -178,8 +226,8 @@ class Crew(Strict):
 class Ground(Strict):
     """Ground controller duty cycle (model-spec section 3)."""
 
-    on_duty_hours: PositiveFloat = 8.0
-    off_duty_hours: PositiveFloat = 12.0
+    on_duty_hours: HumanHours = 8.0
+    off_duty_hours: HumanHours = 12.0
 
     @property
     def cycle_hours(self) -> float:
@@ -189,8 +237,8 @@ class Ground(Strict):
 class Humans(Strict):
     """State dynamics shared by crew and controllers (model-spec section 3)."""
 
-    meal_mean_hours: PositiveFloat = 3.0
-    stress_mean_hours: PositiveFloat = 4.0
+    meal_mean_hours: HumanHours = 3.0
+    stress_mean_hours: HumanHours = 4.0
     stress_decay_per_tick: NonNegativeFloat = 0.1
     stress_per_change: NonNegativeFloat = 1.0
     proficiency_start: PositiveFloat = 1.0
@@ -201,11 +249,11 @@ class Humans(Strict):
 class ActorSpec(Strict):
     """One actor. Kind-specific fields left unset take the kind's defaults."""
 
-    name: Annotated[str, Field(min_length=1)]
+    name: Name
     kind: Literal["crew", "ground"]
     initial_location: Literal["sleeping", "habitat", "eva"] | None = None
     transitions: Transitions | None = None
-    phase_hours: NonNegativeFloat | None = None
+    phase_hours: bounded(0.0, HOURS_MAX) | None = None
 
     @field_validator("transitions")
     @classmethod
@@ -228,8 +276,9 @@ class ActorSpec(Strict):
 class SubtaskType(Strict):
     """A subtask type. The task-mode fields are ignored in periodic mode."""
 
-    name: Annotated[str, Field(min_length=1)]
-    duration_minutes: PositiveFloat = 30.0
+    name: Name
+    # 0.6 seconds to a year: task mode simulates mission minutes / this many subtasks
+    duration_minutes: bounded(0.01, MINUTES_MAX) = 30.0
     failure_probability: Probability = 0.2
 
 
@@ -237,8 +286,10 @@ class Failures(Strict):
     """How failures arise (model-spec section 4)."""
 
     mode: Literal["periodic", "tasks"] = "periodic"
-    every_ticks: PositiveInt = 1
-    robots: list[Annotated[str, Field(min_length=1)]] = Field(default_factory=lambda: ["Robot-1"])
+    every_ticks: bounded_int(1, MAX_TICKS) = 1
+    robots: Annotated[list[Name], Field(max_length=MAX_ROBOTS)] = Field(
+        default_factory=lambda: ["Robot-1"]
+    )
 
     @field_validator("robots")
     @classmethod
@@ -250,14 +301,15 @@ class Failures(Strict):
         return v
 
 
-IntRange = tuple[int, int]
-FloatRange = tuple[float, float]
+# Beta shape parameters and cost ranges: at most a million
+IntRange = tuple[bounded_int(-1_000_000, 1_000_000), bounded_int(-1_000_000, 1_000_000)]
+FloatRange = tuple[bounded(-FACTOR_MAX, FACTOR_MAX), bounded(-FACTOR_MAX, FACTOR_MAX)]
 
 
 class Rewards(Strict):
     """The hidden reward model's population draw (model-spec section 5)."""
 
-    population_seed: int = 1
+    population_seed: Seed = 1
     crew_successes: IntRange = (1, 10)
     ground_successes: IntRange = (5, 10)
     failures: IntRange = (1, 10)
@@ -301,7 +353,7 @@ class PolicySpec(BaseModel):
     model_config = ConfigDict(extra="allow", frozen=True)
 
     name: str
-    label: str | None = None
+    label: Name | None = None
 
     @property
     def params(self) -> dict[str, Any]:
@@ -324,8 +376,15 @@ class PolicySpec(BaseModel):
             raise FieldIssues(
                 [(("name",), f"unknown policy {self.name!r} ({hint}known: {', '.join(known)})")]
             ) from None
-        accepted = registry.constructor_parameters(cls)
         issues: list[tuple[tuple, str]] = []
+        if self.label is None:
+            # the registry name is then the label the ledger holds
+            try:
+                check_name(self.name)
+            except ValueError as exc:
+                issues.append((("name",), f"{exc} (give this policy a 'label')"))
+        accepted = registry.constructor_parameters(cls)
+        issues.extend(registry.check_parameters(cls, self.params))
         for key in self.params:
             if key not in accepted:
                 near = difflib.get_close_matches(key, list(accepted), n=1)
@@ -363,7 +422,7 @@ class Output(Strict):
 
     dir: str | None = None
     compress: bool = False
-    trace_run: int | None = 0
+    trace_run: bounded_int(0, MAX_RUNS) | None = 0
 
 
 class Analysis(Strict):
@@ -371,7 +430,8 @@ class Analysis(Strict):
 
     crossover_policy: str = "linucb_hybrid"
     crossover_reference: str = "informed_static"
-    z: PositiveFloat = 5.0
+    # a z-score: 100 standard errors is beyond any test
+    z: bounded(0.0, 100.0, lo_open=True) = 5.0
 
 
 class Sweep(Strict):
@@ -395,9 +455,24 @@ class Sweep(Strict):
 
 
 class Executor(Strict):
-    """Where runs execute: local processes, or a Dask scheduler address."""
+    """Kept so that old files read; a scheduler is never chosen by a file.
+
+    Connecting to a Dask scheduler runs and unpickles whatever it sends, so only the
+    user may choose one: ``--scheduler`` or ``run_study(executor=...)``.
+    """
 
     dask: str | None = None
+
+    @field_validator("dask")
+    @classmethod
+    def _not_from_a_file(cls, v: str | None) -> str | None:
+        if v is not None:
+            raise ValueError(
+                f"got {v!r} (expected no scheduler here: a scenario cannot choose a Dask "
+                "scheduler, since connecting to one runs the code it sends; pass "
+                f"--scheduler {v} on the command line if you control that cluster)"
+            )
+        return v
 
 
 def _default_policies() -> list[PolicySpec]:
@@ -410,11 +485,11 @@ def _default_policies() -> list[PolicySpec]:
 class Scenario(Strict):
     """A complete, validated scenario. Build with ``load_scenario`` or ``Scenario.from_dict``."""
 
-    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+    name: Name
     description: str = ""
     clock: Clock = Field(default_factory=Clock)
-    actors: list[ActorSpec]
-    subtasks: list[SubtaskType] = Field(
+    actors: Annotated[list[ActorSpec], Field(max_length=MAX_ACTORS)]
+    subtasks: Annotated[list[SubtaskType], Field(max_length=MAX_SUBTASKS)] = Field(
         default_factory=lambda: [
             SubtaskType(name=n) for n in ("navigate", "manipulate", "handle_sample")
         ]
@@ -425,9 +500,11 @@ class Scenario(Strict):
     failures: Failures = Field(default_factory=Failures)
     rewards: Rewards = Field(default_factory=Rewards)
     context: Context = Field(default_factory=Context)
-    policies: list[PolicySpec] = Field(default_factory=_default_policies)
-    runs: PositiveInt = 20
-    seed: int = 2018
+    policies: Annotated[list[PolicySpec], Field(max_length=MAX_POLICIES)] = Field(
+        default_factory=_default_policies
+    )
+    runs: bounded_int(1, MAX_RUNS) = 20
+    seed: Seed = 2018
     output: Output = Field(default_factory=Output)
     analysis: Analysis = Field(default_factory=Analysis)
     executor: Executor = Field(default_factory=Executor)
@@ -453,9 +530,10 @@ class Scenario(Strict):
         if isinstance(v, bool):
             return v
         if isinstance(v, int):
-            if v <= 0:
+            if not 0 < v <= MAX_SUBTASKS:
                 raise ValueError(
-                    f"got {v} (expected a positive number of subtask types, or a list of names)"
+                    f"got {v} (expected a number of subtask types from 1 to {MAX_SUBTASKS}, "
+                    "or a list of names)"
                 )
             return [{"name": f"type-{i + 1}"} for i in range(v)]
         if isinstance(v, list):
@@ -506,6 +584,43 @@ class Scenario(Strict):
         check_options(self)
         return self
 
+    @model_validator(mode="after")
+    def _crossover_policies(self) -> Scenario:
+        # The defaults name policies a scenario need not run (the analysis then skips
+        # the crossover), and a resolved file repeats them: only another name must be
+        # one of this scenario's labels.
+        labels = self.policy_labels
+        fields = Analysis.model_fields
+        issues = [
+            (
+                ("analysis", key),
+                f"got {getattr(self.analysis, key)!r} (expected the label of one of "
+                f"this scenario's policies: {', '.join(labels)})",
+            )
+            for key in ("crossover_policy", "crossover_reference")
+            if getattr(self.analysis, key) not in (*labels, fields[key].default)
+        ]
+        if issues:
+            raise FieldIssues(issues)
+        return self
+
+    @model_validator(mode="after")
+    def _output_size(self) -> Scenario:
+        rows = self.runs * len(self.policies) * events_per_run_bound(self)
+        size = rows * LEDGER_ROW_BYTES
+        if size > MAX_LEDGER_BYTES:
+            raise FieldIssues(
+                [
+                    (
+                        ("runs",),
+                        f"got {self.runs} runs: the ledger would hold about {rows:.3g} rows, "
+                        f"{size / 1e12:.3g} TB (expected at most {MAX_LEDGER_BYTES / 1e12:g} TB:"
+                        " fewer runs, policies, robots or a shorter mission)",
+                    )
+                ]
+            )
+        return self
+
     # -- derived views -----------------------------------------------------------------
     @property
     def actor_names(self) -> tuple[str, ...]:
@@ -535,6 +650,21 @@ class Scenario(Strict):
         """Hash of the resolved scenario: a changed field changes it."""
         text = json.dumps(self.resolved(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def events_per_run_bound(s: Scenario) -> float:
+    """An upper estimate of one run's assignment events (per policy).
+
+    Periodic mode: one per robot every ``every_ticks`` ticks. Task mode: at most one
+    per subtask a robot can do in the mission (mission minutes / the shortest mean
+    subtask duration, x 4 for the spread of the duration draws).
+    """
+    ticks = s.clock.duration_ticks
+    robots = len(s.failures.robots)
+    if s.failures.mode == "tasks":
+        shortest = min(sub.duration_minutes for sub in s.subtasks)
+        return robots * 4 * ticks * s.clock.tick_minutes / shortest
+    return robots * (ticks // s.failures.every_ticks + 1)
 
 
 def expand_actors(v: Any) -> Any:
@@ -568,8 +698,8 @@ def _expand_actors(v: Any) -> tuple[Any, list[tuple]]:
         if isinstance(entry, bool) or not isinstance(entry, int | list):
             issues.append(((kind,), f"got {_describe(entry)} ({expected})"))
         elif isinstance(entry, int):
-            if entry < 0:
-                issues.append(((kind,), f"got {entry} ({expected})"))
+            if not 0 <= entry <= MAX_ACTORS:
+                issues.append(((kind,), f"got {entry} ({expected}, at most {MAX_ACTORS})"))
                 continue
             prefix = "Crew" if kind == "crew" else "Ground"
             out.extend({"name": f"{prefix}-{i + 1}", "kind": kind} for i in range(entry))
@@ -899,12 +1029,67 @@ def _number_kind(bound: Any) -> str:
 
 
 def _bound(bound: Any) -> str:
-    return f"{bound:g}" if isinstance(bound, float) else str(bound)
+    if bound == SEED_MAX:
+        return "2**63 - 1"
+    if isinstance(bound, float) and bound.is_integer() and abs(bound) < 1e16:
+        return str(int(bound))
+    return f"{bound:.6g}" if isinstance(bound, float) else str(bound)
 
 
-def _expected(err: dict) -> str:
+_NUMBER_ERRORS = frozenset(
+    {
+        "greater_than",
+        "greater_than_equal",
+        "less_than",
+        "less_than_equal",
+        "finite_number",
+        "float_type",
+        "float_parsing",
+        "int_type",
+        "int_parsing",
+        "int_parsing_size",
+        "int_from_float",
+    }
+)
+
+
+def _field_range(loc: tuple) -> str | None:
+    """ "a number > 0 and <= 1440" for the numeric field at ``loc``, from its bounds."""
+    if not loc:
+        return None
+    owner = _model_for(loc)
+    field = getattr(owner, "model_fields", {}).get(loc[-1]) if owner is not None else None
+    if field is None:
+        return None
+    parts = []
+    whole = False
+    metadata = list(field.metadata)
+    for ann in (field.annotation, *getattr(field.annotation, "__args__", ())):
+        whole = whole or ann is int
+        # an optional bounded number: the bounds sit on the union's member
+        for extra in getattr(ann, "__metadata__", ()):
+            metadata.extend(getattr(extra, "metadata", [extra]))
+            whole = whole or getattr(ann, "__origin__", None) is int
+    for meta in metadata:
+        for attr, sign in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")):
+            value = getattr(meta, attr, None)
+            if value is not None:
+                parts.append(f"{sign} {_bound(value)}")
+    if not parts:
+        return None
+    kind = "a whole number" if whole else "a finite number"
+    return f"expected {kind} {' and '.join(parts)}"
+
+
+def _expected(err: dict, loc: tuple = ()) -> str:
     kind = err["type"]
     ctx = err.get("ctx") or {}
+    if kind in _NUMBER_ERRORS:
+        ranged = _field_range(loc)
+        if ranged is not None:
+            return ranged
+    if kind == "int_parsing_size":
+        return "expected a whole number of at most 19 digits"
     if kind == "greater_than":
         return f"expected {_number_kind(ctx.get('gt'))} > {_bound(ctx.get('gt'))}"
     if kind == "greater_than_equal":
@@ -916,7 +1101,7 @@ def _expected(err: dict) -> str:
     if kind in ("int_type", "int_parsing", "int_from_float"):
         return "expected a whole number"
     if kind in ("float_type", "float_parsing", "finite_number"):
-        return "expected a number"
+        return "expected a finite number"
     if kind in ("bool_type", "bool_parsing"):
         return "expected true or false"
     if kind == "string_type":
@@ -1005,7 +1190,7 @@ def _problem(err: dict, source: str, lines: dict, origins: list[tuple] | None = 
         return Problem(source, line, path, f"unknown key {loc[-1]!r} ({hint})")
     if kind == "missing":
         return Problem(source, line, path, "missing (this field is required)")
-    expected = _expected(err)
+    expected = _expected(err, loc)
     msg = err["msg"]
     if msg.startswith("Value error, "):
         return Problem(source, line, path, msg[len("Value error, ") :])

@@ -12,6 +12,11 @@ The entry-point name is the name scenarios use.
 from __future__ import annotations
 
 import inspect
+import math
+import os
+import typing
+from collections.abc import Sequence
+from dataclasses import dataclass
 from importlib import metadata
 from typing import Any
 
@@ -93,16 +98,161 @@ def constructor_parameters(cls: type) -> dict[str, Any]:
     return params
 
 
+@dataclass(frozen=True, slots=True)
+class Bound:
+    """The range of a number parameter: ``lo < x`` (or ``<=``) and ``x <= hi``."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+
+    def ok(self, x: float) -> bool:
+        if self.lo is not None and (x <= self.lo if self.lo_open else x < self.lo):
+            return False
+        return self.hi is None or x <= self.hi
+
+    def __str__(self) -> str:
+        parts = []
+        if self.lo is not None:
+            parts.append(f"{'>' if self.lo_open else '>='} {_number(self.lo)}")
+        if self.hi is not None:
+            parts.append(f"<= {_number(self.hi)}")
+        return " and ".join(parts)
+
+
+def _number(x: float) -> str:
+    """A bound as a reader writes it: 1000000 rather than 1e+06."""
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e16 else f"{x:g}"
+
+
+#: The built-in policies' parameter bounds, declared once: the types and defaults
+#: come from each constructor's signature. A third-party selector may declare its
+#: own as a class attribute ``parameter_bounds = {"name": Bound(...)}``; without
+#: one its parameters are checked against their annotated types only.
+BUILTIN_BOUNDS: dict[str, dict[str, Bound]] = {
+    "linucb_disjoint": {"alpha": Bound(0.0, 1e3, lo_open=True)},
+    "linucb_hybrid": {"alpha": Bound(0.0, 1e3, lo_open=True)},
+    "linucb_discounted": {
+        "gamma": Bound(0.0, 1.0, lo_open=True),
+        "lambda_": Bound(0.0, 1e6, lo_open=True),
+        "alpha": Bound(0.0, 1e3, lo_open=True),
+    },
+    "lints": {"v": Bound(0.0, 1e3, lo_open=True)},
+    "epsilon_greedy": {"epsilon": Bound(0.0, 1.0), "lambda_": Bound(0.0, 1e6, lo_open=True)},
+    "proficiency_ucb": {"alpha": Bound(0.0, 1e3), "lambda_": Bound(0.0, 1e6, lo_open=True)},
+    "klempucb": {
+        "c": Bound(0.0, 1e3, lo_open=True),
+        "reward_max": Bound(0.0, 1e6, lo_open=True),
+        # the state holds bins + 1 counts per (subtask, actor)
+        "bins": Bound(1, 10_000),
+    },
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Parameter:
+    """One declared constructor parameter of a selector."""
+
+    name: str
+    kind: str  # "number", "whole number", "true or false", "ledger path(s)", or "any"
+    default: Any
+    bound: Bound | None = None
+
+    @property
+    def expected(self) -> str:
+        if self.kind == "whole number" and self.bound is not None:
+            return f"a whole number {self.bound}"
+        if self.kind == "number" and self.bound is not None:
+            return f"a number {self.bound}"
+        if self.kind == "ledger path(s)":
+            return "a ledger file path or a list of them"
+        return {"number": "a number", "whole number": "a whole number"}.get(self.kind, self.kind)
+
+    def problem(self, value: Any) -> str | None:
+        """Why ``value`` is not acceptable, or None."""
+        if self.kind == "any":
+            return None
+        if self.kind == "true or false":
+            ok = isinstance(value, bool)
+        elif self.kind == "ledger path(s)":
+            ok = value is None or isinstance(value, str | os.PathLike)
+            if isinstance(value, list):
+                ok = all(isinstance(v, str | os.PathLike) for v in value)
+        else:
+            whole = self.kind == "whole number"
+            ok = (
+                isinstance(value, int | float)
+                and not isinstance(value, bool)
+                and (isinstance(value, int) or (not whole and math.isfinite(value)))
+                and (self.bound is None or self.bound.ok(value))
+            )
+        return None if ok else f"got {value!r} (expected {self.expected})"
+
+
+def _kind(annotation: Any, default: Any) -> str:
+    if annotation is inspect.Parameter.empty or annotation is Any:
+        annotation = type(default) if default not in (None, inspect.Parameter.empty) else None
+    if annotation is bool:
+        return "true or false"
+    if annotation is int:
+        return "whole number"
+    if annotation is float:
+        return "number"
+    args = set(typing.get_args(annotation))
+    if (
+        str in args
+        and type(None) in args
+        and any(typing.get_origin(a) in (Sequence, list) for a in args)
+    ):
+        return "ledger path(s)"
+    return "any"
+
+
+def declared_parameters(cls: type) -> dict[str, Parameter]:
+    """Each constructor parameter of ``cls`` with its kind, default and bound.
+
+    Kinds come from the constructor's annotations (or a default's type), bounds from
+    ``cls.parameter_bounds`` or, for the built-ins, ``BUILTIN_BOUNDS``.
+    """
+    try:
+        hints = typing.get_type_hints(cls.__init__)
+    except Exception:  # noqa: BLE001 - an annotation a third party cannot resolve here
+        hints = {}
+    bounds = getattr(cls, "parameter_bounds", None)
+    if bounds is None:
+        bounds = BUILTIN_BOUNDS.get(getattr(cls, "registry_name", ""), {})
+    out = {}
+    for pname, default in constructor_parameters(cls).items():
+        kind = _kind(hints.get(pname, inspect.Parameter.empty), default)
+        bound = bounds.get(pname)
+        if bound is not None and kind == "any":
+            kind = "number"
+        out[pname] = Parameter(pname, kind, default, bound)
+    return out
+
+
+def check_parameters(cls: type, params: dict[str, Any]) -> list[tuple[tuple, str]]:
+    """``(key,), message`` for each given parameter of a wrong type or out of range."""
+    declared = declared_parameters(cls)
+    issues = []
+    for key, value in params.items():
+        param = declared.get(key)
+        why = param.problem(value) if param is not None else None
+        if why is not None:
+            issues.append(((key,), why))
+    return issues
+
+
 def make(name: str, params: dict[str, Any] | None = None):
     """Instantiate the selector ``name`` with keyword ``params``."""
     cls = get(name)
     return cls(**(params or {}))
 
 
-def describe() -> list[tuple[str, str, dict[str, Any]]]:
-    """(name, one-line summary, parameters with defaults) for every policy."""
+def describe() -> list[tuple[str, str, dict[str, Parameter]]]:
+    """(name, one-line summary, declared parameters) for every policy."""
     rows = []
     for name, cls in sorted(_load().items()):
         doc = (inspect.getdoc(cls) or "").strip().splitlines()
-        rows.append((name, doc[0] if doc else "", constructor_parameters(cls)))
+        rows.append((name, doc[0] if doc else "", declared_parameters(cls)))
     return rows

@@ -88,22 +88,25 @@ def test_run_and_analyze_write_identical_summary_and_figures(tmp_path, capsys):
 
 
 def test_labels_that_look_missing_are_read_as_names(tmp_path):
-    # pandas reads "NA" and "null" as missing unless told otherwise
+    # A scenario may no longer name an actor "NA" or "null" (mission.options.check_name),
+    # but a ledger written before that rule, or by hand, still holds such names:
+    # pandas reads them as missing unless told otherwise.
     scenario = small_scenario(
         actors=[
-            {"name": "NA", "kind": "crew"},
-            {"name": "null", "kind": "crew"},
+            {"name": "Hab-A", "kind": "crew"},
+            {"name": "Hab-B", "kind": "crew"},
             {"name": "Earth-1", "kind": "ground"},
         ],
         runs=2,
     )
-    report = run_study(scenario, tmp_path, jobs=1, keep=FIGURE_COLUMNS)
+    run_study(scenario, tmp_path, jobs=1)
+    path = tmp_path / "ledger.csv"
+    text = path.read_text()
+    path.write_text(text.replace(",Hab-A,", ",NA,").replace(",Hab-B,", ",null,"))
     from_disk = read_ledger(tmp_path, FIGURE_COLUMNS)
     assert set(from_disk["actor"].cat.categories) <= {"NA", "null", "Earth-1"}
+    assert {"NA", "null"} <= set(from_disk["actor"])
     assert from_disk["actor"].notna().all()
-    pd.testing.assert_frame_equal(
-        frame_from_columns(report.take_kept()), from_disk, check_exact=True
-    )
 
 
 def _run_columns(run: int, rows: int) -> dict:

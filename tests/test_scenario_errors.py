@@ -163,16 +163,16 @@ def test_policy_value_rejected_by_constructor_is_reported(tmp_path, monkeypatch)
             self.k = k
 
     registry.names()  # load the built-ins first, then add ours for this test only
-    monkeypatch.setitem(registry._BUILTIN, "_needs_k_for_test", NeedsK)
+    monkeypatch.setitem(registry._BUILTIN, "needs_k_for_test", NeedsK)
 
     f = tmp_path / "p.yaml"
-    f.write_text("name: p\nactors: {crew: 1}\npolicies:\n  - name: _needs_k_for_test\n")
+    f.write_text("name: p\nactors: {crew: 1}\npolicies:\n  - name: needs_k_for_test\n")
     with pytest.raises(
         ScenarioError,
-        match=r"p.yaml:4: policies\[0\]: policy '_needs_k_for_test' needs parameter 'k'",
+        match=r"p.yaml:4: policies\[0\]: policy 'needs_k_for_test' needs parameter 'k'",
     ):
         load_scenario(f)
-    f.write_text("name: p\nactors: {crew: 1}\npolicies:\n  - name: _needs_k_for_test\n    k: -1\n")
+    f.write_text("name: p\nactors: {crew: 1}\npolicies:\n  - name: needs_k_for_test\n    k: -1\n")
     with pytest.raises(ScenarioError, match="rejected its parameters: k must be positive, got -1"):
         load_scenario(f)
 
@@ -181,7 +181,7 @@ def test_cli_override_errors_are_reported(tmp_path):
     good = REPO / "scenarios" / "mars_sol.yaml"
     proc = _cli(str(good), "--runs", "-1", "--out", str(tmp_path / "o"))
     assert proc.returncode == 2
-    assert "runs: got -1 (expected a whole number > 0)" in proc.stderr
+    assert "runs: got -1 (expected a whole number >= 1 and <= 1000000)" in proc.stderr
     assert "Traceback" not in proc.stderr
     proc = _cli(str(good), "--jobs", "0", "--out", str(tmp_path / "o"))
     assert proc.returncode == 2 and "--jobs: got 0" in proc.stderr

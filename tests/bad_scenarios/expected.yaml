@@ -6,17 +6,17 @@ unknown_key.yaml:
 unknown_top_key.yaml:
   - "unknown_top_key.yaml:3: polices: unknown key 'polices' (did you mean 'policies'?)"
 wrong_type.yaml:
-  - "wrong_type.yaml:4: clock.tick_minutes: got 'five' (expected a number)"
+  - "wrong_type.yaml:4: clock.tick_minutes: got 'five' (expected a finite number >= 0.1 and <= 1440)"
 negative_runs.yaml:
-  - "negative_runs.yaml:3: runs: got -3 (expected a whole number > 0)"
+  - "negative_runs.yaml:3: runs: got -3 (expected a whole number >= 1 and <= 1000000)"
 zero_every_ticks.yaml:
-  - "zero_every_ticks.yaml:5: failures.every_ticks: got 0 (expected a whole number > 0)"
+  - "zero_every_ticks.yaml:5: failures.every_ticks: got 0 (expected a whole number >= 1 and <= 10000000)"
 negative_crew.yaml:
-  - "negative_crew.yaml:3: actors.crew: got -1 (expected a count >= 0 or a list of names)"
+  - "negative_crew.yaml:3: actors.crew: got -1 (expected a count >= 0 or a list of names, at most 1000)"
 row_sum.yaml:
   - "row_sum.yaml:6: crew.transitions.habitat: row 'habitat' sums to 0.95 (expected 1 within tolerance 1e-06)"
 probability_range.yaml:
-  - "probability_range.yaml:5: subtasks[0].failure_probability: got 1.5 (expected a number <= 1)"
+  - "probability_range.yaml:5: subtasks[0].failure_probability: got 1.5 (expected a finite number >= 0 and <= 1)"
 negative_probability.yaml:
   - "negative_probability.yaml:6: actors.crew[0].transitions.sleeping.sleeping: got 1.1 (expected a number <= 1)"
   - "negative_probability.yaml:6: actors.crew[0].transitions.sleeping.habitat: got -0.1 (expected a number >= 0)"
@@ -37,7 +37,7 @@ empty_actors.yaml:
 bad_sweep_path.yaml:
   - "bad_sweep_path.yaml:5: sweep.grid.humans.meal_hours: names no field: humans has no 'meal_hours' (did you mean 'humans.meal_mean_hours'?)"
 sweep_bad_value.yaml:
-  - "sweep_bad_value.yaml:5: sweep.grid.clock.duration_days: value -1: clock.duration_days: got -1 (expected a number > 0)"
+  - "sweep_bad_value.yaml:5: sweep.grid.clock.duration_days: value -1: clock.duration_days: got -1 (expected a finite number > 0 and <= 100000)"
 sweep_empty_cell.yaml:
   - "sweep_empty_cell.yaml:4: sweep.grid: cell crew=0__ground=0: actors: no actors (expected at least one crew member or ground controller)"
 yaml_syntax.yaml:
@@ -57,16 +57,16 @@ ground_with_transitions.yaml:
 missing_name.yaml:
   - "missing_name.yaml:1: name: missing (this field is required)"
 zero_subtasks.yaml:
-  - "zero_subtasks.yaml:3: subtasks: got 0 (expected a positive number of subtask types, or a list of names)"
+  - "zero_subtasks.yaml:3: subtasks: got 0 (expected a number of subtask types from 1 to 1000, or a list of names)"
 top_level_list.yaml:
   - "top_level_list.yaml:1: got a list (expected a mapping of fields"
 transition_unknown_row.yaml:
   - "transition_unknown_row.yaml:8: crew.transitions.garage: unknown location 'garage' (expected rows sleeping, habitat, eva)"
 bad_robots.yaml:
-  - "bad_robots.yaml:4: failures.every_ticks: got 2.5 (expected a whole number)"
+  - "bad_robots.yaml:4: failures.every_ticks: got 2.5 (expected a whole number >= 1 and <= 10000000)"
   - "bad_robots.yaml:5: failures.robots: no robots (expected at least one robot name)"
 many_errors.yaml:
   - "many_errors.yaml:5: actors.crew[1].initial_location: got 'garage' (expected one of 'sleeping', 'habitat' or 'eva')"
-  - "many_errors.yaml:7: runs: got 0 (expected a whole number > 0)"
-  - "many_errors.yaml:8: seed: got 'abc' (expected a whole number)"
-  - "many_errors.yaml:10: clock.tick_minutes: got -5 (expected a number > 0)"
+  - "many_errors.yaml:7: runs: got 0 (expected a whole number >= 1 and <= 1000000)"
+  - "many_errors.yaml:8: seed: got 'abc' (expected a whole number >= 0 and <= 2**63 - 1)"
+  - "many_errors.yaml:10: clock.tick_minutes: got -5 (expected a finite number >= 0.1 and <= 1440)"
