@@ -111,7 +111,9 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
     scenario = load_scenario(args.scenario, _overrides(args))
     folder = args.out or Path(scenario.output.dir or Path("results") / scenario.name)
     executor = None
-    address = args.scheduler or scenario.executor.dask
+    # only the user chooses a scheduler (a scenario's executor.dask is refused at
+    # validate): connecting runs what the scheduler sends
+    address = args.scheduler
     client = None
     if address:
         try:

@@ -13,6 +13,8 @@ import difflib
 import hashlib
 import inspect
 import json
+import math
+import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -117,6 +119,7 @@ MAX_SUBTASKS = 1_000
 MAX_ROBOTS = 1_000
 MAX_POLICIES = 100
 MAX_RUNS = 1_000_000
+MAX_CELLS = 1_000
 #: the largest ledger a study may plan (estimated: rows x bytes per row)
 MAX_LEDGER_BYTES = 10**12
 #: bytes of one ledger row with the default columns (measured: 230 to 260)
@@ -451,6 +454,10 @@ class Sweep(Strict):
         ]
         if issues:
             raise FieldIssues(issues)
+        cells = math.prod(len(values) for values in v.values())
+        if cells > MAX_CELLS:
+            # every cell is validated at load, and each is a study of its own
+            raise ValueError(f"got {cells} cells (expected at most {MAX_CELLS} cells per sweep)")
         return v
 
 
@@ -605,6 +612,23 @@ class Scenario(Strict):
         return self
 
     @model_validator(mode="after")
+    def _priors(self) -> Scenario:
+        issues = []
+        for i, policy in enumerate(self.policies):
+            prior = policy.params.get("prior")
+            paths = [prior] if isinstance(prior, str) else prior
+            if not isinstance(paths, list):
+                continue  # None, or a type the declarations already refused
+            for j, p in enumerate(paths):
+                why = prior_problem(str(p), self)
+                if why is not None:
+                    where = ("policies", i, "prior") + ((j,) if isinstance(prior, list) else ())
+                    issues.append((where, f"got {str(p)!r}: {why}"))
+        if issues:
+            raise FieldIssues(issues)
+        return self
+
+    @model_validator(mode="after")
     def _output_size(self) -> Scenario:
         rows = self.runs * len(self.policies) * events_per_run_bound(self)
         size = rows * LEDGER_ROW_BYTES
@@ -650,6 +674,80 @@ class Scenario(Strict):
         """Hash of the resolved scenario: a changed field changes it."""
         text = json.dumps(self.resolved(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+#: the columns a warm start reads besides z_* and x_* (policies.warmstart)
+PRIOR_COLUMNS = ("subtask", "actor", "observed_reward")
+# (path, size, mtime) -> (columns, actors, subtasks): each worker validates the
+# resolved scenario again, and a prior ledger may be large
+_PRIOR_CACHE: dict[tuple, tuple[tuple[str, ...], frozenset, frozenset]] = {}
+
+
+def _prior_contents(path: Path) -> tuple[tuple[str, ...], frozenset, frozenset]:
+    import pandas as pd
+
+    stat = path.stat()
+    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    if key not in _PRIOR_CACHE:
+        header = pd.read_csv(path, nrows=0)
+        columns = tuple(header.columns)
+        actors: set[str] = set()
+        subtasks: set[str] = set()
+        if {"actor", "subtask"} <= set(columns):
+            chunks = pd.read_csv(
+                path,
+                usecols=["actor", "subtask"],
+                dtype=str,
+                keep_default_na=False,
+                chunksize=1_000_000,
+            )
+            for chunk in chunks:
+                actors.update(chunk["actor"].unique())
+                subtasks.update(chunk["subtask"].unique())
+        _PRIOR_CACHE[key] = (columns, frozenset(actors), frozenset(subtasks))
+    return _PRIOR_CACHE[key]
+
+
+def prior_problem(prior: str, s: Scenario) -> str | None:
+    """Why the ledger ``prior`` cannot warm-start a policy of ``s``, or None.
+
+    The warm start (``policies.warmstart``) needs the file, its columns ``subtask``,
+    ``actor``, ``observed_reward``, ``z_*`` and ``x_*`` of this scenario's context,
+    and only actors and subtask types this scenario has.
+    """
+    path = Path(prior)
+    expected = "expected a mission-sim ledger such as results/NAME/ledger.csv or ledger.csv.gz"
+    if not path.is_file():
+        what = "is a folder" if path.is_dir() else "no such file"
+        return f"{what} ({expected}; a relative path is read from the current folder)"
+    try:
+        columns, actors, subtasks = _prior_contents(path)
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        return f"cannot be read as CSV: {reason} ({expected})"
+    needed = [
+        *PRIOR_COLUMNS,
+        *(f"z_{f}" for f in s.context.shared),
+        *(f"x_{f}" for f in s.context.actor),
+    ]
+    missing = [c for c in needed if c not in columns]
+    if missing:
+        return (
+            f"lacks the column(s) {', '.join(missing)} "
+            f"({expected} written with this scenario's context features)"
+        )
+    for what, found, known in (
+        ("actor", actors, s.actor_names),
+        ("subtask type", subtasks, s.subtask_names),
+    ):
+        unknown = sorted(found - set(known))
+        if unknown:
+            shown = ", ".join(map(repr, unknown[:5])) + (" ..." if len(unknown) > 5 else "")
+            return (
+                f"names {what}(s) {shown} that this scenario does not have "
+                f"(expected a ledger of this scenario's {what}s: {', '.join(known)})"
+            )
+    return None
 
 
 def events_per_run_bound(s: Scenario) -> float:
@@ -839,6 +937,70 @@ def _scalar_key(key_node: yaml.Node) -> Any:
         return key_node.value
 
 
+# Limits of a scenario file, far above any real one (the largest shipped is 3 KB):
+# a hostile file must fail in well under a second, not hang or exhaust the stack.
+MAX_FILE_BYTES = 1_000_000
+#: mappings and lists nested deeper than this (the deepest real path has 6 levels)
+MAX_DEPTH = 50
+#: YAML nodes once every alias is expanded (a 1 KB alias bomb reaches 10^9)
+MAX_NODES = 100_000
+
+
+def _check_structure(text: str, source: str) -> None:
+    """Refuse too deep nesting and too many nodes with aliases expanded.
+
+    Reads parser events only: nothing is composed or built, and the parser keeps
+    its state on a list, so a 100,000-deep list costs no recursion. An alias counts
+    the nodes of its anchor, as every later consumer (line map, loader, validation)
+    would walk them.
+    """
+    depth = 0
+    total = 0
+    starts: list[tuple[int, str | None]] = []
+    sizes: dict[str, int] = {}
+    for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        line = event.start_mark.line + 1
+        if isinstance(event, yaml.CollectionStartEvent):
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise ScenarioError(
+                    [
+                        Problem(
+                            source,
+                            line,
+                            "",
+                            f"mappings and lists nested more than {MAX_DEPTH} deep "
+                            f"(expected at most {MAX_DEPTH} levels)",
+                        )
+                    ]
+                )
+            starts.append((total, event.anchor))
+            total += 1
+        elif isinstance(event, yaml.CollectionEndEvent):
+            depth -= 1
+            begun, anchor = starts.pop()
+            if anchor is not None:
+                sizes[anchor] = total - begun
+        elif isinstance(event, yaml.ScalarEvent):
+            total += 1
+            if event.anchor is not None:
+                sizes[event.anchor] = 1
+        elif isinstance(event, yaml.AliasEvent):
+            total += sizes.get(event.anchor, 1)
+        if total > MAX_NODES:
+            raise ScenarioError(
+                [
+                    Problem(
+                        source,
+                        line,
+                        "",
+                        f"more than {MAX_NODES:,} values once aliases (*name) are expanded "
+                        f"(expected at most {MAX_NODES:,}; an alias repeats its whole anchor)",
+                    )
+                ]
+            )
+
+
 def _read_yaml(path: Path) -> tuple[Any, dict]:
     source = str(path)
     if not path.exists():
@@ -849,9 +1011,33 @@ def _read_yaml(path: Path) -> tuple[Any, dict]:
         raise ScenarioError(
             [Problem(source, None, "", "is a folder (expected a scenario YAML file)")]
         )
+    if not path.is_file():
+        raise ScenarioError(
+            [Problem(source, None, "", "is not a regular file (expected a scenario YAML file)")]
+        )
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        # one byte more than allowed tells a file at the limit from a larger one
+        with path.open("rb") as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ScenarioError(
+            [Problem(source, None, "", f"cannot be read: {exc} (expected UTF-8 text)")]
+        ) from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ScenarioError(
+            [
+                Problem(
+                    source,
+                    None,
+                    "",
+                    f"is larger than {MAX_FILE_BYTES:,} bytes "
+                    f"(expected a scenario file of at most {MAX_FILE_BYTES:,} bytes)",
+                )
+            ]
+        )
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
         raise ScenarioError(
             [Problem(source, None, "", f"cannot be read: {exc} (expected UTF-8 text)")]
         ) from None
@@ -869,6 +1055,7 @@ def _read_yaml(path: Path) -> tuple[Any, dict]:
             ]
         )
     try:
+        _check_structure(text, source)
         # compose only: builds YAML nodes, never Python objects
         node = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.MarkedYAMLError as exc:
@@ -923,20 +1110,37 @@ def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> 
     """
     path = Path(path)
     data, lines = _read_yaml(path)
-    for dotted, value in (overrides or {}).items():
+    if not overrides:
+        return _load_data(data, path, lines)
+    # The file's own values are validated first: an override must not hide an
+    # invalid value that the next run without it would meet.
+    problems: list[Problem] = []
+    try:
+        _load_data(copy.deepcopy(data), path, lines)
+    except ScenarioError as exc:
+        problems.extend(exc.problems)
+    given = f"command line, overriding {path}"
+    for dotted, value in overrides.items():
         try:
             set_path(data, dotted, value)
         except KeyError:
-            raise ScenarioError(
-                [
-                    Problem(
-                        str(path),
-                        None,
-                        dotted,
-                        "cannot be overridden here (its parent is not a mapping)",
-                    )
-                ]
-            ) from None
+            problems.append(
+                Problem(
+                    given, None, dotted, "cannot be overridden here (its parent is not a mapping)"
+                )
+            )
+    if not problems:
+        try:
+            return _load_data(data, path, lines)
+        except ScenarioError as exc:
+            for p in exc.problems:
+                if any(p.path == d or p.path.startswith((f"{d}.", f"{d}[")) for d in overrides):
+                    p = Problem(given, None, p.path, p.message)
+                problems.append(p)
+    raise ScenarioError(problems)
+
+
+def _load_data(data: dict[str, Any], path: Path, lines: dict) -> Scenario:
     scenario = _validate(data, str(path), lines)
     if scenario.sweep is not None:
         # every cell is validated now, so that no combination fails after runs started
@@ -1328,9 +1532,28 @@ class Cell:
 _SLUG_MAX = 40
 
 
+#: what a cell folder name may be: one path component, never absolute, never ``..``
+CELL_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+=-]*")
+#: the longest cell folder name (file systems allow 255 bytes per component)
+CELL_NAME_MAX = 200
+
+
+def _ascii_safe(text: str, keep: str) -> str:
+    """ASCII letters, digits and ``keep`` stay; anything else (``/``, ``\\``, spaces,
+    unicode, which may normalise to other bytes on another file system) is ``_``,
+    and runs of dots are one dot, so no slug contains ``..``."""
+    out = "".join(ch if (ch.isascii() and ch.isalnum()) or ch in keep else "_" for ch in text)
+    return re.sub(r"\.{2,}", ".", out)
+
+
 def _slug_text(text: str) -> str:
     """Keep characters safe in file names on every platform; others become ``_``."""
-    return "".join(ch if ch.isalnum() or ch in "-.+" else "_" for ch in text).strip("_")
+    return _ascii_safe(text, "-.+").strip("_")
+
+
+def cell_name_is_safe(name: str) -> bool:
+    """Whether ``name`` is one path component that stays inside any folder it is joined to."""
+    return len(name) <= CELL_NAME_MAX and CELL_NAME.fullmatch(name) is not None and ".." not in name
 
 
 def _slug_part(value: Any) -> str:
@@ -1358,7 +1581,7 @@ def _slug(value: Any) -> str:
     if isinstance(value, dict | list):
         return _slug_part(value) or "x"
     text = json.dumps(value) if not isinstance(value, str) else value
-    return "".join(ch if ch.isalnum() or ch in "-." else "_" for ch in text).strip("_") or "x"
+    return _ascii_safe(text, "-.").strip("_") or "x"
 
 
 def _grid_slugs(values: list[Any]) -> list[str]:
@@ -1371,11 +1594,12 @@ def _grid_slugs(values: list[Any]) -> list[str]:
     slugs = [_slug(v) for v in values]
     slugs = [s if len(s) <= _SLUG_MAX else f"v{i}" for i, s in enumerate(slugs)]
     # Repeated: a suffixed slug may equal another value's own slug ("a_b-1").
-    while len(set(slugs)) < len(slugs):
+    # Compared without case: on macOS and Windows "A" and "a" are one folder.
+    while len({s.casefold() for s in slugs}) < len(slugs):
         counts: dict[str, int] = {}
         for s in slugs:
-            counts[s] = counts.get(s, 0) + 1
-        slugs = [s if counts[s] == 1 else f"{s}-{i}" for i, s in enumerate(slugs)]
+            counts[s.casefold()] = counts.get(s.casefold(), 0) + 1
+        slugs = [s if counts[s.casefold()] == 1 else f"{s}-{i}" for i, s in enumerate(slugs)]
     return slugs
 
 
@@ -1402,13 +1626,17 @@ def expand_sweep(scenario: Scenario) -> list[Cell]:
         for dotted, value in values.items():
             set_path(data, dotted, value)
         name = "__".join(
-            f"{k.split('.')[-1]}={slugs[k][i]}" for k, i in zip(keys, combo, strict=True)
+            f"{_slug_text(k.split('.')[-1]) or 'x'}={slugs[k][i]}"
+            for k, i in zip(keys, combo, strict=True)
         )
+        # Too long for a folder name (many keys): the cell's position names it.
+        if not cell_name_is_safe(name):
+            name = f"cell-{n}"
         # Distinct slugs per key already make names distinct, unless two keys end in the
         # same field name and a slug contains "__"; the cell's position settles that.
-        while name in seen:
+        while name.casefold() in seen:
             name = f"{name}__{n}"
-        seen.add(name)
+        seen.add(name.casefold())
         data["name"] = scenario.name
         cells.append(Cell(name, values, _validate(data, f"{scenario.name} cell {name}", {})))
     return cells
