@@ -12,7 +12,15 @@ from __future__ import annotations
 import re
 from typing import TYPE_CHECKING, Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_validator,
+)
 
 if TYPE_CHECKING:
     from mission.scenario import Scenario
@@ -49,14 +57,36 @@ def check_name(value: str) -> str:
 Name = Annotated[str, AfterValidator(check_name)]
 
 
+def _range_text(lo: float, hi: float, lo_open: bool, kind: str) -> str:
+    def num(x: float) -> str:
+        if x == 2**63 - 1:
+            return "2**63 - 1"
+        return str(int(x)) if float(x).is_integer() and abs(x) < 1e16 else f"{x:.6g}"
+
+    return f"{kind} {'>' if lo_open else '>='} {num(lo)} and <= {num(hi)}"
+
+
+def _not_bool(expected: str):
+    def check(value: object) -> object:
+        # YAML's true/false would pass as 1/0: a typo, never a count or a duration
+        if isinstance(value, bool):
+            raise ValueError(f"got {str(value).lower()} (expected {expected})")
+        return value
+
+    return BeforeValidator(check)
+
+
 def bounded(lo: float, hi: float, *, lo_open: bool = False) -> object:
     """A finite float in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``)."""
     low = {"gt": lo} if lo_open else {"ge": lo}
-    return Annotated[float, Field(le=hi, allow_inf_nan=False, **low)]
+    expected = _range_text(lo, hi, lo_open, "a finite number")
+    return Annotated[float, _not_bool(expected), Field(le=hi, allow_inf_nan=False, **low)]
 
 
 def bounded_int(lo: int, hi: int) -> object:
-    return Annotated[int, Field(ge=lo, le=hi)]
+    """A whole number in ``[lo, hi]``."""
+    expected = _range_text(lo, hi, False, "a whole number")
+    return Annotated[int, _not_bool(expected), Field(ge=lo, le=hi)]
 
 
 # Physical bounds of the options' numbers (docs/model.md "Bounds"). Each is far

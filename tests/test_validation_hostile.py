@@ -396,3 +396,29 @@ def test_crossover_policies_must_be_labels(tmp_path):
     # the defaults may name policies the scenario does not run (no crossover then)
     data.pop("analysis")
     load_scenario(_write(tmp_path, data))
+
+
+def test_true_false_are_not_numbers(tmp_path):
+    # YAML's true would pass as 1 run; false as a zero-length tick
+    f = _write(
+        tmp_path,
+        {"name": "b", "actors": {"crew": 1}, "runs": True, "clock": {"tick_minutes": False}},
+    )
+    assert sorted(_problems(f)) == sorted(
+        [
+            f"{f}:{_line_of(f, 'runs')}: runs: got true (expected a whole number >= 1 and <= 1000000)",
+            f"{f}:{_line_of(f, 'tick_minutes')}: clock.tick_minutes: got false "
+            "(expected a finite number >= 0.1 and <= 1440)",
+        ]
+    )
+
+
+def test_sweep_cells_bounded(tmp_path):
+    grid = {
+        "rewards.noise_sd": [0.1 * i for i in range(40)],
+        "humans.meal_mean_hours": [1.0 + i for i in range(30)],
+    }
+    f = _write(tmp_path, {"name": "s", "actors": {"crew": 1}, "sweep": {"grid": grid}})
+    assert _problems(f) == [
+        f"{f}:{_line_of(f, 'grid')}: sweep.grid: got 1200 cells (expected at most 1000 cells per sweep)"
+    ]
