@@ -32,9 +32,11 @@ if TYPE_CHECKING:
 NAME_MAX = 64
 #: every name that reaches a file (actors, subtasks, robots, policy labels, goals,
 #: tasks, the scenario): written unquoted into CSV ledgers and into folder names
-NAME_PATTERN = re.compile(rf"[A-Za-z][A-Za-z0-9_.-]{{0,{NAME_MAX - 1}}}")
+# The first character is a letter or '_': never a digit, '.', '-' or '+', which is
+# how every number pandas would parse begins (1, .5, -inf, +1e3).
+NAME_PATTERN = re.compile(rf"[A-Za-z_][A-Za-z0-9_.-]{{0,{NAME_MAX - 1}}}")
 NAME_RULE = (
-    f"a name of 1 to {NAME_MAX} characters starting with a letter; "
+    f"a name of 1 to {NAME_MAX} characters starting with a letter or '_'; "
     "allowed characters: letters A-Z a-z, digits 0-9, '_', '.', '-'"
 )
 #: names pandas.read_csv turns into a missing value, a number or a boolean (compared

@@ -104,8 +104,10 @@ DEFAULT_TRANSITIONS = {
 PositiveFloat = bounded(0.0, FACTOR_MAX, lo_open=True)
 NonNegativeFloat = bounded(0.0, FACTOR_MAX)
 Probability = bounded(0.0, 1.0)
-#: a human's mean time between meals or stress events, a shift: 36 seconds to a year
-HumanHours = bounded(0.01, HOURS_MAX)
+#: a human's mean time between meals or stress events, a shift: at least 36 seconds
+#: (events per run stay bounded); a huge mean means never (tests switch meals off so)
+HUMAN_HOURS_MAX = 1e12
+HumanHours = bounded(0.01, HUMAN_HOURS_MAX)
 PositiveInt = Annotated[int, Field(gt=0)]
 #: seeds: numpy's SeedSequence takes non-negative integers; below 2^63 a seed also
 #: fits the int64 column a ledger or manifest is read back into
