@@ -64,10 +64,23 @@ def _load() -> dict[str, type]:
                     raise
         _loaded = True
     found = dict(_BUILTIN)
-    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name not in found:
-            found[ep.name] = ep.load()
+    for name, cls in _entry_point_classes().items():
+        found.setdefault(name, cls)
     return found
+
+
+_ENTRY_POINTS: dict[str, type] | None = None
+
+
+def _entry_point_classes() -> dict[str, type]:
+    # Scanning the installed distributions' metadata costs ~8 ms, and validation
+    # asks for policies a few times per policy per sweep cell: scan once a process.
+    global _ENTRY_POINTS
+    if _ENTRY_POINTS is None:
+        _ENTRY_POINTS = {
+            ep.name: ep.load() for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)
+        }
+    return _ENTRY_POINTS
 
 
 def names() -> list[str]:
