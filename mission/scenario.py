@@ -427,6 +427,27 @@ class Output(Strict):
 
     dir: str | None = None
     compress: bool = False
+
+    @field_validator("dir")
+    @classmethod
+    def _inside(cls, v: str | None) -> str | None:
+        # A shared file must not pick where it writes: an absolute folder or one
+        # outside the current folder comes only from --out, which the user types.
+        if v is None:
+            return v
+        parts = v.replace("\\", "/").split("/")
+        if (
+            v.startswith(("/", "~"))
+            or ":" in v
+            or any(p in ("", ".", "..") or not CELL_NAME.fullmatch(p) for p in parts)
+        ):
+            raise ValueError(
+                f"got {v!r} (expected a relative folder below the current one, such as "
+                "results/mars: parts of letters, digits, '_', '.', '-', no '..'; "
+                "choose any other folder with --out)"
+            )
+        return v
+
     trace_run: bounded_int(0, MAX_RUNS) | None = 0
 
 

@@ -297,3 +297,20 @@ def test_run_with_scheduler_in_file_connects_nowhere(tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"{f}:3: executor.dask: got 'tcp://127.0.0.1:{port}' (expected no scheduler" in err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    "folder", ["/etc", "../up", "results/../../x", "~/x", "C:\\x", "a//b", "a b"]
+)
+def test_output_dir_cannot_leave_the_current_folder(tmp_path, folder):
+    f = tmp_path / "o.yaml"
+    f.write_text(HEAD + f"output: {{dir: {json.dumps(folder)}}}\n")
+    (line,) = _problems(f)
+    assert line.startswith(f"{f}:3: output.dir: got {folder!r} (expected a relative folder below")
+    assert "choose any other folder with --out" in line
+
+
+def test_output_dir_relative_is_kept(tmp_path):
+    f = tmp_path / "o.yaml"
+    f.write_text(HEAD + "output: {dir: results/mars_1}\n")
+    assert load_scenario(f).output.dir == "results/mars_1"
