@@ -426,3 +426,22 @@ def test_sweep_cells_bounded(tmp_path):
     assert _problems(f) == [
         f"{f}:{_line_of(f, 'grid')}: sweep.grid: got 1200 cells (expected at most 1000 cells per sweep)"
     ]
+
+
+def test_third_party_policy_may_declare_its_bounds(tmp_path, monkeypatch):
+    import policies.base as base
+
+    class Declared(base.BaseSelector):
+        """A third-party selector with declared bounds."""
+
+        parameter_bounds = {"k": registry.Bound(1, 10)}
+
+        def __init__(self, k: int = 2):
+            self.k = k
+
+    registry.names()
+    monkeypatch.setitem(registry._BUILTIN, "declared_for_test", Declared)
+    f = _policy_file(tmp_path, {"name": "declared_for_test", "k": 20})
+    assert _problems(f) == [
+        f"{f}:{_line_of(f, 'k:')}: policies[3].k: got 20 (expected a whole number >= 1 and <= 10)"
+    ]
