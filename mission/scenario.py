@@ -124,7 +124,8 @@ MAX_RUNS = 1_000_000
 MAX_CELLS = 1_000
 #: the largest ledger a study may plan (estimated: rows x bytes per row)
 MAX_LEDGER_BYTES = 10**12
-#: bytes of one ledger row with the default columns (measured: 230 to 260)
+#: bytes of one ledger row with the default columns (measured: 234 for mars_sol;
+#: task mode adds six columns, about 60 more): an estimate, not a promise
 LEDGER_ROW_BYTES = 250
 
 
