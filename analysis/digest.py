@@ -25,7 +25,7 @@ from analysis.load import (
     DIGEST_COLUMNS,
     _tidy,
     _unify_categories,
-    read_ledger_chunks,
+    read_checked_chunks,
     read_sweep_index,
 )
 from analysis.stats import event_moments, per_run, regret_curves
@@ -160,13 +160,18 @@ def digest_frame(ledger: pd.DataFrame) -> StudyDigest:
 def file_groups(
     path: str | Path, columns: Iterable[str] = DIGEST_COLUMNS
 ) -> Iterator[pd.DataFrame]:
-    """A ledger file as consecutive groups of whole runs, parsed a chunk at a time."""
+    """A ledger file as consecutive groups of whole runs, parsed a chunk at a time.
+
+    The ledger is checked on the way (``analysis.load.read_checked_chunks``): a
+    ledger that is not what docs/ledger.md says raises ``LedgerError`` instead of
+    giving numbers.
+    """
     pending: list[pd.DataFrame] = []
     starts: list[int] = []  # rows (counted from the first pending row) where runs begin
     held = 0  # rows pending
     last_run = None
     size = None
-    for chunk in read_ledger_chunks(path, columns, _CHUNK_ROWS):
+    for chunk in read_checked_chunks(path, columns, _CHUNK_ROWS):
         run = chunk["run"].to_numpy()
         begins = _group_boundaries(run)
         if last_run is not None and run[0] == last_run:
