@@ -62,10 +62,17 @@ class Report:
     digest: StudyDigest | None = field(default=None, repr=False)
 
 
-def _matches(computed: pd.DataFrame, path: Path) -> bool | None:
+def summary_matches(computed: pd.DataFrame, path: Path) -> bool | None:
+    """Whether the summary file at ``path`` holds ``computed`` (None: there is none).
+
+    A file that cannot be read as a summary differs.
+    """
     if not path.is_file():
         return None
-    written = pd.read_csv(path)
+    try:
+        written = pd.read_csv(path)
+    except (OSError, ValueError, UnicodeDecodeError):
+        return False
     if list(written.columns) != list(computed.columns) or len(written) != len(computed):
         return False
     for col in computed.columns:
@@ -113,7 +120,7 @@ def analyze(
         tukey=pairs,
         crossover=crossover(digest.curves, policy, reference, z),
         letters=compact_letters(means, pairs) if len(pairs) else {},
-        summary_matches_file=_matches(summary, folder / "summary.csv"),
+        summary_matches_file=summary_matches(summary, folder / "summary.csv"),
         digest=digest,
     )
 
@@ -123,7 +130,7 @@ def _analyze_sweep(path: Path, policy: str, reference: str, z: float, level: flo
     rows, summaries, matches = [], [], []
     for cell, digest in cell_digests(path):
         summary = summary_table(None, level, digest.runs)
-        matches.append(_matches(summary, path / str(cell["cell"]) / "summary.csv"))
+        matches.append(summary_matches(summary, path / str(cell["cell"]) / "summary.csv"))
         row = cell_crossover_row(None, cell, policy, reference, z, curves=digest.curves)
         row.update(relative_row(summary, policy, reference))
         rows.append(row)

@@ -5,7 +5,7 @@
     mission-sim validate SCENARIO.yaml [MORE.yaml ...]
     mission-sim schema
     mission-sim policies
-    mission-sim analyze RESULT_DIR
+    mission-sim analyze RESULT_DIR [--no-figures] [--overwrite]
 
 Exit codes: 0 done; 1 some runs failed; 2 bad input (scenario, options, output
 folder); 130 interrupted (finished runs are kept: rerun with ``--resume``).
@@ -59,6 +59,11 @@ def build_parser() -> argparse.ArgumentParser:
     ana = sub.add_parser("analyze", help="analyse a result folder from its ledgers alone")
     ana.add_argument("result", type=Path)
     ana.add_argument("--no-figures", action="store_true")
+    ana.add_argument(
+        "--overwrite",
+        action="store_true",
+        help=f"replace a summary.csv that differs (default: write {SUMMARY_BESIDE} beside it)",
+    )
     return parser
 
 
@@ -229,16 +234,26 @@ def _progress(console: Console):
     return progress, update
 
 
-def _analyze_folder(folder: Path, out: Console, figures: bool, kept: dict | None = None) -> None:
+#: where ``analyze`` puts a summary that differs from the study's own summary.csv
+SUMMARY_BESIDE = "summary.analyze.csv"
+
+
+def _analyze_folder(
+    folder: Path, out: Console, figures: bool, kept: dict | None = None, own: bool = True
+) -> None:
     """Report, summary.csv and figures; ``kept``: the study's columns in memory, if any.
 
     Without them, a study's ledger is read once, a group of runs at a time, for both
-    the report and the figures.
+    the report and the figures, and checked on the way (``analysis.load.LedgerError``
+    if it cannot be trusted, before anything is printed or written). ``own``: the
+    summary is the study's own (a run writing it, or ``analyze --overwrite``);
+    otherwise a summary.csv with other contents is left as it is and the summary
+    goes beside it, into ``SUMMARY_BESIDE``.
     """
     import analysis
     from analysis.digest import digest_frame
     from analysis.load import frame_from_columns
-    from analysis.report import render
+    from analysis.report import render, summary_matches
     from mission.ledger import atomic_write
 
     settings = _analysis_settings(folder)
@@ -247,7 +262,20 @@ def _analyze_folder(folder: Path, out: Console, figures: bool, kept: dict | None
     render(report, out)
     summary = getattr(report, "summary", None)
     if summary is not None:
-        atomic_write(folder / "summary.csv", summary.to_csv(index=False, lineterminator="\n"))
+        target = folder / "summary.csv"
+        if not own:
+            same = summary_matches(summary, target)
+            if same:
+                target = None  # the study's file says the same: left untouched
+            elif same is False:
+                target = folder / SUMMARY_BESIDE
+                _say(
+                    f"{folder / 'summary.csv'} differs from the summary recomputed from the "
+                    f"ledger and is kept as it is; the recomputed summary is in {target} "
+                    f"(replace summary.csv with: mission-sim analyze {folder} --overwrite)"
+                )
+        if target is not None:
+            atomic_write(target, summary.to_csv(index=False, lineterminator="\n"))
     if figures:
         paths = analysis.write_figures(folder, report=report, **settings)
         if paths:
@@ -316,13 +344,38 @@ def _policies(args: argparse.Namespace, out: Console, err: Console) -> int:
 
 
 def _analyze(args: argparse.Namespace, out: Console, err: Console) -> int:
-    if not args.result.exists():
-        _say(f"{args.result}: no such result folder or ledger")
+    from analysis.load import LEDGER_NAMES, LedgerError, is_sweep
+
+    result = args.result
+    if not result.exists():
+        _say(f"{result}: no such result folder")
+        return EXIT_BAD_INPUT
+    if not result.is_dir():
+        _say(
+            f"{result}: a file, not a result folder (analyze takes the folder a study "
+            f"wrote, the one holding ledger.csv: mission-sim analyze {result.parent})"
+        )
+        return EXIT_BAD_INPUT
+    if not is_sweep(result) and not any((result / name).is_file() for name in LEDGER_NAMES):
+        hint = (
+            "; its finished runs are under .parts/ (the study did not finish: continue it "
+            "with --resume)"
+            if (result / ".parts").is_dir()
+            else ""
+        )
+        _say(f"{result}: no {', '.join(LEDGER_NAMES)} or sweep.csv: not a result folder{hint}")
         return EXIT_BAD_INPUT
     try:
-        _analyze_folder(args.result, out, figures=not args.no_figures)
+        _analyze_folder(result, out, figures=not args.no_figures, own=args.overwrite)
+    except LedgerError as exc:
+        _say(f"{exc}; nothing analysed (the ledger is refused, not repaired)")
+        return EXIT_BAD_INPUT
     except (FileNotFoundError, ValueError) as exc:
-        _say(f"{args.result}: {exc}")
+        _say(f"{result}: {exc}")
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        name = f"{exc.filename}: " if exc.filename else ""
+        _say(f"{result}: {name}{exc.strerror or exc}")
         return EXIT_BAD_INPUT
     return 0
 
