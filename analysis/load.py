@@ -6,6 +6,7 @@ with nothing but the result folders can use this module.
 
 from __future__ import annotations
 
+import codecs
 import contextlib
 import csv
 import gzip
@@ -305,6 +306,7 @@ _FINITE_COLUMNS = ("regret", "reward", "cum_regret", "hours")
 _BOOL_TEXT = frozenset({"true", "false", "1", "0", "1.0", "0.0", "yes", "no"})
 _LONGEST_LINE = 1 << 20  # a ledger line is a few hundred bytes; more is not a ledger
 _BLOCK = 16 << 20  # bytes per block when a bad line is searched for
+_STREAM_BLOCK = 1 << 20  # bytes per read when the reader does not say
 _INT32_MAX = 2**31 - 1
 
 
@@ -376,8 +378,13 @@ def _read_problem(exc: BaseException, path: Path) -> str:
     return f"the ledger could not be read ({exc})"
 
 
-def _byte_problem(data: bytes) -> tuple[int, str] | None:
-    """The first byte in ``data`` (whole lines) that no mission-sim ledger holds."""
+def _byte_problem(
+    data: bytes, utf8: codecs.IncrementalDecoder | None = None
+) -> tuple[int, str] | None:
+    """The first byte in ``data`` that no mission-sim ledger holds, and what it is.
+
+    ``utf8``: a decoder fed every block of a stream, for characters cut by a block's end.
+    """
     found = []
     quote = data.find(b'"')
     if quote >= 0:
@@ -391,18 +398,21 @@ def _byte_problem(data: bytes) -> tuple[int, str] | None:
     nul = data.find(b"\0")
     if nul >= 0:
         found.append((nul, "NUL bytes (the file was cut short or overwritten?)"))
-    if not data.isascii():
+    if not data.isascii() or (utf8 is not None and utf8.getstate()[0]):
         try:
-            data.decode("utf-8")
+            utf8.decode(data) if utf8 is not None else data.decode("utf-8")
         except UnicodeDecodeError as exc:
-            found.append((exc.start, "bytes that are not UTF-8 text"))
+            found.append((min(max(exc.start, 0), len(data) - 1), "bytes that are not UTF-8 text"))
     return min(found) if found else None
+
+
+_NO_END_OF_LINE = "the last line has no end of line: the ledger looks cut short"
 
 
 def _field_problem(line: bytes, fields: int) -> str | None:
     """What is wrong with one raw line (with its end of line) of a ledger with ``fields``."""
     if not line.endswith(b"\n"):
-        return "the last line has no end of line: the ledger looks cut short"
+        return _NO_END_OF_LINE
     bad = _byte_problem(line)
     if bad is not None:
         return bad[1]
@@ -416,56 +426,50 @@ def _field_problem(line: bytes, fields: int) -> str | None:
 
 
 class _CheckedStream(io.RawIOBase):
-    """The bytes of a ledger after its header, handed to pandas whole lines at a time.
+    """The bytes of a ledger after its header, handed on to pandas as they come.
 
     On the way it counts commas (with pandas' row count this proves every line has
-    the header's number of fields: see ``read_checked_chunks``) and stops before the
-    first line holding a quote, a NUL or bytes that are not UTF-8, or at a read error,
-    so that pandas never parses such a line; the problem is kept for the caller.
+    the header's number of fields: see ``read_checked_chunks``) and stops at the line
+    holding the first quote, NUL or byte that is not UTF-8, or at a read error, and
+    keeps the problem for the caller. The data is passed on uncopied: this is the
+    only per-byte cost of the checks.
     """
 
     def __init__(self, raw: IO[bytes], path: Path) -> None:
         super().__init__()
         self._raw, self._path = raw, path
-        self._tail = b""
         self._done = False
+        self._open = 0  # bytes since the last end of line
+        self._utf8 = codecs.getincrementaldecoder("utf-8")()
         self.commas = 0
-        self.problem: str | None = None  # for the line after the last one handed on
+        self.problem: str | None = None
 
     def readable(self) -> bool:
         return True
 
     def read(self, size: int | None = -1) -> bytes:
-        size = size if size is not None and size > 0 else 1 << 20
-        while not self._done:
-            try:
-                data = self._raw.read(max(size - len(self._tail), 1 << 12))
-            except (EOFError, OSError, zlib.error) as exc:
-                return self._stop(_read_problem(exc, self._path))
-            if not data:
-                if self._tail:
-                    return self._stop(
-                        "the last line has no end of line: the ledger looks cut short"
-                    )
-                return self._stop(None)
-            buf = self._tail + data if self._tail else data
-            cut = buf.rfind(b"\n") + 1
-            if not cut:
-                if len(buf) > _LONGEST_LINE:
-                    return self._stop(f"a line longer than {_LONGEST_LINE} bytes (not a ledger?)")
-                self._tail = buf
-                continue
-            out, self._tail = buf[:cut], buf[cut:]
-            bad = _byte_problem(out)
-            if bad is not None:
-                out = out[: out.rfind(b"\n", 0, bad[0]) + 1]
-                self._stop(bad[1])
-            self.commas += int(np.count_nonzero(np.frombuffer(out, np.uint8) == 44))
-            return out
-        return b""
+        if self._done:
+            return b""
+        try:
+            data = self._raw.read(size if size is not None and size > 0 else _STREAM_BLOCK)
+        except (EOFError, OSError, zlib.error) as exc:
+            return self._stop(_read_problem(exc, self._path))
+        if not data:
+            return self._stop(_NO_END_OF_LINE if self._open else None)
+        end = data.rfind(b"\n")
+        self._open = len(data) - end - 1 if end >= 0 else self._open + len(data)
+        bad = _byte_problem(data, self._utf8)
+        if bad is not None:
+            # the caller names the line (pandas never sees it whole)
+            data = data[: data.rfind(b"\n", 0, bad[0]) + 1]
+            self._stop(bad[1])
+        elif self._open > _LONGEST_LINE:
+            self._stop(f"a line longer than {_LONGEST_LINE} bytes (not a ledger?)")
+        self.commas += int(np.count_nonzero(np.frombuffer(data, np.uint8) == 44))
+        return data
 
     def _stop(self, problem: str | None) -> bytes:
-        self._done, self._tail, self.problem = True, b"", problem
+        self._done, self.problem = True, problem
         return b""
 
 
