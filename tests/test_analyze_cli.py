@@ -138,3 +138,11 @@ def test_a_refused_ledger_exits_2_in_a_real_process(folder):
     assert done.returncode == EXIT_BAD_INPUT
     assert done.stderr.startswith(f"{ledger}:") and "27 fields" in done.stderr
     assert "Traceback" not in done.stderr and done.stdout == ""
+
+
+def test_a_summary_csv_that_is_not_a_table_is_kept_and_the_summary_goes_beside_it(folder, capsys):
+    (folder / "summary.csv").write_bytes(b'\x00\xff"unclosed\n')
+    code, out, err = analyze(capsys, folder)
+    assert code == 0 and "differs" in err
+    assert (folder / "summary.csv").read_bytes() == b'\x00\xff"unclosed\n'
+    assert (folder / SUMMARY_BESIDE).read_text().startswith("policy,runs,")
