@@ -370,7 +370,7 @@ def _open_binary(path: Path) -> IO[bytes]:
     return gzip.open(path, "rb") if path.name.endswith(".gz") else open(path, "rb")
 
 
-def _read_problem(exc: BaseException, path: Path) -> str:
+def _read_problem(exc: BaseException) -> str:
     if isinstance(exc, EOFError) or "end-of-stream" in str(exc):
         return "the compressed ledger is cut short (it ends before gzip's end marker)"
     if isinstance(exc, (gzip.BadGzipFile, zlib.error)):
@@ -435,9 +435,9 @@ class _CheckedStream(io.RawIOBase):
     only per-byte cost of the checks.
     """
 
-    def __init__(self, raw: IO[bytes], path: Path) -> None:
+    def __init__(self, raw: IO[bytes]) -> None:
         super().__init__()
-        self._raw, self._path = raw, path
+        self._raw = raw
         self._done = False
         self._open = 0  # bytes since the last end of line
         self._utf8 = codecs.getincrementaldecoder("utf-8")()
@@ -453,7 +453,7 @@ class _CheckedStream(io.RawIOBase):
         try:
             data = self._raw.read(size if size is not None and size > 0 else _STREAM_BLOCK)
         except (EOFError, OSError, zlib.error) as exc:
-            return self._stop(_read_problem(exc, self._path))
+            return self._stop(_read_problem(exc))
         if not data:
             return self._stop(_NO_END_OF_LINE if self._open else None)
         end = data.rfind(b"\n")
@@ -477,7 +477,7 @@ def _header(raw: IO[bytes], path: Path) -> list[str]:
     try:
         first = raw.readline(_LONGEST_LINE)
     except (EOFError, OSError, zlib.error) as exc:
-        raise LedgerError(path, 1, _read_problem(exc, path)) from None
+        raise LedgerError(path, 1, _read_problem(exc)) from None
     if not first:
         raise LedgerError(path, 1, "the file is empty (expected the header line of a ledger)")
     if not first.endswith(b"\n"):
@@ -516,6 +516,8 @@ def _first_bad_line(path: Path, fields: int, stop: int) -> tuple[int, str] | Non
                     return (line, _field_problem(buf, fields) or "") if buf else None
                 cut = buf.rfind(b"\n") + 1
                 block, tail = buf[:cut], buf[cut:]
+                if len(tail) > _LONGEST_LINE:
+                    return line, f"a line longer than {_LONGEST_LINE} bytes (not a ledger?)"
                 if not cut:
                     continue
                 arr = np.frombuffer(block, np.uint8)
@@ -532,7 +534,7 @@ def _first_bad_line(path: Path, fields: int, stop: int) -> tuple[int, str] | Non
                     return line + first, _field_problem(text, fields) or ""
                 line += len(ends)
     except (EOFError, OSError, zlib.error) as exc:
-        return line, _read_problem(exc, path)
+        return line, _read_problem(exc)
     return None
 
 
@@ -832,7 +834,7 @@ def read_checked_chunks(
         # the last column is read too (see above): as a number if the format says so
         numeric = last in REQUIRED_COLUMNS + TASK_COLUMNS or last.startswith(("z_", "x_"))
         options = _parse_options(usecols, () if numeric else (last,))
-        stream = _CheckedStream(raw, path)
+        stream = _CheckedStream(raw)
         structure = _Structure(path, expected, tasks)
         done = 0  # rows yielded so far
         drop = [] if last in set(columns) else [last]

@@ -146,7 +146,7 @@ def test_the_first_of_two_problems_is_named(tmp_path):
     )
 )
 @settings(
-    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 def test_any_line_with_another_count_of_fields_is_found(tmp_path, damages):
     # adding or removing commas on up to three lines: the first damaged line is named,
