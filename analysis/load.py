@@ -711,7 +711,11 @@ class _Structure:
 
 
 def _value_problem(frame: pd.DataFrame, last: str) -> tuple[int, str] | None:
-    """The first row of a parsed chunk whose numbers no ledger holds, and why."""
+    """The first row of a parsed chunk whose numbers no ledger holds, and why.
+
+    Each check first asks one question of the whole column (a finite sum has no NaN
+    or inf; a minimum of 0 has no negative), so a good chunk costs one pass a column.
+    """
     found: list[tuple[int, str]] = []
 
     def first(mask: np.ndarray, describe) -> None:
@@ -722,17 +726,21 @@ def _value_problem(frame: pd.DataFrame, last: str) -> tuple[int, str] | None:
     for column in _FINITE_COLUMNS:
         if column in frame.columns:
             values = frame[column].to_numpy()
-            first(
-                ~np.isfinite(values),
-                lambda i, c=column, v=values: f"{c} is {v[i]} (expected a finite number)",
-            )
+            if not np.isfinite(values.sum()):
+                first(
+                    ~np.isfinite(values),
+                    lambda i, c=column, v=values: f"{c} is {v[i]} (expected a finite number)",
+                )
     if "regret" in frame.columns:
         regret = frame["regret"].to_numpy()
-        scale = np.abs(frame["reward"].to_numpy()) if "reward" in frame.columns else 0.0
-        first(
-            regret < -1e-9 * np.maximum(1.0, scale),
-            lambda i: f"regret is {regret[i]} (regret is oracle_reward - reward: never negative)",
-        )
+        if regret.min() < 0:
+            scale = np.abs(frame["reward"].to_numpy()) if "reward" in frame.columns else 0.0
+            first(
+                regret < -1e-9 * np.maximum(1.0, scale),
+                lambda i: (
+                    f"regret is {regret[i]} (regret is oracle_reward - reward: never negative)"
+                ),
+            )
     if "asleep" in frame.columns and frame["asleep"].dtype != bool:
         text = frame["asleep"].astype(str).str.strip().str.lower()
         values = frame["asleep"].to_numpy()
@@ -741,10 +749,13 @@ def _value_problem(frame: pd.DataFrame, last: str) -> tuple[int, str] | None:
             lambda i: f"asleep is {values[i]!r} (expected True or False)",
         )
     if last in frame.columns:
-        first(
-            frame[last].isna().to_numpy(),
-            lambda i: f"the last column, {last}, is empty or not a number",
-        )
+        column = frame[last]
+        numeric = pd.api.types.is_float_dtype(column)
+        if not numeric or np.isnan(column.to_numpy().sum()):
+            first(
+                column.isna().to_numpy(),
+                lambda i: f"the last column, {last}, is empty or not a number",
+            )
     return min(found) if found else None
 
 
@@ -889,8 +900,8 @@ def read_checked_chunks(
                 if bad is not None:
                     raise refuse(done + bad[0] + 2, bad[1])
                 done += len(chunk)
-                if drop:
-                    chunk = chunk.drop(columns=drop)
+                for column in drop:
+                    del chunk[column]  # in place: drop() would copy the chunk
                 yield _tidy(chunk)
         if stream.commas != (len(names) - 1) * done:
             raise refuse(done + 1, "the lines' fields do not add up")
