@@ -13,9 +13,9 @@ import pytest
 from mission.cli import SUMMARY_BESIDE, main
 
 try:
-    from analysis_fixtures import make_ledger, write_study
+    from analysis_fixtures import make_ledger, write_study, write_sweep
 except ImportError:  # tests/ imported as a package
-    from tests.analysis_fixtures import make_ledger, write_study
+    from tests.analysis_fixtures import make_ledger, write_study, write_sweep
 
 EXIT_BAD_INPUT = 2
 
@@ -146,3 +146,15 @@ def test_a_summary_csv_that_is_not_a_table_is_kept_and_the_summary_goes_beside_i
     assert code == 0 and "differs" in err
     assert (folder / "summary.csv").read_bytes() == b'\x00\xff"unclosed\n'
     assert (folder / SUMMARY_BESIDE).read_text().startswith("policy,runs,")
+
+
+def test_a_bad_cell_of_a_sweep_is_named(tmp_path, capsys):
+    sweep, index = write_sweep(tmp_path / "sweep", actors=(4, 8), subtasks=(3,), runs=2, events=20)
+    ledger = sweep / index["cell"].iloc[1] / "ledger.csv"
+    lines = ledger.read_text().splitlines(keepends=True)
+    del lines[7]  # event 6 of run 0's first policy
+    ledger.write_text("".join(lines))
+    code, out, err = analyze(capsys, sweep)
+    assert code == EXIT_BAD_INPUT and out == ""
+    assert f"{ledger}:8: event 7 of run 0, policy random: expected event 6" in err
+    assert not (sweep / "summary.csv").exists()
