@@ -115,6 +115,8 @@ def test_bytes_that_are_not_text_are_refused(tmp_path):
 
 def test_a_truncated_compressed_ledger_is_refused(tmp_path):
     folder = study(tmp_path, name="ledger.csv.gz")
+    whole = read_digest(folder).runs
+    assert len(whole) == RUNS * len(POLICIES)
     data = (folder / "ledger.csv.gz").read_bytes()
     (folder / "ledger.csv.gz").write_bytes(data[: len(data) // 2])
     assert "cut short" in refusal(folder).message
