@@ -32,7 +32,7 @@ from mission.run import (
     build_tape,
 )
 from mission.scenario import Scenario
-from mission.world import POLICY, periodic_failures, run_seed, simulate_world, stream
+from mission.world import periodic_failures, policy_stream, run_seed, simulate_world
 from policies import registry
 from policies.lanes import LaneSelector, lanes_of
 
@@ -167,11 +167,11 @@ def run_block(scenario: Scenario, runs: list[int], model: Model | None = None) -
         informed = list(counts)
     knowledge = [_knowledge(model, informed[r]) for r in range(len(runs))]
     per_policy = []
-    for p, spec in enumerate(scenario.policies):
+    for spec in scenario.policies:
         selector = registry.make(spec.name, spec.params)
         needs = getattr(selector, "requires", ())
         settings = [model.setting({k: kn[k] for k in needs}) for kn in knowledge]
-        rngs = [stream(seed, POLICY, p) for seed in seeds]
+        rngs = [policy_stream(seed, spec.display) for seed in seeds]
         lanes = lanes_of(selector, settings, rngs)
         per_policy.append(replay(model, stacked, all_types, hours, noise, lanes)[0])
 

@@ -26,7 +26,7 @@ from mission.actors import ASLEEP_CODES, EVA, LOCATIONS, History
 from mission.clock import environment
 from mission.rewards import Population, assistance_cost, base_benefit, draw_population
 from mission.scenario import REWARD_ACTOR_FEATURES, Scenario
-from mission.world import NOISE, POLICY, World, periodic_failures, run_seed, stream
+from mission.world import NOISE, World, periodic_failures, policy_stream, run_seed, stream
 from policies import registry
 from policies.base import Request, Setting
 
@@ -249,7 +249,7 @@ def make_selector(scenario: Scenario, model: Model, p: int, seed: int, knowledge
     spec = scenario.policies[p]
     selector = registry.make(spec.name, spec.params)
     setting = model.setting({k: knowledge[k] for k in getattr(selector, "requires", ())})
-    selector.bind(setting, stream(seed, POLICY, p))
+    selector.bind(setting, policy_stream(seed, spec.display))
     return selector
 
 

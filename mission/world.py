@@ -8,6 +8,7 @@ streams untouched.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +29,9 @@ from mission.schedule import ScheduledCrew, follows_schedule
 FAILURES, LOCATION, MEALS, STRESS, PHASE, TRANSITIONS, NOISE, POLICY = range(8)
 # beyond the study (mission.tasks, mission.drift); appended so the keys above never move
 TASK_DURATION, TASK_FAILURE, HELP_TIME, DRIFT, TASK_NOISE = range(8, 13)
+# a policy's stream, keyed by its label (policy_stream); POLICY (keyed by position in
+# `policies:`) is retired: a policy's choices must not depend on the policies before it
+POLICY_LABEL = 13
 
 
 def run_seed(study_seed: int, run: int) -> int:
@@ -39,6 +43,26 @@ def run_seed(study_seed: int, run: int) -> int:
 def stream(seed: int, source: int, index: int = 0) -> np.random.Generator:
     """An independent generator for one source of randomness of one run."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(source, index)))
+
+
+def label_key(label: str) -> tuple[int, ...]:
+    """Four 32-bit words of the SHA-256 of ``label``'s UTF-8 bytes: a spawn key.
+
+    Not Python's ``hash()``, which is salted per process: the key, and so every
+    draw of the stream, must be the same in every process and on every machine.
+    """
+    digest = hashlib.sha256(label.encode("utf-8", "surrogatepass")).digest()
+    return tuple(int.from_bytes(digest[i : i + 4], "little") for i in range(0, 16, 4))
+
+
+def policy_stream(seed: int, label: str) -> np.random.Generator:
+    """The random stream of the policy labelled ``label`` in the run with seed ``seed``.
+
+    Keyed by the label (unique within a scenario), never by the policy's position,
+    so that adding, removing or reordering other policies leaves its draws alone.
+    """
+    key = (POLICY_LABEL, *label_key(label))
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
 
 
 def transition_matrix(table: dict[str, dict[str, float]]) -> np.ndarray:

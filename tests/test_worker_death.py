@@ -14,12 +14,12 @@ import yaml
 from mission.cli import main
 from mission.scenario import load_scenario
 from mission.study import MAX_ATTEMPTS, run_study
-from mission.world import POLICY, run_seed, stream
+from mission.world import policy_stream, run_seed
 from policies import registry
 from policies.base import BaseSelector, Decision
 
 SEED, RUNS, POISONED = 11, 6, 3
-POISON_INDEX = 2  # the poison policy's position in the scenario's list
+POISON_LABEL = "_poison_for_test"  # its stream is keyed by its label
 
 
 class Poison(BaseSelector):
@@ -55,7 +55,7 @@ def poison_registered(monkeypatch):
 
 
 def _first_draw(run: int) -> float:
-    return float(stream(run_seed(SEED, run), POLICY, POISON_INDEX).random())
+    return float(policy_stream(run_seed(SEED, run), POISON_LABEL).random())
 
 
 def _scenario(folder: Path, die_on: float, how: str = "exit") -> Path:
