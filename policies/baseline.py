@@ -29,28 +29,39 @@ class RandomLanes:
     def __init__(self, n_actors: int, rngs: list[np.random.Generator]):
         self.n_actors = n_actors
         self.rngs = rngs
-        self.block = np.empty((len(rngs), 0), dtype=np.int64)
-        self.used = np.zeros(len(rngs), dtype=np.int64)
-        self.rr = np.arange(len(rngs))
+        R = len(rngs)
+        self.block = np.empty((R, RANDOM_BLOCK), dtype=np.int64)
+        # per lane: a lane whose actors are all available draws from its block, as a
+        # scalar selector does (OneLane passes no mask then), whatever the other lanes do
+        self.used = np.full(R, RANDOM_BLOCK, dtype=np.int64)
+        self.rr = np.arange(R)
+        self.uniform = np.full(R, 1.0 / n_actors)
 
     def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
-        if available is not None:
-            return self._among(available)
-        if self.block.shape[1] == 0 or self.used[0] == self.block.shape[1]:
-            self.block = np.stack([g.integers(self.n_actors, size=RANDOM_BLOCK) for g in self.rngs])
-            self.used[:] = 0
-        actors = self.block[self.rr, self.used]
-        self.used += 1
-        return actors, np.full(len(self.rngs), 1.0 / self.n_actors)
-
-    def _among(self, available: np.ndarray):
+        if available is None:
+            self._refill(self.rr)
+            actors = self.block[self.rr, self.used]
+            self.used += 1
+            return actors, self.uniform.copy()
         actors = np.empty(len(self.rngs), dtype=np.int64)
         probabilities = np.empty(len(self.rngs))
-        for r, g in enumerate(self.rngs):
+        full = available.all(axis=1)
+        lanes = np.flatnonzero(full)
+        if lanes.size:
+            self._refill(lanes)
+            actors[lanes] = self.block[lanes, self.used[lanes]]
+            self.used[lanes] += 1
+            probabilities[lanes] = 1.0 / self.n_actors
+        for r in np.flatnonzero(~full):
             choices = np.flatnonzero(available[r])
-            actors[r] = choices[g.integers(len(choices))]
+            actors[r] = choices[self.rngs[r].integers(len(choices))]
             probabilities[r] = 1.0 / len(choices)
         return actors, probabilities
+
+    def _refill(self, lanes: np.ndarray) -> None:
+        for r in lanes[self.used[lanes] == RANDOM_BLOCK].tolist():
+            self.block[r] = self.rngs[r].integers(self.n_actors, size=RANDOM_BLOCK)
+            self.used[r] = 0
 
     def update_lanes(self, subtasks, z, contexts, actors, rewards):
         pass

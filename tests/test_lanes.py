@@ -67,6 +67,8 @@ def test_native_lanes_match_scalar_lanes_on_a_random_stream():
         {"name": "linucb_hybrid"},
         {"name": "klempucb", "reward_max": 1.0},
         {"name": "random"},
+        {"name": "lints", "intercept": True},
+        {"name": "epsilon_greedy", "epsilon": 0.3},
     ):
         template = make(spec["name"], {k_: v for k_, v in spec.items() if k_ != "name"})
         native = lanes_of(
@@ -79,8 +81,12 @@ def test_native_lanes_match_scalar_lanes_on_a_random_stream():
             j = rng.integers(S, size=R)
             z = rng.random((R, k))
             X = rng.random((R, n, d))
-            a1, p1 = native.select_lanes(j, z, X, e, 0.0)
-            a2, p2 = scalar.select_lanes(j, z, X, e, 0.0)
+            available = None
+            if e % 3 == 0:  # every third step, some actors are busy
+                available = rng.random((R, n)) < 0.6
+                available[np.arange(R), rng.integers(n, size=R)] = True
+            a1, p1 = native.select_lanes(j, z, X, e, 0.0, available)
+            a2, p2 = scalar.select_lanes(j, z, X, e, 0.0, available)
             np.testing.assert_array_equal(a1, a2)
             np.testing.assert_array_equal(p1, p2)
             rewards = rng.random(R) * 1.2

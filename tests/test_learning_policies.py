@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from policies import registry
 from policies.base import Decision, Request, Setting
-from policies.thompson import argmax_probability
+from policies.thompson import argmax_probability, choice_probabilities
 
 CONTEXTUAL = ["linucb_hybrid", "linucb_disjoint", "lints", "linucb_discounted", "epsilon_greedy"]
 
@@ -131,10 +131,123 @@ def test_thompson_probability_matches_monte_carlo() -> None:
     probs = [argmax_probability(mean, sd, a, available) for a in range(4)]
     # Monte Carlo standard error <= 0.0008; quadrature error far below
     np.testing.assert_allclose(probs, freq[:4], atol=4e-3)
-    assert sum(probs) == pytest.approx(1.0, abs=1e-3)
+    assert sum(probs) == pytest.approx(1.0, abs=1e-9)
     # a deterministic score ties go to the lower index
     tie = argmax_probability(np.array([1.0, 1.0]), np.zeros(2), 0, np.ones(2, dtype=bool))
     assert tie == 1.0
+
+
+def reference_probability(mean, sd, actor, available, dps: int = 20) -> float:
+    """P(actor's score is the largest), by mpmath quadrature at ``dps`` digits.
+
+    Independent of the policy's rule: mpmath's own degree-doubling Gauss-Legendre,
+    cut at more points (+-11 sd and more offsets) and in 20-digit arithmetic.
+    """
+    mp = pytest.importorskip("mpmath")
+    with mp.workdps(dps):
+        c = actor
+        mu = [mp.mpf(float(m)) for m in mean]
+        s = [mp.mpf(float(x)) for x in sd]
+        rivals = [j for j in range(len(mean)) if available[j] and j != c]
+        fixed = [j for j in rivals if sd[j] == 0]
+        random = [j for j in rivals if sd[j] > 0]
+        if sd[c] == 0:
+            if any(mean[j] > mean[c] or (mean[j] == mean[c] and j < c) for j in fixed):
+                return 0.0
+            return float(mp.fprod(mp.ncdf((mu[c] - mu[j]) / s[j]) for j in random))
+        lo, hi = mu[c] - 11 * s[c], mu[c] + 11 * s[c]
+        if fixed:
+            lo = max(lo, max(mu[j] for j in fixed))
+        if lo >= hi:
+            return 0.0
+        cuts = {lo, hi}
+        for j in [*random, c]:
+            for k in (-11, -8, -6, -4, -3, -2, -1, 0, 1, 2, 3, 4, 6, 8, 11):
+                if lo < mu[j] + k * s[j] < hi:
+                    cuts.add(mu[j] + k * s[j])
+
+        def f(x):
+            v = mp.npdf(x, mu[c], s[c])
+            for j in random:
+                t = (x - mu[j]) / s[j]
+                if t < -40:
+                    return mp.mpf(0)
+                if t < 11:  # above, Phi = 1 to 28 digits
+                    v *= mp.ncdf(t)
+            return v
+
+        return float(mp.quad(f, sorted(cuts), method="gauss-legendre"))
+
+
+def test_thompson_probability_of_a_wide_score_against_a_narrow_one() -> None:
+    """The issue's case: the 64-point Gauss-Hermite rule logged 0.347 for 0.382."""
+    mean, sd, both = np.array([0.0, 0.3]), np.array([1.0, 0.01]), np.ones(2, dtype=bool)
+    # exact: P(X0 > X1) = P(N(-0.3, 1 + 1e-4) > 0) = Phi(-0.3 / sqrt(1.0001))
+    from scipy.special import ndtr
+
+    exact = float(ndtr(-0.3 / np.sqrt(1.0001)))
+    assert exact == pytest.approx(0.382094298, abs=1e-9)
+    assert argmax_probability(mean, sd, 0, both) == pytest.approx(exact, abs=1e-12)
+    assert argmax_probability(mean, sd, 1, both) == pytest.approx(1 - exact, abs=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [2, 3, 5, 10, 20])
+def test_thompson_probability_matches_high_precision_reference(n: int) -> None:
+    """Within 1e-9 of a 20-digit reference, sd ratios 1 to 1000, with ties and gaps."""
+    rng = np.random.default_rng(n)
+    for ratio in (1.0, 10.0, 100.0, 1000.0):
+        sd = 0.05 * np.exp(rng.uniform(0.0, np.log(ratio), size=n))
+        sd[0], sd[-1] = 0.05, 0.05 * ratio  # the ratio is attained
+        # means within a few of the scores' sds of each other: the competition is real
+        mean = rng.normal(size=n) * rng.choice([0.05, 0.5])
+        available = rng.random(n) < 0.8
+        available[[0, -1]] = True
+        if n >= 5:
+            sd[2] = 0.0  # a deterministic competitor
+            mean[2] = np.median(mean)
+        P = choice_probabilities(
+            np.tile(mean, (n, 1)), np.tile(sd, (n, 1)), np.tile(available, (n, 1)), np.arange(n)
+        )
+        assert P[available].sum() == pytest.approx(1.0, abs=1e-9)
+        # the likeliest actor, the widest and (for small n) the narrowest
+        arms = {int(np.argmax(np.where(available, mean, -np.inf))), n - 1}
+        for a in arms if n >= 10 else arms | {0}:
+            ref = reference_probability(mean, sd, a, available)
+            assert P[a] == pytest.approx(max(ref, np.finfo(float).tiny), abs=1e-9), (ratio, a)
+
+
+@st.composite
+def score_sets(draw):
+    n = draw(st.integers(2, 20))
+    lanes = draw(st.integers(1, 4))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    sd = np.exp(rng.uniform(np.log(1e-3), 0.0, size=(lanes, n)))
+    sd[rng.random((lanes, n)) < 0.15] = 0.0
+    mean = rng.normal(size=(lanes, n)) * rng.choice([1e-3, 0.1, 1.0])
+    mean[:, -1] = mean[:, 0]  # an exact tie of means
+    available = rng.random((lanes, n)) < 0.7
+    available[:, 0] = True
+    return mean, sd, available
+
+
+@settings(max_examples=60, deadline=None)
+@given(problem=score_sets())
+def test_thompson_probabilities_sum_to_one_and_lanes_are_independent(problem) -> None:
+    mean, sd, available = problem
+    R, n = mean.shape
+    every = np.stack(
+        [choice_probabilities(mean, sd, available, np.full(R, a)) for a in range(n)], axis=1
+    )
+    total = np.where(available, every, 0.0).sum(axis=1)
+    np.testing.assert_allclose(total, 1.0, rtol=0, atol=1e-9)
+    assert (every > 0).all() and (every <= 1).all()
+    # one lane alone gives the same bits as in the block
+    for r in range(R):
+        for a in range(n):
+            one = choice_probabilities(mean[r : r + 1], sd[r : r + 1], available[r : r + 1], [a])
+            assert one[0] == every[r, a]
 
 
 def test_thompson_reported_probability_is_choice_frequency() -> None:
