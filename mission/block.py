@@ -34,7 +34,7 @@ from mission.run import (
 from mission.scenario import Scenario
 from mission.world import periodic_failures, policy_stream, run_seed, simulate_world
 from policies import registry
-from policies.lanes import LaneSelector, lanes_of
+from policies.lanes import LaneSelector, lane_fault, lanes_of
 
 
 @dataclass
@@ -55,13 +55,24 @@ def replay(
     hours: list[float],
     noise: np.ndarray | None,
     lanes: LaneSelector | None,
+    label: str = "",
+    runs: list[int] | None = None,
 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Replay stacked tapes ``(R, E, ...)`` with one policy (``None``: the omniscient pass).
 
     Returns the records, each ``(R, E)`` (``context`` ``(R, E, d)``), and how often
     each actor was the oracle's best per subtask type ``(R, n_subtasks, n_actors)``.
+    Every lane's answer is checked; a bad one raises ``PolicyError`` naming ``label``,
+    the run (``runs[lane]``) and the event.
     """
+
+    def broken(event: int, lane: int, what: str, why: str) -> PolicyError:
+        return PolicyError(
+            f"policy {label!r} returned {what} at event {event} of run {runs[lane]}, {why}"
+        )
+
     R, E, A = tape.base.shape
+    runs = list(range(R)) if runs is None else runs
     h = model.scenario.humans
     step, cap = h.proficiency_step, h.proficiency_cap
     proficiency = np.full((R, A, model.n_subtasks), h.proficiency_start)
@@ -93,10 +104,15 @@ def replay(
                 context = context.copy()
                 context[:, :, column] = prof
             z = tape.policy_z[:, e]
-            actors, probabilities = lanes.select_lanes(j, z, context, e, hours[e])
-            actors = np.asarray(actors, dtype=np.int64)
-            if actors.min() < 0 or actors.max() >= A:
-                raise PolicyError(f"policy chose an actor outside 0..{A - 1} at event {e}")
+            try:
+                actors, probabilities = lanes.select_lanes(j, z, context, e, hours[e])
+            except PolicyError as exc:
+                if exc.lane is None:
+                    raise
+                raise broken(e, exc.lane, exc.what, exc.why) from None
+            fault = lane_fault(actors, probabilities, None, A)
+            if fault is not None:
+                raise broken(e, *fault)
         reward = rewards[rr, actors]
         observed = reward if noise is None else reward + noise[:, e][rr, actors]
         if lanes is not None:
@@ -173,7 +189,8 @@ def run_block(scenario: Scenario, runs: list[int], model: Model | None = None) -
         settings = [model.setting({k: kn[k] for k in needs}) for kn in knowledge]
         rngs = [policy_stream(seed, spec.display) for seed in seeds]
         lanes = lanes_of(selector, settings, rngs)
-        per_policy.append(replay(model, stacked, all_types, hours, noise, lanes)[0])
+        rec = replay(model, stacked, all_types, hours, noise, lanes, spec.display, runs)[0]
+        per_policy.append(rec)
 
     results = []
     events = np.arange(len(ticks))

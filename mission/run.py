@@ -28,7 +28,7 @@ from mission.rewards import Population, assistance_cost, base_benefit, draw_popu
 from mission.scenario import REWARD_ACTOR_FEATURES, Scenario
 from mission.world import NOISE, World, periodic_failures, policy_stream, run_seed, stream
 from policies import registry
-from policies.base import Request, Setting
+from policies.base import PolicyError, Request, Setting, decision_fault
 
 _LOC_FEATURES = {
     "loc_sleeping": 0,
@@ -37,10 +37,6 @@ _LOC_FEATURES = {
     "loc_on_duty": 3,
     "loc_off_duty": 4,
 }
-
-
-class PolicyError(RuntimeError):
-    """A selector broke the protocol (e.g. chose an unavailable actor)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,6 +140,9 @@ class Assignment:
     noise: np.ndarray | None = None
     omniscient: bool = False
     records: dict[str, list] = field(default_factory=dict)
+    #: the policy's label and the run, for the message of a PolicyError
+    label: str = ""
+    run: int = 0
 
     def __post_init__(self):
         h = self.model.scenario.humans
@@ -184,11 +183,13 @@ class Assignment:
         else:
             request = Request(subtask, arrays.policy_z[row], context, available, event, hours)
             decision = self.selector.select(request)
-            actor, probability = decision.actor, decision.probability
-            if not (0 <= actor < len(available) and available[actor]):
+            fault = decision_fault(decision, available)
+            if fault is not None:
                 raise PolicyError(
-                    f"policy chose actor {actor!r}, which is not available at event {event}"
+                    f"policy {self.label!r} returned {fault[0]} at event {event} "
+                    f"of run {self.run}, {fault[1]}"
                 )
+            actor, probability = int(decision.actor), float(decision.probability)
         reward = float(rewards[actor])
         observed = reward + float(self.noise[actor]) if self.noise is not None else reward
         if request is not None:
@@ -435,7 +436,8 @@ def run_live(scenario: Scenario, run: int, model: Model | None = None) -> RunRes
     tape = None
     for p in range(len(scenario.policies)):
         selector = make_selector(scenario, model, p, seed, knowledge)
-        outcome = live(Assignment(model, selector))
+        label = scenario.policies[p].display
+        outcome = live(Assignment(model, selector, label=label, run=run))
         outcomes.append(outcome)
         tape = _concat_tape(outcome.tape)
     columns = assemble(scenario, model, run, seed, ticks_all, robots_all, types_all, tape, outcomes)

@@ -305,7 +305,9 @@ def run_tasks(scenario: Scenario, run: int, model: Model | None = None) -> RunRe
     knowledge = _knowledge(model, informed)
     outcomes: list[tuple[Assignment, TaskLog]] = []
     for p in range(len(scenario.policies)):
-        assignment = Assignment(model, make_selector(scenario, model, p, seed, knowledge))
+        selector = make_selector(scenario, model, p, seed, knowledge)
+        label = scenario.policies[p].display
+        assignment = Assignment(model, selector, label=label, run=run)
         outcomes.append((assignment, simulate_policy(scenario, model, seed, assignment)))
     columns = assemble_tasks(scenario, model, run, seed, outcomes)
     trace = None

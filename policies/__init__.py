@@ -3,12 +3,21 @@
 See :mod:`policies.base` for the protocol and :mod:`policies.registry` for names.
 """
 
-from policies.base import BaseSelector, Decision, Request, Selector, Setting, choose_among
+from policies.base import (
+    BaseSelector,
+    Decision,
+    PolicyError,
+    Request,
+    Selector,
+    Setting,
+    choose_among,
+)
 from policies.registry import describe, get, make, names, register
 
 __all__ = [
     "BaseSelector",
     "Decision",
+    "PolicyError",
     "Request",
     "Selector",
     "Setting",

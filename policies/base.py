@@ -95,6 +95,51 @@ class Decision:
     probability: float = 1.0
 
 
+class PolicyError(RuntimeError):
+    """A selector broke the protocol (an unknown or unavailable actor, a bad probability).
+
+    The engines raise it with the policy's label, the run and the event in the message.
+    ``lane``, ``what`` and ``why`` are set when a lane driver raises it without knowing
+    those, for the engine to complete (see :func:`policies.lanes.lane_fault`).
+    """
+
+    def __init__(
+        self, message: str, lane: int | None = None, what: str = "", why: str = ""
+    ) -> None:
+        super().__init__(message)
+        self.lane, self.what, self.why = lane, what, why
+
+
+def decision_fault(decision: object, available: np.ndarray) -> tuple[str, str] | None:
+    """What is wrong with a selector's answer, as ``(what it returned, why that is wrong)``.
+
+    None for a valid answer: a :class:`Decision` whose actor is an int index of an
+    available actor and whose probability is a finite number in (0, 1]. A few
+    isinstance checks: cheap enough for every decision of the scalar engines.
+    """
+    if not isinstance(decision, Decision):
+        return (
+            f"{decision!r} ({type(decision).__name__})",
+            "not a Decision: select must return Decision(actor, probability)",
+        )
+    actor, p = decision.actor, decision.probability
+    if isinstance(actor, bool) or not isinstance(actor, int | np.integer):
+        return f"actor {actor!r} ({type(actor).__name__})", "expected an actor index (an int)"
+    n = len(available)
+    if not 0 <= actor < n:
+        return f"actor {actor}", f"which is not an actor (expected 0..{n - 1})"
+    if not available[actor]:
+        free = ", ".join(str(a) for a in np.flatnonzero(available))
+        return f"actor {actor}", f"which is not available (available: {free})"
+    number = isinstance(p, float | int | np.floating | np.integer) and not isinstance(p, bool)
+    if not (number and 0.0 < p <= 1.0):  # NaN and inf fail the comparison too
+        return (
+            f"probability {p!r} for actor {actor}",
+            "expected a number with 0 < probability <= 1 (the chance of this choice)",
+        )
+    return None
+
+
 @runtime_checkable
 class Selector(Protocol):
     """The interface every policy implements (see the module docstring)."""

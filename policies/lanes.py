@@ -24,7 +24,7 @@ from typing import Protocol
 
 import numpy as np
 
-from policies.base import Decision, Request, Setting
+from policies.base import Decision, PolicyError, Request, Setting, decision_fault
 
 
 class LaneSelector(Protocol):
@@ -80,10 +80,10 @@ class ScalarLanes:
             mask = self._all if available is None else available[r]
             request = Request(int(subtasks[r]), z[r], contexts[r], mask, event, hours)
             decision = selector.select(request)
-            actor = decision.actor
-            if not (0 <= actor < self.n_actors and mask[actor]):
-                raise ValueError(f"policy chose actor {actor!r}, which is not available")
-            actors[r], probabilities[r] = actor, decision.probability
+            fault = decision_fault(decision, mask)
+            if fault is not None:
+                raise PolicyError(f"lane {r}: returned {fault[0]}, {fault[1]}", r, *fault)
+            actors[r], probabilities[r] = decision.actor, decision.probability
             self._requests.append(request)
             self._decisions.append(decision)
         return actors, probabilities
@@ -93,6 +93,46 @@ class ScalarLanes:
             self.selectors, self._requests, self._decisions, rewards.tolist(), strict=True
         ):
             selector.update(request, decision, reward)
+
+
+def lane_fault(
+    actors: np.ndarray, probabilities: np.ndarray, available: np.ndarray | None, n_actors: int
+) -> tuple[int, str, str] | None:
+    """The first lane whose answer breaks the protocol, as ``(lane, what, why)``; or None.
+
+    ``actors`` must be integers, each a known actor (available where ``available``
+    is given) and ``probabilities`` finite numbers in (0, 1]. One vectorised pass
+    over the lanes: a handful of numpy operations per request.
+    """
+    actors, probabilities = np.asarray(actors), np.asarray(probabilities)
+    R = len(probabilities) if probabilities.ndim == 1 else -1
+    if (
+        actors.shape != (R,)
+        or actors.dtype.kind not in "iu"
+        or probabilities.dtype.kind not in "fiu"
+    ):
+        return (
+            0,
+            f"actors {actors!r} and probabilities {probabilities!r}",
+            "expected an integer array of actors and an array of probabilities, one per lane",
+        )
+    # the common case in four reductions (a NaN fails both comparisons, inf the second)
+    if (
+        actors.min() >= 0
+        and actors.max() < n_actors
+        and probabilities.min() > 0.0
+        and probabilities.max() <= 1.0
+        and (available is None or available[np.arange(R), actors].all())
+    ):
+        return None
+    ok = (actors >= 0) & (actors < n_actors) & (probabilities > 0.0) & (probabilities <= 1.0)
+    if available is not None:
+        ok &= available[np.arange(R), np.clip(actors, 0, n_actors - 1)]
+    r = int(np.flatnonzero(~ok)[0])
+    mask = np.ones(n_actors, dtype=bool) if available is None else available[r]
+    decision = Decision(int(actors[r]), float(probabilities[r]))
+    what, why = decision_fault(decision, mask) or ("", "")
+    return r, what, why
 
 
 def lanes_of(selector, settings: list[Setting], rngs: list[np.random.Generator]) -> LaneSelector:
