@@ -111,13 +111,21 @@ def _integrate(M, S, rivals, m_c, s_c, best_fixed) -> np.ndarray:
     s = s_c[lane]
     u = (x - m_c[lane]) / s
     f = np.exp(-0.5 * u * u) * (_INV_SQRT_2PI / s)
-    S_safe = np.where(rivals, S, 1.0)
-    for j in np.flatnonzero(rivals.any(axis=0)):
-        cdf = ndtr((x - M[lane, j]) / S_safe[lane, j])
-        f *= np.where(rivals[lane, j], cdf, 1.0)
-    piece = f[0] * _GL_WEIGHTS[0]
-    for k in range(1, len(_GL_NODES)):
-        piece += f[k] * _GL_WEIGHTS[k]
+    # every rival at once (few numpy calls: the scalar policy is one lane); a lane's
+    # non-rival gets mean -inf, so its factor is Phi(+inf) = 1.0 exactly
+    used = np.flatnonzero(rivals.any(axis=0))
+    if used.size:
+        Mr = np.where(rivals[:, used], M[:, used], -np.inf)[lane].T  # (used, pieces)
+        Sr = np.where(rivals[:, used], S[:, used], 1.0)[lane].T
+        cdf = ndtr((x[None] - Mr[:, None]) / Sr[:, None])  # (used, nodes, pieces)
+        # multiplied in rival order, element-wise: np.prod may reorder a short axis
+        for factor in cdf:
+            f *= factor
+    # nodes added in order, element by element (sum() pairs a short axis differently)
+    f *= _GL_WEIGHTS[:, None]
+    piece = f[0].copy()
+    for row in f[1:]:
+        piece += row
     piece *= half
     # each lane's pieces are summed by themselves (a reduce per slice), so a lane's
     # result is the same bits whatever the other lanes are
