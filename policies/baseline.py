@@ -39,7 +39,8 @@ class RandomLanes:
 
     def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
         if available is None:
-            self._refill(self.rr)
+            if self.used.max() == RANDOM_BLOCK:  # one reduction on the common path
+                self._refill(self.rr)
             actors = self.block[self.rr, self.used]
             self.used += 1
             return actors, self.uniform.copy()
