@@ -65,7 +65,8 @@ def choice_probabilities(
     random = rival & (sd > 0)
     fixed = rival & (sd == 0)
     best_fixed = np.where(fixed, mean, -np.inf).max(axis=1)
-    out = np.empty(R)
+    # a NaN sd is neither case below: its lane stays NaN, which the engines refuse
+    out = np.full(R, np.nan)
 
     point = np.flatnonzero(s_c == 0)
     if point.size:

@@ -250,6 +250,13 @@ def test_thompson_probabilities_sum_to_one_and_lanes_are_independent(problem) ->
             assert one[0] == every[r, a]
 
 
+def test_thompson_probability_of_a_nan_score_is_nan_not_garbage() -> None:
+    """A NaN model (e.g. NaN rewards) must not log an arbitrary number the engines accept."""
+    mean, sd = np.array([[0.0, 0.1], [0.0, 0.1]]), np.array([[np.nan, 0.2], [0.3, 0.2]])
+    p = choice_probabilities(mean, sd, np.ones((2, 2), dtype=bool), np.array([0, 0]))
+    assert np.isnan(p[0]) and 0 < p[1] < 1
+
+
 def test_thompson_reported_probability_is_choice_frequency() -> None:
     n = 3
     policy = registry.make("lints", {})
