@@ -1,6 +1,6 @@
 """Scenarios: the YAML an analyst writes, validated into frozen pydantic models.
 
-Every number of the model (``../shared/model-spec.md``) is a field here with the
+Every number of the model (``docs/model.md``) is a field here with the
 spec's default. ``load_scenario(path)`` reads a file and either returns a
 ``Scenario`` or raises ``ScenarioError`` carrying *every* problem of the file, each
 as ``FILE:LINE: field.path: what was wrong (what was expected)``.
