@@ -4,7 +4,8 @@ The page's tables headed ``field | default | meaning`` are parsed and every row 
 checked against the scenario models' own defaults (reached from ``mission.Scenario``,
 so the test follows the models wherever they live); every field of every model must
 appear in some row, so that a new field cannot go undocumented either. The transition
-table and the policy parameters are checked the same way.
+table, the policy parameters and the plain ranges of the bounds table are checked the
+same way.
 """
 
 from __future__ import annotations
@@ -223,3 +224,81 @@ def test_the_page_names_only_files_and_names_that_exist() -> None:
         if name:
             assert re.search(rf"\b{name}\b", (ROOT / path).read_text()), f"{name} not in {path}"
     assert "../shared" not in text and "shared/model-spec" not in text
+
+
+# -- the bounds table -----------------------------------------------------------------
+
+_NUMBER = r"2\^63 - 1|10\^\d+|-?[\d,]+(?:\.\d+)?"
+_RANGE = re.compile(rf"(>\s*)?({_NUMBER}) to ({_NUMBER})(?:$|[ ;(])")
+
+
+def _number(text: str) -> float:
+    if text == "2^63 - 1":
+        return 2**63 - 1
+    if text.startswith("10^"):
+        return 10.0 ** int(text[3:])
+    return float(text.replace(",", ""))
+
+
+def _limits(field: FieldInfo) -> dict[str, float]:
+    """The ``ge``/``gt``/``le`` constraints of a field, also inside ``Annotated | None``."""
+    found: dict[str, float] = {}
+
+    def visit(metadata: Any) -> None:
+        for item in metadata:
+            for key in ("ge", "gt", "le"):
+                if getattr(item, key, None) is not None:
+                    found[key] = getattr(item, key)
+            if isinstance(item, FieldInfo):
+                visit(item.metadata)
+
+    def walk(annotation: Any) -> None:
+        args = typing.get_args(annotation)
+        if typing.get_origin(annotation) is typing.Annotated:
+            visit(args[1:])
+            walk(args[0])
+        else:
+            for arg in args:
+                walk(arg)
+
+    visit(field.metadata)
+    walk(field.annotation)
+    return found
+
+
+def _bound_rows() -> list[tuple[str, bool, float, float]]:
+    """(path, low is open, low, high) of every plain range of the bounds table.
+
+    A bare name continues the previous path's block (`ground.on_duty_hours`,
+    `off_duty_hours`); rows with wildcards, two ranges or prose ranges are left out.
+    """
+    out = []
+    for row in _rows(["field", "range", "why"]):
+        match = _RANGE.match(row[1])
+        if "*" in row[0] or ";" in row[1] or match is None:
+            continue
+        block = ""
+        for name in re.findall(r"`([^`]+)`", row[0]):
+            path = name if "." in name or not block else f"{block}.{name}"
+            block = path.rpartition(".")[0]
+            out.append((path, bool(match[1]), _number(match[2]), _number(match[3])))
+    return out
+
+
+BOUND_ROWS = _bound_rows()
+
+
+def test_the_bounds_table_covers_the_plain_ranges() -> None:
+    # the parser must find the table: a test that silently checks nothing cannot fail
+    assert len(BOUND_ROWS) >= 15, BOUND_ROWS
+
+
+@pytest.mark.parametrize(
+    ("path", "open_low", "low", "high"), BOUND_ROWS, ids=[r[0] for r in BOUND_ROWS]
+)
+def test_every_stated_bound_is_the_models_bound(
+    path: str, open_low: bool, low: float, high: float
+) -> None:
+    limits = _limits(resolve(path)[2])
+    assert limits.get("gt" if open_low else "ge") == low, f"{path}: the code says {limits}"
+    assert limits.get("le") == high, f"{path}: the code says {limits}"
