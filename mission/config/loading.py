@@ -1,0 +1,75 @@
+"""``load_scenario``: a scenario file, with any command-line overrides, read and
+validated into a ``Scenario``, every sweep cell included; or a ``ScenarioError``
+carrying every problem of the file.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any
+
+from mission.config.paths import set_path
+from mission.config.problems import Problem, ScenarioError
+from mission.config.scenario import Scenario, validate_data
+from mission.config.sweep import expand_sweep
+from mission.config.yaml_reader import read_yaml
+
+
+def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Read and validate a scenario file. ``overrides`` maps dotted paths to values.
+
+    Raises ``ScenarioError`` with every problem found, each naming file, line and field.
+    """
+    path = Path(path)
+    data, lines = read_yaml(path)
+    if not overrides:
+        return _load_data(data, path, lines)
+    # The file's own values are validated first: an override must not hide an
+    # invalid value that the next run without it would meet.
+    problems: list[Problem] = []
+    try:
+        _load_data(copy.deepcopy(data), path, lines)
+    except ScenarioError as exc:
+        problems.extend(exc.problems)
+    given = f"command line, overriding {path}"
+    for dotted, value in overrides.items():
+        try:
+            set_path(data, dotted, value)
+        except KeyError:
+            problems.append(
+                Problem(
+                    given, None, dotted, "cannot be overridden here (its parent is not a mapping)"
+                )
+            )
+    if not problems:
+        try:
+            return _load_data(data, path, lines)
+        except ScenarioError as exc:
+            for p in exc.problems:
+                if any(p.path == d or p.path.startswith((f"{d}.", f"{d}[")) for d in overrides):
+                    p = Problem(given, None, p.path, p.message)
+                problems.append(p)
+    raise ScenarioError(problems)
+
+
+def _load_data(data: dict[str, Any], path: Path, lines: dict) -> Scenario:
+    scenario = validate_data(data, str(path), lines)
+    if scenario.sweep is not None:
+        # every cell is validated now, so that no combination fails after runs started
+        line = lines.get(("sweep", "grid")) or lines.get(("sweep",))
+        try:
+            expand_sweep(scenario)
+        except ScenarioError as exc:
+            raise ScenarioError(
+                [
+                    Problem(
+                        str(path),
+                        line,
+                        "sweep.grid",
+                        f"cell {p.file.split(' cell ', 1)[-1]}: {p.path}: {p.message}",
+                    )
+                    for p in exc.problems
+                ]
+            ) from None
+    return scenario

@@ -1,0 +1,273 @@
+"""Scenario blocks beyond the study: task queues, timed assistance, light-time,
+drifting humans and crew schedules.
+
+Each block is an optional field of ``Scenario`` that defaults to ``None`` (absent),
+so a scenario without them is the study's model, and its ledger is unchanged byte
+for byte. Cross-references (robot, actor and subtask names, sol lengths) are checked
+by ``check_options`` once the whole scenario is known.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from mission.config.base import (
+    AU_MAX,
+    DAYS_MAX,
+    HOURS_MAX,
+    MINUTES_MAX,
+    Name,
+    NonNegativeFloat,
+    Strict,
+    bounded,
+)
+
+if TYPE_CHECKING:
+    from mission.config.scenario import Scenario
+
+Minutes = bounded(0.0, MINUTES_MAX)
+PositiveMinutes = bounded(0.0, MINUTES_MAX, lo_open=True)
+Hours = bounded(0.0, HOURS_MAX)
+SignedHours = bounded(-HOURS_MAX, HOURS_MAX)
+#: at least 36 seconds: steps per run stay bounded by the mission's length
+StepHours = bounded(0.01, HOURS_MAX)
+Days = bounded(0.0, DAYS_MAX)
+PositiveDays = bounded(0.0, DAYS_MAX, lo_open=True)
+SignedDays = bounded(-DAYS_MAX, DAYS_MAX)
+Radius = bounded(0.0, AU_MAX, lo_open=True)
+CoefficientOfVariation = bounded(0.0, 100.0, lo_open=True)
+#: weights live in [0, 1]: a larger step per sol is clipped to the bounds at once
+DriftSd = bounded(0.0, 10.0)
+
+#: one astronomical unit divided by the speed of light, in minutes (IAU 2012 au)
+AU_LIGHT_MINUTES = 149_597_870_700.0 / 299_792_458.0 / 60.0
+
+
+# --------------------------------------------------------------------------------------
+# 1. task mode
+
+
+class TaskSpec(Strict):
+    """A task: subtask types done in this order (the study's Fig. 3)."""
+
+    name: Name
+    subtasks: list[Name] = Field(min_length=1)
+
+
+class GoalSpec(Strict):
+    """A goal: tasks done in this order."""
+
+    name: Name
+    tasks: list[TaskSpec] = Field(min_length=1)
+
+
+class Plan(Strict):
+    """One robot's work: ``goals`` (goals -> tasks -> subtasks), or the shorthand
+    ``queue`` (one goal with one task of these subtask types). With ``repeat`` the
+    robot starts over when done, until the mission ends."""
+
+    goals: list[GoalSpec] | None = None
+    queue: list[Name] | None = None
+    repeat: bool = True
+
+    @model_validator(mode="after")
+    def _one_form(self) -> Plan:
+        if (self.goals is None) == (self.queue is None):
+            raise ValueError("give either goals or queue (expected exactly one of them)")
+        if self.queue is not None and not self.queue:
+            raise ValueError("queue is empty (expected at least one subtask type)")
+        return self
+
+    def steps(self) -> list[tuple[str, str, str]]:
+        """The plan flattened to ``(goal, task, subtask type)`` in work order."""
+        if self.queue is not None:
+            return [("queue", "queue", s) for s in self.queue]
+        return [(g.name, t.name, s) for g in self.goals or [] for t in g.tasks for s in t.subtasks]
+
+
+class Tasks(Strict):
+    """Task mode (``failures.mode: tasks``, model-spec section 4).
+
+    Each robot of ``failures.robots`` follows ``plans[robot]``, or ``default`` if it
+    has none. A subtask lasts a random time with mean ``SubtaskType.duration_minutes``
+    (``fixed``, ``exponential``, or ``lognormal`` with coefficient of variation
+    ``duration_cv``), then fails with ``SubtaskType.failure_probability``.
+    """
+
+    plans: dict[Name, Plan] = Field(default_factory=dict)
+    default: Plan | None = None
+    duration_distribution: Literal["fixed", "exponential", "lognormal"] = "lognormal"
+    duration_cv: CoefficientOfVariation = 0.5
+
+
+# --------------------------------------------------------------------------------------
+# 2. assistance takes time
+
+
+class HelpTime(Strict):
+    """How long one assistance takes (the actor is busy for it)."""
+
+    distribution: Literal["fixed", "exponential", "lognormal"] = "exponential"
+    mean_minutes: Minutes = 15.0
+    #: lognormal only; default half the mean
+    sd_minutes: PositiveMinutes | None = None
+
+
+class KindHelpTimes(Strict):
+    crew: HelpTime = Field(default_factory=HelpTime)
+    ground: HelpTime = Field(default_factory=HelpTime)
+
+
+class Assistance(Strict):
+    """Help takes time; each actor helps one robot at a time (task mode).
+
+    ``duration`` applies to every subtask type except those in ``by_subtask``.
+    ``idle_cost_per_hour`` > 0 adds the robot's expected idle time to the cost of
+    each actor: ``cost += idle_cost_per_hour * (hours already waited + mean help
+    hours of that actor for that type + that actor's round-trip light-time)``.
+    The default 0 keeps the spec's reward.
+    """
+
+    duration: KindHelpTimes = Field(default_factory=KindHelpTimes)
+    by_subtask: dict[Name, KindHelpTimes] = Field(default_factory=dict)
+    idle_cost_per_hour: NonNegativeFloat = 0.0
+
+    def help_time(self, subtask: str, kind: str) -> HelpTime:
+        return getattr(self.by_subtask.get(subtask, self.duration), kind)
+
+
+# --------------------------------------------------------------------------------------
+# 3. Earth light-time
+
+
+class LightTime(Strict):
+    """Round-trip signal delay to ground controllers.
+
+    Circular coplanar orbits: the synodic angle is
+    ``theta(t) = 2 pi (phase_days + t / 24 h) / synodic_period_days`` (Earth days;
+    ``phase_days = 0`` is opposition, ``synodic_period_days / 2`` conjunction), the
+    distance ``d = sqrt(r_e^2 + r_m^2 - 2 r_e r_m cos theta)`` in AU, and the one-way
+    delay ``d * AU / c`` (about 4.4 min at opposition, 21 min at conjunction).
+    """
+
+    enabled: bool = True
+    synodic_period_days: PositiveDays = 779.94
+    phase_days: SignedDays = 0.0
+    earth_radius_au: Radius = 1.0
+    mars_radius_au: Radius = 1.524
+
+
+# --------------------------------------------------------------------------------------
+# 4. drifting humans
+
+
+class DriftStep(Strict):
+    """A step change in one actor's reward weights at the start of sol ``sol``:
+    multiplied by ``scale`` (an injury: < 1), or redrawn from the actor's Beta
+    (a new crew member)."""
+
+    sol: Days
+    actor: Name
+    change: Literal["scale", "redraw"] = "scale"
+    scale: NonNegativeFloat = 0.5
+
+
+class Drift(Strict):
+    """Drift of the hidden reward weights ``w_vj`` (policies are not told).
+
+    Every weight follows a random walk with standard deviation ``sd_per_sol`` per
+    sol, stepped every ``step_hours`` and clipped to [0, 1] after each step; ``steps``
+    add step changes. Weights are read at the hour grid point at or before the event.
+    """
+
+    sd_per_sol: DriftSd = 0.0
+    step_hours: StepHours = 1.0
+    steps: list[DriftStep] = Field(default_factory=list)
+
+
+# --------------------------------------------------------------------------------------
+# 5. crew schedules
+
+
+class ScheduleEntry(Strict):
+    start_hour: Hours
+    location: Literal["sleeping", "habitat", "eva"]
+
+
+class Schedule(Strict):
+    """Crew location from a daily timeline instead of the Markov chain.
+
+    ``timeline`` gives, for one sol, the hour (from sol start) at which each location
+    begins; before the first entry the last one still holds (the timeline wraps).
+    It applies to the crew named in ``crew`` (default: every crew member), each
+    shifted by ``offset_hours[name]`` (their sol starts that much later).
+    """
+
+    timeline: list[ScheduleEntry] = Field(min_length=1)
+    crew: list[Name] | None = None
+    offset_hours: dict[Name, SignedHours] = Field(default_factory=dict)
+
+    @field_validator("timeline")
+    @classmethod
+    def _sorted(cls, v: list[ScheduleEntry]) -> list[ScheduleEntry]:
+        hours = [e.start_hour for e in v]
+        if hours != sorted(hours) or len(set(hours)) != len(hours):
+            raise ValueError(
+                "start_hour values must increase strictly (expected a sorted timeline)"
+            )
+        return v
+
+
+# --------------------------------------------------------------------------------------
+# cross-references
+
+
+def check_options(s: Scenario) -> None:
+    """Raise ``ValueError`` naming every dangling reference of the optional blocks."""
+    problems: list[str] = []
+    robots, actors = set(s.failures.robots), {a.name: a.kind for a in s.actors}
+    types = set(s.subtask_names)
+    if s.failures.mode == "tasks":
+        if s.tasks is None:
+            problems.append("failures.mode is 'tasks' but there is no tasks block")
+    elif any(x is not None for x in (s.tasks, s.assistance, s.light_time)):
+        problems.append(
+            "tasks, assistance and light_time need failures.mode: tasks (got 'periodic')"
+        )
+    if s.tasks is not None:
+        for robot in s.tasks.plans:
+            if robot not in robots:
+                problems.append(f"tasks.plans.{robot}: not a robot of failures.robots")
+        if s.tasks.default is None:
+            for robot in s.failures.robots:
+                if robot not in s.tasks.plans:
+                    problems.append(f"tasks: robot {robot!r} has no plan (and no default)")
+        plans = [
+            *s.tasks.plans.items(),
+            *([("default", s.tasks.default)] if s.tasks.default else []),
+        ]
+        for name, plan in plans:
+            for _, _, sub in plan.steps():
+                if sub not in types:
+                    problems.append(f"tasks plan {name}: unknown subtask type {sub!r}")
+    if s.assistance is not None:
+        for sub in s.assistance.by_subtask:
+            if sub not in types:
+                problems.append(f"assistance.by_subtask.{sub}: unknown subtask type")
+    if s.drift is not None:
+        for step in s.drift.steps:
+            if step.actor not in actors:
+                problems.append(f"drift.steps: unknown actor {step.actor!r}")
+    if s.schedule is not None:
+        for name in [*(s.schedule.crew or []), *s.schedule.offset_hours]:
+            if actors.get(name) != "crew":
+                problems.append(f"schedule: {name!r} is not a crew member")
+        if s.schedule.timeline[-1].start_hour >= s.clock.hours_per_day:
+            problems.append(
+                f"schedule.timeline: start_hour must be < clock.hours_per_day "
+                f"({s.clock.hours_per_day:g})"
+            )
+    if problems:
+        raise ValueError("; ".join(dict.fromkeys(problems)))

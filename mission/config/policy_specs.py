@@ -1,0 +1,168 @@
+"""Policies a scenario runs: a registry name, a label and constructor parameters,
+checked against the registry at load; and the check that a warm-start prior
+ledger fits the scenario that names it.
+"""
+
+from __future__ import annotations
+
+import difflib
+import inspect
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from pydantic import BaseModel, ConfigDict, model_validator
+
+from mission.config.base import FieldIssues, Name, check_name
+
+if TYPE_CHECKING:
+    from mission.config.scenario import Scenario
+
+
+class PolicySpec(BaseModel):
+    """A policy by registry name, an optional label, and constructor parameters."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    name: str
+    label: Name | None = None
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+    @property
+    def display(self) -> str:
+        return self.label or self.name
+
+    @model_validator(mode="after")
+    def _known(self) -> PolicySpec:
+        from policies import registry
+
+        known = registry.names()
+        try:
+            cls = registry.get(self.name)
+        except registry.UnknownPolicyError:
+            near = difflib.get_close_matches(self.name, known, n=1)
+            hint = f"did you mean {near[0]!r}? " if near else ""
+            raise FieldIssues(
+                [(("name",), f"unknown policy {self.name!r} ({hint}known: {', '.join(known)})")]
+            ) from None
+        issues: list[tuple[tuple, str]] = []
+        if self.label is None:
+            # the registry name is then the label the ledger holds
+            try:
+                check_name(self.name)
+            except ValueError as exc:
+                issues.append((("name",), f"{exc} (give this policy a 'label')"))
+        accepted = registry.constructor_parameters(cls)
+        issues.extend(registry.check_parameters(cls, self.params))
+        for key in self.params:
+            if key not in accepted:
+                near = difflib.get_close_matches(key, list(accepted), n=1)
+                hint = f"did you mean {near[0]!r}? " if near else ""
+                issues.append(
+                    (
+                        (key,),
+                        f"policy {self.name!r} takes no parameter {key!r} "
+                        f"({hint}it takes: {', '.join(accepted) or 'none'})",
+                    )
+                )
+        for key, default in accepted.items():
+            if default is inspect.Parameter.empty and key not in self.params:
+                issues.append(((), f"policy {self.name!r} needs parameter {key!r} (none given)"))
+        if not issues:
+            # build it once now, so that a value the constructor rejects is reported
+            # here and not as a failed run in every worker
+            try:
+                registry.make(self.name, self.params)
+            except Exception as exc:  # noqa: BLE001 - any constructor complaint is bad input
+                issues.append(
+                    (
+                        (),
+                        f"policy {self.name!r} rejected its parameters: {exc} "
+                        f"(parameters: {', '.join(accepted) or 'none'})",
+                    )
+                )
+        if issues:
+            raise FieldIssues(issues)
+        return self
+
+
+def default_policies() -> list[PolicySpec]:
+    return [
+        PolicySpec(name=n)
+        for n in ("random", "uninformed_static", "informed_static", "linucb_hybrid", "klempucb")
+    ]
+
+
+PRIOR_COLUMNS = ("subtask", "actor", "observed_reward")
+# (path, size, mtime) -> (columns, actors, subtasks): each worker validates the
+# resolved scenario again, and a prior ledger may be large
+_PRIOR_CACHE: dict[tuple, tuple[tuple[str, ...], frozenset, frozenset]] = {}
+
+
+def _prior_contents(path: Path) -> tuple[tuple[str, ...], frozenset, frozenset]:
+    import pandas as pd
+
+    stat = path.stat()
+    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    if key not in _PRIOR_CACHE:
+        header = pd.read_csv(path, nrows=0)
+        columns = tuple(header.columns)
+        actors: set[str] = set()
+        subtasks: set[str] = set()
+        if {"actor", "subtask"} <= set(columns):
+            chunks = pd.read_csv(
+                path,
+                usecols=["actor", "subtask"],
+                dtype=str,
+                keep_default_na=False,
+                chunksize=1_000_000,
+            )
+            for chunk in chunks:
+                actors.update(chunk["actor"].unique())
+                subtasks.update(chunk["subtask"].unique())
+        _PRIOR_CACHE[key] = (columns, frozenset(actors), frozenset(subtasks))
+    return _PRIOR_CACHE[key]
+
+
+def prior_problem(prior: str, s: Scenario) -> str | None:
+    """Why the ledger ``prior`` cannot warm-start a policy of ``s``, or None.
+
+    The warm start (``policies.warmstart``) needs the file, its columns ``subtask``,
+    ``actor``, ``observed_reward``, ``z_*`` and ``x_*`` of this scenario's context,
+    and only actors and subtask types this scenario has.
+    """
+    path = Path(prior)
+    expected = "expected a mission-sim ledger such as results/NAME/ledger.csv or ledger.csv.gz"
+    if not path.is_file():
+        what = "is a folder" if path.is_dir() else "no such file"
+        return f"{what} ({expected}; a relative path is read from the current folder)"
+    try:
+        columns, actors, subtasks = _prior_contents(path)
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        return f"cannot be read as CSV: {reason} ({expected})"
+    needed = [
+        *PRIOR_COLUMNS,
+        *(f"z_{f}" for f in s.context.shared),
+        *(f"x_{f}" for f in s.context.actor),
+    ]
+    missing = [c for c in needed if c not in columns]
+    if missing:
+        return (
+            f"lacks the column(s) {', '.join(missing)} "
+            f"({expected} written with this scenario's context features)"
+        )
+    for what, found, known in (
+        ("actor", actors, s.actor_names),
+        ("subtask type", subtasks, s.subtask_names),
+    ):
+        unknown = sorted(found - set(known))
+        if unknown:
+            shown = ", ".join(map(repr, unknown[:5])) + (" ..." if len(unknown) > 5 else "")
+            return (
+                f"names {what}(s) {shown} that this scenario does not have "
+                f"(expected a ledger of this scenario's {what}s: {', '.join(known)})"
+            )
+    return None

@@ -1,0 +1,355 @@
+"""The ``Scenario``: every block of a study in one frozen, validated model, and
+the validation of a plain mapping into it (its sweep grid's paths and values
+included), each problem reported at its own field.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import hashlib
+import json
+from typing import Annotated, Any
+
+import yaml
+from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
+
+from mission.config.base import (
+    LEDGER_ROW_BYTES,
+    MAX_ACTORS,
+    MAX_LEDGER_BYTES,
+    MAX_POLICIES,
+    MAX_RUNS,
+    MAX_SUBTASKS,
+    FieldIssues,
+    Name,
+    Seed,
+    Strict,
+    bounded_int,
+    refuse_repeats,
+)
+from mission.config.humans import (
+    ActorSpec,
+    Crew,
+    Ground,
+    Humans,
+    actors_with_origins,
+    expand_actors,
+)
+from mission.config.options import Assistance, Drift, LightTime, Schedule, Tasks, check_options
+from mission.config.paths import first_model, set_path
+from mission.config.policy_specs import PolicySpec, default_policies, prior_problem
+from mission.config.problems import Problem, ScenarioError, dedupe, problems_from_error
+from mission.config.settings import Analysis, Executor, Output, Sweep
+from mission.config.world import Clock, Context, Failures, Rewards, SubtaskType
+
+
+class Scenario(Strict):
+    """A complete, validated scenario. Build with ``load_scenario`` or ``Scenario.from_dict``."""
+
+    name: Name
+    description: str = ""
+    clock: Clock = Field(default_factory=Clock)
+    actors: Annotated[list[ActorSpec], Field(max_length=MAX_ACTORS)]
+    subtasks: Annotated[list[SubtaskType], Field(max_length=MAX_SUBTASKS)] = Field(
+        default_factory=lambda: [
+            SubtaskType(name=n) for n in ("navigate", "manipulate", "handle_sample")
+        ]
+    )
+    crew: Crew = Field(default_factory=Crew)
+    ground: Ground = Field(default_factory=Ground)
+    humans: Humans = Field(default_factory=Humans)
+    failures: Failures = Field(default_factory=Failures)
+    rewards: Rewards = Field(default_factory=Rewards)
+    context: Context = Field(default_factory=Context)
+    policies: Annotated[list[PolicySpec], Field(max_length=MAX_POLICIES)] = Field(
+        default_factory=default_policies
+    )
+    runs: bounded_int(1, MAX_RUNS) = 20
+    seed: Seed = 2018
+    output: Output = Field(default_factory=Output)
+    analysis: Analysis = Field(default_factory=Analysis)
+    executor: Executor = Field(default_factory=Executor)
+    sweep: Sweep | None = None
+    # beyond the study (mission.options): each absent by default, the study's model
+    tasks: Tasks | None = None
+    assistance: Assistance | None = None
+    light_time: LightTime | None = None
+    drift: Drift | None = None
+    schedule: Schedule | None = None
+
+    #: the mapping this scenario was validated from (sweeps edit it per cell)
+    _source: dict = PrivateAttr(default_factory=dict)
+
+    @field_validator("actors", mode="before")
+    @classmethod
+    def _expand_actors(cls, v: Any) -> Any:
+        return expand_actors(v)
+
+    @field_validator("subtasks", mode="before")
+    @classmethod
+    def _expand_subtasks(cls, v: Any) -> Any:
+        if isinstance(v, bool):
+            return v
+        if isinstance(v, int):
+            if not 0 < v <= MAX_SUBTASKS:
+                raise ValueError(
+                    f"got {v} (expected a number of subtask types from 1 to {MAX_SUBTASKS}, "
+                    "or a list of names)"
+                )
+            return [{"name": f"type-{i + 1}"} for i in range(v)]
+        if isinstance(v, list):
+            return [{"name": s} if isinstance(s, str) else s for s in v]
+        return v
+
+    @field_validator("policies", mode="before")
+    @classmethod
+    def _policy_names(cls, v: Any) -> Any:
+        # `policies: [random, informed_static]` is shorthand for `- name: random`, ...
+        if isinstance(v, list):
+            return [{"name": p} if isinstance(p, str) else p for p in v]
+        return v
+
+    @field_validator("actors")
+    @classmethod
+    def _unique_actors(cls, v: list[ActorSpec]) -> list[ActorSpec]:
+        if not v:
+            raise ValueError("no actors (expected at least one crew member or ground controller)")
+        refuse_repeats(
+            [a.name for a in v], "actor name {!r} is used twice (expected unique actor names)"
+        )
+        return v
+
+    @field_validator("subtasks")
+    @classmethod
+    def _unique_subtasks(cls, v: list[SubtaskType]) -> list[SubtaskType]:
+        if not v:
+            raise ValueError("no subtask types (expected at least one)")
+        refuse_repeats(
+            [sub.name for sub in v], "subtask type {!r} is listed twice (expected unique names)"
+        )
+        return v
+
+    @field_validator("policies")
+    @classmethod
+    def _unique_labels(cls, v: list[PolicySpec]) -> list[PolicySpec]:
+        if not v:
+            raise ValueError("no policies (expected at least one)")
+        refuse_repeats(
+            [p.display for p in v],
+            "policy {!r} appears twice (expected a distinct 'label' for each repeat)",
+        )
+        return v
+
+    @model_validator(mode="after")
+    def _options(self) -> Scenario:
+        check_options(self)
+        return self
+
+    @model_validator(mode="after")
+    def _crossover_policies(self) -> Scenario:
+        # The defaults name policies a scenario need not run (the analysis then skips
+        # the crossover), and a resolved file repeats them: only another name must be
+        # one of this scenario's labels.
+        labels = self.policy_labels
+        fields = Analysis.model_fields
+        issues = [
+            (
+                ("analysis", key),
+                f"got {getattr(self.analysis, key)!r} (expected the label of one of "
+                f"this scenario's policies: {', '.join(labels)})",
+            )
+            for key in ("crossover_policy", "crossover_reference")
+            if getattr(self.analysis, key) not in (*labels, fields[key].default)
+        ]
+        if issues:
+            raise FieldIssues(issues)
+        return self
+
+    @model_validator(mode="after")
+    def _priors(self) -> Scenario:
+        issues = []
+        for i, policy in enumerate(self.policies):
+            prior = policy.params.get("prior")
+            paths = [prior] if isinstance(prior, str) else prior
+            if not isinstance(paths, list):
+                continue  # None, or a type the declarations already refused
+            for j, p in enumerate(paths):
+                why = prior_problem(str(p), self)
+                if why is not None:
+                    where = ("policies", i, "prior") + ((j,) if isinstance(prior, list) else ())
+                    issues.append((where, f"got {str(p)!r}: {why}"))
+        if issues:
+            raise FieldIssues(issues)
+        return self
+
+    @model_validator(mode="after")
+    def _output_size(self) -> Scenario:
+        rows = self.runs * len(self.policies) * events_per_run_bound(self)
+        size = rows * LEDGER_ROW_BYTES
+        if size > MAX_LEDGER_BYTES:
+            raise FieldIssues(
+                [
+                    (
+                        ("runs",),
+                        f"got {self.runs} runs: the ledger would hold about {rows:.3g} rows, "
+                        f"{size / 1e12:.3g} TB (expected at most {MAX_LEDGER_BYTES / 1e12:g} TB:"
+                        " fewer runs, policies, robots or a shorter mission)",
+                    )
+                ]
+            )
+        return self
+
+    # -- derived views -----------------------------------------------------------------
+    @property
+    def actor_names(self) -> tuple[str, ...]:
+        return tuple(a.name for a in self.actors)
+
+    @property
+    def subtask_names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.subtasks)
+
+    @property
+    def policy_labels(self) -> tuple[str, ...]:
+        return tuple(p.display for p in self.policies)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "<scenario>") -> Scenario:
+        """Validate a plain mapping; raise ScenarioError listing every problem."""
+        return validate_data(data, source, lines={})
+
+    def resolved(self) -> dict[str, Any]:
+        """Every field with defaults filled in: the file that repeats this run exactly."""
+        return self.model_dump(mode="json", exclude_none=False)
+
+    def resolved_yaml(self) -> str:
+        return yaml.safe_dump(self.resolved(), sort_keys=False, default_flow_style=None)
+
+    def fingerprint(self) -> str:
+        """Hash of the resolved scenario: a changed field changes it."""
+        text = json.dumps(self.resolved(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def events_per_run_bound(s: Scenario) -> float:
+    """An upper estimate of one run's assignment events (per policy).
+
+    Periodic mode: one per robot every ``every_ticks`` ticks. Task mode: at most one
+    per subtask a robot can do in the mission (mission minutes / the shortest mean
+    subtask duration, x 4 for the spread of the duration draws).
+    """
+    ticks = s.clock.duration_ticks
+    robots = len(s.failures.robots)
+    if s.failures.mode == "tasks":
+        shortest = min(sub.duration_minutes for sub in s.subtasks)
+        return robots * 4 * ticks * s.clock.tick_minutes / shortest
+    return robots * (ticks // s.failures.every_ticks + 1)
+
+
+def validate_data(data: dict[str, Any], source: str, lines: dict) -> Scenario:
+    problems: list[Problem] = []
+    try:
+        origins = actors_with_origins(data.get("actors"))[1] if isinstance(data, dict) else []
+    except FieldIssues:
+        origins = []
+    scenario = None
+    try:
+        scenario = Scenario.model_validate(data)
+    except ValidationError as exc:
+        for err in exc.errors():
+            problems.extend(problems_from_error(Scenario, err, source, lines, origins))
+    sweep = data.get("sweep") if isinstance(data, dict) else None
+    grid = sweep.get("grid") if isinstance(sweep, dict) else None
+    if isinstance(grid, dict):
+        for dotted, values in grid.items():
+            problems.extend(
+                _check_sweep_path(
+                    data, str(dotted), values, source, lines, check_values=scenario is not None
+                )
+            )
+    if problems:
+        raise ScenarioError(dedupe(problems))
+    assert scenario is not None
+    scenario._source = copy.deepcopy(data)
+    return scenario
+
+
+def _path_problem(dotted: str) -> str | None:
+    """Why a dotted path names no scenario field, or None if it names one."""
+    parts = dotted.split(".")
+    if parts[0] == "actors" and len(parts) == 2 and parts[1] in ("crew", "ground"):
+        return None
+    model: Any = Scenario
+    for i, part in enumerate(parts):
+        fields = getattr(model, "model_fields", None) or {}
+        if part not in fields:
+            owner = ".".join(parts[:i]) or "a scenario"
+            near = difflib.get_close_matches(part, list(fields), n=1)
+            if near:
+                hint = "did you mean " + repr(".".join([*parts[:i], near[0]])) + "?"
+            else:
+                hint = f"{owner} fields: {', '.join(fields)}" if fields else "it has no fields"
+            return f"names no field: {owner} has no {part!r} ({hint})"
+        if i < len(parts) - 1:
+            ann = fields[part].annotation
+            if getattr(ann, "__origin__", None) is dict:
+                return None  # a key inside a table (crew.transitions.habitat.eva)
+            model = first_model(ann)
+            if model is None:
+                return f"names no field: {'.'.join(parts[: i + 1])} has no sub-fields"
+    return None
+
+
+def _check_sweep_path(
+    data: dict, dotted: str, values: Any, source: str, lines: dict, check_values: bool = True
+) -> list[Problem]:
+    line = lines.get(("sweep", "grid", dotted)) or lines.get(("sweep", "grid"))
+    where = f"sweep.grid.{dotted}"
+    if dotted.split(".")[0] in ("sweep", "runs", "seed", "output", "executor", "name"):
+        return [
+            Problem(
+                source,
+                line,
+                where,
+                "this field cannot be swept (expected a model field such as clock.duration_days)",
+            )
+        ]
+    why = _path_problem(dotted)
+    if why is not None:
+        return [Problem(source, line, where, why)]
+    if not check_values or not isinstance(values, list):
+        return []  # the grid's own type errors come from the model
+    problems = []
+    if dotted.startswith("actors.") and not isinstance(data.get("actors"), dict):
+        return [
+            Problem(
+                source,
+                line,
+                where,
+                "sweeping actor counts needs 'actors' as {crew: N, ground: M}",
+            )
+        ]
+    for value in values:
+        cell = copy.deepcopy(data)
+        cell.pop("sweep", None)
+        try:
+            set_path(cell, dotted, value)
+        except KeyError:
+            return [Problem(source, line, where, "its parent in the scenario is not a mapping")]
+        try:
+            origins = actors_with_origins(cell.get("actors"))[1]
+        except FieldIssues:
+            origins = []
+        try:
+            Scenario.model_validate(cell)
+        except ValidationError as exc:
+            for err in exc.errors():
+                for p in problems_from_error(Scenario, err, source, lines, origins):
+                    problems.append(
+                        Problem(source, line, where, f"value {value!r}: {p.path}: {p.message}")
+                    )
+    return problems
+
+
+# --------------------------------------------------------------------------------------
+# sweeps

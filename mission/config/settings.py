@@ -1,0 +1,103 @@
+"""How a study is run and reported: the output folder, the crossover comparison,
+the sweep grid, and the executor block kept only so that old files still read.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from pydantic import field_validator
+
+from mission.config.base import (
+    CELL_NAME,
+    MAX_CELLS,
+    MAX_RUNS,
+    FieldIssues,
+    Strict,
+    bounded,
+    bounded_int,
+)
+
+
+class Output(Strict):
+    """Where and how results are written."""
+
+    dir: str | None = None
+    compress: bool = False
+
+    @field_validator("dir")
+    @classmethod
+    def _inside(cls, v: str | None) -> str | None:
+        # A shared file must not pick where it writes: an absolute folder or one
+        # outside the current folder comes only from --out, which the user types.
+        if v is None:
+            return v
+        parts = v.replace("\\", "/").split("/")
+        if (
+            v.startswith(("/", "~"))
+            or ":" in v
+            or any(p in ("", ".", "..") or not CELL_NAME.fullmatch(p) for p in parts)
+        ):
+            raise ValueError(
+                f"got {v!r} (expected a relative folder below the current one, such as "
+                "results/mars: parts of letters, digits, '_', '.', '-', no '..'; "
+                "choose any other folder with --out)"
+            )
+        return v
+
+    trace_run: bounded_int(0, MAX_RUNS) | None = 0
+
+
+class Analysis(Strict):
+    """Which comparison the crossover statistic makes."""
+
+    crossover_policy: str = "linucb_hybrid"
+    crossover_reference: str = "informed_static"
+    # a z-score: 100 standard errors is beyond any test
+    z: bounded(0.0, 100.0, lo_open=True) = 5.0
+
+
+class Sweep(Strict):
+    """A factorial grid: each key a dotted field path, each value the list of values."""
+
+    grid: dict[str, list[Any]]
+
+    @field_validator("grid")
+    @classmethod
+    def _nonempty(cls, v: dict[str, list[Any]]) -> dict[str, list[Any]]:
+        if not v:
+            raise ValueError("the grid names no field (expected field.path: [values, ...])")
+        issues = [
+            ((path,), "no values (expected a non-empty list)")
+            for path, values in v.items()
+            if not values
+        ]
+        if issues:
+            raise FieldIssues(issues)
+        cells = math.prod(len(values) for values in v.values())
+        if cells > MAX_CELLS:
+            # every cell is validated at load, and each is a study of its own
+            raise ValueError(f"got {cells} cells (expected at most {MAX_CELLS} cells per sweep)")
+        return v
+
+
+class Executor(Strict):
+    """Kept so that old files read; a scheduler is never chosen by a file.
+
+    Connecting to a Dask scheduler runs and unpickles whatever it sends, so only the
+    user may choose one: ``--scheduler`` or ``run_study(executor=...)``.
+    """
+
+    dask: str | None = None
+
+    @field_validator("dask")
+    @classmethod
+    def _not_from_a_file(cls, v: str | None) -> str | None:
+        if v is not None:
+            raise ValueError(
+                f"got {v!r} (expected no scheduler here: a scenario cannot choose a Dask "
+                "scheduler, since connecting to one runs the code it sends; pass "
+                f"--scheduler {v} on the command line if you control that cluster)"
+            )
+        return v

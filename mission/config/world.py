@@ -1,0 +1,151 @@
+"""The world the robots work in: time, subtask types, how failures arise, the
+hidden reward model's population draw, and the context a policy sees
+(model-spec sections 2, 4 and 5).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from mission.config.base import (
+    FACTOR_MAX,
+    HOURS_MAX,
+    MAX_ROBOTS,
+    MAX_TICKS,
+    MINUTES_MAX,
+    Name,
+    NonNegativeFloat,
+    Probability,
+    Seed,
+    Strict,
+    bounded,
+    bounded_int,
+)
+
+SHARED_FEATURES = ("season", "light")
+#: features the hidden reward model is built on (model-spec section 5), in order
+REWARD_ACTOR_FEATURES = ("time_awake", "time_in_location", "time_since_food", "stress")
+#: features a policy's context may use (model-spec section 3: context specification
+#: is an experiment, not a code change)
+POLICY_ACTOR_FEATURES = (
+    *REWARD_ACTOR_FEATURES,
+    "proficiency",
+    "loc_sleeping",
+    "loc_habitat",
+    "loc_eva",
+    "loc_on_duty",
+    "loc_off_duty",
+    "asleep",
+    "is_crew",
+)
+
+
+class Clock(Strict):
+    """Time (model-spec section 2)."""
+
+    # a tick: from 6 seconds to a day
+    tick_minutes: bounded(0.1, 1440.0) = 5.0
+    # a day: an hour to a year (Venus's is 2,802 hours)
+    hours_per_day: bounded(1.0, HOURS_MAX) = 24.66
+    days_per_year: bounded(1.0, 100_000.0) = 668.6
+    start_day: bounded(0.0, 1_000_000.0) = 0.0
+    duration_days: bounded(0.0, 100_000.0, lo_open=True) = 7.0
+
+    @model_validator(mode="after")
+    def _ticks(self) -> Clock:
+        ticks = self.duration_days * self.hours_per_day * self.ticks_per_hour
+        if ticks > MAX_TICKS:
+            raise ValueError(
+                f"duration_days x hours_per_day / tick_minutes is {ticks:.4g} ticks "
+                f"(expected at most {MAX_TICKS:,} ticks per run: shorten the mission "
+                "or lengthen tick_minutes)"
+            )
+        return self
+
+    @property
+    def ticks_per_hour(self) -> float:
+        return 60.0 / self.tick_minutes
+
+    @property
+    def hours_per_tick(self) -> float:
+        return self.tick_minutes / 60.0
+
+    @property
+    def duration_ticks(self) -> int:
+        return int(round(self.duration_days * self.hours_per_day * self.ticks_per_hour))
+
+
+class SubtaskType(Strict):
+    """A subtask type. The task-mode fields are ignored in periodic mode."""
+
+    name: Name
+    # 0.6 seconds to a year: task mode simulates mission minutes / this many subtasks
+    duration_minutes: bounded(0.01, MINUTES_MAX) = 30.0
+    failure_probability: Probability = 0.2
+
+
+class Failures(Strict):
+    """How failures arise (model-spec section 4)."""
+
+    mode: Literal["periodic", "tasks"] = "periodic"
+    every_ticks: bounded_int(1, MAX_TICKS) = 1
+    robots: Annotated[list[Name], Field(max_length=MAX_ROBOTS)] = Field(
+        default_factory=lambda: ["Robot-1"]
+    )
+
+    @field_validator("robots")
+    @classmethod
+    def _robots(cls, v: list[str]) -> list[str]:
+        if not v:
+            raise ValueError("no robots (expected at least one robot name)")
+        if len(set(v)) != len(v):
+            raise ValueError("a robot name is listed twice (expected unique robot names)")
+        return v
+
+
+# Beta shape parameters and cost ranges: at most a million
+IntRange = tuple[bounded_int(-1_000_000, 1_000_000), bounded_int(-1_000_000, 1_000_000)]
+FloatRange = tuple[bounded(-FACTOR_MAX, FACTOR_MAX), bounded(-FACTOR_MAX, FACTOR_MAX)]
+
+
+class Rewards(Strict):
+    """The hidden reward model's population draw (model-spec section 5)."""
+
+    population_seed: Seed = 1
+    crew_successes: IntRange = (1, 10)
+    ground_successes: IntRange = (5, 10)
+    failures: IntRange = (1, 10)
+    cost: FloatRange = (1.0, 10.0)
+    asleep_penalty: NonNegativeFloat = 100.0
+    eva_penalty: NonNegativeFloat = 10.0
+    noise_sd: NonNegativeFloat = 0.0
+
+    @field_validator("crew_successes", "ground_successes", "failures", "cost")
+    @classmethod
+    def _range(cls, v: tuple) -> tuple:
+        lo, hi = v
+        if lo <= 0 or hi < lo:
+            raise ValueError(f"got [{lo}, {hi}] (expected [low, high] with 0 < low <= high)")
+        return v
+
+
+class Context(Strict):
+    """What the policy sees (the reward model always uses the spec's features)."""
+
+    shared: list[Literal["season", "light"]] = Field(default_factory=lambda: list(SHARED_FEATURES))
+    actor: list[str] = Field(default_factory=lambda: list(REWARD_ACTOR_FEATURES))
+
+    @field_validator("actor")
+    @classmethod
+    def _known(cls, v: list[str]) -> list[str]:
+        unknown = [f for f in v if f not in POLICY_ACTOR_FEATURES]
+        if unknown:
+            raise ValueError(
+                f"unknown feature(s) {', '.join(map(repr, unknown))} "
+                f"(expected any of {', '.join(POLICY_ACTOR_FEATURES)})"
+            )
+        if len(set(v)) != len(v):
+            raise ValueError("a feature is listed twice (expected each feature once)")
+        return v

@@ -1,0 +1,260 @@
+"""Reading a scenario file as plain YAML data, safely: bounded size, depth and
+alias expansion, plain tags only, no duplicate keys; every refusal a ``Problem``
+at its line. Also the line of every key path, for the problems found later.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from mission.config.paths import dotted
+from mission.config.problems import Problem, ScenarioError
+
+# YAML tags a scenario may use: plain data only. Anything else (``!!python/object``,
+# custom ``!tags``) is refused before any object is constructed.
+_SAFE_TAGS = frozenset(
+    f"tag:yaml.org,2002:{t}" for t in ("str", "int", "float", "bool", "null", "map", "seq")
+)
+
+
+def _scan_nodes(node: yaml.Node, source: str, path: tuple = ()) -> list[Problem]:
+    """Unsafe tags and duplicate keys anywhere in the composed document, all of them."""
+    problems: list[Problem] = []
+    line = node.start_mark.line + 1
+    if node.tag not in _SAFE_TAGS:
+        tag = node.tag.replace("tag:yaml.org,2002:", "!!")
+        problems.append(
+            Problem(
+                source,
+                line,
+                dotted(path),
+                f"YAML tag {tag!r} is not allowed (expected plain YAML: mappings, lists, "
+                "text, numbers, true/false; tags that build objects are refused)",
+            )
+        )
+        return problems
+    if isinstance(node, yaml.MappingNode):
+        seen: dict[str, int] = {}
+        for key_node, value_node in node.value:
+            key = key_node.value
+            key_line = key_node.start_mark.line + 1
+            if not isinstance(key_node, yaml.ScalarNode):
+                problems.append(
+                    Problem(
+                        source, key_line, dotted(path), "a key is not plain text (expected a name)"
+                    )
+                )
+                continue
+            if key in seen:
+                problems.append(
+                    Problem(
+                        source,
+                        key_line,
+                        dotted((*path, key)),
+                        f"key {key!r} appears twice (expected once; first on line {seen[key]})",
+                    )
+                )
+            else:
+                seen[key] = key_line
+            problems.extend(_scan_nodes(key_node, source, path))
+            problems.extend(_scan_nodes(value_node, source, (*path, key)))
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            problems.extend(_scan_nodes(item, source, (*path, i)))
+    return problems
+
+
+def _line_map(node: yaml.Node | None, path: tuple = (), out: dict | None = None) -> dict:
+    """Map each key path (tuple of keys / list indices) to its 1-based line."""
+    out = {} if out is None else out
+    if node is None:
+        return out
+    out.setdefault(path, node.start_mark.line + 1)
+    if isinstance(node, yaml.MappingNode):
+        for key_node, value_node in node.value:
+            key = _scalar_key(key_node)
+            out[(*path, key)] = key_node.start_mark.line + 1
+            _line_map(value_node, (*path, key), out)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _line_map(item, (*path, i), out)
+    return out
+
+
+def _scalar_key(key_node: yaml.Node) -> Any:
+    """The key as the loaded mapping will hold it (``1:`` is the int 1, not '1')."""
+    if key_node.tag == "tag:yaml.org,2002:str" or not isinstance(key_node, yaml.ScalarNode):
+        return key_node.value
+    try:
+        return yaml.safe_load(key_node.value)
+    except yaml.YAMLError:
+        return key_node.value
+
+
+# Limits of a scenario file, far above any real one (the largest shipped is 3 KB):
+# a hostile file must fail in well under a second, not hang or exhaust the stack.
+MAX_FILE_BYTES = 1_000_000
+#: mappings and lists nested deeper than this (the deepest real path has 6 levels)
+MAX_DEPTH = 50
+#: YAML nodes once every alias is expanded (a 1 KB alias bomb reaches 10^9)
+MAX_NODES = 100_000
+
+
+def _check_structure(text: str, source: str) -> None:
+    """Refuse too deep nesting and too many nodes with aliases expanded.
+
+    Reads parser events only: nothing is composed or built, and the parser keeps
+    its state on a list, so a 100,000-deep list costs no recursion. An alias counts
+    the nodes of its anchor, as every later consumer (line map, loader, validation)
+    would walk them.
+    """
+    depth = 0
+    total = 0
+    starts: list[tuple[int, str | None]] = []
+    sizes: dict[str, int] = {}
+    for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        line = event.start_mark.line + 1
+        if isinstance(event, yaml.CollectionStartEvent):
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise ScenarioError(
+                    [
+                        Problem(
+                            source,
+                            line,
+                            "",
+                            f"mappings and lists nested more than {MAX_DEPTH} deep "
+                            f"(expected at most {MAX_DEPTH} levels)",
+                        )
+                    ]
+                )
+            starts.append((total, event.anchor))
+            total += 1
+        elif isinstance(event, yaml.CollectionEndEvent):
+            depth -= 1
+            begun, anchor = starts.pop()
+            if anchor is not None:
+                sizes[anchor] = total - begun
+        elif isinstance(event, yaml.ScalarEvent):
+            total += 1
+            if event.anchor is not None:
+                sizes[event.anchor] = 1
+        elif isinstance(event, yaml.AliasEvent):
+            total += sizes.get(event.anchor, 1)
+        if total > MAX_NODES:
+            raise ScenarioError(
+                [
+                    Problem(
+                        source,
+                        line,
+                        "",
+                        f"more than {MAX_NODES:,} values once aliases (*name) are expanded "
+                        f"(expected at most {MAX_NODES:,}; an alias repeats its whole anchor)",
+                    )
+                ]
+            )
+
+
+def read_yaml(path: Path) -> tuple[Any, dict]:
+    source = str(path)
+    if not path.exists():
+        raise ScenarioError(
+            [Problem(source, None, "", "no such file (expected a scenario YAML file)")]
+        )
+    if path.is_dir():
+        raise ScenarioError(
+            [Problem(source, None, "", "is a folder (expected a scenario YAML file)")]
+        )
+    if not path.is_file():
+        raise ScenarioError(
+            [Problem(source, None, "", "is not a regular file (expected a scenario YAML file)")]
+        )
+    try:
+        # one byte more than allowed tells a file at the limit from a larger one
+        with path.open("rb") as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ScenarioError(
+            [Problem(source, None, "", f"cannot be read: {exc} (expected UTF-8 text)")]
+        ) from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ScenarioError(
+            [
+                Problem(
+                    source,
+                    None,
+                    "",
+                    f"is larger than {MAX_FILE_BYTES:,} bytes "
+                    f"(expected a scenario file of at most {MAX_FILE_BYTES:,} bytes)",
+                )
+            ]
+        )
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            [Problem(source, None, "", f"cannot be read: {exc} (expected UTF-8 text)")]
+        ) from None
+    if not text.strip() or all(
+        not ln.strip() or ln.lstrip().startswith("#") for ln in text.splitlines()
+    ):
+        raise ScenarioError(
+            [
+                Problem(
+                    source,
+                    None,
+                    "",
+                    "file is empty (expected a scenario mapping with at least name and actors)",
+                )
+            ]
+        )
+    try:
+        _check_structure(text, source)
+        # compose only: builds YAML nodes, never Python objects
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line = mark.line + 1 if mark else None
+        what = exc.problem or "invalid YAML"
+        context = ""
+        if exc.context and exc.context_mark is not None:
+            context = f" ({exc.context}, which starts on line {exc.context_mark.line + 1})"
+        raise ScenarioError(
+            [Problem(source, line, "", f"YAML syntax error: {what}{context}")]
+        ) from None
+    except yaml.YAMLError as exc:
+        raise ScenarioError([Problem(source, None, "", f"YAML syntax error: {exc}")]) from None
+    if node is None:
+        raise ScenarioError(
+            [
+                Problem(
+                    source,
+                    None,
+                    "",
+                    "file is empty (expected a scenario mapping with at least name and actors)",
+                )
+            ]
+        )
+    problems = _scan_nodes(node, source)
+    if problems:
+        raise ScenarioError(problems)
+    if not isinstance(node, yaml.MappingNode):
+        kind = "a list" if isinstance(node, yaml.SequenceNode) else f"the value {node.value!r}"
+        raise ScenarioError(
+            [
+                Problem(
+                    source,
+                    node.start_mark.line + 1,
+                    "",
+                    f"got {kind} (expected a mapping of fields such as name: and actors:)",
+                )
+            ]
+        )
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:  # pragma: no cover - compose and scan accepted it
+        raise ScenarioError([Problem(source, None, "", f"YAML error: {exc}")]) from None
+    return data, _line_map(node)
