@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from mission.cli import main
-from mission.scenario import ROW_SUM_TOLERANCE, ScenarioError, load_scenario
+from mission.config import ROW_SUM_TOLERANCE, ScenarioError, load_scenario
 
 CORPUS = Path(__file__).parent / "bad_scenarios"
 EXPECTED: dict[str, list[str]] = yaml.safe_load((CORPUS / "expected.yaml").read_text())
@@ -203,7 +203,7 @@ def test_validate_ok_and_schema(capsys):
 
 def test_schema_accepts_shipped_scenario():
     jsonschema = pytest.importorskip("jsonschema")
-    from mission.scenario import json_schema
+    from mission.config import json_schema
 
     data = yaml.safe_load((REPO / "scenarios" / "mars_sol.yaml").read_text())
     jsonschema.validate(data, json_schema())

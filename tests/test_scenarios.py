@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 import policies.exploit  # noqa: F401  registers proficiency_ucb (used by beat_static.yaml)
-from mission.scenario import expand_sweep, load_scenario
+from mission.config import expand_sweep, load_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 FILES = sorted(SCENARIOS.glob("*.yaml"))

@@ -1,4 +1,4 @@
-"""Folder names of sweep cells (mission.scenario._slug and expand_sweep).
+"""Folder names of sweep cells (mission.config.sweep._slug and expand_sweep).
 
 Names must be informative for list and mapping values, safe on every file
 system, short, and distinct across cells.
@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 from conftest import small_scenario
 
-from mission.scenario import _grid_slugs, _slug, expand_sweep, load_scenario
+from mission.config import expand_sweep, load_scenario
+from mission.config.sweep import _grid_slugs, _slug
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 SAFE = re.compile(r"^[A-Za-z0-9._+=-]+$")

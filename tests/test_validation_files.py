@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from mission.cli import main
-from mission.scenario import (
+from mission.config import (
     MAX_DEPTH,
     MAX_FILE_BYTES,
     MAX_NODES,

@@ -22,9 +22,16 @@ import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
+from mission.config import (
+    NAME_MAX,
+    NAME_PATTERN,
+    REWARD_ACTOR_FEATURES,
+    SHARED_FEATURES,
+    ScenarioError,
+    check_name,
+    load_scenario,
+)
 from mission.ledger import BASE_COLUMNS
-from mission.options import NAME_MAX, NAME_PATTERN, check_name
-from mission.scenario import REWARD_ACTOR_FEATURES, SHARED_FEATURES, ScenarioError, load_scenario
 from mission.study import run_study
 from tests.test_validation_hostile import HOSTILE_NAMES
 

@@ -14,8 +14,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mission.options import NAME_MAX, check_name
-from mission.scenario import ScenarioError, load_scenario
+from mission.config import NAME_MAX, ScenarioError, check_name, load_scenario
 from policies import registry
 
 # A name refused, and why: the traps beyond commas, quotes and newlines.

@@ -71,7 +71,7 @@ class Scenario(Strict):
     analysis: Analysis = Field(default_factory=Analysis)
     executor: Executor = Field(default_factory=Executor)
     sweep: Sweep | None = None
-    # beyond the study (mission.options): each absent by default, the study's model
+    # beyond the study (mission.config.options): each absent by default, the study's model
     tasks: Tasks | None = None
     assistance: Assistance | None = None
     light_time: LightTime | None = None
