@@ -247,6 +247,11 @@ def events_per_run_bound(s: Scenario) -> float:
 
 
 def validate_data(data: dict[str, Any], source: str, lines: dict) -> Scenario:
+    """``data`` as a ``Scenario``, or ``ScenarioError`` with every problem of it.
+
+    ``source`` names the file in each problem and ``lines`` maps key paths to their
+    lines (empty for a mapping that came from no file).
+    """
     problems: list[Problem] = []
     try:
         origins = actors_with_origins(data.get("actors"))[1] if isinstance(data, dict) else []
