@@ -93,13 +93,23 @@ CELL_NAME_MAX = 200
 Name = Annotated[str, AfterValidator(check_name)]
 
 
-def _range_text(lo: float, hi: float, lo_open: bool, kind: str) -> str:
-    def num(x: float) -> str:
-        if x == 2**63 - 1:
-            return "2**63 - 1"
-        return str(int(x)) if float(x).is_integer() and abs(x) < 1e16 else f"{x:.6g}"
+#: seeds: numpy's SeedSequence takes non-negative integers; below 2^63 a seed also
+#: fits the int64 column a ledger or manifest is read back into
+SEED_MAX = 2**63 - 1
 
-    return f"{kind} {'>' if lo_open else '>='} {num(lo)} and <= {num(hi)}"
+
+def bound_text(bound: Any) -> str:
+    """A bound as messages write it: whole floats without ``.0``, the seed limit as
+    ``2**63 - 1`` rather than 19 digits."""
+    if bound == SEED_MAX:
+        return "2**63 - 1"
+    if isinstance(bound, float) and bound.is_integer() and abs(bound) < 1e16:
+        return str(int(bound))
+    return f"{bound:.6g}" if isinstance(bound, float) else str(bound)
+
+
+def _range_text(lo: float, hi: float, lo_open: bool, kind: str) -> str:
+    return f"{kind} {'>' if lo_open else '>='} {bound_text(lo)} and <= {bound_text(hi)}"
 
 
 def _not_bool(expected: str):
@@ -139,9 +149,6 @@ FACTOR_MAX = 1e6
 PositiveFloat = bounded(0.0, FACTOR_MAX, lo_open=True)
 NonNegativeFloat = bounded(0.0, FACTOR_MAX)
 Probability = bounded(0.0, 1.0)
-#: seeds: numpy's SeedSequence takes non-negative integers; below 2^63 a seed also
-#: fits the int64 column a ledger or manifest is read back into
-SEED_MAX = 2**63 - 1
 Seed = bounded_int(0, SEED_MAX)
 
 #: at most this many ticks per run (a 7-sol study at 5-minute ticks has 2,071)

@@ -12,7 +12,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from mission.config.base import SEED_MAX, FieldIssues, describe
+from mission.config.base import FieldIssues, bound_text, describe
 from mission.config.paths import dotted, model_at
 
 
@@ -57,14 +57,6 @@ def _number_kind(bound: Any) -> str:
     )
 
 
-def _bound(bound: Any) -> str:
-    if bound == SEED_MAX:
-        return "2**63 - 1"
-    if isinstance(bound, float) and bound.is_integer() and abs(bound) < 1e16:
-        return str(int(bound))
-    return f"{bound:.6g}" if isinstance(bound, float) else str(bound)
-
-
 _NUMBER_ERRORS = frozenset(
     {
         "greater_than",
@@ -103,7 +95,7 @@ def _field_range(root: type[BaseModel], loc: tuple) -> str | None:
         for attr, sign in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")):
             value = getattr(meta, attr, None)
             if value is not None:
-                parts.append(f"{sign} {_bound(value)}")
+                parts.append(f"{sign} {bound_text(value)}")
     if not parts:
         return None
     kind = "a whole number" if whole else "a finite number"
@@ -120,13 +112,13 @@ def _expected(root: type[BaseModel], err: dict, loc: tuple = ()) -> str:
     if kind == "int_parsing_size":
         return "expected a whole number of at most 19 digits"
     if kind == "greater_than":
-        return f"expected {_number_kind(ctx.get('gt'))} > {_bound(ctx.get('gt'))}"
+        return f"expected {_number_kind(ctx.get('gt'))} > {bound_text(ctx.get('gt'))}"
     if kind == "greater_than_equal":
-        return f"expected {_number_kind(ctx.get('ge'))} >= {_bound(ctx.get('ge'))}"
+        return f"expected {_number_kind(ctx.get('ge'))} >= {bound_text(ctx.get('ge'))}"
     if kind == "less_than_equal":
-        return f"expected {_number_kind(ctx.get('le'))} <= {_bound(ctx.get('le'))}"
+        return f"expected {_number_kind(ctx.get('le'))} <= {bound_text(ctx.get('le'))}"
     if kind == "less_than":
-        return f"expected {_number_kind(ctx.get('lt'))} < {_bound(ctx.get('lt'))}"
+        return f"expected {_number_kind(ctx.get('lt'))} < {bound_text(ctx.get('lt'))}"
     if kind in ("int_type", "int_parsing", "int_from_float"):
         return "expected a whole number"
     if kind in ("float_type", "float_parsing", "finite_number"):
