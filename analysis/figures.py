@@ -451,7 +451,7 @@ def relative_regret(
 ) -> list[Path]:
     """Final mean cumulative regret of `policy` relative to `reference`, one bar per cell.
 
-    `cells` needs a `ratio` column (see stats.relative_final_regret); bars are labelled
+    `cells` needs a `ratio` column (see stats.relative_row); bars are labelled
     by the swept values (sweep.csv columns other than cell and the counts by default).
     """
     if swept is None:

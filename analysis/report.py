@@ -19,7 +19,7 @@ from analysis.labels import (
     label_columns,
     value_labels,
 )
-from analysis.load import is_sweep, read_sweep_index
+from analysis.load import is_sweep
 from analysis.stats import (
     DEFAULT_POLICY,
     DEFAULT_REFERENCE,
@@ -344,8 +344,3 @@ def render(report: Report, console: Console | None = None) -> None:
     line = _fit_line(report)
     if line is not None:
         console.print(line)
-
-
-def sweep_cells(path: str | Path) -> pd.DataFrame:
-    """The sweep.csv table (re-exported for callers that only need the grid)."""
-    return read_sweep_index(path)

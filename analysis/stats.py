@@ -559,21 +559,6 @@ def scaling_fit(table: pd.DataFrame, factors: Sequence[str] | None = None) -> Sc
     )
 
 
-def relative_final_regret(
-    sweep_ledger: pd.DataFrame,
-    policy: str = DEFAULT_POLICY,
-    reference: str = DEFAULT_REFERENCE,
-) -> pd.DataFrame:
-    """Per cell: final mean cumulative regret of policy / that of reference."""
-    cols = cell_columns(sweep_ledger)
-    rows = []
-    for _, ledger in sweep_ledger.groupby("cell", observed=True, sort=False):
-        row = {c: ledger[c].iloc[0] for c in cols}
-        row.update(relative_row(summary_table(ledger), policy, reference))
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
 def relative_row(summary: pd.DataFrame, policy: str, reference: str) -> dict:
     """final regret of policy, of reference, and their ratio from one summary table."""
     final = dict(zip(summary["policy"], summary["final_cum_regret"], strict=True))

@@ -57,11 +57,7 @@ def _load() -> dict[str, type]:
         import importlib
 
         for module in _BUILTIN_MODULES:
-            try:
-                importlib.import_module(module)
-            except ModuleNotFoundError as exc:  # a family not written yet
-                if exc.name != module:
-                    raise
+            importlib.import_module(module)
         _loaded = True
     found = dict(_BUILTIN)
     for name, cls in _entry_point_classes().items():
