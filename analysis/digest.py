@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.contract import CELL, CUM_REGRET, EVENT, POLICY, REGRET, RUN
 from analysis.load import (
     DIGEST_COLUMNS,
     _tidy,
@@ -59,20 +60,20 @@ def digest_groups(groups: Iterable[pd.DataFrame]) -> StudyDigest:
         if not len(group):
             continue
         if first_run is None:
-            first = group["run"].iloc[0]
-            first_run = group[group["run"] == first].reset_index(drop=True)
+            first = group[RUN].iloc[0]
+            first_run = group[group[RUN] == first].reset_index(drop=True)
             first_group = group
         else:
             if moments is None:
                 moments, first_group = _moments(first_group), None
             moments = _combine(moments, _moments(group))
-        order += [p for p in map(str, pd.unique(group["policy"])) if p not in order]
+        order += [p for p in map(str, pd.unique(group[POLICY])) if p not in order]
         tables.append(per_run(group))
     if first_run is None:
         raise ValueError("the ledger has no rows")
     runs = pd.concat(tables, ignore_index=True) if len(tables) > 1 else tables[0]
-    runs["policy"] = pd.Categorical(runs["policy"].astype(str), categories=order)
-    runs = runs.sort_values(["policy", "run"], kind="stable").reset_index(drop=True)
+    runs[POLICY] = pd.Categorical(runs[POLICY].astype(str), categories=order)
+    runs = runs.sort_values([POLICY, RUN], kind="stable").reset_index(drop=True)
     curves = regret_curves(first_group) if moments is None else _curves(moments, order)
     return StudyDigest(runs, curves, first_run)
 
@@ -80,13 +81,13 @@ def digest_groups(groups: Iterable[pd.DataFrame]) -> StudyDigest:
 def _moments(group: pd.DataFrame) -> pd.DataFrame:
     """Per (policy, event): count, mean and sum of squared deviations of one group."""
     out = event_moments(group, "var")
-    out["policy"] = out["policy"].astype(str)
+    out[POLICY] = out[POLICY].astype(str)
     n = out["n"].to_numpy(dtype=float)
-    for name, column in (("cum", "cum_regret"), ("reg", "regret")):
+    for name, column in (("cum", CUM_REGRET), ("reg", REGRET)):
         var = out.pop(f"{column}_var").to_numpy()
         out[f"{name}_mean"] = out.pop(f"{column}_mean")
         out[f"{name}_m2"] = np.where(n > 1, var * (n - 1), 0.0)
-    return out.set_index(["policy", "event"])
+    return out.set_index([POLICY, EVENT])
 
 
 def _combine(a: pd.DataFrame, b: pd.DataFrame) -> pd.DataFrame:
@@ -117,16 +118,16 @@ def _combine(a: pd.DataFrame, b: pd.DataFrame) -> pd.DataFrame:
 def _curves(moments: pd.DataFrame, order: list[str]) -> pd.DataFrame:
     """``regret_curves``' columns from combined moments."""
     out = moments.reset_index()
-    out["policy"] = pd.Categorical(out["policy"], categories=order)
-    out = out.sort_values(["policy", "event"], kind="stable").reset_index(drop=True)
+    out[POLICY] = pd.Categorical(out[POLICY], categories=order)
+    out = out.sort_values([POLICY, EVENT], kind="stable").reset_index(drop=True)
     n = out["n"].to_numpy(dtype=float)
     root_n = np.sqrt(n)
     with np.errstate(invalid="ignore", divide="ignore"):
-        for name, column in (("cum", "cum_regret"), ("reg", "regret")):
+        for name, column in (("cum", CUM_REGRET), ("reg", REGRET)):
             sd = np.where(n > 1, np.sqrt(out.pop(f"{name}_m2").to_numpy() / (n - 1)), np.nan)
             out[f"{column}_mean"] = out.pop(f"{name}_mean")
             out[f"{column}_se"] = sd / root_n
-    first = ["policy", "event", "n", "cum_regret_mean", "cum_regret_se", "regret_mean", "regret_se"]
+    first = [POLICY, EVENT, "n", "cum_regret_mean", "cum_regret_se", "regret_mean", "regret_se"]
     return out[first + [c for c in out.columns if c not in first]]
 
 
@@ -144,7 +145,7 @@ def _runs_per_group(rows_of_first_run: int) -> int:
 
 def frame_groups(ledger: pd.DataFrame) -> Iterator[pd.DataFrame]:
     """A ledger in memory as the groups of whole runs ``read_digest`` would read."""
-    starts = _group_boundaries(ledger["run"].to_numpy())
+    starts = _group_boundaries(ledger[RUN].to_numpy())
     ends = np.r_[starts[1:], len(ledger)]
     size = _runs_per_group(int(ends[0] - starts[0])) if len(starts) else 1
     for i in range(0, len(starts), size):
@@ -172,7 +173,7 @@ def file_groups(
     last_run = None
     size = None
     for chunk in read_checked_chunks(path, columns, _CHUNK_ROWS):
-        run = chunk["run"].to_numpy()
+        run = chunk[RUN].to_numpy()
         begins = _group_boundaries(run)
         if last_run is not None and run[0] == last_run:
             begins = begins[1:]  # the previous chunk's last run goes on
@@ -213,4 +214,4 @@ def cell_digests(path: str | Path) -> Iterator[tuple[dict, StudyDigest]]:
     """(cell row of sweep.csv, digest of its ledger), one cell at a time."""
     path = Path(path)
     for row in read_sweep_index(path).to_dict("records"):
-        yield row, read_digest(path / str(row["cell"]))
+        yield row, read_digest(path / str(row[CELL]))

@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from analysis.contract import ACTOR, ASLEEP, CELL, CUM_REGRET, EVENT, HOURS, LOCATION, POLICY, RUN
 from analysis.digest import cell_digests, digest_frame, read_digest  # noqa: E402
 from analysis.labels import cell_labels, field_name, label_columns  # noqa: E402
 from analysis.load import (  # noqa: E402
@@ -124,8 +125,8 @@ def cumulative_regret(
     """Mean cumulative regret per policy vs event, bands of +-z SE, crossover marked."""
     fig, ax = plt.subplots(figsize=(8, 5))
     for policy in policy_order(curves):
-        c = curves[curves["policy"].astype(str) == policy]
-        x, m = c["event"].to_numpy(), c["cum_regret_mean"].to_numpy()
+        c = curves[curves[POLICY].astype(str) == policy]
+        x, m = c[EVENT].to_numpy(), c["cum_regret_mean"].to_numpy()
         se = np.nan_to_num(c["cum_regret_se"].to_numpy())
         colour = policy_colour(policy)
         ax.plot(x, m, color=colour, lw=1.6, label=policy)
@@ -183,7 +184,7 @@ def regret_per_event(
     result = result if result is not None else anova(ledger, runs)
     pairs = pairs if pairs is not None else tukey(ledger, level, runs)
     letters = (
-        compact_letters(dict(zip(table["policy"], table["mean"], strict=True)), pairs)
+        compact_letters(dict(zip(table[POLICY], table["mean"], strict=True)), pairs)
         if len(pairs)
         else {}
     )
@@ -192,14 +193,14 @@ def regret_per_event(
     means = table["mean"].to_numpy()
     low = np.nan_to_num(means - table["ci_low"].to_numpy())
     high = np.nan_to_num(table["ci_high"].to_numpy() - means)
-    colours = [policy_colour(p) for p in table["policy"]]
+    colours = [policy_colour(p) for p in table[POLICY]]
     ax.bar(x, means, color=colours, alpha=0.85, width=0.6)
     ax.errorbar(x, means, yerr=[low, high], fmt="none", ecolor="black", capsize=5, lw=1.2)
     top = float(np.nanmax(means + high)) if len(means) else 1.0
-    for xi, policy, m, h in zip(x, table["policy"], means, high, strict=True):
+    for xi, policy, m, h in zip(x, table[POLICY], means, high, strict=True):
         if policy in letters:
             ax.text(xi, m + h + 0.02 * top, letters[policy], ha="center", va="bottom", fontsize=10)
-    ax.set_xticks(x, table["policy"], rotation=20, ha="right")
+    ax.set_xticks(x, table[POLICY], rotation=20, ha="right")
     ax.set_ylabel("mean regret per event (reward units)")
     ax.set_ylim(0, top * 1.25)
     anova_text = (
@@ -230,22 +231,22 @@ def single_run(
 ) -> list[Path]:
     """One run's cumulative regret per policy, with each choice of an asleep actor marked."""
     if run is None:
-        run = int(ledger["run"].iloc[0])
-    one = ledger[ledger["run"] == run]
-    use_hours = "hours" in one.columns
+        run = int(ledger[RUN].iloc[0])
+    one = ledger[ledger[RUN] == run]
+    use_hours = HOURS in one.columns
     fig, ax = plt.subplots(figsize=(8, 5))
     marked = False
     for policy in policy_order(one):
-        p = one[one["policy"].astype(str) == policy].sort_values("event")
-        x = p["hours"].to_numpy() if use_hours else p["event"].to_numpy()
+        p = one[one[POLICY].astype(str) == policy].sort_values(EVENT)
+        x = p[HOURS].to_numpy() if use_hours else p[EVENT].to_numpy()
         colour = policy_colour(policy)
-        ax.plot(x, p["cum_regret"].to_numpy(), color=colour, lw=1.5, label=policy)
-        if "asleep" in p.columns:
-            bad = p["asleep"].to_numpy(dtype=bool)
+        ax.plot(x, p[CUM_REGRET].to_numpy(), color=colour, lw=1.5, label=policy)
+        if ASLEEP in p.columns:
+            bad = p[ASLEEP].to_numpy(dtype=bool)
             if bad.any():
                 marked = True
                 ax.scatter(
-                    x[bad], p["cum_regret"].to_numpy()[bad], marker="x", s=22, color=colour, lw=1
+                    x[bad], p[CUM_REGRET].to_numpy()[bad], marker="x", s=22, color=colour, lw=1
                 )
     if marked:
         ax.scatter([], [], marker="x", color="black", label="asleep / off-duty actor chosen")
@@ -272,19 +273,19 @@ def actor_trace(
     name: str = "actor_trace",
 ) -> list[Path]:
     """One actor's state variables over a run, location shaded behind every panel."""
-    if run is None and "run" in trace.columns:
-        run = int(trace["run"].iloc[0])
-    one = trace if run is None else trace[trace["run"] == run]
+    if run is None and RUN in trace.columns:
+        run = int(trace[RUN].iloc[0])
+    one = trace if run is None else trace[trace[RUN] == run]
     if actor is None:
-        actor = str(one["actor"].iloc[0])
-    one = one[one["actor"].astype(str) == actor].sort_values("hours")
+        actor = str(one[ACTOR].iloc[0])
+    one = one[one[ACTOR].astype(str) == actor].sort_values(HOURS)
     panels = [(c, label) for c, label in _TRACE_PANELS if c in one.columns]
     fig, axes = plt.subplots(len(panels), 1, figsize=(8, 1.7 * len(panels) + 1), sharex=True)
     axes = np.atleast_1d(axes)
-    hours = one["hours"].to_numpy()
+    hours = one[HOURS].to_numpy()
     spans = []
-    if "location" in one.columns and len(one):
-        loc = one["location"].astype(str).to_numpy()
+    if LOCATION in one.columns and len(one):
+        loc = one[LOCATION].astype(str).to_numpy()
         change = np.flatnonzero(loc[1:] != loc[:-1]) + 1
         starts = np.r_[0, change]
         ends = np.r_[change, len(loc) - 1]
@@ -480,7 +481,7 @@ def relative_regret(
         ticks = cell_labels(cells, swept, names="scalars")
         flat = cell_labels(cells, swept, sep=" | ", names="scalars")
     else:
-        ticks = flat = [str(c) for c in cells["cell"]]
+        ticks = flat = [str(c) for c in cells[CELL]]
     ax.set_xticks(x, ticks, fontsize=8)
     ax.set_ylabel(f"final regret, {policy} / {reference}")
     ax.set_xlabel(

@@ -15,9 +15,11 @@ from typing import Any, Literal
 
 import pandas as pd
 
+from analysis.contract import CELL
+
 # Columns of sweep.csv (and of the per-cell crossover table) that are not swept fields.
 DERIVED_COLUMNS = ("n_actors", "n_crew", "n_ground", "n_subtasks")
-META_COLUMNS = ("cell", "crossover", "reason", "policy_final", "reference_final", "ratio")
+META_COLUMNS = (CELL, "crossover", "reason", "policy_final", "reference_final", "ratio")
 
 LABEL_WIDTH = 28
 ELLIPSIS = "\u2026"
@@ -177,7 +179,7 @@ def cell_labels(
     """
     columns = label_columns(cells) if columns is None else columns
     if not columns:
-        return [truncate(str(c), width) for c in cells["cell"]]
+        return [truncate(str(c), width) for c in cells[CELL]]
     per_column = {c: value_labels(cells[c].tolist(), width) for c in columns}
     named = {
         c: names is True or (names == "scalars" and not _containers(cells[c])) for c in columns

@@ -20,25 +20,40 @@ from typing import IO, Any
 import numpy as np
 import pandas as pd
 
-LEDGER_NAMES = ("ledger.csv", "ledger.csv.gz")
-TRACE_NAMES = ("trace.csv", "trace.csv.gz")
-SWEEP_NAME = "sweep.csv"
-
-# Repeated strings are stored as categories: a 500-run ledger has millions of rows
-# but only a handful of distinct policy/actor/location values.
-_CATEGORY_COLUMNS = ("policy", "robot", "subtask", "actor", "location", "oracle_actor")
-_INT_COLUMNS = {"run": "int32", "event": "int32", "seed": "int64"}
-_TRACE_CATEGORIES = ("actor", "kind", "location")
+from analysis.contract import (
+    ACTOR,
+    ASLEEP,
+    BASE_COLUMNS,
+    CATEGORY_COLUMNS,
+    CELL,
+    CUM_REGRET,
+    EVENT,
+    FAILED_RUNS_FILE,
+    HOURS,
+    INT_DTYPES,
+    LEDGER_NAMES,
+    LOCATION,
+    POLICY,
+    REGRET,
+    RESOLVED_SCENARIO_FILE,
+    REWARD,
+    RUN,
+    SWEEP_FILE,
+    TASK_COLUMNS,
+    TRACE_CATEGORY_COLUMNS,
+    TRACE_NAMES,
+    is_context_column,
+)
 
 # What a writer may have put for a missing number (ours writes "nan")
 _MISSING_NUMBER = ["", "nan", "NaN", "NAN", "-nan", "NA", "N/A", "n/a", "null", "NULL", "None"]
 
 # The columns the statistics and figures need; everything else (context features,
 # seeds, probabilities) is only read when asked for.
-STATS_COLUMNS = ("run", "policy", "event", "regret", "cum_regret", "reward", "asleep")
-FIGURE_COLUMNS = (*STATS_COLUMNS, "hours", "actor", "location")
+STATS_COLUMNS = (RUN, POLICY, EVENT, REGRET, CUM_REGRET, REWARD, ASLEEP)
+FIGURE_COLUMNS = (*STATS_COLUMNS, HOURS, ACTOR, LOCATION)
 #: what a study's digest reads (``analysis.digest``): every statistic and study figure
-DIGEST_COLUMNS = (*STATS_COLUMNS, "hours")
+DIGEST_COLUMNS = (*STATS_COLUMNS, HOURS)
 
 
 def ledger_file(path: str | Path) -> Path:
@@ -54,7 +69,7 @@ def ledger_file(path: str | Path) -> Path:
 
 def is_sweep(path: str | Path) -> bool:
     """A sweep folder is recognised by its sweep.csv index of cells."""
-    return (Path(path) / SWEEP_NAME).is_file()
+    return (Path(path) / SWEEP_FILE).is_file()
 
 
 def _read_header(path: Path) -> list[str]:
@@ -99,7 +114,7 @@ def _csv_options(path: Path, columns: Iterable[str] | None) -> dict[str, Any]:
         wanted_set = set(columns)
         missing = sorted(wanted_set - set(header))
         # Absent optional columns are tolerated except those the statistics need.
-        needed_missing = [c for c in missing if c in ("run", "policy", "event")]
+        needed_missing = [c for c in missing if c in (RUN, POLICY, EVENT)]
         if needed_missing:
             raise ValueError(f"{path}: ledger lacks required columns {needed_missing}")
         wanted = [c for c in header if c in wanted_set]
@@ -108,11 +123,11 @@ def _csv_options(path: Path, columns: Iterable[str] | None) -> dict[str, Any]:
 
 def _parse_options(wanted: list[str], text: Iterable[str] = ()) -> dict[str, Any]:
     """read_csv's options for the ``wanted`` columns; ``text``: read as strings."""
-    dtype: dict[str, str] = {c: "category" for c in _CATEGORY_COLUMNS if c in wanted}
-    dtype.update({c: t for c, t in _INT_COLUMNS.items() if c in wanted})
+    dtype: dict[str, str] = {c: "category" for c in CATEGORY_COLUMNS if c in wanted}
+    dtype.update({c: t for c, t in INT_DTYPES.items() if c in wanted})
     dtype.update({c: "object" for c in text if c in wanted and c not in dtype})
     for c in wanted:
-        if c not in dtype and c != "asleep":
+        if c not in dtype and c != ASLEEP:
             dtype[c] = "float64"
     # Only numbers may be missing: an actor or subtask may well be named "NA" or
     # "null", which pandas would otherwise read as a missing value.
@@ -122,9 +137,9 @@ def _parse_options(wanted: list[str], text: Iterable[str] = ()) -> dict[str, Any
 
 def _tidy(frame: pd.DataFrame) -> pd.DataFrame:
     """Booleans as booleans; categories without unused values, in order of appearance."""
-    if "asleep" in frame.columns:
-        frame["asleep"] = _as_bool(frame["asleep"])
-    for c in _CATEGORY_COLUMNS:
+    if ASLEEP in frame.columns:
+        frame[ASLEEP] = _as_bool(frame[ASLEEP])
+    for c in CATEGORY_COLUMNS:
         if c in frame.columns:
             frame[c] = _in_appearance_order(frame[c].cat.remove_unused_categories())
     return frame
@@ -147,8 +162,8 @@ def frame_from_columns(columns: dict[str, Any]) -> pd.DataFrame:
             codes, labels = values
             column = pd.Series(pd.Categorical.from_codes(codes, categories=list(labels)))
             data[name] = _in_appearance_order(column.cat.remove_unused_categories())
-        elif name in _INT_COLUMNS:
-            data[name] = values.astype(_INT_COLUMNS[name], copy=False)
+        elif name in INT_DTYPES:
+            data[name] = values.astype(INT_DTYPES[name], copy=False)
         elif values.dtype == bool:
             data[name] = values
         else:
@@ -158,10 +173,10 @@ def frame_from_columns(columns: dict[str, Any]) -> pd.DataFrame:
 
 def read_sweep_index(path: str | Path) -> pd.DataFrame:
     """The sweep's cell table: cell, swept field columns, n_actors, n_subtasks."""
-    index = pd.read_csv(Path(path) / SWEEP_NAME)
-    if "cell" not in index.columns:
-        raise ValueError(f"{path}/{SWEEP_NAME} has no 'cell' column")
-    index["cell"] = index["cell"].astype(str)
+    index = pd.read_csv(Path(path) / SWEEP_FILE)
+    if CELL not in index.columns:
+        raise ValueError(f"{path}/{SWEEP_FILE} has no {CELL!r} column")
+    index[CELL] = index[CELL].astype(str)
     return index
 
 
@@ -175,7 +190,7 @@ def iter_cells(
     path = Path(path)
     cols = None if columns is None else list(columns)
     for row in read_sweep_index(path).to_dict("records"):
-        yield row, read_ledger(path / str(row["cell"]), cols)
+        yield row, read_ledger(path / str(row[CELL]), cols)
 
 
 def _unify_categories(frames: list[pd.DataFrame]) -> list[pd.DataFrame]:
@@ -216,7 +231,7 @@ def load_sweep(path: str | Path, columns: Iterable[str] | None = None) -> pd.Dat
             ledger.insert(pos, col, column)
         frames.append(ledger)
     if not frames:
-        raise ValueError(f"{path}/{SWEEP_NAME} lists no cells")
+        raise ValueError(f"{path}/{SWEEP_FILE} lists no cells")
     frame = pd.concat(_unify_categories(frames), ignore_index=True)
     frame.attrs["cell_columns"] = cell_columns
     return frame
@@ -251,11 +266,11 @@ def load_trace(path: str | Path) -> pd.DataFrame:
     if found is None:
         raise FileNotFoundError(f"no {' or '.join(TRACE_NAMES)} in {path}")
     header = _read_header(found)
-    dtype = {c: "category" for c in _TRACE_CATEGORIES if c in header}
-    if "run" in header:
-        dtype["run"] = "int32"
+    dtype = {c: "category" for c in TRACE_CATEGORY_COLUMNS if c in header}
+    if RUN in header:
+        dtype[RUN] = INT_DTYPES[RUN]
     frame = pd.read_csv(found, dtype=dtype)
-    for c in _TRACE_CATEGORIES:
+    for c in TRACE_CATEGORY_COLUMNS:
         if c in frame.columns:
             frame[c] = _in_appearance_order(frame[c])
     return frame
@@ -269,40 +284,8 @@ def load_trace(path: str | Path) -> pd.DataFrame:
 # neither read twice nor loaded whole. Only when a problem is found is the file
 # scanned again, to name the first bad line exactly.
 
-#: the columns every ledger has (docs/ledger.md); ``z_``/``x_`` columns vary
-REQUIRED_COLUMNS = (
-    "run",
-    "seed",
-    "policy",
-    "event",
-    "tick",
-    "hours",
-    "robot",
-    "subtask",
-    "actor",
-    "location",
-    "asleep",
-    "probability",
-    "benefit",
-    "cost",
-    "reward",
-    "observed_reward",
-    "oracle_actor",
-    "oracle_reward",
-    "regret",
-    "cum_regret",
-)
-#: the columns a task-mode ledger (``failures.mode: tasks``) adds
-TASK_COLUMNS = (
-    "request_hours",
-    "start_hours",
-    "end_hours",
-    "wait_hours",
-    "help_hours",
-    "delay_hours",
-)
 # Numbers the statistics use: NaN or inf in any of them would pass into the report.
-_FINITE_COLUMNS = ("regret", "reward", "cum_regret", "hours")
+_FINITE_COLUMNS = (REGRET, REWARD, CUM_REGRET, HOURS)
 _BOOL_TEXT = frozenset({"true", "false", "1", "0", "1.0", "0.0", "yes", "no"})
 _LONGEST_LINE = 1 << 20  # a ledger line is a few hundred bytes; more is not a ledger
 _BLOCK = 16 << 20  # bytes per block when a bad line is searched for
@@ -340,7 +323,7 @@ def expected_of(folder: str | Path) -> Expected:
 
     folder = Path(folder)
     try:
-        data = yaml.safe_load((folder / "scenario.resolved.yaml").read_text())
+        data = yaml.safe_load((folder / RESOLVED_SCENARIO_FILE).read_text())
     except (OSError, UnicodeDecodeError, yaml.YAMLError):
         data = None
     data = data if isinstance(data, dict) else {}
@@ -357,10 +340,10 @@ def expected_of(folder: str | Path) -> Expected:
     tasks = None if mode is None else mode == "tasks"
     failed: set[int] = set()
     try:
-        with open(folder / "failed_runs.csv", newline="") as fh:
+        with open(folder / FAILED_RUNS_FILE, newline="") as fh:
             for row in csv.DictReader(fh):
                 with contextlib.suppress(TypeError, ValueError):
-                    failed.add(int(row.get("run") or ""))
+                    failed.add(int(row.get(RUN) or ""))
     except (OSError, UnicodeDecodeError, csv.Error):
         pass
     return Expected(runs, policies, tasks, frozenset(failed))
@@ -731,19 +714,19 @@ def _value_problem(frame: pd.DataFrame, last: str) -> tuple[int, str] | None:
                     ~np.isfinite(values),
                     lambda i, c=column, v=values: f"{c} is {v[i]} (expected a finite number)",
                 )
-    if "regret" in frame.columns:
-        regret = frame["regret"].to_numpy()
+    if REGRET in frame.columns:
+        regret = frame[REGRET].to_numpy()
         if regret.min() < 0:
-            scale = np.abs(frame["reward"].to_numpy()) if "reward" in frame.columns else 0.0
+            scale = np.abs(frame[REWARD].to_numpy()) if REWARD in frame.columns else 0.0
             first(
                 regret < -1e-9 * np.maximum(1.0, scale),
                 lambda i: (
                     f"regret is {regret[i]} (regret is oracle_reward - reward: never negative)"
                 ),
             )
-    if "asleep" in frame.columns and frame["asleep"].dtype != bool:
-        text = frame["asleep"].astype(str).str.strip().str.lower()
-        values = frame["asleep"].to_numpy()
+    if ASLEEP in frame.columns and frame[ASLEEP].dtype != bool:
+        text = frame[ASLEEP].astype(str).str.strip().str.lower()
+        values = frame[ASLEEP].to_numpy()
         first(
             ~text.isin(_BOOL_TEXT).to_numpy(),
             lambda i: f"asleep is {values[i]!r} (expected True or False)",
@@ -761,7 +744,7 @@ def _value_problem(frame: pd.DataFrame, last: str) -> tuple[int, str] | None:
 
 def _converted(text: str, column: str) -> str | None:
     """Why one field of a row pandas could not convert is wrong (None: it is fine)."""
-    if column in _INT_COLUMNS:
+    if column in INT_DTYPES:
         try:
             value = float(text)
         except ValueError:
@@ -769,7 +752,7 @@ def _converted(text: str, column: str) -> str | None:
         if not value.is_integer() or not 0 <= value <= _INT32_MAX:
             return f"{column} is {text!r} (expected a whole number from 0 to {_INT32_MAX})"
         return None
-    if column == "asleep" or column in _CATEGORY_COLUMNS:
+    if column == ASLEEP or column in CATEGORY_COLUMNS:
         return None
     if text in _MISSING_NUMBER:
         return None
@@ -830,7 +813,7 @@ def read_checked_chunks(
     try:
         names = _header(raw, path)
         tasks = expected.tasks if expected.tasks is not None else TASK_COLUMNS[0] in names
-        required = REQUIRED_COLUMNS + (TASK_COLUMNS if tasks else ())
+        required = BASE_COLUMNS + (TASK_COLUMNS if tasks else ())
         lacking = [c for c in required if c not in names]
         if lacking:
             raise LedgerError(
@@ -840,10 +823,10 @@ def read_checked_chunks(
                 f"lists the columns of a {'task-mode ' if tasks else ''}ledger)",
             )
         last = names[-1]
-        wanted = set(columns) | {"run", "policy", "event", last}
+        wanted = set(columns) | {RUN, POLICY, EVENT, last}
         usecols = [c for c in names if c in wanted]
         # the last column is read too (see above): as a number if the format says so
-        numeric = last in REQUIRED_COLUMNS + TASK_COLUMNS or last.startswith(("z_", "x_"))
+        numeric = last in BASE_COLUMNS + TASK_COLUMNS or is_context_column(last)
         options = _parse_options(usecols, () if numeric else (last,))
         stream = _CheckedStream(raw)
         structure = _Structure(path, expected, tasks)
@@ -892,8 +875,8 @@ def read_checked_chunks(
                     continue
                 bad = _value_problem(chunk, last)
                 try:
-                    pid = structure.ids_of(chunk["policy"])
-                    structure.check(chunk["run"].to_numpy(), pid, chunk["event"].to_numpy(), done)
+                    pid = structure.ids_of(chunk[POLICY])
+                    structure.check(chunk[RUN].to_numpy(), pid, chunk[EVENT].to_numpy(), done)
                 except LedgerError as exc:
                     if bad is None or exc.line is None or exc.line <= done + bad[0] + 2:
                         raise refuse(exc.line or done + 2, exc.message) from None

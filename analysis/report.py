@@ -11,6 +11,7 @@ import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
+from analysis.contract import CELL, POLICY, SUMMARY_FILE
 from analysis.digest import StudyDigest, cell_digests, digest_frame, read_digest
 from analysis.labels import (
     DERIVED_COLUMNS,
@@ -110,7 +111,7 @@ def analyze(
     runs = digest.runs  # shared by the summary, the ANOVA and Tukey
     summary = summary_table(None, level, runs)
     pairs = tukey(None, level, runs)
-    means = dict(zip(summary["policy"], summary["regret_per_event"], strict=True))
+    means = dict(zip(summary[POLICY], summary["regret_per_event"], strict=True))
     folder = path if path.is_dir() else path.parent
     return Report(
         kind="study",
@@ -120,7 +121,7 @@ def analyze(
         tukey=pairs,
         crossover=crossover(digest.curves, policy, reference, z),
         letters=compact_letters(means, pairs) if len(pairs) else {},
-        summary_matches_file=summary_matches(summary, folder / "summary.csv"),
+        summary_matches_file=summary_matches(summary, folder / SUMMARY_FILE),
         digest=digest,
     )
 
@@ -130,15 +131,15 @@ def _analyze_sweep(path: Path, policy: str, reference: str, z: float, level: flo
     rows, summaries, matches = [], [], []
     for cell, digest in cell_digests(path):
         summary = summary_table(None, level, digest.runs)
-        matches.append(summary_matches(summary, path / str(cell["cell"]) / "summary.csv"))
+        matches.append(summary_matches(summary, path / str(cell[CELL]) / SUMMARY_FILE))
         row = cell_crossover_row(None, cell, policy, reference, z, curves=digest.curves)
         row.update(relative_row(summary, policy, reference))
         rows.append(row)
-        summaries.append(summary.assign(cell=str(cell["cell"])))
+        summaries.append(summary.assign(cell=str(cell[CELL])))
     cells = pd.DataFrame(rows)
     summary = pd.concat(summaries, ignore_index=True) if summaries else pd.DataFrame()
     if len(summary):
-        summary = summary[["cell", *[c for c in summary.columns if c != "cell"]]]
+        summary = summary[[CELL, *[c for c in summary.columns if c != CELL]]]
     known = [m for m in matches if m is not None]
     # sweep.csv always has the counts; fitting against counts that are the same in
     # every cell (a sweep over a model parameter) would report a meaningless fit.
@@ -264,11 +265,11 @@ def _cells_table(cells: pd.DataFrame) -> tuple[Table, str | None]:
         note = ", ".join(parts) + " in every cell"
         if not varying_factors(cells):
             note += ": no scaling fit"
-    names = [str(c) for c in cells["cell"]]
+    names = [str(c) for c in cells[CELL]]
     show_names = _show_names(cells)
     table = Table(title="Crossover per sweep cell")
     if show_names:
-        table.add_column("cell", no_wrap=True, overflow="ellipsis")
+        table.add_column(CELL, no_wrap=True, overflow="ellipsis")
     else:
         table.add_column("#", justify="right", no_wrap=True)
     labels = {c: value_labels(cells[c].tolist(), _TABLE_LABEL_WIDTH) for c in fields}
@@ -295,7 +296,7 @@ def _show_names(cells: pd.DataFrame) -> bool:
     """Whether the cell table shows folder names (else row numbers, in sweep.csv order)."""
     fields = [c for c in label_columns(cells) if c not in DERIVED_COLUMNS]
     # Without a varying swept field the folder name is the only label, shown in full.
-    return not fields or max((len(str(c)) for c in cells["cell"]), default=0) <= _TABLE_CELL_WIDTH
+    return not fields or max((len(str(c)) for c in cells[CELL]), default=0) <= _TABLE_CELL_WIDTH
 
 
 def _fit_line(report: Report) -> str | None:

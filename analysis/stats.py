@@ -15,6 +15,22 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
+from analysis.contract import (
+    ACTOR,
+    ASLEEP,
+    CELL,
+    CUM_REGRET,
+    EVENT,
+    HOURS,
+    LOCATION,
+    ORACLE_ACTOR,
+    POLICY,
+    REGRET,
+    REWARD,
+    RUN,
+    SUBTASK,
+)
+
 DEFAULT_POLICY = "linucb_hybrid"
 DEFAULT_REFERENCE = "informed_static"
 DEFAULT_Z = 5.0
@@ -25,7 +41,7 @@ DEFAULT_Z = 5.0
 
 def policy_order(ledger: pd.DataFrame) -> list[str]:
     """Policies in order of first appearance (the scenario's order)."""
-    return [str(p) for p in pd.unique(ledger["policy"])]
+    return [str(p) for p in pd.unique(ledger[POLICY])]
 
 
 def _with_ordered_policy(ledger: pd.DataFrame, columns: list[str]) -> pd.DataFrame:
@@ -36,33 +52,33 @@ def _with_ordered_policy(ledger: pd.DataFrame, columns: list[str]) -> pd.DataFra
     """
     order = policy_order(ledger)
     frame = ledger[columns]
-    col = frame["policy"]
+    col = frame[POLICY]
     if isinstance(col.dtype, pd.CategoricalDtype):
         # Re-coding a category is cheap; converting millions of rows to str is not.
         col = col.cat.rename_categories([str(c) for c in col.cat.categories])
-        frame["policy"] = col.cat.set_categories(order)
+        frame[POLICY] = col.cat.set_categories(order)
     else:
-        frame["policy"] = pd.Categorical(col, categories=order)
+        frame[POLICY] = pd.Categorical(col, categories=order)
     return frame
 
 
 def per_run(ledger: pd.DataFrame) -> pd.DataFrame:
     """One row per (policy, run): events, sums, final cumulative regret."""
-    cols = ["policy", "run", "event", "regret"]
-    cols += [c for c in ("cum_regret", "reward", "asleep") if c in ledger.columns]
+    cols = [POLICY, RUN, EVENT, REGRET]
+    cols += [c for c in (CUM_REGRET, REWARD, ASLEEP) if c in ledger.columns]
     frame = _with_ordered_policy(ledger, cols)
-    grouped = frame.groupby(["policy", "run"], observed=True, sort=True)
-    agg = {"events": ("event", "size"), "regret_sum": ("regret", "sum")}
-    if "reward" in frame:
-        agg["reward_sum"] = ("reward", "sum")
-    if "asleep" in frame:
-        agg["asleep_sum"] = ("asleep", "sum")
+    grouped = frame.groupby([POLICY, RUN], observed=True, sort=True)
+    agg = {"events": (EVENT, "size"), "regret_sum": (REGRET, "sum")}
+    if REWARD in frame:
+        agg["reward_sum"] = (REWARD, "sum")
+    if ASLEEP in frame:
+        agg["asleep_sum"] = (ASLEEP, "sum")
     out = grouped.agg(**agg)
-    if "cum_regret" in frame:
+    if CUM_REGRET in frame:
         # The row with the largest event index holds the run's final cumulative regret;
         # this does not depend on the ledger's row order.
-        last = grouped["event"].idxmax()
-        out["final_cum_regret"] = frame.loc[last.to_numpy(), "cum_regret"].to_numpy()
+        last = grouped[EVENT].idxmax()
+        out["final_cum_regret"] = frame.loc[last.to_numpy(), CUM_REGRET].to_numpy()
     else:
         out["final_cum_regret"] = out["regret_sum"]
     out["mean_regret"] = out["regret_sum"] / out["events"]
@@ -90,11 +106,11 @@ def run_mean_ci(
     """
     runs = per_run(ledger) if runs is None else runs
     rows = []
-    for policy, group in runs.groupby("policy", observed=True, sort=True):
+    for policy, group in runs.groupby(POLICY, observed=True, sort=True):
         mean, low, high = t_interval(group["mean_regret"].to_numpy(), level)
         rows.append(
             {
-                "policy": str(policy),
+                POLICY: str(policy),
                 "runs": len(group),
                 "mean": mean,
                 "ci_low": low,
@@ -111,17 +127,17 @@ def event_moments(ledger: pd.DataFrame, spread: str) -> pd.DataFrame:
     """Per policy and event: n, and the mean and ``spread`` ("std" or "var") over runs
     of cum_regret and regret (columns ``cum_regret_mean``, ``cum_regret_<spread>``, ...),
     and hours_mean when the ledger has `hours`."""
-    cols = ["policy", "event", "regret", "cum_regret"]
-    if "hours" in ledger.columns:
-        cols.append("hours")
+    cols = [POLICY, EVENT, REGRET, CUM_REGRET]
+    if HOURS in ledger.columns:
+        cols.append(HOURS)
     frame = _with_ordered_policy(ledger, cols)
-    grouped = frame.groupby(["policy", "event"], observed=True, sort=True)
-    agg = {"n": ("cum_regret", "count")}
-    for column in ("cum_regret", "regret"):
+    grouped = frame.groupby([POLICY, EVENT], observed=True, sort=True)
+    agg = {"n": (CUM_REGRET, "count")}
+    for column in (CUM_REGRET, REGRET):
         agg[f"{column}_mean"] = (column, "mean")
         agg[f"{column}_{spread}"] = (column, spread)
-    if "hours" in frame:
-        agg["hours_mean"] = ("hours", "mean")
+    if HOURS in frame:
+        agg["hours_mean"] = (HOURS, "mean")
     return grouped.agg(**agg).reset_index()
 
 
@@ -136,7 +152,7 @@ def regret_curves(ledger: pd.DataFrame) -> pd.DataFrame:
     root_n = np.sqrt(out["n"].to_numpy(dtype=float))
     out["cum_regret_se"] = out.pop("cum_regret_std") / root_n
     out["regret_se"] = out.pop("regret_std") / root_n
-    first = ["policy", "event", "n", "cum_regret_mean", "cum_regret_se", "regret_mean", "regret_se"]
+    first = [POLICY, EVENT, "n", "cum_regret_mean", "cum_regret_se", "regret_mean", "regret_se"]
     return out[first + [c for c in out.columns if c not in first]]
 
 
@@ -144,7 +160,7 @@ def regret_curves(ledger: pd.DataFrame) -> pd.DataFrame:
 
 
 SUMMARY_COLUMNS = (
-    "policy",
+    POLICY,
     "runs",
     "events_per_run",
     "final_cum_regret",
@@ -173,12 +189,12 @@ def summary_table(
     """
     runs = per_run(ledger) if runs is None else runs
     rows = []
-    for policy, group in runs.groupby("policy", observed=True, sort=True):
+    for policy, group in runs.groupby(POLICY, observed=True, sort=True):
         mean, low, high = t_interval(group["final_cum_regret"].to_numpy(), level)
         events = group["events"].sum()
         rows.append(
             {
-                "policy": str(policy),
+                POLICY: str(policy),
                 "runs": len(group),
                 "events_per_run": float(group["events"].mean()),
                 "final_cum_regret": mean,
@@ -237,7 +253,7 @@ def _groups(
 ) -> tuple[list[str], list[np.ndarray]]:
     runs = per_run(ledger) if runs is None else runs
     names, groups = [], []
-    for policy, group in runs.groupby("policy", observed=True, sort=True):
+    for policy, group in runs.groupby(POLICY, observed=True, sort=True):
         names.append(str(policy))
         groups.append(group["mean_regret"].to_numpy(dtype=float))
     return names, groups
@@ -374,8 +390,8 @@ def crossover(
                 reference,
                 z,
             )
-    pol = curves[curves["policy"].astype(str) == policy].set_index("event")
-    ref = curves[curves["policy"].astype(str) == reference].set_index("event")
+    pol = curves[curves[POLICY].astype(str) == policy].set_index(EVENT)
+    ref = curves[curves[POLICY].astype(str) == reference].set_index(EVENT)
     events = pol.index.intersection(ref.index).sort_values()
     if len(events) == 0:
         return Crossover(None, "the two policies share no event index", policy, reference, z)
@@ -428,7 +444,7 @@ def cell_columns(sweep_ledger: pd.DataFrame) -> list[str]:
     if cols:
         return list(cols)
     columns = list(sweep_ledger.columns)
-    return columns[: columns.index("run")] if "run" in columns else ["cell"]
+    return columns[: columns.index(RUN)] if RUN in columns else [CELL]
 
 
 def crossover_by_cell(
@@ -440,11 +456,11 @@ def crossover_by_cell(
     """One row per sweep cell: its sweep.csv values, the crossover event (NaN if none), why."""
     cols = cell_columns(sweep_ledger)
     rows = []
-    for cell, ledger in sweep_ledger.groupby("cell", observed=True, sort=False):
+    for cell, ledger in sweep_ledger.groupby(CELL, observed=True, sort=False):
         rows.append(
             cell_crossover_row(ledger, {c: ledger[c].iloc[0] for c in cols}, policy, reference, z)
         )
-        rows[-1]["cell"] = str(cell)
+        rows[-1][CELL] = str(cell)
     return pd.DataFrame(rows)
 
 
@@ -464,10 +480,10 @@ def cell_crossover_row(
     row = dict(cell)
     columns = ledger.columns if ledger is not None else ()
     # Cells whose sweep.csv lacks the counts get them from the ledger itself.
-    if "n_subtasks" not in row and "subtask" in columns:
-        row["n_subtasks"] = int(ledger["subtask"].nunique())
-    if "n_actors" not in row and "oracle_actor" in columns and "actor" in columns:
-        actors = pd.concat([ledger["actor"].astype(str), ledger["oracle_actor"].astype(str)])
+    if "n_subtasks" not in row and SUBTASK in columns:
+        row["n_subtasks"] = int(ledger[SUBTASK].nunique())
+    if "n_actors" not in row and ORACLE_ACTOR in columns and ACTOR in columns:
+        actors = pd.concat([ledger[ACTOR].astype(str), ledger[ORACLE_ACTOR].astype(str)])
         row["n_actors"] = int(actors.nunique())
     result = crossover(regret_curves(ledger) if curves is None else curves, policy, reference, z)
     row["crossover"] = math.nan if result.event is None else float(result.event)
@@ -561,7 +577,7 @@ def scaling_fit(table: pd.DataFrame, factors: Sequence[str] | None = None) -> Sc
 
 def relative_row(summary: pd.DataFrame, policy: str, reference: str) -> dict:
     """final regret of policy, of reference, and their ratio from one summary table."""
-    final = dict(zip(summary["policy"], summary["final_cum_regret"], strict=True))
+    final = dict(zip(summary[POLICY], summary["final_cum_regret"], strict=True))
     p, r = final.get(policy, math.nan), final.get(reference, math.nan)
     return {
         "policy_final": p,
@@ -611,9 +627,9 @@ def poor_choices(
 ) -> pd.DataFrame:
     """Events of one run (default: the first) where the chosen actor was asleep/off duty."""
     if run is None:
-        run = int(ledger["run"].iloc[0])
-    mask = (ledger["run"] == run) & ledger["asleep"].astype(bool)
+        run = int(ledger[RUN].iloc[0])
+    mask = (ledger[RUN] == run) & ledger[ASLEEP].astype(bool)
     if policy is not None:
-        mask &= ledger["policy"].astype(str) == policy
-    wanted = ["run", "policy", "event", "hours", "actor", "location", "regret", "cum_regret"]
+        mask &= ledger[POLICY].astype(str) == policy
+    wanted = [RUN, POLICY, EVENT, HOURS, ACTOR, LOCATION, REGRET, CUM_REGRET]
     return ledger.loc[mask, [c for c in wanted if c in ledger.columns]].reset_index(drop=True)

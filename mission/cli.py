@@ -62,7 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument(
         "--overwrite",
         action="store_true",
-        help=f"replace a summary.csv that differs (default: write {SUMMARY_BESIDE} beside it)",
+        # no file names from analysis.contract here: importing it brings in pandas,
+        # which validate, schema and policies do not need
+        help="replace a summary.csv that differs (default: write summary.analyze.csv beside it)",
     )
     return parser
 
@@ -183,8 +185,10 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
     for cell, run, error in report.failures:
         _say(f"run {run}{' of cell ' + cell if cell else ''} failed: {error}")
     if report.failures:
+        from analysis.contract import FAILED_RUNS_FILE
+
         _say(
-            f"{len(report.failures)} run(s) failed (listed in failed_runs.csv); the other runs' "
+            f"{len(report.failures)} run(s) failed (listed in {FAILED_RUNS_FILE}); the other runs' "
             f"results are kept. Retry them with: mission-sim {args.scenario} --out {folder} --resume"
         )
     kept = report.take_kept()
@@ -236,10 +240,6 @@ def _progress(console: Console):
     return progress, update
 
 
-#: where ``analyze`` puts a summary that differs from the study's own summary.csv
-SUMMARY_BESIDE = "summary.analyze.csv"
-
-
 def _analyze_folder(
     folder: Path, out: Console, figures: bool, kept: dict | None = None, own: bool = True
 ) -> None:
@@ -250,9 +250,10 @@ def _analyze_folder(
     if it cannot be trusted, before anything is printed or written). ``own``: the
     summary is the study's own (a run writing it, or ``analyze --overwrite``);
     otherwise a summary.csv with other contents is left as it is and the summary
-    goes beside it, into ``SUMMARY_BESIDE``.
+    goes beside it, into ``SUMMARY_BESIDE_FILE``.
     """
     import analysis
+    from analysis.contract import SUMMARY_BESIDE_FILE, SUMMARY_FILE
     from analysis.digest import digest_frame
     from analysis.load import frame_from_columns
     from analysis.report import render, summary_matches
@@ -264,17 +265,17 @@ def _analyze_folder(
     render(report, out)
     summary = getattr(report, "summary", None)
     if summary is not None:
-        target = folder / "summary.csv"
+        target = folder / SUMMARY_FILE
         if not own:
             same = summary_matches(summary, target)
             if same:
                 target = None  # the study's file says the same: left untouched
             elif same is False:
-                target = folder / SUMMARY_BESIDE
+                target = folder / SUMMARY_BESIDE_FILE
                 _say(
-                    f"{folder / 'summary.csv'} differs from the summary recomputed from the "
+                    f"{folder / SUMMARY_FILE} differs from the summary recomputed from the "
                     f"ledger and is kept as it is; the recomputed summary is in {target} "
-                    f"(replace summary.csv with: mission-sim analyze {folder} --overwrite)"
+                    f"(replace {SUMMARY_FILE} with: mission-sim analyze {folder} --overwrite)"
                 )
         if target is not None:
             atomic_write(target, summary.to_csv(index=False, lineterminator="\n"))
@@ -292,7 +293,9 @@ def _analysis_settings(folder: Path) -> dict:
     """
     import yaml
 
-    resolved = folder / "scenario.resolved.yaml"
+    from analysis.contract import RESOLVED_SCENARIO_FILE
+
+    resolved = folder / RESOLVED_SCENARIO_FILE
     try:
         block = (yaml.safe_load(resolved.read_text()) or {}).get("analysis") or {}
     except (OSError, yaml.YAMLError, AttributeError):
@@ -348,7 +351,8 @@ def _policies(args: argparse.Namespace, out: Console, err: Console) -> int:
 
 
 def _analyze(args: argparse.Namespace, out: Console, err: Console) -> int:
-    from analysis.load import LEDGER_NAMES, LedgerError, is_sweep
+    from analysis.contract import LEDGER_FILE, LEDGER_NAMES, PARTS_DIR, SWEEP_FILE
+    from analysis.load import LedgerError, is_sweep
 
     result = args.result
     if not result.exists():
@@ -357,17 +361,17 @@ def _analyze(args: argparse.Namespace, out: Console, err: Console) -> int:
     if not result.is_dir():
         _say(
             f"{result}: a file, not a result folder (analyze takes the folder a study "
-            f"wrote, the one holding ledger.csv: mission-sim analyze {result.parent})"
+            f"wrote, the one holding {LEDGER_FILE}: mission-sim analyze {result.parent})"
         )
         return EXIT_BAD_INPUT
     if not is_sweep(result) and not any((result / name).is_file() for name in LEDGER_NAMES):
         hint = (
-            "; its finished runs are under .parts/ (the study did not finish: continue it "
-            "with --resume)"
-            if (result / ".parts").is_dir()
+            f"; its finished runs are under {PARTS_DIR}/ (the study did not finish: continue "
+            "it with --resume)"
+            if (result / PARTS_DIR).is_dir()
             else ""
         )
-        _say(f"{result}: no {', '.join(LEDGER_NAMES)} or sweep.csv: not a result folder{hint}")
+        _say(f"{result}: no {', '.join(LEDGER_NAMES)} or {SWEEP_FILE}: not a result folder{hint}")
         return EXIT_BAD_INPUT
     try:
         _analyze_folder(result, out, figures=not args.no_figures, own=args.overwrite)

@@ -1,6 +1,6 @@
 """The ledger: column order, CSV formatting, atomic files.
 
-Columns are documented in ``docs/ledger.md``. A run's rows are formatted to CSV
+Column names and types are stated once, in ``analysis.contract``. A run's rows are formatted to CSV
 text in the worker that produced them (formatting is the expensive part, so it
 runs in parallel); the parent only writes bytes, in run order, so the file is
 identical whatever the number of workers.
@@ -21,29 +21,15 @@ from typing import IO, Any
 import numpy as np
 import pandas as pd
 
-BASE_COLUMNS = (
-    "run",
-    "seed",
-    "policy",
-    "event",
-    "tick",
-    "hours",
-    "robot",
-    "subtask",
-    "actor",
-    "location",
-    "asleep",
-    "probability",
-    "benefit",
-    "cost",
-    "reward",
-    "observed_reward",
-    "oracle_actor",
-    "oracle_reward",
-    "regret",
-    "cum_regret",
+from analysis.contract import (
+    ACTOR,
+    BASE_COLUMNS,
+    FLOAT_FORMAT,
+    KIND,
+    LOCATION,
+    OBSERVED_REWARD,
+    REWARD,
 )
-FLOAT_FORMAT = "%.10g"
 
 
 def column_order(columns: dict) -> list[str]:
@@ -137,8 +123,8 @@ def _format(columns: dict) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]
             continue
         fields += _joined(reused)
         reused = []
-        if name == "observed_reward" and _same(values, np.asarray(columns.get("reward"))):
-            done[name] = done["reward"]  # no observation noise: the same text
+        if name == OBSERVED_REWARD and _same(values, np.asarray(columns.get(REWARD))):
+            done[name] = done[REWARD]  # no observation noise: the same text
         else:
             done[name] = _fields(name, values, labels)
         text, index = done[name]
@@ -301,10 +287,10 @@ def trace_frame(
     trace: dict, actor_names: tuple[str, ...], kinds: tuple[str, ...], locations
 ) -> pd.DataFrame:
     df = pd.DataFrame({k: v for k, v in trace.items()})
-    actor = np.asarray(trace["actor"])
-    df["actor"] = np.asarray(actor_names, dtype=object)[actor]
-    df.insert(4, "kind", np.asarray(kinds, dtype=object)[actor])
-    df["location"] = np.asarray(locations, dtype=object)[np.asarray(trace["location"])]
+    actor = np.asarray(trace[ACTOR])
+    df[ACTOR] = np.asarray(actor_names, dtype=object)[actor]
+    df.insert(4, KIND, np.asarray(kinds, dtype=object)[actor])
+    df[LOCATION] = np.asarray(locations, dtype=object)[np.asarray(trace[LOCATION])]
     return df
 
 

@@ -10,7 +10,8 @@ import sys
 
 import pytest
 
-from mission.cli import SUMMARY_BESIDE, main
+from analysis.contract import SUMMARY_BESIDE_FILE as SUMMARY_BESIDE
+from mission.cli import main
 
 try:
     from analysis_fixtures import make_ledger, write_study, write_sweep

@@ -22,7 +22,7 @@ import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from mission.ledger import BASE_COLUMNS
+from analysis.contract import BASE_COLUMNS
 from mission.options import NAME_MAX, NAME_PATTERN, check_name
 from mission.scenario import REWARD_ACTOR_FEATURES, SHARED_FEATURES, ScenarioError, load_scenario
 from mission.study import run_study

@@ -1,0 +1,159 @@
+"""The results contract: every file name, column name and column type of a study's output.
+
+This module is the single source of truth for what the simulator writes and what
+readers may rely on; ``docs/ledger.md`` describes the same columns for people (a test
+checks the two agree). The writer (``mission.ledger``, ``mission.study``,
+``mission.cli``) and the readers (``analysis``) import their names from here.
+
+It lives in ``analysis`` because ``mission`` may import ``analysis`` but not the other
+way round, and it imports nothing (not even pandas), so it costs nothing to import in a
+worker. ``policies`` imports neither package; a policy is handed its warm-start rows
+(``policies.warmstart.LoggedRows``) by the simulator instead of reading a ledger.
+"""
+
+from __future__ import annotations
+
+# --------------------------------------------------------------------------- files
+
+LEDGER_FILE = "ledger.csv"
+#: the ledger when ``output.compress`` is true
+LEDGER_FILE_GZ = "ledger.csv.gz"
+LEDGER_NAMES = (LEDGER_FILE, LEDGER_FILE_GZ)
+TRACE_FILE = "trace.csv"
+TRACE_NAMES = (TRACE_FILE, "trace.csv.gz")
+#: a sweep's index of cells, one row per cell (column ``cell`` names its folder)
+SWEEP_FILE = "sweep.csv"
+#: the scenario as run, every default filled in (``runs``, ``policies`` ...)
+RESOLVED_SCENARIO_FILE = "scenario.resolved.yaml"
+#: a study folder's manifest (fingerprint, cells), for resume
+MANIFEST_FILE = "study.json"
+#: the runs of a cell committed so far, one file per run, while the study runs
+PARTS_DIR = ".parts"
+#: the ledger header, written once into ``PARTS_DIR``
+PARTS_HEADER_FILE = "header.csv"
+SUMMARY_FILE = "summary.csv"
+#: where ``analyze`` puts a summary that differs from the study's own ``SUMMARY_FILE``
+SUMMARY_BESIDE_FILE = "summary.analyze.csv"
+#: runs that failed after every retry (column ``run``)
+FAILED_RUNS_FILE = "failed_runs.csv"
+
+
+def part_file(run: int) -> str:
+    """The name of run ``run``'s part inside ``PARTS_DIR``."""
+    return f"run-{run:06d}.csv"
+
+
+# --------------------------------------------------------------------------- ledger columns
+
+RUN = "run"
+SEED = "seed"
+POLICY = "policy"
+EVENT = "event"
+TICK = "tick"
+HOURS = "hours"
+ROBOT = "robot"
+SUBTASK = "subtask"
+ACTOR = "actor"
+LOCATION = "location"
+ASLEEP = "asleep"
+PROBABILITY = "probability"
+BENEFIT = "benefit"
+COST = "cost"
+REWARD = "reward"
+OBSERVED_REWARD = "observed_reward"
+ORACLE_ACTOR = "oracle_actor"
+ORACLE_REWARD = "oracle_reward"
+REGRET = "regret"
+CUM_REGRET = "cum_regret"
+
+#: every ledger's columns, in file order; the context columns follow them
+BASE_COLUMNS = (
+    RUN,
+    SEED,
+    POLICY,
+    EVENT,
+    TICK,
+    HOURS,
+    ROBOT,
+    SUBTASK,
+    ACTOR,
+    LOCATION,
+    ASLEEP,
+    PROBABILITY,
+    BENEFIT,
+    COST,
+    REWARD,
+    OBSERVED_REWARD,
+    ORACLE_ACTOR,
+    ORACLE_REWARD,
+    REGRET,
+    CUM_REGRET,
+)
+
+#: prefix of a shared-context column (``z_season``), one per ``context.shared`` feature
+SHARED_PREFIX = "z_"
+#: prefix of the chosen actor's context column (``x_stress``), one per ``context.actor``
+ACTOR_PREFIX = "x_"
+
+
+def shared_column(feature: str) -> str:
+    return SHARED_PREFIX + feature
+
+
+def actor_column(feature: str) -> str:
+    return ACTOR_PREFIX + feature
+
+
+def is_context_column(name: str) -> bool:
+    return name.startswith((SHARED_PREFIX, ACTOR_PREFIX))
+
+
+REQUEST_HOURS = "request_hours"
+START_HOURS = "start_hours"
+END_HOURS = "end_hours"
+WAIT_HOURS = "wait_hours"
+HELP_HOURS = "help_hours"
+DELAY_HOURS = "delay_hours"
+#: the columns a task-mode ledger (``failures.mode: tasks``) adds after the context, in order
+TASK_COLUMNS = (REQUEST_HOURS, START_HOURS, END_HOURS, WAIT_HOURS, HELP_HOURS, DELAY_HOURS)
+
+#: each column's type as docs/ledger.md states it; context columns are floats
+COLUMN_TYPES: dict[str, str] = {
+    RUN: "int",
+    SEED: "int",
+    POLICY: "str",
+    EVENT: "int",
+    TICK: "float",
+    HOURS: "float",
+    ROBOT: "str",
+    SUBTASK: "str",
+    ACTOR: "str",
+    LOCATION: "str",
+    ASLEEP: "bool",
+    PROBABILITY: "float",
+    BENEFIT: "float",
+    COST: "float",
+    REWARD: "float",
+    OBSERVED_REWARD: "float",
+    ORACLE_ACTOR: "str",
+    ORACLE_REWARD: "float",
+    REGRET: "float",
+    CUM_REGRET: "float",
+    **dict.fromkeys(TASK_COLUMNS, "float"),
+}
+
+#: the text columns: a handful of distinct values over millions of rows, so readers
+#: hold them as pandas categories
+CATEGORY_COLUMNS = tuple(c for c, t in COLUMN_TYPES.items() if t == "str")
+#: the integer columns and the dtype a reader holds each in
+INT_DTYPES = {RUN: "int32", EVENT: "int32", SEED: "int64"}
+#: floats are written with 10 significant digits (``DataFrame.to_csv(float_format=...)``)
+FLOAT_FORMAT = "%.10g"
+
+# --------------------------------------------------------------------------- other files
+
+#: trace.csv: the actor's kind (crew, ground) beside its name
+KIND = "kind"
+TRACE_CATEGORY_COLUMNS = (ACTOR, KIND, LOCATION)
+#: sweep.csv: the cell's folder name
+CELL = "cell"
