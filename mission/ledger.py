@@ -77,26 +77,79 @@ def _fields(name: str, values: np.ndarray, labels: dict) -> tuple[np.ndarray, np
     return np.asarray(text, dtype=object), inverse
 
 
-def format_rows(columns: dict) -> str:
-    """The rows of one run as CSV text, without header."""
-    return _format(columns)[0]
+class LedgerFormatter:
+    """Formats runs' columns to CSV text, reusing what the previous run shares.
 
-
-def format_and_read_back(columns: dict, keep: Iterable[str]) -> tuple[str, dict]:
-    """``format_rows`` and the ``keep`` columns as a reader of that text gets them.
-
-    The analysis of a study that just ran can then skip parsing the ledger it wrote
-    (``read_back``).
+    The request times and the shared context (event, tick, hours, z_*) are the same
+    in every run of a study, so a worker that makes one formatter and formats all
+    its runs with it formats those columns once; a column is reused only when its
+    dtype, shape and bytes are those last formatted (unlike ``==``, that tells -0.0
+    from 0.0) and its labels are the same. The text never depends on what was
+    formatted before: only the time it takes does.
     """
-    rows, fields = _format(columns)
-    wanted = set(keep)
-    return rows, read_back({k: f for k, f in fields.items() if k in wanted}, columns)
 
+    def __init__(self) -> None:
+        #: column -> (values, labels, (distinct fields, index), one string per row)
+        self._last: dict[
+            str, tuple[np.ndarray, tuple | None, tuple[np.ndarray, np.ndarray], list[str]]
+        ] = {}
+        #: neighbouring reused columns -> (their string lists, those joined by commas)
+        self._last_joined: dict[tuple[str, ...], tuple[list[list[str]], list[str]]] = {}
 
-#: each column's fields as last formatted in this process. The request times and the
-#: shared context (event, tick, hours, z_*) are the same in every run of a study, so a
-#: worker formats them once; a column is reused only when its bytes are identical.
-_LAST: dict[str, tuple[np.ndarray, tuple | None, tuple[np.ndarray, np.ndarray], list[str]]] = {}
+    def rows(self, columns: dict) -> str:
+        """The rows of one run as CSV text, without header."""
+        return self._format(columns)[0]
+
+    def rows_and_read_back(self, columns: dict, keep: Iterable[str]) -> tuple[str, dict]:
+        """``rows`` and the ``keep`` columns as a reader of that text gets them.
+
+        The analysis of a study that just ran can then skip parsing the ledger it
+        wrote (``read_back``).
+        """
+        rows, fields = self._format(columns)
+        wanted = set(keep)
+        return rows, read_back({k: f for k, f in fields.items() if k in wanted}, columns)
+
+    def _format(self, columns: dict) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
+        labels = columns.get("_labels", {})
+        last_of = self._last
+        fields: list[list[str]] = []
+        reused: list[tuple[str, list[str]]] = []  # the current stretch of reused columns
+        done: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for name in column_order(columns):
+            values = np.ascontiguousarray(columns[name])
+            label = tuple(labels[name]) if name in labels else None
+            last = last_of.get(name)
+            if last is not None and last[1] == label and _same(last[0], values):
+                done[name] = last[2]
+                reused.append((name, last[3]))
+                continue
+            fields += self._joined(reused)
+            reused = []
+            if name == OBSERVED_REWARD and _same(values, np.asarray(columns.get(REWARD))):
+                done[name] = done[REWARD]  # no observation noise: the same text
+            else:
+                done[name] = _fields(name, values, labels)
+            text, index = done[name]
+            strings = text[index].tolist()
+            last_of[name] = (values.copy(), label, done[name], strings)
+            fields.append(strings)
+        fields += self._joined(reused)
+        if not fields or not fields[0]:
+            return "", done
+        return "\n".join(map(",".join, zip(*fields, strict=True))) + "\n", done
+
+    def _joined(self, stretch: list[tuple[str, list[str]]]) -> list[list[str]]:
+        """Neighbouring reused columns as one field list, itself reused when it can be."""
+        if len(stretch) < 2:
+            return [strings for _, strings in stretch]
+        key = tuple(name for name, _ in stretch)
+        lists = [strings for _, strings in stretch]
+        last = self._last_joined.get(key)
+        if last is None or any(a is not b for a, b in zip(last[0], lists, strict=True)):
+            last = (lists, list(map(",".join, zip(*lists, strict=True))))
+            self._last_joined[key] = last
+        return [last[1]]
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
@@ -104,50 +157,20 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
 
 
-#: neighbouring reused columns joined into one field each, as last joined
-_LAST_JOINED: dict[tuple[str, ...], tuple[list[list[str]], list[str]]] = {}
+#: shared by the two shims below, which ``mission.study`` calls for every run, so
+#: that its workers keep reusing columns until the study split (issue 12) makes a
+#: ``LedgerFormatter`` per worker; then the shims and this formatter go
+_SHIM_FORMATTER = LedgerFormatter()
 
 
-def _format(columns: dict) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
-    labels = columns.get("_labels", {})
-    fields: list[list[str]] = []
-    reused: list[tuple[str, list[str]]] = []  # the current stretch of reused columns
-    done: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for name in column_order(columns):
-        values = np.ascontiguousarray(columns[name])
-        label = tuple(labels[name]) if name in labels else None
-        last = _LAST.get(name)
-        if last is not None and last[1] == label and _same(last[0], values):
-            done[name] = last[2]
-            reused.append((name, last[3]))
-            continue
-        fields += _joined(reused)
-        reused = []
-        if name == OBSERVED_REWARD and _same(values, np.asarray(columns.get(REWARD))):
-            done[name] = done[REWARD]  # no observation noise: the same text
-        else:
-            done[name] = _fields(name, values, labels)
-        text, index = done[name]
-        strings = text[index].tolist()
-        _LAST[name] = (values.copy(), label, done[name], strings)
-        fields.append(strings)
-    fields += _joined(reused)
-    if not fields or not fields[0]:
-        return "", done
-    return "\n".join(map(",".join, zip(*fields, strict=True))) + "\n", done
+def format_rows(columns: dict) -> str:
+    """Shim: ``LedgerFormatter.rows`` of one process-wide formatter."""
+    return _SHIM_FORMATTER.rows(columns)
 
 
-def _joined(stretch: list[tuple[str, list[str]]]) -> list[list[str]]:
-    """Neighbouring reused columns as one field list, itself reused when it can be."""
-    if len(stretch) < 2:
-        return [strings for _, strings in stretch]
-    key = tuple(name for name, _ in stretch)
-    lists = [strings for _, strings in stretch]
-    last = _LAST_JOINED.get(key)
-    if last is None or any(a is not b for a, b in zip(last[0], lists, strict=True)):
-        last = (lists, list(map(",".join, zip(*lists, strict=True))))
-        _LAST_JOINED[key] = last
-    return [last[1]]
+def format_and_read_back(columns: dict, keep: Iterable[str]) -> tuple[str, dict]:
+    """Shim: ``LedgerFormatter.rows_and_read_back`` of one process-wide formatter."""
+    return _SHIM_FORMATTER.rows_and_read_back(columns, keep)
 
 
 def read_back(fields: dict[str, tuple[np.ndarray, np.ndarray]], columns: dict) -> dict:
@@ -190,7 +213,7 @@ def _compact(values: np.ndarray) -> np.ndarray:
 
 
 def to_csv_text(columns: dict, header: bool) -> str:
-    """Reference formatter through pandas (tests check ``format_rows`` against it)."""
+    """Reference formatter through pandas (tests check ``LedgerFormatter`` against it)."""
     buffer = io.StringIO()
     frame(columns).to_csv(
         buffer, index=False, header=header, float_format=FLOAT_FORMAT, lineterminator="\n"

@@ -55,17 +55,25 @@ def test_columns_reused_from_the_previous_run_only_when_their_bytes_are_identica
     # a worker formats the columns every run shares (event, tick, z_...) once; a
     # column that changed in any way, even 0.0 to -0.0 or in place, is formatted anew
     scenario = small_scenario(policies=POLICIES, runs=2)
+    formatter = ledger.LedgerFormatter()
     first, second = run_block(scenario, [0, 1], Model(scenario))
     for result in (first, second, first):
-        assert ledger.format_rows(result.columns) == ledger.to_csv_text(
-            result.columns, header=False
-        )
+        assert formatter.rows(result.columns) == ledger.to_csv_text(result.columns, header=False)
     columns = dict(first.columns)
     columns["tick"] = np.asarray(columns["tick"], dtype=float).copy()
-    ledger.format_rows(columns)
+    formatter.rows(columns)
     columns["tick"][0] = -0.0  # was 0.0: equal, but written "-0"
     columns["tick"][-1] += 1.0  # changed in place, same array object
-    assert ledger.format_rows(columns) == ledger.to_csv_text(columns, header=False)
+    assert formatter.rows(columns) == ledger.to_csv_text(columns, header=False)
     relabelled = dict(first.columns, _labels=dict(first.columns["_labels"]))
     relabelled["_labels"]["policy"] = tuple(f"p{i}" for i in range(len(POLICIES)))
-    assert ledger.format_rows(relabelled) == ledger.to_csv_text(relabelled, header=False)
+    assert formatter.rows(relabelled) == ledger.to_csv_text(relabelled, header=False)
+
+
+def test_a_formatter_that_saw_other_runs_writes_what_a_fresh_one_writes():
+    scenario = small_scenario(policies=POLICIES, runs=3)
+    results = run_block(scenario, [0, 1, 2], Model(scenario))
+    worker = ledger.LedgerFormatter()
+    texts = [worker.rows(r.columns) for r in results]
+    assert texts == [ledger.LedgerFormatter().rows(r.columns) for r in results]
+    assert len(set(texts)) == 3  # the runs differ: the reuse did not copy a run over
