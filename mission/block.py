@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mission.ledger import hand_prior
 from mission.run import (
     EventArrays,
     Model,
@@ -187,6 +188,7 @@ def run_block(scenario: Scenario, runs: list[int], model: Model | None = None) -
         selector = registry.make(spec.name, spec.params)
         needs = getattr(selector, "requires", ())
         settings = [model.setting({k: kn[k] for k in needs}) for kn in knowledge]
+        hand_prior(selector, settings[0])
         rngs = [policy_stream(seed, spec.display) for seed in seeds]
         lanes = lanes_of(selector, settings, rngs)
         rec = replay(model, stacked, all_types, hours, noise, lanes, spec.display, runs)[0]

@@ -9,6 +9,7 @@ identical whatever the number of workers.
 from __future__ import annotations
 
 import contextlib
+import csv
 import gzip
 import io
 import os
@@ -24,12 +25,20 @@ import pandas as pd
 from analysis.contract import (
     ACTOR,
     BASE_COLUMNS,
+    EVENT,
     FLOAT_FORMAT,
+    HOURS,
     KIND,
     LOCATION,
     OBSERVED_REWARD,
+    PROBABILITY,
     REWARD,
+    SUBTASK,
+    actor_column,
+    shared_column,
 )
+from policies.base import Setting
+from policies.warmstart import LoggedRows, PriorSpec
 
 
 def column_order(columns: dict) -> list[str]:
@@ -406,3 +415,93 @@ class ColumnStore:
             out[name] = (values, self.labels[name]) if name in self.labels else values
         self.drop()
         return out
+
+
+# --------------------------------------------------------------------------- warm start
+
+
+def hand_prior(selector: object, setting: Setting) -> None:
+    """Read the ledger(s) of ``selector.prior``, if any, and hand their rows to it.
+
+    Policies do not read files (the column names are stated in ``analysis.contract``,
+    which ``policies`` may not import), so the engine calls this before ``bind``.
+    """
+    prior = getattr(selector, "prior", None)
+    if prior is not None:
+        selector.hand_prior(read_prior(prior, setting))
+
+
+def read_prior(prior: PriorSpec, setting: Setting) -> list[LoggedRows]:
+    """The rows of the ledger(s) ``prior`` (a path, a sequence of paths, or None).
+
+    Raises:
+        ValueError: a required column is missing or a value is not a number (the
+            message names the file, the line and the column).
+    """
+    if prior is None:
+        return []
+    paths = [prior] if isinstance(prior, str | os.PathLike) else prior
+    return [_read_logged(Path(p), setting) for p in paths]
+
+
+def _open_text(path: Path) -> IO[str]:
+    # the simulator writes ledger.csv.gz when output.compress is true
+    if path.suffix == ".gz":
+        return gzip.open(path, "rt", newline="")
+    return open(path, newline="")
+
+
+def _number(value: str, path: Path, line: int, column: str) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{path}: row at line {line}: column {column!r} is not a number: {value!r}"
+        ) from None
+
+
+def _read_logged(path: Path, setting: Setting) -> LoggedRows:
+    z_cols = [shared_column(f) for f in setting.shared_features]
+    x_cols = [actor_column(f) for f in setting.actor_features]
+    subtasks: list[str] = []
+    actors: list[str] = []
+    rewards: list[float] = []
+    shared: list[list[float]] = []
+    chosen: list[list[float]] = []
+    probabilities: list[float] = []
+    events: list[int] = []
+    hours: list[float] = []
+    with _open_text(path) as fh:
+        reader = csv.DictReader(fh)
+        header = set(reader.fieldnames or ())
+        needed = [SUBTASK, ACTOR, OBSERVED_REWARD, *z_cols, *x_cols]
+        missing = [c for c in needed if c not in header]
+        if missing:
+            raise ValueError(f"{path}: ledger lacks the column(s) {', '.join(missing)}")
+        for row in reader:
+            line = reader.line_num
+            subtasks.append(row[SUBTASK])
+            actors.append(row[ACTOR])
+            shared.append([_number(row[c], path, line, c) for c in z_cols])
+            chosen.append([_number(row[c], path, line, c) for c in x_cols])
+            rewards.append(_number(row[OBSERVED_REWARD], path, line, OBSERVED_REWARD))
+            probability = row.get(PROBABILITY)
+            probabilities.append(
+                1.0 if probability in (None, "") else _number(probability, path, line, PROBABILITY)
+            )
+            event = row.get(EVENT)
+            events.append(int(_number(event, path, line, EVENT)) if event else 0)
+            hour = row.get(HOURS)
+            hours.append(_number(hour, path, line, HOURS) if hour else 0.0)
+    k, d = len(z_cols), len(x_cols)
+    return LoggedRows(
+        subtask=subtasks,
+        actor=actors,
+        observed_reward=rewards,
+        shared=np.array(shared, dtype=float).reshape(len(shared), k),
+        chosen_context=np.array(chosen, dtype=float).reshape(len(chosen), d),
+        probability=probabilities,
+        event=events,
+        hours=hours,
+        source=str(path),
+    )

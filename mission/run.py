@@ -24,6 +24,7 @@ import simpy
 
 from mission.actors import ASLEEP_CODES, EVA, LOCATIONS, History
 from mission.clock import environment
+from mission.ledger import hand_prior
 from mission.rewards import Population, assistance_cost, base_benefit, draw_population
 from mission.scenario import REWARD_ACTOR_FEATURES, Scenario
 from mission.world import NOISE, World, periodic_failures, policy_stream, run_seed, stream
@@ -250,6 +251,7 @@ def make_selector(scenario: Scenario, model: Model, p: int, seed: int, knowledge
     spec = scenario.policies[p]
     selector = registry.make(spec.name, spec.params)
     setting = model.setting({k: knowledge[k] for k in getattr(selector, "requires", ())})
+    hand_prior(selector, setting)
     selector.bind(setting, policy_stream(seed, spec.display))
     return selector
 

@@ -141,7 +141,8 @@ def lanes_of(selector, settings: list[Setting], rngs: list[np.random.Generator])
     if native is None:
         return ScalarLanes(selector, settings, rngs)  # each copy warm-starts in bind
     lanes = native(settings, rngs)
-    prior = getattr(selector, "prior", None)
+    logged_rows = getattr(selector, "logged_rows", None)
+    prior = logged_rows() if logged_rows is not None else None
     if prior is not None:
         from policies.warmstart import ledger_requests
 

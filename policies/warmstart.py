@@ -1,10 +1,13 @@
-"""Warm start: prime a learning policy from a logged ledger before a run.
+"""Warm start: prime a learning policy from logged ledger rows before a run.
 
 A learning policy accepts ``prior`` (a path to a ledger CSV, a list of such paths,
-or ``None``). ``bind`` then replays every row of those ledgers, in file order,
-through the policy's own ``update`` before the first request of the run, so a
-primed policy is in exactly the state it would have reached had it observed those
-rows online.
+or ``None``): that is configuration, checked and recorded with the scenario. The
+policy never opens the file: the simulator reads it and hands the rows over
+(``hand_prior``) as ``LoggedRows``, before ``bind``. ``bind`` then replays every row,
+in file order, through the policy's own ``update`` before the first request of the
+run, so a primed policy is in exactly the state it would have reached had it
+observed those rows online. (Reading stays on the simulator's side so that the
+column names live in one place, ``analysis.contract``, which policies may not import.)
 
 The ledger columns used (docs/ledger.md) are ``subtask`` and ``actor`` (names,
 mapped to indices through the ``Setting``), ``observed_reward`` (the reward the
@@ -17,18 +20,15 @@ has that row filled and every other row of ``contexts`` set to zero, and its
 ``available`` mask marks only the chosen actor. Consequently ``update``
 implementations of learning policies must read only ``request.contexts[actor]``
 (and ``request.z``), never the other rows; the policies in this package do so.
-Every row of the file is replayed, whatever its ``run`` or ``policy``: filter the
-ledger beforehand to learn from a subset.
+Every row is replayed, whatever its ``run`` or ``policy``: filter the ledger
+beforehand to learn from a subset.
 """
 
 from __future__ import annotations
 
-import csv
-import gzip
 import os
 from collections.abc import Iterator, Sequence
-from pathlib import Path
-from typing import IO
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -37,88 +37,80 @@ from policies.base import BaseSelector, Decision, Request, Setting
 PriorSpec = str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None
 
 
-def _paths(prior: PriorSpec) -> list[Path]:
-    if prior is None:
-        return []
-    if isinstance(prior, str | os.PathLike):
-        return [Path(prior)]
-    return [Path(p) for p in prior]
+@dataclass(frozen=True)
+class LoggedRows:
+    """The rows of one logged ledger, as the simulator read them, in file order.
 
+    ``subtask`` and ``actor`` are names; ``shared`` holds one row per logged row of
+    the shared context in ``Setting.shared_features`` order, ``chosen_context`` the
+    chosen actor's context in ``Setting.actor_features`` order; ``probability``,
+    ``event`` and ``hours`` are 1.0, 0 and 0.0 where the ledger had none.
+    ``source`` and ``first_line`` (the file line of the first row) let a problem
+    name the row it is about.
+    """
 
-def _open(path: Path) -> IO[str]:
-    # the simulator writes ledger.csv.gz when output.compress is true
-    if path.suffix == ".gz":
-        return gzip.open(path, "rt", newline="")
-    return open(path, newline="")
+    subtask: Sequence[str]
+    actor: Sequence[str]
+    observed_reward: Sequence[float]
+    shared: np.ndarray
+    chosen_context: np.ndarray
+    probability: Sequence[float]
+    event: Sequence[int]
+    hours: Sequence[float]
+    source: str = "prior"
+    first_line: int = 2
 
-
-def _float(value: str, path: Path, line: int, column: str) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"{path}: row at line {line}: column {column!r} is not a number: {value!r}"
-        ) from None
+    def __len__(self) -> int:
+        return len(self.subtask)
 
 
 def ledger_requests(
-    prior: PriorSpec, setting: Setting
+    prior: LoggedRows | Sequence[LoggedRows] | None, setting: Setting
 ) -> Iterator[tuple[Request, Decision, float]]:
-    """The rows of the ledger(s) ``prior`` as ``(request, decision, reward)`` triples.
+    """Logged rows as ``(request, decision, reward)`` triples, in order.
 
     Args:
-        prior: a ledger path, a sequence of paths (replayed in order) or ``None``.
-        setting: the setting the policy is bound to; names in the ledger are mapped
+        prior: one ``LoggedRows``, a sequence of them (replayed in order) or ``None``.
+        setting: the setting the policy is bound to; names in the rows are mapped
             to indices through it.
 
     Raises:
-        ValueError: a required column is missing, a value is not a number, or a
-            row names a subtask or actor that is not in ``setting`` (the message
-            names the file, the line and the value).
+        ValueError: a row names a subtask or actor that is not in ``setting`` (the
+            message names the source, the line and the value).
     """
+    if prior is None:
+        return
     subtask_index = {name: j for j, name in enumerate(setting.subtask_names)}
     actor_index = {name: a for a, name in enumerate(setting.actor_names)}
-    z_cols = [f"z_{name}" for name in setting.shared_features]
-    x_cols = [f"x_{name}" for name in setting.actor_features]
     n, d = setting.n_actors, len(setting.actor_features)
-    for path in _paths(prior):
-        with _open(path) as fh:
-            reader = csv.DictReader(fh)
-            header = set(reader.fieldnames or ())
-            missing = [
-                c
-                for c in ["subtask", "actor", "observed_reward", *z_cols, *x_cols]
-                if c not in header
-            ]
-            if missing:
-                raise ValueError(f"{path}: ledger lacks the column(s) {', '.join(missing)}")
-            for row in reader:
-                line = reader.line_num
-                subtask = subtask_index.get(row["subtask"])
-                if subtask is None:
-                    raise ValueError(
-                        f"{path}: row at line {line}: subtask {row['subtask']!r} is not in "
-                        f"this setting (known: {', '.join(setting.subtask_names)})"
-                    )
-                actor = actor_index.get(row["actor"])
-                if actor is None:
-                    raise ValueError(
-                        f"{path}: row at line {line}: actor {row['actor']!r} is not in "
-                        f"this setting (known: {', '.join(setting.actor_names)})"
-                    )
-                z = np.array([_float(row[c], path, line, c) for c in z_cols], dtype=float)
-                contexts = np.zeros((n, d))
-                contexts[actor] = [_float(row[c], path, line, c) for c in x_cols]
-                available = np.zeros(n, dtype=bool)
-                available[actor] = True
-                reward = _float(row["observed_reward"], path, line, "observed_reward")
-                probability = 1.0
-                if row.get("probability") not in (None, ""):
-                    probability = _float(row["probability"], path, line, "probability")
-                event = int(_float(row["event"], path, line, "event")) if row.get("event") else 0
-                hours = _float(row["hours"], path, line, "hours") if row.get("hours") else 0.0
-                request = Request(subtask, z, contexts, available, event=event, hours=hours)
-                yield request, Decision(actor, probability), reward
+    for rows in [prior] if isinstance(prior, LoggedRows) else prior:
+        for i in range(len(rows)):
+            line = rows.first_line + i
+            subtask = subtask_index.get(rows.subtask[i])
+            if subtask is None:
+                raise ValueError(
+                    f"{rows.source}: row at line {line}: subtask {rows.subtask[i]!r} is not in "
+                    f"this setting (known: {', '.join(setting.subtask_names)})"
+                )
+            actor = actor_index.get(rows.actor[i])
+            if actor is None:
+                raise ValueError(
+                    f"{rows.source}: row at line {line}: actor {rows.actor[i]!r} is not in "
+                    f"this setting (known: {', '.join(setting.actor_names)})"
+                )
+            contexts = np.zeros((n, d))
+            contexts[actor] = rows.chosen_context[i]
+            available = np.zeros(n, dtype=bool)
+            available[actor] = True
+            request = Request(
+                subtask,
+                np.array(rows.shared[i], dtype=float),
+                contexts,
+                available,
+                event=rows.event[i],
+                hours=rows.hours[i],
+            )
+            yield request, Decision(actor, rows.probability[i]), rows.observed_reward[i]
 
 
 class LearningSelector(BaseSelector):
@@ -129,10 +121,25 @@ class LearningSelector(BaseSelector):
     """
 
     prior: PriorSpec = None
+    #: the rows of the ledger(s) ``prior`` names, handed in by the simulator
+    logged: Sequence[LoggedRows] | None = None
+
+    def hand_prior(self, logged: Sequence[LoggedRows]) -> None:
+        """Give the policy the rows of its ``prior`` ledger(s), before ``bind``."""
+        self.logged = tuple(logged)
+
+    def logged_rows(self) -> Sequence[LoggedRows] | None:
+        """The rows to warm-start from; refuses a ``prior`` whose rows were never handed in."""
+        if self.prior is not None and self.logged is None:
+            raise ValueError(
+                f"{type(self).__name__}: prior {self.prior!r} was given but its rows were "
+                "not handed in (the simulator reads the ledger: mission.ledger.read_prior)"
+            )
+        return self.logged
 
     def _warm_start(self) -> None:
-        """Replay the ledger(s) named by ``self.prior`` through ``self.update``."""
-        for request, decision, reward in ledger_requests(self.prior, self.setting):
+        """Replay the logged rows through ``self.update``."""
+        for request, decision, reward in ledger_requests(self.logged_rows(), self.setting):
             self.update(request, decision, reward)
 
 

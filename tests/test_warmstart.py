@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mission.ledger import read_prior
 from policies import registry
 from policies.base import Decision, Request, Setting
 from policies.warmstart import ledger_requests
@@ -83,6 +84,13 @@ def write_ledger(path: Path, stream, compress: bool = False) -> None:
             writer.writerow(row)
 
 
+def primed_policy(name: str, prior):
+    """A policy with ``prior`` as the simulator makes it: it reads the rows, hands them in."""
+    policy = registry.make(name, {"prior": prior})
+    policy.hand_prior(read_prior(prior, SETTING))
+    return policy
+
+
 def probe(seed: int) -> Request:
     rng = np.random.default_rng(seed)
     return Request(
@@ -97,7 +105,7 @@ def probe(seed: int) -> Request:
 def test_primed_policy_equals_online_learner(name: str, tmp_path: Path) -> None:
     path = tmp_path / "ledger.csv"
     write_ledger(path, logged_stream(60, seed=3))
-    primed = registry.make(name, {"prior": str(path)})
+    primed = primed_policy(name, str(path))
     primed.bind(SETTING, np.random.default_rng(9))
     online = registry.make(name, {})
     online.bind(SETTING, np.random.default_rng(9))
@@ -120,7 +128,7 @@ def test_primed_policy_equals_online_learner(name: str, tmp_path: Path) -> None:
 def test_rebind_reprimes_from_scratch(tmp_path: Path) -> None:
     path = tmp_path / "ledger.csv"
     write_ledger(path, logged_stream(30, seed=4))
-    policy = registry.make("linucb_hybrid", {"prior": path})
+    policy = primed_policy("linucb_hybrid", path)
     policy.bind(SETTING, np.random.default_rng(0))
     policy.select(probe(0))
     before = policy.last_scores.copy()
@@ -135,8 +143,8 @@ def test_list_of_paths_and_gzip(tmp_path: Path) -> None:
     write_ledger(tmp_path / "a.csv", stream[:25])
     write_ledger(tmp_path / "b.csv.gz", stream[25:], compress=True)
     write_ledger(tmp_path / "all.csv", stream)
-    split = registry.make("linucb_disjoint", {"prior": [tmp_path / "a.csv", tmp_path / "b.csv.gz"]})
-    whole = registry.make("linucb_disjoint", {"prior": tmp_path / "all.csv"})
+    split = primed_policy("linucb_disjoint", [tmp_path / "a.csv", tmp_path / "b.csv.gz"])
+    whole = primed_policy("linucb_disjoint", tmp_path / "all.csv")
     split.bind(SETTING, np.random.default_rng(0))
     whole.bind(SETTING, np.random.default_rng(0))
     assert split.select(probe(1)) == whole.select(probe(1))
@@ -147,7 +155,7 @@ def test_replayed_requests_hold_only_the_chosen_row(tmp_path: Path) -> None:
     path = tmp_path / "ledger.csv"
     stream = list(logged_stream(5, seed=6))
     write_ledger(path, stream)
-    replayed = list(ledger_requests(path, SETTING))
+    replayed = list(ledger_requests(read_prior(path, SETTING), SETTING))
     assert len(replayed) == 5
     for (request, decision, reward), (orig, actor, r) in zip(replayed, stream, strict=True):
         assert decision == Decision(actor, 0.25) and reward == r
@@ -168,16 +176,60 @@ def test_unknown_names_and_missing_columns_raise(tmp_path: Path) -> None:
     row[actor_col] = "zorg"
     (tmp_path / "bad_actor.csv").write_text("\n".join([lines[0], lines[1], ",".join(row)]) + "\n")
     with pytest.raises(ValueError, match=r"bad_actor\.csv.*line 3.*'zorg'"):
-        registry.make("klempucb", {"prior": tmp_path / "bad_actor.csv"}).bind(
+        primed_policy("klempucb", tmp_path / "bad_actor.csv").bind(
             SETTING, np.random.default_rng(0)
         )
     row = lines[1].split(",")
     row[header.index("subtask")] = "dance"
     (tmp_path / "bad_subtask.csv").write_text("\n".join([lines[0], ",".join(row)]) + "\n")
     with pytest.raises(ValueError, match=r"bad_subtask\.csv.*line 2.*subtask 'dance'"):
-        list(ledger_requests(tmp_path / "bad_subtask.csv", SETTING))
+        list(ledger_requests(read_prior(tmp_path / "bad_subtask.csv", SETTING), SETTING))
     keep = [i for i, c in enumerate(header) if c != "x_stress"]
     text = "\n".join(",".join(line.split(",")[i] for i in keep) for line in lines) + "\n"
     (tmp_path / "no_stress.csv").write_text(text)
     with pytest.raises(ValueError, match=r"no_stress\.csv.*x_stress"):
-        list(ledger_requests(tmp_path / "no_stress.csv", SETTING))
+        list(ledger_requests(read_prior(tmp_path / "no_stress.csv", SETTING), SETTING))
+
+
+def test_a_prior_whose_rows_were_not_handed_in_is_refused(tmp_path: Path) -> None:
+    # policies never open files: binding without the rows must not silently skip priming
+    path = tmp_path / "ledger.csv"
+    write_ledger(path, logged_stream(3, seed=8))
+    with pytest.raises(ValueError, match=r"not handed in"):
+        registry.make("linucb_hybrid", {"prior": str(path)}).bind(SETTING, np.random.default_rng(0))
+
+
+def test_a_non_number_is_named_by_file_line_and_column(tmp_path: Path) -> None:
+    path = tmp_path / "ledger.csv"
+    write_ledger(path, logged_stream(3, seed=8))
+    lines = path.read_text().splitlines()
+    column = lines[0].split(",").index("x_stress")
+    row = lines[3].split(",")
+    row[column] = "high"
+    (tmp_path / "bad_number.csv").write_text("\n".join([*lines[:3], ",".join(row)]) + "\n")
+    with pytest.raises(
+        ValueError, match=r"bad_number\.csv: row at line 4: column 'x_stress'.*'high'"
+    ):
+        read_prior(tmp_path / "bad_number.csv", SETTING)
+
+
+def test_engines_hand_the_prior_to_the_policy(tmp_path: Path) -> None:
+    # a study with `prior:` reads the ledger on the simulator's side; the lockstep
+    # engine (native lanes) and the live engine (bind) must prime alike
+    from conftest import small_scenario
+
+    from mission import ledger
+    from mission.block import run_block
+    from mission.run import Model, run_live
+
+    logging = small_scenario(policies=[{"name": "random"}], runs=1)
+    result = run_block(logging, [0], Model(logging))[0]
+    path = tmp_path / "ledger.csv"
+    path.write_text(ledger.header_line(result.columns) + ledger.format_rows(result.columns))
+    plain = small_scenario(policies=[{"name": "linucb_hybrid"}], runs=1)
+    primed = small_scenario(policies=[{"name": "linucb_hybrid", "prior": str(path)}], runs=1)
+    fresh = ledger.format_rows(run_block(plain, [0], Model(plain))[0].columns)
+    block = ledger.format_rows(run_block(primed, [0], Model(primed))[0].columns)
+    live = ledger.format_rows(run_live(primed, 0).columns)
+    assert block == live
+    assert block != fresh  # priming changed the decisions
