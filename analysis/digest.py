@@ -21,14 +21,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.checked import read_checked_chunks
 from analysis.contract import CELL, CUM_REGRET, EVENT, POLICY, REGRET, RUN
-from analysis.load import (
-    DIGEST_COLUMNS,
-    _tidy,
-    _unify_categories,
-    read_checked_chunks,
-    read_sweep_index,
-)
+from analysis.load import DIGEST_COLUMNS, _unify_categories, read_sweep_index, tidy
 from analysis.stats import event_moments, per_run, regret_curves
 
 #: rows of whole runs analysed at a time (about 90 MB of analysis columns)
@@ -150,7 +145,7 @@ def frame_groups(ledger: pd.DataFrame) -> Iterator[pd.DataFrame]:
     size = _runs_per_group(int(ends[0] - starts[0])) if len(starts) else 1
     for i in range(0, len(starts), size):
         group = ledger.iloc[starts[i] : ends[min(i + size, len(starts)) - 1]]
-        yield _tidy(group.reset_index(drop=True))
+        yield tidy(group.reset_index(drop=True))
 
 
 def digest_frame(ledger: pd.DataFrame) -> StudyDigest:
@@ -163,7 +158,7 @@ def file_groups(
 ) -> Iterator[pd.DataFrame]:
     """A ledger file as consecutive groups of whole runs, parsed a chunk at a time.
 
-    The ledger is checked on the way (``analysis.load.read_checked_chunks``): a
+    The ledger is checked on the way (``analysis.checked.read_checked_chunks``): a
     ledger that is not what docs/ledger.md says raises ``LedgerError`` instead of
     giving numbers.
     """
@@ -189,13 +184,13 @@ def file_groups(
         frame = _join(pending)
         while len(starts) - 1 >= size:
             cut = starts[size]
-            yield _tidy(frame.iloc[:cut].reset_index(drop=True))
+            yield tidy(frame.iloc[:cut].reset_index(drop=True))
             frame = frame.iloc[cut:]
             starts = [s - cut for s in starts[size:]]
             held -= cut
         pending = [frame.reset_index(drop=True)]
     if held:
-        yield _tidy(_join(pending).reset_index(drop=True))
+        yield tidy(_join(pending).reset_index(drop=True))
 
 
 def _join(frames: list[pd.DataFrame]) -> pd.DataFrame:

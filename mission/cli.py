@@ -246,7 +246,7 @@ def _analyze_folder(
     """Report, summary.csv and figures; ``kept``: the study's columns in memory, if any.
 
     Without them, a study's ledger is read once, a group of runs at a time, for both
-    the report and the figures, and checked on the way (``analysis.load.LedgerError``
+    the report and the figures, and checked on the way (``analysis.checked.LedgerError``
     if it cannot be trusted, before anything is printed or written). ``own``: the
     summary is the study's own (a run writing it, or ``analyze --overwrite``);
     otherwise a summary.csv with other contents is left as it is and the summary
@@ -351,8 +351,9 @@ def _policies(args: argparse.Namespace, out: Console, err: Console) -> int:
 
 
 def _analyze(args: argparse.Namespace, out: Console, err: Console) -> int:
+    from analysis.checked import LedgerError
     from analysis.contract import LEDGER_FILE, LEDGER_NAMES, PARTS_DIR, SWEEP_FILE
-    from analysis.load import LedgerError, is_sweep
+    from analysis.load import is_sweep
 
     result = args.result
     if not result.exists():
