@@ -365,7 +365,7 @@ class _Structure:
             self._close_block()
         if run < 0 or (self.expected.runs is not None and run >= self.expected.runs):
             runs = self.expected.runs
-            known = f" (scenario.resolved.yaml has runs: {runs})" if runs is not None else ""
+            known = f" ({RESOLVED_SCENARIO_FILE} has runs: {runs})" if runs is not None else ""
             raise LedgerError(self.path, line, f"run {run} is not a run of this study{known}")
         pos = self._position(pid, run, line)
         if self.pos < 0:
@@ -433,7 +433,7 @@ class _Structure:
             raise LedgerError(
                 self.path,
                 line,
-                f"{what}: run(s) {shown} missing (and not listed in failed_runs.csv)",
+                f"{what}: run(s) {shown} missing (and not listed in {FAILED_RUNS_FILE})",
             )
 
     def finish(self, line: int) -> None:

@@ -319,7 +319,7 @@ def render(report: Report, console: Console | None = None) -> None:
     console.print(f"[bold]{report.kind.capitalize()}[/bold] {report.path}")
     if report.summary_matches_file is False:
         console.print(
-            "[yellow]summary.csv differs from the summary recomputed from the ledger[/yellow]"
+            f"[yellow]{SUMMARY_FILE} differs from the summary recomputed from the ledger[/yellow]"
         )
     if report.kind == "study":
         console.print(_summary_table(report.summary, report.letters, "Policies ranked by regret"))
