@@ -6,12 +6,14 @@ checks the two agree). The writer (``mission.ledger``, ``mission.study``,
 ``mission.cli``) and the readers (``analysis``) import their names from here.
 
 It lives in ``analysis`` because ``mission`` may import ``analysis`` but not the other
-way round, and it imports nothing (not even pandas), so it costs nothing to import in a
+way round, and it imports only the standard library (not even pandas), so it costs nothing to import in a
 worker. ``policies`` imports neither package; a policy is handed its warm-start rows
 (``policies.warmstart.LoggedRows``) by the simulator instead of reading a ledger.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 # --------------------------------------------------------------------------- files
 
@@ -38,9 +40,18 @@ SUMMARY_BESIDE_FILE = "summary.analyze.csv"
 FAILED_RUNS_FILE = "failed_runs.csv"
 
 
+#: every run's part inside ``PARTS_DIR`` (``part_file``)
+PART_GLOB = "run-*.csv"
+
+
 def part_file(run: int) -> str:
     """The name of run ``run``'s part inside ``PARTS_DIR``."""
     return f"run-{run:06d}.csv"
+
+
+def run_of_part(name: str) -> int:
+    """The run a part file (``part_file``) holds."""
+    return int(Path(name).stem.split("-")[1])
 
 
 # --------------------------------------------------------------------------- ledger columns
@@ -155,5 +166,13 @@ FLOAT_FORMAT = "%.10g"
 #: trace.csv: the actor's kind (crew, ground) beside its name
 KIND = "kind"
 TRACE_CATEGORY_COLUMNS = (ACTOR, KIND, LOCATION)
-#: sweep.csv: the cell's folder name
+#: sweep.csv: the cell's folder name, then the swept fields, then these counts
 CELL = "cell"
+N_ACTORS = "n_actors"
+N_CREW = "n_crew"
+N_GROUND = "n_ground"
+N_SUBTASKS = "n_subtasks"
+SWEEP_COUNT_COLUMNS = (N_ACTORS, N_CREW, N_GROUND, N_SUBTASKS)
+#: failed_runs.csv: the run and its error message (JSON text), one row per failed run
+ERROR = "error"
+FAILED_RUNS_COLUMNS = (RUN, ERROR)

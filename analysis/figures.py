@@ -20,7 +20,19 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from analysis.contract import ACTOR, ASLEEP, CELL, CUM_REGRET, EVENT, HOURS, LOCATION, POLICY, RUN
+from analysis.contract import (
+    ACTOR,
+    ASLEEP,
+    CELL,
+    CUM_REGRET,
+    EVENT,
+    HOURS,
+    LOCATION,
+    N_ACTORS,
+    N_SUBTASKS,
+    POLICY,
+    RUN,
+)
 from analysis.digest import cell_digests, digest_frame, read_digest  # noqa: E402
 from analysis.labels import cell_labels, field_name, label_columns  # noqa: E402
 from analysis.load import (  # noqa: E402
@@ -321,7 +333,7 @@ def actor_trace(
 # --------------------------------------------------------------------------- Fig. 8
 
 
-_FACTOR_LABELS = {"n_actors": "number of actors", "n_subtasks": "number of subtask types"}
+_FACTOR_LABELS = {N_ACTORS: "number of actors", N_SUBTASKS: "number of subtask types"}
 
 
 def scaling(
@@ -368,7 +380,7 @@ def scaling(
                 b = 0.0 if math.isnan(fit.b) else fit.b
                 c = 0.0 if math.isnan(fit.c) else fit.c
                 other = 0.0 if level is None else level
-                na, ns = (xs, other) if xcol == "n_actors" else (other, xs)
+                na, ns = (xs, other) if xcol == N_ACTORS else (other, xs)
                 ax.plot(xs, fit.a + b * na + c * ns, color=colour, lw=1, ls="--")
         if len(never):
             ymax = crossed["crossover"].max() if len(crossed) else 1.0

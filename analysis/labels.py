@@ -15,10 +15,10 @@ from typing import Any, Literal
 
 import pandas as pd
 
-from analysis.contract import CELL
+from analysis.contract import CELL, N_ACTORS, N_CREW, N_GROUND, N_SUBTASKS, SWEEP_COUNT_COLUMNS
 
 # Columns of sweep.csv (and of the per-cell crossover table) that are not swept fields.
-DERIVED_COLUMNS = ("n_actors", "n_crew", "n_ground", "n_subtasks")
+DERIVED_COLUMNS = SWEEP_COUNT_COLUMNS
 META_COLUMNS = (CELL, "crossover", "reason", "policy_final", "reference_final", "ratio")
 
 LABEL_WIDTH = 28
@@ -141,7 +141,7 @@ def label_columns(cells: pd.DataFrame) -> list[str]:
     skip = set(META_COLUMNS)
     varying = [c for c in cells.columns if c not in skip and _nunique(cells[c]) > 1]
     columns = [c for c in varying if c not in DERIVED_COLUMNS]
-    for count in ("n_actors", "n_subtasks", "n_crew", "n_ground"):
+    for count in (N_ACTORS, N_SUBTASKS, N_CREW, N_GROUND):
         if columns and not _duplicated(cells, columns):
             break
         if count in varying and _groups(cells, [*columns, count]) > _groups(cells, columns):

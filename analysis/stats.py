@@ -23,6 +23,8 @@ from analysis.contract import (
     EVENT,
     HOURS,
     LOCATION,
+    N_ACTORS,
+    N_SUBTASKS,
     ORACLE_ACTOR,
     POLICY,
     REGRET,
@@ -480,11 +482,11 @@ def cell_crossover_row(
     row = dict(cell)
     columns = ledger.columns if ledger is not None else ()
     # Cells whose sweep.csv lacks the counts get them from the ledger itself.
-    if "n_subtasks" not in row and SUBTASK in columns:
-        row["n_subtasks"] = int(ledger[SUBTASK].nunique())
-    if "n_actors" not in row and ORACLE_ACTOR in columns and ACTOR in columns:
+    if N_SUBTASKS not in row and SUBTASK in columns:
+        row[N_SUBTASKS] = int(ledger[SUBTASK].nunique())
+    if N_ACTORS not in row and ORACLE_ACTOR in columns and ACTOR in columns:
         actors = pd.concat([ledger[ACTOR].astype(str), ledger[ORACLE_ACTOR].astype(str)])
-        row["n_actors"] = int(actors.nunique())
+        row[N_ACTORS] = int(actors.nunique())
     result = crossover(regret_curves(ledger) if curves is None else curves, policy, reference, z)
     row["crossover"] = math.nan if result.event is None else float(result.event)
     row["reason"] = result.reason
@@ -492,7 +494,7 @@ def cell_crossover_row(
 
 
 # The counts a sweep's crossover is fitted against (columns of sweep.csv).
-SCALING_FACTORS = ("n_actors", "n_subtasks")
+SCALING_FACTORS = (N_ACTORS, N_SUBTASKS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -515,7 +517,7 @@ class ScalingFit:
             return f"no fit: {self.note}"
         terms = "".join(
             f" + {coef:.4g} {name}"
-            for coef, name in ((self.b, "n_actors"), (self.c, "n_subtasks"))
+            for coef, name in ((self.b, N_ACTORS), (self.c, N_SUBTASKS))
             if np.isfinite(coef)
         )
         s = (
@@ -566,8 +568,8 @@ def scaling_fit(table: pd.DataFrame, factors: Sequence[str] | None = None) -> Sc
     note = f"{', '.join(fixed)} constant over crossed cells" if fixed else ""
     return ScalingFit(
         float(coef[0]),
-        float(by_name.get("n_actors", nan)),
-        float(by_name.get("n_subtasks", nan)),
+        float(by_name.get(N_ACTORS, nan)),
+        float(by_name.get(N_SUBTASKS, nan)),
         r2,
         len(crossed),
         n_not,
