@@ -1,6 +1,6 @@
 """The ledger: column order, CSV formatting, atomic files.
 
-Columns are documented in ``docs/ledger.md``. A run's rows are formatted to CSV
+Column names and types are stated once, in ``analysis.contract``. A run's rows are formatted to CSV
 text in the worker that produced them (formatting is the expensive part, so it
 runs in parallel); the parent only writes bytes, in run order, so the file is
 identical whatever the number of workers.
@@ -9,6 +9,7 @@ identical whatever the number of workers.
 from __future__ import annotations
 
 import contextlib
+import csv
 import gzip
 import io
 import os
@@ -21,29 +22,23 @@ from typing import IO, Any
 import numpy as np
 import pandas as pd
 
-BASE_COLUMNS = (
-    "run",
-    "seed",
-    "policy",
-    "event",
-    "tick",
-    "hours",
-    "robot",
-    "subtask",
-    "actor",
-    "location",
-    "asleep",
-    "probability",
-    "benefit",
-    "cost",
-    "reward",
-    "observed_reward",
-    "oracle_actor",
-    "oracle_reward",
-    "regret",
-    "cum_regret",
+from analysis.contract import (
+    ACTOR,
+    BASE_COLUMNS,
+    EVENT,
+    FLOAT_FORMAT,
+    HOURS,
+    KIND,
+    LOCATION,
+    OBSERVED_REWARD,
+    PROBABILITY,
+    REWARD,
+    SUBTASK,
+    actor_column,
+    shared_column,
 )
-FLOAT_FORMAT = "%.10g"
+from policies.base import Setting
+from policies.warmstart import LoggedRows, PriorSpec
 
 
 def column_order(columns: dict) -> list[str]:
@@ -91,26 +86,79 @@ def _fields(name: str, values: np.ndarray, labels: dict) -> tuple[np.ndarray, np
     return np.asarray(text, dtype=object), inverse
 
 
-def format_rows(columns: dict) -> str:
-    """The rows of one run as CSV text, without header."""
-    return _format(columns)[0]
+class LedgerFormatter:
+    """Formats runs' columns to CSV text, reusing what the previous run shares.
 
-
-def format_and_read_back(columns: dict, keep: Iterable[str]) -> tuple[str, dict]:
-    """``format_rows`` and the ``keep`` columns as a reader of that text gets them.
-
-    The analysis of a study that just ran can then skip parsing the ledger it wrote
-    (``read_back``).
+    The request times and the shared context (event, tick, hours, z_*) are the same
+    in every run of a study, so a worker that makes one formatter and formats all
+    its runs with it formats those columns once; a column is reused only when its
+    dtype, shape and bytes are those last formatted (unlike ``==``, that tells -0.0
+    from 0.0) and its labels are the same. The text never depends on what was
+    formatted before: only the time it takes does.
     """
-    rows, fields = _format(columns)
-    wanted = set(keep)
-    return rows, read_back({k: f for k, f in fields.items() if k in wanted}, columns)
 
+    def __init__(self) -> None:
+        #: column -> (values, labels, (distinct fields, index), one string per row)
+        self._last: dict[
+            str, tuple[np.ndarray, tuple | None, tuple[np.ndarray, np.ndarray], list[str]]
+        ] = {}
+        #: neighbouring reused columns -> (their string lists, those joined by commas)
+        self._last_joined: dict[tuple[str, ...], tuple[list[list[str]], list[str]]] = {}
 
-#: each column's fields as last formatted in this process. The request times and the
-#: shared context (event, tick, hours, z_*) are the same in every run of a study, so a
-#: worker formats them once; a column is reused only when its bytes are identical.
-_LAST: dict[str, tuple[np.ndarray, tuple | None, tuple[np.ndarray, np.ndarray], list[str]]] = {}
+    def rows(self, columns: dict) -> str:
+        """The rows of one run as CSV text, without header."""
+        return self._format(columns)[0]
+
+    def rows_and_read_back(self, columns: dict, keep: Iterable[str]) -> tuple[str, dict]:
+        """``rows`` and the ``keep`` columns as a reader of that text gets them.
+
+        The analysis of a study that just ran can then skip parsing the ledger it
+        wrote (``read_back``).
+        """
+        rows, fields = self._format(columns)
+        wanted = set(keep)
+        return rows, read_back({k: f for k, f in fields.items() if k in wanted}, columns)
+
+    def _format(self, columns: dict) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
+        labels = columns.get("_labels", {})
+        last_of = self._last
+        fields: list[list[str]] = []
+        reused: list[tuple[str, list[str]]] = []  # the current stretch of reused columns
+        done: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for name in column_order(columns):
+            values = np.ascontiguousarray(columns[name])
+            label = tuple(labels[name]) if name in labels else None
+            last = last_of.get(name)
+            if last is not None and last[1] == label and _same(last[0], values):
+                done[name] = last[2]
+                reused.append((name, last[3]))
+                continue
+            fields += self._joined(reused)
+            reused = []
+            if name == OBSERVED_REWARD and _same(values, np.asarray(columns.get(REWARD))):
+                done[name] = done[REWARD]  # no observation noise: the same text
+            else:
+                done[name] = _fields(name, values, labels)
+            text, index = done[name]
+            strings = text[index].tolist()
+            last_of[name] = (values.copy(), label, done[name], strings)
+            fields.append(strings)
+        fields += self._joined(reused)
+        if not fields or not fields[0]:
+            return "", done
+        return "\n".join(map(",".join, zip(*fields, strict=True))) + "\n", done
+
+    def _joined(self, stretch: list[tuple[str, list[str]]]) -> list[list[str]]:
+        """Neighbouring reused columns as one field list, itself reused when it can be."""
+        if len(stretch) < 2:
+            return [strings for _, strings in stretch]
+        key = tuple(name for name, _ in stretch)
+        lists = [strings for _, strings in stretch]
+        last = self._last_joined.get(key)
+        if last is None or any(a is not b for a, b in zip(last[0], lists, strict=True)):
+            last = (lists, list(map(",".join, zip(*lists, strict=True))))
+            self._last_joined[key] = last
+        return [last[1]]
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
@@ -118,50 +166,20 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
 
 
-#: neighbouring reused columns joined into one field each, as last joined
-_LAST_JOINED: dict[tuple[str, ...], tuple[list[list[str]], list[str]]] = {}
+#: shared by the two shims below, which ``mission.study`` calls for every run, so
+#: that its workers keep reusing columns until the study split (issue 12) makes a
+#: ``LedgerFormatter`` per worker; then the shims and this formatter go
+_SHIM_FORMATTER = LedgerFormatter()
 
 
-def _format(columns: dict) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
-    labels = columns.get("_labels", {})
-    fields: list[list[str]] = []
-    reused: list[tuple[str, list[str]]] = []  # the current stretch of reused columns
-    done: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for name in column_order(columns):
-        values = np.ascontiguousarray(columns[name])
-        label = tuple(labels[name]) if name in labels else None
-        last = _LAST.get(name)
-        if last is not None and last[1] == label and _same(last[0], values):
-            done[name] = last[2]
-            reused.append((name, last[3]))
-            continue
-        fields += _joined(reused)
-        reused = []
-        if name == "observed_reward" and _same(values, np.asarray(columns.get("reward"))):
-            done[name] = done["reward"]  # no observation noise: the same text
-        else:
-            done[name] = _fields(name, values, labels)
-        text, index = done[name]
-        strings = text[index].tolist()
-        _LAST[name] = (values.copy(), label, done[name], strings)
-        fields.append(strings)
-    fields += _joined(reused)
-    if not fields or not fields[0]:
-        return "", done
-    return "\n".join(map(",".join, zip(*fields, strict=True))) + "\n", done
+def format_rows(columns: dict) -> str:
+    """Shim: ``LedgerFormatter.rows`` of one process-wide formatter."""
+    return _SHIM_FORMATTER.rows(columns)
 
 
-def _joined(stretch: list[tuple[str, list[str]]]) -> list[list[str]]:
-    """Neighbouring reused columns as one field list, itself reused when it can be."""
-    if len(stretch) < 2:
-        return [strings for _, strings in stretch]
-    key = tuple(name for name, _ in stretch)
-    lists = [strings for _, strings in stretch]
-    last = _LAST_JOINED.get(key)
-    if last is None or any(a is not b for a, b in zip(last[0], lists, strict=True)):
-        last = (lists, list(map(",".join, zip(*lists, strict=True))))
-        _LAST_JOINED[key] = last
-    return [last[1]]
+def format_and_read_back(columns: dict, keep: Iterable[str]) -> tuple[str, dict]:
+    """Shim: ``LedgerFormatter.rows_and_read_back`` of one process-wide formatter."""
+    return _SHIM_FORMATTER.rows_and_read_back(columns, keep)
 
 
 def read_back(fields: dict[str, tuple[np.ndarray, np.ndarray]], columns: dict) -> dict:
@@ -204,7 +222,7 @@ def _compact(values: np.ndarray) -> np.ndarray:
 
 
 def to_csv_text(columns: dict, header: bool) -> str:
-    """Reference formatter through pandas (tests check ``format_rows`` against it)."""
+    """Reference formatter through pandas (tests check ``LedgerFormatter`` against it)."""
     buffer = io.StringIO()
     frame(columns).to_csv(
         buffer, index=False, header=header, float_format=FLOAT_FORMAT, lineterminator="\n"
@@ -301,10 +319,10 @@ def trace_frame(
     trace: dict, actor_names: tuple[str, ...], kinds: tuple[str, ...], locations
 ) -> pd.DataFrame:
     df = pd.DataFrame({k: v for k, v in trace.items()})
-    actor = np.asarray(trace["actor"])
-    df["actor"] = np.asarray(actor_names, dtype=object)[actor]
-    df.insert(4, "kind", np.asarray(kinds, dtype=object)[actor])
-    df["location"] = np.asarray(locations, dtype=object)[np.asarray(trace["location"])]
+    actor = np.asarray(trace[ACTOR])
+    df[ACTOR] = np.asarray(actor_names, dtype=object)[actor]
+    df.insert(4, KIND, np.asarray(kinds, dtype=object)[actor])
+    df[LOCATION] = np.asarray(locations, dtype=object)[np.asarray(trace[LOCATION])]
     return df
 
 
@@ -397,3 +415,93 @@ class ColumnStore:
             out[name] = (values, self.labels[name]) if name in self.labels else values
         self.drop()
         return out
+
+
+# --------------------------------------------------------------------------- warm start
+
+
+def hand_prior(selector: object, setting: Setting) -> None:
+    """Read the ledger(s) of ``selector.prior``, if any, and hand their rows to it.
+
+    Policies do not read files (the column names are stated in ``analysis.contract``,
+    which ``policies`` may not import), so the engine calls this before ``bind``.
+    """
+    prior = getattr(selector, "prior", None)
+    if prior is not None:
+        selector.hand_prior(read_prior(prior, setting))
+
+
+def read_prior(prior: PriorSpec, setting: Setting) -> list[LoggedRows]:
+    """The rows of the ledger(s) ``prior`` (a path, a sequence of paths, or None).
+
+    Raises:
+        ValueError: a required column is missing or a value is not a number (the
+            message names the file, the line and the column).
+    """
+    if prior is None:
+        return []
+    paths = [prior] if isinstance(prior, str | os.PathLike) else prior
+    return [_read_logged(Path(p), setting) for p in paths]
+
+
+def _open_text(path: Path) -> IO[str]:
+    # the simulator writes ledger.csv.gz when output.compress is true
+    if path.suffix == ".gz":
+        return gzip.open(path, "rt", newline="")
+    return open(path, newline="")
+
+
+def _number(value: str, path: Path, line: int, column: str) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{path}: row at line {line}: column {column!r} is not a number: {value!r}"
+        ) from None
+
+
+def _read_logged(path: Path, setting: Setting) -> LoggedRows:
+    z_cols = [shared_column(f) for f in setting.shared_features]
+    x_cols = [actor_column(f) for f in setting.actor_features]
+    subtasks: list[str] = []
+    actors: list[str] = []
+    rewards: list[float] = []
+    shared: list[list[float]] = []
+    chosen: list[list[float]] = []
+    probabilities: list[float] = []
+    events: list[int] = []
+    hours: list[float] = []
+    with _open_text(path) as fh:
+        reader = csv.DictReader(fh)
+        header = set(reader.fieldnames or ())
+        needed = [SUBTASK, ACTOR, OBSERVED_REWARD, *z_cols, *x_cols]
+        missing = [c for c in needed if c not in header]
+        if missing:
+            raise ValueError(f"{path}: ledger lacks the column(s) {', '.join(missing)}")
+        for row in reader:
+            line = reader.line_num
+            subtasks.append(row[SUBTASK])
+            actors.append(row[ACTOR])
+            shared.append([_number(row[c], path, line, c) for c in z_cols])
+            chosen.append([_number(row[c], path, line, c) for c in x_cols])
+            rewards.append(_number(row[OBSERVED_REWARD], path, line, OBSERVED_REWARD))
+            probability = row.get(PROBABILITY)
+            probabilities.append(
+                1.0 if probability in (None, "") else _number(probability, path, line, PROBABILITY)
+            )
+            event = row.get(EVENT)
+            events.append(int(_number(event, path, line, EVENT)) if event else 0)
+            hour = row.get(HOURS)
+            hours.append(_number(hour, path, line, HOURS) if hour else 0.0)
+    k, d = len(z_cols), len(x_cols)
+    return LoggedRows(
+        subtask=subtasks,
+        actor=actors,
+        observed_reward=rewards,
+        shared=np.array(shared, dtype=float).reshape(len(shared), k),
+        chosen_context=np.array(chosen, dtype=float).reshape(len(chosen), d),
+        probability=probabilities,
+        event=events,
+        hours=hours,
+        source=str(path),
+    )

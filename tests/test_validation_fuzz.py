@@ -22,6 +22,7 @@ import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
+from analysis.contract import BASE_COLUMNS
 from mission.config import (
     NAME_MAX,
     NAME_PATTERN,
@@ -31,7 +32,6 @@ from mission.config import (
     check_name,
     load_scenario,
 )
-from mission.ledger import BASE_COLUMNS
 from mission.study import run_study
 from tests.test_validation_hostile import HOSTILE_NAMES
 
