@@ -2,13 +2,16 @@
 
     mission-sim SCENARIO.yaml [--runs N] [--seed S] [--out DIR] [--jobs J]
                               [--resume] [--force] [--scheduler ADDR] [--no-figures]
+    mission-sim resume DIR [--jobs J] [--scheduler ADDR] [--no-figures]
     mission-sim validate SCENARIO.yaml [MORE.yaml ...]
     mission-sim schema
     mission-sim policies
     mission-sim analyze RESULT_DIR
 
-Exit codes: 0 done; 1 some runs failed; 2 bad input (scenario, options, output
-folder); 130 interrupted (finished runs are kept: rerun with ``--resume``).
+Exit codes: 0 done; 1 some runs failed or the study is incomplete; 2 bad input
+(scenario, options, output folder, a folder another study holds); 130 interrupted
+(SIGINT) and 143 terminated (SIGTERM): finished runs are kept, continue with
+``mission-sim resume DIR``.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import shlex
 import signal
 import sys
 import time
@@ -27,8 +31,8 @@ from rich.table import Table
 
 from mission.scenario import ScenarioError, expand_sweep, json_schema, load_scenario
 
-COMMANDS = ("run", "validate", "schema", "policies", "analyze")
-EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 1, 2, 130
+COMMANDS = ("run", "resume", "validate", "schema", "policies", "analyze")
+EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_TERMINATED = 1, 2, 130, 143
 
 
 class _Parser(argparse.ArgumentParser):
@@ -43,7 +47,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = sub.add_parser("run", help="run a scenario (the default command)")
-    run.add_argument("scenario", type=Path, help="scenario YAML file")
+    run.add_argument(
+        "scenario",
+        type=Path,
+        nargs="?",
+        help="scenario YAML file (with --resume --out DIR: omit it, DIR's own is used)",
+    )
     run.add_argument("--runs", type=int, help="number of Monte Carlo runs (overrides the file)")
     run.add_argument("--seed", type=int, help="study seed (overrides the file)")
     run.add_argument("--out", type=Path, help="output folder (default results/<scenario name>)")
@@ -52,6 +61,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--force", action="store_true", help="overwrite another study's results")
     run.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
     run.add_argument("--no-figures", action="store_true", help="skip writing figures")
+    res = sub.add_parser(
+        "resume", help="continue the study in a results folder, with its own scenario and settings"
+    )
+    res.add_argument("folder", type=Path, help="the study's output folder")
+    res.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
+    res.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
+    res.add_argument("--no-figures", action="store_true", help="skip writing figures")
     val = sub.add_parser("validate", help="check a scenario without running it")
     val.add_argument("scenario", type=Path, nargs="+", help="one or more scenario files")
     sub.add_parser("schema", help="print the JSON Schema of scenario files")
@@ -64,27 +80,79 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] not in COMMANDS and not argv[0].startswith("-"):
-        argv.insert(0, "run")
+    if argv and argv[0] not in COMMANDS and argv[0] not in ("-h", "--help"):
+        argv.insert(0, "run")  # also `mission-sim --resume --out DIR`
     args = build_parser().parse_args(argv)
+    if args.command == "resume":
+        args = argparse.Namespace(
+            **vars(args), scenario=None, out=args.folder, resume=True, force=False
+        )
+        args.runs = args.seed = None
+        args.command = "run"
     # rich wraps to 80 columns when output is not a terminal; tables need more
     out = Console() if sys.stdout.isatty() else Console(width=132)
     err = Console(stderr=True) if sys.stderr.isatty() else Console(stderr=True, width=132)
     try:
-        return {
-            "run": _run,
-            "validate": _validate,
-            "schema": _schema,
-            "policies": _policies,
-            "analyze": _analyze,
-        }[args.command](args, out, err)
+        with _sigterm_as_interrupt():
+            return {
+                "run": _run,
+                "validate": _validate,
+                "schema": _schema,
+                "policies": _policies,
+                "analyze": _analyze,
+            }[args.command](args, out, err)
     except ScenarioError as exc:
         for problem in exc.problems:
             _say(str(problem))
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        _say("interrupted (nothing was running)")
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as exc:
+        _say(f"{_stopped(exc)} (nothing was running)")
+        return _interrupt_code(exc)
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises ``Terminated`` (a KeyboardInterrupt), so that a batch system
+    stopping the command gets the clean-up and message Ctrl-C gets, and exit 143."""
+    from mission.study import Terminated
+
+    def terminated(signum: int, frame: object) -> None:
+        raise Terminated
+
+    import threading
+
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(
+        signal.SIGTERM
+    ) in (signal.SIG_IGN, None):
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _stopped(exc: BaseException) -> str:
+    from mission.study import Terminated
+
+    return "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
+
+
+def _interrupt_code(exc: BaseException) -> int:
+    from mission.study import Terminated
+
+    return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
+
+
+def resume_hint(folder: Path, scheduler: str | None = None) -> str:
+    """The command that continues the study in ``folder``, as it can be pasted.
+
+    The folder holds the resolved scenario (with the runs and seed of any override),
+    so nothing else needs repeating but the scheduler, which a folder must not choose.
+    """
+    hint = f"mission-sim --resume --out {shlex.quote(str(folder))}"
+    return hint + (f" --scheduler {shlex.quote(scheduler)}" if scheduler else "")
 
 
 def _say(message: str) -> None:
@@ -103,13 +171,44 @@ def _overrides(args: argparse.Namespace) -> dict:
 
 
 def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
-    from mission.study import StudyError, run_study
+    from mission.study import StudyError, lock_folder
 
     if args.jobs is not None and args.jobs < 1:
         _say(f"--jobs: got {args.jobs} (expected a whole number >= 1)")
         return EXIT_BAD_INPUT
-    scenario = load_scenario(args.scenario, _overrides(args))
+    source = args.scenario
+    if source is None:
+        if not (args.resume and args.out):
+            _say(
+                "a scenario file is needed (to continue a study instead: "
+                "mission-sim resume DIR, or --resume --out DIR)"
+            )
+            return EXIT_BAD_INPUT
+        source = args.out / "scenario.resolved.yaml"
+        if not source.is_file():
+            _say(
+                f"{args.out}: no scenario.resolved.yaml here "
+                "(expected the output folder of a mission-sim study to resume)"
+            )
+            return EXIT_BAD_INPUT
+    scenario = load_scenario(source, _overrides(args))
     folder = args.out or Path(scenario.output.dir or Path("results") / scenario.name)
+    # held across the study and its analysis (which writes summary.csv and figures)
+    try:
+        lock = lock_folder(folder)
+    except StudyError as exc:
+        _say(str(exc))
+        return EXIT_BAD_INPUT
+    try:
+        return _run_locked(args, scenario, folder, out)
+    finally:
+        lock.release()
+
+
+def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) -> int:
+    from mission.study import StudyError, WorkersGone, finished_runs, run_study
+
+    hint = resume_hint(folder, args.scheduler)
     executor = None
     address = args.scheduler or scenario.executor.dask
     client = None
@@ -128,6 +227,7 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
     from analysis.load import DIGEST_COLUMNS
 
     keep = () if scenario.sweep is not None else DIGEST_COLUMNS
+    total = sum(c.scenario.runs for c in expand_sweep(scenario))
     try:
         with progress:
             report = run_study(
@@ -144,20 +244,26 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
     except StudyError as exc:
         _say(str(exc))
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        from mission.study import finished_runs
-
+    except WorkersGone as exc:
+        with _ignoring_sigint():
+            kept = finished_runs(scenario, folder)
+        _say(
+            f"{exc}: {kept} of {total} run(s) finished and kept in {folder}; "
+            f"start workers, then continue with: {hint}"
+        )
+        return EXIT_FAILED_RUNS
+    except KeyboardInterrupt as exc:
         with _ignoring_sigint():  # a second Ctrl-C must not cut this short
             kept = finished_runs(scenario, folder)
-        total = sum(c.scenario.runs for c in expand_sweep(scenario))
+        word = _stopped(exc)
         if kept >= total:
-            _say(f"interrupted after all {total} run(s) finished; results are in {folder}")
+            _say(f"{word} after all {total} run(s) finished; results are in {folder}")
         else:
             _say(
-                f"interrupted: {kept} of {total} run(s) finished and kept in {folder}; "
-                f"continue with: mission-sim {args.scenario} --out {folder} --resume"
+                f"{word}: {kept} of {total} run(s) finished and kept in {folder}; "
+                f"continue with: {hint}"
             )
-        return EXIT_INTERRUPTED
+        return _interrupt_code(exc)
     finally:
         if client is not None:
             client.close()
@@ -173,26 +279,48 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
         _say(
             f"a worker process died{code} while running run {run}{' of cell ' + cell if cell else ''}"
         )
+    # one line per distinct error: a mistake that fails every run is said once
+    by_error: dict[str, list[str]] = {}
     for cell, run, error in report.failures:
-        _say(f"run {run}{' of cell ' + cell if cell else ''} failed: {error}")
+        by_error.setdefault(error, []).append(f"{run}{' of cell ' + cell if cell else ''}")
+    for error, runs in by_error.items():
+        if len(runs) == 1:
+            _say(f"run {runs[0]} failed: {error}")
+        else:
+            shown = ", ".join(runs[:10]) + (f" and {len(runs) - 10} more" if len(runs) > 10 else "")
+            _say(f"{len(runs)} runs failed ({shown}): {error}")
+    if report.failures and report.runs_done == 0:
+        with _ignoring_sigint():
+            report.wait()  # failed_runs.csv
+        if len(by_error) == 1:
+            _say(
+                f"every run failed with the same error (listed in {folder / 'failed_runs.csv'}); "
+                "no ledger was written. Rerunning would fail the same way: fix the cause first"
+            )
+        else:
+            _say(
+                f"every run failed (listed in {folder / 'failed_runs.csv'}); no ledger was "
+                f"written. Retry them with: {hint}"
+            )
+        return EXIT_FAILED_RUNS
     if report.failures:
         _say(
             f"{len(report.failures)} run(s) failed (listed in failed_runs.csv); the other runs' "
-            f"results are kept. Retry them with: mission-sim {args.scenario} --out {folder} --resume"
+            f"results are kept. Retry them with: {hint}"
         )
     kept = report.take_kept()
     if kept is None:
         report.wait()  # the analysis reads the ledger
     try:
         _analyze_folder(folder, out, figures=not args.no_figures, kept=kept)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         with _ignoring_sigint():  # let the ledger be finished
             report.wait()
         _say(
-            f"interrupted during the analysis; the study's results are complete in {folder}; "
-            f"analyse them with: mission-sim analyze {folder}"
+            f"{_stopped(exc)} during the analysis; the study's results are complete in {folder}; "
+            f"analyse them with: mission-sim analyze {shlex.quote(str(folder))}"
         )
-        return EXIT_INTERRUPTED
+        return _interrupt_code(exc)
     finally:
         report.wait()
     return EXIT_FAILED_RUNS if report.failures else 0
@@ -200,11 +328,14 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
 
 @contextlib.contextmanager
 def _ignoring_sigint() -> Iterator[None]:
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    """Neither Ctrl-C nor SIGTERM cuts a short clean-up (or the final message) short."""
+    signals = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, signal.SIG_IGN) for s in signals}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def _progress(console: Console):
@@ -316,14 +447,27 @@ def _policies(args: argparse.Namespace, out: Console, err: Console) -> int:
 
 
 def _analyze(args: argparse.Namespace, out: Console, err: Console) -> int:
+    from mission.study import StudyError, lock_folder
+
     if not args.result.exists():
         _say(f"{args.result}: no such result folder or ledger")
         return EXIT_BAD_INPUT
+    lock = None
+    if args.result.is_dir():
+        # it writes summary.csv and figures: not while a study writes this folder
+        try:
+            lock = lock_folder(args.result, study=False)
+        except StudyError as exc:
+            _say(str(exc))
+            return EXIT_BAD_INPUT
     try:
         _analyze_folder(args.result, out, figures=not args.no_figures)
     except (FileNotFoundError, ValueError) as exc:
         _say(f"{args.result}: {exc}")
         return EXIT_BAD_INPUT
+    finally:
+        if lock is not None:
+            lock.release()
     return 0
 
 

@@ -20,8 +20,10 @@ import json
 import os
 import shutil
 import threading
+import time
 import traceback
 from collections.abc import Callable, Iterator
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,11 +36,30 @@ MANIFEST = "study.json"
 PARTS = ".parts"
 MARKERS = ".running"
 FAILED = "failed_runs.csv"
+LOCK = ".lock"
 MAX_ATTEMPTS = 2  # a run is retried once, then reported as failed
+#: seconds a study on a Dask cluster waits for a worker once every worker is gone
+#: (a cluster being rescaled comes back within this; a dead one never does)
+DASK_WORKER_WAIT = 60.0
 
 
 class StudyError(RuntimeError):
     """The study cannot start (output folder conflicts, changed scenario on resume)."""
+
+
+class WorkersGone(RuntimeError):
+    """Every worker of the study's cluster is gone: the study stops, its finished runs kept."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled exactly as Ctrl-C is (workers stopped, finished runs kept);
+    a subclass so that the command can exit with 143 instead of 130."""
+
+
+def _interrupt(signum: int) -> KeyboardInterrupt:
+    import signal
+
+    return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
 
 #: most runs one task steps in lockstep (study mode, ``mission.block``): wider blocks
@@ -285,6 +306,106 @@ def finished_runs(scenario: Scenario, out: Path) -> int:
     return total
 
 
+class FolderLock:
+    """This process's exclusive hold on a results folder (``lock_folder``)."""
+
+    def __init__(self, key: str, fd: int | None) -> None:
+        self.key = key
+        self.fd = fd
+        self.count = 1
+
+    def release(self) -> None:
+        with _LOCKS_GUARD:
+            self.count -= 1
+            if self.count > 0:
+                return
+            _LOCKS.pop(self.key, None)
+            if self.fd is not None:
+                os.close(self.fd)  # the OS drops the flock with the last descriptor
+                self.fd = None
+
+
+#: folders this process holds, by real path: the command holds its folder across the
+#: study and its analysis, and run_study takes the same lock again inside (an flock
+#: is per open file, so a second open in this process would lock itself out)
+_LOCKS: dict[str, FolderLock] = {}
+_LOCKS_GUARD = threading.Lock()
+
+
+def check_output_folder(out: Path) -> None:
+    """Refuse an ``--out`` that can never be a results folder, before anything is created."""
+    out = Path(out)
+    if out.is_symlink() and not out.exists():
+        raise StudyError(
+            f"{out}: is a symbolic link to {os.readlink(out)}, which does not exist "
+            "(expected an output folder: create its target, or choose another --out)"
+        )
+    if out.exists() and not out.is_dir():
+        raise StudyError(f"{out}: exists and is not a folder (expected an output folder)")
+
+
+def lock_folder(out: Path, study: bool = True) -> FolderLock:
+    """Hold ``out`` exclusively until ``release``; refuse at once if another process does.
+
+    The lock is an ``flock`` on ``<out>/.lock``, which holds the holder's PID for the
+    refusal message. The OS drops it when the holder dies (even by SIGKILL), so a
+    killed study can be resumed without clearing anything by hand. The file itself
+    stays: removing it would let a process that opened the old file and one that
+    creates a new one both believe they hold the folder. ``study``: ``out`` is to be
+    a study's folder, so a folder of other files is refused before a lock file is
+    put into it.
+    """
+    out = Path(out)
+    check_output_folder(out)
+    foreign = study and out.is_dir() and not (out / MANIFEST).exists()
+    if foreign and any(child.name != LOCK for child in out.iterdir()):
+        raise StudyError(_NOT_A_STUDY.format(out=out, manifest=MANIFEST))
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StudyError(
+            f"{out}: cannot create the output folder: {exc.strerror} "
+            "(expected a folder you can write to; choose another --out)"
+        ) from None
+    key = os.path.realpath(out)
+    with _LOCKS_GUARD:
+        held = _LOCKS.get(key)
+        if held is not None:
+            held.count += 1
+            return held
+        try:
+            import fcntl
+        except ImportError:  # no flock here (Windows): studies are not protected
+            _LOCKS[key] = FolderLock(key, None)
+            return _LOCKS[key]
+        try:
+            fd = os.open(out / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise StudyError(
+                f"{out}: cannot write into the output folder: {exc.strerror} "
+                "(expected a folder you can write to; choose another --out)"
+            ) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise StudyError(
+                f"{out}: in use by another mission-sim process (PID {holder}); "
+                "nothing was changed (wait for it to finish, or choose another --out)"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        _LOCKS[key] = FolderLock(key, fd)
+        return _LOCKS[key]
+
+
+_NOT_A_STUDY = (
+    "{out}: folder is not empty and is not a mission-sim study (no {manifest}); "
+    "refusing to delete its contents, even with --force (choose a new or empty --out)"
+)
+
+
 def _manifest(scenario: Scenario) -> dict[str, Any]:
     return {
         "scenario": scenario.name,
@@ -299,18 +420,19 @@ def prepare_output(scenario: Scenario, out: Path, resume: bool, force: bool) -> 
 
     ``resume`` continues the study in ``out`` (an absent or empty folder simply
     starts it); ``force`` replaces another study's results, but never the contents
-    of a folder that is not a mission-sim study at all.
+    of a folder that is not a mission-sim study at all. Without either, a folder
+    that already holds runs of this same study is refused rather than emptied: the
+    runs could be hours of work. The caller holds ``out``'s lock (``lock_folder``).
     """
     manifest_path = out / MANIFEST
-    if out.exists() and not out.is_dir():
-        raise StudyError(f"{out}: exists and is not a folder (expected an output folder)")
+    check_output_folder(out)
     existing = None
     if manifest_path.exists():
         try:
             existing = json.loads(manifest_path.read_text())
         except (OSError, ValueError):
             existing = {}
-    non_empty = out.exists() and any(out.iterdir())
+    non_empty = out.exists() and any(child.name != LOCK for child in out.iterdir())
     mine = _manifest(scenario)
     if resume and non_empty:
         if existing is None:
@@ -330,10 +452,7 @@ def prepare_output(scenario: Scenario, out: Path, resume: bool, force: bool) -> 
         _clean_stale(out)
         return
     if non_empty and existing is None:
-        raise StudyError(
-            f"{out}: folder is not empty and is not a mission-sim study (no {MANIFEST}); "
-            "refusing to delete its contents, even with --force (choose a new or empty --out)"
-        )
+        raise StudyError(_NOT_A_STUDY.format(out=out, manifest=MANIFEST))
     foreign = existing is not None and existing.get("fingerprint") != mine["fingerprint"]
     if non_empty and foreign and not force:
         raise StudyError(
@@ -341,14 +460,32 @@ def prepare_output(scenario: Scenario, out: Path, resume: bool, force: bool) -> 
             f"({existing.get('scenario')!r}, seed {existing.get('seed')}) "
             "(choose another --out, --resume to continue the same study, or --force to overwrite)"
         )
+    if non_empty and not foreign and not force:
+        kept = finished_runs(scenario, out)
+        total = sum(c.scenario.runs for c in expand_sweep(scenario))
+        if kept:
+            state = "all" if kept >= total else f"{kept} of"
+            raise StudyError(
+                f"{out}: already holds {state} {total} run(s) of this study; nothing was "
+                "deleted (--resume continues it and reruns only what is missing; "
+                "--force deletes them and starts over)"
+            )
     if non_empty:
         for child in out.iterdir():
-            if child.is_dir():
+            if child.name == LOCK:
+                continue  # held by this study
+            if child.is_dir() and not child.is_symlink():
                 shutil.rmtree(child)
             else:
                 child.unlink()
-    out.mkdir(parents=True, exist_ok=True)
-    ledger.atomic_write(manifest_path, json.dumps(mine, indent=2) + "\n")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        ledger.atomic_write(manifest_path, json.dumps(mine, indent=2) + "\n")
+    except OSError as exc:
+        raise StudyError(
+            f"{out}: cannot write into the output folder: {exc.strerror} "
+            "(expected a folder you can write to; choose another --out)"
+        ) from None
 
 
 def _clean_stale(out: Path) -> None:
@@ -394,10 +531,13 @@ def _write_sweep_index(out: Path, cells: list[CellOutput]) -> None:
 
 def _ignore_sigint() -> None:
     # Ctrl-C reaches the whole process group; the parent alone decides what stops
-    # (and workers would otherwise each print a KeyboardInterrupt traceback)
+    # (and workers would otherwise each print a KeyboardInterrupt traceback).
+    # SIGTERM is how the parent stops a worker: a forked worker inherits the
+    # parent's deferring handler, under which it would ignore it and run on.
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _local_executor(jobs: int, isolate: bool = False) -> cf.Executor:
@@ -446,8 +586,33 @@ def run_study(
     ledger columns to hand back in memory as well (``StudyReport.take_kept``), as
     long as they fit in KEEP_BYTES. With ``background``, the parts are joined into
     the ledger in a thread after return: call ``StudyReport.wait()`` before reading it.
+
+    ``out`` is locked (``lock_folder``) from the first check until its ledgers are
+    written: another process is refused at once with ``StudyError``.
     """
     out = Path(out)
+    lock = lock_folder(out)
+    try:
+        return _run_study(
+            scenario, out, lock, jobs, executor, resume, force, on_progress, keep, background
+        )
+    except BaseException:
+        lock.release()
+        raise
+
+
+def _run_study(
+    scenario: Scenario,
+    out: Path,
+    lock: FolderLock,
+    jobs: int | None,
+    executor: cf.Executor | None,
+    resume: bool,
+    force: bool,
+    on_progress: Callable[[int, int], None] | None,
+    keep: tuple[str, ...],
+    background: bool,
+) -> StudyReport:
     prepare_output(scenario, out, resume, force)
     cells = expand_sweep(scenario)
     compress = scenario.output.compress
@@ -520,15 +685,18 @@ def run_study(
     if background:
         # joining 1.2 GB of parts is kernel copying and disk waits, not Python: the
         # caller's analysis (from the kept columns) runs meanwhile on the other core
-        report._finisher = _Finisher(outputs, report)
+        report._finisher = _Finisher(outputs, report, lock)
+    else:
+        lock.release()
     return report
 
 
 class _Finisher:
     """``_finish`` in a thread; ``join`` waits for it and re-raises what it raised."""
 
-    def __init__(self, outputs: list[CellOutput], report: StudyReport) -> None:
+    def __init__(self, outputs: list[CellOutput], report: StudyReport, lock: FolderLock) -> None:
         self.error: BaseException | None = None
+        self.lock = lock  # released once the ledgers are written, not when run_study returns
         # not a daemon: an interpreter exiting (even on Ctrl-C) lets it complete
         self.thread = threading.Thread(
             target=self._run, args=(outputs, report), name="mission-sim-finish"
@@ -540,6 +708,8 @@ class _Finisher:
             _finish(outputs, report)
         except BaseException as exc:  # handed to join()
             self.error = exc
+        finally:
+            self.lock.release()
 
     def join(self) -> None:
         self.thread.join()
@@ -579,61 +749,64 @@ def _keep(report: StudyReport, result: TaskResult) -> None:
 
 
 class _DeferredInterrupt:
-    """Ctrl-C while a process pool is up is noted and raised at the next safe point.
+    """Ctrl-C (or SIGTERM) while a process pool is up is noted and raised at the next
+    safe point.
 
     A ``KeyboardInterrupt`` landing inside ``concurrent.futures`` (holding one of
     its locks, half-way through a submit) can leave the pool unable to shut down;
     raised from our own wait loop instead, the pool is stopped cleanly. Outside a
-    pool (in-process runs) Ctrl-C interrupts at once, as usual. A SIGINT that the
-    caller chose to ignore stays ignored.
+    pool (in-process runs) Ctrl-C interrupts at once, as usual. SIGTERM is raised as
+    ``Terminated`` (a ``KeyboardInterrupt``), so that a study stopped by a batch
+    system keeps its finished runs and stops its workers exactly as Ctrl-C does. A
+    signal that the caller chose to ignore stays ignored.
     """
 
     def __init__(self) -> None:
         self.defer = False
-        self.pending = False
-        self._previous: Any = None
+        self.pending: int | None = None
+        self._previous: dict[int, Any] = {}
 
     def __enter__(self) -> _DeferredInterrupt:
         import signal
-        import threading
 
         if threading.current_thread() is threading.main_thread():
-            previous = signal.getsignal(signal.SIGINT)
-            if previous is not signal.SIG_IGN:
-                self._previous = signal.signal(signal.SIGINT, self._handler)
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                if signal.getsignal(signum) is not signal.SIG_IGN:
+                    self._previous[signum] = signal.signal(signum, self._handler)
         return self
 
     def _handler(self, signum: int, frame: Any) -> None:
         if self.defer:
-            self.pending = True
+            self.pending = signum
         else:
-            raise KeyboardInterrupt
+            raise _interrupt(signum)
 
     def check(self) -> None:
-        if self.pending:
-            self.pending = False
-            raise KeyboardInterrupt
+        if self.pending is not None:
+            signum, self.pending = self.pending, None
+            raise _interrupt(signum)
 
     def __exit__(self, *exc: object) -> None:
         import signal
 
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous)
+        self._previous = {}
 
 
 def _quiet_sigint(action: Callable[[], None]) -> None:
-    """Run a short clean-up without a second Ctrl-C interrupting it half-way."""
+    """Run a short clean-up without a second Ctrl-C or SIGTERM interrupting it half-way."""
     import signal
-    import threading
 
     if threading.current_thread() is not threading.main_thread():
         action()
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         action()
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def _top_resolved(scenario: Scenario) -> str:
@@ -793,8 +966,7 @@ def _run_batch(
     """
     markers.mkdir(parents=True, exist_ok=True)
     interrupts = interrupts or _DeferredInterrupt()
-    if interrupts.pending:
-        interrupts.check()
+    interrupts.check()
     interrupts.defer = True  # from here until the pool is shut down
     pool = executor or _local_executor(min(width, len(batch)), isolate)
     if isinstance(pool, InlineExecutor):
@@ -816,7 +988,7 @@ def _run_batch(
             try:
                 running[pool.submit(execute_marked, task, marker)] = task
                 processes.update(getattr(pool, "_processes", None) or {})
-            except (cf.process.BrokenProcessPool, RuntimeError):
+            except (BrokenProcessPool, RuntimeError):
                 # a worker died: this pool takes no more work; the caller resubmits
                 unsent.append(task)
                 unsent.extend(todo)
@@ -824,16 +996,18 @@ def _run_batch(
             if len(running) >= window:
                 break
 
+    watch = _WorkerWatch(executor)
     try:
         refill()
         while running:
             done, _ = cf.wait(running, timeout=0.1, return_when=cf.FIRST_COMPLETED)
             interrupts.check()
+            watch.check(bool(done))
             for future in done:
                 task = running.pop(future)
                 try:
                     yield task, future.result(), None
-                except cf.process.BrokenProcessPool:
+                except BrokenProcessPool:
                     yield task, None, _dead_exit_code(processes)
                 except Exception as exc:  # the executor itself failed this task
                     failures = [
@@ -854,6 +1028,46 @@ def _run_batch(
             for future in running:
                 future.cancel()
         interrupts.defer = False
+
+
+class _WorkerWatch:
+    """Stops a study whose cluster has had no worker for DASK_WORKER_WAIT seconds.
+
+    A Dask scheduler keeps the tasks of dead workers waiting for new ones, forever;
+    a local pool instead fails its futures when a worker dies, so only executors with
+    a Dask client are watched. Probed at most once a second, and only while no task
+    finishes: a study that makes progress pays nothing.
+    """
+
+    def __init__(self, executor: cf.Executor | None) -> None:
+        client = getattr(executor, "_client", None)
+        self.workers: Callable[[], Any] | None = getattr(client, "nthreads", None)
+        self.next_probe = time.monotonic() + 1.0
+        self.gone_since: float | None = None
+
+    def check(self, progressed: bool) -> None:
+        if self.workers is None:
+            return
+        now = time.monotonic()
+        if progressed:
+            self.gone_since = None
+            return
+        if now < self.next_probe:
+            return
+        self.next_probe = now + 1.0
+        try:
+            alive = len(self.workers())
+        except Exception:  # the scheduler itself is unreachable: no worker either
+            alive = 0
+        if alive:
+            self.gone_since = None
+        elif self.gone_since is None:
+            self.gone_since = now
+        elif now - self.gone_since >= DASK_WORKER_WAIT:
+            raise WorkersGone(
+                f"every worker of the Dask cluster is gone (none for {DASK_WORKER_WAIT:.0f} s); "
+                "the study stopped"
+            )
 
 
 def _stop_workers(pool: cf.Executor, processes: dict) -> None:
