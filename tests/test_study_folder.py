@@ -1,0 +1,276 @@
+"""One study never destroys another, and every way a study stops ends in a message
+and a documented exit code: the folder lock, a rerun without --resume, the resume
+hint run verbatim, SIGINT with --jobs 1, SIGTERM, unusable --out, every run failing."""
+
+from __future__ import annotations
+
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from mission.cli import main
+from mission.scenario import load_scenario
+from mission.study import LOCK, PARTS, finished_runs, lock_folder, run_study
+from policies import registry
+from policies.base import BaseSelector, Decision
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIO = {
+    "name": "folder_guard",
+    # runs are stepped in blocks, each block's parts committed together: long runs
+    # (about 0.04 s each here) keep a block in progress while a signal is sent
+    "clock": {"duration_days": 4.0},
+    "actors": {"crew": 2, "ground": 2},
+    "policies": ["random", "informed_static", "linucb_hybrid"],
+    "runs": 64,
+    "seed": 3,
+}
+QUICK = {**SCENARIO, "clock": {"duration_days": 0.05}, "runs": 3}
+
+
+def _write(folder: Path, data: dict = SCENARIO) -> Path:
+    path = folder / f"{data['name']}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def _cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "mission.cli", *args]
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(REPO)}
+
+
+def _start(*args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        _cmd(*args),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(),
+        start_new_session=True,  # its own process group, as a terminal's foreground job
+    )
+
+
+def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run(_cmd(*args), capture_output=True, text=True, env=_env(), timeout=timeout)
+
+
+def _wait_for_parts(out: Path, proc: subprocess.Popen, at_least: int) -> None:
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if (out / PARTS).exists() and len(list((out / PARTS).glob("run-*.csv"))) >= at_least:
+            return
+        assert proc.poll() is None, f"study ended too soon: {proc.communicate()}"
+        time.sleep(0.02)
+    raise AssertionError("no parts appeared")
+
+
+def _group_gone(pgid: int, timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def _parts(out: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted((out / PARTS).glob("run-*.csv"))}
+
+
+@pytest.mark.slow
+def test_a_second_process_is_refused_while_a_study_holds_its_folder(tmp_path):
+    # long enough (several seconds) for three other commands to try the folder meanwhile
+    path = _write(tmp_path, {**SCENARIO, "runs": 160})
+    out = tmp_path / "out"
+    first = _start(str(path), "--out", str(out), "--jobs", "1", "--no-figures")
+    deadline = time.monotonic() + 60
+    while not (out / "study.json").exists():
+        assert first.poll() is None and time.monotonic() < deadline, first.communicate()
+        time.sleep(0.02)
+    # the same command, another seed with --force, and analyze, all at once: each is
+    # refused at once, naming the holder
+    others = [
+        [str(path), "--out", str(out), "--jobs", "1", "--no-figures"],
+        [str(path), "--out", str(out), "--seed", "9", "--force", "--no-figures"],
+        ["analyze", str(out), "--no-figures"],
+    ]
+    procs = [_start(*args) for args in others]
+    results = [(proc.communicate(timeout=60), proc.returncode) for proc in procs]
+    assert first.poll() is None, "the first study ended before the others tried its folder"
+    for args, ((_, stderr), code) in zip(others, results, strict=True):
+        assert code == 2, (args, stderr)
+        assert f"in use by another mission-sim process (PID {first.pid})" in stderr, stderr
+        assert "Traceback" not in stderr
+    # and the first study, untouched, completes its own ledger
+    _, stderr = first.communicate(timeout=120)
+    assert first.returncode == 0, stderr
+    runs = pd.read_csv(out / "ledger.csv", usecols=["run"])["run"]
+    assert sorted(runs.unique()) == list(range(160))
+    assert yaml.safe_load((out / "scenario.resolved.yaml").read_text())["seed"] == 3
+
+
+@pytest.mark.slow
+def test_the_lock_is_reentrant_in_one_process_and_refuses_another(tmp_path):
+    out = tmp_path / "out"
+    outer = lock_folder(out)
+    inner = lock_folder(out)  # run_study inside the command takes it again
+    assert (out / LOCK).read_text().strip() == str(os.getpid())
+    inner.release()
+    probe = [sys.executable, "-c", "import sys; from mission.study import lock_folder;"
+             "from pathlib import Path; lock_folder(Path(sys.argv[1]))", str(out)]  # fmt: skip
+    held = subprocess.run(probe, capture_output=True, text=True, env=_env(), timeout=60)
+    assert held.returncode != 0 and f"(PID {os.getpid()})" in held.stderr
+    outer.release()
+    free = subprocess.run(probe, capture_output=True, text=True, env=_env(), timeout=60)
+    assert free.returncode == 0, free.stderr
+
+
+@pytest.mark.slow
+def test_the_same_study_again_without_resume_is_refused_and_keeps_its_runs(tmp_path, capsys):
+    path = _write(tmp_path, QUICK)
+    out = tmp_path / "out"
+    scenario = load_scenario(path)
+
+    def stop_after_two(done: int, total: int) -> None:
+        if done == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(scenario, out, jobs=1, on_progress=stop_after_two)
+    kept = _parts(out)
+    assert len(kept) == 2
+    args = [str(path), "--out", str(out), "--jobs", "1", "--no-figures"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "already holds 2 of 3 run(s) of this study; nothing was deleted" in err
+    assert "--resume" in err and "--force" in err
+    assert _parts(out) == kept
+    assert main([*args, "--resume"]) == 0
+    ledger = (out / "ledger.csv").read_bytes()
+    capsys.readouterr()
+    # a finished study is not silently rerun either; --force does
+    assert main(args) == 2
+    assert "already holds all 3 run(s) of this study" in capsys.readouterr().err
+    assert (out / "ledger.csv").read_bytes() == ledger
+    assert main([*args, "--force"]) == 0
+    assert (out / "ledger.csv").read_bytes() == ledger  # same study, same rows
+
+
+@pytest.mark.slow
+def test_ctrl_c_with_one_job_then_the_printed_hint_run_verbatim_completes_the_study(tmp_path):
+    path = _write(tmp_path)
+    out = tmp_path / "out"
+    # overrides the hint used to drop: the folder must remember them
+    proc = _start(str(path), "--out", str(out), "--jobs", "1", "--runs", "48", "--seed", "5")
+    _wait_for_parts(out, proc, 2)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+    assert "interrupted: " in stderr and " of 48 run(s) finished and kept in" in stderr
+    hint = stderr.split("continue with: ", 1)[1].strip()
+    argv = shlex.split(hint)
+    assert argv[0] == "mission-sim"
+    done = _cli(*argv[1:], "--no-figures")
+    assert done.returncode == 0, done.stderr
+    reference = tmp_path / "reference"
+    report = run_study(load_scenario(path, {"runs": 48, "seed": 5}), reference, jobs=2)
+    assert report.ok
+    assert (out / "ledger.csv").read_bytes() == (reference / "ledger.csv").read_bytes()
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_workers_and_keeps_the_finished_runs(tmp_path):
+    path = _write(tmp_path)
+    out = tmp_path / "out"
+    proc = _start(str(path), "--out", str(out), "--jobs", "2", "--no-figures")
+    _wait_for_parts(out, proc, 1)
+    os.kill(proc.pid, signal.SIGTERM)  # the parent alone, as a batch system may do
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 143, stderr
+    assert "Traceback" not in stderr, stderr
+    assert "terminated (SIGTERM): " in stderr and "continue with: mission-sim --resume" in stderr
+    assert _group_gone(proc.pid), "worker processes outlived the terminated study"
+    assert 1 <= finished_runs(load_scenario(path), out) < SCENARIO["runs"]
+    assert not (out / "ledger.csv").exists()
+
+
+def test_a_dangling_symlink_as_out_is_refused_with_a_message(tmp_path, capsys):
+    path = _write(tmp_path, QUICK)
+    link = tmp_path / "results"
+    link.symlink_to(tmp_path / "gone")
+    assert main([str(path), "--out", str(link), "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert f"{link}: is a symbolic link to {tmp_path / 'gone'}, which does not exist" in err
+    assert not (tmp_path / "gone").exists()
+
+
+def _read_only_parent(tmp_path: Path) -> Path:
+    if os.geteuid() != 0:
+        parent = tmp_path / "ro"
+        parent.mkdir()
+        parent.chmod(0o555)
+        return parent
+    # root writes through permission bits: a read-only file system is what refuses it
+    probe = Path("/sys/mission-sim-probe")
+    try:
+        probe.mkdir()
+    except OSError:
+        return Path("/sys")
+    probe.rmdir()
+    pytest.skip("no read-only folder available to root here")
+
+
+def test_an_unwritable_out_is_refused_with_a_message(tmp_path, capsys):
+    path = _write(tmp_path, QUICK)
+    out = _read_only_parent(tmp_path) / "mission-sim-out"
+    assert main([str(path), "--out", str(out), "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert f"{out}: cannot create the output folder: " in err
+    assert "expected a folder you can write to" in err
+
+
+def test_resume_of_a_folder_without_a_study_says_so(tmp_path, capsys):
+    assert main(["resume", str(tmp_path / "nothing")]) == 2
+    assert "no scenario.resolved.yaml here" in capsys.readouterr().err
+    assert main(["--resume"]) == 2
+    assert "a scenario file is needed" in capsys.readouterr().err
+
+
+class AlwaysFails(BaseSelector):
+    """Fails every run the same way, as a policy with a mistake in it would."""
+
+    def bind(self, setting, rng: np.random.Generator) -> None:
+        raise RuntimeError("this policy is broken")
+
+    def select(self, request) -> Decision:  # pragma: no cover - never reached
+        return Decision(0, 1.0)
+
+
+def test_every_run_failing_the_same_way_says_the_error_once(tmp_path, capsys, monkeypatch):
+    registry.names()
+    monkeypatch.setitem(registry._BUILTIN, "_always_fails_for_test", AlwaysFails)
+    data = {**QUICK, "policies": ["random", "_always_fails_for_test"]}
+    out = tmp_path / "out"
+    assert main([str(_write(tmp_path, data)), "--out", str(out), "--jobs", "1"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("this policy is broken") == 1, err
+    assert "3 runs failed (0, 1, 2): RuntimeError: this policy is broken" in err
+    assert "every run failed with the same error" in err
+    assert "--resume" not in err and "Traceback" not in err
+    assert (out / "failed_runs.csv").read_text().count("this policy is broken") == 3
+    assert not (out / "ledger.csv").exists()
