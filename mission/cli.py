@@ -329,6 +329,11 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
 @contextlib.contextmanager
 def _ignoring_sigint() -> Iterator[None]:
     """Neither Ctrl-C nor SIGTERM cuts a short clean-up (or the final message) short."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signals are only ever delivered to the main thread
+        return
     signals = (signal.SIGINT, signal.SIGTERM)
     previous = {s: signal.signal(s, signal.SIG_IGN) for s in signals}
     try:

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import threading
+import time
+
 import pandas as pd
 import pytest
 from conftest import small_scenario
@@ -38,3 +43,67 @@ def test_sequential_process_pool_and_dask_cluster_write_identical_ledgers(tmp_pa
         read_ledger(tmp_path / "seq", DIGEST_COLUMNS),
         check_exact=True,
     )
+
+
+@pytest.mark.slow
+def test_a_study_whose_dask_workers_all_die_stops_after_a_bounded_wait(
+    tmp_path, capsys, monkeypatch
+):
+    distributed = pytest.importorskip("distributed")
+    import yaml
+
+    from mission import study
+    from mission.cli import main
+    from mission.scenario import load_scenario
+
+    monkeypatch.setattr(study, "DASK_WORKER_WAIT", 2.0)
+    path = tmp_path / "s.yaml"
+    data = {
+        "name": "dask_dies",
+        "clock": {"duration_days": 4.0},  # 80 runs: a few seconds on one worker
+        "actors": {"crew": 2, "ground": 2},
+        "policies": ["random", "informed_static"],
+        "runs": 80,
+        "seed": 4,
+    }
+    path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    with (
+        distributed.LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        pids = list(client.run(os.getpid).values())
+
+        def kill_every_worker() -> None:
+            for nanny in cluster.workers.values():
+                nanny.close_gracefully()  # a nanny would restart it: this death is for good
+            for pid in pids:
+                os.kill(pid, signal.SIGKILL)
+
+        def hung(signum, frame):
+            raise TimeoutError("the study hung after its workers died")
+
+        # a hang must fail this test, not the suite: the alarm interrupts it
+        previous = signal.signal(signal.SIGALRM, hung)
+        timer = threading.Timer(1.0, kill_every_worker)
+        timer.start()
+        started = time.monotonic()
+        signal.alarm(60)
+        try:
+            code = main([str(path), "--out", str(out), "--scheduler", cluster.scheduler_address])
+        finally:
+            signal.alarm(0)
+            signal.signal(signal.SIGALRM, previous)
+        elapsed = time.monotonic() - started
+        timer.join()
+    err = capsys.readouterr().err
+    assert code == 1, err
+    assert elapsed < 2.0 + 20, elapsed  # the bounded wait, not a hang
+    assert "every worker of the Dask cluster is gone (none for 2 s); the study stopped" in err
+    assert f"continue with: mission-sim --resume --out {out} --scheduler tcp://" in err
+    kept = study.finished_runs(load_scenario(path), out)
+    assert kept < 80 and f": {kept} of 80 run(s) finished and kept in {out}" in err
+    assert not (out / "ledger.csv").exists()
+    study.lock_folder(out).release()  # the lock went with the study
