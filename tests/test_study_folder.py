@@ -159,7 +159,7 @@ def test_the_same_study_again_without_resume_is_refused_and_keeps_its_runs(tmp_p
     assert "already holds 2 of 3 run(s) of this study; nothing was deleted" in err
     assert "--resume" in err and "--force" in err
     assert _parts(out) == kept
-    assert main([*args, "--resume"]) == 0
+    assert main(["resume", str(out), "--jobs", "1", "--no-figures"]) == 0
     ledger = (out / "ledger.csv").read_bytes()
     capsys.readouterr()
     # a finished study is not silently rerun either; --force does
