@@ -103,7 +103,7 @@ def _overrides(args: argparse.Namespace) -> dict:
 
 
 def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
-    from mission.study import StudyError, run_study
+    from mission.study import StudyError, StudyIncomplete, run_study
 
     if args.jobs is not None and args.jobs < 1:
         _say(f"--jobs: got {args.jobs} (expected a whole number >= 1)")
@@ -140,10 +140,13 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
                 on_progress=on_progress,
                 keep=keep,
                 background=True,
+                on_notice=_say,
             )
     except StudyError as exc:
         _say(str(exc))
         return EXIT_BAD_INPUT
+    except StudyIncomplete as exc:
+        return _incomplete(exc, args, folder)
     except KeyboardInterrupt:
         from mission.study import finished_runs
 
@@ -182,7 +185,10 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
         )
     kept = report.take_kept()
     if kept is None:
-        report.wait()  # the analysis reads the ledger
+        try:
+            report.check()  # the analysis reads the ledger: it must be whole
+        except StudyIncomplete as exc:
+            return _incomplete(exc, args, folder)
     try:
         _analyze_folder(folder, out, figures=not args.no_figures, kept=kept)
     except KeyboardInterrupt:
@@ -195,7 +201,17 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
         return EXIT_INTERRUPTED
     finally:
         report.wait()
+    try:
+        report.check()  # success only if every ledger matches its manifest
+    except StudyIncomplete as exc:
+        return _incomplete(exc, args, folder)
     return EXIT_FAILED_RUNS if report.failures else 0
+
+
+def _incomplete(exc: Exception, args: argparse.Namespace, folder: Path) -> int:
+    """The study's ledger is missing or partial: say what, and how to continue."""
+    _say(f"{exc}; continue with: mission-sim {args.scenario} --out {folder} --resume")
+    return EXIT_FAILED_RUNS
 
 
 @contextlib.contextmanager

@@ -15,13 +15,18 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures as cf
+import concurrent.futures.process  # noqa: F401 - cf.process.BrokenProcessPool, whatever the executor
 import dataclasses
+import errno
+import functools
+import hashlib
+import itertools
 import json
 import os
 import shutil
 import threading
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,11 +39,25 @@ MANIFEST = "study.json"
 PARTS = ".parts"
 MARKERS = ".running"
 FAILED = "failed_runs.csv"
+#: what the joined ledger holds (runs, rows, bytes, digest), written after the ledger:
+#: a ledger counts as complete only when it matches its record
+LEDGER_RECORD = "ledger.record.json"
 MAX_ATTEMPTS = 2  # a run is retried once, then reported as failed
+#: a disk that refuses writes: retrying a run, or running more, cannot help
+STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
 
 
 class StudyError(RuntimeError):
     """The study cannot start (output folder conflicts, changed scenario on resume)."""
+
+
+class StudyIncomplete(RuntimeError):
+    """The study stopped, or ended, without ledgers that match its manifest (exit 1).
+
+    Raised by ``run_study`` when the disk refuses a part (the runs committed so far
+    are kept) and by ``StudyReport.check`` when a ledger is missing or does not match
+    its record. The message says what is missing; ``--resume`` continues the study.
+    """
 
 
 #: most runs one task steps in lockstep (study mode, ``mission.block``): wider blocks
@@ -91,6 +110,10 @@ class TaskResult:
     written: bool = False  # the worker committed the part itself (Task.folder)
     #: the Task's ``keep`` columns, as read back from this run's ledger text
     kept: dict[str, Any] | None = None
+    #: the committed part's file name, which carries its record (``part_name``)
+    part: str | None = None
+    #: the error was the disk refusing a write (STORAGE_ERRNOS): the study stops
+    storage: bool = False
 
 
 _MODEL_CACHE: dict[str, Any] = {}
@@ -118,8 +141,10 @@ def execute(task: Task) -> list[TaskResult]:
         return _format_and_commit(task, scenario, results)
     except Exception as exc:  # a failed run is recorded, not fatal to the batch
         detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+        storage = isinstance(exc, OSError) and exc.errno in STORAGE_ERRNOS
         return [
-            TaskResult(task.cell, r, None, 0, None, None, None, error=detail) for r in task.runs
+            TaskResult(task.cell, r, None, 0, None, None, None, error=detail, storage=storage)
+            for r in task.runs
         ]
 
 
@@ -135,7 +160,7 @@ def _format_and_commit(task: Task, scenario: Scenario, results: list) -> list[Ta
         waiting: collections.deque[cf.Future] = collections.deque()
         for result in results:
             formatted = _formatted(task.cell, scenario, result, task.keep)
-            waiting.append(writer.submit(commit_part, folder, formatted))
+            waiting.append(writer.submit(commit_part, folder, formatted, task.fingerprint))
             if len(waiting) > 2:
                 out.append(waiting.popleft().result())
         out.extend(future.result() for future in waiting)
@@ -169,37 +194,120 @@ def _formatted(cell: str, scenario: Scenario, result, keep: tuple[str, ...] = ()
     )
 
 
-def part_path(folder: Path, run: int) -> Path:
-    return folder / PARTS / f"run-{run:06d}.csv"
+HEADER = "header.csv"
 
 
-def commit_part(folder: Path, result: TaskResult) -> TaskResult:
-    """Write one finished run's part (and header, trace) atomically; drop its text."""
+def _part_hash(fingerprint: str, cell: str, run: int, header: bytes) -> Any:
+    h = hashlib.blake2b(digest_size=16, person=b"mission-sim part")
+    h.update(f"{fingerprint}\0{cell}\0{run}\0".encode())
+    h.update(header)
+    h.update(b"\0")
+    return h
+
+
+def part_digest(fingerprint: str, cell: str, run: int, header: bytes, data: bytes) -> str:
+    """The checksum of one run's part: its bytes, the header they are joined under,
+    and which study, cell and run they belong to (a part copied over another run's,
+    or from another study's folder, does not verify)."""
+    h = _part_hash(fingerprint, cell, run, header)
+    h.update(data)
+    return h.hexdigest()
+
+
+def part_name(run: int, rows: int, digest: str) -> str:
+    """A part's file name carries its record (run, rows, checksum): the one rename that
+    commits the part commits its record with it, so neither exists without the other."""
+    return f"run-{run:06d}-{rows}-{digest}.csv"
+
+
+def parse_part_name(name: str) -> tuple[int, int, str] | None:
+    """(run, rows, digest) from ``part_name``; None for any other name."""
+    if not (name.startswith("run-") and name.endswith(".csv")):
+        return None
+    fields = name[4:-4].split("-")
+    if len(fields) != 3 or not (fields[0].isdigit() and fields[1].isdigit()):
+        return None
+    if len(fields[2]) != 32 or any(ch not in "0123456789abcdef" for ch in fields[2]):
+        return None
+    return int(fields[0]), int(fields[1]), fields[2]
+
+
+def commit_part(folder: Path, result: TaskResult, fingerprint: str) -> TaskResult:
+    """Write one finished run's part (and header, trace) atomically; drop its text.
+
+    The checksum is taken once, of the bytes about to be written.
+    """
     parts = folder / PARTS
     parts.mkdir(parents=True, exist_ok=True)
-    if not (parts / "header.csv").exists():
-        ledger.atomic_write(parts / "header.csv", result.header or "")
+    header = (result.header or "").encode()
+    if not (parts / HEADER).exists():
+        ledger.atomic_write(parts / HEADER, header)
     if result.trace_csv is not None:
         ledger.atomic_write(folder / "trace.csv", result.trace_csv)
-    ledger.atomic_write(part_path(folder, result.run), result.csv or "")
-    return dataclasses.replace(result, csv=None, header=None, trace_csv=None, written=True)
+    data = (result.csv or "").encode()
+    digest = part_digest(fingerprint, result.cell, result.run, header, data)
+    name = part_name(result.run, data.count(b"\n"), digest)
+    ledger.atomic_write(parts / name, data)
+    return dataclasses.replace(
+        result, csv=None, header=None, trace_csv=None, written=True, part=name
+    )
+
+
+def _block_size(count: int, jobs: int, lockstep: bool, events_x_actors: int) -> int:
+    if not lockstep:
+        return 1
+    by_memory = BLOCK_BYTES // max(events_x_actors * TAPE_BYTES_PER_EVENT_ACTOR, 1)
+    return max(1, min(MAX_BLOCK, by_memory, -(-count // (2 * max(jobs, 1)))))
 
 
 def blocks(
-    runs: list[int], jobs: int, lockstep: bool, events_x_actors: int = 0
-) -> list[tuple[int, ...]]:
+    runs: Iterable[int],
+    jobs: int,
+    lockstep: bool,
+    events_x_actors: int = 0,
+    count: int | None = None,
+) -> Iterator[tuple[int, ...]]:
     """Split runs into tasks: blocks of up to MAX_BLOCK runs, at least two per worker.
 
     A block's tapes must also fit in BLOCK_BYTES (``events_x_actors`` is one run's
     requests times actors). Blocking changes no result (a run's rows do not depend
     on its block), only how work is shared out and how often finished runs reach
-    the disk.
+    the disk. Blocks are made as they are asked for, so memory does not grow with
+    the number of runs; ``count`` is how many ``runs`` yields (default ``len(runs)``).
     """
-    if not lockstep or not runs:
-        return [(r,) for r in runs]
-    by_memory = BLOCK_BYTES // max(events_x_actors * TAPE_BYTES_PER_EVENT_ACTOR, 1)
-    size = max(1, min(MAX_BLOCK, by_memory, -(-len(runs) // (2 * max(jobs, 1)))))
-    return [tuple(runs[i : i + size]) for i in range(0, len(runs), size)]
+    if count is None:
+        count = len(runs)  # type: ignore[arg-type]
+    size = _block_size(count, jobs, lockstep, events_x_actors)
+    todo = iter(runs)
+    while block := tuple(itertools.islice(todo, size)):
+        yield block
+
+
+def _count_blocks(count: int, jobs: int, lockstep: bool, events_x_actors: int) -> int:
+    return -(-count // _block_size(count, jobs, lockstep, events_x_actors))
+
+
+class _Plan:
+    """The study's tasks, made one at a time as the executor asks for them.
+
+    Sized (the pool's width depends on how many tasks there are), but never a list:
+    planning a billion runs takes the memory of planning ten.
+    """
+
+    def __init__(self) -> None:
+        self._cells: list[Callable[[], Iterator[Task]]] = []
+        self._len = 0
+
+    def add(self, tasks: Callable[[], Iterator[Task]], count: int) -> None:
+        if count:
+            self._cells.append(tasks)
+            self._len += count
+
+    def __len__(self) -> int:
+        return self._len
+
+    def __iter__(self) -> Iterator[Task]:
+        return itertools.chain.from_iterable(make() for make in self._cells)
 
 
 # ----------------------------------------------------------------------------------------
@@ -213,6 +321,9 @@ class CellOutput:
     cell: Cell
     folder: Path
     compress: bool
+    #: run -> file name of its part, for parts known good in this invocation (committed
+    #: now, or kept and verified on resume): the only parts ever joined
+    verified: dict[int, str] = field(default_factory=dict, repr=False)
 
     @property
     def parts(self) -> Path:
@@ -222,19 +333,123 @@ class CellOutput:
     def ledger_path(self) -> Path:
         return self.folder / ("ledger.csv.gz" if self.compress else "ledger.csv")
 
-    def part(self, run: int) -> Path:
-        return self.parts / f"run-{run:06d}.csv"
+    @property
+    def record_path(self) -> Path:
+        return self.folder / LEDGER_RECORD
+
+    @functools.cached_property
+    def fingerprint(self) -> str:
+        return self.cell.scenario.fingerprint()
+
+    def _part_files(self) -> Iterator[Path]:
+        if self.parts.exists():
+            yield from self.parts.glob("run-*.csv")
 
     def done_runs(self) -> set[int]:
-        if not self.parts.exists():
-            return set()
-        return {int(p.stem.split("-")[1]) for p in self.parts.glob("run-*.csv")}
+        """Runs with a part on disk (not yet verified: see ``verify_kept``)."""
+        return {
+            parsed[0]
+            for parsed in (parse_part_name(p.name) for p in self._part_files())
+            if parsed is not None
+        }
+
+    def verify_kept(self) -> list[tuple[int, str]]:
+        """Check every kept part against its record; remove those that fail.
+
+        Returns (run, why) for each part removed; the runs that passed are in
+        ``verified``. Each part is read once, a block at a time.
+        """
+        runs = self.cell.scenario.runs
+        header_path = self.parts / HEADER
+        header = header_path.read_bytes() if header_path.exists() else None
+        rejected: list[tuple[int, str]] = []
+        for path in sorted(self._part_files()):
+            parsed = parse_part_name(path.name)
+            if parsed is None:
+                head = path.name[4:-4].split("-")[0].split(".")[0]
+                run = int(head) if head.isdigit() else -1
+                why = f"{path.name}: no record of its rows and checksum"
+            else:
+                run, rows, digest = parsed
+                why = self._check_part(path, run, rows, digest, header)
+                if why is None and run in self.verified:
+                    why = "a second part for this run"
+                if why is None and run >= runs:
+                    why = f"not a run of this study (it has {runs})"
+            if why is None:
+                self.verified[run] = path.name
+                continue
+            path.unlink(missing_ok=True)
+            rejected.append((run, why))
+        if header is not None and not self.verified:
+            # no part vouches for the header: write it afresh with the next part
+            header_path.unlink(missing_ok=True)
+        return sorted(rejected)
+
+    def _check_part(
+        self, path: Path, run: int, rows: int, digest: str, header: bytes | None
+    ) -> str | None:
+        """Why the part at ``path`` does not match its record, or None when it does."""
+        if header is None:
+            return f"{HEADER} is missing"
+        h = _part_hash(self.fingerprint, self.cell.name, run, header)
+        lines = 0
+        first = b""
+        with open(path, "rb") as fh:
+            while chunk := fh.read(1 << 20):
+                if not first:
+                    first = chunk[:32]
+                h.update(chunk)
+                lines += chunk.count(b"\n")
+        if h.hexdigest() == digest:
+            return None
+        if lines != rows:
+            return f"{lines} rows, expected {rows}"
+        owner = first.split(b",", 1)[0]
+        if owner.isdigit() and int(owner) != run:
+            return f"holds the rows of run {int(owner)}"
+        return "checksum mismatch"
+
+    def ledger_problem(self, failed: frozenset[int] = frozenset()) -> str | None:
+        """Why this cell's ledger does not match its manifest (every run but ``failed``,
+        joined in run order, as its record says), or None when it does."""
+        name = self.ledger_path.name
+        where = f"{self.cell.name}/{name}" if self.cell.name else name
+        if not self.ledger_path.exists():
+            return f"{where} is missing"
+        try:
+            record = json.loads(self.record_path.read_text())
+            joined, missing, size = record["joined"], record["missing"], record["bytes"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return f"{where} has no valid record ({LEDGER_RECORD}) of the runs it holds"
+        runs = self.cell.scenario.runs
+        actual = self.ledger_path.stat().st_size
+        if actual != size:
+            return f"{where} is {actual} bytes, its record says {size}"
+        if record.get("runs") != runs or joined + len(missing) != runs:
+            return f"{where} holds {joined} run(s) of {record.get('runs')}, expected {runs}"
+        if set(missing) != set(failed):
+            lacking = sorted(set(missing) - set(failed))
+            return (
+                f"{where} lacks run(s) {_runs_text(lacking)}"
+                if lacking
+                else (f"{where} holds run(s) its record lists as failed")
+            )
+        if not missing and (self.folder / FAILED).exists():
+            return f"{where} is whole but {FAILED} is still beside it"
+        return None
 
     @property
     def complete(self) -> bool:
-        """The ledger holds every run: written last, after any failure list, and a
-        failure list is removed only once a full ledger replaced the partial one."""
-        return self.ledger_path.exists() and not (self.folder / FAILED).exists()
+        """The ledger holds every run and matches its record: the record is written
+        after the ledger, and a failure list is removed only once a full ledger
+        replaced the partial one."""
+        return self.ledger_problem() is None
+
+
+def _runs_text(runs: list[int], most: int = 10) -> str:
+    shown = ", ".join(map(str, runs[:most]))
+    return shown + (f" and {len(runs) - most} more" if len(runs) > most else "")
 
 
 @dataclass
@@ -250,13 +465,43 @@ class StudyReport:
     #: (cell, run, exit code) each time a worker process died running a run
     crashes: list[tuple[str, int, int | None]] = field(default_factory=list)
     interrupted: bool = False
+    #: (cell, run, why) for each kept part that failed verification on resume (rerun)
+    rejected: list[tuple[str, int, str]] = field(default_factory=list)
+    #: (cell, error) for each ledger that could not be written (its parts are kept)
+    unwritten: list[tuple[str, str]] = field(default_factory=list)
     #: cell -> the columns ``run_study(keep=...)`` asked for (see ``take_kept``)
     kept: dict[str, ledger.ColumnStore] = field(default_factory=dict, repr=False)
     _finisher: _Finisher | None = field(default=None, repr=False)
 
     @property
     def ok(self) -> bool:
-        return not self.failures and not self.interrupted
+        return not self.failures and not self.interrupted and not self.unwritten
+
+    def check(self) -> None:
+        """Raise StudyIncomplete unless every cell's ledger matches its manifest.
+
+        Waits for the ledgers first (``wait``). A cell whose runs all failed has no
+        ledger to check (its failures are reported as such).
+        """
+        self.wait()
+        problems = []
+        unwritten = dict(self.unwritten)
+        for c in self.cells:
+            failed = frozenset(r for cell, r, _ in self.failures if cell == c.cell.name)
+            if len(failed) >= c.cell.scenario.runs:
+                continue
+            label = f"{c.cell.name}/{c.ledger_path.name}" if c.cell.name else c.ledger_path.name
+            if c.cell.name in unwritten:
+                problems.append(
+                    f"{label} could not be written ({unwritten[c.cell.name]}); "
+                    f"its {len(c.verified)} committed run(s) are kept in {c.parts}"
+                )
+                continue
+            problem = c.ledger_problem(failed)
+            if problem is not None:
+                problems.append(problem)
+        if problems:
+            raise StudyIncomplete(f"{self.out}: the study is incomplete: " + "; ".join(problems))
 
     def wait(self) -> None:
         """Until the ledgers are written (``run_study(background=True)``); re-raises its error."""
@@ -438,6 +683,7 @@ def run_study(
     on_progress: Callable[[int, int], None] | None = None,
     keep: tuple[str, ...] = (),
     background: bool = False,
+    on_notice: Callable[[str], None] | None = None,
 ) -> StudyReport:
     """Run every run of every cell, streaming results to ``out``.
 
@@ -445,21 +691,28 @@ def run_study(
     default is a process pool with one worker per core (``jobs``). ``keep`` names
     ledger columns to hand back in memory as well (``StudyReport.take_kept``), as
     long as they fit in KEEP_BYTES. With ``background``, the parts are joined into
-    the ledger in a thread after return: call ``StudyReport.wait()`` before reading it.
+    the ledger in a thread after return: call ``StudyReport.wait()`` before reading it,
+    or ``StudyReport.check()`` to also confirm each ledger matches its manifest.
+    ``on_notice`` hears what the user should know at once (kept parts that failed
+    verification and are rerun). Raises StudyIncomplete when the disk refuses a
+    write (full, over quota, over the file-size limit): what was committed is kept.
     """
     out = Path(out)
     prepare_output(scenario, out, resume, force)
     cells = expand_sweep(scenario)
     compress = scenario.output.compress
     outputs = [CellOutput(c, out / c.name if c.name else out, compress) for c in cells]
-    ledger.atomic_write(out / "scenario.resolved.yaml", _top_resolved(scenario))
-    for c in outputs:
-        _write_cell_metadata(c)
-    if scenario.sweep is not None:
-        _write_sweep_index(out, outputs)
+    try:
+        ledger.atomic_write(out / "scenario.resolved.yaml", _top_resolved(scenario))
+        for c in outputs:
+            _write_cell_metadata(c)
+        if scenario.sweep is not None:
+            _write_sweep_index(out, outputs)
+    except OSError as exc:
+        raise StudyIncomplete(f"{out}: cannot write the study's files: {_os_error(exc)}") from None
 
     jobs = jobs or os.cpu_count() or 1
-    pending: list[Task] = []
+    pending = _Plan()
     report = StudyReport(out, outputs, runs_total=sum(c.cell.scenario.runs for c in outputs))
     if keep and sum(_kept_bytes_estimate(c.cell.scenario, keep) for c in outputs) > KEEP_BYTES:
         keep = ()
@@ -471,22 +724,14 @@ def run_study(
     for c in outputs:
         if resume and c.complete:
             report.runs_resumed += c.cell.scenario.runs
+            shutil.rmtree(c.parts, ignore_errors=True)  # left if killed just after the join
             continue
-        done = c.done_runs() if resume else set()
-        report.runs_resumed += len(done)
         if not resume and c.parts.exists():
             shutil.rmtree(c.parts)
-        data = c.cell.scenario.model_dump(mode="json")
-        fp = c.cell.scenario.fingerprint()
-        todo = [r for r in range(c.cell.scenario.runs) if r not in done]
-        cell = c.cell.scenario
-        lockstep = cell.failures.mode == "periodic"
-        per_run = _requests_per_run(cell) * len(cell.actors)
-        local = str(c.folder) if executor is None else None
-        pending.extend(
-            Task(c.cell.name, b, data, fp, local, keep)
-            for b in blocks(todo, jobs, lockstep, per_run)
-        )
+        if resume:
+            _verify_cell(c, report, on_notice)
+        report.runs_resumed += len(c.verified)
+        _plan_cell(pending, c, jobs, keep, local=executor is None)
     report.runs_done = report.runs_resumed
     if on_progress:
         on_progress(report.runs_done, report.runs_total)
@@ -499,10 +744,16 @@ def run_study(
         for result in results:
             c = by_name[result.cell]
             if result.error is not None:
+                if result.storage:
+                    raise _disk_refused(report, result.error)
                 report.failures.append((result.cell, result.run, result.error))
                 continue
             if not result.written:
-                commit_part(c.folder, result)
+                try:
+                    result = commit_part(c.folder, result, c.fingerprint)
+                except OSError as exc:
+                    raise _disk_refused(report, _os_error(exc)) from None
+            c.verified[result.run] = result.part
             _keep(report, result)
             report.runs_done += 1
             if on_progress:
@@ -522,6 +773,58 @@ def run_study(
         # caller's analysis (from the kept columns) runs meanwhile on the other core
         report._finisher = _Finisher(outputs, report)
     return report
+
+
+def _verify_cell(
+    c: CellOutput, report: StudyReport, on_notice: Callable[[str], None] | None
+) -> None:
+    """Resume: keep only the parts that match their records, and say which did not."""
+    if c.ledger_path.exists() and not (c.folder / FAILED).exists():
+        problem = c.ledger_problem()
+        if problem is not None and on_notice:
+            on_notice(f"{problem}; joining it again")
+    rejected = c.verify_kept()
+    report.rejected.extend((c.cell.name, run, why) for run, why in rejected)
+    if rejected and on_notice:
+        where = f" of cell {c.cell.name}" if c.cell.name else ""
+        listed = "; ".join(f"run {run}: {why}" for run, why in rejected[:10])
+        more = f"; and {len(rejected) - 10} more" if len(rejected) > 10 else ""
+        on_notice(
+            f"{len(rejected)} kept part(s){where} failed verification ({listed}{more}); "
+            "rerunning them"
+        )
+
+
+def _plan_cell(plan: _Plan, c: CellOutput, jobs: int, keep: tuple[str, ...], local: bool) -> None:
+    """Add the tasks of a cell's runs not yet verified, made lazily as they are asked for."""
+    cell = c.cell.scenario
+    done = frozenset(c.verified)
+    count = cell.runs - len(done)
+    lockstep = cell.failures.mode == "periodic"
+    per_run = _requests_per_run(cell) * len(cell.actors)
+    folder = str(c.folder) if local else None
+
+    def tasks() -> Iterator[Task]:
+        data = cell.model_dump(mode="json")  # shared by the cell's tasks, not copied
+        todo = (r for r in range(cell.runs) if r not in done)
+        for b in blocks(todo, jobs, lockstep, per_run, count=count):
+            yield Task(c.cell.name, b, data, c.fingerprint, folder, keep)
+
+    plan.add(tasks, _count_blocks(count, jobs, lockstep, per_run))
+
+
+def _os_error(exc: OSError) -> str:
+    """An OSError as the user needs it: what failed, on which file, no traceback."""
+    text = exc.strerror or str(exc)
+    return f"{text}: {exc.filename}" if exc.filename else text
+
+
+def _disk_refused(report: StudyReport, detail: str) -> StudyIncomplete:
+    return StudyIncomplete(
+        f"{report.out}: stopped: the disk refused to write a run's results ({detail}); "
+        f"{report.runs_done} of {report.runs_total} run(s) are committed and kept; "
+        "free some space (or raise the file-size limit)"
+    )
 
 
 class _Finisher:
@@ -645,33 +948,63 @@ def _top_resolved(scenario: Scenario) -> str:
 
 
 def _finish(outputs: list[CellOutput], report: StudyReport) -> None:
-    """Join each complete cell's parts into its ledger; record failures.
+    """Join each complete cell's verified parts into its ledger; record failures.
 
     Order matters for resume: the failure list is written before a partial ledger,
-    and removed only after the full ledger, so ``CellOutput.complete`` never
-    mistakes a partial ledger for a whole one.
+    the ledger's record after the ledger, and the failure list removed only after
+    both, so ``CellOutput.complete`` never mistakes a partial ledger for a whole one.
+    A disk that refuses a write is noted in ``report.unwritten`` (``check`` reports
+    it); the parts stay for ``--resume``.
     """
-    failed = {(cell, run) for cell, run, _ in report.failures}
+    if report.interrupted:
+        return  # incomplete: keep the parts for --resume
     for c in outputs:
-        if c.complete and not c.parts.exists():
+        if not c.verified and c.complete:
             continue  # finished by an earlier invocation (resume)
-        runs = c.cell.scenario.runs
-        done = c.done_runs()
-        missing = [r for r in range(runs) if r not in done]
-        if report.interrupted or any((c.cell.name, r) not in failed for r in missing):
+        failed = {run for cell, run, _ in report.failures if cell == c.cell.name}
+        missing = failed - c.verified.keys()
+        if len(c.verified) + len(missing) < c.cell.scenario.runs:
             continue  # incomplete: keep the parts for --resume
-        header_path = c.parts / "header.csv"
-        if not done or not header_path.exists():
-            if missing:
-                _write_failures(c, report)
-            continue
-        header = header_path.read_text()
-        if missing:
-            _write_failures(c, report)
-        ledger.concatenate(c.ledger_path, header, [c.part(r) for r in sorted(done)], c.compress)
-        if not missing:
-            (c.folder / FAILED).unlink(missing_ok=True)
-            shutil.rmtree(c.parts, ignore_errors=True)
+        try:
+            _join(c, report, sorted(missing))
+        except OSError as exc:
+            report.unwritten.append((c.cell.name, _os_error(exc)))
+
+
+def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
+    header_path = c.parts / HEADER
+    if missing:
+        _write_failures(c, report)
+    if not c.verified:
+        return  # every run failed: nothing to join
+    if not header_path.exists():
+        raise FileNotFoundError(errno.ENOENT, "the parts' header is missing", str(header_path))
+    header = header_path.read_bytes()
+    runs = sorted(c.verified)
+    combined = hashlib.blake2b(digest_size=16, person=b"mission-sim join")
+    combined.update(header)
+    rows = 0
+    for run in runs:
+        _, part_rows, digest = parse_part_name(c.verified[run])
+        combined.update(digest.encode())
+        rows += part_rows
+    c.record_path.unlink(missing_ok=True)  # a ledger being replaced has no record
+    ledger.concatenate(
+        c.ledger_path, header.decode(), [c.parts / c.verified[r] for r in runs], c.compress
+    )
+    record = {
+        "ledger": c.ledger_path.name,
+        "runs": c.cell.scenario.runs,
+        "joined": len(runs),
+        "missing": missing,
+        "rows": rows,
+        "bytes": c.ledger_path.stat().st_size,
+        "digest": combined.hexdigest(),
+    }
+    ledger.atomic_write(c.record_path, json.dumps(record, indent=1) + "\n")
+    if not missing:
+        (c.folder / FAILED).unlink(missing_ok=True)
+        shutil.rmtree(c.parts, ignore_errors=True)
 
 
 def _write_failures(c: CellOutput, report: StudyReport) -> None:
@@ -687,7 +1020,7 @@ def _write_failures(c: CellOutput, report: StudyReport) -> None:
 
 
 def _run_tasks(
-    tasks: list[Task],
+    tasks: _Plan | list[Task],
     executor: cf.Executor | None,
     jobs: int,
     report: StudyReport,
@@ -700,20 +1033,24 @@ def _run_tasks(
     attempt and are retried alone in a one-worker pool, where a second crash names
     the run exactly; runs that had not started are resubmitted without penalty.
     A run that crashes a process is never retried in the study's own process.
+    ``tasks`` are taken one at a time as workers free up (``_Plan``); only runs that
+    failed or crashed are remembered, so memory does not grow with the study.
     """
-    attempts = {(t.cell, r): 0 for t in tasks for r in t.runs}
+    attempts: dict[tuple[str, int], int] = {}  # runs that failed or crashed, not all runs
     markers = report.out / MARKERS
     isolate = executor is None and jobs > 1
-    queue = list(tasks)
+    fresh: _Plan | list[Task] = tasks
+    suspects: list[Task] = []
 
     def failed(cell: str, run: int, error: str) -> TaskResult:
         return TaskResult(cell, run, None, 0, None, None, None, error=error)
 
-    while queue:
-        fresh = [t for t in queue if all(attempts[(t.cell, r)] == 0 for r in t.runs)]
-        suspects = [t for t in queue if any(attempts[(t.cell, r)] > 0 for r in t.runs)]
-        queue = []
-        batches = ([fresh] if fresh else []) + [[t] for t in suspects]
+    def tried(task: Task) -> bool:
+        return any(attempts.get((task.cell, r), 0) > 0 for r in task.runs)
+
+    while len(fresh) or suspects:
+        batches = ([fresh] if len(fresh) else []) + [[t] for t in suspects]
+        queue: list[Task] = []
         for batch in batches:
             width = jobs if batch is fresh else 1
             for task, results, exit_code in _run_batch(
@@ -727,7 +1064,7 @@ def _run_tasks(
                         continue
                     for one in task.alone():  # retried one by one: a crash then names its run
                         key = (one.cell, one.run)
-                        attempts[key] += 1
+                        attempts[key] = attempts.get(key, 0) + 1
                         if len(task.runs) == 1:
                             report.crashes.append((one.cell, one.run, exit_code))
                         if attempts[key] < MAX_ATTEMPTS:
@@ -744,12 +1081,14 @@ def _run_tasks(
                 _marker(markers, task).unlink(missing_ok=True)
                 for result in results:
                     key = (task.cell, result.run)
-                    if result.error is not None:
-                        attempts[key] += 1
+                    if result.error is not None and not result.storage:
+                        attempts[key] = attempts.get(key, 0) + 1
                         if attempts[key] < MAX_ATTEMPTS:
                             queue.append(dataclasses.replace(task, runs=(result.run,)))
                             continue
                     yield result
+        fresh = [t for t in queue if not tried(t)]
+        suspects = [t for t in queue if tried(t)]
     shutil.rmtree(markers, ignore_errors=True)
 
 

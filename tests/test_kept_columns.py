@@ -163,13 +163,16 @@ def test_a_ledger_joined_in_the_background_is_the_same_file(tmp_path):
     assert not (tmp_path / "later" / ".parts").exists()
 
 
-def test_an_error_joining_in_the_background_reaches_wait(tmp_path, monkeypatch):
+def test_an_error_joining_in_the_background_reaches_check(tmp_path, monkeypatch):
     def broken(*args, **kwargs):
         raise OSError("disk full")
 
     monkeypatch.setattr(study.ledger, "concatenate", broken)
     report = run_study(small_scenario(runs=2), tmp_path, jobs=1, background=True)
-    with pytest.raises(OSError, match="disk full"):
-        report.wait()
+    report.wait()  # a disk error is the study's outcome, not an exception of the join
+    with pytest.raises(
+        study.StudyIncomplete, match=r"ledger.csv could not be written \(disk full\)"
+    ):
+        report.check()
     assert not (tmp_path / "ledger.csv").exists()
     assert len(list((tmp_path / ".parts").glob("run-*.csv"))) == 2  # kept for --resume

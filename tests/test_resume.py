@@ -284,10 +284,10 @@ def test_a_part_that_cannot_be_written_fails_its_task_and_nothing_else(tmp_path,
 
     real = study_module.commit_part
 
-    def full_disk(folder, result):
+    def full_disk(folder, result, fingerprint):
         if result.run == 1:
             raise OSError("No space left on device")
-        return real(folder, result)
+        return real(folder, result, fingerprint)
 
     monkeypatch.setattr(study_module, "commit_part", full_disk)
     scenario = small_scenario(runs=3)
