@@ -820,9 +820,11 @@ def _os_error(exc: OSError) -> str:
 
 
 def _disk_refused(report: StudyReport, detail: str) -> StudyIncomplete:
+    # counted on disk: a block's runs committed before the refused one are kept too
+    kept = sum(c.cell.scenario.runs if c.complete else len(c.done_runs()) for c in report.cells)
     return StudyIncomplete(
         f"{report.out}: stopped: the disk refused to write a run's results ({detail}); "
-        f"{report.runs_done} of {report.runs_total} run(s) are committed and kept; "
+        f"{kept} of {report.runs_total} run(s) are committed and kept; "
         "free some space (or raise the file-size limit)"
     )
 

@@ -1,0 +1,306 @@
+"""Kept parts and joined ledgers are trusted only when they match their records.
+
+A part under ``.parts/`` that was truncated, emptied, had a digit flipped, or holds
+another run's rows is found on ``--resume``, said, and rerun; a ledger that does not
+match its record is not a finished study; a disk that refuses a write stops the study
+with a message and keeps what was committed. Every resumed ledger must equal the one an
+uninterrupted study writes, byte for byte, whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import errno
+import filecmp
+import tracemalloc
+from pathlib import Path
+
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mission import ledger, study
+from mission.cli import main
+from mission.scenario import Cell
+from mission.study import (
+    PARTS,
+    StudyIncomplete,
+    blocks,
+    commit_part,
+    parse_part_name,
+    run_study,
+)
+from tests.conftest import small_scenario
+
+RUNS = 6
+SCENARIO_1000 = small_scenario(runs=1000)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """The ledger of an uninterrupted study, with two workers (resumes below use one)."""
+    out = tmp_path_factory.mktemp("reference")
+    assert run_study(small_scenario(runs=RUNS), out, jobs=2).ok
+    return out / "ledger.csv"
+
+
+def _interrupted(out: Path, after: int) -> None:
+    """A study stopped by Ctrl-C once ``after`` runs are committed."""
+
+    def stop(done: int, total: int) -> None:
+        if done == after:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(small_scenario(runs=RUNS), out, jobs=1, on_progress=stop)
+
+
+def _part(out: Path, run: int) -> Path:
+    (path,) = (out / PARTS).glob(f"run-{run:06d}-*.csv")
+    return path
+
+
+def _truncate(out: Path) -> str:
+    path = _part(out, 1)
+    data = path.read_bytes()
+    kept = data[: len(data) // 2]
+    path.write_bytes(kept)
+    lines, rows = kept.count(b"\n"), data.count(b"\n")
+    return f"run 1: {lines} rows, expected {rows}"
+
+
+def _empty(out: Path) -> str:
+    path = _part(out, 1)
+    rows = path.read_bytes().count(b"\n")
+    path.write_bytes(b"")
+    return f"run 1: 0 rows, expected {rows}"
+
+
+def _flip_digit(out: Path) -> str:
+    path = _part(out, 1)
+    data = bytearray(path.read_bytes())
+    # a digit of a value in the middle of the file, never the run column
+    at = next(i for i in range(len(data) // 2, len(data)) if chr(data[i]).isdigit())
+    data[at] = ord("7") if data[at] != ord("7") else ord("3")
+    path.write_bytes(bytes(data))
+    return "run 1: checksum mismatch"
+
+
+def _copy_other_run(out: Path) -> str:
+    _part(out, 1).write_bytes(_part(out, 2).read_bytes())
+    return "run 1: holds the rows of run 2"
+
+
+def _rename_other_run(out: Path) -> str:
+    # run 2's part, with its own checksum, under run 1's name: the checksum covers the run
+    other = _part(out, 2)
+    _part(out, 1).unlink()
+    other.with_name(other.name.replace("run-000002-", "run-000001-")).write_bytes(
+        other.read_bytes()
+    )
+    return "run 1: holds the rows of run 2"
+
+
+@pytest.mark.parametrize(
+    "corrupt", [_truncate, _empty, _flip_digit, _copy_other_run, _rename_other_run]
+)
+def test_resume_reruns_the_kept_parts_that_fail_verification(reference, tmp_path, corrupt):
+    out = tmp_path / "out"
+    _interrupted(out, after=3)
+    kept = len(list((out / PARTS).glob("run-*.csv")))
+    assert kept >= 3
+    why = corrupt(out)
+    notices: list[str] = []
+    report = run_study(
+        small_scenario(runs=RUNS), out, jobs=1, resume=True, on_notice=notices.append
+    )
+    assert notices == [f"1 kept part(s) failed verification ({why}); rerunning them"]
+    assert [(run, reason) for _, run, reason in report.rejected] == [(1, why.split(": ", 1)[1])]
+    assert report.runs_resumed == kept - 1 and report.runs_done == RUNS
+    report.check()
+    assert filecmp.cmp(out / "ledger.csv", reference, shallow=False)
+
+
+def test_a_part_from_another_study_is_not_joined(reference, tmp_path):
+    """A part with a valid name copied from a study with another seed does not verify."""
+    out = tmp_path / "out"
+    _interrupted(out, after=3)
+    # same scenario, another seed: what a user copying folders together might do
+    seeded = tmp_path / "seeded"
+
+    def stop(done: int, total: int) -> None:
+        if done == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(small_scenario(runs=RUNS, seed=99), seeded, jobs=1, on_progress=stop)
+    foreign = _part(seeded, 1)
+    _part(out, 1).unlink()
+    foreign.rename(out / PARTS / foreign.name)
+    report = run_study(small_scenario(runs=RUNS), out, jobs=1, resume=True)
+    assert [(run, reason) for _, run, reason in report.rejected] == [(1, "checksum mismatch")]
+    assert filecmp.cmp(out / "ledger.csv", reference, shallow=False)
+
+
+def test_a_part_name_carries_its_record(tmp_path):
+    result = study.TaskResult("", 4, 1, 2, "4,a\n4,b\n", "run,x\n", None)
+    committed = commit_part(tmp_path, result, "f" * 16)
+    path = tmp_path / PARTS / committed.part
+    assert path.read_bytes() == b"4,a\n4,b\n" and committed.csv is None and committed.written
+    run, rows, digest = parse_part_name(committed.part)
+    assert (run, rows) == (4, 2)
+    assert digest == study.part_digest("f" * 16, "", 4, b"run,x\n", b"4,a\n4,b\n")
+    # the checksum depends on every input: bytes, header, run, cell, study
+    others = {
+        study.part_digest("f" * 16, "", 4, b"run,x\n", b"4,a\n4,c\n"),
+        study.part_digest("f" * 16, "", 4, b"run,y\n", b"4,a\n4,b\n"),
+        study.part_digest("f" * 16, "", 5, b"run,x\n", b"4,a\n4,b\n"),
+        study.part_digest("f" * 16, "c1", 4, b"run,x\n", b"4,a\n4,b\n"),
+        study.part_digest("e" * 16, "", 4, b"run,x\n", b"4,a\n4,b\n"),
+    }
+    assert digest not in others and len(others) == 5
+    assert sorted(p.name for p in (tmp_path / PARTS).iterdir()) == sorted(
+        ["header.csv", committed.part]
+    )
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    lines=st.lists(st.integers(0, 10**6), min_size=1, max_size=30),
+    run=st.integers(0, 999),
+    where=st.integers(0, 10**6),
+    byte=st.integers(0, 255),
+)
+def test_any_changed_byte_fails_verification(tmp_path_factory, lines, run, where, byte):
+    folder = tmp_path_factory.mktemp("p")
+    text = "".join(f"{run},{v}\n" for v in lines)
+    result = study.TaskResult("", run, 1, len(lines), text, "run,v\n", None)
+    name = commit_part(folder, result, "0123456789abcdef").part
+    cell = study.CellOutput(Cell("", {}, SCENARIO_1000), folder, False)
+    cell.__dict__["fingerprint"] = "0123456789abcdef"  # the study the part was committed for
+    path = folder / PARTS / name
+    data = bytearray(path.read_bytes())
+    at = where % len(data)
+    if data[at] == byte:
+        return  # not a change
+    data[at] = byte
+    path.write_bytes(bytes(data))
+    parsed = parse_part_name(name)
+    header = (folder / PARTS / "header.csv").read_bytes()
+    assert cell._check_part(path, *parsed, header) is not None
+
+
+def test_a_ledger_is_complete_only_when_it_matches_its_record(reference, tmp_path):
+    out = tmp_path / "out"
+    report = run_study(small_scenario(runs=RUNS), out, jobs=1)
+    report.check()
+    (cell,) = report.cells
+    assert cell.complete
+    data = (out / "ledger.csv").read_bytes()
+    (out / "ledger.csv").write_bytes(data[:-100])
+    assert not cell.complete
+    with pytest.raises(
+        StudyIncomplete,
+        match=rf"ledger.csv is {len(data) - 100} bytes, its record says {len(data)}",
+    ):
+        report.check()
+    # resume finds the ledger does not match, says so, and writes it again
+    notices: list[str] = []
+    again = run_study(small_scenario(runs=RUNS), out, jobs=1, resume=True, on_notice=notices.append)
+    assert notices == [
+        f"ledger.csv is {len(data) - 100} bytes, its record says {len(data)}; joining it again"
+    ]
+    again.check()
+    assert again.runs_resumed == 0 and filecmp.cmp(out / "ledger.csv", reference, shallow=False)
+    (out / study.LEDGER_RECORD).unlink()
+    with pytest.raises(StudyIncomplete, match="has no valid record"):
+        again.check()
+
+
+def test_a_full_disk_while_joining_keeps_the_parts_and_says_how_to_resume(
+    reference, tmp_path, monkeypatch, capsys
+):
+    scenario = tmp_path / "small.yaml"
+    scenario.write_text(yaml.safe_dump(_small_yaml(), sort_keys=False))
+    out = tmp_path / "out"
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(study.ledger, "concatenate", full)
+    assert main([str(scenario), "--out", str(out), "--jobs", "1", "--no-figures"]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert "ledger.csv could not be written (No space left on device)" in err
+    assert f"its {RUNS} committed run(s) are kept" in err
+    assert f"continue with: mission-sim {scenario} --out {out} --resume" in err
+    assert not (out / "ledger.csv").exists() and not list(out.rglob(".*.tmp"))
+    assert len(list((out / PARTS).glob("run-*.csv"))) == RUNS
+    monkeypatch.undo()
+    assert main([str(scenario), "--out", str(out), "--jobs", "1", "--no-figures", "--resume"]) == 0
+    assert filecmp.cmp(out / "ledger.csv", reference, shallow=False)
+
+
+def test_a_full_disk_while_writing_parts_stops_the_study(reference, tmp_path, monkeypatch, capsys):
+    scenario = tmp_path / "small.yaml"
+    scenario.write_text(yaml.safe_dump(_small_yaml(), sort_keys=False))
+    out = tmp_path / "out"
+    real = ledger.atomic_write
+    refused: list[str] = []
+
+    def fills_up(path, data):
+        if Path(path).name.startswith("run-000002-"):
+            refused.append(Path(path).name)
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(path, data)
+
+    monkeypatch.setattr(ledger, "atomic_write", fills_up)
+    assert main([str(scenario), "--out", str(out), "--jobs", "1", "--no-figures"]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert "stopped: the disk refused to write a run's results" in err
+    assert f"2 of {RUNS} run(s) are committed and kept" in err
+    assert "--resume" in err
+    assert len(refused) == 1  # not retried, and no run after it was started
+    assert sorted(parse_part_name(p.name)[0] for p in (out / PARTS).glob("run-*.csv")) == [0, 1]
+    assert not (out / "ledger.csv").exists() and not list(out.rglob(".*.tmp"))
+    monkeypatch.undo()
+    assert main([str(scenario), "--out", str(out), "--jobs", "1", "--no-figures", "--resume"]) == 0
+    assert "(2 resumed)" in capsys.readouterr().out
+    assert filecmp.cmp(out / "ledger.csv", reference, shallow=False)
+
+
+def _small_yaml() -> dict:
+    data = small_scenario(runs=RUNS).model_dump(mode="json")
+    return {k: data[k] for k in ("name", "actors", "clock", "policies", "runs", "seed")}
+
+
+def test_blocks_are_made_lazily_with_the_same_split():
+    # ten runs, two workers: blocks of ceil(10 / 4) = 3 runs
+    assert list(blocks(range(10), 2, True)) == [(0, 1, 2), (3, 4, 5), (6, 7, 8), (9,)]
+    assert list(blocks(iter([5, 7]), 4, False, count=2)) == [(5,), (7,)]
+    assert study._count_blocks(10, 2, True, 0) == 4
+    first = next(blocks(range(10**12), 2, True))
+    assert first == tuple(range(study.MAX_BLOCK))
+
+
+def test_planning_memory_does_not_grow_with_runs(tmp_path):
+    """Planning a huge study, up to the first task handed to the executor, takes the
+    memory of planning a small one (before: about 190 bytes per run)."""
+
+    class First(Exception):
+        pass
+
+    class Stop(study.cf.Executor):
+        def submit(self, fn, /, *args, **kwargs):
+            raise First(args[0].runs)
+
+    peaks = {}
+    for runs in (10, 1_000_000):
+        tracemalloc.start()
+        with pytest.raises(First) as first:
+            run_study(small_scenario(runs=runs), tmp_path / str(runs), jobs=2, executor=Stop())
+        peaks[runs] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert first.value.args[0][0] == 0
+    assert peaks[1_000_000] < peaks[10] + 2**20, peaks
