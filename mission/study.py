@@ -469,6 +469,8 @@ class StudyReport:
     rejected: list[tuple[str, int, str]] = field(default_factory=list)
     #: (cell, error) for each ledger that could not be written (its parts are kept)
     unwritten: list[tuple[str, str]] = field(default_factory=list)
+    #: why the study stopped early, when the disk refused a part (``StudyIncomplete``)
+    disk_error: str | None = None
     #: cell -> the columns ``run_study(keep=...)`` asked for (see ``take_kept``)
     kept: dict[str, ledger.ColumnStore] = field(default_factory=dict, repr=False)
     _finisher: _Finisher | None = field(default=None, repr=False)
@@ -822,6 +824,7 @@ def _os_error(exc: OSError) -> str:
 def _disk_refused(report: StudyReport, detail: str) -> StudyIncomplete:
     # counted on disk: a block's runs committed before the refused one are kept too
     kept = sum(c.cell.scenario.runs if c.complete else len(c.done_runs()) for c in report.cells)
+    report.disk_error = detail
     return StudyIncomplete(
         f"{report.out}: stopped: the disk refused to write a run's results ({detail}); "
         f"{kept} of {report.runs_total} run(s) are committed and kept; "
@@ -959,6 +962,10 @@ def _finish(outputs: list[CellOutput], report: StudyReport) -> None:
     it); the parts stay for ``--resume``.
     """
     if report.interrupted:
+        if report.disk_error is not None:
+            # workers stopped mid-write leave temporary files (never a final name)
+            for tmp in report.out.rglob(".*.tmp"):
+                tmp.unlink(missing_ok=True)
         return  # incomplete: keep the parts for --resume
     for c in outputs:
         if not c.verified and c.complete:
