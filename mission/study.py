@@ -198,8 +198,9 @@ HEADER = "header.csv"
 
 
 def _part_hash(fingerprint: str, cell: str, run: int, header: bytes) -> Any:
-    h = hashlib.blake2b(digest_size=16, person=b"mission-sim part")
-    h.update(f"{fingerprint}\0{cell}\0{run}\0".encode())
+    # sha256 (truncated to 128 bits in the name): with the CPU's SHA instructions it
+    # hashes a 2.4 MB part in about 2 ms, faster here than blake2b
+    h = hashlib.sha256(f"mission-sim part\0{fingerprint}\0{cell}\0{run}\0".encode())
     h.update(header)
     h.update(b"\0")
     return h
@@ -211,7 +212,7 @@ def part_digest(fingerprint: str, cell: str, run: int, header: bytes, data: byte
     or from another study's folder, does not verify)."""
     h = _part_hash(fingerprint, cell, run, header)
     h.update(data)
-    return h.hexdigest()
+    return h.hexdigest()[:32]
 
 
 def part_name(run: int, rows: int, digest: str) -> str:
@@ -235,7 +236,8 @@ def parse_part_name(name: str) -> tuple[int, int, str] | None:
 def commit_part(folder: Path, result: TaskResult, fingerprint: str) -> TaskResult:
     """Write one finished run's part (and header, trace) atomically; drop its text.
 
-    The checksum is taken once, of the bytes about to be written.
+    The checksum is taken once, of the bytes about to be written; the row count is
+    the run's (one line per row), not counted again.
     """
     parts = folder / PARTS
     parts.mkdir(parents=True, exist_ok=True)
@@ -246,7 +248,7 @@ def commit_part(folder: Path, result: TaskResult, fingerprint: str) -> TaskResul
         ledger.atomic_write(folder / "trace.csv", result.trace_csv)
     data = (result.csv or "").encode()
     digest = part_digest(fingerprint, result.cell, result.run, header, data)
-    name = part_name(result.run, data.count(b"\n"), digest)
+    name = part_name(result.run, result.rows, digest)
     ledger.atomic_write(parts / name, data)
     return dataclasses.replace(
         result, csv=None, header=None, trace_csv=None, written=True, part=name
@@ -401,7 +403,7 @@ class CellOutput:
                     first = chunk[:32]
                 h.update(chunk)
                 lines += chunk.count(b"\n")
-        if h.hexdigest() == digest:
+        if h.hexdigest()[:32] == digest:
             return None
         if lines != rows:
             return f"{lines} rows, expected {rows}"
@@ -990,8 +992,7 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
         raise FileNotFoundError(errno.ENOENT, "the parts' header is missing", str(header_path))
     header = header_path.read_bytes()
     runs = sorted(c.verified)
-    combined = hashlib.blake2b(digest_size=16, person=b"mission-sim join")
-    combined.update(header)
+    combined = hashlib.sha256(b"mission-sim ledger\0" + header)
     rows = 0
     for run in runs:
         _, part_rows, digest = parse_part_name(c.verified[run])
@@ -1008,7 +1009,7 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
         "missing": missing,
         "rows": rows,
         "bytes": c.ledger_path.stat().st_size,
-        "digest": combined.hexdigest(),
+        "digest": combined.hexdigest()[:32],
     }
     ledger.atomic_write(c.record_path, json.dumps(record, indent=1) + "\n")
     if not missing:
