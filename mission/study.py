@@ -1002,6 +1002,8 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
     ledger.concatenate(
         c.ledger_path, header.decode(), [c.parts / c.verified[r] for r in runs], c.compress
     )
+    if not c.ledger_path.exists():
+        return  # no record, parts kept: ``check`` says the ledger is missing
     record = {
         "ledger": c.ledger_path.name,
         "runs": c.cell.scenario.runs,

@@ -217,6 +217,27 @@ def test_a_ledger_is_complete_only_when_it_matches_its_record(reference, tmp_pat
         again.check()
 
 
+def test_a_study_without_its_ledger_does_not_report_success(tmp_path, monkeypatch, capsys):
+    scenario = tmp_path / "small.yaml"
+    scenario.write_text(yaml.safe_dump(_small_yaml(), sort_keys=False))
+    out = tmp_path / "out"
+    # a join that returns without a word and without a file
+    monkeypatch.setattr(study.ledger, "concatenate", lambda *args, **kwargs: None)
+    assert main([str(scenario), "--out", str(out), "--jobs", "1", "--no-figures"]) == 1
+    err = capsys.readouterr().err
+    assert f"{out}: the study is incomplete: ledger.csv is missing; continue with: " in err
+    assert "Traceback" not in err
+    assert len(list((out / PARTS).glob("run-*.csv"))) == RUNS  # kept for --resume
+
+
+def test_a_ledger_removed_after_the_study_is_reported_missing(tmp_path):
+    report = run_study(small_scenario(runs=2), tmp_path, jobs=1)
+    report.check()
+    (tmp_path / "ledger.csv").unlink()
+    with pytest.raises(StudyIncomplete, match="the study is incomplete: ledger.csv is missing"):
+        report.check()
+
+
 def test_a_full_disk_while_joining_keeps_the_parts_and_says_how_to_resume(
     reference, tmp_path, monkeypatch, capsys
 ):
