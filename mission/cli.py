@@ -206,7 +206,7 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
 
 
 def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) -> int:
-    from mission.study import StudyError, WorkersGone, finished_runs, run_study
+    from mission.study import StudyError, StudyIncomplete, WorkersGone, finished_runs, run_study
 
     hint = resume_hint(folder, args.scheduler)
     executor = None
@@ -240,10 +240,13 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
                 on_progress=on_progress,
                 keep=keep,
                 background=True,
+                on_notice=_say,
             )
     except StudyError as exc:
         _say(str(exc))
         return EXIT_BAD_INPUT
+    except StudyIncomplete as exc:
+        return _incomplete(exc, hint)
     except WorkersGone as exc:
         with _ignoring_sigint():
             kept = finished_runs(scenario, folder)
@@ -290,8 +293,11 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
             shown = ", ".join(runs[:10]) + (f" and {len(runs) - 10} more" if len(runs) > 10 else "")
             _say(f"{len(runs)} runs failed ({shown}): {error}")
     if report.failures and report.runs_done == 0:
-        with _ignoring_sigint():
-            report.wait()  # failed_runs.csv
+        try:
+            with _ignoring_sigint():
+                report.check()  # failed_runs.csv written
+        except StudyIncomplete as exc:
+            return _incomplete(exc, hint)
         if len(by_error) == 1:
             _say(
                 f"every run failed with the same error (listed in {folder / 'failed_runs.csv'}); "
@@ -310,7 +316,10 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
         )
     kept = report.take_kept()
     if kept is None:
-        report.wait()  # the analysis reads the ledger
+        try:
+            report.check()  # the analysis reads the ledger: it must be whole
+        except StudyIncomplete as exc:
+            return _incomplete(exc, hint)
     try:
         _analyze_folder(folder, out, figures=not args.no_figures, kept=kept)
     except KeyboardInterrupt as exc:
@@ -323,7 +332,17 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
         return _interrupt_code(exc)
     finally:
         report.wait()
+    try:
+        report.check()  # success only if every ledger matches its manifest
+    except StudyIncomplete as exc:
+        return _incomplete(exc, hint)
     return EXIT_FAILED_RUNS if report.failures else 0
+
+
+def _incomplete(exc: Exception, hint: str) -> int:
+    """The study's ledger is missing or partial: say what, and how to continue."""
+    _say(f"{exc}; continue with: {hint}")
+    return EXIT_FAILED_RUNS
 
 
 @contextlib.contextmanager
