@@ -786,6 +786,42 @@ def _ignore_sigint() -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _drop_inherited_locks()
+    _die_with_parent()
+
+
+def _drop_inherited_locks() -> None:
+    """A forked worker closes its copies of the parent's folder locks.
+
+    An flock lasts while any descriptor of it is open: a worker left behind by a
+    parent killed with SIGKILL would otherwise hold the folder, and refuse its
+    resume, for as long as it lives. Only closed, never unlocked (that would
+    release the parent's lock), and without the guard, which another thread of
+    the parent may have held at the fork.
+    """
+    for held in list(_LOCKS.values()):
+        if held.fd is not None:
+            os.close(held.fd)
+            held.fd = None
+    _LOCKS.clear()
+
+
+def _die_with_parent() -> None:
+    """On Linux, a worker is killed when the study's process dies, however it dies
+    (SIGKILL included), instead of running on and writing parts into a folder that
+    a resumed or forced study now owns. Best effort elsewhere."""
+    import signal
+
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() == 1:  # the parent died before the request took effect
+        os._exit(1)
 
 
 def _local_executor(jobs: int, isolate: bool = False) -> cf.Executor:

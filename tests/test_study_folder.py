@@ -4,6 +4,7 @@ hint run verbatim, SIGINT with --jobs 1, SIGTERM, unusable --out, every run fail
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shlex
 import signal
@@ -274,3 +275,23 @@ def test_every_run_failing_the_same_way_says_the_error_once(tmp_path, capsys, mo
     assert "--resume" not in err and "Traceback" not in err
     assert (out / "failed_runs.csv").read_text().count("this policy is broken") == 3
     assert not (out / "ledger.csv").exists()
+
+
+@pytest.mark.slow
+def test_a_parent_killed_alone_leaves_no_worker_behind_and_its_folder_resumes(tmp_path):
+    path = _write(tmp_path)
+    out = tmp_path / "out"
+    proc = _start(str(path), "--out", str(out), "--jobs", "2", "--no-figures")
+    _wait_for_parts(out, proc, 1)
+    os.kill(proc.pid, signal.SIGKILL)  # the parent only: no clean-up of its own runs
+    proc.communicate(timeout=30)
+    try:
+        # the workers die with it (they would otherwise hold the folder's lock and
+        # keep writing parts into it)
+        assert _group_gone(proc.pid), "worker processes outlived their killed parent"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    done = _cli("--resume", "--out", str(out), "--jobs", "2", "--no-figures")
+    assert done.returncode == 0, done.stderr
+    assert "resumed)" in done.stdout
