@@ -648,6 +648,26 @@ def lock_folder(out: Path, study: bool = True) -> FolderLock:
         return _LOCKS[key]
 
 
+def _held_elsewhere(folder: Path) -> str | None:
+    """The PID of another process holding ``folder``'s lock, or None (a probe: a
+    shared lock taken and dropped at once)."""
+    if not (folder / LOCK).is_file() or os.path.realpath(folder) in _LOCKS:
+        return None
+    try:
+        import fcntl
+
+        fd = os.open(folder / LOCK, os.O_RDONLY)
+    except (ImportError, OSError):
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError:
+        return os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+    finally:
+        os.close(fd)
+    return None
+
+
 _NOT_A_STUDY = (
     "{out}: folder is not empty and is not a mission-sim study (no {manifest}); "
     "refusing to delete its contents, even with --force (choose a new or empty --out)"
@@ -719,6 +739,14 @@ def prepare_output(scenario: Scenario, out: Path, resume: bool, force: bool) -> 
                 "--force deletes them and starts over)"
             )
     if non_empty:
+        # a cell folder under it may be another process's study: then nothing goes
+        for child in out.iterdir():
+            holder = _held_elsewhere(child) if child.is_dir() else None
+            if holder is not None:
+                raise StudyError(
+                    f"{child}: in use by another mission-sim process (PID {holder}); "
+                    f"nothing in {out} was deleted (wait for it to finish, or choose another --out)"
+                )
         for child in out.iterdir():
             if child.name == LOCK:
                 continue  # held by this study

@@ -20,7 +20,7 @@ import yaml
 
 from mission.cli import main
 from mission.scenario import load_scenario
-from mission.study import LOCK, PARTS, finished_runs, lock_folder, run_study
+from mission.study import LOCK, PARTS, StudyError, finished_runs, lock_folder, run_study
 from policies import registry
 from policies.base import BaseSelector, Decision
 
@@ -295,3 +295,29 @@ def test_a_parent_killed_alone_leaves_no_worker_behind_and_its_folder_resumes(tm
     done = _cli("--resume", "--out", str(out), "--jobs", "2", "--no-figures")
     assert done.returncode == 0, done.stderr
     assert "resumed)" in done.stdout
+
+
+@pytest.mark.slow
+def test_force_never_deletes_a_subfolder_another_process_holds(tmp_path):
+    """A study in ``OUT/cell`` (as a sweep's cell) is not deleted by ``--force`` on ``OUT``."""
+    first = _write(tmp_path, {**QUICK, "name": "first"})
+    out = tmp_path / "out"
+    assert main([str(first), "--out", str(out), "--jobs", "1", "--no-figures"]) == 0
+    cell = out / "cell"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from mission.study import lock_folder;"
+         "lock_folder(sys.argv[1], study=False); print('held', flush=True); time.sleep(60)",
+         str(cell)],
+        stdout=subprocess.PIPE, text=True, env=_env(),
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline() == "held\n"
+        other = load_scenario(_write(tmp_path, {**QUICK, "name": "other", "seed": 8}))
+        with pytest.raises(StudyError, match=rf"in use by another .* \(PID {holder.pid}\)"):
+            run_study(other, out, jobs=1, force=True)
+        assert (cell / LOCK).exists() and (out / "ledger.csv").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    assert run_study(other, out, jobs=1, force=True).ok  # once it is free
+    assert not cell.exists()
