@@ -616,6 +616,15 @@ def lock_folder(out: Path, study: bool = True) -> FolderLock:
             "(expected a folder you can write to; choose another --out)"
         ) from None
     key = os.path.realpath(out)
+    # inside a folder another study writes (a sweep's cell): that study may replace it
+    for parent in Path(key).parents:
+        # only a study's own lock counts: another tool's .lock up the tree is not ours
+        holder = _held_elsewhere(parent) if (parent / MANIFEST).is_file() else None
+        if holder is not None:
+            raise StudyError(
+                f"{out}: is inside {parent}, which another mission-sim process (PID {holder}) "
+                "is writing; nothing was changed (wait for it to finish, or choose another --out)"
+            )
     with _LOCKS_GUARD:
         held = _LOCKS.get(key)
         if held is not None:

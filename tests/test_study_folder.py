@@ -321,3 +321,25 @@ def test_force_never_deletes_a_subfolder_another_process_holds(tmp_path):
         holder.wait()
     assert run_study(other, out, jobs=1, force=True).ok  # once it is free
     assert not cell.exists()
+
+
+@pytest.mark.slow
+def test_a_folder_inside_one_another_process_holds_is_refused(tmp_path, capsys):
+    """``analyze`` (or a study) on a cell of a sweep that is still running is refused."""
+    out = tmp_path / "sweep"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from mission.study import lock_folder;"
+         "lock_folder(sys.argv[1]); print('held', flush=True); time.sleep(60)", str(out)],
+        stdout=subprocess.PIPE, text=True, env=_env(),
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline() == "held\n"
+        (out / "study.json").write_text("{}")  # a study's folder (a sweep's)
+        (out / "cell").mkdir()
+        assert main(["analyze", str(out / "cell"), "--no-figures"]) == 2
+        err = capsys.readouterr().err
+        assert f"is inside {out}, which another mission-sim process (PID {holder.pid})" in err
+        assert not (out / "cell" / LOCK).exists()
+    finally:
+        holder.kill()
+        holder.wait()
