@@ -218,7 +218,11 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
         except ImportError:
             _say("a Dask scheduler needs the 'dask' extra: pip install 'mission-sim[dask]'")
             return EXIT_BAD_INPUT
-        client = Client(address)
+        try:
+            client = Client(address)
+        except (OSError, ValueError, TypeError) as exc:  # unreachable, or not an address
+            _say(f"--scheduler {address}: cannot connect to a Dask scheduler there ({exc})")
+            return EXIT_BAD_INPUT
         executor = client.get_executor()
     started = time.perf_counter()
     progress, on_progress = _progress(out)

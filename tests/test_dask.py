@@ -107,3 +107,21 @@ def test_a_study_whose_dask_workers_all_die_stops_after_a_bounded_wait(
     assert kept < 80 and f": {kept} of 80 run(s) finished and kept in {out}" in err
     assert not (out / "ledger.csv").exists()
     study.lock_folder(out).release()  # the lock went with the study
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("address", ["not-an-address", "tcp://127.0.0.1:1"])
+def test_a_scheduler_that_cannot_be_reached_is_a_message(tmp_path, capsys, address):
+    pytest.importorskip("distributed")
+    import dask
+    import yaml
+
+    from mission.cli import main
+
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump({"name": "nowhere", "actors": {"crew": 1, "ground": 1}}))
+    # port 1 refuses at once; the retries until the connect timeout are what take time
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        assert main([str(path), "--out", str(tmp_path / "out"), "--scheduler", address]) == 2
+    err = capsys.readouterr().err
+    assert f"--scheduler {address}: cannot connect to a Dask scheduler there (" in err
