@@ -325,3 +325,33 @@ def test_planning_memory_does_not_grow_with_runs(tmp_path):
         tracemalloc.stop()
         assert first.value.args[0][0] == 0
     assert peaks[1_000_000] < peaks[10] + 2**20, peaks
+
+
+def test_a_part_copied_between_sweep_cells_is_rerun(tmp_path):
+    """The same run of two cells: the checksum covers the cell, so a swap is caught."""
+    sweep = {"grid": {"humans": [{}, {"proficiency_cap": 2.0}]}}  # same rows, other values
+    reference = tmp_path / "reference"
+    run_study(small_scenario(runs=3, sweep=sweep), reference, jobs=2).check()
+    out = tmp_path / "out"
+
+    def stop(done: int, total: int) -> None:
+        if done == 6:
+            raise KeyboardInterrupt  # every part committed, nothing joined yet
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(small_scenario(runs=3, sweep=sweep), out, jobs=1, on_progress=stop)
+    a, b = sorted(p for p in out.iterdir() if (p / PARTS).exists())
+    _part(b, 1).write_bytes(_part(a, 1).read_bytes())
+    notices: list[str] = []
+    report = run_study(
+        small_scenario(runs=3, sweep=sweep), out, jobs=1, resume=True, on_notice=notices.append
+    )
+    assert notices == [
+        f"1 kept part(s) of cell {b.name} failed verification (run 1: checksum mismatch); "
+        "rerunning them"
+    ]
+    report.check()
+    for cell in (a.name, b.name):
+        assert filecmp.cmp(
+            out / cell / "ledger.csv", reference / cell / "ledger.csv", shallow=False
+        )
