@@ -786,7 +786,7 @@ def _verify_cell(
     if c.ledger_path.exists() and not (c.folder / FAILED).exists():
         problem = c.ledger_problem()
         if problem is not None and on_notice:
-            on_notice(f"{problem}; joining it again")
+            on_notice(f"{problem}; writing it again")
     rejected = c.verify_kept()
     report.rejected.extend((c.cell.name, run, why) for run, why in rejected)
     if rejected and on_notice:

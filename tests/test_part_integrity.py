@@ -142,6 +142,21 @@ def test_a_part_from_another_study_is_not_joined(reference, tmp_path):
     assert filecmp.cmp(out / "ledger.csv", reference, shallow=False)
 
 
+def test_a_changed_header_fails_every_part_and_is_written_again(reference, tmp_path):
+    """Each part's checksum covers the header it is joined under."""
+    out = tmp_path / "out"
+    _interrupted(out, after=3)
+    kept = sorted(parse_part_name(p.name)[0] for p in (out / PARTS).glob("run-*.csv"))
+    header = out / PARTS / "header.csv"
+    header.write_text(header.read_text().replace("regret", "regrets"))
+    report = run_study(small_scenario(runs=RUNS), out, jobs=1, resume=True)
+    assert [(run, why) for _, run, why in report.rejected] == [
+        (run, "checksum mismatch") for run in kept
+    ]
+    assert report.runs_resumed == 0
+    assert filecmp.cmp(out / "ledger.csv", reference, shallow=False)
+
+
 def test_a_part_name_carries_its_record(tmp_path):
     result = study.TaskResult("", 4, 1, 2, "4,a\n4,b\n", "run,x\n", None)
     committed = commit_part(tmp_path, result, "f" * 16)
@@ -208,7 +223,7 @@ def test_a_ledger_is_complete_only_when_it_matches_its_record(reference, tmp_pat
     notices: list[str] = []
     again = run_study(small_scenario(runs=RUNS), out, jobs=1, resume=True, on_notice=notices.append)
     assert notices == [
-        f"ledger.csv is {len(data) - 100} bytes, its record says {len(data)}; joining it again"
+        f"ledger.csv is {len(data) - 100} bytes, its record says {len(data)}; writing it again"
     ]
     again.check()
     assert again.runs_resumed == 0 and filecmp.cmp(out / "ledger.csv", reference, shallow=False)
