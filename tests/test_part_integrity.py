@@ -34,6 +34,7 @@ from tests.conftest import small_scenario
 
 RUNS = 6
 SCENARIO_1000 = small_scenario(runs=1000)
+SHORT = {"duration_days": 0.1}
 
 
 @pytest.fixture(scope="module")
@@ -346,20 +347,27 @@ def test_a_part_copied_between_sweep_cells_is_rerun(tmp_path):
     """The same run of two cells: the checksum covers the cell, so a swap is caught."""
     sweep = {"grid": {"humans": [{}, {"proficiency_cap": 2.0}]}}  # same rows, other values
     reference = tmp_path / "reference"
-    run_study(small_scenario(runs=3, sweep=sweep), reference, jobs=2).check()
+    run_study(small_scenario(runs=2, clock=SHORT, sweep=sweep), reference, jobs=2).check()
     out = tmp_path / "out"
 
     def stop(done: int, total: int) -> None:
-        if done == 6:
+        if done == 4:
             raise KeyboardInterrupt  # every part committed, nothing joined yet
 
     with pytest.raises(KeyboardInterrupt):
-        run_study(small_scenario(runs=3, sweep=sweep), out, jobs=1, on_progress=stop)
+        run_study(small_scenario(runs=2, clock=SHORT, sweep=sweep), out, jobs=1, on_progress=stop)
     a, b = sorted(p for p in out.iterdir() if (p / PARTS).exists())
-    _part(b, 1).write_bytes(_part(a, 1).read_bytes())
+    # cell a's run 1, under its own name, in place of cell b's: even where the two cells
+    # wrote the same bytes, the checksum says which cell they belong to
+    _part(b, 1).unlink()
+    (b / PARTS / _part(a, 1).name).write_bytes(_part(a, 1).read_bytes())
     notices: list[str] = []
     report = run_study(
-        small_scenario(runs=3, sweep=sweep), out, jobs=1, resume=True, on_notice=notices.append
+        small_scenario(runs=2, clock=SHORT, sweep=sweep),
+        out,
+        jobs=1,
+        resume=True,
+        on_notice=notices.append,
     )
     assert notices == [
         f"1 kept part(s) of cell {b.name} failed verification (run 1: checksum mismatch); "
