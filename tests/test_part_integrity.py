@@ -34,6 +34,7 @@ from tests.conftest import small_scenario
 
 RUNS = 6
 SCENARIO_1000 = small_scenario(runs=1000)
+SHORT = {"duration_days": 0.1}
 
 
 @pytest.fixture(scope="module")
@@ -142,6 +143,21 @@ def test_a_part_from_another_study_is_not_joined(reference, tmp_path):
     assert filecmp.cmp(out / "ledger.csv", reference, shallow=False)
 
 
+def test_a_changed_header_fails_every_part_and_is_written_again(reference, tmp_path):
+    """Each part's checksum covers the header it is joined under."""
+    out = tmp_path / "out"
+    _interrupted(out, after=3)
+    kept = sorted(parse_part_name(p.name)[0] for p in (out / PARTS).glob("run-*.csv"))
+    header = out / PARTS / "header.csv"
+    header.write_text(header.read_text().replace("regret", "regrets"))
+    report = run_study(small_scenario(runs=RUNS), out, jobs=1, resume=True)
+    assert [(run, why) for _, run, why in report.rejected] == [
+        (run, "checksum mismatch") for run in kept
+    ]
+    assert report.runs_resumed == 0
+    assert filecmp.cmp(out / "ledger.csv", reference, shallow=False)
+
+
 def test_a_part_name_carries_its_record(tmp_path):
     result = study.TaskResult("", 4, 1, 2, "4,a\n4,b\n", "run,x\n", None)
     committed = commit_part(tmp_path, result, "f" * 16)
@@ -208,7 +224,7 @@ def test_a_ledger_is_complete_only_when_it_matches_its_record(reference, tmp_pat
     notices: list[str] = []
     again = run_study(small_scenario(runs=RUNS), out, jobs=1, resume=True, on_notice=notices.append)
     assert notices == [
-        f"ledger.csv is {len(data) - 100} bytes, its record says {len(data)}; joining it again"
+        f"ledger.csv is {len(data) - 100} bytes, its record says {len(data)}; writing it again"
     ]
     again.check()
     assert again.runs_resumed == 0 and filecmp.cmp(out / "ledger.csv", reference, shallow=False)
@@ -325,3 +341,40 @@ def test_planning_memory_does_not_grow_with_runs(tmp_path):
         tracemalloc.stop()
         assert first.value.args[0][0] == 0
     assert peaks[1_000_000] < peaks[10] + 2**20, peaks
+
+
+def test_a_part_copied_between_sweep_cells_is_rerun(tmp_path):
+    """The same run of two cells: the checksum covers the cell, so a swap is caught."""
+    sweep = {"grid": {"humans": [{}, {"proficiency_cap": 2.0}]}}  # same rows, other values
+    reference = tmp_path / "reference"
+    run_study(small_scenario(runs=2, clock=SHORT, sweep=sweep), reference, jobs=2).check()
+    out = tmp_path / "out"
+
+    def stop(done: int, total: int) -> None:
+        if done == 4:
+            raise KeyboardInterrupt  # every part committed, nothing joined yet
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(small_scenario(runs=2, clock=SHORT, sweep=sweep), out, jobs=1, on_progress=stop)
+    a, b = sorted(p for p in out.iterdir() if (p / PARTS).exists())
+    # cell a's run 1, under its own name, in place of cell b's: even where the two cells
+    # wrote the same bytes, the checksum says which cell they belong to
+    _part(b, 1).unlink()
+    (b / PARTS / _part(a, 1).name).write_bytes(_part(a, 1).read_bytes())
+    notices: list[str] = []
+    report = run_study(
+        small_scenario(runs=2, clock=SHORT, sweep=sweep),
+        out,
+        jobs=1,
+        resume=True,
+        on_notice=notices.append,
+    )
+    assert notices == [
+        f"1 kept part(s) of cell {b.name} failed verification (run 1: checksum mismatch); "
+        "rerunning them"
+    ]
+    report.check()
+    for cell in (a.name, b.name):
+        assert filecmp.cmp(
+            out / cell / "ledger.csv", reference / cell / "ledger.csv", shallow=False
+        )
