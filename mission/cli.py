@@ -493,6 +493,12 @@ def _analyze(args: argparse.Namespace, out: Console, err: Console) -> int:
     except (FileNotFoundError, ValueError) as exc:
         _say(f"{args.result}: {exc}")
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt as exc:
+        _say(
+            f"{_stopped(exc)} during the analysis; the ledgers are untouched; "
+            f"run it again with: mission-sim analyze {shlex.quote(str(args.result))}"
+        )
+        return _interrupt_code(exc)
     finally:
         if lock is not None:
             lock.release()

@@ -343,3 +343,18 @@ def test_a_folder_inside_one_another_process_holds_is_refused(tmp_path, capsys):
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_sigterm_during_analyze_says_so_and_frees_the_folder(tmp_path, capsys, monkeypatch):
+    from mission import cli
+    from mission.study import Terminated
+
+    def terminated(*args, **kwargs):
+        raise Terminated
+
+    monkeypatch.setattr(cli, "_analyze_folder", terminated)
+    assert main(["analyze", str(tmp_path), "--no-figures"]) == 143
+    err = capsys.readouterr().err
+    assert "terminated (SIGTERM) during the analysis; the ledgers are untouched" in err
+    assert f"run it again with: mission-sim analyze {tmp_path}" in err
+    lock_folder(tmp_path, study=False).release()  # released on the way out
