@@ -224,6 +224,7 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
             _say(f"--scheduler {address}: cannot connect to a Dask scheduler there ({exc})")
             return EXIT_BAD_INPUT
         executor = client.get_executor()
+        _dask_logs_without_tracebacks()
     started = time.perf_counter()
     progress, on_progress = _progress(out)
     # the analysis columns come back from the workers too: the analysis then need
@@ -341,6 +342,24 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
     except StudyIncomplete as exc:
         return _incomplete(exc, hint)
     return EXIT_FAILED_RUNS if report.failures else 0
+
+
+class _NoTraceback:
+    """A logging filter that keeps a record's message and drops its traceback."""
+
+    def filter(self, record) -> bool:
+        record.exc_info = record.exc_text = record.stack_info = None
+        return True
+
+
+def _dask_logs_without_tracebacks() -> None:
+    """Dask logs each lost connection with the traceback of its networking code; the
+    study says what happened and what to do, so its log lines keep only their message."""
+    import logging
+
+    for handler in logging.getLogger("distributed").handlers:
+        if not any(isinstance(f, _NoTraceback) for f in handler.filters):
+            handler.addFilter(_NoTraceback())
 
 
 def _incomplete(exc: Exception, hint: str) -> int:

@@ -1474,8 +1474,8 @@ class _WorkerWatch:
     """
 
     def __init__(self, executor: cf.Executor | None) -> None:
-        client = getattr(executor, "_client", None)
-        self.workers: Callable[[], Any] | None = getattr(client, "nthreads", None)
+        self.client = getattr(executor, "_client", None)
+        self.workers: Callable[[], Any] | None = getattr(self.client, "nthreads", None)
         self.next_probe = time.monotonic() + 1.0
         self.gone_since: float | None = None
 
@@ -1489,6 +1489,12 @@ class _WorkerWatch:
         if now < self.next_probe:
             return
         self.next_probe = now + 1.0
+        if getattr(self.client, "status", None) == "closed":
+            # the client gave up reconnecting: its tasks are gone with the connection
+            raise WorkersGone(
+                "the connection to the Dask scheduler is lost (it could not be re-established); "
+                "the study stopped"
+            )
         try:
             alive = len(self.workers())
         except Exception:  # the scheduler itself is unreachable: no worker either

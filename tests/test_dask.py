@@ -125,3 +125,51 @@ def test_a_scheduler_that_cannot_be_reached_is_a_message(tmp_path, capsys, addre
         assert main([str(path), "--out", str(tmp_path / "out"), "--scheduler", address]) == 2
     err = capsys.readouterr().err
     assert f"--scheduler {address}: cannot connect to a Dask scheduler there (" in err
+
+
+@pytest.mark.slow
+def test_a_study_whose_dask_scheduler_dies_stops_with_a_message(tmp_path, capfd):
+    distributed = pytest.importorskip("distributed")
+    import dask
+    import yaml
+
+    from mission.cli import main
+
+    path = tmp_path / "s.yaml"
+    data = {
+        "name": "dask_scheduler_dies",
+        "clock": {"duration_days": 4.0},
+        "actors": {"crew": 2, "ground": 2},
+        "policies": ["random", "informed_static"],
+        "runs": 80,
+        "seed": 4,
+    }
+    path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    cluster = distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+    )
+
+    def hung(signum, frame):
+        raise TimeoutError("the study hung after its scheduler died")
+
+    previous = signal.signal(signal.SIGALRM, hung)
+    timer = threading.Timer(1.0, cluster.close)  # scheduler and workers, all at once
+    started = time.monotonic()
+    # the client gives up reconnecting after the connect timeout
+    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):
+        timer.start()
+        signal.alarm(90)
+        try:
+            code = main([str(path), "--out", str(out), "--scheduler", cluster.scheduler_address])
+        finally:
+            signal.alarm(0)
+            signal.signal(signal.SIGALRM, previous)
+            timer.join()
+    elapsed = time.monotonic() - started
+    err = capfd.readouterr().err
+    assert code == 1, err
+    assert elapsed < 30, elapsed
+    assert "the connection to the Dask scheduler is lost" in err
+    assert "continue with: mission-sim --resume --out" in err
+    assert "Traceback" not in err, err
