@@ -257,7 +257,7 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
             kept = finished_runs(scenario, folder)
         _say(
             f"{exc}: {kept} of {total} run(s) finished and kept in {folder}; "
-            f"start workers, then continue with: {hint}"
+            f"once the cluster has workers again, continue with: {hint}"
         )
         return EXIT_FAILED_RUNS
     except KeyboardInterrupt as exc:
