@@ -358,3 +358,22 @@ def test_sigterm_during_analyze_says_so_and_frees_the_folder(tmp_path, capsys, m
     assert "terminated (SIGTERM) during the analysis; the ledgers are untouched" in err
     assert f"run it again with: mission-sim analyze {tmp_path}" in err
     lock_folder(tmp_path, study=False).release()  # released on the way out
+
+
+@pytest.mark.slow
+def test_a_sweep_is_refused_a_folder_another_process_holds(tmp_path):
+    out = tmp_path / "sweep"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from mission.study import lock_folder;"
+         "lock_folder(sys.argv[1]); print('held', flush=True); time.sleep(60)", str(out)],
+        stdout=subprocess.PIPE, text=True, env=_env(),
+    )  # fmt: skip
+    sweep = {**QUICK, "name": "sweep", "sweep": {"grid": {"subtasks": [2, 3]}}}
+    try:
+        assert holder.stdout.readline() == "held\n"
+        with pytest.raises(StudyError, match=rf"in use by another .* \(PID {holder.pid}\)"):
+            run_study(load_scenario(_write(tmp_path, sweep)), out, jobs=1, force=True)
+        assert [p.name for p in out.iterdir()] == [LOCK]  # no cell folder was made
+    finally:
+        holder.kill()
+        holder.wait()
