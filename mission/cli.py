@@ -529,9 +529,7 @@ def _policies(args: argparse.Namespace, out: Console, err: Console) -> int:
 
 
 def _analyze(args: argparse.Namespace, out: Console, err: Console) -> int:
-    from analysis.checked import LedgerError
-    from analysis.contract import LEDGER_FILE, LEDGER_NAMES, PARTS_DIR, SWEEP_FILE
-    from analysis.load import is_sweep
+    from analysis.contract import LEDGER_FILE
     from mission.study import StudyError, lock_folder
 
     result = args.result
@@ -544,6 +542,23 @@ def _analyze(args: argparse.Namespace, out: Console, err: Console) -> int:
             f"wrote, the one holding {LEDGER_FILE}: mission-sim analyze {result.parent})"
         )
         return EXIT_BAD_INPUT
+    # it writes summary.csv and figures: not while a study writes this folder
+    try:
+        lock = lock_folder(result, study=False)
+    except StudyError as exc:
+        _say(str(exc))
+        return EXIT_BAD_INPUT
+    try:
+        return _analyze_locked(args, result, out)
+    finally:
+        lock.release()
+
+
+def _analyze_locked(args: argparse.Namespace, result: Path, out: Console) -> int:
+    from analysis.checked import LedgerError
+    from analysis.contract import LEDGER_NAMES, PARTS_DIR, SWEEP_FILE
+    from analysis.load import is_sweep
+
     if not is_sweep(result) and not any((result / name).is_file() for name in LEDGER_NAMES):
         hint = (
             f"; its finished runs are under {PARTS_DIR}/ (the study did not finish: continue "
@@ -552,12 +567,6 @@ def _analyze(args: argparse.Namespace, out: Console, err: Console) -> int:
             else ""
         )
         _say(f"{result}: no {', '.join(LEDGER_NAMES)} or {SWEEP_FILE}: not a result folder{hint}")
-        return EXIT_BAD_INPUT
-    # it writes summary.csv and figures: not while a study writes this folder
-    try:
-        lock = lock_folder(result, study=False)
-    except StudyError as exc:
-        _say(str(exc))
         return EXIT_BAD_INPUT
     try:
         _analyze_folder(result, out, figures=not args.no_figures, own=args.overwrite)
@@ -577,8 +586,6 @@ def _analyze(args: argparse.Namespace, out: Console, err: Console) -> int:
             f"run it again with: mission-sim analyze {shlex.quote(str(result))}"
         )
         return _interrupt_code(exc)
-    finally:
-        lock.release()
     return 0
 
 
