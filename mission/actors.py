@@ -4,8 +4,9 @@ Each human runs three processes on the shared calendar: location (a Markov chain
 sampled by holding times for crew, duty shifts for controllers), meals and stress
 events. Nothing wakes on every tick: state that changes continuously (time awake,
 time in location, time since food, stress decay) is derived from the times of the
-last events when read, either for one tick (``state_at``) or for an array of ticks
-from the recorded history (``History.states_at``).
+last events when read, by one function (``derive_states``), for the humans' current
+events at one tick (``states_now``) or for an array of ticks from the recorded history
+(``History.states_at``).
 
 Ordering within a tick: world events are scheduled with SimPy's URGENT priority and
 robots raise failures with NORMAL priority, so a location change, meal or stress
@@ -105,15 +106,9 @@ class Human:
         return max(self.stress_level - self.stress_decay * (tick - self.stress_since), 0.0)
 
     def state_at(self, tick: float) -> ActorState:
-        """State at ``tick`` (not before the last event), derived from event times."""
-        h = self.hours_per_tick
-        return ActorState(
-            location=self.location,
-            time_awake=(tick - self.awake_since) * h if self.awake else 0.0,
-            time_in_location=(tick - self.location_since) * h,
-            time_since_food=(tick - self.last_meal) * h,
-            stress=self.stress_at(tick),
-        )
+        """State at ``tick`` (not before the last event): ``states_now`` of this human alone."""
+        codes, state = states_now([self], tick)
+        return ActorState(int(codes[0]), *(float(v) for v in state[0]))
 
     # -- events -------------------------------------------------------------------------
     def _add_stress(self, tick: float) -> None:
@@ -270,20 +265,63 @@ class History:
     def states_at(self, ticks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Location codes ``(E,)`` and reward features ``(E, 4)`` at each tick.
 
-        Events at a tick count as before that tick's failure (``side='right'``);
-        the arithmetic is exactly ``Human.state_at``'s, element by element.
+        Events at a tick count as before that tick's failure (``side='right'``).
         """
-        h = self.hours_per_tick
         i = np.searchsorted(self.location_ticks, ticks, side="right") - 1
-        codes = self.location_codes[i]
-        since = self.awake_since[i]
-        awake = ~np.isnan(since)
-        time_awake = np.where(awake, (ticks - np.where(awake, since, 0.0)) * h, 0.0)
-        time_in_location = (ticks - self.location_ticks[i]) * h
         m = np.searchsorted(self.meal_ticks, ticks, side="right") - 1
-        time_since_food = (ticks - self.meal_ticks[m]) * h
         s = np.searchsorted(self.stress_ticks, ticks, side="right") - 1
-        stress = np.maximum(
-            self.stress_levels[s] - self.stress_decay * (ticks - self.stress_ticks[s]), 0.0
+        state = derive_states(
+            ticks,
+            self.location_ticks[i],
+            self.awake_since[i],
+            self.meal_ticks[m],
+            self.stress_ticks[s],
+            self.stress_levels[s],
+            self.stress_decay,
+            self.hours_per_tick,
         )
-        return codes, np.stack([time_awake, time_in_location, time_since_food, stress], axis=-1)
+        return self.location_codes[i], state
+
+
+def derive_states(
+    ticks: np.ndarray | float,
+    location_since: np.ndarray,
+    awake_since: np.ndarray,
+    last_meal: np.ndarray,
+    stress_since: np.ndarray,
+    stress_level: np.ndarray,
+    stress_decay: np.ndarray | float,
+    hours_per_tick: float,
+) -> np.ndarray:
+    """Reward features ``(..., 4)`` at ``ticks`` from the times of the last events.
+
+    The only place the continuous state is computed: the live read of one instant
+    and the read of a recorded history at many ticks both come here, so they agree
+    to the last bit. ``awake_since`` is NaN while asleep or off duty.
+    """
+    h = hours_per_tick
+    awake = ~np.isnan(awake_since)
+    time_awake = np.where(awake, (ticks - np.where(awake, awake_since, 0.0)) * h, 0.0)
+    time_in_location = (ticks - location_since) * h
+    time_since_food = (ticks - last_meal) * h
+    stress = np.maximum(stress_level - stress_decay * (ticks - stress_since), 0.0)
+    return np.stack([time_awake, time_in_location, time_since_food, stress], axis=-1)
+
+
+def states_now(humans: list[Human], tick: float) -> tuple[np.ndarray, np.ndarray]:
+    """Location codes ``(A,)`` and reward features ``(A, 4)`` of ``humans`` at ``tick``.
+
+    ``tick`` must not be before any human's last event (the calendar's present).
+    """
+    codes = np.array([x.location for x in humans], dtype=np.int64)
+    state = derive_states(
+        tick,
+        np.array([x.location_since for x in humans]),
+        np.array([x.awake_since if x.awake else np.nan for x in humans]),
+        np.array([x.last_meal for x in humans]),
+        np.array([x.stress_since for x in humans]),
+        np.array([x.stress_level for x in humans]),
+        np.array([x.stress_decay for x in humans]),
+        humans[0].hours_per_tick if humans else 1.0,
+    )
+    return codes, state
