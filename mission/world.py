@@ -9,7 +9,6 @@ streams untouched.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
 
 import numpy as np
 import simpy
@@ -27,7 +26,7 @@ from mission.schedule import ScheduledCrew, follows_schedule
 
 # stream keys: (source, index)
 FAILURES, LOCATION, MEALS, STRESS, PHASE, TRANSITIONS, NOISE, POLICY = range(8)
-# beyond the study (mission.tasks, mission.drift); appended so the keys above never move
+# beyond the study (mission.engine.tasks, mission.drift); appended so the keys above never move
 TASK_DURATION, TASK_FAILURE, HELP_TIME, DRIFT, TASK_NOISE = range(8, 13)
 # a policy's stream, keyed by its label (policy_stream); POLICY (keyed by position in
 # `policies:`) is retired: a policy's choices must not depend on the policies before it
@@ -86,15 +85,6 @@ def crew_transitions(scenario: Scenario, actor_index: int, seed: int) -> np.ndar
         support = P[r] > 0
         drawn[r, support] = rng.dirichlet(prior.concentration * P[r, support])
     return drawn
-
-
-@dataclass(frozen=True, slots=True)
-class Failure:
-    """One assistance request raised by a robot."""
-
-    tick: float
-    robot: int
-    subtask: int
 
 
 def periodic_failures(scenario: Scenario, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
