@@ -66,16 +66,10 @@ def run(scenario: Scenario, runs: int | None = None) -> Results:
     import pandas as pd
 
     from mission import ledger
-    from mission.block import run_block
-    from mission.run import Model, run_engine
+    from mission.engine.runner import run_runs
 
     if scenario.sweep is not None:
         raise ValueError("mission.run takes a single scenario; expand_sweep() gives its cells")
-    model = Model(scenario)
-    indices = list(range(runs or scenario.runs))
-    if scenario.failures.mode == "periodic":
-        results = run_block(scenario, indices, model)
-    else:
-        results = [run_engine(scenario, r, model) for r in indices]
+    results = run_runs(scenario, list(range(runs or scenario.runs)))
     frames = [ledger.frame(r.columns) for r in results]
     return Results(scenario, pd.concat(frames, ignore_index=True))

@@ -7,22 +7,19 @@ told: a stationary learner keeps averaging over the old weights, which is where 
 discounted one should win.
 
 Baseline safety: nothing here runs unless the scenario has a ``drift`` block, and
-``Model.event_arrays`` takes the population's fixed weights when given none.
+``RequestModel.event_arrays`` takes the population's fixed weights when given none.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mission.engine.model import EventArrays, RequestModel
 from mission.rewards import Population
 from mission.scenario import Scenario
 from mission.world import DRIFT, stream
-
-if TYPE_CHECKING:
-    from mission.run import EventArrays, Model
 
 
 class DriftPath:
@@ -79,7 +76,7 @@ class DriftPath:
 
 
 def drifted(
-    model: Model,
+    model: RequestModel,
     tape: EventArrays,
     ticks: np.ndarray,
     types: np.ndarray,

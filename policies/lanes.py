@@ -72,6 +72,20 @@ class ScalarLanes:
         self._requests: list[Request] = []
         self._decisions: list[Decision] = []
 
+    @classmethod
+    def bound(cls, selectors: list, n_actors: int) -> ScalarLanes:
+        """Lanes of the very selectors given, bound by their owner (no copies).
+
+        An event-driven engine asks one selector one request at a time; through
+        this it consumes that selector's answers the way it consumes any lane's.
+        """
+        lanes = cls.__new__(cls)
+        lanes.selectors = list(selectors)
+        lanes.n_actors = n_actors
+        lanes._all = np.ones(n_actors, dtype=bool)
+        lanes._requests, lanes._decisions = [], []
+        return lanes
+
     def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
         actors = np.empty(len(self.selectors), dtype=np.int64)
         probabilities = np.empty(len(self.selectors))

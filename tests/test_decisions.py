@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import yaml
 from conftest import small_scenario
+from reference_engine import run_live
 
 from mission.block import run_block
 from mission.run import PolicyError as RunPolicyError
-from mission.run import run_live
 from mission.tasks import run_tasks
 from policies import registry
 from policies.base import BaseSelector, Decision, PolicyError

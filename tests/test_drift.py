@@ -7,11 +7,12 @@ import math
 import numpy as np
 import pytest
 from conftest import small_scenario
+from reference_engine import run_live
 
 from mission import ledger
 from mission.drift import DriftPath
 from mission.rewards import draw_population
-from mission.run import run_engine, run_live, run_study_mode
+from mission.run import run_engine, run_study_mode
 
 
 def test_zero_drift_gives_the_baseline_ledger_through_the_drift_path():

@@ -7,9 +7,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from conftest import small_scenario
+from reference_engine import run_live
 
 from mission import ledger
-from mission.run import Model, build_tape, run_live, run_study_mode
+from mission.run import Model, build_tape, run_study_mode
 from mission.study import run_study
 from mission.world import periodic_failures, run_seed, simulate_world
 from policies.base import BaseSelector, Decision

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import small_scenario
+from reference_engine import run_live
 
 import policies
 from mission import ledger
 from mission.block import run_block
-from mission.run import Model, run_live
+from mission.run import Model
 from policies.klucb import kl_upper_bounds
 from policies.lanes import ScalarLanes, lanes_of
 from policies.registry import make

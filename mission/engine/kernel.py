@@ -1,0 +1,248 @@
+"""The one decision step: oracle, policy, reward, noise and proficiency, for R lanes.
+
+A *lane* is one run's copy of one policy (``policies.lanes``). ``DecisionKernel``
+holds the lanes' proficiency tables and records; ``decide`` resolves one request in
+every lane at once. The lockstep engine calls it with a block of runs (request e of
+every run, then e + 1); an event-driven world calls it with one lane through
+``OnlineDecisions``, with the free actors as the availability mask. Every number of
+a ledger row is computed here, element-wise across lanes, so a run's rows do not
+depend on the engine, the block or the block size.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mission.engine.model import EventArrays, RequestModel, concat_arrays
+from policies.base import PolicyError
+from policies.lanes import LaneSelector, ScalarLanes, lane_fault
+
+#: what ``decide`` records per request and lane; the rest is gathered from the tape
+_DECIDED = (
+    ("actor", np.int64),
+    ("probability", np.float64),
+    ("proficiency", np.float64),
+    ("reward", np.float64),
+    ("observed_reward", np.float64),
+    ("oracle_actor", np.int64),
+    ("oracle_reward", np.float64),
+)
+
+
+class DecisionKernel:
+    """One policy's decisions in R lanes (``lanes=None``: the oracle's own choices).
+
+    ``runs[lane]`` and ``label`` name the run and the policy in a ``PolicyError``.
+    ``capacity`` is the expected number of requests (the buffers grow past it).
+    """
+
+    def __init__(
+        self,
+        model: RequestModel,
+        n_lanes: int,
+        lanes: LaneSelector | None,
+        label: str = "",
+        runs: list[int] | None = None,
+        capacity: int = 64,
+    ):
+        h = model.scenario.humans
+        A, J = model.n_actors, model.n_subtasks
+        self.lanes = lanes
+        self.label = label
+        self.runs = list(range(n_lanes)) if runs is None else runs
+        self.n_actors = A
+        self.column = model.proficiency_column
+        self.step, self.cap = h.proficiency_step, h.proficiency_cap
+        self.proficiency = np.full((n_lanes, A, J), h.proficiency_start)
+        #: how often each actor was the oracle's best, per lane and subtask type
+        self.best_counts = np.zeros((n_lanes, J, A), dtype=np.int64)
+        self.n_decisions = 0
+        self._lane_index = np.arange(n_lanes)
+        self._ones = np.ones(n_lanes)
+        # event-major (E, R): one row is written per request
+        self._rows = {k: np.empty((max(capacity, 1), n_lanes), dtype=t) for k, t in _DECIDED}
+
+    def _broken(self, event: int, lane: int, what: str, why: str) -> PolicyError:
+        return PolicyError(
+            f"policy {self.label!r} returned {what} at event {event} "
+            f"of run {self.runs[lane]}, {why}"
+        )
+
+    def decide(
+        self,
+        subtasks: np.ndarray,
+        base: np.ndarray,
+        cost: np.ndarray,
+        context: np.ndarray,
+        z: np.ndarray,
+        event: int,
+        hours: float,
+        noise: np.ndarray | None = None,
+        available: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Resolve one request in every lane; returns the chosen actors ``(R,)``.
+
+        ``subtasks`` ``(R,)``; ``base``, ``cost``, ``noise`` and ``available`` ``(R, A)``
+        (None: no noise, every actor available); ``context`` ``(R, A, d)`` with the
+        proficiency column still zero; ``z`` ``(R, k)``.
+        """
+        rr = self._lane_index
+        prof = self.proficiency[rr, :, subtasks]  # (R, A)
+        rewards = base * prof / cost
+        if available is None:
+            best = rewards.argmax(axis=1)
+        else:
+            best = np.where(available, rewards, -np.inf).argmax(axis=1)
+        lanes = self.lanes
+        if lanes is None:
+            actors, probabilities = best, self._ones
+        else:
+            if self.column is not None:
+                context = context.copy()
+                context[:, :, self.column] = prof
+            try:
+                actors, probabilities = lanes.select_lanes(
+                    subtasks, z, context, event, hours, available
+                )
+            except PolicyError as exc:
+                if exc.lane is None:
+                    raise
+                raise self._broken(event, exc.lane, exc.what, exc.why) from None
+            fault = lane_fault(actors, probabilities, available, self.n_actors)
+            if fault is not None:
+                raise self._broken(event, *fault)
+        reward = rewards[rr, actors]
+        observed = reward if noise is None else reward + noise[rr, actors]
+        if lanes is not None:
+            lanes.update_lanes(subtasks, z, context, actors, observed)
+        chosen_prof = prof[rr, actors]
+        n = self.n_decisions
+        if n == len(self._rows["actor"]):
+            self._rows = {k: np.concatenate([v, np.empty_like(v)]) for k, v in self._rows.items()}
+        rows = self._rows
+        rows["actor"][n] = actors
+        rows["probability"][n] = probabilities
+        rows["proficiency"][n] = chosen_prof
+        rows["reward"][n] = reward
+        rows["observed_reward"][n] = observed
+        rows["oracle_actor"][n] = best
+        rows["oracle_reward"][n] = rewards[rr, best]
+        self.n_decisions = n + 1
+        grown = chosen_prof + self.step
+        self.proficiency[rr, actors, subtasks] = (
+            grown if self.cap is None else np.minimum(grown, self.cap)
+        )
+        self.best_counts[rr, subtasks, best] += 1
+        return actors
+
+    def records(self, tape: EventArrays) -> dict[str, np.ndarray]:
+        """Each lane's ledger records ``(R, n)`` (``context`` ``(R, n, d)``).
+
+        ``tape`` holds the requests decided, ``(R, n, A, ...)``. What the choice does
+        not feed back into (cost, benefit, context of the chosen actor) is gathered
+        here, once, rather than per request.
+        """
+        n = self.n_decisions
+        R = len(self._lane_index)
+        rows = {k: np.ascontiguousarray(v[:n].T) for k, v in self._rows.items()}
+        actor, proficiency = rows["actor"], rows.pop("proficiency")
+
+        def chosen(values: np.ndarray) -> np.ndarray:  # (R, n, A, ...) -> (R, n, ...)
+            index = actor.reshape(R, n, 1, *([1] * (values.ndim - 3)))
+            return np.take_along_axis(values, index, axis=2)[:, :, 0]
+
+        context = chosen(tape.context)
+        if self.column is not None:
+            context[:, :, self.column] = proficiency
+        return {
+            "event": np.broadcast_to(np.arange(n, dtype=np.int64), (R, n)),
+            "actor": actor,
+            "probability": rows["probability"],
+            "benefit": chosen(tape.base) * proficiency,
+            "cost": chosen(tape.cost),
+            "reward": rows["reward"],
+            "observed_reward": rows["observed_reward"],
+            "oracle_actor": rows["oracle_actor"],
+            "oracle_reward": rows["oracle_reward"],
+            "context": context,
+        }
+
+
+class OnlineDecisions:
+    """One policy deciding one request at a time, as an event-driven world raises them.
+
+    The kernel with one lane: ``selector`` is an ordinary bound selector (``None``
+    with ``omniscient=True``: the oracle's choices, the first pass of
+    ``informed_static``). Keeps the requests it answered, for the ledger.
+    """
+
+    def __init__(
+        self,
+        model: RequestModel,
+        selector: object | None,
+        omniscient: bool = False,
+        label: str = "",
+        run: int = 0,
+    ):
+        self.model = model
+        self.selector = selector
+        lanes = None if omniscient else ScalarLanes.bound([selector], model.n_actors)
+        self.kernel = DecisionKernel(model, 1, lanes, label, [run])
+        self._requests: list[EventArrays] = []
+
+    @property
+    def proficiency(self) -> np.ndarray:
+        """Proficiency ``(actors, subtasks)``, before the next request."""
+        return self.kernel.proficiency[0]
+
+    @property
+    def best_counts(self) -> np.ndarray:
+        """How often each actor was the oracle's best ``(subtasks, actors)``."""
+        return self.kernel.best_counts[0]
+
+    def assign(
+        self,
+        event: int,
+        subtask: int,
+        arrays: EventArrays,
+        row: int,
+        hours: float,
+        available: np.ndarray | None = None,
+        noise: np.ndarray | None = None,
+    ) -> int:
+        """Resolve request ``row`` of ``arrays``; returns the chosen actor.
+
+        ``available`` ``(A,)`` masks the busy actors; ``noise`` ``(A,)`` is added to
+        the chosen actor's reward to give the observed one.
+        """
+        one = slice(row, row + 1)
+        actors = self.kernel.decide(
+            np.array([subtask]),
+            arrays.base[one],
+            arrays.cost[one],
+            arrays.context[one],
+            arrays.policy_z[one],
+            event,
+            hours,
+            None if noise is None else noise[None],
+            None if available is None else available[None],
+        )
+        self._requests.append(
+            EventArrays(*(getattr(arrays, f)[one] for f in EventArrays.__slots__))
+        )
+        return int(actors[0])
+
+    def tape(self) -> EventArrays:
+        """The requests answered, in order of decision."""
+        return concat_arrays(self._requests) if self._requests else self.model.no_requests()
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The records ``(n,)`` of each decision (``context`` ``(n, d)``)."""
+        tape = self.tape()
+        stacked = EventArrays(*(getattr(tape, f)[None] for f in EventArrays.__slots__))
+        return {k: v[0] for k, v in self.kernel.records(stacked).items()}
+
+    @property
+    def records(self) -> dict[str, list]:
+        """The records as lists, one entry per decision."""
+        return {k: list(v) if k == "context" else v.tolist() for k, v in self.columns().items()}

@@ -1,0 +1,115 @@
+"""Study mode (``failures.mode: periodic``): a block of runs stepped in lockstep.
+
+Help is instantaneous and only proficiency depends on the policy's choices, so the
+world of a run is the same for every policy by construction (common random
+numbers). Each run's humans are simulated once on their own SimPy calendar and
+their histories read at every failure tick in one vectorised step (a *tape*,
+``build_tape``). Every run of a study has the same failure ticks, so the tapes of a
+block of runs stack into arrays with a leading run axis, and each policy replays
+them through the decision kernel with one lane per run (``policies.lanes``):
+request e of every run of the block, then request e + 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mission.drift import drifted
+from mission.engine.kernel import DecisionKernel
+from mission.engine.model import (
+    EventArrays,
+    RequestModel,
+    build_tape,
+    knowledge,
+    needs_informed,
+    observation_noise,
+    stack_arrays,
+)
+from mission.engine.rows import PolicyRows, RunResult, assemble, trace
+from mission.scenario import Scenario
+from mission.world import periodic_failures, policy_stream, run_seed, simulate_world
+from policies import registry
+from policies.lanes import LaneSelector, lanes_of
+
+
+def replay(
+    model: RequestModel,
+    tape: EventArrays,
+    types: np.ndarray,
+    hours: list[float],
+    noise: np.ndarray | None,
+    lanes: LaneSelector | None,
+    label: str = "",
+    runs: list[int] | None = None,
+) -> DecisionKernel:
+    """Replay stacked tapes ``(R, E, ...)`` with one policy (``None``: the oracle's pass).
+
+    Returns the kernel, holding each lane's records and the oracle's best counts.
+    """
+    R, E, _ = tape.base.shape
+    kernel = DecisionKernel(model, R, lanes, label, runs, capacity=E)
+    decide = kernel.decide
+    for e in range(E):
+        decide(
+            types[:, e],
+            tape.base[:, e],
+            tape.cost[:, e],
+            tape.context[:, e],
+            tape.policy_z[:, e],
+            e,
+            hours[e],
+            None if noise is None else noise[:, e],
+        )
+    return kernel
+
+
+def run_block(
+    scenario: Scenario, runs: list[int], model: RequestModel | None = None
+) -> list[RunResult]:
+    """Runs ``runs`` of a study-mode scenario in lockstep; one ``RunResult`` per run."""
+    if scenario.failures.mode != "periodic":
+        raise ValueError("the block engine runs study mode (failures.mode: periodic) only")
+    model = model or RequestModel(scenario)
+    seeds = [run_seed(scenario.seed, r) for r in runs]
+    tapes, types, noises = [], [], []
+    ticks = robots = None
+    for seed in seeds:
+        ticks, robots, run_types = periodic_failures(scenario, seed)
+        histories = simulate_world(scenario, seed, scenario.clock.duration_ticks)
+        tape = build_tape(model, histories, ticks, run_types)
+        if scenario.drift is not None:
+            tape = drifted(model, tape, ticks, run_types, seed)
+        tapes.append(tape)
+        types.append(run_types)
+        noises.append(observation_noise(scenario, seed, len(ticks), model.n_actors))
+    stacked = stack_arrays(tapes)
+    all_types = np.stack(types)
+    noise = None if noises[0] is None else np.stack(noises)
+    hours = (ticks * scenario.clock.hours_per_tick).tolist()
+
+    informed = [None] * len(runs)
+    if needs_informed(scenario):
+        informed = list(replay(model, stacked, all_types, hours, noise, None).best_counts)
+    told = [knowledge(model, informed[r]) for r in range(len(runs))]
+    per_policy = []
+    for spec in scenario.policies:
+        selector = registry.make(spec.name, spec.params)
+        needs = getattr(selector, "requires", ())
+        settings = [model.setting({k: kn[k] for k in needs}) for kn in told]
+        rngs = [policy_stream(seed, spec.display) for seed in seeds]
+        lanes = lanes_of(selector, settings, rngs)
+        kernel = replay(model, stacked, all_types, hours, noise, lanes, spec.display, runs)
+        per_policy.append(kernel.records(stacked))
+
+    results = []
+    for i, (run, seed) in enumerate(zip(runs, seeds, strict=True)):
+        rows = [
+            PolicyRows(ticks, robots, types[i], tapes[i], {k: v[i] for k, v in rec.items()})
+            for rec in per_policy
+        ]
+        columns = assemble(scenario, model, run, seed, rows)
+        run_trace = (
+            trace(scenario, run, ticks, tapes[i]) if scenario.output.trace_run == run else None
+        )
+        results.append(RunResult(run, seed, columns, run_trace))
+    return results
