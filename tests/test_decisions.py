@@ -12,9 +12,9 @@ import yaml
 from conftest import small_scenario
 from reference_engine import run_live
 
-from mission.block import run_block
-from mission.run import PolicyError as RunPolicyError
-from mission.tasks import run_tasks
+from mission.engine.kernel import PolicyError as RunPolicyError
+from mission.engine.lockstep import run_block
+from mission.engine.tasks import run_tasks
 from policies import registry
 from policies.base import BaseSelector, Decision, PolicyError
 from policies.lanes import lane_fault

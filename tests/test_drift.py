@@ -11,8 +11,8 @@ from reference_engine import run_live
 
 from mission import ledger
 from mission.drift import DriftPath
+from mission.engine.runner import run_engine
 from mission.rewards import draw_population
-from mission.run import run_engine, run_study_mode
 
 
 def test_zero_drift_gives_the_baseline_ledger_through_the_drift_path():
@@ -89,9 +89,9 @@ def test_engines_agree_under_drift():
     scenario = small_scenario(
         drift={"sd_per_sol": 0.3, "steps": [{"sol": 0.1, "actor": "Crew-1", "change": "redraw"}]}
     )
-    a = ledger.format_rows(run_study_mode(scenario, 0).columns)
+    a = ledger.format_rows(run_engine(scenario, 0).columns)
     assert a == ledger.format_rows(run_live(scenario, 0).columns)
-    assert a != ledger.format_rows(run_study_mode(small_scenario(), 0).columns)
+    assert a != ledger.format_rows(run_engine(small_scenario(), 0).columns)
 
 
 def test_drift_reaches_task_mode():

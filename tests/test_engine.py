@@ -10,7 +10,8 @@ from conftest import small_scenario
 from reference_engine import run_live
 
 from mission import ledger
-from mission.run import Model, build_tape, run_study_mode
+from mission.engine.model import RequestModel, build_tape
+from mission.engine.runner import run_engine
 from mission.study import run_study
 from mission.world import periodic_failures, run_seed, simulate_world
 from policies.base import BaseSelector, Decision
@@ -82,13 +83,13 @@ def test_fast_and_live_engines_write_identical_ledgers():
         failures={"robots": ["R1", "R2"], "every_ticks": 2},
     )
     for run in range(2):
-        fast = ledger.format_rows(run_study_mode(scenario, run).columns)
+        fast = ledger.format_rows(run_engine(scenario, run).columns)
         live = ledger.format_rows(run_live(scenario, run).columns)
         assert fast == live
 
 
 def test_fast_formatter_matches_pandas():
-    columns = run_study_mode(small_scenario(rewards={"noise_sd": 0.05}), 0).columns
+    columns = run_engine(small_scenario(rewards={"noise_sd": 0.05}), 0).columns
     assert ledger.format_rows(columns) == ledger.to_csv_text(columns, header=False)
 
 
@@ -121,7 +122,7 @@ def test_ledger_loads_in_one_call_with_documented_columns(tmp_path):
 
 def _omniscient_counts(scenario, run):
     """The informed table, transcribed from model-spec section 6 independently."""
-    model = Model(scenario)
+    model = RequestModel(scenario)
     seed = run_seed(scenario.seed, run)
     ticks, _, types = periodic_failures(scenario, seed)
     tape = build_tape(
@@ -141,7 +142,7 @@ def test_informed_static_uses_the_most_often_best_actor_of_the_omniscient_pass()
     scenario = small_scenario(policies=[{"name": "informed_static"}], clock={"duration_days": 1.0})
     for run in range(2):
         counts = _omniscient_counts(scenario, run)
-        df = ledger.frame(run_study_mode(scenario, run).columns)
+        df = ledger.frame(run_engine(scenario, run).columns)
         chosen = df.groupby("subtask", observed=True)["actor"].agg(lambda s: set(s))
         for j, name in enumerate(scenario.subtask_names):
             if name in chosen.index:
@@ -150,9 +151,9 @@ def test_informed_static_uses_the_most_often_best_actor_of_the_omniscient_pass()
 
 def test_uninformed_static_uses_the_best_success_failure_ratio():
     scenario = small_scenario(policies=[{"name": "uninformed_static"}])
-    model = Model(scenario)
+    model = RequestModel(scenario)
     ratio = model.population.success_failure_ratio
-    df = ledger.frame(run_study_mode(scenario, 0, model).columns)
+    df = ledger.frame(run_engine(scenario, 0, model).columns)
     for j, name in enumerate(scenario.subtask_names):
         picked = set(df.loc[df["subtask"] == name, "actor"])
         assert picked <= {scenario.actor_names[int(np.argmax(ratio[:, j]))]}

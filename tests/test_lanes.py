@@ -9,8 +9,8 @@ from reference_engine import run_live
 
 import policies
 from mission import ledger
-from mission.block import run_block
-from mission.run import Model
+from mission.engine.lockstep import run_block
+from mission.engine.model import RequestModel
 from policies.klucb import kl_upper_bounds
 from policies.lanes import ScalarLanes, lanes_of
 from policies.registry import make
@@ -38,7 +38,7 @@ def test_every_policy_in_the_registry_is_exercised():
 
 def test_block_of_runs_equals_each_run_alone_and_the_live_engine():
     scenario = small_scenario(policies=ALL_POLICIES, clock={"duration_days": 0.5})
-    model = Model(scenario)
+    model = RequestModel(scenario)
     block = run_block(scenario, [0, 1, 2], model)
     for i, run in enumerate([0, 1, 2]):
         alone = run_block(scenario, [run], model)[0]
@@ -49,7 +49,7 @@ def test_block_of_runs_equals_each_run_alone_and_the_live_engine():
 
 def test_block_order_does_not_matter():
     scenario = small_scenario(policies=ALL_POLICIES[3:5] + ALL_POLICIES[-1:])
-    model = Model(scenario)
+    model = RequestModel(scenario)
     forward = run_block(scenario, [0, 1, 2, 3], model)
     backward = run_block(scenario, [3, 2, 1, 0], model)
     for a, b in zip(forward, reversed(backward), strict=True):
@@ -61,7 +61,7 @@ def test_native_lanes_match_scalar_lanes_on_a_random_stream():
     rng = np.random.default_rng(3)
     R, n, k, d, S, steps = 5, 4, 2, 4, 3, 300
     scenario = small_scenario(actors={"crew": 2, "ground": 2}, subtasks=S)
-    setting = Model(scenario).setting(
+    setting = RequestModel(scenario).setting(
         {"success_failure_ratio": rng.random((n, S)), "informed_table": rng.random((S, n))}
     )
     for spec in (

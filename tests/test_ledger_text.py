@@ -7,9 +7,9 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from mission import ledger
-from mission.block import run_block
-from mission.run import Model
-from mission.tasks import run_tasks
+from mission.engine.lockstep import run_block
+from mission.engine.model import RequestModel
+from mission.engine.tasks import run_tasks
 from tests.conftest import small_scenario
 from tests.test_tasks import task_scenario
 
@@ -18,7 +18,7 @@ POLICIES = [{"name": "random"}, {"name": "informed_static"}, {"name": "klempucb"
 
 def test_study_rows_equal_pandas_to_csv():
     scenario = small_scenario(policies=POLICIES, runs=2)
-    for result in run_block(scenario, [0, 1], Model(scenario)):
+    for result in run_block(scenario, [0, 1], RequestModel(scenario)):
         assert ledger.format_rows(result.columns) == ledger.to_csv_text(
             result.columns, header=False
         )
@@ -26,7 +26,7 @@ def test_study_rows_equal_pandas_to_csv():
 
 def test_task_mode_rows_equal_pandas_to_csv():
     scenario = task_scenario(policies=POLICIES[:2])
-    result = run_tasks(scenario, 0, Model(scenario))
+    result = run_tasks(scenario, 0, RequestModel(scenario))
     assert ledger.format_rows(result.columns) == ledger.to_csv_text(result.columns, header=False)
 
 
@@ -55,7 +55,7 @@ def test_columns_reused_from_the_previous_run_only_when_their_bytes_are_identica
     # a worker formats the columns every run shares (event, tick, z_...) once; a
     # column that changed in any way, even 0.0 to -0.0 or in place, is formatted anew
     scenario = small_scenario(policies=POLICIES, runs=2)
-    first, second = run_block(scenario, [0, 1], Model(scenario))
+    first, second = run_block(scenario, [0, 1], RequestModel(scenario))
     for result in (first, second, first):
         assert ledger.format_rows(result.columns) == ledger.to_csv_text(
             result.columns, header=False

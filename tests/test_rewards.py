@@ -8,8 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mission.actors import EVA, HABITAT, OFF_DUTY, ON_DUTY, SLEEPING
+from mission.engine.kernel import OnlineDecisions
+from mission.engine.model import RequestModel
 from mission.rewards import Population, draw_population
-from mission.run import Assignment, Model
 from policies.base import BaseSelector, Decision
 
 
@@ -35,7 +36,7 @@ def _model_and_arrays(codes, state, tick=0.0, subtask=0, weights=None, costs=Non
     if weights is None:
         weights = np.tile(np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6]), (A, 2, 1))
     costs = np.array([4.0, 7.0]) if costs is None else costs
-    model = Model(scenario, _population(weights, costs))
+    model = RequestModel(scenario, _population(weights, costs))
     arrays = model.event_arrays(
         np.array([tick]), np.array([codes]), np.array([state]), np.array([subtask])
     )
@@ -53,7 +54,7 @@ def test_benefit_cost_and_reward_by_hand():
     # cost c_0 = 4; +100 asleep (sleeping or off duty); +10 on EVA
     np.testing.assert_allclose(arrays.cost, [[4.0, 104.0, 14.0, 104.0]])
     np.testing.assert_array_equal(arrays.asleep, [[False, True, False, True]])
-    assignment = Assignment(model, Always(2))
+    assignment = OnlineDecisions(model, Always(2))
     assignment.selector.bind(model.setting({}), np.random.default_rng(0))
     assignment.assign(0, 0, arrays, 0, 0.0)
     r = assignment.records
@@ -79,7 +80,7 @@ def test_proficiency_grows_per_assignment_and_respects_cap():
     model, arrays = _model_and_arrays([HABITAT] * 4, [[1.0, 1.0, 1.0, 1.0]] * 4)
     sel = Always(1)
     sel.bind(model.setting({}), np.random.default_rng(0))
-    a = Assignment(model, sel)
+    a = OnlineDecisions(model, sel)
     for e in range(3):
         a.assign(e, 0, arrays, 0, 0.0)
     # +0.1 per assignment of that type; other types and actors untouched
@@ -89,8 +90,10 @@ def test_proficiency_grows_per_assignment_and_respects_cap():
     base = arrays.base[0, 1]
     assert a.records["benefit"][2] == base * (1.0 + 0.1 + 0.1)
 
-    capped = Model(small_scenario(subtasks=2, humans={"proficiency_cap": 1.15}), model.population)
-    b = Assignment(capped, sel)
+    capped = RequestModel(
+        small_scenario(subtasks=2, humans={"proficiency_cap": 1.15}), model.population
+    )
+    b = OnlineDecisions(capped, sel)
     for e in range(3):
         b.assign(e, 0, arrays, 0, 0.0)
     np.testing.assert_allclose(b.proficiency[1, 0], 1.15)
@@ -120,13 +123,13 @@ def test_oracle_is_the_best_actor_and_regret_is_non_negative(seed, n_actors, cho
     rng = np.random.default_rng(seed)
     scenario = small_scenario(actors={"crew": n_actors, "ground": 0}, subtasks=2)
     weights = rng.random((n_actors, 2, 6))
-    model = Model(scenario, _population(weights, rng.uniform(1, 10, 2)))
+    model = RequestModel(scenario, _population(weights, rng.uniform(1, 10, 2)))
     codes = rng.integers(0, 3, size=(1, n_actors))
     state = rng.uniform(0, 30, size=(1, n_actors, 4))
     arrays = model.event_arrays(np.array([rng.uniform(0, 5000)]), codes, state, np.array([1]))
     sel = Always(chosen % n_actors)
     sel.bind(model.setting({}), rng)
-    a = Assignment(model, sel)
+    a = OnlineDecisions(model, sel)
     a.proficiency[:] = rng.uniform(1, 5, size=a.proficiency.shape)
     prof = a.proficiency[:, 1].copy()
     a.assign(0, 1, arrays, 0, 0.0)

@@ -15,11 +15,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mission import ledger
+from mission.engine.kernel import OnlineDecisions
+from mission.engine.model import RequestModel, make_selector
+from mission.engine.runner import run_engine
+from mission.engine.tasks import TASK_COLUMNS, help_minutes, run_tasks, simulate_policy
 from mission.lighttime import one_way_minutes
-from mission.run import Assignment, Model, make_selector, run_engine
 from mission.scenario import Scenario, ScenarioError
 from mission.study import run_study
-from mission.tasks import TASK_COLUMNS, help_minutes, run_tasks, simulate_policy
 from mission.world import run_seed
 
 SUBTASKS = [
@@ -45,9 +47,9 @@ def task_scenario(**over: Any) -> Scenario:
 
 
 def one_policy(scenario: Scenario, run: int = 0):
-    model = Model(scenario)
+    model = RequestModel(scenario)
     seed = run_seed(scenario.seed, run)
-    assignment = Assignment(model, make_selector(scenario, model, 0, seed, {}))
+    assignment = OnlineDecisions(model, make_selector(scenario, model, 0, seed, {}))
     return simulate_policy(scenario, model, seed, assignment)
 
 
@@ -171,7 +173,7 @@ def test_idle_time_enters_the_cost_as_documented():
     assert f["request_hours"].iloc[0] == g["request_hours"].iloc[0]
     for frame, weight in ((f, 2.0), (g, 0.0)):
         row = frame.iloc[0]
-        costs = Model(idle).population.costs
+        costs = RequestModel(idle).population.costs
         expected = costs[list(idle.subtask_names).index(row["subtask"])]
         expected += 100.0 * row["asleep"] + 10.0 * (row["location"] == "eva")
         if row["actor"] == "Crew-1":
