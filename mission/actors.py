@@ -314,14 +314,29 @@ def states_now(humans: list[Human], tick: float) -> tuple[np.ndarray, np.ndarray
     ``tick`` must not be before any human's last event (the calendar's present).
     """
     codes = np.array([x.location for x in humans], dtype=np.int64)
+    # every human's event times in one array: one numpy call per read, not one per field
+    times = np.array(
+        [
+            (
+                x.location_since,
+                x.awake_since if x.awake else np.nan,
+                x.last_meal,
+                x.stress_since,
+                x.stress_level,
+                x.stress_decay,
+            )
+            for x in humans
+        ],
+        dtype=float,
+    ).reshape(len(humans), 6)
     state = derive_states(
         tick,
-        np.array([x.location_since for x in humans]),
-        np.array([x.awake_since if x.awake else np.nan for x in humans]),
-        np.array([x.last_meal for x in humans]),
-        np.array([x.stress_since for x in humans]),
-        np.array([x.stress_level for x in humans]),
-        np.array([x.stress_decay for x in humans]),
+        times[:, 0],
+        times[:, 1],
+        times[:, 2],
+        times[:, 3],
+        times[:, 4],
+        times[:, 5],
         humans[0].hours_per_tick if humans else 1.0,
     )
     return codes, state

@@ -48,6 +48,9 @@ class DecisionKernel:
         h = model.scenario.humans
         A, J = model.n_actors, model.n_subtasks
         self.lanes = lanes
+        # ScalarLanes checks each lane's Decision as it collects them (decision_fault);
+        # a native lane implementation answers in arrays, checked here in one pass
+        self._check_arrays = lanes is not None and not isinstance(lanes, ScalarLanes)
         self.label = label
         self.runs = list(range(n_lanes)) if runs is None else runs
         self.n_actors = A
@@ -108,9 +111,10 @@ class DecisionKernel:
                 if exc.lane is None:
                     raise
                 raise self._broken(event, exc.lane, exc.what, exc.why) from None
-            fault = lane_fault(actors, probabilities, available, self.n_actors)
-            if fault is not None:
-                raise self._broken(event, *fault)
+            if self._check_arrays:
+                fault = lane_fault(actors, probabilities, available, self.n_actors)
+                if fault is not None:
+                    raise self._broken(event, *fault)
         reward = rewards[rr, actors]
         observed = reward if noise is None else reward + noise[rr, actors]
         if lanes is not None:
@@ -227,9 +231,9 @@ class OnlineDecisions:
             None if noise is None else noise[None],
             None if available is None else available[None],
         )
-        self._requests.append(
-            EventArrays(*(getattr(arrays, f)[one] for f in EventArrays.__slots__))
-        )
+        if len(arrays.base) > 1:
+            arrays = EventArrays(*(getattr(arrays, f)[one] for f in EventArrays.__slots__))
+        self._requests.append(arrays)
         return int(actors[0])
 
     def tape(self) -> EventArrays:

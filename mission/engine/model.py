@@ -107,7 +107,10 @@ class RequestModel:
         if weights is None:
             weights = self.population.weights[:, types, :].transpose(1, 0, 2)
         base = base_benefit(features, weights)
-        asleep = np.isin(codes, ASLEEP_CODES)
+        # np.isin costs tens of microseconds per call, most of a live request's set-up
+        asleep = codes == ASLEEP_CODES[0]
+        for code in ASLEEP_CODES[1:]:
+            asleep |= codes == code
         cost = assistance_cost(
             self.population.costs[types][:, None],
             asleep,
