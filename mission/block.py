@@ -2,6 +2,6 @@
 
 from __future__ import annotations
 
-from mission.engine.lockstep import replay, run_block
+from mission.engine.lockstep import run_block
 
-__all__ = ["replay", "run_block"]
+__all__ = ["run_block"]
