@@ -11,6 +11,7 @@ from mission.engine.model import EventArrays, build_tape, make_selector
 from mission.engine.model import RequestModel as Model
 from mission.engine.rows import RunResult, assemble
 from mission.engine.runner import run_engine
+from mission.scenario import Scenario
 from policies.base import PolicyError
 
 __all__ = [
@@ -27,6 +28,6 @@ __all__ = [
 ]
 
 
-def run_study_mode(scenario, run: int, model: Model | None = None) -> RunResult:
+def run_study_mode(scenario: Scenario, run: int, model: Model | None = None) -> RunResult:
     """One study-mode run (a lockstep block of one)."""
     return run_engine(scenario, run, model)
