@@ -219,8 +219,9 @@ def test_engines_hand_the_prior_to_the_policy(tmp_path: Path) -> None:
     from conftest import small_scenario
 
     from mission import ledger
-    from mission.block import run_block
-    from mission.run import Model, run_live
+    from mission.engine.lockstep import run_block
+    from mission.engine.model import RequestModel as Model
+    from tests.reference_engine import run_live
 
     logging = small_scenario(policies=[{"name": "random"}], runs=1)
     result = run_block(logging, [0], Model(logging))[0]
