@@ -336,8 +336,18 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
             report.check()  # the analysis reads the ledger: it must be whole
         except StudyIncomplete as exc:
             return _incomplete(exc, hint)
+    from analysis.checked import LedgerError
+
     try:
         _analyze_folder(folder, out, figures=not args.no_figures, kept=kept)
+    except LedgerError as exc:
+        # a ledger the study wrote but its own checks refuse (a sweep's cells are read
+        # back from disk): report no numbers from it
+        _say(
+            f"{exc}; the study's ledger was refused by its analysis, so no results are "
+            f"reported (the files are kept in {folder})"
+        )
+        return EXIT_FAILED_RUNS
     except KeyboardInterrupt as exc:
         with _ignoring_sigint():  # let the ledger be finished
             report.wait()

@@ -94,3 +94,22 @@ def test_ctrl_c_during_the_analysis_still_leaves_the_whole_ledger(tmp_path, caps
     assert sorted(ledger["run"].unique()) == [0, 1, 2]
     assert not (out / ".parts").exists()
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def test_a_ledger_its_own_analysis_refuses_ends_the_run_with_a_message(
+    tmp_path, capsys, monkeypatch
+):
+    # a sweep's cells are read back from disk and checked; a refusal there used to
+    # end `mission-sim run` in a traceback
+    from analysis.checked import LedgerError
+    from mission import cli
+
+    def refused(folder, *args, **kwargs):
+        raise LedgerError(folder / "ledger.csv", 7, "a line with 27 fields (the header has 26)")
+
+    monkeypatch.setattr(cli, "_analyze_folder", refused)
+    out = tmp_path / "out"
+    assert main([str(_write(tmp_path)), "--out", str(out), "--no-figures"]) == 1
+    err = capsys.readouterr().err
+    assert f"{out / 'ledger.csv'}:7: a line with 27 fields" in err
+    assert "no results are reported" in err and "Traceback" not in err
