@@ -13,8 +13,6 @@ worker. ``policies`` imports neither package; a policy is handed its warm-start 
 
 from __future__ import annotations
 
-from pathlib import Path
-
 # --------------------------------------------------------------------------- files
 
 LEDGER_FILE = "ledger.csv"
@@ -40,18 +38,35 @@ SUMMARY_BESIDE_FILE = "summary.analyze.csv"
 FAILED_RUNS_FILE = "failed_runs.csv"
 
 
-#: every run's part inside ``PARTS_DIR`` (``part_file``)
+#: what a cell's joined ledger holds (runs, rows, bytes, digest), written after the
+#: ledger: a ledger counts as complete only when it matches its record
+LEDGER_RECORD_FILE = "ledger.record.json"
+#: a results folder's lock (an ``flock``), holding the PID of the process writing it
+LOCK_FILE = ".lock"
+#: one empty file per work item a worker process has started, while the study runs:
+#: after a worker dies, they tell the runs it was running from those it never began
+IN_PROGRESS_DIR = ".running"
+
+#: every run's part inside ``PARTS_DIR`` (``part_name``)
 PART_GLOB = "run-*.csv"
 
 
-def part_file(run: int) -> str:
-    """The name of run ``run``'s part inside ``PARTS_DIR``."""
-    return f"run-{run:06d}.csv"
+def part_name(run: int, rows: int, digest: str) -> str:
+    """A part's file name carries its record (run, rows, checksum): the one rename that
+    commits the part commits its record with it, so neither exists without the other."""
+    return f"run-{run:06d}-{rows}-{digest}.csv"
 
 
-def run_of_part(name: str) -> int:
-    """The run a part file (``part_file``) holds."""
-    return int(Path(name).stem.split("-")[1])
+def parse_part_name(name: str) -> tuple[int, int, str] | None:
+    """(run, rows, digest) from ``part_name``; None for any other name."""
+    if not (name.startswith("run-") and name.endswith(".csv")):
+        return None
+    fields = name[4:-4].split("-")
+    if len(fields) != 3 or not (fields[0].isdigit() and fields[1].isdigit()):
+        return None
+    if len(fields[2]) != 32 or any(ch not in "0123456789abcdef" for ch in fields[2]):
+        return None
+    return int(fields[0]), int(fields[1]), fields[2]
 
 
 # --------------------------------------------------------------------------- ledger columns

@@ -218,6 +218,11 @@ class Scenario(Strict):
         """Validate a plain mapping; raise ScenarioError listing every problem."""
         return validate_data(data, source, lines={})
 
+    @property
+    def source_data(self) -> dict[str, Any]:
+        """The mapping this scenario was validated from (a sweep's top-level file as written)."""
+        return self._source
+
     def resolved(self) -> dict[str, Any]:
         """Every field with defaults filled in: the file that repeats this run exactly."""
         return self.model_dump(mode="json", exclude_none=False)
