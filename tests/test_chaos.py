@@ -18,8 +18,10 @@ from pathlib import Path
 import pytest
 import yaml
 
+from analysis.contract import PARTS_DIR as PARTS
+from analysis.contract import parse_part_name
 from mission.scenario import load_scenario
-from mission.study import PARTS, parse_part_name, run_study
+from mission.study import run_study
 
 pytestmark = pytest.mark.slow
 

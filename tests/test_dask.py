@@ -55,8 +55,9 @@ def test_a_study_whose_dask_workers_all_die_stops_after_a_bounded_wait(
     from mission import study
     from mission.cli import main
     from mission.scenario import load_scenario
+    from mission.study import supervisor
 
-    monkeypatch.setattr(study, "DASK_WORKER_WAIT", 2.0)
+    monkeypatch.setattr(supervisor, "DASK_WORKER_WAIT", 2.0)
     path = tmp_path / "s.yaml"
     data = {
         "name": "dask_dies",

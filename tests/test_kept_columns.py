@@ -51,7 +51,7 @@ def test_kept_columns_of_task_mode_equal_the_ledger(tmp_path):
 
 
 def test_nothing_is_kept_past_the_memory_cap(tmp_path, monkeypatch):
-    monkeypatch.setattr(study, "KEEP_BYTES", 1000)
+    monkeypatch.setattr(study.runner, "KEEP_BYTES", 1000)
     report = run_study(small_scenario(runs=2), tmp_path, jobs=1, keep=FIGURE_COLUMNS)
     assert report.take_kept() is None  # the analysis then reads the ledger
 
@@ -170,7 +170,7 @@ def test_an_error_joining_in_the_background_reaches_check(tmp_path, monkeypatch)
     def broken(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(study.ledger, "concatenate", broken)
+    monkeypatch.setattr(ledger, "concatenate", broken)
     report = run_study(small_scenario(runs=2), tmp_path, jobs=1, background=True)
     report.wait()  # a disk error is the study's outcome, not an exception of the join
     with pytest.raises(

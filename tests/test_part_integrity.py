@@ -9,6 +9,7 @@ uninterrupted study writes, byte for byte, whatever the number of workers.
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import errno
 import filecmp
 import tracemalloc
@@ -19,15 +20,15 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from analysis.contract import LEDGER_RECORD_FILE, parse_part_name
+from analysis.contract import PARTS_DIR as PARTS
 from mission import ledger, study
 from mission.cli import main
 from mission.scenario import Cell
 from mission.study import (
-    PARTS,
     StudyIncomplete,
     blocks,
     commit_part,
-    parse_part_name,
     run_study,
 )
 from tests.conftest import small_scenario
@@ -159,7 +160,7 @@ def test_a_changed_header_fails_every_part_and_is_written_again(reference, tmp_p
 
 
 def test_a_part_name_carries_its_record(tmp_path):
-    result = study.TaskResult("", 4, 1, 2, "4,a\n4,b\n", "run,x\n", None)
+    result = study.WorkResult("", 4, 1, 2, "4,a\n4,b\n", "run,x\n", None)
     committed = commit_part(tmp_path, result, "f" * 16)
     path = tmp_path / PARTS / committed.part
     assert path.read_bytes() == b"4,a\n4,b\n" and committed.csv is None and committed.written
@@ -190,7 +191,7 @@ def test_a_part_name_carries_its_record(tmp_path):
 def test_any_changed_byte_fails_verification(tmp_path_factory, lines, run, where, byte):
     folder = tmp_path_factory.mktemp("p")
     text = "".join(f"{run},{v}\n" for v in lines)
-    result = study.TaskResult("", run, 1, len(lines), text, "run,v\n", None)
+    result = study.WorkResult("", run, 1, len(lines), text, "run,v\n", None)
     name = commit_part(folder, result, "0123456789abcdef").part
     cell = study.CellOutput(Cell("", {}, SCENARIO_1000), folder, False)
     cell.__dict__["fingerprint"] = "0123456789abcdef"  # the study the part was committed for
@@ -228,7 +229,7 @@ def test_a_ledger_is_complete_only_when_it_matches_its_record(reference, tmp_pat
     ]
     again.check()
     assert again.runs_resumed == 0 and filecmp.cmp(out / "ledger.csv", reference, shallow=False)
-    (out / study.LEDGER_RECORD).unlink()
+    (out / LEDGER_RECORD_FILE).unlink()
     with pytest.raises(StudyIncomplete, match="has no valid record"):
         again.check()
 
@@ -238,7 +239,7 @@ def test_a_study_without_its_ledger_does_not_report_success(tmp_path, monkeypatc
     scenario.write_text(yaml.safe_dump(_small_yaml(), sort_keys=False))
     out = tmp_path / "out"
     # a join that returns without a word and without a file
-    monkeypatch.setattr(study.ledger, "concatenate", lambda *args, **kwargs: None)
+    monkeypatch.setattr(ledger, "concatenate", lambda *args, **kwargs: None)
     assert main([str(scenario), "--out", str(out), "--jobs", "1", "--no-figures"]) == 1
     err = capsys.readouterr().err
     assert f"{out}: the study is incomplete: ledger.csv is missing; continue with: " in err
@@ -264,7 +265,7 @@ def test_a_full_disk_while_joining_keeps_the_parts_and_says_how_to_resume(
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(study.ledger, "concatenate", full)
+    monkeypatch.setattr(ledger, "concatenate", full)
     assert main([str(scenario), "--out", str(out), "--jobs", "1", "--no-figures"]) == 1
     err = capsys.readouterr().err
     assert "Traceback" not in err
@@ -316,7 +317,7 @@ def test_blocks_are_made_lazily_with_the_same_split():
     # ten runs, two workers: blocks of ceil(10 / 4) = 3 runs
     assert list(blocks(range(10), 2, True)) == [(0, 1, 2), (3, 4, 5), (6, 7, 8), (9,)]
     assert list(blocks(iter([5, 7]), 4, False, count=2)) == [(5,), (7,)]
-    assert study._count_blocks(10, 2, True, 0) == 4
+    assert study.count_blocks(10, 2, True, 0) == 4
     first = next(blocks(range(10**12), 2, True))
     assert first == tuple(range(study.MAX_BLOCK))
 
@@ -328,7 +329,7 @@ def test_planning_memory_does_not_grow_with_runs(tmp_path):
     class First(Exception):
         pass
 
-    class Stop(study.cf.Executor):
+    class Stop(cf.Executor):
         def submit(self, fn, /, *args, **kwargs):
             raise First(args[0].runs)
 

@@ -15,10 +15,11 @@ from pathlib import Path
 import pytest
 import yaml
 
+from analysis.contract import PARTS_DIR as PARTS
 from mission import ledger
 from mission.cli import main
 from mission.scenario import load_scenario
-from mission.study import PARTS, StudyError, finished_runs, run_study
+from mission.study import StudyError, finished_runs, run_study
 
 RUNS = 32
 SCENARIO = {
@@ -280,7 +281,7 @@ def test_a_part_that_cannot_be_written_fails_its_task_and_nothing_else(tmp_path,
     # reach the study as failed runs (recorded, retried), never as silently missing parts
     from conftest import small_scenario
 
-    from mission import study as study_module
+    from mission.study import worker as study_module
 
     real = study_module.commit_part
 

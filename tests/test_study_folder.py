@@ -18,9 +18,11 @@ import pandas as pd
 import pytest
 import yaml
 
+from analysis.contract import LOCK_FILE as LOCK
+from analysis.contract import PARTS_DIR as PARTS
 from mission.cli import main
 from mission.scenario import load_scenario
-from mission.study import LOCK, PARTS, StudyError, finished_runs, lock_folder, run_study
+from mission.study import StudyError, finished_runs, lock_folder, run_study
 from policies import registry
 from policies.base import BaseSelector, Decision
 

@@ -1,0 +1,343 @@
+"""The results folder: manifest, parts and their checksums, verification, study files.
+
+Each finished run is committed as one part, ``<out>/<cell>/.parts/run-NNNNNN-ROWS-
+CHECKSUM.csv`` (``analysis.contract.part_name``): its name is its record. On resume
+every kept part is checked against its record before it counts; a cell's ledger
+counts as complete only when it matches its own record (``LEDGER_RECORD_FILE``).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import shutil
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from analysis.contract import (
+    CELL,
+    FAILED_RUNS_FILE,
+    IN_PROGRESS_DIR,
+    LEDGER_FILE,
+    LEDGER_FILE_GZ,
+    LEDGER_RECORD_FILE,
+    LOCK_FILE,
+    MANIFEST_FILE,
+    N_ACTORS,
+    N_CREW,
+    N_GROUND,
+    N_SUBTASKS,
+    PART_GLOB,
+    PARTS_DIR,
+    PARTS_HEADER_FILE,
+    RESOLVED_SCENARIO_FILE,
+    SWEEP_FILE,
+    parse_part_name,
+)
+from mission import ledger
+from mission.config import Cell, Scenario, expand_sweep
+from mission.study.errors import StudyError
+from mission.study.lock import NOT_A_STUDY, check_output_folder, held_elsewhere
+
+
+def part_hash(fingerprint: str, cell: str, run: int, header: bytes) -> Any:
+    # sha256 (truncated to 128 bits in the name): with the CPU's SHA instructions it
+    # hashes a 2.4 MB part in about 2 ms, faster here than blake2b
+    h = hashlib.sha256(f"mission-sim part\0{fingerprint}\0{cell}\0{run}\0".encode())
+    h.update(header)
+    h.update(b"\0")
+    return h
+
+
+def part_digest(fingerprint: str, cell: str, run: int, header: bytes, data: bytes) -> str:
+    """The checksum of one run's part: its bytes, the header they are joined under,
+    and which study, cell and run they belong to (a part copied over another run's,
+    or from another study's folder, does not verify)."""
+    h = part_hash(fingerprint, cell, run, header)
+    h.update(data)
+    return h.hexdigest()[:32]
+
+
+@dataclass
+class CellOutput:
+    """One cell's folder: manifest, parts, ledger."""
+
+    cell: Cell
+    folder: Path
+    compress: bool
+    #: run -> file name of its part, for parts known good in this invocation (committed
+    #: now, or kept and verified on resume): the only parts ever joined
+    verified: dict[int, str] = field(default_factory=dict, repr=False)
+
+    @property
+    def parts(self) -> Path:
+        return self.folder / PARTS_DIR
+
+    @property
+    def ledger_path(self) -> Path:
+        return self.folder / (LEDGER_FILE_GZ if self.compress else LEDGER_FILE)
+
+    @property
+    def record_path(self) -> Path:
+        return self.folder / LEDGER_RECORD_FILE
+
+    @functools.cached_property
+    def fingerprint(self) -> str:
+        return self.cell.scenario.fingerprint()
+
+    def _part_files(self) -> Iterator[Path]:
+        if self.parts.exists():
+            yield from self.parts.glob(PART_GLOB)
+
+    def done_runs(self) -> set[int]:
+        """Runs with a part on disk (not yet verified: see ``verify_kept``)."""
+        return {
+            parsed[0]
+            for parsed in (parse_part_name(p.name) for p in self._part_files())
+            if parsed is not None
+        }
+
+    def verify_kept(self) -> list[tuple[int, str]]:
+        """Check every kept part against its record; remove those that fail.
+
+        Returns (run, why) for each part removed; the runs that passed are in
+        ``verified``. Each part is read once, a block at a time.
+        """
+        runs = self.cell.scenario.runs
+        header_path = self.parts / PARTS_HEADER_FILE
+        header = header_path.read_bytes() if header_path.exists() else None
+        rejected: list[tuple[int, str]] = []
+        for path in sorted(self._part_files()):
+            parsed = parse_part_name(path.name)
+            if parsed is None:
+                head = path.name[4:-4].split("-")[0].split(".")[0]
+                run = int(head) if head.isdigit() else -1
+                why = f"{path.name}: no record of its rows and checksum"
+            else:
+                run, rows, digest = parsed
+                why = self._check_part(path, run, rows, digest, header)
+                if why is None and run in self.verified:
+                    why = "a second part for this run"
+                if why is None and run >= runs:
+                    why = f"not a run of this study (it has {runs})"
+            if why is None:
+                self.verified[run] = path.name
+                continue
+            path.unlink(missing_ok=True)
+            rejected.append((run, why))
+        if header is not None and not self.verified:
+            # no part vouches for the header: write it afresh with the next part
+            header_path.unlink(missing_ok=True)
+        return sorted(rejected)
+
+    def _check_part(
+        self, path: Path, run: int, rows: int, digest: str, header: bytes | None
+    ) -> str | None:
+        """Why the part at ``path`` does not match its record, or None when it does."""
+        if header is None:
+            return f"{PARTS_HEADER_FILE} is missing"
+        h = part_hash(self.fingerprint, self.cell.name, run, header)
+        lines = 0
+        first = b""
+        with open(path, "rb") as fh:
+            while chunk := fh.read(1 << 20):
+                if not first:
+                    first = chunk[:32]
+                h.update(chunk)
+                lines += chunk.count(b"\n")
+        if h.hexdigest()[:32] == digest:
+            return None
+        if lines != rows:
+            return f"{lines} rows, expected {rows}"
+        owner = first.split(b",", 1)[0]
+        if owner.isdigit() and int(owner) != run:
+            return f"holds the rows of run {int(owner)}"
+        return "checksum mismatch"
+
+    def ledger_problem(self, failed: frozenset[int] = frozenset()) -> str | None:
+        """Why this cell's ledger does not match its manifest (every run but ``failed``,
+        joined in run order, as its record says), or None when it does."""
+        name = self.ledger_path.name
+        where = f"{self.cell.name}/{name}" if self.cell.name else name
+        if not self.ledger_path.exists():
+            return f"{where} is missing"
+        try:
+            record = json.loads(self.record_path.read_text())
+            joined, missing, size = record["joined"], record["missing"], record["bytes"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return f"{where} has no valid record ({LEDGER_RECORD_FILE}) of the runs it holds"
+        runs = self.cell.scenario.runs
+        actual = self.ledger_path.stat().st_size
+        if actual != size:
+            return f"{where} is {actual} bytes, its record says {size}"
+        if record.get("runs") != runs or joined + len(missing) != runs:
+            return f"{where} holds {joined} run(s) of {record.get('runs')}, expected {runs}"
+        if set(missing) != set(failed):
+            lacking = sorted(set(missing) - set(failed))
+            return (
+                f"{where} lacks run(s) {_runs_text(lacking)}"
+                if lacking
+                else (f"{where} holds run(s) its record lists as failed")
+            )
+        if not missing and (self.folder / FAILED_RUNS_FILE).exists():
+            return f"{where} is whole but {FAILED_RUNS_FILE} is still beside it"
+        return None
+
+    @property
+    def complete(self) -> bool:
+        """The ledger holds every run and matches its record: the record is written
+        after the ledger, and a failure list is removed only once a full ledger
+        replaced the partial one."""
+        return self.ledger_problem() is None
+
+
+def _runs_text(runs: list[int], most: int = 10) -> str:
+    shown = ", ".join(map(str, runs[:most]))
+    return shown + (f" and {len(runs) - most} more" if len(runs) > most else "")
+
+
+def finished_runs(scenario: Scenario, out: Path) -> int:
+    """How many runs of the study in ``out`` are on disk (parts or a whole ledger)."""
+    total = 0
+    for cell in expand_sweep(scenario):
+        c = CellOutput(cell, out / cell.name if cell.name else out, scenario.output.compress)
+        total += cell.scenario.runs if c.complete else len(c.done_runs())
+    return total
+
+
+def _manifest(scenario: Scenario) -> dict[str, Any]:
+    return {
+        "scenario": scenario.name,
+        "fingerprint": scenario.fingerprint(),
+        "seed": scenario.seed,
+        "runs": scenario.runs,
+    }
+
+
+def prepare_output(scenario: Scenario, out: Path, resume: bool, force: bool) -> None:
+    """Check the output folder: refuse to mix studies, clear it for a fresh start.
+
+    ``resume`` continues the study in ``out`` (an absent or empty folder simply
+    starts it); ``force`` replaces another study's results, but never the contents
+    of a folder that is not a mission-sim study at all. Without either, a folder
+    that already holds runs of this same study is refused rather than emptied: the
+    runs could be hours of work. The caller holds ``out``'s lock (``lock_folder``).
+    """
+    manifest_path = out / MANIFEST_FILE
+    check_output_folder(out)
+    existing = None
+    if manifest_path.exists():
+        try:
+            existing = json.loads(manifest_path.read_text())
+        except (OSError, ValueError):
+            existing = {}
+    non_empty = out.exists() and any(child.name != LOCK_FILE for child in out.iterdir())
+    mine = _manifest(scenario)
+    if resume and non_empty:
+        if existing is None:
+            raise StudyError(f"{out}: nothing to resume (no {MANIFEST_FILE} in this folder)")
+        if existing.get("fingerprint") != mine["fingerprint"]:
+            what = "scenario"
+            if existing.get("seed") != mine["seed"]:
+                what = f"seed (was {existing.get('seed')}, now {mine['seed']})"
+            elif existing.get("runs") != mine["runs"]:
+                what = f"number of runs (was {existing.get('runs')}, now {mine['runs']})"
+            elif existing.get("scenario") != mine["scenario"]:
+                what = f"scenario (was {existing.get('scenario')!r}, now {mine['scenario']!r})"
+            raise StudyError(
+                f"{out}: cannot resume: the {what} changed since this study was started "
+                "(resume with the same scenario and seed, use a new --out, or --force to start over)"
+            )
+        _clean_stale(out)
+        return
+    if non_empty and existing is None:
+        raise StudyError(NOT_A_STUDY.format(out=out, manifest=MANIFEST_FILE))
+    foreign = existing is not None and existing.get("fingerprint") != mine["fingerprint"]
+    if non_empty and foreign and not force:
+        raise StudyError(
+            f"{out}: folder is not empty and holds another study's results "
+            f"({existing.get('scenario')!r}, seed {existing.get('seed')}) "
+            "(choose another --out, --resume to continue the same study, or --force to overwrite)"
+        )
+    if non_empty and not foreign and not force:
+        kept = finished_runs(scenario, out)
+        total = sum(c.scenario.runs for c in expand_sweep(scenario))
+        if kept:
+            state = "all" if kept >= total else f"{kept} of"
+            raise StudyError(
+                f"{out}: already holds {state} {total} run(s) of this study; nothing was "
+                "deleted (--resume continues it and reruns only what is missing; "
+                "--force deletes them and starts over)"
+            )
+    if non_empty:
+        # a cell folder under it may be another process's study: then nothing goes
+        for child in out.iterdir():
+            holder = held_elsewhere(child) if child.is_dir() else None
+            if holder is not None:
+                raise StudyError(
+                    f"{child}: in use by another mission-sim process (PID {holder}); "
+                    f"nothing in {out} was deleted (wait for it to finish, or choose another --out)"
+                )
+        for child in out.iterdir():
+            if child.name == LOCK_FILE:
+                continue  # held by this study
+            if child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        ledger.atomic_write(manifest_path, json.dumps(mine, indent=2) + "\n")
+    except OSError as exc:
+        raise StudyError(
+            f"{out}: cannot write into the output folder: {exc.strerror} "
+            "(expected a folder you can write to; choose another --out)"
+        ) from None
+
+
+def _clean_stale(out: Path) -> None:
+    """Remove what a killed study may leave: half-written temporary files (never
+    under a final name: writes are atomic) and in-progress markers."""
+    shutil.rmtree(out / IN_PROGRESS_DIR, ignore_errors=True)
+    for tmp in out.rglob(".*.tmp"):
+        tmp.unlink(missing_ok=True)
+
+
+def top_resolved_yaml(scenario: Scenario) -> str:
+    if scenario.sweep is None:
+        return scenario.resolved_yaml()
+    import yaml
+
+    return yaml.safe_dump(scenario.source_data, sort_keys=False)
+
+
+def write_cell_metadata(c: CellOutput) -> None:
+    c.folder.mkdir(parents=True, exist_ok=True)
+    ledger.atomic_write(c.folder / RESOLVED_SCENARIO_FILE, c.cell.scenario.resolved_yaml())
+
+
+def write_sweep_index(out: Path, cells: list[CellOutput]) -> None:
+    import pandas as pd
+
+    rows = []
+    for c in cells:
+        s = c.cell.scenario
+        rows.append(
+            {
+                CELL: c.cell.name,
+                **{
+                    k: (json.dumps(v) if isinstance(v, list | dict) else v)
+                    for k, v in c.cell.values.items()
+                },
+                N_ACTORS: len(s.actors),
+                N_CREW: sum(a.kind == "crew" for a in s.actors),
+                N_GROUND: sum(a.kind == "ground" for a in s.actors),
+                N_SUBTASKS: len(s.subtasks),
+            }
+        )
+    ledger.atomic_write(
+        out / SWEEP_FILE, pd.DataFrame(rows).to_csv(index=False, lineterminator="\n")
+    )

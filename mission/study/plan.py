@@ -1,0 +1,170 @@
+"""Planning: a study's runs as work items, blocks of runs made lazily as executors ask.
+
+A *work item* is plain data (a resolved scenario mapping, a cell name and its runs),
+never a SimPy object, so any ``concurrent.futures.Executor`` can run it: the
+in-process one for ``jobs=1``, a process pool, or a Dask cluster's executor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+from mission.config import Scenario
+from mission.study.folder import CellOutput
+
+#: most runs one item steps in lockstep (study mode, ``mission.engine.lockstep``): wider blocks
+#: amortise numpy's per-call cost over more runs (measured here: 0.23 s per run of the
+#: baseline with 8 lanes, 0.08 s with 32, 0.05 s with 96)
+MAX_BLOCK = 128
+#: bytes a block's stacked tapes may take per worker (about 90 bytes per request and actor)
+BLOCK_BYTES = 150 * 2**20
+TAPE_BYTES_PER_EVENT_ACTOR = 90
+
+
+@dataclass(frozen=True, slots=True)
+class WorkItem:
+    """A block of runs of one cell, as plain picklable data."""
+
+    cell: str
+    runs: tuple[int, ...]
+    scenario: dict[str, Any]
+    fingerprint: str
+    #: the cell's output folder when the worker shares the study's disk (local
+    #: processes): the worker then commits each run's part itself, so a block's
+    #: text never crosses processes nor sits in memory all at once
+    folder: str | None = None
+    #: ledger columns the worker also returns as values (``ledger.read_back``)
+    keep: tuple[str, ...] = ()
+
+    @property
+    def run(self) -> int:
+        return self.runs[0]
+
+    def alone(self) -> list[WorkItem]:
+        """One work item per run (a failed block's runs are retried one by one)."""
+        return [dataclasses.replace(self, runs=(r,)) for r in self.runs]
+
+
+@dataclass(frozen=True, slots=True)
+class WorkResult:
+    """What a worker hands back for one run of a work item: its text, or its error."""
+
+    cell: str
+    run: int
+    seed: int | None
+    rows: int
+    csv: str | None
+    header: str | None
+    trace_csv: str | None
+    error: str | None = None
+    written: bool = False  # the worker committed the part itself (WorkItem.folder)
+    #: the WorkItem's ``keep`` columns, as read back from this run's ledger text
+    kept: dict[str, Any] | None = None
+    #: the committed part's file name, which carries its record (``part_name``)
+    part: str | None = None
+    #: the error was the disk refusing a write (STORAGE_ERRNOS): the study stops
+    storage: bool = False
+
+
+def _block_size(count: int, jobs: int, lockstep: bool, events_x_actors: int) -> int:
+    if not lockstep:
+        return 1
+    by_memory = BLOCK_BYTES // max(events_x_actors * TAPE_BYTES_PER_EVENT_ACTOR, 1)
+    return max(1, min(MAX_BLOCK, by_memory, -(-count // (2 * max(jobs, 1)))))
+
+
+def blocks(
+    runs: Iterable[int],
+    jobs: int,
+    lockstep: bool,
+    events_x_actors: int = 0,
+    count: int | None = None,
+) -> Iterator[tuple[int, ...]]:
+    """Split runs into items: blocks of up to MAX_BLOCK runs, at least two per worker.
+
+    A block's tapes must also fit in BLOCK_BYTES (``events_x_actors`` is one run's
+    requests times actors). Blocking changes no result (a run's rows do not depend
+    on its block), only how work is shared out and how often finished runs reach
+    the disk. Blocks are made as they are asked for, so memory does not grow with
+    the number of runs; ``count`` is how many ``runs`` yields (default ``len(runs)``).
+    """
+    if count is None:
+        count = len(runs)  # type: ignore[arg-type]
+    size = _block_size(count, jobs, lockstep, events_x_actors)
+    todo = iter(runs)
+    while block := tuple(itertools.islice(todo, size)):
+        yield block
+
+
+def count_blocks(count: int, jobs: int, lockstep: bool, events_x_actors: int) -> int:
+    return -(-count // _block_size(count, jobs, lockstep, events_x_actors))
+
+
+class WorkPlan:
+    """The study's items, made one at a time as the executor asks for them.
+
+    Sized (the pool's width depends on how many items there are), but never a list:
+    planning a billion runs takes the memory of planning ten.
+    """
+
+    def __init__(self) -> None:
+        self._cells: list[Callable[[], Iterator[WorkItem]]] = []
+        self._len = 0
+
+    def add(self, items: Callable[[], Iterator[WorkItem]], count: int) -> None:
+        if count:
+            self._cells.append(items)
+            self._len += count
+
+    def __len__(self) -> int:
+        return self._len
+
+    def __iter__(self) -> Iterator[WorkItem]:
+        return itertools.chain.from_iterable(make() for make in self._cells)
+
+
+def plan_cell(plan: WorkPlan, c: CellOutput, jobs: int, keep: tuple[str, ...], local: bool) -> None:
+    """Add the items of a cell's runs not yet verified, made lazily as they are asked for."""
+    cell = c.cell.scenario
+    done = frozenset(c.verified)
+    count = cell.runs - len(done)
+    lockstep = cell.failures.mode == "periodic"
+    per_run = requests_per_run(cell) * len(cell.actors)
+    folder = str(c.folder) if local else None
+
+    def items() -> Iterator[WorkItem]:
+        data = cell.model_dump(mode="json")  # shared by the cell's items, not copied
+        todo = (r for r in range(cell.runs) if r not in done)
+        for b in blocks(todo, jobs, lockstep, per_run, count=count):
+            yield WorkItem(c.cell.name, b, data, c.fingerprint, folder, keep)
+
+    plan.add(items, count_blocks(count, jobs, lockstep, per_run))
+
+
+def requests_per_run(scenario: Scenario) -> int:
+    """Failure requests of one run in study mode (every robot every ``every_ticks``)."""
+    return (
+        scenario.clock.duration_ticks
+        // scenario.failures.every_ticks
+        * len(scenario.failures.robots)
+    )
+
+
+def rows_estimate(scenario: Scenario) -> int:
+    """Ledger rows of a cell in study mode (0 where it depends on the run: task mode)."""
+    if scenario.failures.mode != "periodic":
+        return 0
+    return requests_per_run(scenario) * len(scenario.policies) * scenario.runs
+
+
+def kept_bytes_estimate(scenario: Scenario, keep: tuple[str, ...]) -> int:
+    """About the bytes the kept columns of a cell take (floats 8, codes and counters 1-4;
+    the baseline's eight digest columns average 5.3).
+
+    Used to skip keeping up front when it cannot fit; ``ColumnStore`` holds the exact cap.
+    """
+    return rows_estimate(scenario) * 6 * len(keep)

@@ -1,0 +1,213 @@
+"""What a study reports, and joining each cell's verified parts into its ledger."""
+
+from __future__ import annotations
+
+import errno
+import hashlib
+import json
+import shutil
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from analysis.contract import (
+    FAILED_RUNS_COLUMNS,
+    FAILED_RUNS_FILE,
+    PARTS_HEADER_FILE,
+    parse_part_name,
+)
+from mission import ledger
+from mission.study.errors import StudyIncomplete, os_error_text
+from mission.study.folder import CellOutput
+from mission.study.lock import FolderLock
+
+
+@dataclass
+class StudyReport:
+    """What happened: folders written, runs done, failures."""
+
+    out: Path
+    cells: list[CellOutput]
+    runs_total: int
+    runs_done: int = 0
+    runs_resumed: int = 0
+    failures: list[tuple[str, int, str]] = field(default_factory=list)
+    #: (cell, run, exit code) each time a worker process died running a run
+    crashes: list[tuple[str, int, int | None]] = field(default_factory=list)
+    interrupted: bool = False
+    #: (cell, run, why) for each kept part that failed verification on resume (rerun)
+    rejected: list[tuple[str, int, str]] = field(default_factory=list)
+    #: (cell, error) for each ledger that could not be written (its parts are kept)
+    unwritten: list[tuple[str, str]] = field(default_factory=list)
+    #: why the study stopped early, when the disk refused a part (``StudyIncomplete``)
+    disk_error: str | None = None
+    #: cell -> the columns ``run_study(keep=...)`` asked for (see ``take_kept``)
+    kept: dict[str, ledger.ColumnStore] = field(default_factory=dict, repr=False)
+    _finisher: LedgerJoiner | None = field(default=None, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures and not self.interrupted and not self.unwritten
+
+    def check(self) -> None:
+        """Raise StudyIncomplete unless every cell's ledger matches its manifest.
+
+        Waits for the ledgers first (``wait``). A cell whose runs all failed has no
+        ledger to check (its failures are reported as such).
+        """
+        self.wait()
+        problems = []
+        unwritten = dict(self.unwritten)
+        for c in self.cells:
+            failed = frozenset(r for cell, r, _ in self.failures if cell == c.cell.name)
+            if len(failed) >= c.cell.scenario.runs:
+                continue
+            label = f"{c.cell.name}/{c.ledger_path.name}" if c.cell.name else c.ledger_path.name
+            if c.cell.name in unwritten:
+                problems.append(
+                    f"{label} could not be written ({unwritten[c.cell.name]}); "
+                    f"its {len(c.verified)} committed run(s) are kept in {c.parts}"
+                )
+                continue
+            problem = c.ledger_problem(failed)
+            if problem is not None:
+                problems.append(problem)
+        if problems:
+            raise StudyIncomplete(f"{self.out}: the study is incomplete: " + "; ".join(problems))
+
+    def wait(self) -> None:
+        """Until the ledgers are written (``run_study(background=True)``); re-raises its error."""
+        finisher = self._finisher
+        if finisher is not None:
+            self._finisher = None
+            finisher.join()
+
+    def join_in_background(self, lock: FolderLock) -> None:
+        """Join the ledgers in a thread (``wait`` waits for it), then release ``lock``."""
+        self._finisher = LedgerJoiner(self.cells, self, lock)
+
+    def take_kept(self, cell: str = "") -> dict[str, Any] | None:
+        """The kept columns of every run of ``cell``, in ledger order, handed over.
+
+        None when any run is missing: runs resumed from an earlier invocation,
+        failed runs, or columns that would pass KEEP_BYTES. Read the ledger then.
+        """
+        store = self.kept.pop(cell, None)
+        total = next((c.cell.scenario.runs for c in self.cells if c.cell.name == cell), None)
+        return None if store is None or total is None else store.columns(total)
+
+
+class LedgerJoiner:
+    """``finish_ledgers`` in a thread; ``join`` waits for it and re-raises what it raised."""
+
+    def __init__(self, outputs: list[CellOutput], report: StudyReport, lock: FolderLock) -> None:
+        self.error: BaseException | None = None
+        self.lock = lock  # released once the ledgers are written, not when run_study returns
+        # not a daemon: an interpreter exiting (even on Ctrl-C) lets it complete
+        self.thread = threading.Thread(
+            target=self._run, args=(outputs, report), name="mission-sim-finish"
+        )
+        self.thread.start()
+
+    def _run(self, outputs: list[CellOutput], report: StudyReport) -> None:
+        try:
+            finish_ledgers(outputs, report)
+        except BaseException as exc:  # handed to join()
+            self.error = exc
+        finally:
+            self.lock.release()
+
+    def join(self) -> None:
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
+
+
+def finish_ledgers(outputs: list[CellOutput], report: StudyReport) -> None:
+    """Join each complete cell's verified parts into its ledger; record failures.
+
+    Order matters for resume: the failure list is written before a partial ledger,
+    the ledger's record after the ledger, and the failure list removed only after
+    both, so ``CellOutput.complete`` never mistakes a partial ledger for a whole one.
+    A disk that refuses a write is noted in ``report.unwritten`` (``check`` reports
+    it); the parts stay for ``--resume``.
+    """
+    if report.interrupted:
+        if report.disk_error is not None:
+            # workers stopped mid-write leave temporary files (never a final name)
+            for tmp in report.out.rglob(".*.tmp"):
+                tmp.unlink(missing_ok=True)
+        return  # incomplete: keep the parts for --resume
+    for c in outputs:
+        if not c.verified and c.complete:
+            continue  # finished by an earlier invocation (resume)
+        failed = {run for cell, run, _ in report.failures if cell == c.cell.name}
+        missing = failed - c.verified.keys()
+        if len(c.verified) + len(missing) < c.cell.scenario.runs:
+            continue  # incomplete: keep the parts for --resume
+        try:
+            _join(c, report, sorted(missing))
+        except OSError as exc:
+            report.unwritten.append((c.cell.name, os_error_text(exc)))
+
+
+def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
+    header_path = c.parts / PARTS_HEADER_FILE
+    if missing:
+        _write_failures(c, report)
+    if not c.verified:
+        return  # every run failed: nothing to join
+    if not header_path.exists():
+        raise FileNotFoundError(errno.ENOENT, "the parts' header is missing", str(header_path))
+    header = header_path.read_bytes()
+    runs = sorted(c.verified)
+    combined = hashlib.sha256(b"mission-sim ledger\0" + header)
+    rows = 0
+    for run in runs:
+        _, part_rows, digest = parse_part_name(c.verified[run])
+        combined.update(digest.encode())
+        rows += part_rows
+    c.record_path.unlink(missing_ok=True)  # a ledger being replaced has no record
+    ledger.concatenate(
+        c.ledger_path, header.decode(), [c.parts / c.verified[r] for r in runs], c.compress
+    )
+    if not c.ledger_path.exists():
+        return  # no record, parts kept: ``check`` says the ledger is missing
+    record = {
+        "ledger": c.ledger_path.name,
+        "runs": c.cell.scenario.runs,
+        "joined": len(runs),
+        "missing": missing,
+        "rows": rows,
+        "bytes": c.ledger_path.stat().st_size,
+        "digest": combined.hexdigest()[:32],
+    }
+    ledger.atomic_write(c.record_path, json.dumps(record, indent=1) + "\n")
+    if not missing:
+        (c.folder / FAILED_RUNS_FILE).unlink(missing_ok=True)
+        shutil.rmtree(c.parts, ignore_errors=True)
+
+
+def _write_failures(c: CellOutput, report: StudyReport) -> None:
+    ledger.atomic_write(
+        c.folder / FAILED_RUNS_FILE,
+        ",".join(FAILED_RUNS_COLUMNS)
+        + "\n"
+        + "".join(
+            f"{run},{json.dumps(err)}\n"
+            for cell, run, err in report.failures
+            if cell == c.cell.name
+        ),
+    )
+
+
+def disk_refused(report: StudyReport, detail: str) -> StudyIncomplete:
+    # counted on disk: a block's runs committed before the refused one are kept too
+    kept = sum(c.cell.scenario.runs if c.complete else len(c.done_runs()) for c in report.cells)
+    report.disk_error = detail
+    return StudyIncomplete(
+        f"{report.out}: stopped: the disk refused to write a run's results ({detail}); "
+        f"{kept} of {report.runs_total} run(s) are committed and kept; "
+        "free some space (or raise the file-size limit)"
+    )

@@ -1,0 +1,206 @@
+"""``run_study``: a study from its scenario to its ledgers, streamed to disk as runs finish.
+
+Each finished run is formatted to CSV by its worker and committed to disk as it
+arrives; when every run of a cell is in, the parts are joined in run order into the
+cell's ledger, atomically. The ledger therefore does not depend on the number of
+workers or on the order in which runs finish, an interrupted study resumes from its
+parts, and memory stays at a few runs whatever the study size.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import os
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+from analysis.contract import FAILED_RUNS_FILE, RESOLVED_SCENARIO_FILE
+from mission import ledger
+from mission.config import Scenario, expand_sweep
+from mission.study.errors import StudyIncomplete, os_error_text
+from mission.study.folder import (
+    CellOutput,
+    prepare_output,
+    top_resolved_yaml,
+    write_cell_metadata,
+    write_sweep_index,
+)
+from mission.study.lock import FolderLock, lock_folder
+from mission.study.plan import WorkPlan, WorkResult, kept_bytes_estimate, plan_cell, rows_estimate
+from mission.study.report import StudyReport, disk_refused, finish_ledgers
+from mission.study.supervisor import DeferredInterrupt, quiet_signals, run_work_items
+from mission.study.worker import commit_part
+
+#: most bytes of ledger columns a study hands back in memory (``run_study(keep=...)``);
+#: the 500-run baseline's eight digest columns take about 210 MiB, and the analysis
+#: peaks near 750 MiB with them (the 1 GiB budget leaves room for about 550 runs)
+KEEP_BYTES = 256 * 2**20
+
+
+def run_study(
+    scenario: Scenario,
+    out: Path,
+    jobs: int | None = None,
+    executor: cf.Executor | None = None,
+    resume: bool = False,
+    force: bool = False,
+    on_progress: Callable[[int, int], None] | None = None,
+    keep: tuple[str, ...] = (),
+    background: bool = False,
+    on_notice: Callable[[str], None] | None = None,
+) -> StudyReport:
+    """Run every run of every cell, streaming results to ``out``.
+
+    ``executor`` (any ``concurrent.futures.Executor``) overrides ``jobs``; the
+    default is a process pool with one worker per core (``jobs``). ``keep`` names
+    ledger columns to hand back in memory as well (``StudyReport.take_kept``), as
+    long as they fit in KEEP_BYTES. With ``background``, the parts are joined into
+    the ledger in a thread after return: call ``StudyReport.wait()`` before reading it,
+    or ``StudyReport.check()`` to also confirm each ledger matches its manifest.
+    ``on_notice`` hears what the user should know at once (kept parts that failed
+    verification and are rerun). Raises StudyIncomplete when the disk refuses a
+    write (full, over quota, over the file-size limit): what was committed is kept.
+
+    ``out`` is locked (``lock_folder``) from the first check until its ledgers are
+    written: another process is refused at once with ``StudyError``.
+    """
+    out = Path(out)
+    lock = lock_folder(out)
+    try:
+        return _run_study(
+            scenario,
+            out,
+            lock,
+            jobs,
+            executor,
+            resume,
+            force,
+            on_progress,
+            keep,
+            background,
+            on_notice,
+        )
+    except BaseException:
+        lock.release()
+        raise
+
+
+def _run_study(
+    scenario: Scenario,
+    out: Path,
+    lock: FolderLock,
+    jobs: int | None,
+    executor: cf.Executor | None,
+    resume: bool,
+    force: bool,
+    on_progress: Callable[[int, int], None] | None,
+    keep: tuple[str, ...],
+    background: bool,
+    on_notice: Callable[[str], None] | None,
+) -> StudyReport:
+    prepare_output(scenario, out, resume, force)
+    cells = expand_sweep(scenario)
+    compress = scenario.output.compress
+    outputs = [CellOutput(c, out / c.name if c.name else out, compress) for c in cells]
+    try:
+        ledger.atomic_write(out / RESOLVED_SCENARIO_FILE, top_resolved_yaml(scenario))
+        for c in outputs:
+            write_cell_metadata(c)
+        if scenario.sweep is not None:
+            write_sweep_index(out, outputs)
+    except OSError as exc:
+        raise StudyIncomplete(
+            f"{out}: cannot write the study's files: {os_error_text(exc)}"
+        ) from None
+
+    jobs = jobs or os.cpu_count() or 1
+    pending = WorkPlan()
+    report = StudyReport(out, outputs, runs_total=sum(c.cell.scenario.runs for c in outputs))
+    if keep and sum(kept_bytes_estimate(c.cell.scenario, keep) for c in outputs) > KEEP_BYTES:
+        keep = ()
+    if keep:
+        report.kept = {
+            c.cell.name: ledger.ColumnStore(KEEP_BYTES, rows_estimate(c.cell.scenario))
+            for c in outputs
+        }
+    for c in outputs:
+        if resume and c.complete:
+            report.runs_resumed += c.cell.scenario.runs
+            shutil.rmtree(c.parts, ignore_errors=True)  # left if killed just after the join
+            continue
+        if not resume and c.parts.exists():
+            shutil.rmtree(c.parts)
+        if resume:
+            _verify_cell(c, report, on_notice)
+        report.runs_resumed += len(c.verified)
+        plan_cell(pending, c, jobs, keep, local=executor is None)
+    report.runs_done = report.runs_resumed
+    if on_progress:
+        on_progress(report.runs_done, report.runs_total)
+    by_name = {c.cell.name: c for c in outputs}
+
+    interrupts = DeferredInterrupt()
+    results = run_work_items(pending, executor, jobs, report, interrupts)
+    try:
+        interrupts.__enter__()
+        for result in results:
+            c = by_name[result.cell]
+            if result.error is not None:
+                if result.storage:
+                    raise disk_refused(report, result.error)
+                report.failures.append((result.cell, result.run, result.error))
+                continue
+            if not result.written:
+                try:
+                    result = commit_part(c.folder, result, c.fingerprint)
+                except OSError as exc:
+                    raise disk_refused(report, os_error_text(exc)) from None
+            c.verified[result.run] = result.part
+            _keep(report, result)
+            report.runs_done += 1
+            if on_progress:
+                on_progress(report.runs_done, report.runs_total)
+    except BaseException:
+        # Ctrl-C (or any error): stop the workers now; finished runs are on disk
+        report.interrupted = True
+        quiet_signals(results.close)
+        raise
+    finally:
+        results.close()
+        interrupts.__exit__()
+        if report.interrupted or not background:
+            finish_ledgers(outputs, report)
+    if background:
+        # joining 1.2 GB of parts is kernel copying and disk waits, not Python: the
+        # caller's analysis (from the kept columns) runs meanwhile on the other core
+        report.join_in_background(lock)
+    else:
+        lock.release()
+    return report
+
+
+def _verify_cell(
+    c: CellOutput, report: StudyReport, on_notice: Callable[[str], None] | None
+) -> None:
+    """Resume: keep only the parts that match their records, and say which did not."""
+    if c.ledger_path.exists() and not (c.folder / FAILED_RUNS_FILE).exists():
+        problem = c.ledger_problem()
+        if problem is not None and on_notice:
+            on_notice(f"{problem}; writing it again")
+    rejected = c.verify_kept()
+    report.rejected.extend((c.cell.name, run, why) for run, why in rejected)
+    if rejected and on_notice:
+        where = f" of cell {c.cell.name}" if c.cell.name else ""
+        listed = "; ".join(f"run {run}: {why}" for run, why in rejected[:10])
+        more = f"; and {len(rejected) - 10} more" if len(rejected) > 10 else ""
+        on_notice(
+            f"{len(rejected)} kept part(s){where} failed verification ({listed}{more}); "
+            "rerunning them"
+        )
+
+
+def _keep(report: StudyReport, result: WorkResult) -> None:
+    store = report.kept.get(result.cell)
+    if store is not None and result.kept is not None:
+        store.add(result.run, result.kept)

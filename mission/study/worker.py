@@ -1,0 +1,148 @@
+"""What a worker process does with a work item: run it, format its rows, commit its parts."""
+
+from __future__ import annotations
+
+import collections
+import concurrent.futures as cf
+import dataclasses
+import errno
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+from analysis.contract import FLOAT_FORMAT, PARTS_DIR, PARTS_HEADER_FILE, TRACE_FILE, part_name
+from mission import ledger
+from mission.actors import LOCATIONS
+from mission.config import Scenario
+from mission.engine.model import RequestModel
+from mission.engine.runner import run_runs
+from mission.study.folder import part_digest
+from mission.study.plan import WorkItem, WorkResult
+
+#: a disk that refuses writes: retrying a run, or running more, cannot help
+STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
+
+
+@dataclass(frozen=True, slots=True)
+class _PreparedScenario:
+    """What a worker process builds once per scenario and reuses for all its work items."""
+
+    scenario: Scenario
+    model: RequestModel
+    #: one per process: formatting a study's runs one after another reuses the text of
+    #: the columns they share (request times, shared context)
+    formatter: ledger.LedgerFormatter
+
+
+#: one scenario at a time is enough (a sweep's cells come one after another); keeps memory flat
+_PREPARED: dict[str, _PreparedScenario] = {}
+
+
+def _prepared(item: WorkItem) -> _PreparedScenario:
+    prepared = _PREPARED.get(item.fingerprint)
+    if prepared is None:
+        scenario = Scenario.model_validate(item.scenario)
+        prepared = _PreparedScenario(scenario, RequestModel(scenario), ledger.LedgerFormatter())
+        _PREPARED.clear()
+        _PREPARED[item.fingerprint] = prepared
+    return prepared
+
+
+def execute(item: WorkItem) -> list[WorkResult]:
+    """Run one work item (in whatever process the executor chose) and format its rows."""
+    try:
+        prepared = _prepared(item)
+        results = run_runs(prepared.scenario, list(item.runs), prepared.model)
+        if item.folder is None:
+            return [_formatted(item.cell, prepared, r, item.keep) for r in results]
+        return _format_and_commit(item, prepared, results)
+    except Exception as exc:  # a failed run is recorded, not fatal to the batch
+        detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+        storage = isinstance(exc, OSError) and exc.errno in STORAGE_ERRNOS
+        return [
+            WorkResult(item.cell, r, None, 0, None, None, None, error=detail, storage=storage)
+            for r in item.runs
+        ]
+
+
+def execute_marked(item: WorkItem, marker: str | None) -> list[WorkResult]:
+    """``execute`` with a marker file present while the work item is in progress."""
+    if marker is None:
+        return execute(item)
+    Path(marker).touch()
+    result = execute(item)
+    Path(marker).unlink(missing_ok=True)
+    return result
+
+
+def _format_and_commit(
+    item: WorkItem, prepared: _PreparedScenario, results: list
+) -> list[WorkResult]:
+    """Format each run and commit its part, in run order.
+
+    A part's write and fsync wait on the disk without holding the GIL, so one
+    writer thread commits a run while the next is formatted (at most two parts wait).
+    """
+    folder = Path(item.folder)
+    out: list[WorkResult] = []
+    with cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="mission-sim-commit") as writer:
+        waiting: collections.deque[cf.Future] = collections.deque()
+        for result in results:
+            formatted = _formatted(item.cell, prepared, result, item.keep)
+            waiting.append(writer.submit(commit_part, folder, formatted, item.fingerprint))
+            if len(waiting) > 2:
+                out.append(waiting.popleft().result())
+        out.extend(future.result() for future in waiting)
+    return out
+
+
+def _formatted(
+    cell: str, prepared: _PreparedScenario, result, keep: tuple[str, ...] = ()
+) -> WorkResult:
+    scenario = prepared.scenario
+    trace_csv = None
+    if result.trace is not None:
+        trace = ledger.trace_frame(
+            result.trace,
+            scenario.actor_names,
+            tuple(a.kind for a in scenario.actors),
+            LOCATIONS,
+        )
+        trace_csv = trace.to_csv(index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
+    kept = None
+    if keep:
+        csv, kept = prepared.formatter.rows_and_read_back(result.columns, keep)
+    else:
+        csv = prepared.formatter.rows(result.columns)
+    return WorkResult(
+        cell,
+        result.run,
+        result.seed,
+        result.n_rows,
+        csv,
+        ledger.header_line(result.columns),
+        trace_csv,
+        kept=kept,
+    )
+
+
+def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResult:
+    """Write one finished run's part (and header, trace) atomically; drop its text.
+
+    The checksum is taken once, of the bytes about to be written; the row count is
+    the run's (one line per row), not counted again.
+    """
+    parts = folder / PARTS_DIR
+    parts.mkdir(parents=True, exist_ok=True)
+    header = (result.header or "").encode()
+    if not (parts / PARTS_HEADER_FILE).exists():
+        ledger.atomic_write(parts / PARTS_HEADER_FILE, header)
+    if result.trace_csv is not None:
+        ledger.atomic_write(folder / TRACE_FILE, result.trace_csv)
+    data = (result.csv or "").encode()
+    digest = part_digest(fingerprint, result.cell, result.run, header, data)
+    name = part_name(result.run, result.rows, digest)
+    ledger.atomic_write(parts / name, data)
+    return dataclasses.replace(
+        result, csv=None, header=None, trace_csv=None, written=True, part=name
+    )
