@@ -323,7 +323,7 @@ def test_blocks_are_made_lazily_with_the_same_split():
 
 
 def test_planning_memory_does_not_grow_with_runs(tmp_path):
-    """Planning a huge study, up to the first task handed to the executor, takes the
+    """Planning a huge study, up to the first work item handed to the executor, takes the
     memory of planning a small one (before: about 190 bytes per run)."""
 
     class First(Exception):

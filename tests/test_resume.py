@@ -276,7 +276,7 @@ def test_concatenate_joins_header_and_parts_in_order(tmp_path, monkeypatch, kern
     assert bool(calls) == kernel_copy
 
 
-def test_a_part_that_cannot_be_written_fails_its_task_and_nothing_else(tmp_path, monkeypatch):
+def test_a_part_that_cannot_be_written_fails_its_work_item_and_nothing_else(tmp_path, monkeypatch):
     # parts are committed from a writer thread inside the worker: its error must still
     # reach the study as failed runs (recorded, retried), never as silently missing parts
     from conftest import small_scenario
