@@ -44,6 +44,7 @@ from mission.study.lock import NOT_A_STUDY, check_output_folder, held_elsewhere
 
 
 def part_hash(fingerprint: str, cell: str, run: int, header: bytes) -> Any:
+    """The hash of a part's identity and header, ready for its bytes (``part_digest``)."""
     # sha256 (truncated to 128 bits in the name): with the CPU's SHA instructions it
     # hashes a 2.4 MB part in about 2 ms, faster here than blake2b
     h = hashlib.sha256(f"mission-sim part\0{fingerprint}\0{cell}\0{run}\0".encode())
@@ -307,6 +308,8 @@ def _clean_stale(out: Path) -> None:
 
 
 def top_resolved_yaml(scenario: Scenario) -> str:
+    """The study folder's ``RESOLVED_SCENARIO_FILE``: a sweep's as written, sweep kept,
+    since each cell's folder holds that cell's own resolved scenario."""
     if scenario.sweep is None:
         return scenario.resolved_yaml()
     import yaml
@@ -315,11 +318,13 @@ def top_resolved_yaml(scenario: Scenario) -> str:
 
 
 def write_cell_metadata(c: CellOutput) -> None:
+    """Create the cell's folder with its resolved scenario, the file that repeats it."""
     c.folder.mkdir(parents=True, exist_ok=True)
     ledger.atomic_write(c.folder / RESOLVED_SCENARIO_FILE, c.cell.scenario.resolved_yaml())
 
 
 def write_sweep_index(out: Path, cells: list[CellOutput]) -> None:
+    """``SWEEP_FILE``: one row per cell, its folder, swept values and actor counts."""
     import pandas as pd
 
     rows = []

@@ -101,6 +101,7 @@ def blocks(
 
 
 def count_blocks(count: int, jobs: int, lockstep: bool, events_x_actors: int) -> int:
+    """How many work items ``blocks`` makes of ``count`` runs, without making them."""
     return -(-count // _block_size(count, jobs, lockstep, events_x_actors))
 
 

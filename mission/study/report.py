@@ -203,6 +203,7 @@ def _write_failures(c: CellOutput, report: StudyReport) -> None:
 
 
 def disk_refused(report: StudyReport, detail: str) -> StudyIncomplete:
+    """The error that stops a study whose disk refused a write, with what is kept."""
     # counted on disk: a block's runs committed before the refused one are kept too
     kept = sum(c.cell.scenario.runs if c.complete else len(c.done_runs()) for c in report.cells)
     report.disk_error = detail
