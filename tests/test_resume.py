@@ -15,10 +15,11 @@ from pathlib import Path
 import pytest
 import yaml
 
+from analysis.contract import PARTS_DIR as PARTS
 from mission import ledger
 from mission.cli import main
 from mission.scenario import load_scenario
-from mission.study import PARTS, StudyError, finished_runs, run_study
+from mission.study import StudyError, finished_runs, run_study
 
 RUNS = 32
 SCENARIO = {
@@ -275,12 +276,12 @@ def test_concatenate_joins_header_and_parts_in_order(tmp_path, monkeypatch, kern
     assert bool(calls) == kernel_copy
 
 
-def test_a_part_that_cannot_be_written_fails_its_task_and_nothing_else(tmp_path, monkeypatch):
+def test_a_part_that_cannot_be_written_fails_its_work_item_and_nothing_else(tmp_path, monkeypatch):
     # parts are committed from a writer thread inside the worker: its error must still
     # reach the study as failed runs (recorded, retried), never as silently missing parts
     from conftest import small_scenario
 
-    from mission import study as study_module
+    from mission.study import worker as study_module
 
     real = study_module.commit_part
 
