@@ -30,9 +30,9 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mission.block import run_block  # noqa: E402
-from mission.run import Model  # noqa: E402
-from mission.scenario import load_scenario  # noqa: E402
+from mission.config import load_scenario  # noqa: E402
+from mission.engine.lockstep import run_block  # noqa: E402
+from mission.engine.model import RequestModel  # noqa: E402
 
 SIZES = {"2+2": {"crew": 2, "ground": 2}, "10+10": {"crew": 10, "ground": 10}}
 
@@ -47,7 +47,7 @@ def events_per_second(actors: dict, policy: str, runs: int, days: float) -> floa
             "output.trace_run": None,
         },
     )
-    model = Model(scenario)
+    model = RequestModel(scenario)
     started = time.perf_counter()
     results = run_block(scenario, list(range(runs)), model)
     elapsed = time.perf_counter() - started
@@ -62,7 +62,7 @@ def seconds_per_run(actors: dict, runs: int, days: float) -> float:
         ROOT / "scenarios" / "mars_sol.yaml",
         {"actors": actors, "clock.duration_days": days, "output.trace_run": None},
     )
-    model = Model(scenario)
+    model = RequestModel(scenario)
     started = time.perf_counter()
     for result in run_block(scenario, list(range(runs)), model):
         format_rows(result.columns)

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import pandas as pd
 
-    from mission.scenario import Scenario
+    from mission.config import Scenario
 
 __all__ = [
     "Results",
@@ -33,12 +33,18 @@ __all__ = [
 ]
 
 _LAZY = {
-    "Scenario": "mission.scenario",
-    "ScenarioError": "mission.scenario",
-    "expand_sweep": "mission.scenario",
-    "load_scenario": "mission.scenario",
+    "Scenario": "mission.config",
+    "ScenarioError": "mission.config",
+    "expand_sweep": "mission.config",
+    "load_scenario": "mission.config",
     "run_study": "mission.study",
 }
+
+
+def __dir__() -> list[str]:
+    # the lazy names are not in the module dict until first use; tab completion
+    # should offer the public API anyway
+    return list(__all__)
 
 
 def __getattr__(name: str) -> Any:

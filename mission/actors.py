@@ -21,7 +21,7 @@ import numpy as np
 import simpy
 from simpy.events import URGENT
 
-from mission.scenario import CREW_LOCATIONS, GROUND_LOCATIONS, Scenario
+from mission.config import CREW_LOCATIONS, GROUND_LOCATIONS, Scenario
 
 #: every location code, crew first; index = code
 LOCATIONS = (*CREW_LOCATIONS, *GROUND_LOCATIONS)

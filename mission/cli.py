@@ -29,7 +29,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from mission.scenario import ScenarioError, expand_sweep, json_schema, load_scenario
+from mission.config import ScenarioError, expand_sweep, json_schema, load_scenario
 
 COMMANDS = ("run", "resume", "validate", "schema", "policies", "analyze")
 EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_TERMINATED = 1, 2, 130, 143

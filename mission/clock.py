@@ -13,7 +13,7 @@ import math
 import numpy as np
 import simpy
 
-from mission.scenario import Clock
+from mission.config import Clock
 
 
 def environment(clock: Clock, ticks: np.ndarray) -> np.ndarray:

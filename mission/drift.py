@@ -16,9 +16,9 @@ import math
 
 import numpy as np
 
+from mission.config import Scenario
 from mission.engine.model import EventArrays, RequestModel
 from mission.rewards import Population
-from mission.scenario import Scenario
 from mission.world import DRIFT, stream
 
 

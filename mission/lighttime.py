@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from mission.options import AU_LIGHT_MINUTES, LightTime
+from mission.config import AU_LIGHT_MINUTES, LightTime
 
 EARTH_DAY_HOURS = 24.0
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mission.scenario import Scenario
+from mission.config import Scenario
 
 #: length of ``[z, x_v]``: 2 shared + 4 actor features
 N_REWARD_FEATURES = 6

@@ -15,8 +15,7 @@ import numpy as np
 import simpy
 
 from mission.actors import CREW_LOCATIONS, Human, UrgentTimeout
-from mission.options import Schedule
-from mission.scenario import Scenario
+from mission.config import Scenario, Schedule
 
 
 def follows_schedule(scenario: Scenario, name: str) -> bool:

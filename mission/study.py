@@ -34,7 +34,7 @@ from typing import Any
 
 from mission import ledger
 from mission.actors import LOCATIONS
-from mission.scenario import Cell, Scenario, expand_sweep
+from mission.config import Cell, Scenario, expand_sweep
 
 MANIFEST = "study.json"
 PARTS = ".parts"
@@ -141,8 +141,9 @@ _MODEL_CACHE: dict[str, Any] = {}
 
 def execute(task: Task) -> list[TaskResult]:
     """Run one task (in whatever process the executor chose) and format its rows."""
-    from mission.block import run_block
-    from mission.run import Model, run_engine
+    from mission.engine.lockstep import run_block
+    from mission.engine.model import RequestModel as Model
+    from mission.engine.runner import run_engine
 
     try:
         entry = _MODEL_CACHE.get(task.fingerprint)

@@ -21,7 +21,7 @@ from mission.actors import (
     Human,
 )
 from mission.clock import SolClock
-from mission.scenario import Scenario
+from mission.config import Scenario
 from mission.schedule import ScheduledCrew, follows_schedule
 
 # stream keys: (source, index)

@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from mission.scenario import Scenario
+from mission.config import Scenario
 
 BASELINE_POLICIES = [{"name": "random"}, {"name": "uninformed_static"}, {"name": "informed_static"}]
 

@@ -13,6 +13,7 @@ import numpy as np
 import simpy
 
 from mission.actors import states_now
+from mission.config import Scenario
 from mission.drift import DriftPath
 from mission.engine.kernel import OnlineDecisions
 from mission.engine.model import (
@@ -23,7 +24,6 @@ from mission.engine.model import (
     observation_noise,
 )
 from mission.engine.rows import PolicyRows, RunResult, assemble, trace
-from mission.scenario import Scenario
 from mission.world import World, periodic_failures, run_seed
 
 

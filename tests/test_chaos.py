@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mission.scenario import load_scenario
+from mission.config import load_scenario
 from mission.study import PARTS, parse_part_name, run_study
 
 pytestmark = pytest.mark.slow

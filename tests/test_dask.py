@@ -54,7 +54,7 @@ def test_a_study_whose_dask_workers_all_die_stops_after_a_bounded_wait(
 
     from mission import study
     from mission.cli import main
-    from mission.scenario import load_scenario
+    from mission.config import load_scenario
 
     monkeypatch.setattr(study, "DASK_WORKER_WAIT", 2.0)
     path = tmp_path / "s.yaml"

@@ -111,7 +111,7 @@ def test_drift_reaches_task_mode():
 
 
 def test_drift_step_needs_a_known_actor():
-    from mission.scenario import ScenarioError
+    from mission.config import ScenarioError
 
     with pytest.raises(ScenarioError, match="unknown actor 'Nobody'"):
         small_scenario(drift={"steps": [{"sol": 1, "actor": "Nobody"}]})

@@ -12,7 +12,7 @@ import pandas as pd
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mission.scenario import CREW_LOCATIONS, Scenario
+from mission.config import CREW_LOCATIONS, Scenario
 from mission.study import run_study
 from policies import registry
 
@@ -20,7 +20,7 @@ from policies import registry
 POLICIES = [n for n in registry.names() if not n.startswith("_")]
 
 # Failure modes covered. Task mode (`failures.mode: tasks`) needs a `tasks:` block
-# (mission.options.Tasks) and has different event semantics (events are the
+# (mission.config.Tasks) and has different event semantics (events are the
 # failures the plans produce, not a fixed grid), so EXPECTED_EVENTS below would
 # need its own count. To add it: put "tasks" here, draw a tasks block in
 # `scenarios()` for that mode, and count events per (run, policy) from the ledger.

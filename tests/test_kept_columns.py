@@ -88,7 +88,7 @@ def test_run_and_analyze_write_identical_summary_and_figures(tmp_path, capsys):
 
 
 def test_labels_that_look_missing_are_read_as_names(tmp_path):
-    # A scenario may no longer name an actor "NA" or "null" (mission.options.check_name),
+    # A scenario may no longer name an actor "NA" or "null" (mission.config.check_name),
     # but a ledger written before that rule, or by hand, still holds such names:
     # pandas reads them as missing unless told otherwise.
     scenario = small_scenario(

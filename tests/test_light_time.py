@@ -6,8 +6,8 @@ import math
 
 import pytest
 
+from mission.config import AU_LIGHT_MINUTES, LightTime
 from mission.lighttime import distance_au, one_way_minutes, round_trip_hours
-from mission.options import AU_LIGHT_MINUTES, LightTime
 
 SYNODIC = 779.94
 

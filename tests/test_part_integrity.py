@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 
 from mission import ledger, study
 from mission.cli import main
-from mission.scenario import Cell
+from mission.config import Cell
 from mission.study import (
     PARTS,
     StudyIncomplete,

@@ -17,7 +17,7 @@ import yaml
 
 from mission import ledger
 from mission.cli import main
-from mission.scenario import load_scenario
+from mission.config import load_scenario
 from mission.study import PARTS, StudyError, finished_runs, run_study
 
 RUNS = 32

@@ -19,7 +19,7 @@ import pytest
 import yaml
 
 from mission.cli import main
-from mission.scenario import load_scenario
+from mission.config import load_scenario
 from mission.study import LOCK, PARTS, StudyError, finished_runs, lock_folder, run_study
 from policies import registry
 from policies.base import BaseSelector, Decision

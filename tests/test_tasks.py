@@ -15,12 +15,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mission import ledger
+from mission.config import Scenario, ScenarioError
 from mission.engine.kernel import OnlineDecisions
 from mission.engine.model import RequestModel, make_selector
 from mission.engine.runner import run_engine
 from mission.engine.tasks import TASK_COLUMNS, help_minutes, run_tasks, simulate_policy
 from mission.lighttime import one_way_minutes
-from mission.scenario import Scenario, ScenarioError
 from mission.study import run_study
 from mission.world import run_seed
 
@@ -200,7 +200,7 @@ def test_policies_face_the_same_first_requests():
 
 
 def test_help_time_quantiles():
-    from mission.options import HelpTime
+    from mission.config import HelpTime
 
     assert help_minutes(HelpTime(distribution="fixed", mean_minutes=7), 0.9) == 7
     e = HelpTime(distribution="exponential", mean_minutes=10)

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from mission.cli import main
-from mission.scenario import load_scenario
+from mission.config import load_scenario
 from mission.study import MAX_ATTEMPTS, run_study
 from mission.world import policy_stream, run_seed
 from policies import registry

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mission.config import Scenario
 from mission.drift import drifted
 from mission.engine.kernel import DecisionKernel
 from mission.engine.model import (
@@ -27,7 +28,6 @@ from mission.engine.model import (
 )
 from mission.engine.rows import PolicyRows, RunResult, assemble, trace
 from mission.ledger import hand_prior
-from mission.scenario import Scenario
 from mission.world import periodic_failures, policy_stream, run_seed, simulate_world
 from policies import registry
 from policies.lanes import LaneSelector, lanes_of

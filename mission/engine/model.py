@@ -13,9 +13,9 @@ import numpy as np
 
 from mission.actors import ASLEEP_CODES, EVA, History
 from mission.clock import environment
+from mission.config import REWARD_ACTOR_FEATURES, Scenario
 from mission.ledger import hand_prior
 from mission.rewards import Population, assistance_cost, base_benefit, draw_population
-from mission.scenario import REWARD_ACTOR_FEATURES, Scenario
 from mission.world import NOISE, policy_stream, stream
 from policies import registry
 from policies.base import Setting

@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mission.actors import LOCATIONS
+from mission.config import Scenario
 from mission.engine.model import EventArrays, RequestModel
-from mission.scenario import Scenario
 
 
 @dataclass(frozen=True)

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+from mission.config import Scenario
 from mission.engine.lockstep import run_block
 from mission.engine.model import RequestModel
 from mission.engine.rows import RunResult
 from mission.engine.tasks import run_tasks
-from mission.scenario import Scenario
 
 
 def run_runs(

@@ -35,13 +35,12 @@ import simpy
 from scipy.special import ndtri
 
 from mission.actors import states_now
+from mission.config import HelpTime, Plan, Scenario
 from mission.drift import DriftPath
 from mission.engine.kernel import OnlineDecisions
 from mission.engine.model import RequestModel, knowledge, make_selector, needs_informed
 from mission.engine.rows import PolicyRows, RunResult, assemble, trace
 from mission.lighttime import round_trip_hours
-from mission.options import HelpTime, Plan
-from mission.scenario import Scenario
 from mission.world import (
     HELP_TIME,
     TASK_DURATION,
