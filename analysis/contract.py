@@ -115,6 +115,11 @@ def actor_column(feature: str) -> str:
     return ACTOR_PREFIX + feature
 
 
+#: the columns a warm-start prior ledger needs, besides the context columns of the
+#: scenario that reads it
+PRIOR_COLUMNS = (SUBTASK, ACTOR, OBSERVED_REWARD)
+
+
 def is_context_column(name: str) -> bool:
     return name.startswith((SHARED_PREFIX, ACTOR_PREFIX))
 

@@ -31,6 +31,7 @@ from analysis.contract import (
     KIND,
     LOCATION,
     OBSERVED_REWARD,
+    PRIOR_COLUMNS,
     PROBABILITY,
     REWARD,
     SUBTASK,
@@ -474,7 +475,7 @@ def _read_logged(path: Path, setting: Setting) -> LoggedRows:
     with _open_text(path) as fh:
         reader = csv.DictReader(fh)
         header = set(reader.fieldnames or ())
-        needed = [SUBTASK, ACTOR, OBSERVED_REWARD, *z_cols, *x_cols]
+        needed = [*PRIOR_COLUMNS, *z_cols, *x_cols]
         missing = [c for c in needed if c not in header]
         if missing:
             raise ValueError(f"{path}: ledger lacks the column(s) {', '.join(missing)}")

@@ -14,12 +14,13 @@ from golden import BASELINE_POLICY_SHA256, BASELINE_SHA256
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from analysis.contract import TASK_COLUMNS
 from mission import ledger
 from mission.config import Scenario, ScenarioError
 from mission.engine.kernel import OnlineDecisions
 from mission.engine.model import RequestModel, make_selector
 from mission.engine.runner import run_engine
-from mission.engine.tasks import TASK_COLUMNS, help_minutes, run_tasks, simulate_policy
+from mission.engine.tasks import help_minutes, run_tasks, simulate_policy
 from mission.lighttime import one_way_minutes
 from mission.study import run_study
 from mission.world import run_seed

@@ -99,7 +99,7 @@ from mission.config.options import (
     check_options,
 )
 from mission.config.paths import dotted, set_path
-from mission.config.policy_specs import PRIOR_COLUMNS, PolicySpec, default_policies, prior_problem
+from mission.config.policy_specs import PolicySpec, default_policies, prior_problem
 from mission.config.problems import Problem, ScenarioError
 from mission.config.scenario import Scenario, events_per_run_bound, validate_data
 from mission.config.schema import json_schema
@@ -177,7 +177,6 @@ __all__ = [
     "NonNegativeFloat",
     "Output",
     "POLICY_ACTOR_FEATURES",
-    "PRIOR_COLUMNS",
     "Plan",
     "PolicySpec",
     "PositiveDays",

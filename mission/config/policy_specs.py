@@ -95,7 +95,6 @@ def default_policies() -> list[PolicySpec]:
     ]
 
 
-PRIOR_COLUMNS = ("subtask", "actor", "observed_reward")
 # (path, size, mtime) -> (columns, actors, subtasks): each worker validates the
 # resolved scenario again, and a prior ledger may be large
 _PRIOR_CACHE: dict[tuple, tuple[tuple[str, ...], frozenset, frozenset]] = {}
@@ -104,6 +103,8 @@ _PRIOR_CACHE: dict[tuple, tuple[tuple[str, ...], frozenset, frozenset]] = {}
 def _prior_contents(path: Path) -> tuple[tuple[str, ...], frozenset, frozenset]:
     import pandas as pd
 
+    from analysis.contract import ACTOR, SUBTASK
+
     stat = path.stat()
     key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
     if key not in _PRIOR_CACHE:
@@ -111,17 +112,17 @@ def _prior_contents(path: Path) -> tuple[tuple[str, ...], frozenset, frozenset]:
         columns = tuple(header.columns)
         actors: set[str] = set()
         subtasks: set[str] = set()
-        if {"actor", "subtask"} <= set(columns):
+        if {ACTOR, SUBTASK} <= set(columns):
             chunks = pd.read_csv(
                 path,
-                usecols=["actor", "subtask"],
+                usecols=[ACTOR, SUBTASK],
                 dtype=str,
                 keep_default_na=False,
                 chunksize=1_000_000,
             )
             for chunk in chunks:
-                actors.update(chunk["actor"].unique())
-                subtasks.update(chunk["subtask"].unique())
+                actors.update(chunk[ACTOR].unique())
+                subtasks.update(chunk[SUBTASK].unique())
         _PRIOR_CACHE[key] = (columns, frozenset(actors), frozenset(subtasks))
     return _PRIOR_CACHE[key]
 
@@ -133,6 +134,10 @@ def prior_problem(prior: str, s: Scenario) -> str | None:
     ``actor``, ``observed_reward``, ``z_*`` and ``x_*`` of this scenario's context,
     and only actors and subtask types this scenario has.
     """
+    # here, not at the top: the contract's package brings in pandas, which validating
+    # a scenario without a prior does not need
+    from analysis.contract import PRIOR_COLUMNS, actor_column, shared_column
+
     path = Path(prior)
     expected = "expected a mission-sim ledger such as results/NAME/ledger.csv or ledger.csv.gz"
     if not path.is_file():
@@ -145,8 +150,8 @@ def prior_problem(prior: str, s: Scenario) -> str | None:
         return f"cannot be read as CSV: {reason} ({expected})"
     needed = [
         *PRIOR_COLUMNS,
-        *(f"z_{f}" for f in s.context.shared),
-        *(f"x_{f}" for f in s.context.actor),
+        *(shared_column(f) for f in s.context.shared),
+        *(actor_column(f) for f in s.context.actor),
     ]
     missing = [c for c in needed if c not in columns]
     if missing:

@@ -6,6 +6,30 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from analysis.contract import (
+    ACTOR,
+    ASLEEP,
+    BENEFIT,
+    COST,
+    CUM_REGRET,
+    EVENT,
+    HOURS,
+    LOCATION,
+    OBSERVED_REWARD,
+    ORACLE_ACTOR,
+    ORACLE_REWARD,
+    POLICY,
+    PROBABILITY,
+    REGRET,
+    REWARD,
+    ROBOT,
+    RUN,
+    SEED,
+    SUBTASK,
+    TICK,
+    actor_column,
+    shared_column,
+)
 from mission.actors import LOCATIONS
 from mission.config import Scenario
 from mission.engine.model import EventArrays, RequestModel
@@ -22,7 +46,7 @@ class RunResult:
 
     @property
     def n_rows(self) -> int:
-        return len(self.columns["event"])
+        return len(self.columns[EVENT])
 
 
 @dataclass(frozen=True)
@@ -57,44 +81,44 @@ def assemble(
         n = len(events)
         ticks = np.asarray(rows.ticks, dtype=float)
         cols = {
-            "run": np.full(n, run, dtype=np.int64),
-            "seed": np.full(n, seed, dtype=np.int64),
-            "policy": np.full(n, p, dtype=np.int64),
-            "event": events,
-            "tick": ticks,
-            "hours": ticks * hpt,
-            "robot": np.asarray(rows.robots, dtype=np.int64),
-            "subtask": np.asarray(rows.types, dtype=np.int64),
-            "actor": actor,
-            "location": rows.tape.codes[np.arange(n), actor],
-            "asleep": rows.tape.asleep[np.arange(n), actor],
-            "probability": np.asarray(r["probability"], dtype=float),
-            "benefit": np.asarray(r["benefit"], dtype=float),
-            "cost": np.asarray(r["cost"], dtype=float),
-            "reward": reward,
-            "observed_reward": np.asarray(r["observed_reward"], dtype=float),
-            "oracle_actor": np.asarray(r["oracle_actor"], dtype=np.int64),
-            "oracle_reward": oracle_reward,
-            "regret": regret,
-            "cum_regret": np.cumsum(regret),
+            RUN: np.full(n, run, dtype=np.int64),
+            SEED: np.full(n, seed, dtype=np.int64),
+            POLICY: np.full(n, p, dtype=np.int64),
+            EVENT: events,
+            TICK: ticks,
+            HOURS: ticks * hpt,
+            ROBOT: np.asarray(rows.robots, dtype=np.int64),
+            SUBTASK: np.asarray(rows.types, dtype=np.int64),
+            ACTOR: actor,
+            LOCATION: rows.tape.codes[np.arange(n), actor],
+            ASLEEP: rows.tape.asleep[np.arange(n), actor],
+            PROBABILITY: np.asarray(r["probability"], dtype=float),
+            BENEFIT: np.asarray(r["benefit"], dtype=float),
+            COST: np.asarray(r["cost"], dtype=float),
+            REWARD: reward,
+            OBSERVED_REWARD: np.asarray(r["observed_reward"], dtype=float),
+            ORACLE_ACTOR: np.asarray(r["oracle_actor"], dtype=np.int64),
+            ORACLE_REWARD: oracle_reward,
+            REGRET: regret,
+            CUM_REGRET: np.cumsum(regret),
         }
         z = rows.tape.policy_z
         for k, name in enumerate(scenario.context.shared):
-            cols[f"z_{name}"] = z[:, k]
+            cols[shared_column(name)] = z[:, k]
         ctx = np.asarray(r["context"]).reshape(n, len(model.actor_features))
         for k, name in enumerate(model.actor_features):
-            cols[f"x_{name}"] = ctx[:, k]
+            cols[actor_column(name)] = ctx[:, k]
         cols.update(rows.extra)
         for key, value in cols.items():
             parts.setdefault(key, []).append(value)
     out: dict = {k: np.concatenate(v) for k, v in parts.items()}
     out["_labels"] = {
-        "policy": scenario.policy_labels,
-        "robot": tuple(scenario.failures.robots),
-        "subtask": scenario.subtask_names,
-        "actor": scenario.actor_names,
-        "oracle_actor": scenario.actor_names,
-        "location": LOCATIONS,
+        POLICY: scenario.policy_labels,
+        ROBOT: tuple(scenario.failures.robots),
+        SUBTASK: scenario.subtask_names,
+        ACTOR: scenario.actor_names,
+        ORACLE_ACTOR: scenario.actor_names,
+        LOCATION: LOCATIONS,
     }
     return out
 
@@ -104,11 +128,11 @@ def trace(scenario: Scenario, run: int, ticks: np.ndarray, tape: EventArrays) ->
     n, A = tape.codes.shape
     ticks = np.asarray(ticks, dtype=float)
     return {
-        "run": np.full(n * A, run),
-        "tick": np.repeat(ticks, A),
-        "hours": np.repeat(ticks * scenario.clock.hours_per_tick, A),
-        "actor": np.tile(np.arange(A), n),
-        "location": tape.codes.reshape(-1),
+        RUN: np.full(n * A, run),
+        TICK: np.repeat(ticks, A),
+        HOURS: np.repeat(ticks * scenario.clock.hours_per_tick, A),
+        ACTOR: np.tile(np.arange(A), n),
+        LOCATION: tape.codes.reshape(-1),
         "time_awake": tape.state[:, :, 0].reshape(-1),
         "time_in_location": tape.state[:, :, 1].reshape(-1),
         "time_since_food": tape.state[:, :, 2].reshape(-1),

@@ -34,6 +34,14 @@ import numpy as np
 import simpy
 from scipy.special import ndtri
 
+from analysis.contract import (
+    DELAY_HOURS,
+    END_HOURS,
+    HELP_HOURS,
+    REQUEST_HOURS,
+    START_HOURS,
+    WAIT_HOURS,
+)
 from mission.actors import states_now
 from mission.config import HelpTime, Plan, Scenario
 from mission.drift import DriftPath
@@ -49,16 +57,6 @@ from mission.world import (
     World,
     run_seed,
     stream,
-)
-
-#: ledger columns task mode adds after the context columns (docs/ledger.md)
-TASK_COLUMNS = (
-    "request_hours",
-    "start_hours",
-    "end_hours",
-    "wait_hours",
-    "help_hours",
-    "delay_hours",
 )
 
 
@@ -300,7 +298,10 @@ def run_tasks(scenario: Scenario, run: int, model: RequestModel | None = None) -
 
 
 def policy_rows(scenario: Scenario, decisions: OnlineDecisions, log: TaskLog) -> PolicyRows:
-    """One policy's rows: the kernel's records, then ``TASK_COLUMNS``; ticks are the starts."""
+    """One policy's rows: the kernel's records, then the contract's ``TASK_COLUMNS``.
+
+    Ticks are the starts of help.
+    """
     hpt = scenario.clock.hours_per_tick
 
     def col(key: str, dtype: type = float) -> np.ndarray:
@@ -308,12 +309,12 @@ def policy_rows(scenario: Scenario, decisions: OnlineDecisions, log: TaskLog) ->
 
     start, request, end = col("start"), col("request"), col("end")
     extra = {
-        "request_hours": request * hpt,
-        "start_hours": start * hpt,
-        "end_hours": end * hpt,
-        "wait_hours": (start - request) * hpt,
-        "help_hours": col("help") * hpt,
-        "delay_hours": col("delay") * hpt,
+        REQUEST_HOURS: request * hpt,
+        START_HOURS: start * hpt,
+        END_HOURS: end * hpt,
+        WAIT_HOURS: (start - request) * hpt,
+        HELP_HOURS: col("help") * hpt,
+        DELAY_HOURS: col("delay") * hpt,
     }
     return PolicyRows(
         start,
