@@ -23,7 +23,7 @@ import pandas as pd
 
 from analysis.checked import read_checked_chunks
 from analysis.contract import CELL, CUM_REGRET, EVENT, POLICY, REGRET, RUN
-from analysis.load import DIGEST_COLUMNS, _unify_categories, read_sweep_index, tidy
+from analysis.load import DIGEST_COLUMNS, read_sweep_index, tidy, unify_categories
 from analysis.stats import event_moments, per_run, regret_curves
 
 #: rows of whole runs analysed at a time (about 90 MB of analysis columns)
@@ -195,9 +195,7 @@ def file_groups(
 
 def _join(frames: list[pd.DataFrame]) -> pd.DataFrame:
     # one set of categories first, or concat would fall back to strings
-    return (
-        frames[0] if len(frames) == 1 else pd.concat(_unify_categories(frames), ignore_index=True)
-    )
+    return frames[0] if len(frames) == 1 else pd.concat(unify_categories(frames), ignore_index=True)
 
 
 def read_digest(path: str | Path) -> StudyDigest:

@@ -403,7 +403,7 @@ def scaling(
     return _save(fig, Path(out_dir), name)
 
 
-def _overlapping(fig: plt.Figure, ax: plt.Axes, angle: float) -> bool:
+def tick_labels_overlap(fig: plt.Figure, ax: plt.Axes, angle: float) -> bool:
     """Whether neighbouring x tick labels would overlap (the canvas must be drawn).
 
     Horizontal labels: their boxes intersect. Rotated labels are parallel strips;
@@ -449,7 +449,7 @@ def fit_tick_labels(fig: plt.Figure, ax: plt.Axes, flat: Sequence[str] | None = 
             rotation_mode="default" if angle == 0 else "anchor",
         )
         fig.canvas.draw()
-        if not _overlapping(fig, ax, angle):
+        if not tick_labels_overlap(fig, ax, angle):
             break
     return angle
 

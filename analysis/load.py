@@ -181,7 +181,7 @@ def iter_cells(
         yield row, read_ledger(path / str(row[CELL]), cols)
 
 
-def _unify_categories(frames: list[pd.DataFrame]) -> list[pd.DataFrame]:
+def unify_categories(frames: list[pd.DataFrame]) -> list[pd.DataFrame]:
     """Give every categorical column the same categories so concat keeps the dtype."""
     if not frames:
         return frames
@@ -220,7 +220,7 @@ def load_sweep(path: str | Path, columns: Iterable[str] | None = None) -> pd.Dat
         frames.append(ledger)
     if not frames:
         raise ValueError(f"{path}/{SWEEP_FILE} lists no cells")
-    frame = pd.concat(_unify_categories(frames), ignore_index=True)
+    frame = pd.concat(unify_categories(frames), ignore_index=True)
     frame.attrs["cell_columns"] = cell_columns
     return frame
 

@@ -87,7 +87,7 @@ def crew_transitions(scenario: Scenario, actor_index: int, seed: int) -> np.ndar
     return drawn
 
 
-def periodic_failures(scenario: Scenario, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def study_mode_failures(scenario: Scenario, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Study mode: every robot fails every ``every_ticks``; types uniform.
 
     Returns ticks, robot indices and subtask indices, in calendar order (robots in

@@ -6,7 +6,7 @@ import numpy as np
 
 from policies.base import Setting
 from policies.lanes import OneLane
-from policies.linucb import RidgeLanes, _masked_argmax
+from policies.linucb import RidgeLanes, masked_argmax
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec, with_intercept
 
@@ -59,7 +59,7 @@ class GreedyLanes:
     def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
         X = with_intercept(contexts, self.intercept)
         self.last_scores = self.model.mean(subtasks, X)
-        greedy = _masked_argmax(self.last_scores, available)
+        greedy = masked_argmax(self.last_scores, available)
         R, n = self.last_scores.shape
         actors = greedy.copy()
         probabilities = np.empty(R)

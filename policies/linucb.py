@@ -67,7 +67,7 @@ class RidgeLanes:
         self.theta[idx] = (Ainv * b[:, None, :]).sum(axis=-1)
 
 
-def _masked_argmax(scores: np.ndarray, available: np.ndarray | None) -> np.ndarray:
+def masked_argmax(scores: np.ndarray, available: np.ndarray | None) -> np.ndarray:
     """Per lane, the best available actor; ties go to the lowest index."""
     if available is not None:
         scores = np.where(available, scores, -np.inf)
@@ -110,7 +110,7 @@ class DisjointLanes:
         X = with_intercept(contexts, self.intercept)
         mean, var = self.model.mean_and_variance(subtasks, X)
         self.last_scores = mean + self.alpha * np.sqrt(var, out=var)
-        return _masked_argmax(self.last_scores, available), np.ones(len(mean))
+        return masked_argmax(self.last_scores, available), np.ones(len(mean))
 
     def update_lanes(self, subtasks, z, contexts, actors, rewards):
         x = with_intercept(contexts[self.model.rr, actors], self.intercept)
@@ -339,7 +339,7 @@ class DiscountedLanes:
         Pg = (self.Pt[rr, j] * g[..., None, :]).sum(axis=-1)
         width2 = self.lam * (g * g).sum(axis=-1) + scale * scale * (g * Pg).sum(axis=-1)
         self.last_scores = mean + self.alpha * np.sqrt(np.maximum(width2, 0.0))
-        return _masked_argmax(self.last_scores, available), np.ones(len(X))
+        return masked_argmax(self.last_scores, available), np.ones(len(X))
 
     def update_lanes(self, subtasks, z, contexts, actors, rewards):
         rr, j, a = self.rr, subtasks, actors

@@ -7,7 +7,7 @@ from scipy.special import ndtr
 
 from policies.base import Setting
 from policies.lanes import OneLane
-from policies.linucb import RidgeLanes, _masked_argmax
+from policies.linucb import RidgeLanes, masked_argmax
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec, with_intercept
 
@@ -31,7 +31,7 @@ def choice_probabilities(
 
     Lane r's scores are ``N(mean[r, a], sd[r, a]^2)`` (shapes ``(R, n)``); only the
     actors with ``available[r, a]`` compete. Deterministic scores (``sd = 0``) tie
-    towards the lower index, as :func:`policies.linucb._masked_argmax` does. For a
+    towards the lower index, as :func:`policies.linucb.masked_argmax` does. For a
     chosen actor c with ``sd_c > 0`` the probability is
 
         int phi((x - m_c) / s_c) / s_c * prod_{j != c} Phi((x - m_j) / s_j) dx
@@ -204,7 +204,7 @@ class ThompsonLanes:
         R, n = mean.shape
         noise = np.stack([rng.standard_normal(n) for rng in self.rngs])
         self.last_scores = mean + sd * noise
-        actors = _masked_argmax(self.last_scores, available)
+        actors = masked_argmax(self.last_scores, available)
         mask = np.ones((R, n), dtype=bool) if available is None else available
         return actors, choice_probabilities(mean, sd, mask, actors)
 

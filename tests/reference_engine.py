@@ -24,10 +24,10 @@ from mission.engine.model import (
     observation_noise,
 )
 from mission.engine.rows import PolicyRows, RunResult, assemble, trace
-from mission.world import World, periodic_failures, run_seed
+from mission.world import World, run_seed, study_mode_failures
 
 
-class PeriodicRobot:
+class StudyModeRobot:
     """A robot that fails every ``every_ticks`` and asks the dispatcher for help."""
 
     def __init__(self, env: simpy.Environment, index: int, failures, dispatch):
@@ -47,7 +47,7 @@ def run_live(scenario: Scenario, run: int, model: RequestModel | None = None) ->
     """Each policy in its own SimPy world, requests resolved live."""
     model = model or RequestModel(scenario)
     seed = run_seed(scenario.seed, run)
-    ticks_all, robots_all, types_all = periodic_failures(scenario, seed)
+    ticks_all, robots_all, types_all = study_mode_failures(scenario, seed)
     noise = observation_noise(scenario, seed, len(ticks_all), model.n_actors)
     hpt = scenario.clock.hours_per_tick
     drift_path = None if scenario.drift is None else DriftPath(scenario, model.population, seed)
@@ -70,7 +70,7 @@ def run_live(scenario: Scenario, run: int, model: RequestModel | None = None) ->
 
         for r in range(len(scenario.failures.robots)):
             mine = robots_all == r
-            PeriodicRobot(
+            StudyModeRobot(
                 world.env,
                 r,
                 zip(ticks_all[mine].tolist(), types_all[mine].tolist(), strict=True),

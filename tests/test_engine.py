@@ -13,7 +13,7 @@ from mission import ledger
 from mission.engine.model import RequestModel, build_tape
 from mission.engine.runner import run_engine
 from mission.study import run_study
-from mission.world import periodic_failures, run_seed, simulate_world
+from mission.world import run_seed, simulate_world, study_mode_failures
 from policies.base import BaseSelector, Decision
 from policies.registry import register
 
@@ -113,7 +113,7 @@ def test_ledger_loads_in_one_call_with_documented_columns(tmp_path):
     for column in df.columns:
         stem = column.split("_")[0] + "_" if column.startswith(("z_", "x_")) else column
         assert f"`{stem}" in doc, f"column {column} is not documented in docs/ledger.md"
-    events = len(periodic_failures(scenario, run_seed(scenario.seed, 0))[0])
+    events = len(study_mode_failures(scenario, run_seed(scenario.seed, 0))[0])
     assert len(df) == events * len(scenario.policies) * scenario.runs
     assert (df.groupby(["run", "policy", "event"]).size() == 1).all()  # one actor per event
     assert (df["regret"] >= 0).all()
@@ -124,7 +124,7 @@ def _omniscient_counts(scenario, run):
     """The informed table, transcribed from model-spec section 6 independently."""
     model = RequestModel(scenario)
     seed = run_seed(scenario.seed, run)
-    ticks, _, types = periodic_failures(scenario, seed)
+    ticks, _, types = study_mode_failures(scenario, seed)
     tape = build_tape(
         model, simulate_world(scenario, seed, scenario.clock.duration_ticks), ticks, types
     )

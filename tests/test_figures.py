@@ -124,14 +124,14 @@ def test_relative_regret_ticks_are_short_and_never_overlap(tmp_path, monkeypatch
     assert "default | base" in texts and "proficiency_cap=2 | +proficiency" in texts
     angle = ax.get_xticklabels()[0].get_rotation()
     assert angle > 0, "twelve long labels need rotating"
-    assert not figures._overlapping(fig, ax, angle)
+    assert not figures.tick_labels_overlap(fig, ax, angle)
     plt.close(fig)
 
 
 def test_fit_tick_labels_keeps_short_labels_horizontal():
     import matplotlib.pyplot as plt
 
-    from analysis.figures import _overlapping, fit_tick_labels
+    from analysis.figures import fit_tick_labels, tick_labels_overlap
 
     fig, ax = plt.subplots(figsize=(6, 3))
     ax.bar(range(3), [1, 2, 3])
@@ -139,7 +139,7 @@ def test_fit_tick_labels_keeps_short_labels_horizontal():
     assert fit_tick_labels(fig, ax) == 0.0
     ax.set_xticks(range(3), ["a very long label " * 3] * 3)
     angle = fit_tick_labels(fig, ax)
-    assert angle > 0 and not _overlapping(fig, ax, angle)
+    assert angle > 0 and not tick_labels_overlap(fig, ax, angle)
     plt.close(fig)
 
 

@@ -1,4 +1,4 @@
-"""Folder names of sweep cells (mission.config.sweep._slug and expand_sweep).
+"""Folder names of sweep cells (mission.config.sweep.value_slug and expand_sweep).
 
 Names must be informative for list and mapping values, safe on every file
 system, short, and distinct across cells.
@@ -13,7 +13,7 @@ import pytest
 from conftest import small_scenario
 
 from mission.config import expand_sweep, load_scenario
-from mission.config.sweep import _grid_slugs, _slug
+from mission.config.sweep import grid_slugs, value_slug
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 SAFE = re.compile(r"^[A-Za-z0-9._+=-]+$")
@@ -24,20 +24,26 @@ def _names(grid: dict) -> list[str]:
 
 
 def test_empty_mapping_is_default_and_mappings_are_key_value():
-    assert _slug({}) == "default"
-    assert _slug({"proficiency_cap": 2.0}) == "proficiency_cap-2"
-    assert _slug({"crew": 2, "ground": 2}) == "crew-2+ground-2"
-    assert _slug({"proficiency_step": 0.01}) == "proficiency_step-0.01"
+    assert value_slug({}) == "default"
+    assert value_slug({"proficiency_cap": 2.0}) == "proficiency_cap-2"
+    assert value_slug({"crew": 2, "ground": 2}) == "crew-2+ground-2"
+    assert value_slug({"proficiency_step": 0.01}) == "proficiency_step-0.01"
 
 
 def test_lists_are_joined_by_plus():
-    assert _slug(["time_awake", "stress"]) == "time_awake+stress"
-    assert _slug([]) == "empty"
+    assert value_slug(["time_awake", "stress"]) == "time_awake+stress"
+    assert value_slug([]) == "empty"
 
 
 def test_scalars_keep_their_old_names():
     # Existing sweep folders of scalar values must still be found by --resume.
-    assert [_slug(v) for v in (1, 2.5, "abc", None, True)] == ["1", "2.5", "abc", "null", "true"]
+    assert [value_slug(v) for v in (1, 2.5, "abc", None, True)] == [
+        "1",
+        "2.5",
+        "abc",
+        "null",
+        "true",
+    ]
 
 
 def test_sweep_over_humans_mappings():
@@ -57,12 +63,12 @@ def test_long_values_fall_back_to_grid_index():
 
 def test_colliding_slugs_get_their_index():
     # "a b" and "a_b" both sanitise to a_b; each gets its position in the grid.
-    assert _grid_slugs(["a b", "a_b", "c"]) == ["a_b-0", "a_b-1", "c"]
+    assert grid_slugs(["a b", "a_b", "c"]) == ["a_b-0", "a_b-1", "c"]
     # A suffixed slug that equals another value's own slug is disambiguated again.
-    slugs = _grid_slugs(["a b", "a_b", "a_b-1"])
+    slugs = grid_slugs(["a b", "a_b", "a_b-1"])
     assert len(set(slugs)) == 3
     # The same mapping written twice (2 and 2.0) names two folders, not one.
-    assert _grid_slugs([{"cap": 2}, {"cap": 2.0}]) == ["cap-2-0", "cap-2-1"]
+    assert grid_slugs([{"cap": 2}, {"cap": 2.0}]) == ["cap-2-0", "cap-2-1"]
 
 
 def test_same_value_twice_in_grid_gives_distinct_cells():

@@ -234,7 +234,7 @@ class Scenario(Strict):
 def events_per_run_bound(s: Scenario) -> float:
     """An upper estimate of one run's assignment events (per policy).
 
-    Periodic mode: one per robot every ``every_ticks`` ticks. Task mode: at most one
+    Study mode: one per robot every ``every_ticks`` ticks. Task mode: at most one
     per subtask a robot can do in the mission (mission minutes / the shortest mean
     subtask duration, x 4 for the spread of the duration draws).
     """

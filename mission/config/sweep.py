@@ -64,7 +64,7 @@ def _slug_part(value: Any) -> str:
     return _slug_text(value if isinstance(value, str) else json.dumps(value))
 
 
-def _slug(value: Any) -> str:
+def value_slug(value: Any) -> str:
     """Folder-name text of one swept value.
 
     Scalars keep the text they always had (existing sweep folders still resume);
@@ -77,14 +77,14 @@ def _slug(value: Any) -> str:
     return _ascii_safe(text, "-.").strip("_") or "x"
 
 
-def _grid_slugs(values: list[Any]) -> list[str]:
+def grid_slugs(values: list[Any]) -> list[str]:
     """One distinct, short slug per value of one grid key.
 
     A slug longer than ``_SLUG_MAX`` becomes the value's grid index (``v0``, ``v1``;
     sweep.csv still holds the full value); two values with the same slug get their
     index appended so their cells never share a folder.
     """
-    slugs = [_slug(v) for v in values]
+    slugs = [value_slug(v) for v in values]
     slugs = [s if len(s) <= _SLUG_MAX else f"v{i}" for i, s in enumerate(slugs)]
     # Repeated: a suffixed slug may equal another value's own slug ("a_b-1").
     # Compared without case: on macOS and Windows "A" and "a" are one folder.
@@ -106,7 +106,7 @@ def expand_sweep(scenario: Scenario) -> list[Cell]:
         return [Cell("", {}, scenario)]
     grid = scenario.sweep.grid
     keys = list(grid)
-    slugs = {k: _grid_slugs(grid[k]) for k in keys}
+    slugs = {k: grid_slugs(grid[k]) for k in keys}
     cells = []
     seen: set[str] = set()
     # Indices rather than values: the same value may appear twice in a key's list.

@@ -78,7 +78,7 @@ class Clock(Strict):
 
 
 class SubtaskType(Strict):
-    """A subtask type. The task-mode fields are ignored in periodic mode."""
+    """A subtask type. The task-mode fields are ignored in study mode."""
 
     name: Name
     # 0.6 seconds to a year: task mode simulates mission minutes / this many subtasks

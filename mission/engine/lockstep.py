@@ -28,7 +28,7 @@ from mission.engine.model import (
 )
 from mission.engine.rows import PolicyRows, RunResult, assemble, trace
 from mission.ledger import hand_prior
-from mission.world import periodic_failures, policy_stream, run_seed, simulate_world
+from mission.world import policy_stream, run_seed, simulate_world, study_mode_failures
 from policies import registry
 from policies.lanes import LaneSelector, lanes_of
 
@@ -75,7 +75,7 @@ def run_block(
     tapes, types, noises = [], [], []
     ticks = robots = None
     for seed in seeds:
-        ticks, robots, run_types = periodic_failures(scenario, seed)
+        ticks, robots, run_types = study_mode_failures(scenario, seed)
         histories = simulate_world(scenario, seed, scenario.clock.duration_ticks)
         tape = build_tape(model, histories, ticks, run_types)
         if scenario.drift is not None:
