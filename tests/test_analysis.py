@@ -460,6 +460,7 @@ def test_label_columns_add_counts_only_to_tell_cells_apart():
     assert label_columns(cells.drop(columns="actors.crew")) == ["n_actors", "n_subtasks"]
 
 
+@pytest.mark.slow
 def test_package_names_are_the_functions_whatever_was_imported_first():
     import importlib
     import subprocess

@@ -6,6 +6,7 @@ import json
 import signal
 
 import pandas as pd
+import pytest
 import yaml
 
 from mission.cli import main
@@ -27,6 +28,7 @@ def _write(tmp_path, data=SCENARIO):
     return path
 
 
+@pytest.mark.slow
 def test_run_writes_ledger_summary_resolved_scenario_and_figures(tmp_path, capsys):
     out = tmp_path / "out"
     assert main([str(_write(tmp_path)), "--out", str(out), "--jobs", "1"]) == 0
@@ -79,6 +81,7 @@ def test_policies_and_schema(capsys):
     assert "actors" in schema["properties"] and "policies" in schema["properties"]
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_the_analysis_still_leaves_the_whole_ledger(tmp_path, capsys, monkeypatch):
     from mission import cli
 

@@ -16,6 +16,7 @@ from analysis.load import frame_from_columns, read_ledger
 from mission.study import run_study
 
 
+@pytest.mark.slow
 def test_sequential_process_pool_and_dask_cluster_write_identical_ledgers(tmp_path):
     distributed = pytest.importorskip("distributed")
     scenario = small_scenario(

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 from conftest import small_scenario
 from reference_engine import run_live
 
@@ -93,6 +94,7 @@ def test_fast_formatter_matches_pandas():
     assert ledger.format_rows(columns) == ledger.to_csv_text(columns, header=False)
 
 
+@pytest.mark.slow
 def test_same_seed_same_ledger_with_one_and_two_workers(tmp_path):
     scenario = small_scenario(runs=4)
     run_study(scenario, tmp_path / "one", jobs=1)

@@ -40,6 +40,7 @@ def _check(paths):
             assert b"<svg" in path.read_bytes()[:2000]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("with_trace", [True, False])
 def test_study_figures(tmp_path, with_trace):
     ledger = make_ledger(runs=4, events=150)
@@ -143,6 +144,7 @@ def test_fit_tick_labels_keeps_short_labels_horizontal():
     plt.close(fig)
 
 
+@pytest.mark.slow
 def test_figures_from_a_report_equal_figures_computed_afresh(tmp_path):
     # the CLI hands write_figures the ledger and analyze()'s report; the files must
     # be the bytes write_figures makes on its own from the folder

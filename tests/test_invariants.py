@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -80,6 +81,7 @@ def expected_events(s: Scenario) -> int:
     return (ticks // s.failures.every_ticks) * len(s.failures.robots)
 
 
+@pytest.mark.slow
 @settings(
     max_examples=25,
     deadline=None,

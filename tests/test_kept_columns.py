@@ -63,6 +63,7 @@ def test_resumed_runs_are_not_kept(tmp_path):
     assert report.take_kept() is None
 
 
+@pytest.mark.slow
 def test_run_and_analyze_write_identical_summary_and_figures(tmp_path, capsys):
     scenario = {
         "name": "kept",
@@ -154,6 +155,7 @@ def test_column_store_gives_up_past_its_budget():
     assert store.columns(2) is None and store.nbytes == 0
 
 
+@pytest.mark.slow
 def test_a_ledger_joined_in_the_background_is_the_same_file(tmp_path):
     scenario = small_scenario(policies=POLICIES, runs=4)
     run_study(scenario, tmp_path / "now", jobs=2)

@@ -49,6 +49,7 @@ def random_case(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float
     return v, p / p.sum(), float(rng.choice([0.005, 0.05, 0.3, 1.0, 3.0]))
 
 
+@pytest.mark.slow
 def test_index_matches_brute_force() -> None:
     rng = np.random.default_rng(20130601)
     boundary_seen = interior_seen = 0
@@ -361,6 +362,7 @@ def assert_same(got: tuple[np.ndarray, np.ndarray], want: tuple[np.ndarray, np.n
     assert np.array_equal(got[1], want[1], equal_nan=True)
 
 
+@pytest.mark.slow
 def test_solver_bitwise_equal_to_reference() -> None:
     rng = np.random.default_rng(20240601)
     regimes = np.zeros(3, dtype=int)  # closed form, Newton, warm-started Newton

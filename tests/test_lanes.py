@@ -56,6 +56,7 @@ def test_block_order_does_not_matter():
         assert ledger.format_rows(a.columns) == ledger.format_rows(b.columns)
 
 
+@pytest.mark.slow
 def test_native_lanes_match_scalar_lanes_on_a_random_stream():
     """Each native lane implementation against R ordinary selectors, bit for bit."""
     rng = np.random.default_rng(3)

@@ -257,6 +257,7 @@ def test_thompson_probability_of_a_nan_score_is_nan_not_garbage() -> None:
     assert np.isnan(p[0]) and 0 < p[1] < 1
 
 
+@pytest.mark.slow
 def test_thompson_reported_probability_is_choice_frequency() -> None:
     n = 3
     policy = registry.make("lints", {})

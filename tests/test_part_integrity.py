@@ -343,6 +343,7 @@ def test_planning_memory_does_not_grow_with_runs(tmp_path):
     assert peaks[1_000_000] < peaks[10] + 2**20, peaks
 
 
+@pytest.mark.slow
 def test_a_part_copied_between_sweep_cells_is_rerun(tmp_path):
     """The same run of two cells: the checksum covers the cell, so a swap is caught."""
     sweep = {"grid": {"humans": [{}, {"proficiency_cap": 2.0}]}}  # same rows, other values

@@ -106,6 +106,7 @@ def test_a_policy_rows_do_not_depend_on_the_other_policies(mode: str, name: str)
         assert rows[name] == alone, f"{name}'s rows changed with policies {names}"
 
 
+@pytest.mark.slow
 def test_policy_stream_is_the_same_in_every_process():
     """Python's hash() is salted per process; the label's key must not be."""
     code = (

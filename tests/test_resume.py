@@ -92,6 +92,7 @@ def _resume(scenario: Path, out: Path) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
 def test_ctrl_c_then_resume_is_byte_identical(reference, tmp_path):
     scenario, expected = reference
     out = tmp_path / "out"
@@ -118,6 +119,7 @@ def test_ctrl_c_then_resume_is_byte_identical(reference, tmp_path):
     assert not (out / PARTS).exists()
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_is_byte_identical(reference, tmp_path):
     scenario, expected = reference
     out = tmp_path / "out"
@@ -149,6 +151,7 @@ def test_sigkill_then_resume_is_byte_identical(reference, tmp_path):
     assert not any(f.exists() for f in stale)
 
 
+@pytest.mark.slow
 def test_interrupt_in_process_keeps_finished_runs(tmp_path):
     """jobs=1 (runs in the study's own process): Ctrl-C after k runs keeps exactly k."""
     path = _write(tmp_path, runs=6, clock={"duration_days": 0.1})

@@ -65,6 +65,7 @@ def test_cli_validate_each_file_exit_2(case: str, capsys, monkeypatch):
     assert captured.out == ""
 
 
+@pytest.mark.slow
 def test_cli_subprocess_on_whole_corpus_no_traceback():
     """The real command, in a fresh process (one for the corpus, to keep it fast):
     every file's messages, exit 2, no traceback, nothing on stdout."""
@@ -80,6 +81,7 @@ def test_cli_subprocess_on_whole_corpus_no_traceback():
     assert all(line.split(":", 1)[0] in EXPECTED for line in lines), lines
 
 
+@pytest.mark.slow
 def test_cli_subprocess_one_file_per_process():
     """A few single-file invocations, as a user types them."""
     for case in ("python_tag.yaml", "yaml_syntax.yaml", "unknown_policy.yaml"):
@@ -88,6 +90,7 @@ def test_cli_subprocess_one_file_per_process():
         assert all(e in proc.stderr for e in EXPECTED[case])
 
 
+@pytest.mark.slow
 def test_run_command_rejects_bad_file_before_any_run(tmp_path):
     out = tmp_path / "out"
     proc = _cli("many_errors.yaml", "--out", str(out))
@@ -97,6 +100,7 @@ def test_run_command_rejects_bad_file_before_any_run(tmp_path):
     assert not out.exists(), "nothing may be written for a bad scenario"
 
 
+@pytest.mark.slow
 def test_missing_file_and_folder(tmp_path):
     proc = _cli("validate", str(tmp_path / "nope.yaml"))
     assert proc.returncode == 2
@@ -177,6 +181,7 @@ def test_policy_value_rejected_by_constructor_is_reported(tmp_path, monkeypatch)
         load_scenario(f)
 
 
+@pytest.mark.slow
 def test_cli_override_errors_are_reported(tmp_path):
     good = REPO / "scenarios" / "mars_sol.yaml"
     proc = _cli(str(good), "--runs", "-1", "--out", str(tmp_path / "o"))

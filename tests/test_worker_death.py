@@ -18,6 +18,9 @@ from mission.world import policy_stream, run_seed
 from policies import registry
 from policies.base import BaseSelector, Decision
 
+# every test runs a study whose worker processes die: integration, not unit
+pytestmark = pytest.mark.slow
+
 SEED, RUNS, POISONED = 11, 6, 3
 POISON_LABEL = "_poison_for_test"  # its stream is keyed by its label
 

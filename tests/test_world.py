@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import simpy
 from conftest import small_scenario
 
@@ -38,6 +39,7 @@ def _step_every_tick(P: np.ndarray, ticks: int, rng: np.random.Generator) -> np.
     return states
 
 
+@pytest.mark.slow
 def test_holding_time_sampling_is_the_per_tick_chain():
     """Occupancy and mean sojourn per state match the chain's theory and a per-tick run.
 
