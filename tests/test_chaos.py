@@ -20,7 +20,7 @@ import yaml
 
 from analysis.contract import PARTS_DIR as PARTS
 from analysis.contract import parse_part_name
-from mission.scenario import load_scenario
+from mission.config import load_scenario
 from mission.study import run_study
 
 pytestmark = pytest.mark.slow

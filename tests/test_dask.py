@@ -16,6 +16,7 @@ from analysis.load import frame_from_columns, read_ledger
 from mission.study import run_study
 
 
+@pytest.mark.slow
 def test_sequential_process_pool_and_dask_cluster_write_identical_ledgers(tmp_path):
     distributed = pytest.importorskip("distributed")
     scenario = small_scenario(
@@ -54,7 +55,7 @@ def test_a_study_whose_dask_workers_all_die_stops_after_a_bounded_wait(
 
     from mission import study
     from mission.cli import main
-    from mission.scenario import load_scenario
+    from mission.config import load_scenario
     from mission.study import supervisor
 
     monkeypatch.setattr(supervisor, "DASK_WORKER_WAIT", 2.0)

@@ -9,10 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mission.scenario import CREW_LOCATIONS, Scenario
+from mission.config import CREW_LOCATIONS, Scenario
 from mission.study import run_study
 from policies import registry
 
@@ -20,7 +21,7 @@ from policies import registry
 POLICIES = [n for n in registry.names() if not n.startswith("_")]
 
 # Failure modes covered. Task mode (`failures.mode: tasks`) needs a `tasks:` block
-# (mission.options.Tasks) and has different event semantics (events are the
+# (mission.config.Tasks) and has different event semantics (events are the
 # failures the plans produce, not a fixed grid), so EXPECTED_EVENTS below would
 # need its own count. To add it: put "tasks" here, draw a tasks block in
 # `scenarios()` for that mode, and count events per (run, policy) from the ledger.
@@ -80,6 +81,7 @@ def expected_events(s: Scenario) -> int:
     return (ticks // s.failures.every_ticks) * len(s.failures.robots)
 
 
+@pytest.mark.slow
 @settings(
     max_examples=25,
     deadline=None,

@@ -24,7 +24,7 @@ from analysis.contract import LEDGER_RECORD_FILE, parse_part_name
 from analysis.contract import PARTS_DIR as PARTS
 from mission import ledger, study
 from mission.cli import main
-from mission.scenario import Cell
+from mission.config import Cell
 from mission.study import (
     StudyIncomplete,
     blocks,
@@ -344,6 +344,7 @@ def test_planning_memory_does_not_grow_with_runs(tmp_path):
     assert peaks[1_000_000] < peaks[10] + 2**20, peaks
 
 
+@pytest.mark.slow
 def test_a_part_copied_between_sweep_cells_is_rerun(tmp_path):
     """The same run of two cells: the checksum covers the cell, so a swap is caught."""
     sweep = {"grid": {"humans": [{}, {"proficiency_cap": 2.0}]}}  # same rows, other values

@@ -18,7 +18,7 @@ import yaml
 from analysis.contract import PARTS_DIR as PARTS
 from mission import ledger
 from mission.cli import main
-from mission.scenario import load_scenario
+from mission.config import load_scenario
 from mission.study import StudyError, finished_runs, run_study
 
 RUNS = 32
@@ -93,6 +93,7 @@ def _resume(scenario: Path, out: Path) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
 def test_ctrl_c_then_resume_is_byte_identical(reference, tmp_path):
     scenario, expected = reference
     out = tmp_path / "out"
@@ -119,6 +120,7 @@ def test_ctrl_c_then_resume_is_byte_identical(reference, tmp_path):
     assert not (out / PARTS).exists()
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_is_byte_identical(reference, tmp_path):
     scenario, expected = reference
     out = tmp_path / "out"
@@ -150,6 +152,7 @@ def test_sigkill_then_resume_is_byte_identical(reference, tmp_path):
     assert not any(f.exists() for f in stale)
 
 
+@pytest.mark.slow
 def test_interrupt_in_process_keeps_finished_runs(tmp_path):
     """jobs=1 (runs in the study's own process): Ctrl-C after k runs keeps exactly k."""
     path = _write(tmp_path, runs=6, clock={"duration_days": 0.1})

@@ -12,11 +12,14 @@ import pytest
 import yaml
 
 from mission.cli import main
-from mission.scenario import load_scenario
+from mission.config import load_scenario
 from mission.study import MAX_ATTEMPTS, run_study
 from mission.world import policy_stream, run_seed
 from policies import registry
 from policies.base import BaseSelector, Decision
+
+# every test runs a study whose worker processes die: integration, not unit
+pytestmark = pytest.mark.slow
 
 SEED, RUNS, POISONED = 11, 6, 3
 POISON_LABEL = "_poison_for_test"  # its stream is keyed by its label
