@@ -158,6 +158,20 @@ def _check_structure(text: str, source: str) -> None:
             )
 
 
+def _empty_file(source: str) -> ScenarioError:
+    """A file with no mapping in it: no text, only comments, or a bare document."""
+    return ScenarioError(
+        [
+            Problem(
+                source,
+                None,
+                "",
+                "file is empty (expected a scenario mapping with at least name and actors)",
+            )
+        ]
+    )
+
+
 def read_yaml(path: Path) -> tuple[Any, dict]:
     source = str(path)
     if not path.exists():
@@ -201,16 +215,7 @@ def read_yaml(path: Path) -> tuple[Any, dict]:
     if not text.strip() or all(
         not ln.strip() or ln.lstrip().startswith("#") for ln in text.splitlines()
     ):
-        raise ScenarioError(
-            [
-                Problem(
-                    source,
-                    None,
-                    "",
-                    "file is empty (expected a scenario mapping with at least name and actors)",
-                )
-            ]
-        )
+        raise _empty_file(source)
     try:
         _check_structure(text, source)
         # compose only: builds YAML nodes, never Python objects
@@ -228,16 +233,7 @@ def read_yaml(path: Path) -> tuple[Any, dict]:
     except yaml.YAMLError as exc:
         raise ScenarioError([Problem(source, None, "", f"YAML syntax error: {exc}")]) from None
     if node is None:
-        raise ScenarioError(
-            [
-                Problem(
-                    source,
-                    None,
-                    "",
-                    "file is empty (expected a scenario mapping with at least name and actors)",
-                )
-            ]
-        )
+        raise _empty_file(source)
     problems = _scan_nodes(node, source)
     if problems:
         raise ScenarioError(problems)
