@@ -9,7 +9,6 @@ import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -20,6 +19,7 @@ from mission import ledger
 from mission.cli import main
 from mission.config import load_scenario
 from mission.study import StudyError, finished_runs, run_study
+from tests.study_processes import group_gone, wait_for_parts
 
 RUNS = 32
 SCENARIO = {
@@ -61,28 +61,6 @@ def _start(scenario: Path, out: Path) -> subprocess.Popen:
     )
 
 
-def _wait_for_parts(out: Path, proc: subprocess.Popen, at_least: int) -> int:
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        parts = list((out / PARTS).glob("run-*.csv")) if (out / PARTS).exists() else []
-        if len(parts) >= at_least:
-            return len(parts)
-        assert proc.poll() is None, f"study ended before the signal: {proc.communicate()}"
-        time.sleep(0.02)
-    raise AssertionError("no parts appeared")
-
-
-def _group_gone(pgid: int, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            os.killpg(pgid, 0)
-        except ProcessLookupError:
-            return True
-        time.sleep(0.05)
-    return False
-
-
 def _resume(scenario: Path, out: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "mission.cli", str(scenario), "--out", str(out)]
@@ -98,7 +76,7 @@ def test_ctrl_c_then_resume_is_byte_identical(reference, tmp_path):
     scenario, expected = reference
     out = tmp_path / "out"
     proc = _start(scenario, out)
-    _wait_for_parts(out, proc, 3)
+    wait_for_parts(out, proc, 3)
     os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C does: the whole foreground group
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
@@ -110,7 +88,7 @@ def test_ctrl_c_then_resume_is_byte_identical(reference, tmp_path):
     assert "--resume" in stderr
     # what it says is what is on disk, and the workers stopped with it
     assert kept == finished_runs(load_scenario(scenario), out)
-    assert _group_gone(proc.pid), "worker processes outlived the interrupted study"
+    assert group_gone(proc.pid), "worker processes outlived the interrupted study"
     assert not (out / "ledger.csv").exists()
 
     done = _resume(scenario, out)
@@ -125,11 +103,11 @@ def test_sigkill_then_resume_is_byte_identical(reference, tmp_path):
     scenario, expected = reference
     out = tmp_path / "out"
     proc = _start(scenario, out)
-    _wait_for_parts(out, proc, 4)
+    wait_for_parts(out, proc, 4)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.communicate(timeout=30)
     assert proc.returncode == -signal.SIGKILL
-    assert _group_gone(proc.pid)
+    assert group_gone(proc.pid)
     parts = sorted((out / PARTS).glob("run-*.csv"))
     assert 4 <= len(parts) < RUNS
     # every part under its final name is whole: the same rows as the reference's run

@@ -25,6 +25,7 @@ from mission.config import load_scenario
 from mission.study import StudyError, finished_runs, lock_folder, run_study
 from policies import registry
 from policies.base import BaseSelector, Decision
+from tests.study_processes import group_gone, wait_for_parts
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = {
@@ -67,27 +68,6 @@ def _start(*args: str) -> subprocess.Popen:
 
 def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     return subprocess.run(_cmd(*args), capture_output=True, text=True, env=_env(), timeout=timeout)
-
-
-def _wait_for_parts(out: Path, proc: subprocess.Popen, at_least: int) -> None:
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        if (out / PARTS).exists() and len(list((out / PARTS).glob("run-*.csv"))) >= at_least:
-            return
-        assert proc.poll() is None, f"study ended too soon: {proc.communicate()}"
-        time.sleep(0.02)
-    raise AssertionError("no parts appeared")
-
-
-def _group_gone(pgid: int, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            os.killpg(pgid, 0)
-        except ProcessLookupError:
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def _parts(out: Path) -> dict[str, bytes]:
@@ -179,7 +159,7 @@ def test_ctrl_c_with_one_job_then_the_printed_hint_run_verbatim_completes_the_st
     out = tmp_path / "out"
     # overrides the hint used to drop: the folder must remember them
     proc = _start(str(path), "--out", str(out), "--jobs", "1", "--runs", "48", "--seed", "5")
-    _wait_for_parts(out, proc, 2)
+    wait_for_parts(out, proc, 2)
     os.killpg(proc.pid, signal.SIGINT)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
@@ -201,13 +181,13 @@ def test_sigterm_stops_the_workers_and_keeps_the_finished_runs(tmp_path):
     path = _write(tmp_path)
     out = tmp_path / "out"
     proc = _start(str(path), "--out", str(out), "--jobs", "2", "--no-figures")
-    _wait_for_parts(out, proc, 1)
+    wait_for_parts(out, proc, 1)
     os.kill(proc.pid, signal.SIGTERM)  # the parent alone, as a batch system may do
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 143, stderr
     assert "Traceback" not in stderr, stderr
     assert "terminated (SIGTERM): " in stderr and "continue with: mission-sim --resume" in stderr
-    assert _group_gone(proc.pid), "worker processes outlived the terminated study"
+    assert group_gone(proc.pid), "worker processes outlived the terminated study"
     assert 1 <= finished_runs(load_scenario(path), out) < SCENARIO["runs"]
     assert not (out / "ledger.csv").exists()
 
@@ -284,13 +264,13 @@ def test_a_parent_killed_alone_leaves_no_worker_behind_and_its_folder_resumes(tm
     path = _write(tmp_path)
     out = tmp_path / "out"
     proc = _start(str(path), "--out", str(out), "--jobs", "2", "--no-figures")
-    _wait_for_parts(out, proc, 1)
+    wait_for_parts(out, proc, 1)
     os.kill(proc.pid, signal.SIGKILL)  # the parent only: no clean-up of its own runs
     proc.communicate(timeout=30)
     try:
         # the workers die with it (they would otherwise hold the folder's lock and
         # keep writing parts into it)
-        assert _group_gone(proc.pid), "worker processes outlived their killed parent"
+        assert group_gone(proc.pid), "worker processes outlived their killed parent"
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
