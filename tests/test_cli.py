@@ -88,7 +88,7 @@ def test_ctrl_c_during_the_analysis_still_leaves_the_whole_ledger(tmp_path, caps
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli, "_analyze_folder", interrupted)
+    monkeypatch.setattr(cli.analyze, "analyze_folder", interrupted)
     out = tmp_path / "out"
     assert main([str(_write(tmp_path)), "--out", str(out), "--jobs", "2"]) == 130
     err = capsys.readouterr().err
@@ -110,7 +110,7 @@ def test_a_ledger_its_own_analysis_refuses_ends_the_run_with_a_message(
     def refused(folder, *args, **kwargs):
         raise LedgerError(folder / "ledger.csv", 7, "a line with 27 fields (the header has 26)")
 
-    monkeypatch.setattr(cli, "_analyze_folder", refused)
+    monkeypatch.setattr(cli.analyze, "analyze_folder", refused)
     out = tmp_path / "out"
     assert main([str(_write(tmp_path)), "--out", str(out), "--no-figures"]) == 1
     err = capsys.readouterr().err

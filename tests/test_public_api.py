@@ -15,7 +15,9 @@ import mission
 
 def _import_every_submodule() -> list[str]:
     names = [
-        info.name for info in pkgutil.walk_packages(mission.__path__, prefix=f"{mission.__name__}.")
+        info.name
+        for info in pkgutil.walk_packages(mission.__path__, prefix=f"{mission.__name__}.")
+        if not info.name.endswith(".__main__")  # `python -m` entry points run on import
     ]
     for name in names:
         importlib.import_module(name)

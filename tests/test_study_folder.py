@@ -334,7 +334,7 @@ def test_sigterm_during_analyze_says_so_and_frees_the_folder(tmp_path, capsys, m
     def terminated(*args, **kwargs):
         raise Terminated
 
-    monkeypatch.setattr(cli, "_analyze_folder", terminated)
+    monkeypatch.setattr(cli.analyze, "analyze_folder", terminated)
     (tmp_path / "ledger.csv").write_text("")  # a result folder (analyze refuses others first)
     assert main(["analyze", str(tmp_path), "--no-figures"]) == 143
     err = capsys.readouterr().err

@@ -1,0 +1,90 @@
+"""The ``mission-sim`` command.
+
+    mission-sim SCENARIO.yaml [--runs N] [--seed S] [--out DIR] [--jobs J]
+                              [--resume] [--force] [--scheduler ADDR] [--no-figures]
+    mission-sim resume DIR [--jobs J] [--scheduler ADDR] [--no-figures]
+    mission-sim validate SCENARIO.yaml [MORE.yaml ...]
+    mission-sim schema
+    mission-sim policies
+    mission-sim analyze RESULT_DIR [--no-figures] [--overwrite]
+
+Exit codes: 0 done; 1 some runs failed or the study is incomplete; 2 bad input
+(scenario, options, output folder, a folder another study holds); 130 interrupted
+(SIGINT) and 143 terminated (SIGTERM): finished runs are kept, continue with
+``mission-sim resume DIR``.
+
+One module per group of commands; each has ``add_commands(subparsers)``, which
+adds its subcommands and returns their handlers, ``handler(args, out, err) -> int``.
+A new command is a new module listed in ``_COMMAND_MODULES``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+
+from rich.console import Console
+
+from mission.cli import analyze, info, run
+from mission.cli.common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED_RUNS,
+    EXIT_INTERRUPTED,
+    EXIT_TERMINATED,
+    Parser,
+    interrupt_code,
+    resume_hint,
+    say,
+    sigterm_as_interrupt,
+    stopped,
+)
+from mission.config import ScenarioError
+
+__all__ = [
+    "EXIT_BAD_INPUT",
+    "EXIT_FAILED_RUNS",
+    "EXIT_INTERRUPTED",
+    "EXIT_TERMINATED",
+    "build_parser",
+    "main",
+    "resume_hint",
+]
+
+_COMMAND_MODULES = (run, info, analyze)
+
+
+def _parser_and_handlers() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
+    parser = Parser(
+        prog="mission-sim", description="Robots on a Mars mission: whom to ask for help."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    handlers: dict[str, Callable] = {}
+    for module in _COMMAND_MODULES:
+        handlers.update(module.add_commands(sub))
+    return parser, handlers
+
+
+def build_parser() -> argparse.ArgumentParser:
+    return _parser_and_handlers()[0]
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser, handlers = _parser_and_handlers()
+    if argv and argv[0] not in handlers and argv[0] not in ("-h", "--help"):
+        argv.insert(0, "run")  # also `mission-sim --resume --out DIR`
+    args = parser.parse_args(argv)
+    # rich wraps to 80 columns when output is not a terminal; tables need more
+    out = Console() if sys.stdout.isatty() else Console(width=132)
+    err = Console(stderr=True) if sys.stderr.isatty() else Console(stderr=True, width=132)
+    try:
+        with sigterm_as_interrupt():
+            return handlers[args.command](args, out, err)
+    except ScenarioError as exc:
+        for problem in exc.problems:
+            say(str(problem))
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt as exc:
+        say(f"{stopped(exc)} (nothing was running)")
+        return interrupt_code(exc)

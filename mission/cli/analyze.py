@@ -1,0 +1,152 @@
+"""``mission-sim analyze``: a result folder's report, summary and figures from its
+ledgers alone (also the last step of ``run``)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from collections.abc import Callable
+from pathlib import Path
+
+from rich.console import Console
+
+from mission.cli.common import EXIT_BAD_INPUT, interrupt_code, say, stopped
+
+
+def add_commands(sub) -> dict[str, Callable]:
+    ana = sub.add_parser("analyze", help="analyse a result folder from its ledgers alone")
+    ana.add_argument("result", type=Path)
+    ana.add_argument("--no-figures", action="store_true")
+    ana.add_argument(
+        "--overwrite",
+        action="store_true",
+        # no file names from analysis.contract here: importing it brings in pandas,
+        # which validate, schema and policies do not need
+        help="replace a summary.csv that differs (default: write summary.analyze.csv beside it)",
+    )
+    return {"analyze": analyze_command}
+
+
+def analyze_folder(
+    folder: Path, out: Console, figures: bool, kept: dict | None = None, own: bool = True
+) -> None:
+    """Report, summary.csv and figures; ``kept``: the study's columns in memory, if any.
+
+    Without them, a study's ledger is read once, a group of runs at a time, for both
+    the report and the figures, and checked on the way (``analysis.checked.LedgerError``
+    if it cannot be trusted, before anything is printed or written). ``own``: the
+    summary is the study's own (a run writing it, or ``analyze --overwrite``);
+    otherwise a summary.csv with other contents is left as it is and the summary
+    goes beside it, into ``SUMMARY_BESIDE_FILE``.
+    """
+    import analysis
+    from analysis.contract import SUMMARY_BESIDE_FILE, SUMMARY_FILE
+    from analysis.digest import digest_frame
+    from analysis.load import frame_from_columns
+    from analysis.report import render, summary_matches
+    from mission.ledger import atomic_write
+
+    settings = analysis_settings(folder)
+    digest = digest_frame(frame_from_columns(kept)) if kept is not None else None
+    report = analysis.analyze(folder, digest=digest, **settings)
+    render(report, out)
+    summary = getattr(report, "summary", None)
+    if summary is not None:
+        target = folder / SUMMARY_FILE
+        if not own:
+            same = summary_matches(summary, target)
+            if same:
+                target = None  # the study's file says the same: left untouched
+            elif same is False:
+                target = folder / SUMMARY_BESIDE_FILE
+                say(
+                    f"{folder / SUMMARY_FILE} differs from the summary recomputed from the "
+                    f"ledger and is kept as it is; the recomputed summary is in {target} "
+                    f"(replace {SUMMARY_FILE} with: mission-sim analyze {folder} --overwrite)"
+                )
+        if target is not None:
+            atomic_write(target, summary.to_csv(index=False, lineterminator="\n"))
+    if figures:
+        paths = analysis.write_figures(folder, report=report, **settings)
+        if paths:
+            out.print(f"{len(paths)} figure file(s) written to {folder}", highlight=False)
+
+
+def analysis_settings(folder: Path) -> dict:
+    """The scenario's ``analysis`` block (crossover pair, z), from the saved resolved file.
+
+    Only the YAML is read (no validation), so an analyst's folder of CSVs with a
+    hand-edited or missing scenario file still analyses with the defaults.
+    """
+    import yaml
+
+    from analysis.contract import RESOLVED_SCENARIO_FILE
+
+    resolved = folder / RESOLVED_SCENARIO_FILE
+    try:
+        block = (yaml.safe_load(resolved.read_text()) or {}).get("analysis") or {}
+    except (OSError, yaml.YAMLError, AttributeError):
+        return {}
+    names = {"crossover_policy": "policy", "crossover_reference": "reference", "z": "z"}
+    return {names[k]: v for k, v in block.items() if k in names and v is not None}
+
+
+def analyze_command(args: argparse.Namespace, out: Console, err: Console) -> int:
+    from analysis.contract import LEDGER_FILE
+    from mission.study import StudyError, lock_folder
+
+    result = args.result
+    if not result.exists():
+        say(f"{result}: no such result folder")
+        return EXIT_BAD_INPUT
+    if not result.is_dir():
+        say(
+            f"{result}: a file, not a result folder (analyze takes the folder a study "
+            f"wrote, the one holding {LEDGER_FILE}: mission-sim analyze {result.parent})"
+        )
+        return EXIT_BAD_INPUT
+    # it writes summary.csv and figures: not while a study writes this folder
+    try:
+        lock = lock_folder(result, study=False)
+    except StudyError as exc:
+        say(str(exc))
+        return EXIT_BAD_INPUT
+    try:
+        return _analyze_locked(args, result, out)
+    finally:
+        lock.release()
+
+
+def _analyze_locked(args: argparse.Namespace, result: Path, out: Console) -> int:
+    from analysis.checked import LedgerError
+    from analysis.contract import LEDGER_NAMES, PARTS_DIR, SWEEP_FILE
+    from analysis.load import is_sweep
+
+    if not is_sweep(result) and not any((result / name).is_file() for name in LEDGER_NAMES):
+        hint = (
+            f"; its finished runs are under {PARTS_DIR}/ (the study did not finish: continue "
+            f"it with --resume: mission-sim resume {shlex.quote(str(result))})"
+            if (result / PARTS_DIR).is_dir()
+            else ""
+        )
+        say(f"{result}: no {', '.join(LEDGER_NAMES)} or {SWEEP_FILE}: not a result folder{hint}")
+        return EXIT_BAD_INPUT
+    try:
+        analyze_folder(result, out, figures=not args.no_figures, own=args.overwrite)
+    except LedgerError as exc:
+        say(f"{exc}; nothing analysed (the ledger is refused, not repaired)")
+        return EXIT_BAD_INPUT
+    except (FileNotFoundError, ValueError) as exc:
+        say(f"{result}: {exc}")
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        name = f"{exc.filename}: " if exc.filename else ""
+        say(f"{result}: {name}{exc.strerror or exc}")
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt as exc:
+        say(
+            f"{stopped(exc)} during the analysis; the ledgers are untouched; "
+            f"run it again with: mission-sim analyze {shlex.quote(str(result))}"
+        )
+        return interrupt_code(exc)
+    return 0

@@ -1,0 +1,295 @@
+"""``mission-sim run`` and ``mission-sim resume``: a study, then its analysis."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import shlex
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from rich.console import Console
+
+from mission.cli import analyze as analyze_command
+from mission.cli.common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED_RUNS,
+    ignoring_sigint,
+    incomplete,
+    interrupt_code,
+    resume_hint,
+    say,
+    stopped,
+)
+from mission.config import expand_sweep, load_scenario
+
+
+def add_commands(sub) -> dict[str, Callable]:
+    run = sub.add_parser("run", help="run a scenario (the default command)")
+    run.add_argument(
+        "scenario",
+        type=Path,
+        nargs="?",
+        help="scenario YAML file (with --resume --out DIR: omit it, DIR's own is used)",
+    )
+    run.add_argument("--runs", type=int, help="number of Monte Carlo runs (overrides the file)")
+    run.add_argument("--seed", type=int, help="study seed (overrides the file)")
+    run.add_argument("--out", type=Path, help="output folder (default results/<scenario name>)")
+    run.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
+    run.add_argument("--resume", action="store_true", help="run only the runs missing from --out")
+    run.add_argument("--force", action="store_true", help="overwrite another study's results")
+    run.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
+    run.add_argument("--no-figures", action="store_true", help="skip writing figures")
+    res = sub.add_parser(
+        "resume", help="continue the study in a results folder, with its own scenario and settings"
+    )
+    res.add_argument("folder", type=Path, help="the study's output folder")
+    res.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
+    res.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
+    return {"run": run_command, "resume": resume_command}
+
+
+def resume_command(args: argparse.Namespace, out: Console, err: Console) -> int:
+    """``resume DIR`` is ``run --resume --out DIR`` with the folder's own scenario."""
+    args = argparse.Namespace(
+        **vars(args), scenario=None, out=args.folder, resume=True, force=False
+    )
+    args.runs = args.seed = None
+    return run_command(args, out, err)
+
+
+def _overrides(args: argparse.Namespace) -> dict:
+    overrides = {}
+    if args.runs is not None:
+        overrides["runs"] = args.runs
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    return overrides
+
+
+def run_command(args: argparse.Namespace, out: Console, err: Console) -> int:
+    from mission.study import StudyError, lock_folder
+
+    if args.jobs is not None and args.jobs < 1:
+        say(f"--jobs: got {args.jobs} (expected a whole number >= 1)")
+        return EXIT_BAD_INPUT
+    source = args.scenario
+    if source is None:
+        if not (args.resume and args.out):
+            say(
+                "a scenario file is needed (to continue a study instead: "
+                "mission-sim resume DIR, or --resume --out DIR)"
+            )
+            return EXIT_BAD_INPUT
+        source = args.out / "scenario.resolved.yaml"
+        if not source.is_file():
+            say(
+                f"{args.out}: no scenario.resolved.yaml here "
+                "(expected the output folder of a mission-sim study to resume)"
+            )
+            return EXIT_BAD_INPUT
+    scenario = load_scenario(source, _overrides(args))
+    folder = args.out or Path(scenario.output.dir or Path("results") / scenario.name)
+    # held across the study and its analysis (which writes summary.csv and figures)
+    try:
+        lock = lock_folder(folder)
+    except StudyError as exc:
+        say(str(exc))
+        return EXIT_BAD_INPUT
+    try:
+        return _run_locked(args, scenario, folder, out)
+    finally:
+        lock.release()
+
+
+def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) -> int:
+    from mission.study import StudyError, StudyIncomplete, WorkersGone, finished_runs, run_study
+
+    hint = resume_hint(folder, args.scheduler)
+    executor = None
+    # only the user chooses a scheduler (a scenario's executor.dask is refused at
+    # validate): connecting runs what the scheduler sends
+    address = args.scheduler
+    client = None
+    if address:
+        try:
+            from distributed import Client
+        except ImportError:
+            say("a Dask scheduler needs the 'dask' extra: pip install 'mission-sim[dask]'")
+            return EXIT_BAD_INPUT
+        try:
+            client = Client(address)
+        except (OSError, ValueError, TypeError) as exc:  # unreachable, or not an address
+            say(f"--scheduler {address}: cannot connect to a Dask scheduler there ({exc})")
+            return EXIT_BAD_INPUT
+        executor = client.get_executor()
+        _dask_logs_without_tracebacks()
+    started = time.perf_counter()
+    progress, on_progress = _progress(out)
+    # the analysis columns come back from the workers too: the analysis then need
+    # not parse the ledger just written (a 500-run ledger is 1.2 GB of text)
+    from analysis.load import DIGEST_COLUMNS
+
+    keep = () if scenario.sweep is not None else DIGEST_COLUMNS
+    total = sum(c.scenario.runs for c in expand_sweep(scenario))
+    try:
+        with progress:
+            report = run_study(
+                scenario,
+                folder,
+                jobs=args.jobs,
+                executor=executor,
+                resume=args.resume,
+                force=args.force,
+                on_progress=on_progress,
+                keep=keep,
+                background=True,
+                on_notice=say,
+            )
+    except StudyError as exc:
+        say(str(exc))
+        return EXIT_BAD_INPUT
+    except StudyIncomplete as exc:
+        return incomplete(exc, hint)
+    except WorkersGone as exc:
+        with ignoring_sigint():
+            kept = finished_runs(scenario, folder)
+        say(
+            f"{exc}: {kept} of {total} run(s) finished and kept in {folder}; "
+            f"once the cluster has workers again, continue with: {hint}"
+        )
+        return EXIT_FAILED_RUNS
+    except KeyboardInterrupt as exc:
+        with ignoring_sigint():  # a second Ctrl-C must not cut this short
+            kept = finished_runs(scenario, folder)
+        word = stopped(exc)
+        if kept >= total:
+            say(f"{word} after all {total} run(s) finished; results are in {folder}")
+        else:
+            say(
+                f"{word}: {kept} of {total} run(s) finished and kept in {folder}; "
+                f"continue with: {hint}"
+            )
+        return interrupt_code(exc)
+    finally:
+        if client is not None:
+            client.close()
+    elapsed = time.perf_counter() - started
+    out.print(
+        f"{report.runs_done - report.runs_resumed} run(s) in {elapsed:.1f} s"
+        + (f" ({report.runs_resumed} resumed)" if report.runs_resumed else "")
+        + f" -> {folder}",
+        highlight=False,
+    )
+    for cell, run, exit_code in report.crashes:
+        code = f" (exit code {exit_code})" if exit_code is not None else ""
+        say(
+            f"a worker process died{code} while running run {run}{' of cell ' + cell if cell else ''}"
+        )
+    # one line per distinct error: a mistake that fails every run is said once
+    by_error: dict[str, list[str]] = {}
+    for cell, run, error in report.failures:
+        by_error.setdefault(error, []).append(f"{run}{' of cell ' + cell if cell else ''}")
+    for error, runs in by_error.items():
+        if len(runs) == 1:
+            say(f"run {runs[0]} failed: {error}")
+        else:
+            shown = ", ".join(runs[:10]) + (f" and {len(runs) - 10} more" if len(runs) > 10 else "")
+            say(f"{len(runs)} runs failed ({shown}): {error}")
+    if report.failures and report.runs_done == 0:
+        try:
+            with ignoring_sigint():
+                report.check()  # failed_runs.csv written
+        except StudyIncomplete as exc:
+            return incomplete(exc, hint)
+        if len(by_error) == 1:
+            say(
+                f"every run failed with the same error (listed in {folder / 'failed_runs.csv'}); "
+                "no ledger was written. Rerunning would fail the same way: fix the cause first"
+            )
+        else:
+            say(
+                f"every run failed (listed in {folder / 'failed_runs.csv'}); no ledger was "
+                f"written. Retry them with: {hint}"
+            )
+        return EXIT_FAILED_RUNS
+    if report.failures:
+        from analysis.contract import FAILED_RUNS_FILE
+
+        say(
+            f"{len(report.failures)} run(s) failed (listed in {FAILED_RUNS_FILE}); the other runs' "
+            f"results are kept. Retry them with: {hint}"
+        )
+    kept = report.take_kept()
+    if kept is None:
+        try:
+            report.check()  # the analysis reads the ledger: it must be whole
+        except StudyIncomplete as exc:
+            return incomplete(exc, hint)
+    from analysis.checked import LedgerError
+
+    try:
+        analyze_command.analyze_folder(folder, out, figures=not args.no_figures, kept=kept)
+    except LedgerError as exc:
+        # a ledger the study wrote but its own checks refuse (a sweep's cells are read
+        # back from disk): report no numbers from it
+        say(
+            f"{exc}; the study's ledger was refused by its analysis, so no results are "
+            f"reported (the files are kept in {folder})"
+        )
+        return EXIT_FAILED_RUNS
+    except KeyboardInterrupt as exc:
+        with ignoring_sigint():  # let the ledger be finished
+            report.wait()
+        say(
+            f"{stopped(exc)} during the analysis; the study's results are complete in {folder}; "
+            f"analyse them with: mission-sim analyze {shlex.quote(str(folder))}"
+        )
+        return interrupt_code(exc)
+    finally:
+        report.wait()
+    try:
+        report.check()  # success only if every ledger matches its manifest
+    except StudyIncomplete as exc:
+        return incomplete(exc, hint)
+    return EXIT_FAILED_RUNS if report.failures else 0
+
+
+class _NoTraceback:
+    """A logging filter that keeps a record's message and drops its traceback."""
+
+    def filter(self, record) -> bool:
+        record.exc_info = record.exc_text = record.stack_info = None
+        return True
+
+
+def _dask_logs_without_tracebacks() -> None:
+    """Dask logs each lost connection with the traceback of its networking code; the
+    study says what happened and what to do, so its log lines keep only their message."""
+    for handler in logging.getLogger("distributed").handlers:
+        if not any(isinstance(f, _NoTraceback) for f in handler.filters):
+            handler.addFilter(_NoTraceback())
+
+
+def _progress(console: Console):
+    """A rich progress bar on a terminal; nothing elsewhere (CI logs stay clean)."""
+    if not console.is_terminal:
+        return contextlib.nullcontext(), None
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    progress = Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
+    )
+    task = progress.add_task("runs", total=None)
+
+    def update(done: int, total: int) -> None:
+        progress.update(task, completed=done, total=total)
+
+    return progress, update
