@@ -48,6 +48,7 @@ def add_commands(sub) -> dict[str, Callable]:
     res.add_argument("folder", type=Path, help="the study's output folder")
     res.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
     res.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
+    res.add_argument("--no-figures", action="store_true", help="skip writing figures")
     return {"run": run_command, "resume": resume_command}
 
 
