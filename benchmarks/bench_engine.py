@@ -56,7 +56,9 @@ def events_per_second(actors: dict, policy: str, runs: int, days: float) -> floa
 
 def seconds_per_run(actors: dict, runs: int, days: float) -> float:
     """One worker, the study's five policies, rows formatted: the cost of one run."""
-    from mission.ledger import format_rows
+    from mission.ledger import LedgerFormatter
+
+    format_rows = LedgerFormatter().rows  # one worker's formatter, reused run to run
 
     scenario = load_scenario(
         ROOT / "scenarios" / "mars_sol.yaml",

@@ -167,22 +167,6 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
 
 
-#: shared by the two shims below, which ``mission.study`` calls for every run, so
-#: that its workers keep reusing columns until the study split (issue 12) makes a
-#: ``LedgerFormatter`` per worker; then the shims and this formatter go
-_SHIM_FORMATTER = LedgerFormatter()
-
-
-def format_rows(columns: dict) -> str:
-    """Shim: ``LedgerFormatter.rows`` of one process-wide formatter."""
-    return _SHIM_FORMATTER.rows(columns)
-
-
-def format_and_read_back(columns: dict, keep: Iterable[str]) -> tuple[str, dict]:
-    """Shim: ``LedgerFormatter.rows_and_read_back`` of one process-wide formatter."""
-    return _SHIM_FORMATTER.rows_and_read_back(columns, keep)
-
-
 def read_back(fields: dict[str, tuple[np.ndarray, np.ndarray]], columns: dict) -> dict:
     """What ``pandas.read_csv`` makes of formatted columns, without the text.
 

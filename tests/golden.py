@@ -4,7 +4,7 @@ Kept apart from the tests that check them so that a change to a hash is a change
 to this file alone, visible in review as exactly that.
 """
 
-# Regression values: sha256 of format_rows(run_engine(...).columns). Until issue 11
+# Regression values: sha256 of LedgerFormatter().rows(run_engine(...).columns). Until issue 11
 # they were those of the code at commit 407201d, before any task-mode/drift/schedule/
 # light-time code existed (checked against a `git archive` of that commit). Issue 11
 # keyed each policy's random stream by its label instead of its position, which moved

@@ -20,8 +20,8 @@ def test_zero_drift_gives_the_baseline_ledger_through_the_drift_path():
     plain = small_scenario()
     still = small_scenario(drift={"sd_per_sol": 0.0})
     for run in (0, 1):
-        a = ledger.format_rows(run_engine(plain, run).columns)
-        assert a == ledger.format_rows(run_engine(still, run).columns)
+        a = ledger.LedgerFormatter().rows(run_engine(plain, run).columns)
+        assert a == ledger.LedgerFormatter().rows(run_engine(still, run).columns)
 
 
 def test_step_scales_one_actor_from_its_sol():
@@ -89,9 +89,9 @@ def test_engines_agree_under_drift():
     scenario = small_scenario(
         drift={"sd_per_sol": 0.3, "steps": [{"sol": 0.1, "actor": "Crew-1", "change": "redraw"}]}
     )
-    a = ledger.format_rows(run_engine(scenario, 0).columns)
-    assert a == ledger.format_rows(run_live(scenario, 0).columns)
-    assert a != ledger.format_rows(run_engine(small_scenario(), 0).columns)
+    a = ledger.LedgerFormatter().rows(run_engine(scenario, 0).columns)
+    assert a == ledger.LedgerFormatter().rows(run_live(scenario, 0).columns)
+    assert a != ledger.LedgerFormatter().rows(run_engine(small_scenario(), 0).columns)
 
 
 def test_drift_reaches_task_mode():

@@ -84,14 +84,14 @@ def test_fast_and_live_engines_write_identical_ledgers():
         failures={"robots": ["R1", "R2"], "every_ticks": 2},
     )
     for run in range(2):
-        fast = ledger.format_rows(run_engine(scenario, run).columns)
-        live = ledger.format_rows(run_live(scenario, run).columns)
+        fast = ledger.LedgerFormatter().rows(run_engine(scenario, run).columns)
+        live = ledger.LedgerFormatter().rows(run_live(scenario, run).columns)
         assert fast == live
 
 
 def test_fast_formatter_matches_pandas():
     columns = run_engine(small_scenario(rewards={"noise_sd": 0.05}), 0).columns
-    assert ledger.format_rows(columns) == ledger.to_csv_text(columns, header=False)
+    assert ledger.LedgerFormatter().rows(columns) == ledger.to_csv_text(columns, header=False)
 
 
 @pytest.mark.slow

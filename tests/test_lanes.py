@@ -42,9 +42,13 @@ def test_block_of_runs_equals_each_run_alone_and_the_live_engine():
     block = run_block(scenario, [0, 1, 2], model)
     for i, run in enumerate([0, 1, 2]):
         alone = run_block(scenario, [run], model)[0]
-        assert ledger.format_rows(block[i].columns) == ledger.format_rows(alone.columns)
+        assert ledger.LedgerFormatter().rows(block[i].columns) == ledger.LedgerFormatter().rows(
+            alone.columns
+        )
     live = run_live(scenario, 1, model)
-    assert ledger.format_rows(block[1].columns) == ledger.format_rows(live.columns)
+    assert ledger.LedgerFormatter().rows(block[1].columns) == ledger.LedgerFormatter().rows(
+        live.columns
+    )
 
 
 def test_block_order_does_not_matter():
@@ -53,7 +57,7 @@ def test_block_order_does_not_matter():
     forward = run_block(scenario, [0, 1, 2, 3], model)
     backward = run_block(scenario, [3, 2, 1, 0], model)
     for a, b in zip(forward, reversed(backward), strict=True):
-        assert ledger.format_rows(a.columns) == ledger.format_rows(b.columns)
+        assert ledger.LedgerFormatter().rows(a.columns) == ledger.LedgerFormatter().rows(b.columns)
 
 
 @pytest.mark.slow

@@ -19,7 +19,7 @@ POLICIES = [{"name": "random"}, {"name": "informed_static"}, {"name": "klempucb"
 def test_study_rows_equal_pandas_to_csv():
     scenario = small_scenario(policies=POLICIES, runs=2)
     for result in run_block(scenario, [0, 1], RequestModel(scenario)):
-        assert ledger.format_rows(result.columns) == ledger.to_csv_text(
+        assert ledger.LedgerFormatter().rows(result.columns) == ledger.to_csv_text(
             result.columns, header=False
         )
 
@@ -27,7 +27,9 @@ def test_study_rows_equal_pandas_to_csv():
 def test_task_mode_rows_equal_pandas_to_csv():
     scenario = task_scenario(policies=POLICIES[:2])
     result = run_tasks(scenario, 0, RequestModel(scenario))
-    assert ledger.format_rows(result.columns) == ledger.to_csv_text(result.columns, header=False)
+    assert ledger.LedgerFormatter().rows(result.columns) == ledger.to_csv_text(
+        result.columns, header=False
+    )
 
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
@@ -48,7 +50,7 @@ def test_any_finite_floats_and_integers_equal_pandas(floats, ints):
         "actor": np.arange(n) % 2,
         "_labels": {"actor": ("Hab-1", "Earth-1")},
     }
-    assert ledger.format_rows(columns) == ledger.to_csv_text(columns, header=False)
+    assert ledger.LedgerFormatter().rows(columns) == ledger.to_csv_text(columns, header=False)
 
 
 def test_columns_reused_from_the_previous_run_only_when_their_bytes_are_identical():

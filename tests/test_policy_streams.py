@@ -46,7 +46,9 @@ def rows_by_policy(text: str) -> dict[str, list[str]]:
 
 @cache
 def ledger_rows(mode: str, names: tuple[str, ...], run: int) -> dict[str, list[str]]:
-    return rows_by_policy(ledger.format_rows(run_engine(scenario(mode, list(names)), run).columns))
+    return rows_by_policy(
+        ledger.LedgerFormatter().rows(run_engine(scenario(mode, list(names)), run).columns)
+    )
 
 
 def randomised(name: str) -> bool:

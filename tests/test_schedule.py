@@ -81,7 +81,9 @@ def test_only_listed_crew_follow_the_schedule():
 def test_schedule_changes_the_ledger_and_null_schedule_does_not():
     plain = small_scenario()
     explicit = small_scenario(schedule=None)
-    a = ledger.format_rows(run_engine(plain, 0).columns)
-    assert a == ledger.format_rows(run_engine(explicit, 0).columns)
-    b = ledger.format_rows(run_engine(small_scenario(schedule={"timeline": TIMELINE}), 0).columns)
+    a = ledger.LedgerFormatter().rows(run_engine(plain, 0).columns)
+    assert a == ledger.LedgerFormatter().rows(run_engine(explicit, 0).columns)
+    b = ledger.LedgerFormatter().rows(
+        run_engine(small_scenario(schedule={"timeline": TIMELINE}), 0).columns
+    )
     assert hashlib.sha256(a.encode()).digest() != hashlib.sha256(b.encode()).digest()

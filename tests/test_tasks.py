@@ -303,7 +303,7 @@ def test_baseline_ledger_is_byte_identical_with_the_features_absent(explicit):
     cases = {("small", 0): small_scenario(**absent), ("small", 1): small_scenario(**absent)}
     cases[("mixed", 0)] = _mixed(**absent)
     for (name, run), scenario in cases.items():
-        text = ledger.format_rows(run_engine(scenario, run).columns)
+        text = ledger.LedgerFormatter().rows(run_engine(scenario, run).columns)
         assert hashlib.sha256(text.encode()).hexdigest() == BASELINE_SHA256[(name, run)], name
         rows: dict[str, str] = {}
         for line in text.splitlines(keepends=True):
@@ -320,8 +320,8 @@ def test_resolved_task_scenario_round_trips(tmp_path: Path):
     )
     again = Scenario.model_validate(scenario.resolved())
     assert again.resolved() == scenario.resolved()
-    a = ledger.format_rows(run_engine(scenario, 0).columns)
-    assert a == ledger.format_rows(run_engine(again, 0).columns)
+    a = ledger.LedgerFormatter().rows(run_engine(scenario, 0).columns)
+    assert a == ledger.LedgerFormatter().rows(run_engine(again, 0).columns)
 
 
 def test_study_and_analysis_run_on_a_task_scenario(tmp_path: Path):

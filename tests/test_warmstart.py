@@ -226,11 +226,13 @@ def test_engines_hand_the_prior_to_the_policy(tmp_path: Path) -> None:
     logging = small_scenario(policies=[{"name": "random"}], runs=1)
     result = run_block(logging, [0], RequestModel(logging))[0]
     path = tmp_path / "ledger.csv"
-    path.write_text(ledger.header_line(result.columns) + ledger.format_rows(result.columns))
+    path.write_text(
+        ledger.header_line(result.columns) + ledger.LedgerFormatter().rows(result.columns)
+    )
     plain = small_scenario(policies=[{"name": "linucb_hybrid"}], runs=1)
     primed = small_scenario(policies=[{"name": "linucb_hybrid", "prior": str(path)}], runs=1)
-    fresh = ledger.format_rows(run_block(plain, [0], RequestModel(plain))[0].columns)
-    block = ledger.format_rows(run_block(primed, [0], RequestModel(primed))[0].columns)
-    live = ledger.format_rows(run_live(primed, 0).columns)
+    fresh = ledger.LedgerFormatter().rows(run_block(plain, [0], RequestModel(plain))[0].columns)
+    block = ledger.LedgerFormatter().rows(run_block(primed, [0], RequestModel(primed))[0].columns)
+    live = ledger.LedgerFormatter().rows(run_live(primed, 0).columns)
     assert block == live
     assert block != fresh  # priming changed the decisions
