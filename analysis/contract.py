@@ -13,12 +13,27 @@ worker. ``policies`` imports neither package; a policy is handed its warm-start 
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 # --------------------------------------------------------------------------- files
 
 LEDGER_FILE = "ledger.csv"
 #: the ledger when ``output.compress`` is true
 LEDGER_FILE_GZ = "ledger.csv.gz"
-LEDGER_NAMES = (LEDGER_FILE, LEDGER_FILE_GZ)
+#: the ledger when ``output.format`` is ``parquet`` (columnar, one row group per few runs)
+LEDGER_FILE_PARQUET = "ledger.parquet"
+LEDGER_NAMES = (LEDGER_FILE, LEDGER_FILE_GZ, LEDGER_FILE_PARQUET)
+#: ``output.format``'s values: the CSV is the default, the one ``pandas.read_csv`` reads
+LEDGER_FORMATS = ("csv", "parquet")
+#: what ``output.format: parquet`` needs, and how to get it
+PARQUET_EXTRA_HINT = "needs the 'parquet' extra: pip install 'mission-sim[parquet]'"
+
+
+def is_parquet(path: object) -> bool:
+    """A ledger written as Parquet (by its name: ``.parquet``)."""
+    return str(path).endswith(".parquet")
+
+
 TRACE_FILE = "trace.csv"
 TRACE_NAMES = (TRACE_FILE, "trace.csv.gz")
 #: a sweep's index of cells, one row per cell (column ``cell`` names its folder)
@@ -47,21 +62,29 @@ LOCK_FILE = ".lock"
 #: after a worker dies, they tell the runs it was running from those it never began
 IN_PROGRESS_DIR = ".running"
 
-#: every run's part inside ``PARTS_DIR`` (``part_name``)
+#: every run's part inside ``PARTS_DIR`` (``part_name``), CSV ledgers
 PART_GLOB = "run-*.csv"
+#: the file suffix of a part, by ``output.format``
+PART_SUFFIXES = {"csv": ".csv", "parquet": ".parquet"}
 
 
-def part_name(run: int, rows: int, digest: str) -> str:
+def part_glob(format: str = "csv") -> str:
+    """Every run's part of a ledger written in ``format``."""
+    return "run-*" + PART_SUFFIXES[format]
+
+
+def part_name(run: int, rows: int, digest: str, format: str = "csv") -> str:
     """A part's file name carries its record (run, rows, checksum): the one rename that
     commits the part commits its record with it, so neither exists without the other."""
-    return f"run-{run:06d}-{rows}-{digest}.csv"
+    return f"run-{run:06d}-{rows}-{digest}{PART_SUFFIXES[format]}"
 
 
 def parse_part_name(name: str) -> tuple[int, int, str] | None:
-    """(run, rows, digest) from ``part_name``; None for any other name."""
-    if not (name.startswith("run-") and name.endswith(".csv")):
+    """(run, rows, digest) from ``part_name`` (either format); None for any other name."""
+    suffix = next((s for s in PART_SUFFIXES.values() if name.endswith(s)), None)
+    if not name.startswith("run-") or suffix is None:
         return None
-    fields = name[4:-4].split("-")
+    fields = name[4 : -len(suffix)].split("-")
     if len(fields) != 3 or not (fields[0].isdigit() and fields[1].isdigit()):
         return None
     if len(fields[2]) != 32 or any(ch not in "0123456789abcdef" for ch in fields[2]):
@@ -115,6 +138,14 @@ BASE_COLUMNS = (
     REGRET,
     CUM_REGRET,
 )
+
+
+def column_order(columns: Iterable[str]) -> list[str]:
+    """A ledger's columns in file order: the base columns first, then any other (context,
+    task-mode) in the order given; names starting with ``_`` are not columns."""
+    extra = [k for k in columns if k not in BASE_COLUMNS and not k.startswith("_")]
+    return [c for c in BASE_COLUMNS if c in columns] + extra
+
 
 #: prefix of a shared-context column (``z_season``), one per ``context.shared`` feature
 SHARED_PREFIX = "z_"

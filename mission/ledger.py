@@ -24,7 +24,6 @@ import pandas as pd
 
 from analysis.contract import (
     ACTOR,
-    BASE_COLUMNS,
     EVENT,
     FLOAT_FORMAT,
     HOURS,
@@ -36,16 +35,14 @@ from analysis.contract import (
     REWARD,
     SUBTASK,
     actor_column,
+    column_order,
+    is_parquet,
     shared_column,
 )
+from mission import ledger_parquet
+from mission.ledger_parquet import compact as _compact
 from policies.base import Setting
 from policies.warmstart import LoggedRows, PriorSpec
-
-
-def column_order(columns: dict) -> list[str]:
-    """Base columns first, then any extra (context, task-mode) in insertion order."""
-    extra = [k for k in columns if k not in BASE_COLUMNS and not k.startswith("_")]
-    return [c for c in BASE_COLUMNS if c in columns] + extra
 
 
 def frame(columns: dict) -> pd.DataFrame:
@@ -198,14 +195,6 @@ def read_back(fields: dict[str, tuple[np.ndarray, np.ndarray]], columns: dict) -
     return {k: out[k] for k in fields}
 
 
-def _compact(values: np.ndarray) -> np.ndarray:
-    """Integers in the narrowest type that holds them (these arrays cross processes)."""
-    if not len(values):
-        return values
-    narrow = np.result_type(np.min_scalar_type(values.min()), np.min_scalar_type(values.max()))
-    return values.astype(narrow) if narrow.itemsize < values.dtype.itemsize else values
-
-
 def to_csv_text(columns: dict, header: bool) -> str:
     """Reference formatter through pandas (tests check ``LedgerFormatter`` against it)."""
     buffer = io.StringIO()
@@ -271,6 +260,12 @@ def concatenate(target: Path, header: str, parts: Iterable[Path], compress: bool
                     shutil.copyfileobj(fh, raw, 1 << 20)
         if compress:
             sink.close()
+
+
+def concatenate_parquet(target: Path, parts: Iterable[Path]) -> None:
+    """Join Parquet run parts, in order, into ``target`` atomically (row groups streamed)."""
+    with _atomic_file(target) as raw:
+        ledger_parquet.write_joined(raw, parts)
 
 
 def _copy_in_kernel(source: IO[bytes], sink: IO[bytes]) -> bool:
@@ -426,7 +421,12 @@ def read_prior(prior: PriorSpec, setting: Setting) -> list[LoggedRows]:
     if prior is None:
         return []
     paths = [prior] if isinstance(prior, str | os.PathLike) else prior
-    return [_read_logged(Path(p), setting) for p in paths]
+    return [
+        ledger_parquet.read_prior(Path(p), setting)
+        if is_parquet(p)
+        else _read_logged(Path(p), setting)
+        for p in paths
+    ]
 
 
 def _open_text(path: Path) -> IO[str]:

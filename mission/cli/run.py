@@ -12,6 +12,7 @@ from pathlib import Path
 
 from rich.console import Console
 
+from analysis.contract import LEDGER_FORMATS
 from mission.cli import analyze as analyze_command
 from mission.cli.common import (
     EXIT_BAD_INPUT,
@@ -36,6 +37,11 @@ def add_commands(sub) -> dict[str, Callable]:
     )
     run.add_argument("--runs", type=int, help="number of Monte Carlo runs (overrides the file)")
     run.add_argument("--seed", type=int, help="study seed (overrides the file)")
+    run.add_argument(
+        "--format",
+        choices=LEDGER_FORMATS,
+        help="ledger format: csv (default) or parquet (overrides output.format of the file)",
+    )
     run.add_argument("--out", type=Path, help="output folder (default results/<scenario name>)")
     run.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
     run.add_argument("--resume", action="store_true", help="run only the runs missing from --out")
@@ -56,7 +62,7 @@ def resume_command(args: argparse.Namespace, out: Console, err: Console) -> int:
     args = argparse.Namespace(
         **vars(args), scenario=None, out=args.folder, resume=True, force=False
     )
-    args.runs = args.seed = None
+    args.runs = args.seed = args.format = None
     return run_command(args, out, err)
 
 
@@ -66,6 +72,8 @@ def _overrides(args: argparse.Namespace) -> dict:
         overrides["runs"] = args.runs
     if args.seed is not None:
         overrides["seed"] = args.seed
+    if getattr(args, "format", None) is not None:
+        overrides["output.format"] = args.format
     return overrides
 
 

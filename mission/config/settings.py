@@ -4,11 +4,13 @@ the sweep grid, and the executor block kept only so that old files still read.
 
 from __future__ import annotations
 
+import importlib.util
 import math
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import field_validator
 
+from analysis.contract import PARQUET_EXTRA_HINT
 from mission.config.base import (
     CELL_NAME,
     MAX_CELLS,
@@ -24,7 +26,18 @@ class Output(Strict):
     """Where and how results are written."""
 
     dir: str | None = None
+    #: gzip the CSV ledger (``ledger.csv.gz``); a Parquet ledger is always compressed
     compress: bool = False
+    #: ``csv`` (the default: one ``pandas.read_csv``) or ``parquet`` (``ledger.parquet``)
+    format: Literal["csv", "parquet"] = "csv"
+
+    @field_validator("format")
+    @classmethod
+    def _installed(cls, v: str) -> str:
+        # said at validate, not after hours of runs when the first part is written
+        if v == "parquet" and importlib.util.find_spec("pyarrow") is None:
+            raise ValueError(f"output.format 'parquet' {PARQUET_EXTRA_HINT}")
+        return v
 
     @field_validator("dir")
     @classmethod

@@ -1,7 +1,8 @@
 """The results folder: manifest, parts and their checksums, verification, study files.
 
 Each finished run is committed as one part, ``<out>/<cell>/.parts/run-NNNNNN-ROWS-
-CHECKSUM.csv`` (``analysis.contract.part_name``): its name is its record. On resume
+CHECKSUM.csv`` (``.parquet`` for a Parquet ledger; ``analysis.contract.part_name``):
+its name is its record. On resume
 every kept part is checked against its record before it counts; a cell's ledger
 counts as complete only when it matches its own record (``LEDGER_RECORD_FILE``).
 """
@@ -23,6 +24,7 @@ from analysis.contract import (
     IN_PROGRESS_DIR,
     LEDGER_FILE,
     LEDGER_FILE_GZ,
+    LEDGER_FILE_PARQUET,
     LEDGER_RECORD_FILE,
     LOCK_FILE,
     MANIFEST_FILE,
@@ -30,14 +32,14 @@ from analysis.contract import (
     N_CREW,
     N_GROUND,
     N_SUBTASKS,
-    PART_GLOB,
     PARTS_DIR,
     PARTS_HEADER_FILE,
     RESOLVED_SCENARIO_FILE,
     SWEEP_FILE,
     parse_part_name,
+    part_glob,
 )
-from mission import ledger
+from mission import ledger, ledger_parquet
 from mission.config import Cell, Scenario, expand_sweep
 from mission.study.errors import StudyError
 from mission.study.lock import NOT_A_STUDY, check_output_folder, held_elsewhere
@@ -69,6 +71,8 @@ class CellOutput:
     cell: Cell
     folder: Path
     compress: bool
+    #: ``output.format``: ``csv`` parts and ledger, or ``parquet``
+    format: str = "csv"
     #: run -> file name of its part, for parts known good in this invocation (committed
     #: now, or kept and verified on resume): the only parts ever joined
     verified: dict[int, str] = field(default_factory=dict, repr=False)
@@ -79,6 +83,8 @@ class CellOutput:
 
     @property
     def ledger_path(self) -> Path:
+        if self.format == "parquet":
+            return self.folder / LEDGER_FILE_PARQUET
         return self.folder / (LEDGER_FILE_GZ if self.compress else LEDGER_FILE)
 
     @property
@@ -91,7 +97,7 @@ class CellOutput:
 
     def _part_files(self) -> Iterator[Path]:
         if self.parts.exists():
-            yield from self.parts.glob(PART_GLOB)
+            yield from self.parts.glob(part_glob(self.format))
 
     def done_runs(self) -> set[int]:
         """Runs with a part on disk (not yet verified: see ``verify_kept``)."""
@@ -114,7 +120,7 @@ class CellOutput:
         for path in sorted(self._part_files()):
             parsed = parse_part_name(path.name)
             if parsed is None:
-                head = path.name[4:-4].split("-")[0].split(".")[0]
+                head = path.name[4:].split("-")[0].split(".")[0]
                 run = int(head) if head.isdigit() else -1
                 why = f"{path.name}: no record of its rows and checksum"
             else:
@@ -151,9 +157,16 @@ class CellOutput:
                 lines += chunk.count(b"\n")
         if h.hexdigest()[:32] == digest:
             return None
+        if self.format == "parquet":
+            # a Parquet part's footer says its rows; a damaged one says nothing
+            lines = ledger_parquet.part_rows(path)
+            if lines is None:
+                return "not a readable Parquet file"
+            owner = str(ledger_parquet.first_run_of(path)).encode()
+        else:
+            owner = first.split(b",", 1)[0]
         if lines != rows:
             return f"{lines} rows, expected {rows}"
-        owner = first.split(b",", 1)[0]
         if owner.isdigit() and int(owner) != run:
             return f"holds the rows of run {int(owner)}"
         return "checksum mismatch"
@@ -204,7 +217,12 @@ def finished_runs(scenario: Scenario, out: Path) -> int:
     """How many runs of the study in ``out`` are on disk (parts or a whole ledger)."""
     total = 0
     for cell in expand_sweep(scenario):
-        c = CellOutput(cell, out / cell.name if cell.name else out, scenario.output.compress)
+        c = CellOutput(
+            cell,
+            out / cell.name if cell.name else out,
+            scenario.output.compress,
+            scenario.output.format,
+        )
         total += cell.scenario.runs if c.complete else len(c.done_runs())
     return total
 

@@ -57,7 +57,8 @@ class WorkResult:
     run: int
     seed: int | None
     rows: int
-    csv: str | None
+    #: the run's part: CSV text, or a Parquet file's bytes (``format``)
+    csv: str | bytes | None
     header: str | None
     trace_csv: str | None
     error: str | None = None
@@ -68,6 +69,8 @@ class WorkResult:
     part: str | None = None
     #: the error was the disk refusing a write (STORAGE_ERRNOS): the study stops
     storage: bool = False
+    #: ``output.format`` of the part: ``csv`` or ``parquet``
+    format: str = "csv"
 
 
 def _block_size(count: int, jobs: int, lockstep: bool, events_x_actors: int) -> int:

@@ -169,9 +169,11 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
         combined.update(digest.encode())
         rows += part_rows
     c.record_path.unlink(missing_ok=True)  # a ledger being replaced has no record
-    ledger.concatenate(
-        c.ledger_path, header.decode(), [c.parts / c.verified[r] for r in runs], c.compress
-    )
+    parts = [c.parts / c.verified[r] for r in runs]
+    if c.format == "parquet":
+        ledger.concatenate_parquet(c.ledger_path, parts)
+    else:
+        ledger.concatenate(c.ledger_path, header.decode(), parts, c.compress)
     if not c.ledger_path.exists():
         return  # no record, parts kept: ``check`` says the ledger is missing
     record = {

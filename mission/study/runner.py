@@ -101,8 +101,8 @@ def _run_study(
 ) -> StudyReport:
     prepare_output(scenario, out, resume, force)
     cells = expand_sweep(scenario)
-    compress = scenario.output.compress
-    outputs = [CellOutput(c, out / c.name if c.name else out, compress) for c in cells]
+    compress, format = scenario.output.compress, scenario.output.format
+    outputs = [CellOutput(c, out / c.name if c.name else out, compress, format) for c in cells]
     try:
         ledger.atomic_write(out / RESOLVED_SCENARIO_FILE, top_resolved_yaml(scenario))
         for c in outputs:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from analysis.contract import FLOAT_FORMAT, PARTS_DIR, PARTS_HEADER_FILE, TRACE_FILE, part_name
-from mission import ledger
+from mission import ledger, ledger_parquet
 from mission.actors import LOCATIONS
 from mission.config import Scenario
 from mission.engine.model import RequestModel
@@ -110,7 +110,12 @@ def _formatted(
         )
         trace_csv = trace.to_csv(index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
     kept = None
-    if keep:
+    format = scenario.output.format
+    if format == "parquet":
+        # no text at all: the part is the run's columns as a Parquet file
+        csv: str | bytes = ledger_parquet.part_bytes(result.columns)
+        kept = ledger_parquet.kept(result.columns, keep) if keep else None
+    elif keep:
         csv, kept = prepared.formatter.rows_and_read_back(result.columns, keep)
     else:
         csv = prepared.formatter.rows(result.columns)
@@ -123,6 +128,7 @@ def _formatted(
         ledger.header_line(result.columns),
         trace_csv,
         kept=kept,
+        format=format,
     )
 
 
@@ -139,9 +145,9 @@ def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResul
         ledger.atomic_write(parts / PARTS_HEADER_FILE, header)
     if result.trace_csv is not None:
         ledger.atomic_write(folder / TRACE_FILE, result.trace_csv)
-    data = (result.csv or "").encode()
+    data = result.csv if isinstance(result.csv, bytes) else (result.csv or "").encode()
     digest = part_digest(fingerprint, result.cell, result.run, header, data)
-    name = part_name(result.run, result.rows, digest)
+    name = part_name(result.run, result.rows, digest, result.format)
     ledger.atomic_write(parts / name, data)
     return dataclasses.replace(
         result, csv=None, header=None, trace_csv=None, written=True, part=name
