@@ -31,6 +31,7 @@ from analysis.contract import (
     SWEEP_FILE,
     TRACE_CATEGORY_COLUMNS,
     TRACE_NAMES,
+    is_parquet,
 )
 
 #: what a writer may have put for a missing number (ours writes "nan")
@@ -79,8 +80,14 @@ def _in_appearance_order(series: pd.Series) -> pd.Series:
 
 
 def read_ledger(path: str | Path, columns: Iterable[str] | None = None) -> pd.DataFrame:
-    """Read one ledger file with compact dtypes; `columns` limits what is parsed."""
+    """Read one ledger file (CSV or Parquet) with compact dtypes; `columns` limits what is
+    parsed."""
     path = ledger_file(path)
+    if is_parquet(path):
+        import pyarrow.parquet as pq
+
+        wanted = _wanted(path, pq.read_schema(path).names, columns)
+        return tidy(parquet_frame(pq.read_table(path, columns=wanted)))
     return tidy(pd.read_csv(path, **_csv_options(path, columns)))
 
 
@@ -89,13 +96,37 @@ def read_ledger_chunks(
 ) -> Iterator[pd.DataFrame]:
     """``read_ledger`` a chunk of ``rows`` rows at a time (categories per chunk)."""
     path = ledger_file(path)
+    if is_parquet(path):
+        import pyarrow.parquet as pq
+
+        with pq.ParquetFile(path) as file:
+            wanted = _wanted(path, file.schema_arrow.names, columns)
+            for batch in file.iter_batches(batch_size=rows, columns=wanted):
+                yield tidy(parquet_frame(batch))
+        return
     with pd.read_csv(path, chunksize=rows, **_csv_options(path, columns)) as reader:
         for chunk in reader:
             yield tidy(chunk)
 
 
+def parquet_frame(table: Any) -> pd.DataFrame:
+    """A pyarrow table or batch of ledger columns as the frame ``read_csv`` would give:
+    name columns as categories (dictionary-encoded or not), the ``INT_DTYPES``."""
+    frame = table.to_pandas()
+    for c in CATEGORY_COLUMNS:
+        if c in frame.columns and not isinstance(frame[c].dtype, pd.CategoricalDtype):
+            frame[c] = frame[c].astype("category")
+    for c, dtype in INT_DTYPES.items():
+        if c in frame.columns and frame[c].dtype != dtype:
+            frame[c] = frame[c].astype(dtype)
+    return frame
+
+
 def _csv_options(path: Path, columns: Iterable[str] | None) -> dict[str, Any]:
-    header = _read_header(path)
+    return parse_options(_wanted(path, _read_header(path), columns))
+
+
+def _wanted(path: Path, header: list[str], columns: Iterable[str] | None) -> list[str]:
     if columns is None:
         wanted = header
     else:
@@ -106,7 +137,7 @@ def _csv_options(path: Path, columns: Iterable[str] | None) -> dict[str, Any]:
         if needed_missing:
             raise ValueError(f"{path}: ledger lacks required columns {needed_missing}")
         wanted = [c for c in header if c in wanted_set]
-    return parse_options(wanted)
+    return wanted
 
 
 def parse_options(wanted: list[str], text: Iterable[str] = ()) -> dict[str, Any]:

@@ -85,8 +85,9 @@ def kept(columns: dict, keep: Iterable[str]) -> dict:
     in ``ledger.read_back``'s shape: labelled columns as ``(codes, labels)``)."""
     labels = columns.get("_labels", {})
     out: dict = {}
-    for name in keep:
-        if name not in columns:
+    wanted = set(keep)
+    for name in column_order(columns):  # in ledger order, as ``read_back`` gives them
+        if name not in wanted:
             continue
         values = np.asarray(columns[name])
         if name in labels:

@@ -1,0 +1,241 @@
+"""The Parquet ledger (``output.format: parquet``): the same frame as the CSV ledger,
+checked like it, resumed like it.
+
+The CSV holds each float as ten significant digits (``%.10g``) and the Parquet file the
+full double, so the two frames agree to a relative 5e-10 (half a unit in the tenth
+digit), and exactly in every other column, dtypes and category order included.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+
+pa = pytest.importorskip("pyarrow")
+pq = pytest.importorskip("pyarrow.parquet")
+
+from analysis.checked import LedgerError, read_checked_chunks  # noqa: E402
+from analysis.contract import LEDGER_FILE_PARQUET, PARTS_DIR, parse_part_name, part_name  # noqa: E402
+from analysis.load import DIGEST_COLUMNS, FIGURE_COLUMNS, frame_from_columns, load  # noqa: E402
+from mission import ledger  # noqa: E402
+from mission.cli import main  # noqa: E402
+from mission.config import ScenarioError  # noqa: E402
+from mission.study import run_study  # noqa: E402
+from tests.conftest import small_scenario  # noqa: E402
+from tests.test_tasks import task_scenario  # noqa: E402
+
+POLICIES = [{"name": "random"}, {"name": "informed_static"}, {"name": "linucb_hybrid"}]
+TEN_DIGITS = 5e-10
+
+
+def _both(tmp_path, make):
+    csv_out, pq_out = tmp_path / "csv", tmp_path / "pq"
+    run_study(make(), csv_out, jobs=1)
+    run_study(make(output={"format": "parquet", "trace_run": None}), pq_out, jobs=1)
+    return load(csv_out), load(pq_out)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda **kw: small_scenario(policies=POLICIES, runs=3, **kw),
+        lambda **kw: task_scenario(policies=POLICIES[:2], runs=2, **kw),
+    ],
+    ids=["periodic", "tasks"],
+)
+def test_parquet_ledger_reads_back_equal_to_the_csv_ledger(tmp_path, make):
+    from_csv, from_parquet = _both(tmp_path, make)
+    assert list(from_parquet.columns) == list(from_csv.columns)
+    assert (from_parquet.dtypes == from_csv.dtypes).all()
+    pd.testing.assert_frame_equal(from_parquet, from_csv, check_exact=False, rtol=TEN_DIGITS)
+    for name in ("policy", "actor", "location", "subtask", "robot", "oracle_actor"):
+        assert list(from_parquet[name].cat.categories) == list(from_csv[name].cat.categories)
+
+
+def test_parquet_ledger_is_dictionary_encoded_in_row_groups(tmp_path):
+    out = tmp_path / "pq"
+    run_study(small_scenario(policies=POLICIES, runs=4, output={"format": "parquet"}), out, jobs=1)
+    file = pq.ParquetFile(out / LEDGER_FILE_PARQUET)
+    schema = file.schema_arrow
+    for name in ("policy", "actor", "location", "subtask", "robot", "oracle_actor"):
+        assert pa.types.is_dictionary(schema.field(name).type), name
+    assert schema.field("run").type == pa.int32() and schema.field("seed").type == pa.int64()
+    assert not (out / PARTS_DIR).exists()  # joined, then the parts removed
+    record = json.loads((out / "ledger.record.json").read_text())
+    assert record["rows"] == file.metadata.num_rows
+    assert record["bytes"] == (out / LEDGER_FILE_PARQUET).stat().st_size
+
+
+def test_kept_columns_equal_the_parquet_ledger_exactly(tmp_path):
+    out = tmp_path / "pq"
+    report = run_study(
+        small_scenario(policies=POLICIES, runs=3, output={"format": "parquet"}),
+        out,
+        jobs=1,
+        keep=FIGURE_COLUMNS,
+    )
+    from_memory = frame_from_columns(report.take_kept())
+    pd.testing.assert_frame_equal(from_memory, load(out, FIGURE_COLUMNS), check_exact=True)
+
+
+def test_parquet_parts_follow_the_csv_parts_naming_and_resume(tmp_path):
+    scenario = small_scenario(policies=POLICIES, runs=3, output={"format": "parquet"})
+    out = tmp_path / "pq"
+    run_study(scenario, out, jobs=1)
+    whole = pq.read_table(out / LEDGER_FILE_PARQUET)
+    # a study killed after runs 0 and 1: their parts kept, the ledger not yet joined
+    (out / LEDGER_FILE_PARQUET).unlink()
+    (out / "ledger.record.json").unlink()
+    parts = out / PARTS_DIR
+    parts.mkdir()
+    header = ledger.header_line(_columns(scenario, 0)).encode()
+    (parts / "header.csv").write_bytes(header)
+    from mission.study.folder import part_digest
+
+    for run in (0, 1):
+        data = _part(scenario, run)
+        digest = part_digest(scenario.fingerprint(), "", run, header, data)
+        name = part_name(run, len(pq.read_table(pa.BufferReader(data))), digest, "parquet")
+        assert name.endswith(".parquet") and parse_part_name(name)[0] == run
+        (parts / name).write_bytes(data)
+    # a damaged part is rejected and rerun, not joined
+    victim = sorted(parts.glob("run-000001-*.parquet"))[0]
+    victim.write_bytes(victim.read_bytes()[:-10] + b"0123456789")
+    report = run_study(scenario, out, jobs=1, resume=True)
+    assert report.runs_resumed == 1
+    assert [run for _, run, _ in report.rejected] == [1]
+    assert pq.read_table(out / LEDGER_FILE_PARQUET).equals(whole)
+
+
+def _columns(scenario, run):
+    from mission.engine.runner import run_runs
+
+    return run_runs(scenario, [run])[0].columns
+
+
+def _part(scenario, run) -> bytes:
+    from mission import ledger_parquet
+
+    return ledger_parquet.part_bytes(_columns(scenario, run))
+
+
+def _parquet_study(tmp_path, runs: int = 3):
+    out = tmp_path / "pq"
+    run_study(small_scenario(policies=POLICIES, runs=runs, output={"format": "parquet"}), out)
+    return out
+
+
+def _rewrite(out, change) -> None:
+    table = pq.read_table(out / LEDGER_FILE_PARQUET)
+    pq.write_table(change(table), out / LEDGER_FILE_PARQUET)
+
+
+def _set(table, name: str, values) -> object:
+    return table.set_column(table.schema.get_field_index(name), name, pa.array(values))
+
+
+def test_a_good_parquet_ledger_passes_the_checks(tmp_path):
+    out = _parquet_study(tmp_path)
+    rows = sum(len(c) for c in read_checked_chunks(out, DIGEST_COLUMNS, rows=100))
+    assert rows == pq.ParquetFile(out / LEDGER_FILE_PARQUET).metadata.num_rows
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        (lambda t: _set(t, "regret", _put(t, "regret", 40, -1.0)), "row 41: regret is -1.0"),
+        (lambda t: _set(t, "hours", _put(t, "hours", 7, np.inf)), "row 8: hours is inf"),
+        (lambda t: _set(t, "event", _put(t, "event", 5, 9)), "row 6: event 9 of run 0"),
+        (lambda t: t.slice(0, t.num_rows - 1), "events"),
+        (lambda t: t.drop_columns(["cum_regret"]), "lacks the column(s) cum_regret"),
+        (
+            lambda t: _set(t, "asleep", t.column("asleep").to_numpy().astype(float)),
+            "column asleep is float (expected bool",
+        ),
+    ],
+    ids=["negative-regret", "inf-hours", "event-gap", "cut-short", "no-column", "bad-dtype"],
+)
+def test_a_damaged_parquet_ledger_is_refused_with_its_row(tmp_path, damage, message):
+    out = _parquet_study(tmp_path)
+    _rewrite(out, damage)
+    with pytest.raises(LedgerError, match=re.escape(message)) as caught:
+        for _ in read_checked_chunks(out, DIGEST_COLUMNS, rows=64):
+            pass
+    assert str(caught.value).startswith(str(out / LEDGER_FILE_PARQUET) + ": ")
+
+
+def _put(table, name, row, value):
+    values = table.column(name).to_numpy().copy()
+    values[row] = value
+    return values
+
+
+def test_analyze_refuses_a_damaged_parquet_ledger_with_exit_2(tmp_path, capsys):
+    out = _parquet_study(tmp_path)
+    _rewrite(out, lambda t: _set(t, "regret", _put(t, "regret", 3, -2.0)))
+    assert main(["analyze", str(out), "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert f"{out / LEDGER_FILE_PARQUET}: row 4: regret is -2.0" in " ".join(err.split())
+
+
+def test_a_file_that_is_not_parquet_is_refused(tmp_path):
+    out = _parquet_study(tmp_path, runs=1)
+    (out / LEDGER_FILE_PARQUET).write_bytes(b"run,seed\n0,1\n")
+    with pytest.raises(LedgerError, match="not a readable Parquet ledger"):
+        list(read_checked_chunks(out))
+
+
+def test_warm_start_reads_a_parquet_prior_as_the_csv_one(tmp_path):
+    csv_out, pq_out = tmp_path / "csv", tmp_path / "pq"
+    base = small_scenario(policies=POLICIES, runs=1)
+    run_study(base, csv_out, jobs=1)
+    run_study(small_scenario(policies=POLICIES, runs=1, output={"format": "parquet"}), pq_out)
+    from policies.base import Setting
+
+    setting = Setting(
+        actor_names=base.actor_names,
+        actor_kinds=tuple(a.kind for a in base.actors),
+        subtask_names=tuple(s.name for s in base.subtasks),
+        shared_features=("season", "light"),
+        actor_features=("time_awake", "time_in_location", "time_since_food", "stress"),
+    )
+    a = ledger.read_prior(str(csv_out / "ledger.csv"), setting)[0]
+    b = ledger.read_prior(str(pq_out / LEDGER_FILE_PARQUET), setting)[0]
+    assert a.actor == b.actor and a.subtask == b.subtask and a.event == b.event
+    np.testing.assert_allclose(b.shared, a.shared, rtol=TEN_DIGITS)
+    np.testing.assert_allclose(b.observed_reward, a.observed_reward, rtol=TEN_DIGITS)
+
+
+def test_run_format_flag_overrides_the_file(tmp_path, capsys):
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(
+        "name: s\nactors: {crew: 2, ground: 2}\nclock: {duration_days: 0.1}\nruns: 2\n"
+        "policies: [{name: random}, {name: informed_static}]\n"
+    )
+    assert (
+        main([str(scenario), "--out", str(tmp_path / "o"), "--no-figures", "--format", "parquet"])
+        == 0
+    )
+    assert (tmp_path / "o" / LEDGER_FILE_PARQUET).is_file()
+    assert not (tmp_path / "o" / "ledger.csv").exists()
+
+
+def test_a_bad_format_names_the_field_and_the_allowed_values():
+    with pytest.raises(
+        ScenarioError, match=r"output\.format: got 'feather' \(expected one of 'csv' or 'parquet'\)"
+    ):
+        small_scenario(output={"format": "feather"})
+
+
+def test_parquet_without_pyarrow_is_refused_at_validate(monkeypatch):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "pyarrow" else real(name, *a)
+    )
+    with pytest.raises(ScenarioError, match=r"pip install 'mission-sim\[parquet\]'"):
+        small_scenario(output={"format": "parquet"})
