@@ -8,6 +8,7 @@ digit), and exactly in every other column, dtypes and category order included.
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import json
 import re
@@ -239,3 +240,20 @@ def test_parquet_without_pyarrow_is_refused_at_validate(monkeypatch):
     )
     with pytest.raises(ScenarioError, match=r"pip install 'mission-sim\[parquet\]'"):
         small_scenario(output={"format": "parquet"})
+
+
+def test_the_csv_default_of_output_format_leaves_the_fingerprint_as_before(tmp_path):
+    # studies saved before output.format existed must still resume: the field is left out
+    # of the hash while it holds its default, and counts as soon as it does not
+    from pathlib import Path
+
+    from mission.config import load_scenario
+
+    root = Path(__file__).resolve().parents[1]
+    scenario = load_scenario(root / "scenarios" / "mars_sol.yaml")
+    before = scenario.resolved()
+    del before["output"]["format"]
+    old = hashlib.sha256(json.dumps(before, sort_keys=True).encode()).hexdigest()[:16]
+    assert scenario.fingerprint() == old
+    parquet = load_scenario(root / "scenarios" / "mars_sol.yaml", {"output.format": "parquet"})
+    assert parquet.fingerprint() != old

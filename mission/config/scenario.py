@@ -231,9 +231,26 @@ class Scenario(Strict):
         return yaml.safe_dump(self.resolved(), sort_keys=False, default_flow_style=None)
 
     def fingerprint(self) -> str:
-        """Hash of the resolved scenario: a changed field changes it."""
-        text = json.dumps(self.resolved(), sort_keys=True)
+        """Hash of the resolved scenario: a changed field changes it.
+
+        A field added in a later version is left out while it holds its default, so a
+        study folder made before the field existed still resumes (its fingerprint is
+        the same as before).
+        """
+        resolved = self.resolved()
+        for path, default in FIELDS_ADDED_LATER:
+            *parents, last = path
+            block = resolved
+            for key in parents:
+                block = block.get(key) or {}
+            if block.get(last, default) == default:
+                block.pop(last, None)
+        text = json.dumps(resolved, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+#: (key path, default) of every field added after studies were first saved
+FIELDS_ADDED_LATER: tuple[tuple[tuple[str, ...], Any], ...] = ((("output", "format"), "csv"),)
 
 
 def events_per_run_bound(s: Scenario) -> float:
