@@ -11,6 +11,7 @@ from policies.base import (
     Selector,
     Setting,
     choose_among,
+    scores_of,
 )
 from policies.registry import describe, get, make, names, register
 
@@ -27,4 +28,5 @@ __all__ = [
     "make",
     "names",
     "register",
+    "scores_of",
 ]

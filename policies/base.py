@@ -10,6 +10,11 @@ other driver: a test, a replay of a logged ledger) calls
 3. ``update(request, decision, reward)`` with the reward of the chosen actor only
    (bandit feedback: the rewards of the other actors are never revealed).
 
+Optionally, ``scores(request)`` says why the last ``select`` chose: one number per
+actor (higher is better: a UCB index, a sampled score, a predicted reward), or
+``None`` for a policy that has no scores. :func:`scores_of` asks any selector,
+including one that does not define the method.
+
 A selector never imports the simulator: everything it may know arrives in the
 ``Setting`` and the ``Request``. Parameters go in the constructor (scikit-learn
 style) and must be plain values, so that a scenario YAML can name them; learnt
@@ -154,6 +159,19 @@ class Selector(Protocol):
     def update(self, request: Request, decision: Decision, reward: float) -> None: ...
 
 
+def scores_of(selector: object, request: Request) -> np.ndarray | None:
+    """The per-actor scores behind ``selector``'s last ``select`` (of ``request``), or None.
+
+    None when the selector defines no ``scores`` method or has no scores (random).
+    The array is a copy, shape ``(n_actors,)``.
+    """
+    method = getattr(selector, "scores", None)
+    if method is None:
+        return None
+    scores = method(request)
+    return None if scores is None else np.array(scores, dtype=float)
+
+
 class BaseSelector:
     """Convenience base class: stores the setting and the random stream.
 
@@ -175,6 +193,15 @@ class BaseSelector:
 
     def update(self, request: Request, decision: Decision, reward: float) -> None:
         """Non-learning selectors ignore feedback."""
+
+    def scores(self, request: Request) -> np.ndarray | None:
+        """Each actor's score behind the last ``select`` of ``request``; None without scores.
+
+        Call it right after ``select(request)``: a policy that samples (Thompson)
+        cannot recompute its scores without drawing again, so the built-ins return
+        the scores of their last decision. Override it to expose yours.
+        """
+        return None
 
     def get_params(self) -> dict[str, Any]:
         """The constructor parameters, as a scenario would write them."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from policies.base import BaseSelector, Setting
+from policies.base import BaseSelector, Request, Setting
 from policies.lanes import OneLane
 from policies.registry import register
 
@@ -77,6 +77,14 @@ class StaticTable(OneLane, BaseSelector):
 
     def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> StaticLanes:
         return StaticLanes(np.stack([self._preference(s) for s in settings]))
+
+    def scores(self, request: Request) -> np.ndarray:
+        """The table's preference for the request's subtask type: n - 1 for the first choice,
+        0 for the last (the best available score is the actor chosen)."""
+        ranked = self.lane.preference[0, request.subtask]
+        out = np.empty(len(ranked))
+        out[ranked] = np.arange(len(ranked) - 1, -1, -1, dtype=float)
+        return out
 
 
 class StaticLanes:

@@ -195,6 +195,11 @@ class OneLane:
         """Every actor's score at the last ``select``, where the policy has scores."""
         return self.lane.last_scores[0]
 
+    def scores(self, request: Request) -> np.ndarray | None:
+        """The last ``select``'s per-actor scores (see ``BaseSelector.scores``)."""
+        last = getattr(self.lane, "last_scores", None)
+        return None if last is None else np.array(last[0], dtype=float)
+
     def select(self, request: Request) -> Decision:
         available = np.asarray(request.available, dtype=bool)
         actors, probabilities = self.lane.select_lanes(

@@ -81,28 +81,38 @@ class LinUCBDisjoint(OneLane, LearningSelector):
     The features of actor a are its context row ``request.contexts[a]`` only (the
     shared context ``z`` is not used: it is the same for every actor, so it cannot
     change which actor is best under a per-actor model without interactions), plus
-    a constant 1 if ``intercept``. Ridge identity prior (``A_a = I``, ``b_a = 0``).
+    a constant 1 if ``intercept``. Ridge prior (``A_a = lambda_ I``, ``b_a = 0``).
     Score ``x . theta_a + alpha * sqrt(x^T A_a^-1 x)``. Runs in lanes.
 
     Parameters:
         alpha: width of the confidence bound (exploration), default 1.0.
+        lambda_: ridge regularisation (the prior's ``A_a = lambda_ I``), default 1.0.
         intercept: append a constant 1 to the actor features, default False.
         prior: ledger CSV path (or list of paths) to warm-start from, default None.
     """
 
-    def __init__(self, alpha: float = 1.0, intercept: bool = False, prior: PriorSpec = None):
+    def __init__(
+        self,
+        alpha: float = 1.0,
+        intercept: bool = False,
+        prior: PriorSpec = None,
+        lambda_: float = 1.0,
+    ):
         self.alpha = alpha
+        self.lambda_ = lambda_
         self.intercept = intercept
         self.prior = prior
 
     def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> DisjointLanes:
-        return DisjointLanes(settings[0], len(settings), self.alpha, self.intercept)
+        return DisjointLanes(
+            settings[0], len(settings), self.alpha, self.intercept, float(self.lambda_)
+        )
 
 
 class DisjointLanes:
-    def __init__(self, setting: Setting, R: int, alpha: float, intercept: bool):
+    def __init__(self, setting: Setting, R: int, alpha: float, intercept: bool, lam: float = 1.0):
         d = len(setting.actor_features) + bool(intercept)
-        self.model = RidgeLanes(R, setting.n_subtasks, setting.n_actors, d, 1.0)
+        self.model = RidgeLanes(R, setting.n_subtasks, setting.n_actors, d, lam)
         self.alpha, self.intercept = alpha, intercept
         self.last_scores = np.zeros((R, setting.n_actors))
 

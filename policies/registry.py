@@ -139,14 +139,17 @@ def _number(x: float) -> str:
 #: own as a class attribute ``parameter_bounds = {"name": Bound(...)}``; without
 #: one its parameters are checked against their annotated types only.
 BUILTIN_BOUNDS: dict[str, dict[str, Bound]] = {
-    "linucb_disjoint": {"alpha": Bound(0.0, 1e3, lo_open=True)},
+    "linucb_disjoint": {
+        "alpha": Bound(0.0, 1e3, lo_open=True),
+        "lambda_": Bound(0.0, 1e6, lo_open=True),
+    },
     "linucb_hybrid": {"alpha": Bound(0.0, 1e3, lo_open=True)},
     "linucb_discounted": {
         "gamma": Bound(0.0, 1.0, lo_open=True),
         "lambda_": Bound(0.0, 1e6, lo_open=True),
         "alpha": Bound(0.0, 1e3, lo_open=True),
     },
-    "lints": {"v": Bound(0.0, 1e3, lo_open=True)},
+    "lints": {"v": Bound(0.0, 1e3, lo_open=True), "lambda_": Bound(0.0, 1e6, lo_open=True)},
     "epsilon_greedy": {"epsilon": Bound(0.0, 1.0), "lambda_": Bound(0.0, 1e6, lo_open=True)},
     "proficiency_ucb": {"alpha": Bound(0.0, 1e3), "lambda_": Bound(0.0, 1e6, lo_open=True)},
     "klempucb": {

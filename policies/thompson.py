@@ -158,9 +158,9 @@ class LinearThompson(OneLane, LearningSelector):
 
     Model, per subtask type and actor a: ``r = x . theta_a + noise`` with features
     ``x = request.contexts[a]`` (plus a constant 1 if ``intercept``). With
-    ``B_a = I + sum x x^T`` and ``f_a = sum r x``, the sampling distribution is
-    ``theta_a ~ N(B_a^-1 f_a, v^2 B_a^-1)`` as in Agrawal and Goyal (it is the
-    Bayesian posterior under the prior ``theta_a ~ N(0, v^2 I)`` and Gaussian
+    ``B_a = lambda_ I + sum x x^T`` and ``f_a = sum r x``, the sampling distribution is
+    ``theta_a ~ N(B_a^-1 f_a, v^2 B_a^-1)`` as in Agrawal and Goyal (lambda_ = 1; it is
+    the Bayesian posterior under the prior ``theta_a ~ N(0, v^2 / lambda_ I)`` and Gaussian
     noise of variance ``v^2``). Each request draws one score per actor; since the
     score ``x_a . theta_a`` of independent per-actor posteriors is itself
     ``N(x_a . theta_hat_a, v^2 x_a^T B_a^-1 x_a)``, the score is sampled directly
@@ -174,26 +174,39 @@ class LinearThompson(OneLane, LearningSelector):
 
     Parameters:
         v: posterior scale (the v of Agrawal and Goyal; larger explores more), default 0.5.
+        lambda_: ridge regularisation (``B_a`` starts at ``lambda_ I``), default 1.0.
         intercept: append a constant 1 to the actor features, default False.
         prior: ledger CSV path (or list of paths) to warm-start from, default None.
     """
 
-    def __init__(self, v: float = 0.5, intercept: bool = False, prior: PriorSpec = None):
+    def __init__(
+        self,
+        v: float = 0.5,
+        intercept: bool = False,
+        prior: PriorSpec = None,
+        lambda_: float = 1.0,
+    ):
         self.v = v
+        self.lambda_ = lambda_
         self.intercept = intercept
         self.prior = prior
 
     def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> ThompsonLanes:
-        return ThompsonLanes(settings[0], rngs, self.v, self.intercept)
+        return ThompsonLanes(settings[0], rngs, self.v, self.intercept, float(self.lambda_))
 
 
 class ThompsonLanes:
     def __init__(
-        self, setting: Setting, rngs: list[np.random.Generator], v: float, intercept: bool
+        self,
+        setting: Setting,
+        rngs: list[np.random.Generator],
+        v: float,
+        intercept: bool,
+        lam: float = 1.0,
     ):
         d = len(setting.actor_features) + bool(intercept)
         R = len(rngs)
-        self.model = RidgeLanes(R, setting.n_subtasks, setting.n_actors, d, 1.0)
+        self.model = RidgeLanes(R, setting.n_subtasks, setting.n_actors, d, lam)
         self.rngs, self.v, self.intercept = rngs, v, intercept
         self.last_scores = np.zeros((R, setting.n_actors))
 

@@ -26,8 +26,9 @@ beforehand to learn from a subset.
 
 from __future__ import annotations
 
+import functools
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -116,13 +117,25 @@ def ledger_requests(
 class LearningSelector(BaseSelector):
     """Base class of the learning policies: adds the ``prior`` warm start.
 
-    Subclasses store ``prior`` in ``__init__``, create their state in ``bind`` and
-    finish ``bind`` with ``self._warm_start()``.
+    Subclasses store ``prior`` in ``__init__`` and create their state in ``bind``.
+    The warm start then happens by itself: every subclass's ``bind`` is wrapped
+    (``__init_subclass__``) so that, when the outermost ``bind`` returns, the logged
+    rows are replayed through ``update`` exactly once. A ``bind`` that still calls
+    ``self._warm_start()`` itself (as older subclasses were told to) is harmless:
+    inside ``bind`` that call only asks for the replay at the end, so it never runs
+    before the subclass's state exists and never runs twice.
     """
 
     prior: PriorSpec = None
     #: the rows of the ledger(s) ``prior`` names, handed in by the simulator
     logged: Sequence[LoggedRows] | None = None
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        bind = cls.bind
+        if getattr(bind, "_warm_starts", False):
+            return  # inherited already wrapped (a subclass that does not override bind)
+        cls.bind = _warm_starting(bind)
 
     def hand_prior(self, logged: Sequence[LoggedRows]) -> None:
         """Give the policy the rows of its ``prior`` ledger(s), before ``bind``."""
@@ -138,9 +151,29 @@ class LearningSelector(BaseSelector):
         return self.logged
 
     def _warm_start(self) -> None:
-        """Replay the logged rows through ``self.update``."""
+        """Replay the logged rows through ``self.update`` (deferred to the end of ``bind``)."""
+        if self.__dict__.get("_bind_depth", 0):
+            return  # the outermost bind replays when it returns, once the state exists
         for request, decision, reward in ledger_requests(self.logged_rows(), self.setting):
             self.update(request, decision, reward)
+
+
+def _warm_starting(bind: Callable[..., None]) -> Callable[..., None]:
+    """``bind`` followed, in the outermost call only, by the warm start."""
+
+    @functools.wraps(bind)
+    def wrapped(self: LearningSelector, setting: Setting, rng: np.random.Generator) -> None:
+        depth = self.__dict__.get("_bind_depth", 0)
+        self._bind_depth = depth + 1
+        try:
+            bind(self, setting, rng)
+        finally:
+            self._bind_depth = depth
+        if depth == 0:
+            self._warm_start()
+
+    wrapped._warm_starts = True  # type: ignore[attr-defined]
+    return wrapped
 
 
 def with_intercept(contexts: np.ndarray, intercept: bool) -> np.ndarray:
