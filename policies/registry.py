@@ -6,18 +6,26 @@ packages add theirs through the entry-point group ``mission_sim.policies``::
     [project.entry-points."mission_sim.policies"]
     my_policy = "my_package.module:MySelector"
 
-The entry-point name is the name scenarios use.
+The entry-point name is the name scenarios use. A module of your own that calls
+``@register`` is loaded with :func:`import_plugins` (``mission-sim --import
+MODULE``); the study's workers import the same modules before their first run.
+Importing a plugin, like loading an entry point, runs its code: a scenario file can
+name a policy but can never make mission-sim import anything.
 """
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import inspect
 import math
 import os
+import sys
 import typing
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from importlib import metadata
+from pathlib import Path
 from typing import Any
 
 ENTRY_POINT_GROUP = "mission_sim.policies"
@@ -38,6 +46,75 @@ class UnknownPolicyError(KeyError):
     """A scenario named a policy that no module or entry point provides."""
 
 
+class PluginError(ValueError):
+    """A plugin module or an entry point of ``mission_sim.policies`` could not be loaded."""
+
+
+#: the plugin modules (names or ``.py`` paths) this process imported, in order: a
+#: study hands them to its workers (``mission.study.plan.WorkItem.plugins``)
+_PLUGINS: list[str] = []
+
+
+def import_plugins(modules: Iterable[str]) -> None:
+    """Import each plugin module (a dotted name or a ``.py`` file path), once a process.
+
+    A name is looked up on ``sys.path`` and then in the current folder, as
+    ``python -m`` would; a path to a ``.py`` file is loaded under its stem. Raises
+    ``PluginError`` naming the module and why when it cannot be imported.
+    """
+    for module in modules:
+        # a file by its absolute path: a worker in another folder finds the same file
+        key = str(Path(module).resolve()) if module.endswith(".py") else module
+        if key in _PLUGINS:
+            continue
+        try:
+            if module.endswith(".py"):
+                _import_file(Path(module))
+            else:
+                _import_name(module)
+        except PluginError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any failure of a plugin's own code
+            first = str(exc).splitlines()[0] if str(exc) else ""
+            raise PluginError(
+                f"--import {module}: importing it failed: {type(exc).__name__}"
+                f"{': ' + first if first else ''}"
+            ) from exc
+        _PLUGINS.append(key)
+
+
+def _import_name(module: str) -> None:
+    if importlib.util.find_spec(module.split(".")[0]) is None and os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())  # last: never shadows an installed module
+    if importlib.util.find_spec(module.split(".")[0]) is None:
+        raise PluginError(
+            f"--import {module}: no such module (expected an installed module, one in "
+            f"the current folder, or a path to a .py file)"
+        )
+    importlib.import_module(module)
+
+
+def _import_file(path: Path) -> None:
+    if not path.is_file():
+        raise PluginError(f"--import {path}: no such file (expected a path to a .py file)")
+    name = path.stem
+    spec = importlib.util.spec_from_file_location(name, path.resolve())
+    if spec is None or spec.loader is None or not name.isidentifier():
+        raise PluginError(f"--import {path}: cannot be imported (its stem must be a name)")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # pickling a policy of this module finds it again
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[name]
+        raise
+
+
+def plugin_modules() -> tuple[str, ...]:
+    """The plugin modules this process imported (``import_plugins``), in order."""
+    return tuple(_PLUGINS)
+
+
 def register(name: str):
     """Class decorator: make a selector available under ``name``."""
 
@@ -54,8 +131,6 @@ def register(name: str):
 def _load() -> dict[str, type]:
     global _loaded
     if not _loaded:
-        import importlib
-
         for module in _BUILTIN_MODULES:
             importlib.import_module(module)
         _loaded = True
@@ -73,9 +148,18 @@ def _entry_point_classes() -> dict[str, type]:
     # asks for policies a few times per policy per sweep cell: scan once a process.
     global _ENTRY_POINTS
     if _ENTRY_POINTS is None:
-        _ENTRY_POINTS = {
-            ep.name: ep.load() for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)
-        }
+        found = {}
+        for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+            try:
+                found[ep.name] = ep.load()
+            except Exception as exc:  # noqa: BLE001 - a broken third-party package
+                dist = getattr(ep.dist, "name", None) or "an installed package"
+                raise PluginError(
+                    f"entry point {ep.name!r} = {ep.value!r} of group {ENTRY_POINT_GROUP} "
+                    f"(from {dist}) failed to load: {type(exc).__name__}: {exc} "
+                    f"(fix or uninstall {dist})"
+                ) from exc
+        _ENTRY_POINTS = found
     return _ENTRY_POINTS
 
 

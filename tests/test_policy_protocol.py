@@ -150,7 +150,10 @@ def test_every_built_in_has_scores_or_says_it_has_none() -> None:
         **{**{f: getattr(SETTING, f) for f in SETTING.__slots__}, "knowledge": knowledge}
     )
     req = request(CONTEXTS, available=[True, False, True])
-    for name in registry.names():
+    # the built-ins only: other tests register policies of their own in this process
+    builtins = [n for n in registry.names() if registry.get(n).__module__.startswith("policies.")]
+    assert len(builtins) >= 10
+    for name in builtins:
         policy = registry.make(name)
         policy.bind(setting, np.random.default_rng(3))
         decision = policy.select(req)

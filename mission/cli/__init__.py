@@ -7,6 +7,12 @@
     mission-sim schema
     mission-sim policies
     mission-sim analyze RESULT_DIR [--no-figures] [--overwrite]
+    mission-sim --version
+
+Global: ``--import MODULE`` (repeatable, anywhere on the line) imports a module or
+``.py`` file that registers policies (``@policies.register``) before the command
+runs, and the study's workers import it too. It runs that code: import only what
+you trust. A scenario file alone never imports anything.
 
 Exit codes: 0 done; 1 some runs failed or the study is incomplete; 2 bad input
 (scenario, options, output folder, a folder another study holds); 130 interrupted
@@ -40,6 +46,7 @@ from mission.cli.common import (
     stopped,
 )
 from mission.config import ScenarioError
+from policies import registry
 
 __all__ = [
     "EXIT_BAD_INPUT",
@@ -58,6 +65,16 @@ def _parser_and_handlers() -> tuple[argparse.ArgumentParser, dict[str, Callable]
     parser = Parser(
         prog="mission-sim", description="Robots on a Mars mission: whom to ask for help."
     )
+    parser.add_argument("--version", action="version", version=f"mission-sim {_version()}")
+    parser.add_argument(
+        "--import",
+        dest="plugins",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="import a module (a name or a .py file) that registers policies, before "
+        "anything else; repeatable; it runs that module's code (trust it)",
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     handlers: dict[str, Callable] = {}
     for module in _COMMAND_MODULES:
@@ -69,12 +86,41 @@ def build_parser() -> argparse.ArgumentParser:
     return _parser_and_handlers()[0]
 
 
+def _version() -> str:
+    from mission.provenance import version
+
+    return version()
+
+
+def _plugins_first(argv: list[str]) -> tuple[list[str], list[str]]:
+    """``--import MODULE`` taken out of ``argv`` wherever it stands (it is global: it
+    must also reach `validate`, `policies` and the default `run`), and the rest."""
+    plugins, rest = [], []
+    it = iter(argv)
+    for arg in it:
+        if arg == "--import":
+            plugins.append(next(it, ""))
+        elif arg.startswith("--import="):
+            plugins.append(arg.partition("=")[2])
+        else:
+            rest.append(arg)
+    return plugins, rest
+
+
 def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+    plugins, argv = _plugins_first(list(sys.argv[1:] if argv is None else argv))
     parser, handlers = _parser_and_handlers()
-    if argv and argv[0] not in handlers and argv[0] not in ("-h", "--help"):
+    if argv and argv[0] not in handlers and argv[0] not in ("-h", "--help", "--version"):
         argv.insert(0, "run")  # also `mission-sim --resume --out DIR`
     args = parser.parse_args(argv)
+    if "" in plugins:
+        say("--import: expected a module name or a .py file after it")
+        return EXIT_BAD_INPUT
+    try:
+        registry.import_plugins(plugins)
+    except registry.PluginError as exc:
+        say(str(exc))
+        return EXIT_BAD_INPUT
     # rich wraps to 80 columns when output is not a terminal; tables need more
     out = Console() if sys.stdout.isatty() else Console(width=132)
     err = Console(stderr=True) if sys.stderr.isatty() else Console(stderr=True, width=132)
@@ -84,6 +130,9 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as exc:
         for problem in exc.problems:
             say(str(problem))
+        return EXIT_BAD_INPUT
+    except registry.PluginError as exc:  # an entry point that fails on first lookup
+        say(str(exc))
         return EXIT_BAD_INPUT
     except KeyboardInterrupt as exc:
         say(f"{stopped(exc)} (nothing was running)")

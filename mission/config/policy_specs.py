@@ -45,7 +45,14 @@ class PolicySpec(BaseModel):
             near = difflib.get_close_matches(self.name, known, n=1)
             hint = f"did you mean {near[0]!r}? " if near else ""
             raise FieldIssues(
-                [(("name",), f"unknown policy {self.name!r} ({hint}known: {', '.join(known)})")]
+                [
+                    (
+                        ("name",),
+                        f"unknown policy {self.name!r} ({hint}known: {', '.join(known)}; "
+                        "a policy of your own: mission-sim --import MODULE, or an installed "
+                        "entry point, see examples/policy_plugin)",
+                    )
+                ]
             ) from None
         issues: list[tuple[tuple, str]] = []
         if self.label is None:

@@ -15,6 +15,7 @@ from typing import Any
 
 from mission.config import Scenario
 from mission.study.folder import CellOutput
+from policies import registry
 
 #: most runs one item steps in lockstep (study mode, ``mission.engine.lockstep``): wider blocks
 #: amortise numpy's per-call cost over more runs (measured here: 0.23 s per run of the
@@ -39,6 +40,9 @@ class WorkItem:
     folder: str | None = None
     #: ledger columns the worker also returns as values (``ledger.read_back``)
     keep: tuple[str, ...] = ()
+    #: plugin modules the worker imports before it reads the scenario (their policies
+    #: register themselves): ``policies.registry.plugin_modules()`` of the submitter
+    plugins: tuple[str, ...] = ()
 
     @property
     def run(self) -> int:
@@ -137,11 +141,13 @@ def plan_cell(plan: WorkPlan, c: CellOutput, jobs: int, keep: tuple[str, ...], l
     per_run = requests_per_run(cell) * len(cell.actors)
     folder = str(c.folder) if local else None
 
+    plugins = registry.plugin_modules()
+
     def items() -> Iterator[WorkItem]:
         data = cell.model_dump(mode="json")  # shared by the cell's items, not copied
         todo = (r for r in range(cell.runs) if r not in done)
         for b in blocks(todo, jobs, lockstep, per_run, count=count):
-            yield WorkItem(c.cell.name, b, data, c.fingerprint, folder, keep)
+            yield WorkItem(c.cell.name, b, data, c.fingerprint, folder, keep, plugins)
 
     plan.add(items, count_blocks(count, jobs, lockstep, per_run))
 

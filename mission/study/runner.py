@@ -15,8 +15,8 @@ import shutil
 from collections.abc import Callable
 from pathlib import Path
 
-from analysis.contract import FAILED_RUNS_FILE, RESOLVED_SCENARIO_FILE
-from mission import ledger
+from analysis.contract import FAILED_RUNS_FILE, MANIFEST_FILE, RESOLVED_SCENARIO_FILE
+from mission import ledger, provenance
 from mission.config import Scenario, expand_sweep
 from mission.study.errors import StudyIncomplete, os_error_text
 from mission.study.folder import (
@@ -100,6 +100,8 @@ def _run_study(
     on_notice: Callable[[str], None] | None,
 ) -> StudyReport:
     prepare_output(scenario, out, resume, force)
+    invocation = provenance.invocation(resumed=resume)
+    provenance.record_invocation(out / MANIFEST_FILE, invocation)
     cells = expand_sweep(scenario)
     compress = scenario.output.compress
     outputs = [CellOutput(c, out / c.name if c.name else out, compress) for c in cells]
@@ -171,6 +173,11 @@ def _run_study(
         interrupts.__exit__()
         if report.interrupted or not background:
             finish_ledgers(outputs, report)
+        outcome = "interrupted" if report.interrupted else "done"
+        if report.failures:
+            outcome += f", {len(report.failures)} run(s) failed"
+        invocation.update(ended=provenance.now(), outcome=outcome)
+        provenance.record_invocation(out / MANIFEST_FILE, invocation)
     if background:
         # joining 1.2 GB of parts is kernel copying and disk waits, not Python: the
         # caller's analysis (from the kept columns) runs meanwhile on the other core

@@ -18,6 +18,7 @@ from mission.engine.model import RequestModel
 from mission.engine.runner import run_runs
 from mission.study.folder import part_digest
 from mission.study.plan import WorkItem, WorkResult
+from policies import registry
 
 #: a disk that refuses writes: retrying a run, or running more, cannot help
 STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
@@ -41,6 +42,7 @@ _PREPARED: dict[str, _PreparedScenario] = {}
 def _prepared(item: WorkItem) -> _PreparedScenario:
     prepared = _PREPARED.get(item.fingerprint)
     if prepared is None:
+        registry.import_plugins(item.plugins)  # before validation: it looks policies up
         scenario = Scenario.model_validate(item.scenario)
         prepared = _PreparedScenario(scenario, RequestModel(scenario), ledger.LedgerFormatter())
         _PREPARED.clear()
