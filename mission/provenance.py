@@ -10,6 +10,7 @@ import os
 import platform
 import subprocess
 import sys
+import uuid
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
@@ -83,6 +84,7 @@ def invocation(resumed: bool = False) -> dict[str, Any]:
     from policies import registry
 
     return {
+        "id": uuid.uuid4().hex[:12],
         "mission_sim": version(),
         "git": git_commit(),
         "python": platform.python_version(),
@@ -102,7 +104,7 @@ def invocation(resumed: bool = False) -> dict[str, Any]:
 
 
 def record_invocation(manifest: Path, entry: dict[str, Any]) -> None:
-    """Append (or, same start, update) ``entry`` in the manifest's ``invocations`` list.
+    """Append (or, same ``id``, update) ``entry`` in the manifest's ``invocations`` list.
 
     Best effort: the study's manifest is checked by its scenario fingerprint only,
     and a provenance that cannot be written must not stop a study.
@@ -112,8 +114,7 @@ def record_invocation(manifest: Path, entry: dict[str, Any]) -> None:
     try:
         data = json.loads(manifest.read_text())
         entries = data.setdefault("invocations", [])
-        same = ("pid", "started")
-        if entries and all(entries[-1].get(k) == entry.get(k) for k in same):
+        if entries and entries[-1].get("id") == entry["id"]:
             entries[-1] = entry  # this invocation's end
         else:
             entries.append(entry)

@@ -71,7 +71,7 @@ def import_plugins(modules: Iterable[str]) -> None:
             if module.endswith(".py"):
                 _import_file(Path(module))
             else:
-                _import_name(module)
+                key = _import_name(module)
         except PluginError:
             raise
         except Exception as exc:  # noqa: BLE001 - any failure of a plugin's own code
@@ -80,10 +80,11 @@ def import_plugins(modules: Iterable[str]) -> None:
                 f"--import {module}: importing it failed: {type(exc).__name__}"
                 f"{': ' + first if first else ''}"
             ) from exc
-        _PLUGINS.append(key)
+        if key not in _PLUGINS:
+            _PLUGINS.append(key)
 
 
-def _import_name(module: str) -> None:
+def _import_name(module: str) -> str:
     if importlib.util.find_spec(module.split(".")[0]) is None and os.getcwd() not in sys.path:
         sys.path.append(os.getcwd())  # last: never shadows an installed module
     if importlib.util.find_spec(module.split(".")[0]) is None:
@@ -91,7 +92,11 @@ def _import_name(module: str) -> None:
             f"--import {module}: no such module (expected an installed module, one in "
             f"the current folder, or a path to a .py file)"
         )
-    importlib.import_module(module)
+    imported = importlib.import_module(module)
+    origin = getattr(imported, "__file__", None) or ""
+    if os.path.dirname(origin) == os.getcwd() and not origin.endswith("__init__.py"):
+        return origin  # found in this folder: a worker elsewhere finds it by its path
+    return module
 
 
 def _import_file(path: Path) -> None:
