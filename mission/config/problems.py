@@ -24,9 +24,13 @@ class Problem:
     line: int | None
     path: str
     message: str
+    #: 1-based, where it helps (a YAML syntax error); FILE:LINE:COLUMN then
+    column: int | None = None
 
     def __str__(self) -> str:
         where = f"{self.file}:{self.line}" if self.line else self.file
+        if self.line and self.column:
+            where += f":{self.column}"
         return f"{where}: {self.path}: {self.message}" if self.path else f"{where}: {self.message}"
 
 

@@ -172,6 +172,28 @@ def _empty_file(source: str) -> ScenarioError:
     )
 
 
+def syntax_hint(problem: str, line: int | None) -> str:
+    """What PyYAML's complaint usually means in a scenario file, as a lead-in; or ""."""
+    above = f"line {line - 1}" if line and line > 1 else "the line above"
+    if problem.startswith("mapping values are not allowed"):
+        return (
+            "; a 'key:' where a value was expected: this line is indented deeper than the "
+            f"key above it, or {above} lacks its ':', or a value holding ': ' needs quotes"
+        )
+    if problem.startswith("expected <block end>") or problem.startswith(
+        "could not find expected ':'"
+    ):
+        return (
+            "; the indentation does not match: indent a key like the other keys of its "
+            "block (the same number of spaces), and a list's '- ' items alike"
+        )
+    if "\\t" in problem:  # PyYAML writes the character as its repr
+        return "; a tab: YAML indents with spaces only"
+    if problem.startswith("found unexpected end of stream"):
+        return "; a quote opened and never closed"
+    return ""
+
+
 def read_yaml(path: Path) -> tuple[Any, dict]:
     source = str(path)
     if not path.exists():
@@ -223,12 +245,14 @@ def read_yaml(path: Path) -> tuple[Any, dict]:
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark else None
+        column = mark.column + 1 if mark else None
         what = exc.problem or "invalid YAML"
         context = ""
         if exc.context and exc.context_mark is not None:
             context = f" ({exc.context}, which starts on line {exc.context_mark.line + 1})"
+        hint = syntax_hint(what, line)
         raise ScenarioError(
-            [Problem(source, line, "", f"YAML syntax error: {what}{context}")]
+            [Problem(source, line, "", f"YAML syntax error: {what}{context}{hint}", column)]
         ) from None
     except yaml.YAMLError as exc:
         raise ScenarioError([Problem(source, None, "", f"YAML syntax error: {exc}")]) from None

@@ -41,7 +41,7 @@ sweep_bad_value.yaml:
 sweep_empty_cell.yaml:
   - "sweep_empty_cell.yaml:4: sweep.grid: cell crew=0__ground=0: actors: no actors (expected at least one crew member or ground controller)"
 yaml_syntax.yaml:
-  - "yaml_syntax.yaml:3: YAML syntax error: expected ',' or '}', but got ':' (while parsing a flow mapping, which starts on line 2)"
+  - "yaml_syntax.yaml:3:5: YAML syntax error: expected ',' or '}', but got ':' (while parsing a flow mapping, which starts on line 2)"
 empty.yaml:
   - "empty.yaml: file is empty (expected a scenario mapping"
 python_tag.yaml:
