@@ -17,6 +17,15 @@ NOTEBOOK = REPO / "examples" / "notebook.ipynb"
 STEPS = sorted(AUTHORING.glob("0*.yaml"))
 
 
+@pytest.fixture(autouse=True)
+def _own_plugin_list(monkeypatch):
+    # --import is once a process: keep this file's imports out of other tests' resume
+    # hints and work items
+    from policies import registry as _registry
+
+    monkeypatch.setattr(_registry, "_PLUGINS", list(_registry._PLUGINS))
+
+
 def test_the_walk_through_has_five_steps() -> None:
     assert [p.name[:2] for p in STEPS] == ["01", "02", "03", "04", "05"]
 

@@ -43,6 +43,15 @@ seed: 3
 """
 
 
+@pytest.fixture(autouse=True)
+def _own_plugin_list(monkeypatch):
+    # --import is once a process: keep this file's imports out of other tests' resume
+    # hints and work items
+    from policies import registry as _registry
+
+    monkeypatch.setattr(_registry, "_PLUGINS", list(_registry._PLUGINS))
+
+
 def write_plugin(folder: Path, stem: str, name: str) -> Path:
     path = folder / f"{stem}.py"
     path.write_text(PLUGIN.format(name=name))
@@ -227,3 +236,13 @@ def test_the_example_plugin_package_runs_in_a_study(tmp_path: Path) -> None:
     # a softmax over 4 actors: logged probabilities are in (0, 1) and not all 1.0
     assert soft["probability"].between(0, 1, inclusive="right").all()
     assert (soft["probability"] < 1).any()
+
+
+def test_the_resume_hint_repeats_the_imports(tmp_path: Path, monkeypatch) -> None:
+    from mission.cli import resume_hint
+
+    path = write_plugin(tmp_path, "plug_hint_g", "test_last_free_g")
+    registry._PLUGINS.clear()
+    assert resume_hint(Path("out")) == "mission-sim --resume --out out"
+    registry.import_plugins([str(path)])
+    assert resume_hint(Path("out")) == f"mission-sim --import {path.resolve()} --resume --out out"

@@ -61,7 +61,11 @@ def resume_hint(folder: Path, scheduler: str | None = None) -> str:
     The folder holds the resolved scenario (with the runs and seed of any override),
     so nothing else needs repeating but the scheduler, which a folder must not choose.
     """
-    hint = f"mission-sim --resume --out {shlex.quote(str(folder))}"
+    from policies.registry import plugin_modules
+
+    # the plugins, like the scheduler, are the user's choice, never the folder's
+    imports = "".join(f"--import {shlex.quote(m)} " for m in plugin_modules())
+    hint = f"mission-sim {imports}--resume --out {shlex.quote(str(folder))}"
     return hint + (f" --scheduler {shlex.quote(scheduler)}" if scheduler else "")
 
 
