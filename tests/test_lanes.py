@@ -32,7 +32,8 @@ ALL_POLICIES = [
 
 def test_every_policy_in_the_registry_is_exercised():
     covered = {p["name"] for p in ALL_POLICIES}
-    builtin = {n for n in policies.names() if not n.startswith("test_")}
+    # built-ins only: not a test's own policies, nor an installed plugin's
+    builtin = {n for n in policies.names() if policies.get(n).__module__.startswith("policies.")}
     assert builtin <= covered
 
 
