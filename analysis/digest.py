@@ -7,6 +7,10 @@ a ledger is read a group of whole runs at a time (``read_digest``) and memory st
 one group however many runs the study has; a study still in memory is cut into the same
 groups (``digest_frame``), so both give the same numbers to the last bit.
 
+The outcome figures (reward, cost, wake share and who is asked, over mission time)
+need sums per (policy, run, time bin) and per (policy, time bin, actor): small tables
+(policies x runs x ``TIME_BINS``) summed group by group, in the same pass.
+
 Curves of several groups are combined with the pairwise update of Chan, Golub and
 LeVeque (1983) for means and sums of squared deviations; a study that fits in one
 group (up to ``GROUP_ROWS`` rows) gets exactly ``regret_curves`` of its ledger.
@@ -14,6 +18,7 @@ group (up to ``GROUP_ROWS`` rows) gets exactly ``regret_curves`` of its ledger.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,13 +27,34 @@ import numpy as np
 import pandas as pd
 
 from analysis.checked import read_checked_chunks
-from analysis.contract import CELL, CUM_REGRET, EVENT, POLICY, REGRET, RUN
+from analysis.contract import (
+    ACTOR,
+    ASLEEP,
+    CELL,
+    COST,
+    CUM_REGRET,
+    DELAY_HOURS,
+    END_HOURS,
+    EVENT,
+    HELP_HOURS,
+    HOURS,
+    POLICY,
+    REGRET,
+    REQUEST_HOURS,
+    REWARD,
+    RUN,
+    WAIT_HOURS,
+)
 from analysis.load import DIGEST_COLUMNS, read_sweep_index, tidy, unify_categories
 from analysis.stats import event_moments, per_run, regret_curves
 
 #: rows of whole runs analysed at a time (about 90 MB of analysis columns)
 GROUP_ROWS = 2_000_000
 _CHUNK_ROWS = 500_000  # rows parsed per read_csv chunk
+#: about this many time bins over a run for the outcome figures
+TIME_BINS = 40
+# bin widths a reader can count in (hours)
+_NICE_HOURS = (0.25, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 24.0, 48.0, 96.0, 168.0)
 
 
 @dataclass(frozen=True)
@@ -42,11 +68,99 @@ class StudyDigest:
     runs: pd.DataFrame
     curves: pd.DataFrame
     first_run: pd.DataFrame
+    #: per (policy, run, bin): requests and sums of reward, cost, asleep, regret
+    bins: pd.DataFrame | None = None
+    #: per (policy, bin, actor): requests, over all runs
+    actors: pd.DataFrame | None = None
+    #: per (policy, run, actor): requests (the Earth share per run)
+    actor_runs: pd.DataFrame | None = None
+    #: task mode, per (policy, run): events and sums of idle, wait, help, delay hours
+    tasks: pd.DataFrame | None = None
+    #: width of a time bin (hours); bin b covers [b * width, (b + 1) * width)
+    bin_hours: float = float("nan")
+
+
+def bin_width(hours: float, bins: int = TIME_BINS) -> float:
+    """The first width in ``_NICE_HOURS`` giving at most ``bins`` bins over ``hours``."""
+    for width in _NICE_HOURS:
+        if hours / width <= bins:
+            return width
+    return float(2 ** math.ceil(math.log2(hours / bins)))
+
+
+def _outcomes(group: pd.DataFrame, width: float) -> dict[str, pd.DataFrame]:
+    """One group's sums per (policy, run, bin), (policy, bin, actor), (policy, run, actor)."""
+    out: dict[str, pd.DataFrame] = {}
+    if HOURS not in group.columns:
+        return out
+    binned = pd.DataFrame(
+        {
+            POLICY: group[POLICY],
+            RUN: group[RUN],
+            "bin": (group[HOURS].to_numpy() // width).astype(np.int32),
+        }
+    )
+    sums = [c for c in (REWARD, COST, ASLEEP, REGRET) if c in group.columns]
+    for c in sums:
+        binned[c] = group[c].to_numpy(dtype=float)
+    keys = [POLICY, RUN, "bin"]
+    grouped = binned.groupby(keys, observed=True, sort=True)
+    table = grouped[sums].sum()
+    table.insert(0, "n", grouped.size())
+    out["bins"] = table.reset_index()
+    if ACTOR in group.columns:
+        binned[ACTOR] = group[ACTOR]
+        out["actors"] = (
+            binned.groupby([POLICY, "bin", ACTOR], observed=True, sort=True)
+            .size()
+            .rename("n")
+            .reset_index()
+        )
+        out["actor_runs"] = (
+            binned.groupby([POLICY, RUN, ACTOR], observed=True, sort=True)
+            .size()
+            .rename("n")
+            .reset_index()
+        )
+    if END_HOURS in group.columns and REQUEST_HOURS in group.columns:
+        task = pd.DataFrame({POLICY: group[POLICY], RUN: group[RUN]})
+        task["idle_hours"] = group[END_HOURS].to_numpy() - group[REQUEST_HOURS].to_numpy()
+        for c in (WAIT_HOURS, HELP_HOURS, DELAY_HOURS):
+            if c in group.columns:
+                task[c] = group[c].to_numpy()
+        grouped = task.groupby([POLICY, RUN], observed=True, sort=True)
+        table = grouped.sum()
+        table.insert(0, "events", grouped.size())
+        out["tasks"] = table.reset_index()
+    return out
+
+
+def _join_outcomes(parts: list[dict[str, pd.DataFrame]], order: list[str]) -> dict:
+    """The groups' tables as one each; bins and actors of different groups are summed."""
+    joined: dict = {}
+    for name in ("bins", "actors", "actor_runs", "tasks"):
+        tables = [p[name] for p in parts if name in p]
+        if not tables:
+            continue
+        for t in tables:
+            for c in (POLICY, ACTOR):
+                if c in t.columns:
+                    t[c] = t[c].astype(str)
+        table = pd.concat(tables, ignore_index=True) if len(tables) > 1 else tables[0]
+        if name == "actors" and len(tables) > 1:
+            # runs are whole in a group, but a (policy, bin, actor) spans groups
+            table = table.groupby([POLICY, "bin", ACTOR], sort=False).sum().reset_index()
+        table[POLICY] = pd.Categorical(table[POLICY], categories=order)
+        keys = [c for c in (POLICY, RUN, "bin", ACTOR) if c in table.columns]
+        joined[name] = table.sort_values(keys, kind="stable").reset_index(drop=True)
+    return joined
 
 
 def digest_groups(groups: Iterable[pd.DataFrame]) -> StudyDigest:
     """Digest a ledger given as consecutive groups of whole runs (in ledger order)."""
     tables, moments, first_run = [], None, None
+    outcomes: list[dict[str, pd.DataFrame]] = []
+    width = math.nan
     # the first group is held until a second one comes: a study of one group gets
     # regret_curves itself, and its moments are never computed
     first_group = None
@@ -58,19 +172,23 @@ def digest_groups(groups: Iterable[pd.DataFrame]) -> StudyDigest:
             first = group[RUN].iloc[0]
             first_run = group[group[RUN] == first].reset_index(drop=True)
             first_group = group
+            if HOURS in group.columns:
+                width = bin_width(float(np.nanmax(group[HOURS].to_numpy())) or 1.0)
         else:
             if moments is None:
                 moments, first_group = _moments(first_group), None
             moments = _combine(moments, _moments(group))
         order += [p for p in map(str, pd.unique(group[POLICY])) if p not in order]
         tables.append(per_run(group))
+        if not math.isnan(width):
+            outcomes.append(_outcomes(group, width))
     if first_run is None:
         raise ValueError("the ledger has no rows")
     runs = pd.concat(tables, ignore_index=True) if len(tables) > 1 else tables[0]
     runs[POLICY] = pd.Categorical(runs[POLICY].astype(str), categories=order)
     runs = runs.sort_values([POLICY, RUN], kind="stable").reset_index(drop=True)
     curves = regret_curves(first_group) if moments is None else _curves(moments, order)
-    return StudyDigest(runs, curves, first_run)
+    return StudyDigest(runs, curves, first_run, **_join_outcomes(outcomes, order), bin_hours=width)
 
 
 def _moments(group: pd.DataFrame) -> pd.DataFrame:

@@ -1,4 +1,5 @@
-"""Short, readable labels of sweep cells for figure ticks and report tables.
+"""Short, readable labels of sweep cells for figure ticks and report tables, and the
+colour (and line style) of every policy label in a figure.
 
 sweep.csv stores list and mapping values as JSON text; printed as they are, a
 context list of seven feature names or a nested mapping makes tick labels overlap
@@ -199,3 +200,63 @@ def _containers(column: pd.Series) -> bool:
 def _named(column: str, label: str) -> str:
     # "humans: proficiency_cap=2" reads better than "humans=proficiency_cap=2".
     return f"{field_name(column)}{': ' if '=' in label else '='}{label}"
+
+
+# --------------------------------------------------------------------------- palette
+
+#: Okabe and Ito's colour-blind-safe palette (their yellow, too pale on white, is
+#: replaced by a grey); a colour-vision deficiency keeps these eight apart
+PALETTE = (
+    "#0072B2",  # blue
+    "#E69F00",  # orange
+    "#009E73",  # bluish green
+    "#D55E00",  # vermilion
+    "#CC79A7",  # reddish purple
+    "#56B4E9",  # sky blue
+    "#000000",  # black
+    "#999999",  # grey
+)
+#: the colour each of the study's policies gets when its label is in a figure, so the
+#: figures of different studies agree on them
+PREFERRED = {
+    "linucb_hybrid": "#0072B2",
+    "uninformed_static": "#E69F00",
+    "informed_static": "#009E73",
+    "klempucb": "#D55E00",
+    "linucb_discounted": "#CC79A7",
+    "linucb_disjoint": "#56B4E9",
+    "oracle": "#000000",
+    "random": "#999999",
+}
+#: after every colour has been used once, labels repeat them with these line styles
+LINE_STYLES = ("-", "--", ":", "-.")
+
+
+def label_styles(labels: Sequence[str]) -> dict[str, tuple[str, str]]:
+    """A (colour, line style) per label: distinct pairs whatever the labels are.
+
+    Known policies get their ``PREFERRED`` colour while it is free; every other label
+    takes the next unused colour in ``PALETTE`` order; beyond eight labels the colours
+    come round again with the next line style. Depends only on ``labels`` (their
+    order), so every figure of a study gives a label the same style.
+    """
+    styles: dict[str, tuple[str, str]] = {}
+    used: set[str] = set()
+    for label in labels:
+        colour = PREFERRED.get(label)
+        if colour is not None and colour not in used and label not in styles:
+            styles[label] = (colour, LINE_STYLES[0])
+            used.add(colour)
+    free = [c for c in PALETTE if c not in used]
+    k = 0
+    for label in labels:
+        if label in styles:
+            continue
+        if free:
+            styles[label] = (free.pop(0), LINE_STYLES[0])
+            continue
+        # every colour taken: cycle through them again with another line style
+        round_, index = divmod(k, len(PALETTE))
+        styles[label] = (PALETTE[index], LINE_STYLES[(round_ + 1) % len(LINE_STYLES)])
+        k += 1
+    return styles

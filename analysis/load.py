@@ -18,6 +18,7 @@ from analysis.contract import (
     ASLEEP,
     CATEGORY_COLUMNS,
     CELL,
+    COST,
     CUM_REGRET,
     EVENT,
     HOURS,
@@ -29,6 +30,7 @@ from analysis.contract import (
     REWARD,
     RUN,
     SWEEP_FILE,
+    TASK_COLUMNS,
     TRACE_CATEGORY_COLUMNS,
     TRACE_NAMES,
 )
@@ -41,7 +43,8 @@ MISSING_NUMBER = ["", "nan", "NaN", "NAN", "-nan", "NA", "N/A", "n/a", "null", "
 STATS_COLUMNS = (RUN, POLICY, EVENT, REGRET, CUM_REGRET, REWARD, ASLEEP)
 FIGURE_COLUMNS = (*STATS_COLUMNS, HOURS, ACTOR, LOCATION)
 #: what a study's digest reads (``analysis.digest``): every statistic and study figure
-DIGEST_COLUMNS = (*STATS_COLUMNS, HOURS)
+#: (cost and actor: the outcome figures; the task-mode columns only where they exist)
+DIGEST_COLUMNS = (*STATS_COLUMNS, HOURS, COST, ACTOR, *TASK_COLUMNS)
 
 
 def ledger_file(path: str | Path) -> Path:

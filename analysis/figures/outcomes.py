@@ -1,0 +1,353 @@
+"""Outcomes beyond regret, over mission time: reward, cost and wake share per policy, who
+gets asked, task-mode delays and Earth share, and the regret rate around drift changes.
+
+Every function takes tables of ``analysis.digest.StudyDigest`` (sums per policy, run
+and time bin), so none needs the ledger.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis.contract import (
+    ACTOR,
+    ASLEEP,
+    COST,
+    DELAY_HOURS,
+    HELP_HOURS,
+    POLICY,
+    REGRET,
+    REWARD,
+    RUN,
+    WAIT_HOURS,
+)
+from analysis.figures.common import (
+    LEVEL,
+    PALETTE_ACTORS,
+    Change,
+    Styles,
+    legend_outside,
+    mark_changes,
+    over_runs,
+    plt,
+    save,
+)
+
+_PANELS = (
+    (REWARD, "reward per request"),
+    (COST, "cost per request"),
+    (ASLEEP, "share of requests to a\nsleeping / off-duty actor"),
+)
+
+
+def _policies(table: pd.DataFrame) -> list[str]:
+    column = table[POLICY]
+    if isinstance(column.dtype, pd.CategoricalDtype):
+        present = set(column.astype(str))
+        return [str(p) for p in column.cat.categories if str(p) in present]
+    return [str(p) for p in pd.unique(column)]
+
+
+def _per_run_rates(bins: pd.DataFrame, column: str) -> pd.DataFrame:
+    """Per (policy, run, bin): the bin's mean of ``column`` per request."""
+    out = bins[[POLICY, RUN, "bin"]].copy()
+    out["value"] = bins[column].to_numpy() / bins["n"].to_numpy()
+    return out
+
+
+def outcomes_over_time(
+    bins: pd.DataFrame,
+    width: float,
+    out_dir: str | Path,
+    styles: Styles | None = None,
+    changes: Sequence[Change] = (),
+    name: str = "outcomes_over_time",
+) -> list[Path]:
+    """Reward, cost and wake share per request over mission time, per policy.
+
+    Each run's mean in a time bin of ``width`` hours, then the mean over runs with a
+    95% t interval (the band). Regret alone hides that policies earn different rewards.
+    """
+    panels = [(c, label) for c, label in _PANELS if c in bins.columns]
+    order = _policies(bins)
+    styles = styles or Styles(order)
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8.5, 2.4 * len(panels) + 1), sharex=True)
+    axes = np.atleast_1d(axes)
+    for ax, (column, label) in zip(axes, panels, strict=True):
+        table = over_runs(_per_run_rates(bins, column), [POLICY, "bin"], "value")
+        for policy in order:
+            one = table[table[POLICY].astype(str) == policy]
+            x = (one["bin"].to_numpy() + 0.5) * width
+            colour, line = styles.colour(policy), styles.line(policy)
+            ax.plot(x, one["mean"], color=colour, ls=line, lw=1.5, label=policy)
+            ax.fill_between(x, one["lo"], one["hi"], color=colour, alpha=0.18, lw=0)
+        ax.set_ylabel(label, fontsize=9)
+        ax.grid(alpha=0.3)
+        mark_changes(ax, changes, label=ax is axes[0])
+    if ASLEEP in bins.columns:
+        axes[-1].set_ylim(bottom=0)
+    legend_outside(axes[0])
+    axes[-1].set_xlabel(f"mission time (hours; bins of {width:g} h)")
+    axes[-1].set_xlim(left=0)
+    runs = bins[RUN].nunique()
+    fig.suptitle(f"Outcomes over time ({runs} runs, bands {LEVEL:.0%} CI over runs)", y=1.0)
+    fig.tight_layout()
+    return save(fig, Path(out_dir), name)
+
+
+def actor_share(
+    actors: pd.DataFrame,
+    width: float,
+    out_dir: str | Path,
+    changes: Sequence[Change] = (),
+    name: str = "actor_share",
+) -> list[Path]:
+    """Who gets asked as the mission goes on: each actor's share of a policy's requests
+    per time bin (over all runs), one stacked panel per policy."""
+    order = _policies(actors)
+    names = [str(a) for a in pd.unique(actors[ACTOR].astype(str))]
+    colours = {a: PALETTE_ACTORS[i % len(PALETTE_ACTORS)] for i, a in enumerate(names)}
+    hatches = {a: ("" if i < len(PALETTE_ACTORS) else "//") for i, a in enumerate(names)}
+    cols = min(3, len(order))
+    rows = math.ceil(len(order) / cols)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(4.2 * cols + 1.6, 2.6 * rows + 0.8), sharex=True, sharey=True
+    )
+    axes = np.atleast_1d(axes).ravel()
+    for ax, policy in zip(axes, order, strict=False):
+        one = actors[actors[POLICY].astype(str) == policy]
+        wide = one.pivot_table(index="bin", columns=ACTOR, values="n", aggfunc="sum", observed=True)
+        wide.columns = [str(c) for c in wide.columns]
+        wide = wide.reindex(columns=names).fillna(0.0)
+        share = wide.div(wide.sum(axis=1), axis=0)
+        x = (share.index.to_numpy() + 0.5) * width
+        ax.stackplot(
+            x,
+            *(share[a].to_numpy() for a in names),
+            colors=[colours[a] for a in names],
+            hatch=[hatches[a] for a in names],
+            labels=names,
+            alpha=0.9,
+            lw=0,
+        )
+        mark_changes(ax, changes, label=False)
+        ax.set_title(policy, fontsize=10)
+        ax.set_ylim(0, 1)
+        ax.set_xlim(left=0)
+    for ax in axes[len(order) :]:
+        ax.set_visible(False)
+    for ax in axes[(rows - 1) * cols :]:
+        ax.set_xlabel("mission time (hours)")
+    for ax in axes[::cols]:
+        ax.set_ylabel("share of requests")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
+    fig.suptitle(f"Who gets asked: each actor's share of requests (bins of {width:g} h)", y=1.0)
+    fig.tight_layout()
+    return save(fig, Path(out_dir), name)
+
+
+def task_table(
+    tasks: pd.DataFrame, actor_runs: pd.DataFrame | None, ground: Sequence[str]
+) -> pd.DataFrame:
+    """Per (policy, run): idle hours, events, mean wait/help/delay per request, Earth share."""
+    out = tasks[[POLICY, RUN, "events", "idle_hours"]].copy()
+    for column in (WAIT_HOURS, HELP_HOURS, DELAY_HOURS):
+        if column in tasks.columns:
+            out[column] = tasks[column] / tasks["events"]
+    if actor_runs is not None and len(ground):
+        earth = actor_runs[actor_runs[ACTOR].astype(str).isin(set(ground))]
+        sent = earth.groupby([POLICY, RUN], observed=True)["n"].sum()
+        total = actor_runs.groupby([POLICY, RUN], observed=True)["n"].sum()
+        share = (sent.reindex(total.index, fill_value=0) / total).rename("earth_share")
+        out = out.merge(share.reset_index(), on=[POLICY, RUN], how="left")
+    return out
+
+
+_TASK_PANELS = (
+    ("idle_hours", "robot idle hours per run\n(end - request, summed)"),
+    ("events", "requests per run"),
+    (WAIT_HOURS, "queue wait per request (h)"),
+    (HELP_HOURS, "help per request (h)"),
+    (DELAY_HOURS, "light-time delay\nper request (h)"),
+    ("earth_share", "share of requests\nsent to Earth"),
+)
+
+
+def task_outcomes(
+    table: pd.DataFrame,
+    out_dir: str | Path,
+    styles: Styles | None = None,
+    name: str = "task_outcomes",
+) -> list[Path]:
+    """Task mode: idle hours, requests, wait, help, light-time delay and Earth share per
+    policy (means over runs, 95% t intervals)."""
+    panels = [(c, label) for c, label in _TASK_PANELS if c in table.columns]
+    order = _policies(table)
+    styles = styles or Styles(order)
+    cols = 3
+    rows = math.ceil(len(panels) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 2.9 * rows + 0.6), squeeze=False)
+    axes = axes.ravel()
+    x = np.arange(len(order))
+    for ax, (column, label) in zip(axes, panels, strict=False):
+        stats = over_runs(table, [POLICY], column).set_index(POLICY)
+        stats.index = stats.index.astype(str)
+        stats = stats.reindex(order)
+        means = stats["mean"].to_numpy()
+        err = np.vstack([means - stats["lo"].to_numpy(), stats["hi"].to_numpy() - means])
+        ax.bar(x, means, color=[styles.colour(p) for p in order], width=0.65, alpha=0.9)
+        ax.errorbar(x, means, yerr=np.nan_to_num(err), fmt="none", ecolor="black", capsize=4)
+        ax.set_title(label, fontsize=9)
+        ax.set_xticks(x, order, rotation=30, ha="right", fontsize=8)
+        ax.grid(axis="y", alpha=0.3)
+    for ax in axes[len(panels) :]:
+        ax.set_visible(False)
+    runs = table[RUN].nunique()
+    fig.suptitle(f"Task mode: robot time and where requests go ({runs} runs, {LEVEL:.0%} CI)")
+    fig.tight_layout()
+    return save(fig, Path(out_dir), name)
+
+
+def change_rates(
+    bins: pd.DataFrame, width: float, changes: Sequence[Change], window: float = 24.0
+) -> pd.DataFrame:
+    """Mean regret per request in the ``window`` hours before and after each change.
+
+    Per run the regret of the requests whose time bin lies wholly inside the window,
+    over their number; then the mean over runs with a 95% t interval. Columns:
+    change, hours, policy, before, before_lo, before_hi, after, after_lo, after_hi.
+    """
+    rows = []
+    start = bins["bin"].to_numpy() * width
+    end = start + width
+    for change in changes:
+        before = (start >= change.hours - window) & (end <= change.hours)
+        after = (start >= change.hours) & (end <= change.hours + window)
+        parts = {}
+        for side, mask in (("before", before), ("after", after)):
+            part = bins[mask].groupby([POLICY, RUN], observed=True)[[REGRET, "n"]].sum()
+            part["value"] = part[REGRET] / part["n"]
+            parts[side] = over_runs(part.reset_index(), [POLICY], "value").set_index(POLICY)
+        for policy in _policies(bins):
+            row = {"change": change.text, "hours": change.hours, POLICY: policy}
+            for side, table in parts.items():
+                got = table.loc[policy] if policy in table.index else None
+                for suffix, column in (("", "mean"), ("_lo", "lo"), ("_hi", "hi")):
+                    row[side + suffix] = float(got[column]) if got is not None else math.nan
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def drift_regret(
+    bins: pd.DataFrame,
+    width: float,
+    changes: Sequence[Change],
+    out_dir: str | Path,
+    styles: Styles | None = None,
+    window: float = 24.0,
+    name: str = "drift_regret",
+) -> list[Path]:
+    """Regret per request over time with each change marked (left), and the rate in the
+    ``window`` hours before and after each change per policy (right, 95% CI)."""
+    order = _policies(bins)
+    styles = styles or Styles(order)
+    fig, (left, right) = plt.subplots(
+        1, 2, figsize=(13, 4.8), gridspec_kw={"width_ratios": [1.6, 1]}
+    )
+    table = over_runs(_per_run_rates(bins, REGRET), [POLICY, "bin"], "value")
+    for policy in order:
+        one = table[table[POLICY].astype(str) == policy]
+        x = (one["bin"].to_numpy() + 0.5) * width
+        colour, line = styles.colour(policy), styles.line(policy)
+        left.plot(x, one["mean"], color=colour, ls=line, lw=1.4, label=policy)
+        left.fill_between(x, one["lo"], one["hi"], color=colour, alpha=0.15, lw=0)
+    mark_changes(left, changes)
+    left.set_yscale("symlog", linthresh=max(float(np.nanmax(table["mean"])) / 100, 1e-9))
+    left.set_ylim(bottom=0)
+    left.set_xlim(left=0)
+    left.set_xlabel(f"mission time (hours; bins of {width:g} h)")
+    left.set_ylabel("regret per request (symlog)")
+    left.grid(alpha=0.3)
+    rates = change_rates(bins, width, changes, window)
+    k = len(changes)
+    slot = 0.8 / max(len(order), 1)
+    for i, policy in enumerate(order):
+        one = rates[rates[POLICY] == policy]
+        for j, (_, row) in enumerate(one.iterrows()):
+            xs = np.array([3 * j, 3 * j + 1]) + (i - len(order) / 2) * slot
+            ys = np.array([row["before"], row["after"]])
+            lo = ys - np.array([row["before_lo"], row["after_lo"]])
+            hi = np.array([row["before_hi"], row["after_hi"]]) - ys
+            right.errorbar(
+                xs,
+                ys,
+                yerr=np.nan_to_num(np.vstack([lo, hi])),
+                fmt="o",
+                color=styles.colour(policy),
+                ls=styles.line(policy),
+                ms=4,
+                capsize=3,
+                lw=1.1,
+            )
+    ticks = [3 * j + d for j in range(k) for d in (0, 1)]
+    names = [f"{side}\n{c.text}" for c in changes for side in ("before", "after")]
+    right.set_xticks(ticks, names, fontsize=8)
+    right.set_yscale("symlog", linthresh=max(float(np.nanmax(table["mean"])) / 100, 1e-9))
+    right.set_ylim(bottom=0)
+    right.set_ylabel(f"regret per request, {window:g} h window")
+    right.grid(axis="y", alpha=0.3)
+    legend_outside(right)
+    fig.suptitle(
+        f"Regret around each change ({bins[RUN].nunique()} runs, {LEVEL:.0%} CI over runs)"
+    )
+    fig.tight_layout()
+    return save(fig, Path(out_dir), name)
+
+
+def earth_actors(scenario: dict | None) -> list[str]:
+    """The ground controllers' names of a resolved scenario (``actors``)."""
+    actors = (scenario or {}).get("actors")
+    if isinstance(actors, dict):
+        ground = actors.get("ground") or []
+        return [str(g if not isinstance(g, dict) else g.get("name")) for g in ground]
+    if isinstance(actors, list):
+        return [
+            str(a.get("name"))
+            for a in actors
+            if isinstance(a, dict) and str(a.get("kind", "")).lower() == "ground"
+        ]
+    return []
+
+
+def drift_changes(scenario: dict | None) -> list[Change]:
+    """The step changes of a resolved scenario's ``drift`` block, in hours."""
+    scenario = scenario or {}
+    drift = scenario.get("drift") or {}
+    clock = scenario.get("clock") or {}
+    per_day = float(clock.get("hours_per_day", 24.66) or 24.66)
+    out = []
+    for step in drift.get("steps") or []:
+        if not isinstance(step, dict) or "sol" not in step:
+            continue
+        what = {"scale": "injured", "redraw": "replaced"}.get(str(step.get("change")), "changed")
+        who = step.get("actor", "")
+        out.append(Change(float(step["sol"]) * per_day, f"{who} {what} (sol {step['sol']:g})"))
+    return sorted(out, key=lambda c: c.hours)
+
+
+__all__ = [
+    "actor_share",
+    "change_rates",
+    "drift_changes",
+    "drift_regret",
+    "earth_actors",
+    "outcomes_over_time",
+    "task_outcomes",
+    "task_table",
+]

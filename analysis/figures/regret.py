@@ -1,0 +1,300 @@
+"""Regret figures: cumulative regret (Fig. 6a/c) on a symlog axis with 95% bands, the
+crossover pair on a linear axis with the crossover test's +-z SE bands, regret per event
+with ANOVA and Tukey (Fig. 6b/d), and one run's regret and poor choices (Fig. 7)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis.contract import ASLEEP, CUM_REGRET, EVENT, HOURS, POLICY, RUN
+from analysis.figures.common import (
+    LEVEL,
+    MAX_MARKERS,
+    Change,
+    Styles,
+    legend_outside,
+    mark_changes,
+    plt,
+    save,
+    t_factor,
+    thin,
+)
+from analysis.stats import (
+    AnovaResult,
+    Crossover,
+    anova,
+    compact_letters,
+    p_relation,
+    per_run,
+    policy_order,
+    run_mean_ci,
+    tukey,
+)
+
+
+def _frame(fig: plt.Figure, ax: plt.Axes, xlabel: str, ylabel: str, title: str) -> None:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=11)
+    ax.grid(alpha=0.3, which="major")
+    legend_outside(ax)
+    ax.set_xlim(left=0)
+
+
+def symlog_threshold(values: np.ndarray) -> float:
+    """Where a symlog regret axis turns linear: a thousandth of the largest value, so
+    three decades are logarithmic and a policy near zero is still apart from zero."""
+    finite = np.asarray(values, dtype=float)
+    finite = finite[np.isfinite(finite)]
+    top = float(finite.max()) if len(finite) else 1.0
+    return max(top / 1000.0, 1e-9)
+
+
+def _mark_crossover(ax: plt.Axes, cross: Crossover | None) -> None:
+    if cross is not None and cross.event is not None:
+        ax.axvline(cross.event, color="black", ls="--", lw=1)
+        when = f" (~{cross.hours:.1f} h)" if cross.hours is not None else ""
+        ax.annotate(
+            f"crossover: event {cross.event}{when}\n{cross.policy} < {cross.reference}",
+            xy=(cross.event, 0.03),
+            xycoords=("data", "axes fraction"),
+            xytext=(6, 0),
+            textcoords="offset points",
+            va="bottom",
+            fontsize=9,
+        )
+    elif cross is not None:
+        ax.text(
+            0.98,
+            0.03,
+            f"no crossover: {cross.policy} never stays\nsignificantly below {cross.reference}",
+            transform=ax.transAxes,
+            va="bottom",
+            ha="right",
+            fontsize=9,
+        )
+
+
+# --------------------------------------------------------------------------- Fig. 6a/c
+
+
+def cumulative_regret(
+    curves: pd.DataFrame,
+    out_dir: str | Path,
+    cross: Crossover | None = None,
+    styles: Styles | None = None,
+    title: str = "Mean cumulative regret",
+    name: str = "cumulative_regret",
+    changes: Sequence[Change] = (),
+) -> list[Path]:
+    """Mean cumulative regret per policy vs event, 95% t bands over runs, crossover marked.
+
+    The y axis is symlog (linear only near zero), so a policy whose regret stays near
+    zero is as visible as one a hundred times higher.
+    """
+    order = policy_order(curves)
+    styles = styles or Styles(order)
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for policy in order:
+        c = curves[curves[POLICY].astype(str) == policy]
+        x, m, se, n = thin(
+            c[EVENT].to_numpy(),
+            c["cum_regret_mean"].to_numpy(),
+            np.nan_to_num(c["cum_regret_se"].to_numpy()),
+            c["n"].to_numpy(),
+        )
+        half = np.nan_to_num(t_factor(n)) * se
+        colour, line = styles.colour(policy), styles.line(policy)
+        ax.plot(x, m, color=colour, ls=line, lw=1.6, label=policy)
+        ax.fill_between(x, np.maximum(m - half, 0), m + half, color=colour, alpha=0.2, lw=0)
+    runs = int(curves["n"].max()) if len(curves) else 0
+    ax.set_yscale("symlog", linthresh=symlog_threshold(curves["cum_regret_mean"].to_numpy()))
+    ax.set_ylim(bottom=0)
+    _mark_crossover(ax, cross)
+    mark_changes(ax, _in_events(changes, curves))
+    _frame(
+        fig,
+        ax,
+        "assignment event (index within run)",
+        "cumulative regret (reward units, symlog)",
+        f"{title} ({runs} runs, bands {LEVEL:.0%} CI)",
+    )
+    return save(fig, Path(out_dir), name)
+
+
+def _in_events(changes: Sequence[Change], curves: pd.DataFrame) -> list[Change]:
+    """Changes given in hours placed on the event axis (the first event at or after)."""
+    if not changes or "hours_mean" not in curves.columns:
+        return []
+    first = curves[curves[POLICY] == curves[POLICY].iloc[0]]
+    hours, events = first["hours_mean"].to_numpy(), first[EVENT].to_numpy()
+    out = []
+    for change in changes:
+        k = int(np.searchsorted(hours, change.hours))
+        if k < len(events):
+            out.append(Change(float(events[k]), change.text))
+    return out
+
+
+def crossover_figure(
+    curves: pd.DataFrame,
+    out_dir: str | Path,
+    cross: Crossover,
+    styles: Styles | None = None,
+    name: str = "crossover",
+) -> list[Path]:
+    """The crossover pair's mean cumulative regret with the test's own +-z SE bands.
+
+    These bands are the crossover statistic (mean + z SE of one policy below mean - z
+    SE of the other from then on), not confidence intervals; the title says so.
+    """
+    styles = styles or Styles(policy_order(curves))
+    fig, ax = plt.subplots(figsize=(8, 5))
+    z = cross.z
+    for policy in (cross.policy, cross.reference):
+        c = curves[curves[POLICY].astype(str) == policy]
+        if not len(c):
+            continue
+        x, m, se = thin(
+            c[EVENT].to_numpy(),
+            c["cum_regret_mean"].to_numpy(),
+            np.nan_to_num(c["cum_regret_se"].to_numpy()),
+        )
+        colour, line = styles.colour(policy), styles.line(policy)
+        ax.plot(x, m, color=colour, ls=line, lw=1.6, label=policy)
+        ax.fill_between(x, m - z * se, m + z * se, color=colour, alpha=0.2, lw=0)
+    _mark_crossover(ax, cross)
+    ax.set_ylim(bottom=0)
+    runs = int(curves["n"].max()) if len(curves) else 0
+    _frame(
+        fig,
+        ax,
+        "assignment event (index within run)",
+        "cumulative regret (reward units)",
+        f"Crossover test: {cross.policy} vs {cross.reference} ({runs} runs)\n"
+        f"bands \u00b1{z:g} SE: the crossover criterion, not a confidence interval",
+    )
+    return save(fig, Path(out_dir), name)
+
+
+# --------------------------------------------------------------------------- Fig. 6b/d
+
+
+def regret_per_event(
+    ledger: pd.DataFrame | None,
+    out_dir: str | Path,
+    result: AnovaResult | None = None,
+    pairs: pd.DataFrame | None = None,
+    level: float = LEVEL,
+    name: str = "regret_per_event",
+    runs: pd.DataFrame | None = None,
+    styles: Styles | None = None,
+) -> list[Path]:
+    """Mean regret per event per policy with t CIs over runs, ANOVA and Tukey letters.
+
+    ``runs`` is ``per_run(ledger)`` when the caller has it already (``ledger`` may
+    then be None).
+    """
+    runs = per_run(ledger) if runs is None else runs
+    table = run_mean_ci(ledger, level, runs)
+    result = result if result is not None else anova(ledger, runs)
+    pairs = pairs if pairs is not None else tukey(ledger, level, runs)
+    letters = (
+        compact_letters(dict(zip(table[POLICY], table["mean"], strict=True)), pairs)
+        if len(pairs)
+        else {}
+    )
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(table) + 2), 4.8))
+    x = np.arange(len(table))
+    means = table["mean"].to_numpy()
+    low = np.nan_to_num(means - table["ci_low"].to_numpy())
+    high = np.nan_to_num(table["ci_high"].to_numpy() - means)
+    styles = styles or Styles(list(table[POLICY]))
+    colours = [styles.colour(p) for p in table[POLICY]]
+    ax.bar(x, means, color=colours, alpha=0.85, width=0.6)
+    ax.errorbar(x, means, yerr=[low, high], fmt="none", ecolor="black", capsize=5, lw=1.2)
+    top = float(np.nanmax(means + high)) if len(means) else 1.0
+    for xi, policy, m, h in zip(x, table[POLICY], means, high, strict=True):
+        if policy in letters:
+            ax.text(xi, m + h + 0.02 * top, letters[policy], ha="center", va="bottom", fontsize=10)
+    ax.set_xticks(x, table[POLICY], rotation=20, ha="right")
+    ax.set_ylabel("mean regret per event (reward units)")
+    ax.set_ylim(0, top * 1.25)
+    anova_text = (
+        f"ANOVA: F({result.df_between}, {result.df_within}) = {result.f:.4g}, "
+        f"p {p_relation(result.p)}, \u03b7\u00b2 = {result.eta_squared:.3f}"
+    )
+    tukey_text = (
+        "Tukey HSD: policies sharing a letter do not differ "
+        f"(\u03b1 = {1 - level:.2g}); {int(pairs['significant'].sum())}/{len(pairs)} pairs differ"
+        if len(pairs)
+        else "Tukey HSD: not applicable"
+    )
+    ax.text(0.02, 0.97, f"{anova_text}\n{tukey_text}", transform=ax.transAxes, va="top", fontsize=9)
+    runs = int(table["runs"].max()) if len(table) else 0
+    ax.set_title(f"Mean regret per event, {level:.0%} CI over {runs} runs")
+    ax.grid(axis="y", alpha=0.3)
+    return save(fig, Path(out_dir), name)
+
+
+# --------------------------------------------------------------------------- Fig. 7
+
+
+def single_run(
+    ledger: pd.DataFrame,
+    out_dir: str | Path,
+    run: int | None = None,
+    name: str = "single_run",
+    styles: Styles | None = None,
+    changes: Sequence[Change] = (),
+) -> list[Path]:
+    """One run's cumulative regret per policy, its choices of an asleep actor marked.
+
+    At most ``MAX_MARKERS`` marks per policy (evenly spaced among its poor choices,
+    the legend says how many stand for one), so thousands do not merge into a line.
+    """
+    if run is None:
+        run = int(ledger[RUN].iloc[0])
+    one = ledger[ledger[RUN] == run]
+    use_hours = HOURS in one.columns
+    order = policy_order(one)
+    styles = styles or Styles(order)
+    fig, ax = plt.subplots(figsize=(8, 5))
+    shown = []
+    for policy in order:
+        p = one[one[POLICY].astype(str) == policy].sort_values(EVENT)
+        x = p[HOURS].to_numpy() if use_hours else p[EVENT].to_numpy()
+        y = p[CUM_REGRET].to_numpy()
+        colour, line = styles.colour(policy), styles.line(policy)
+        xs, ys = thin(x, y)
+        ax.plot(xs, ys, color=colour, ls=line, lw=1.5, label=policy)
+        if ASLEEP in p.columns:
+            bad = np.flatnonzero(p[ASLEEP].to_numpy(dtype=bool))
+            if len(bad):
+                step = max(1, -(-len(bad) // MAX_MARKERS))
+                pick = bad[::step]
+                shown.append(step)
+                ax.scatter(x[pick], y[pick], marker="x", s=20, color=colour, lw=0.9, zorder=3)
+    if shown:
+        every = max(shown)
+        text = "asleep / off-duty actor chosen" + (
+            f" (one mark per {every} choices or fewer)" if every > 1 else ""
+        )
+        ax.scatter([], [], marker="x", color="black", label=text)
+    ax.set_yscale("symlog", linthresh=symlog_threshold(one[CUM_REGRET].to_numpy()))
+    ax.set_ylim(bottom=0)
+    if use_hours:
+        mark_changes(ax, changes)
+    xlabel = "mission time (hours)" if use_hours else "assignment event (index within run)"
+    _frame(
+        fig,
+        ax,
+        xlabel,
+        "cumulative regret (reward units, symlog)",
+        f"Run {run}: cumulative regret and poor choices",
+    )
+    return save(fig, Path(out_dir), name)
