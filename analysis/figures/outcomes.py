@@ -204,6 +204,9 @@ def task_outcomes(
         ax.bar(x, means, color=[styles.colour(p) for p in order], width=0.65, alpha=0.9)
         ax.errorbar(x, means, yerr=np.nan_to_num(err), fmt="none", ecolor="black", capsize=4)
         ax.set_title(label, fontsize=9)
+        ax.set_ylim(bottom=0, top=max(float(np.nanmax(stats["hi"].to_numpy())) * 1.1, 1e-3))
+        if not np.nanmax(np.abs(means)) > 0:
+            ax.text(0.5, 0.5, "0 for every policy", transform=ax.transAxes, ha="center")
         ax.set_xticks(x, order, rotation=30, ha="right", fontsize=8)
         ax.grid(axis="y", alpha=0.3)
     for ax in axes[len(panels) :]:
@@ -296,8 +299,19 @@ def drift_regret(
                 lw=1.1,
             )
     ticks = [3 * j + d for j in range(k) for d in (0, 1)]
-    names = [f"{side}\n{c.text}" for c in changes for side in ("before", "after")]
-    right.set_xticks(ticks, names, fontsize=8)
+    right.set_xticks(ticks, ["before", "after"] * k, fontsize=8)
+    for j, change in enumerate(changes):
+        right.annotate(
+            change.text,
+            xy=(3 * j + 0.5, 0),
+            xycoords=("data", "axes fraction"),
+            xytext=(0, -28),
+            textcoords="offset points",
+            ha="center",
+            va="top",
+            fontsize=8,
+        )
+    right.set_xlim(-0.8, 3 * k - 1.2)
     right.set_yscale("symlog", linthresh=max(float(np.nanmax(table["mean"])) / 100, 1e-9))
     right.set_ylim(bottom=0)
     right.set_ylabel(f"regret per request, {window:g} h window")

@@ -18,6 +18,9 @@ def add_commands(sub) -> dict[str, Callable]:
     ana.add_argument("result", type=Path)
     ana.add_argument("--no-figures", action="store_true")
     ana.add_argument(
+        "--no-report", action="store_true", help="skip writing report.html (the HTML report)"
+    )
+    ana.add_argument(
         "--overwrite",
         action="store_true",
         # no file names from analysis.contract here: importing it brings in pandas,
@@ -28,9 +31,14 @@ def add_commands(sub) -> dict[str, Callable]:
 
 
 def analyze_folder(
-    folder: Path, out: Console, figures: bool, kept: dict | None = None, own: bool = True
+    folder: Path,
+    out: Console,
+    figures: bool,
+    kept: dict | None = None,
+    own: bool = True,
+    report_page: bool = True,
 ) -> None:
-    """Report, summary.csv and figures; ``kept``: the study's columns in memory, if any.
+    """Report, summary.csv, figures and report.html; ``kept``: the study's columns in memory, if any.
 
     Without them, a study's ledger is read once, a group of runs at a time, for both
     the report and the figures, and checked on the way (``analysis.checked.LedgerError``
@@ -70,6 +78,11 @@ def analyze_folder(
         paths = analysis.write_figures(folder, report=report, **settings)
         if paths:
             out.print(f"{len(paths)} figure file(s) written to {folder}", highlight=False)
+    if report_page:
+        from analysis.html_report import write_report
+
+        pages = write_report(folder, report)
+        out.print(f"report: {pages[-1]}", highlight=False)
 
 
 def analysis_settings(folder: Path) -> dict:
@@ -132,7 +145,13 @@ def _analyze_locked(args: argparse.Namespace, result: Path, out: Console) -> int
         say(f"{result}: no {', '.join(LEDGER_NAMES)} or {SWEEP_FILE}: not a result folder{hint}")
         return EXIT_BAD_INPUT
     try:
-        analyze_folder(result, out, figures=not args.no_figures, own=args.overwrite)
+        analyze_folder(
+            result,
+            out,
+            figures=not args.no_figures,
+            own=args.overwrite,
+            report_page=not args.no_report,
+        )
     except LedgerError as exc:
         say(f"{exc}; nothing analysed (the ledger is refused, not repaired)")
         return EXIT_BAD_INPUT
