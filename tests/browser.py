@@ -36,6 +36,11 @@ def open_page(path: Path, width: int, height: int):
     options.add_argument(f"--window-size={width},{height}")
     options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     chrome = webdriver.Chrome(service=Service(executable_path=driver), options=options)
+    # a window cannot be narrower than about 500 px: emulate the phone's viewport
+    chrome.execute_cdp_cmd(
+        "Emulation.setDeviceMetricsOverride",
+        {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": width < 600},
+    )
     chrome.get(path.resolve().as_uri())
     return chrome
 
@@ -60,7 +65,15 @@ def inspect(path: Path, shots: Path | None = None) -> dict:
             if shots is not None:
                 shots.mkdir(parents=True, exist_ok=True)
                 full = chrome.execute_script("return document.body.scrollHeight")
-                chrome.set_window_size(width, min(int(full) + 100, 16000))
+                chrome.execute_cdp_cmd(
+                    "Emulation.setDeviceMetricsOverride",
+                    {
+                        "width": width,
+                        "height": min(int(full) + 50, 16000),
+                        "deviceScaleFactor": 1,
+                        "mobile": width < 600,
+                    },
+                )
                 target = shots / f"{path.parent.name}_{name}.png"
                 chrome.save_screenshot(str(target))
                 found["shots"].append(target)

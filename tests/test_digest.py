@@ -36,7 +36,7 @@ def test_groups_of_runs_give_the_whole_ledgers_statistics(
     from_file = read_digest(study)
     from_memory = digest_frame(whole)
     # the file and the frame are cut into the same groups: identical to the last bit
-    for name in ("runs", "curves", "first_run"):
+    for name in ("runs", "curves", "first_run", "bins", "actors", "actor_runs"):
         pd.testing.assert_frame_equal(
             getattr(from_file, name), getattr(from_memory, name), check_exact=True
         )
@@ -63,3 +63,49 @@ def test_combined_standard_errors_match_a_direct_computation(monkeypatch, tmp_pa
     assert np.allclose(curves["cum_regret_mean"], values.mean() + 10.0 * np.arange(events))
     assert np.allclose(curves["cum_regret_se"], values.std(ddof=1) / np.sqrt(runs))
     assert (curves["n"] == runs).all()
+
+
+@pytest.mark.parametrize("group_rows", [10**9, 80])
+def test_time_bins_sum_to_the_ledgers_totals(study, monkeypatch, group_rows):
+    # whatever the groups, the per-(policy, run, bin) sums add up to the per-run sums,
+    # and the actor counts to the number of requests of each policy
+    monkeypatch.setattr(digest_module, "GROUP_ROWS", group_rows)
+    whole = read_ledger(study, DIGEST_COLUMNS)
+    d = read_digest(study)
+    # 40 events of 5 minutes: 3.25 h, so bins of 0.25 h (at most 40 bins)
+    assert d.bin_hours == 0.25
+    by_run = d.bins.groupby(["policy", "run"], observed=True)[["n", "reward", "cost"]].sum()
+    direct = whole.groupby(["policy", "run"], observed=True).agg(
+        n=("event", "size"), reward=("reward", "sum"), cost=("cost", "sum")
+    )
+    pd.testing.assert_frame_equal(by_run, direct, check_exact=False, rtol=1e-12, check_dtype=False)
+    # bin of a row: floor(hours / width); hours = event * 5 / 60, so event 3 is in bin 0
+    first = d.bins[(d.bins["run"] == 0) & (d.bins["policy"] == "random")]
+    assert first["n"].iloc[0] == 3 and first["bin"].iloc[0] == 0
+    counts = d.actors.groupby("policy", observed=True)["n"].sum()
+    assert (counts == len(whole) // 3).all()
+    assert d.tasks is None  # a study-mode ledger has no task columns
+
+
+def test_task_mode_sums(tmp_path):
+    ledger = make_ledger(runs=3, events=10, policies=("random", "informed_static"))
+    ledger["request_hours"] = ledger["hours"] - 0.5
+    ledger["start_hours"] = ledger["hours"]
+    ledger["wait_hours"] = 0.5
+    ledger["help_hours"] = 0.25
+    ledger["delay_hours"] = 0.0
+    ledger["end_hours"] = ledger["hours"] + 0.25
+    for column in ("policy", "actor", "location", "subtask", "robot", "oracle_actor"):
+        ledger[column] = ledger[column].astype("category")
+    d = digest_frame(ledger)
+    # idle = end - request = 0.75 h per request, 10 requests per run
+    assert np.allclose(d.tasks["idle_hours"], 7.5)
+    assert (d.tasks["events"] == 10).all()
+    assert np.allclose(d.tasks["wait_hours"], 5.0)
+
+
+def test_bin_width_is_a_round_number_of_hours():
+    assert digest_module.bin_width(168.0) == 6.0  # 7 days: 28 bins
+    assert digest_module.bin_width(172.6) == 6.0
+    assert digest_module.bin_width(10.0) == 0.25
+    assert digest_module.bin_width(24 * 400) == 256.0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -46,7 +47,8 @@ def test_study_figures(tmp_path, with_trace):
     ledger = make_ledger(runs=4, events=150)
     folder = write_study(tmp_path / "study", ledger, make_trace() if with_trace else None)
     paths = write_figures(folder)
-    stems = ["cumulative_regret", "regret_per_event", "single_run"]
+    stems = ["cumulative_regret", "crossover", "regret_per_event", "single_run"]
+    stems += ["outcomes_over_time", "actor_share"]
     if with_trace:
         stems.append("actor_trace")
     assert _names(paths) == {f"{s}.{ext}" for s in stems for ext in ("png", "svg")}
@@ -58,7 +60,7 @@ def test_sweep_figures(tmp_path):
     folder, _ = write_sweep(tmp_path / "sweep", actors=(4, 8), subtasks=(3, 5), events=200)
     out = tmp_path / "out"
     paths = write_figures(folder, out)
-    stems = ["crossover_scaling", "relative_regret"]
+    stems = ["crossover_scaling", "relative_regret", "sweep_regret_curves", "sweep_quantity"]
     assert _names(paths) == {f"{s}.{ext}" for s in stems for ext in ("png", "svg")}
     assert all(p.parent == out for p in paths)
     _check(paths)
@@ -69,10 +71,83 @@ def test_policy_colours_are_stable_and_distinct():
     assert policy_colour("my_new_policy") == policy_colour("my_new_policy")
 
 
+def test_every_label_gets_its_own_colour_and_style_whatever_the_labels():
+    from analysis.labels import PALETTE, label_styles
+
+    # the issue's case: a discounted LinUCB beside the hybrid one, and user labels
+    labels = ["linucb_hybrid", "linucb_discounted", "mine_a", "mine_b", "random"]
+    styles = label_styles(labels)
+    assert len({c for c, _ in styles.values()}) == len(labels)
+    assert all(c in PALETTE for c, _ in styles.values())
+    # more labels than colours: (colour, line style) pairs stay distinct
+    many = [f"policy_{i}" for i in range(20)]
+    pairs = label_styles(many)
+    assert len(set(pairs.values())) == 20
+    assert {s for _, s in pairs.values()} >= {"-", "--", ":"}
+    # the known policies keep their colour in any scenario that has them
+    assert label_styles(["x", "linucb_hybrid"])["linucb_hybrid"] == styles["linucb_hybrid"]
+
+
+def test_drift_changes_and_earth_actors_from_the_resolved_scenario():
+    from analysis.figures import drift_changes, earth_actors
+
+    scenario = {
+        "clock": {"hours_per_day": 24.0},
+        "actors": {"crew": ["Hab-1"], "ground": ["Earth-1", "Earth-2"]},
+        "drift": {
+            "steps": [
+                {"sol": 4.5, "actor": "B", "change": "redraw"},
+                {"sol": 2.5, "actor": "A", "change": "scale"},
+            ]
+        },
+    }
+    changes = drift_changes(scenario)
+    assert [c.hours for c in changes] == [60.0, 108.0]
+    assert changes[0].text.startswith("A injured") and "replaced" in changes[1].text
+    assert earth_actors(scenario) == ["Earth-1", "Earth-2"]
+    assert drift_changes({}) == [] and earth_actors(None) == []
+
+
+def test_regret_rate_before_and_after_a_change_is_the_known_rate():
+    from analysis.figures import Change, change_rates
+
+    # two runs, bins of 1 h, regret 1 per request before hour 10 and 3 after
+    rows = []
+    for run in (0, 1):
+        for b in range(20):
+            rows.append(
+                {"policy": "p", "run": run, "bin": b, "n": 4, "regret": 4.0 * (1 if b < 10 else 3)}
+            )
+    bins = pd.DataFrame(rows)
+    rates = change_rates(bins, 1.0, [Change(10.0, "x")], window=5.0)
+    assert rates["before"].iloc[0] == pytest.approx(1.0)
+    assert rates["after"].iloc[0] == pytest.approx(3.0)
+
+
+def test_paired_ratio_interval_shrinks_with_correlated_runs():
+    from analysis.figures import ratio_interval
+
+    rng = np.random.default_rng(1)
+    world = rng.normal(100, 20, 50)  # the same worlds for both policies
+    runs = pd.DataFrame(
+        {
+            "policy": ["a"] * 50 + ["b"] * 50,
+            "run": list(range(50)) * 2,
+            "final_cum_regret": np.r_[0.5 * world + rng.normal(0, 1, 50), world],
+        }
+    )
+    ratio, lo, hi = ratio_interval(runs, "a", "b")
+    assert ratio == pytest.approx(0.5, abs=0.01)
+    # paired: the common world cancels, so the interval is far narrower than 0.1
+    assert lo < ratio < hi and hi - lo < 0.02
+
+
 def test_value_sweep_has_no_scaling_figure(tmp_path):
     folder, _ = write_value_sweep(tmp_path / "sweep", runs=2, events=120)
     paths = write_figures(folder, tmp_path / "out")
-    assert _names(paths) == {"relative_regret.png", "relative_regret.svg"}
+    names = _names(paths)
+    assert {"relative_regret.png", "relative_regret.svg"} <= names
+    assert not any(n.startswith("crossover_scaling") for n in names)
     _check(paths)
 
 
@@ -114,7 +189,9 @@ def test_relative_regret_ticks_are_short_and_never_overlap(tmp_path, monkeypatch
         seen["fig"] = fig
         return []
 
-    monkeypatch.setattr(figures, "_save", keep)
+    from analysis.figures import sweep
+
+    monkeypatch.setattr(sweep, "save", keep)
     figures.relative_regret(cells, tmp_path)
     fig = seen["fig"]
     ax = fig.axes[0]
@@ -149,11 +226,11 @@ def test_figures_from_a_report_equal_figures_computed_afresh(tmp_path):
     # the CLI hands write_figures the ledger and analyze()'s report; the files must
     # be the bytes write_figures makes on its own from the folder
     from analysis import analyze
-    from analysis.load import FIGURE_COLUMNS, load
+    from analysis.load import DIGEST_COLUMNS, load
 
     study = write_study(tmp_path / "study", make_ledger(runs=4, events=30))
     alone = {p.name: p.read_bytes() for p in write_figures(study, tmp_path / "alone")}
-    ledger = load(study, columns=FIGURE_COLUMNS)
+    ledger = load(study, columns=DIGEST_COLUMNS)
     shared = write_figures(
         study, tmp_path / "shared", ledger=ledger, report=analyze(study, ledger=ledger)
     )

@@ -1,0 +1,94 @@
+"""report.html: self-contained, escaped, every figure inlined; and a real headless browser."""
+
+from __future__ import annotations
+
+import re
+
+import pandas as pd
+import pytest
+
+from analysis import analyze, write_figures
+from analysis.html_report import REPORT_FILE, write_report
+
+try:
+    from analysis_fixtures import make_ledger, write_study, write_value_sweep
+except ImportError:  # tests/ imported as a package
+    from tests.analysis_fixtures import make_ledger, write_study, write_value_sweep
+
+HOSTILE = 'description: "<script>alert(1)</script> & <b>bold</b>"\n'
+
+
+@pytest.fixture
+def study(tmp_path):
+    folder = write_study(tmp_path / "study", make_ledger(runs=3, events=60))
+    resolved = folder / "scenario.resolved.yaml"
+    resolved.write_text(resolved.read_text() + HOSTILE)
+    return folder
+
+
+def _report(folder, **kwargs):
+    report = analyze(folder)
+    write_figures(folder, report=report)
+    return write_report(folder, report, **kwargs)
+
+
+@pytest.mark.slow
+def test_the_page_is_self_contained_and_escapes_the_scenario(study):
+    (page,) = _report(study)
+    assert page == study / REPORT_FILE
+    text = page.read_text()
+    # no script, no external file: nothing to fetch, nothing to run
+    assert "<script" not in text.lower()
+    assert not re.search(r"""(src|href)=["']?(https?:|//)""", text)
+    assert "<link" not in text and "@import" not in text
+    assert "&lt;script&gt;alert(1)&lt;/script&gt; &amp; &lt;b&gt;bold&lt;/b&gt;" in text
+    # every figure written is inlined once, as an <svg> element, without XML prologue
+    svgs = sorted((study / "figures").glob("*.svg"))
+    assert text.count("<svg") == len(svgs) >= 6
+    assert "<?xml" not in text
+    for name in ("Summary", "ANOVA", "Tukey HSD", "Crossover", "Scenario"):
+        assert f"<h2>{name}</h2>" in text
+    assert 'name="viewport"' in text  # a phone shows it at its own width
+
+
+@pytest.mark.slow
+def test_a_paired_table_is_shown_when_given_or_found(study):
+    paired = pd.DataFrame({"policy": ["<evil>"], "mean_diff": [1.5]})
+    text = _report(study, paired=paired)[0].read_text()
+    assert "<h2>Paired comparison</h2>" in text and "&lt;evil&gt;" in text
+    paired.assign(policy="from_file").to_csv(study / "paired.csv", index=False)
+    assert "from_file" in write_report(study, analyze(study))[0].read_text()
+
+
+@pytest.mark.slow
+def test_a_sweep_gets_an_index_linking_each_cells_page(tmp_path):
+    folder, index = write_value_sweep(tmp_path / "sweep", runs=2, events=60)
+    pages = _report(folder)
+    top = folder / REPORT_FILE
+    assert pages[-1] == top
+    text = top.read_text()
+    for cell in index["cell"]:
+        assert f'href="{cell}/{REPORT_FILE}"' in text
+        sub = (folder / cell / REPORT_FILE).read_text()
+        assert f'href="../{REPORT_FILE}"' in sub and "<svg" in sub
+
+
+@pytest.mark.slow
+def test_the_report_in_headless_chromium(study, tmp_path):
+    try:
+        from browser import inspect
+    except ImportError:  # tests/ imported as a package
+        from tests.browser import inspect
+
+    (page,) = _report(study)
+    found = inspect(page, tmp_path / "shots")
+    assert found["errors"] == []
+    n = len(list((study / "figures").glob("*.svg")))
+    for size, boxes in found["boxes"].items():
+        assert len(boxes) == n, size
+        assert all(w > 0 and h > 0 for w, h in boxes), (size, boxes)
+        # no sideways scrolling of the page itself (wide tables scroll in their box)
+        assert found["overflow"][size] <= 0, size
+    # the phone's figures are scaled to its width
+    assert max(w for w, _ in found["boxes"]["phone"]) <= 390
+    assert all(p.stat().st_size > 10_000 for p in found["shots"])
