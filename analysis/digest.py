@@ -88,50 +88,71 @@ def bin_width(hours: float, bins: int = TIME_BINS) -> float:
     return float(2 ** math.ceil(math.log2(hours / bins)))
 
 
+def _codes(column: pd.Series) -> tuple[np.ndarray, list[str]]:
+    """Integer codes and their labels of a category (or any) column."""
+    if isinstance(column.dtype, pd.CategoricalDtype):
+        return column.cat.codes.to_numpy().astype(np.int64), [str(c) for c in column.cat.categories]
+    labels, codes = np.unique(column.astype(str).to_numpy(), return_inverse=True)
+    return codes.astype(np.int64), [str(c) for c in labels]
+
+
+def _count_by(keys: list[tuple[np.ndarray, int]], sums: dict[str, np.ndarray]) -> tuple:
+    """Rows and weighted sums per combination of integer ``keys`` (values, size): one
+    ``np.bincount`` per sum instead of a pandas group-by (several times faster here)."""
+    flat = np.zeros(len(keys[0][0]), dtype=np.int64)
+    for values, size in keys:
+        flat = flat * size + values
+    total = int(np.prod([size for _, size in keys]))
+    n = np.bincount(flat, minlength=total)
+    present = np.flatnonzero(n)
+    parts = np.unravel_index(present, [size for _, size in keys])
+    out = {k: np.bincount(flat, weights=v, minlength=total)[present] for k, v in sums.items()}
+    return parts, n[present], out
+
+
 def _outcomes(group: pd.DataFrame, width: float) -> dict[str, pd.DataFrame]:
     """One group's sums per (policy, run, bin), (policy, bin, actor), (policy, run, actor)."""
     out: dict[str, pd.DataFrame] = {}
     if HOURS not in group.columns:
         return out
-    binned = pd.DataFrame(
-        {
-            POLICY: group[POLICY],
-            RUN: group[RUN],
-            "bin": (group[HOURS].to_numpy() // width).astype(np.int32),
-        }
+    policy, policies = _codes(group[POLICY])
+    run = group[RUN].to_numpy().astype(np.int64)
+    first = int(run.min())
+    run -= first
+    runs = int(run.max()) + 1
+    binned = (group[HOURS].to_numpy() // width).astype(np.int64)
+    bins = int(binned.max()) + 1
+    sums = {c: group[c].to_numpy(dtype=float) for c in (REWARD, COST, ASLEEP, REGRET) if c in group}
+    (p, r, b), n, totals = _count_by([(policy, len(policies)), (run, runs), (binned, bins)], sums)
+    names = np.array(policies, dtype=object)
+    out["bins"] = pd.DataFrame(
+        {POLICY: names[p], RUN: (r + first).astype(np.int32), "bin": b.astype(np.int32), "n": n}
+        | totals
     )
-    sums = [c for c in (REWARD, COST, ASLEEP, REGRET) if c in group.columns]
-    for c in sums:
-        binned[c] = group[c].to_numpy(dtype=float)
-    keys = [POLICY, RUN, "bin"]
-    grouped = binned.groupby(keys, observed=True, sort=True)
-    table = grouped[sums].sum()
-    table.insert(0, "n", grouped.size())
-    out["bins"] = table.reset_index()
     if ACTOR in group.columns:
-        binned[ACTOR] = group[ACTOR]
-        out["actors"] = (
-            binned.groupby([POLICY, "bin", ACTOR], observed=True, sort=True)
-            .size()
-            .rename("n")
-            .reset_index()
+        actor, actors = _codes(group[ACTOR])
+        who = np.array(actors, dtype=object)
+        (p, b, a), n, _ = _count_by(
+            [(policy, len(policies)), (binned, bins), (actor, len(actors))], {}
         )
-        out["actor_runs"] = (
-            binned.groupby([POLICY, RUN, ACTOR], observed=True, sort=True)
-            .size()
-            .rename("n")
-            .reset_index()
+        out["actors"] = pd.DataFrame(
+            {POLICY: names[p], "bin": b.astype(np.int32), ACTOR: who[a], "n": n}
+        )
+        (p, r, a), n, _ = _count_by(
+            [(policy, len(policies)), (run, runs), (actor, len(actors))], {}
+        )
+        out["actor_runs"] = pd.DataFrame(
+            {POLICY: names[p], RUN: (r + first).astype(np.int32), ACTOR: who[a], "n": n}
         )
     if END_HOURS in group.columns and REQUEST_HOURS in group.columns:
-        task = pd.DataFrame({POLICY: group[POLICY], RUN: group[RUN]})
-        task["idle_hours"] = group[END_HOURS].to_numpy() - group[REQUEST_HOURS].to_numpy()
+        task = {"idle_hours": group[END_HOURS].to_numpy() - group[REQUEST_HOURS].to_numpy()}
         for c in (WAIT_HOURS, HELP_HOURS, DELAY_HOURS):
             if c in group.columns:
-                task[c] = group[c].to_numpy()
-        grouped = task.groupby([POLICY, RUN], observed=True, sort=True)
-        table = grouped.sum()
-        table.insert(0, "events", grouped.size())
-        out["tasks"] = table.reset_index()
+                task[c] = group[c].to_numpy(dtype=float)
+        (p, r), n, totals = _count_by([(policy, len(policies)), (run, runs)], task)
+        out["tasks"] = pd.DataFrame(
+            {POLICY: names[p], RUN: (r + first).astype(np.int32), "events": n} | totals
+        )
     return out
 
 
