@@ -20,7 +20,16 @@ from analysis.contract import CELL, N_ACTORS, N_CREW, N_GROUND, N_SUBTASKS, SWEE
 
 # Columns of sweep.csv (and of the per-cell crossover table) that are not swept fields.
 DERIVED_COLUMNS = SWEEP_COUNT_COLUMNS
-META_COLUMNS = (CELL, "crossover", "reason", "policy_final", "reference_final", "ratio")
+META_COLUMNS = (
+    CELL,
+    "crossover",
+    "reason",
+    "policy_final",
+    "reference_final",
+    "ratio",
+    "ratio_lo",
+    "ratio_hi",
+)
 
 LABEL_WIDTH = 28
 ELLIPSIS = "\u2026"
