@@ -30,6 +30,7 @@ _BUILTIN_MODULES = (
     "policies.thompson",
     "policies.greedy",
     "policies.exploit",
+    "policies.softmax",
 )
 _loaded = False
 
@@ -149,6 +150,11 @@ BUILTIN_BOUNDS: dict[str, dict[str, Bound]] = {
     "lints": {"v": Bound(0.0, 1e3, lo_open=True)},
     "epsilon_greedy": {"epsilon": Bound(0.0, 1.0), "lambda_": Bound(0.0, 1e6, lo_open=True)},
     "proficiency_ucb": {"alpha": Bound(0.0, 1e3), "lambda_": Bound(0.0, 1e6, lo_open=True)},
+    "softmax": {
+        "temperature": Bound(0.0, 1e3, lo_open=True),
+        "lambda_": Bound(0.0, 1e6, lo_open=True),
+    },
+    "softmax_table": {"temperature": Bound(0.0, 1e3, lo_open=True)},
     "klempucb": {
         "c": Bound(0.0, 1e3, lo_open=True),
         "reward_max": Bound(0.0, 1e6, lo_open=True),

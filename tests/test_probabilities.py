@@ -104,7 +104,12 @@ def test_epsilon_greedy_logs_the_closed_form_even_with_tied_scores(epsilon: floa
 
 
 @pytest.mark.parametrize(
-    "name", [n for n in NAMES if n not in {"random", "epsilon_greedy", "lints"}]
+    "name",
+    [
+        n
+        for n in NAMES
+        if n not in {"random", "epsilon_greedy", "lints", "softmax", "softmax_table"}
+    ],
 )
 def test_deterministic_policies_log_one_and_ignore_their_stream(name: str) -> None:
     """A policy that logs 1.0 must choose the same with any random stream (ties included)."""
