@@ -26,7 +26,7 @@ from collections.abc import Callable
 
 from rich.console import Console
 
-from mission.cli import analyze, info, run
+from mission.cli import analyze, evaluate, info, run
 from mission.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED_RUNS,
@@ -51,7 +51,7 @@ __all__ = [
     "resume_hint",
 ]
 
-_COMMAND_MODULES = (run, info, analyze)
+_COMMAND_MODULES = (run, info, analyze, evaluate)
 
 
 def _parser_and_handlers() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
