@@ -118,14 +118,18 @@ def evaluate(
     with_truth: bool = False,
     group: int = 5,
     seed: int = 0,
+    study: LoggedStudy | None = None,
 ) -> Evaluation:
     """Estimates of ``policy(**params)``'s mean reward and regret per event from the log.
 
-    Raises :class:`EvaluationError` (one line for the user) on input it refuses.
+    ``study``: the folder's logged study already loaded (``load_logged``), to evaluate
+    several targets from one read of the ledger. Raises :class:`EvaluationError` (one
+    line for the user) on input it refuses.
     """
     clock = time.perf_counter()
     seconds: dict[str, float] = {}
-    study = load_logged(Path(folder), logging)
+    if study is None:
+        study = load_logged(Path(folder), logging)
     scenario = target_scenario(study, policy, dict(params or {}))
     kind = kind_of(scenario)
     seconds["load"] = time.perf_counter() - clock
