@@ -162,3 +162,11 @@ def test_refuses_a_folder_that_is_not_a_result(tmp_path, capsys) -> None:
     _refused(capsys, [str(tmp_path / "nope"), "--policy", "random"], "no such result folder")
     (tmp_path / "empty").mkdir()
     _refused(capsys, [str(tmp_path / "empty"), "--policy", "random"], "scenario.resolved.yaml")
+
+
+def test_refuses_a_task_mode_folder(tmp_path, capsys) -> None:
+    from tests.test_tasks import task_scenario
+
+    folder = tmp_path / "tasks"
+    run_study(task_scenario(policies=[{"name": "epsilon_greedy"}], runs=2), folder, jobs=1)
+    _refused(capsys, [str(folder), "--policy", "random"], "study mode", "task mode")
