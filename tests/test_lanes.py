@@ -27,6 +27,8 @@ ALL_POLICIES = [
     {"name": "epsilon_greedy"},
     {"name": "klempucb"},
     {"name": "proficiency_ucb"},
+    {"name": "softmax"},
+    {"name": "softmax_table"},
 ]
 
 
@@ -71,6 +73,8 @@ def test_native_lanes_match_scalar_lanes_on_a_random_stream():
         {"name": "random"},
         {"name": "lints", "intercept": True},
         {"name": "epsilon_greedy", "epsilon": 0.3},
+        {"name": "softmax", "temperature": 0.5},
+        {"name": "softmax_table", "table": "sf_ratio"},
     ):
         template = make(spec["name"], {k_: v for k_, v in spec.items() if k_ != "name"})
         native = lanes_of(
