@@ -22,7 +22,7 @@ from analysis.ope.estimators import (
     run_sums,
 )
 from analysis.ope.obp import from_obp, to_obp
-from analysis.ope.replay import ReplayResult, ReplayTarget, replay
+from analysis.ope.replay import FixedChoices, ReplayResult, ReplayTarget, draw_choices, replay
 
 #: which estimators apply to which kind of target
 APPLIES = {
@@ -40,9 +40,11 @@ __all__ = [
     "CLIP",
     "ESTIMATORS",
     "Estimate",
+    "FixedChoices",
     "ReplayResult",
     "ReplayTarget",
     "bootstrap_interval",
+    "draw_choices",
     "estimate",
     "from_obp",
     "importance_weights",

@@ -40,6 +40,31 @@ class ReplayTarget(Protocol):
     def learn(self, event: int, reward: float) -> None: ...
 
 
+class FixedChoices:
+    """A fixed target's choices for one run, drawn beforehand from its probabilities.
+
+    A fixed target's choice at an event does not depend on what it learnt, so its
+    replay needs only a draw from its distribution there: ``choices`` ``(E,)``.
+    """
+
+    def __init__(self, choices: np.ndarray):
+        self.choices = choices
+
+    def choose(self, event: int) -> int:
+        return int(self.choices[event])
+
+    def learn(self, event: int, reward: float) -> None:
+        pass
+
+
+def draw_choices(probabilities: np.ndarray, seed: int) -> np.ndarray:
+    """One actor per event ``(R, E)`` from a fixed target's probabilities ``(R, E, A)``."""
+    u = np.random.default_rng(seed).random(probabilities.shape[:-1])
+    cdf = np.cumsum(probabilities, axis=-1)
+    chosen = (cdf <= (u * cdf[..., -1])[..., None]).sum(axis=-1)
+    return np.minimum(chosen, probabilities.shape[-1] - 1)
+
+
 @dataclass(frozen=True)
 class ReplayResult:
     """Which events each run accepted, and the estimates they give."""

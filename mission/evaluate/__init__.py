@@ -20,7 +20,9 @@ import numpy as np
 from analysis.ope import (
     ESTIMATORS,
     Estimate,
+    FixedChoices,
     bootstrap_interval,
+    draw_choices,
     estimate,
     replay,
     ridge_reward_model,
@@ -146,8 +148,14 @@ def evaluate(
     seconds["per_decision"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
+    if target is not None:
+        # a fixed target's choice does not depend on its history: draw it beforehand
+        choices = draw_choices(target, seed + 3)
+        make_target = lambda r: FixedChoices(choices[r])  # noqa: E731
+    else:
+        make_target = replay_copies(study, scenario)
     result = replay(
-        replay_copies(study, scenario),
+        make_target,
         study.action,
         study.pscore,
         study.reward,
