@@ -239,3 +239,12 @@ def test_obp_cross_check_if_installed() -> None:
     assert ours["IPS"].value == pytest.approx(ips, rel=1e-12)
     assert ours["SNIPS"].value == pytest.approx(snips, rel=1e-12)
     assert ours["DR"].value == pytest.approx(dr, rel=1e-12)
+
+
+def test_a_fixed_target_replays_from_choices_drawn_from_its_probabilities() -> None:
+    p = np.broadcast_to(np.array([0.1, 0.0, 0.6, 0.3]), (50, 400, 4))
+    chosen = ope.draw_choices(p, seed=1)
+    freq = np.bincount(chosen.ravel(), minlength=4) / chosen.size
+    np.testing.assert_allclose(freq, [0.1, 0.0, 0.6, 0.3], atol=4 * np.sqrt(0.25 / chosen.size))
+    target = ope.FixedChoices(chosen[0])
+    assert [target.choose(e) for e in range(3)] == chosen[0, :3].tolist()
