@@ -113,8 +113,10 @@ def _target_text(evaluation) -> str:
     return f"{evaluation.target}({params})"
 
 
-def _num(x: float, digits: int = 4) -> str:
-    return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+def _num(x: float, digits: int = 4, sign: bool = False) -> str:
+    if x is None or not math.isfinite(x):
+        return "-"
+    return f"{x:+.{digits}f}" if sign else f"{x:.{digits}f}"
 
 
 def render(evaluation, out: Console) -> None:
@@ -172,10 +174,10 @@ def render(evaluation, out: Console) -> None:
         for name, g in ev.groups["reward"].items():
             table.add_row(
                 name,
-                f"{g.bias:+.4f}",
+                _num(g.bias, sign=True),
                 _num(g.rmse),
                 f"{100 * g.coverage:.0f}%",
-                _num(g.bias_myopic),
+                _num(g.bias_myopic, sign=True),
             )
         out.print(table)
     seconds = ", ".join(f"{k} {v:.2f} s" for k, v in ev.seconds.items())
