@@ -105,11 +105,11 @@ def test_epsilon_greedy_logs_the_closed_form_even_with_tied_scores(epsilon: floa
 
 @pytest.mark.parametrize(
     "name",
-    # built-ins only: an installed plugin (examples/policy_plugin's softmax) may sample
+    # built-ins only: an installed plugin (examples/policy_plugin's) may sample
     [
         n
         for n in NAMES
-        if n not in {"random", "epsilon_greedy", "lints"}
+        if n not in {"random", "epsilon_greedy", "lints", "softmax", "softmax_table"}
         and registry.get(n).__module__.startswith("policies.")
     ],
 )
