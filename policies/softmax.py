@@ -69,12 +69,12 @@ class _SoftmaxLanes:
         self.rr = np.arange(len(rngs))
         self.last_scores = np.zeros((len(rngs), n))
 
-    def scores(self, subtasks, z, contexts) -> np.ndarray:  # pragma: no cover - abstract
+    def lane_scores(self, subtasks, z, contexts) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def probabilities_lanes(self, subtasks, z, contexts, available=None) -> np.ndarray:
         """Every actor's probability ``(R, n)`` of being chosen for this request."""
-        self.last_scores = self.scores(subtasks, z, contexts)
+        self.last_scores = self.lane_scores(subtasks, z, contexts)
         return boltzmann(self.last_scores, self.temperature, available)
 
     def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
@@ -134,7 +134,7 @@ class RidgeSoftmaxLanes(_SoftmaxLanes):
         self.model = RidgeLanes(len(rngs), setting.n_subtasks, setting.n_actors, d, lam)
         self.intercept = intercept
 
-    def scores(self, subtasks, z, contexts) -> np.ndarray:
+    def lane_scores(self, subtasks, z, contexts) -> np.ndarray:
         return self.model.mean(subtasks, with_intercept(contexts, self.intercept))
 
     def update_lanes(self, subtasks, z, contexts, actors, rewards):
@@ -186,5 +186,5 @@ class TableSoftmaxLanes(_SoftmaxLanes):
         super().__init__(rngs, float(selector.temperature), table.shape[2])
         self.table = table  # (R, n_subtasks, n_actors)
 
-    def scores(self, subtasks, z, contexts) -> np.ndarray:
+    def lane_scores(self, subtasks, z, contexts) -> np.ndarray:
         return self.table[self.rr, subtasks]

@@ -162,7 +162,9 @@ def test_every_built_in_has_scores_or_says_it_has_none() -> None:
             assert scores is None
             continue
         assert scores is not None and scores.shape == (3,), name
-        # the chosen actor has the best score among the available ones
+        if decision.probability < 1.0:
+            continue  # a sampled choice (epsilon_greedy, lints, softmax) need not be the best
+        # a deterministic choice is the best score among the available actors
         masked = np.where(req.available, scores, -np.inf)
         assert masked[decision.actor] == masked.max(), name
 
