@@ -196,3 +196,25 @@ SWEEP_COUNT_COLUMNS = (N_ACTORS, N_CREW, N_GROUND, N_SUBTASKS)
 #: failed_runs.csv: the run and its error message (JSON text), one row per failed run
 ERROR = "error"
 FAILED_RUNS_COLUMNS = (RUN, ERROR)
+
+# --------------------------------------------------------------------------- statistics files
+
+#: paired.csv: each policy against the reference, per metric (``analysis.paired``)
+PAIRED_FILE = "paired.csv"
+PAIRED_COLUMNS = (
+    "policy",
+    "reference",
+    "metric",  # final_cum_regret or total_reward (per run)
+    "runs",  # runs paired (both policies have the run)
+    "mean_diff",  # mean over runs of policy - reference
+    "ci_low",  # two-sided 95% t interval of mean_diff
+    "ci_high",
+    "share_lower",  # share of runs where the policy's value is below the reference's
+    "wilcoxon_p",  # Wilcoxon signed-rank p (NaN when every difference is 0)
+    "note",  # "identical" when every difference is 0, else empty
+)
+#: anova.csv: one row per unit of observation (``run``, ``event``)
+ANOVA_FILE = "anova.csv"
+ANOVA_COLUMNS = ("unit", "f", "df_between", "df_within", "p", "eta_squared", "n_groups", "n_obs")
+#: compare.csv: ``mission-sim compare``'s table, one row per policy and metric
+COMPARE_FILE = "compare.csv"

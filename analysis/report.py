@@ -11,7 +11,8 @@ import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
-from analysis.contract import CELL, POLICY, SUMMARY_FILE
+from analysis.anova import anova_per_event, lag1_autocorrelation
+from analysis.contract import ANOVA_COLUMNS, ANOVA_FILE, CELL, PAIRED_FILE, POLICY, SUMMARY_FILE
 from analysis.digest import StudyDigest, cell_digests, digest_frame, read_digest
 from analysis.labels import (
     DERIVED_COLUMNS,
@@ -20,8 +21,11 @@ from analysis.labels import (
     label_columns,
     value_labels,
 )
-from analysis.load import is_sweep
+from analysis.load import is_sweep, ledger_file
+from analysis.outcomes import HORIZON_NOTE, read_task_outcomes, with_task_outcomes
+from analysis.paired import IDENTICAL, choose_reference, paired_csv, paired_table
 from analysis.stats import (
+    ABSENT,
     DEFAULT_POLICY,
     DEFAULT_REFERENCE,
     DEFAULT_Z,
@@ -61,6 +65,30 @@ class Report:
     summary_matches_file: bool | None = None
     # A study's per-run table, curves and first run (the figures reuse them); None for a sweep.
     digest: StudyDigest | None = field(default=None, repr=False)
+    # The study's unit of observation: one value per policy and event index (labelled).
+    anova_event: AnovaResult | None = None
+    # Per policy: lag-1 autocorrelation of its per-event mean regret (why anova_event overstates).
+    autocorrelation: dict[str, float] = field(default_factory=dict)
+    # paired.csv: each policy against paired_reference (analysis.paired), and why that one.
+    paired: pd.DataFrame | None = None
+    paired_reference: str | None = None
+    paired_reference_why: str = ""
+    # Task mode only: the summary's task columns (analysis.outcomes) are in `summary`.
+    task_mode: bool = False
+
+    def statistics_files(self) -> dict[str, str]:
+        """File name -> text of the statistics files beside summary.csv (a study only)."""
+        files = {}
+        if self.paired is not None:
+            files[PAIRED_FILE] = paired_csv(self.paired)
+        rows = [a for a in (self.anova, self.anova_event) if a is not None]
+        if rows:
+            table = pd.DataFrame(
+                [{c: getattr(a, "f" if c == "f" else c) for c in ANOVA_COLUMNS} for a in rows],
+                columns=list(ANOVA_COLUMNS),
+            )
+            files[ANOVA_FILE] = table.to_csv(index=False, lineterminator="\n")
+        return files
 
 
 def summary_matches(computed: pd.DataFrame, path: Path) -> bool | None:
@@ -108,11 +136,15 @@ def analyze(
         return _analyze_sweep(path, policy, reference, z, level)
     if digest is None:
         digest = digest_frame(ledger) if ledger is not None else read_digest(path)
-    runs = digest.runs  # shared by the summary, the ANOVA and Tukey
+    runs = digest.runs  # shared by the summary, the ANOVA, Tukey and the paired table
     summary = summary_table(None, level, runs)
     pairs = tukey(None, level, runs)
     means = dict(zip(summary[POLICY], summary["regret_per_event"], strict=True))
     folder = path if path.is_dir() else path.parent
+    # task outcomes need columns the digest does not keep; task ledgers are small
+    task = read_task_outcomes(path) if _has_ledger(path) else None
+    summary = with_task_outcomes(summary, task)
+    paired_ref, why = choose_reference(runs, reference)
     return Report(
         kind="study",
         path=path,
@@ -123,7 +155,21 @@ def analyze(
         letters=compact_letters(means, pairs) if len(pairs) else {},
         summary_matches_file=summary_matches(summary, folder / SUMMARY_FILE),
         digest=digest,
+        anova_event=anova_per_event(digest.curves),
+        autocorrelation=lag1_autocorrelation(digest.curves),
+        paired=paired_table(runs, paired_ref, level),
+        paired_reference=paired_ref,
+        paired_reference_why=why,
+        task_mode=task is not None,
     )
+
+
+def _has_ledger(path: Path) -> bool:
+    try:
+        ledger_file(path)
+    except FileNotFoundError:
+        return False
+    return True
 
 
 def _analyze_sweep(path: Path, policy: str, reference: str, z: float, level: float) -> Report:
@@ -221,9 +267,79 @@ def _tukey_table(pairs: pd.DataFrame) -> Table:
     return table
 
 
+def paired_rich_table(paired: pd.DataFrame, title: str, caption: str | None = None) -> Table:
+    """Per policy and metric: the mean difference, its CI, the share of runs lower, and p."""
+    table = Table(title=title, caption=caption)
+    table.add_column("policy", no_wrap=True)
+    table.add_column("per run", no_wrap=True)
+    for name in ("mean \u0394", "95% CI", "lower in", "Wilcoxon p"):
+        table.add_column(name, justify="right", no_wrap=True)
+    heads = {"final_cum_regret": "final regret", "total_reward": "total reward"}
+    previous = None
+    for r in paired.to_dict("records"):
+        name = "" if r["policy"] == previous else str(r["policy"])
+        previous = r["policy"]
+        metric = heads.get(r["metric"], str(r["metric"]))
+        if r["note"] == IDENTICAL:
+            table.add_row(name, metric, "0", "identical", "0%", "-")
+            continue
+        table.add_row(
+            name,
+            metric,
+            _num(r["mean_diff"]),
+            f"{_num(r['ci_low'])}..{_num(r['ci_high'])}",
+            f"{r['share_lower']:.0%}" if math.isfinite(r["share_lower"]) else "-",
+            format_p(r["wilcoxon_p"]),
+        )
+    return table
+
+
+def _task_table(summary: pd.DataFrame) -> Table:
+    table = Table(title="Task mode: per run (means over runs)", caption=HORIZON_NOTE)
+    for name in ("policy", "events/run", "regret/ev", "regret/h"):
+        table.add_column(name, justify="left" if name == "policy" else "right", no_wrap=True)
+    for name in ("idle h", "wait h", "help h", "light h", "to Earth"):
+        table.add_column(name, justify="right", no_wrap=True)
+    for row in summary.sort_values("regret_per_event", kind="stable").itertuples(index=False):
+        table.add_row(
+            str(row.policy),
+            _num(row.events_per_run, 5),
+            _num(row.regret_per_event),
+            _num(row.regret_per_hour),
+            _num(row.idle_hours),
+            _num(row.wait_hours),
+            _num(row.help_hours),
+            _num(row.delay_hours),
+            f"{row.earth_share:.0%}" if math.isfinite(row.earth_share) else "-",
+        )
+    return table
+
+
+def anova_lines(report: Report) -> list[str]:
+    """The two ANOVAs, each with its unit of observation."""
+    lines = []
+    if report.anova is not None:
+        lines.append(
+            "[bold]ANOVA[/bold], unit = run (one value per policy and run: the run's mean "
+            f"regret per event; runs are independent): {report.anova.text()}"
+        )
+    if report.anova_event is not None:
+        r1 = [v for v in report.autocorrelation.values() if math.isfinite(v)]
+        lag = (
+            f"lag-1 autocorrelation {min(r1):.2f} to {max(r1):.2f}, so it overstates the evidence"
+            if r1
+            else "consecutive events are not independent"
+        )
+        lines.append(
+            "[bold]ANOVA[/bold], unit = event (the study's: one value per policy and event "
+            f"index, the mean over runs; {lag}): {report.anova_event.text()}"
+        )
+    return lines
+
+
 def _crossover_line(result: Crossover) -> str:
     if result.event is None:
-        return f"[bold]Crossover[/bold]: never crossed - {result.reason}"
+        return f"[bold]Crossover[/bold]: {result.verdict()} - {result.reason}"
     when = f" (~{result.hours:.1f} h)" if result.hours is not None else ""
     return f"[bold]Crossover[/bold]: event {result.event}{when} - {result.reason}"
 
@@ -282,8 +398,12 @@ def _cells_table(cells: pd.DataFrame) -> tuple[Table, str | None]:
         values += [labels[c][i] for c in fields]
         for name in [*shown_counts, *results]:
             value = row[name]
-            if name == "crossover":
-                values.append("never" if not np.isfinite(value) else str(int(value)))
+            if name == "crossover" and not np.isfinite(value):
+                values.append(
+                    "absent" if str(row.get("reason", "")).startswith(ABSENT) else "never"
+                )
+            elif name == "crossover":
+                values.append(str(int(value)))
             elif isinstance(value, float):
                 values.append(_num(value))
             else:
@@ -323,10 +443,20 @@ def render(report: Report, console: Console | None = None) -> None:
         )
     if report.kind == "study":
         console.print(_summary_table(report.summary, report.letters, "Policies ranked by regret"))
-        if report.anova is not None:
+        if report.task_mode:
+            console.print(_task_table(report.summary))
+        if report.paired is not None and len(report.paired):
             console.print(
-                f"[bold]ANOVA[/bold] (mean regret per event per run): {report.anova.text()}"
+                paired_rich_table(
+                    report.paired,
+                    f"Paired per-run differences from {report.paired_reference} "
+                    f"({report.paired_reference_why})",
+                    "policy - reference per run (common random numbers); lower in = share of "
+                    "runs where the policy's value is below the reference's",
+                )
             )
+        for line in anova_lines(report):
+            console.print(line)
         if report.tukey is not None and len(report.tukey):
             console.print(_tukey_table(report.tukey))
         if report.crossover is not None:
@@ -341,7 +471,8 @@ def render(report: Report, console: Console | None = None) -> None:
         for i, row in enumerate(report.cells.itertuples(index=False)):
             if not np.isfinite(row.crossover):
                 where = f"#{i} {row.cell}" if numbered else str(row.cell)
-                console.print(f"  {where}: never crossed - {row.reason}")
+                verdict = "not computed" if str(row.reason).startswith(ABSENT) else "never crossed"
+                console.print(f"  {where}: {verdict} - {row.reason}")
     line = _fit_line(report)
     if line is not None:
         console.print(line)

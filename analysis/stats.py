@@ -1,7 +1,9 @@
 """Statistics of the study's experiments, computed from ledger columns only.
 
 Every aggregate is a vectorised group-by over (policy, run) or (policy, event);
-loops only run over policies or sweep cells, never over ledger rows.
+loops only run over policies or sweep cells, never over ledger rows. The per-run
+table is ``analysis.runs``; ANOVA and Tukey are ``analysis.anova`` (their names are
+re-exported here, where callers have always found them).
 """
 
 from __future__ import annotations
@@ -9,12 +11,17 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from itertools import combinations
 
 import numpy as np
 import pandas as pd
-from scipy import stats as sps
 
+from analysis.anova import TUKEY_COLUMNS as TUKEY_COLUMNS
+from analysis.anova import AnovaResult as AnovaResult
+from analysis.anova import anova as anova
+from analysis.anova import compact_letters as compact_letters
+from analysis.anova import format_p as format_p
+from analysis.anova import p_relation as p_relation
+from analysis.anova import tukey as tukey
 from analysis.contract import (
     ACTOR,
     ASLEEP,
@@ -28,98 +35,16 @@ from analysis.contract import (
     ORACLE_ACTOR,
     POLICY,
     REGRET,
-    REWARD,
     RUN,
     SUBTASK,
 )
+from analysis.runs import _with_ordered_policy, policy_order, t_interval
+from analysis.runs import per_run as per_run
+from analysis.runs import run_mean_ci as run_mean_ci
 
 DEFAULT_POLICY = "linucb_hybrid"
 DEFAULT_REFERENCE = "informed_static"
 DEFAULT_Z = 5.0
-
-
-# --------------------------------------------------------------------------- helpers
-
-
-def policy_order(ledger: pd.DataFrame) -> list[str]:
-    """Policies in order of first appearance (the scenario's order)."""
-    return [str(p) for p in pd.unique(ledger[POLICY])]
-
-
-def _with_ordered_policy(ledger: pd.DataFrame, columns: list[str]) -> pd.DataFrame:
-    """The needed columns with `policy` as a category in appearance order.
-
-    Group-bys on it then come out in the scenario's order without re-sorting,
-    whatever dtype (str, object, category) the caller's frame used.
-    """
-    order = policy_order(ledger)
-    frame = ledger[columns]
-    col = frame[POLICY]
-    if isinstance(col.dtype, pd.CategoricalDtype):
-        # Re-coding a category is cheap; converting millions of rows to str is not.
-        col = col.cat.rename_categories([str(c) for c in col.cat.categories])
-        frame[POLICY] = col.cat.set_categories(order)
-    else:
-        frame[POLICY] = pd.Categorical(col, categories=order)
-    return frame
-
-
-def per_run(ledger: pd.DataFrame) -> pd.DataFrame:
-    """One row per (policy, run): events, sums, final cumulative regret."""
-    cols = [POLICY, RUN, EVENT, REGRET]
-    cols += [c for c in (CUM_REGRET, REWARD, ASLEEP) if c in ledger.columns]
-    frame = _with_ordered_policy(ledger, cols)
-    grouped = frame.groupby([POLICY, RUN], observed=True, sort=True)
-    agg = {"events": (EVENT, "size"), "regret_sum": (REGRET, "sum")}
-    if REWARD in frame:
-        agg["reward_sum"] = (REWARD, "sum")
-    if ASLEEP in frame:
-        agg["asleep_sum"] = (ASLEEP, "sum")
-    out = grouped.agg(**agg)
-    if CUM_REGRET in frame:
-        # The row with the largest event index holds the run's final cumulative regret;
-        # this does not depend on the ledger's row order.
-        last = grouped[EVENT].idxmax()
-        out["final_cum_regret"] = frame.loc[last.to_numpy(), CUM_REGRET].to_numpy()
-    else:
-        out["final_cum_regret"] = out["regret_sum"]
-    out["mean_regret"] = out["regret_sum"] / out["events"]
-    return out.reset_index()
-
-
-def t_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
-    """Mean and two-sided t confidence interval (NaN bounds with fewer than 2 values)."""
-    values = np.asarray(values, dtype=float)
-    n = len(values)
-    mean = float(values.mean()) if n else math.nan
-    if n < 2:
-        return mean, math.nan, math.nan
-    half = sps.t.ppf(0.5 + level / 2, n - 1) * values.std(ddof=1) / math.sqrt(n)
-    return mean, mean - half, mean + half
-
-
-def run_mean_ci(
-    ledger: pd.DataFrame | None, level: float = 0.95, runs: pd.DataFrame | None = None
-) -> pd.DataFrame:
-    """Per policy: mean over runs of the run's mean regret per event, with t CI.
-
-    ``runs`` is ``per_run(ledger)`` when the caller has it already (``ledger`` may
-    then be None).
-    """
-    runs = per_run(ledger) if runs is None else runs
-    rows = []
-    for policy, group in runs.groupby(POLICY, observed=True, sort=True):
-        mean, low, high = t_interval(group["mean_regret"].to_numpy(), level)
-        rows.append(
-            {
-                POLICY: str(policy),
-                "runs": len(group),
-                "mean": mean,
-                "ci_low": low,
-                "ci_high": high,
-            }
-        )
-    return pd.DataFrame(rows)
 
 
 # --------------------------------------------------------------------------- curves
@@ -216,139 +141,6 @@ def summary_table(
     return table
 
 
-# --------------------------------------------------------------------------- ANOVA
-
-
-@dataclass(frozen=True, slots=True)
-class AnovaResult:
-    """One-way ANOVA of the runs' mean regret per event across policies."""
-
-    f: float
-    df_between: int
-    df_within: int
-    p: float
-    eta_squared: float
-    n_groups: int
-    n_obs: int
-
-    def text(self) -> str:
-        return (
-            f"F({self.df_between}, {self.df_within}) = {self.f:.4g}, "
-            f"p {p_relation(self.p)}, eta\u00b2 = {self.eta_squared:.3f}"
-        )
-
-
-def p_relation(p: float) -> str:
-    """'= 0.012' or '< 1e-16', for 'p <relation>' in running text."""
-    text = format_p(p)
-    return text if text.startswith("<") else f"= {text}"
-
-
-def format_p(p: float) -> str:
-    if not np.isfinite(p):
-        return "n/a"
-    return "< 1e-16" if p < 1e-16 else f"{p:.3g}"
-
-
-def _groups(
-    ledger: pd.DataFrame | None, runs: pd.DataFrame | None = None
-) -> tuple[list[str], list[np.ndarray]]:
-    runs = per_run(ledger) if runs is None else runs
-    names, groups = [], []
-    for policy, group in runs.groupby(POLICY, observed=True, sort=True):
-        names.append(str(policy))
-        groups.append(group["mean_regret"].to_numpy(dtype=float))
-    return names, groups
-
-
-def anova(ledger: pd.DataFrame | None, runs: pd.DataFrame | None = None) -> AnovaResult:
-    """One-way ANOVA, one observation per (policy, run): that run's mean regret per event.
-
-    eta squared = SS_between / SS_total. Undefined results (fewer than two policies,
-    or no variance at all) are NaN rather than an exception.
-    """
-    _, groups = _groups(ledger, runs)
-    k = len(groups)
-    n = int(sum(len(g) for g in groups))
-    df_between, df_within = k - 1, n - k
-    if k < 2 or df_within < 1:
-        return AnovaResult(math.nan, df_between, df_within, math.nan, math.nan, k, n)
-    values = np.concatenate(groups)
-    grand = values.mean()
-    ss_total = float(((values - grand) ** 2).sum())
-    ss_between = float(sum(len(g) * (g.mean() - grand) ** 2 for g in groups))
-    eta = ss_between / ss_total if ss_total > 0 else math.nan
-    if ss_total - ss_between <= 0:
-        # Zero within-group variance: F is infinite or undefined; scipy would warn.
-        f = math.inf if ss_between > 0 else math.nan
-        p = 0.0 if ss_between > 0 else math.nan
-    else:
-        res = sps.f_oneway(*groups)
-        f, p = float(res.statistic), float(res.pvalue)
-    return AnovaResult(f, df_between, df_within, p, eta, k, n)
-
-
-# --------------------------------------------------------------------------- Tukey
-
-TUKEY_COLUMNS = ("policy_a", "policy_b", "mean_diff", "ci_low", "ci_high", "p", "significant")
-
-
-def tukey(
-    ledger: pd.DataFrame | None, level: float = 0.95, runs: pd.DataFrame | None = None
-) -> pd.DataFrame:
-    """Tukey HSD on the runs' mean regret per event, one row per unordered pair.
-
-    mean_diff = mean(policy_a) - mean(policy_b); significant when p < 1 - level.
-    """
-    names, groups = _groups(ledger, runs)
-    if len(groups) < 2 or any(len(g) < 2 for g in groups):
-        return pd.DataFrame(columns=list(TUKEY_COLUMNS))
-    res = sps.tukey_hsd(*groups)
-    ci = res.confidence_interval(confidence_level=level)
-    rows = [
-        {
-            "policy_a": names[i],
-            "policy_b": names[j],
-            "mean_diff": float(res.statistic[i, j]),
-            "ci_low": float(ci.low[i, j]),
-            "ci_high": float(ci.high[i, j]),
-            "p": float(res.pvalue[i, j]),
-            "significant": bool(res.pvalue[i, j] < 1 - level),
-        }
-        for i, j in combinations(range(len(names)), 2)
-    ]
-    return pd.DataFrame(rows, columns=list(TUKEY_COLUMNS))
-
-
-def compact_letters(means: dict[str, float], pairs: pd.DataFrame) -> dict[str, str]:
-    """Compact letter display: policies sharing a letter do not differ significantly.
-
-    Insert-and-absorb (Piepho 2004): start with one set of all policies, split every
-    set holding a significantly different pair, drop sets contained in others.
-    Letters are assigned from the lowest mean upwards.
-    """
-    names = sorted(means, key=lambda k: means[k])
-    sets: list[set[str]] = [set(names)]
-    for row in pairs.itertuples(index=False):
-        if not row.significant:
-            continue
-        a, b = str(row.policy_a), str(row.policy_b)
-        new_sets: list[set[str]] = []
-        for s in sets:
-            if a in s and b in s:
-                new_sets.extend([s - {a}, s - {b}])
-            else:
-                new_sets.append(s)
-        sets = [s for s in new_sets if s and not any(s < t for t in new_sets)]
-        sets = [s for i, s in enumerate(sets) if s not in sets[:i]]
-    sets.sort(key=lambda s: min(names.index(n) for n in s))
-    letters = {n: "" for n in names}
-    for i, s in enumerate(sets):
-        for n in s:
-            letters[n] += chr(ord("a") + i) if i < 26 else f"[{i}]"
-    return letters
-
-
 # --------------------------------------------------------------------------- crossover
 
 
@@ -356,7 +148,9 @@ def compact_letters(means: dict[str, float], pairs: pd.DataFrame) -> dict[str, s
 class Crossover:
     """Where `policy` becomes and stays significantly better than `reference`.
 
-    event is None when that never happens; reason always says why in words.
+    event is None when that never happens, or when ``absent`` names a policy of the
+    pair that is not in the study at all (nothing was compared); reason always says
+    why in words.
     """
 
     event: int | None
@@ -365,6 +159,26 @@ class Crossover:
     reference: str
     z: float
     hours: float | None = None
+    absent: tuple[str, ...] = ()
+
+    def verdict(self) -> str:
+        """'event N', 'never crossed' or 'not computed' (a policy of the pair is absent)."""
+        if self.absent:
+            return "not computed"
+        return "never crossed" if self.event is None else f"event {self.event}"
+
+
+#: how a crossover reason starts when a policy of the pair is not in the study
+ABSENT = "absent from the study"
+
+
+def absent_reason(absent: Sequence[str], present: Sequence[str]) -> str:
+    names = " and ".join(repr(a) for a in absent)
+    return (
+        f"{ABSENT}: {names} {'is' if len(absent) == 1 else 'are'} not among its policies "
+        f"({', '.join(present) or 'none'}); set analysis.crossover_policy / "
+        f"crossover_reference to policies the scenario runs"
+    )
 
 
 def crossover(
@@ -383,15 +197,16 @@ def crossover(
     if "cum_regret_mean" not in curves.columns:
         curves = regret_curves(curves)
     present = policy_order(curves) if len(curves) else []
-    for name in (policy, reference):
-        if name not in present:
-            return Crossover(
-                None,
-                f"policy {name!r} is not in the ledger (policies: {', '.join(present) or 'none'})",
-                policy,
-                reference,
-                z,
-            )
+    absent = tuple(name for name in dict.fromkeys((policy, reference)) if name not in present)
+    if absent:
+        return Crossover(
+            None,
+            absent_reason(absent, present),
+            policy,
+            reference,
+            z,
+            absent=absent,
+        )
     pol = curves[curves[POLICY].astype(str) == policy].set_index(EVENT)
     ref = curves[curves[POLICY].astype(str) == reference].set_index(EVENT)
     events = pol.index.intersection(ref.index).sort_values()
@@ -601,7 +416,7 @@ class CrossoverComparison:
 
     def text(self, labels: tuple[str, str] = ("a", "b")) -> str:
         def one(c: Crossover) -> str:
-            return "never" if c.event is None else f"event {c.event}"
+            return c.verdict().replace("never crossed", "never")
 
         diff = "n/a" if self.difference is None else f"{self.difference:+d} events"
         return f"{labels[0]}: {one(self.a)}, {labels[1]}: {one(self.b)}, difference {diff}"

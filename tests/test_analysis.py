@@ -138,7 +138,9 @@ def test_crossover_lost_at_end_is_none():
 def test_crossover_missing_policy():
     res = crossover(curves_from([1, 2], [3, 4]), policy="klempucb")
     assert res.event is None
-    assert "klempucb" in res.reason and "not in the ledger" in res.reason
+    # absent, not "never crossed": nothing was compared (issue #14)
+    assert res.absent == ("klempucb",) and res.verdict() == "not computed"
+    assert "klempucb" in res.reason and res.reason.startswith("absent from the study")
 
 
 def test_crossover_from_synthetic_ledger():

@@ -66,6 +66,10 @@ def analyze_folder(
                 )
         if target is not None:
             atomic_write(target, summary.to_csv(index=False, lineterminator="\n"))
+    # paired.csv and anova.csv: derived from the ledger alone, always rewritten
+    statistics = getattr(report, "statistics_files", None)
+    for name, text in (statistics() if statistics is not None else {}).items():
+        atomic_write(folder / name, text)
     if figures:
         paths = analysis.write_figures(folder, report=report, **settings)
         if paths:

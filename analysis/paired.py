@@ -1,0 +1,254 @@
+"""Paired statistics for a common-random-numbers design.
+
+Every policy of a study sees the same worlds run by run (the same seeds, the same
+failures, the same humans), so the difference between two policies is best measured
+run by run: the per-run difference removes the variation between worlds that an
+unpaired test (ANOVA, Tukey) counts as noise. For each policy against a reference:
+the mean per-run difference of final cumulative regret and of total reward, its 95%
+t interval, the share of runs where the policy is lower, and a Wilcoxon signed-rank p.
+
+Everything here starts from the per-run table (``analysis.runs.per_run``, the digest's
+``runs``), never from the ledger, so it costs nothing measurable after the digest.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy import stats as sps
+
+import analysis.labels as labels_module
+from analysis.contract import PAIRED_COLUMNS, PAIRED_FILE, POLICY, RUN
+from analysis.runs import t_interval
+
+#: per-run metrics compared, as (name in paired.csv, column of the per-run table)
+METRICS = (("final_cum_regret", "final_cum_regret"), ("total_reward", "reward_sum"))
+#: the word paired.csv's ``note`` holds when every per-run difference is exactly 0
+IDENTICAL = "identical"
+#: Okabe and Ito's colour-blind-safe palette, used when analysis.labels has none
+_OKABE_ITO = ("#E69F00", "#56B4E9", "#009E73", "#F0E442", "#0072B2", "#D55E00", "#CC79A7")
+
+
+def choose_reference(runs: pd.DataFrame, preferred: str | None = None) -> tuple[str, str]:
+    """(reference policy, why it was chosen).
+
+    ``preferred`` (the scenario's ``analysis.crossover_reference``) when the study has
+    it; else the policy with the lowest mean final cumulative regret.
+    """
+    names = [str(p) for p in pd.unique(runs[POLICY].astype(str))]
+    if not names:
+        raise ValueError("no policies to compare")
+    if preferred is not None and preferred in names:
+        return preferred, "the scenario's analysis.crossover_reference"
+    means = runs.groupby(runs[POLICY].astype(str), sort=False)["final_cum_regret"].mean()
+    best = str(means.idxmin())
+    why = "the lowest mean final cumulative regret"
+    if preferred is not None:
+        why += f" ({preferred!r}, the crossover reference, is not in the study)"
+    return best, why
+
+
+def _wide(runs: pd.DataFrame, column: str) -> pd.DataFrame:
+    """runs x policies of one per-run column, policies in the study's order."""
+    order = [str(p) for p in pd.unique(runs[POLICY].astype(str))]
+    frame = runs[[RUN, column]].assign(**{POLICY: runs[POLICY].astype(str)})
+    return frame.pivot(index=RUN, columns=POLICY, values=column)[order]
+
+
+def per_run_differences(runs: pd.DataFrame, reference: str) -> pd.DataFrame:
+    """Per (policy, run): policy minus ``reference`` of each metric, one row per pair.
+
+    Columns: policy, run, final_cum_regret, total_reward (the differences). Only runs
+    both policies have are paired; the reference itself has no rows. ``runs`` is the
+    per-run table (``per_run`` or ``StudyDigest.runs``).
+    """
+    frames = []
+    for name, column in METRICS:
+        if column not in runs.columns:
+            continue
+        wide = _wide(runs, column)
+        if reference not in wide.columns:
+            raise ValueError(f"reference policy {reference!r} is not in the study")
+        diff = wide.drop(columns=[reference]).sub(wide[reference], axis=0)
+        long = diff.stack(future_stack=True).rename(name)
+        frames.append(long)
+    out = pd.concat(frames, axis=1).dropna(how="any").reset_index()
+    out.columns = [RUN, POLICY, *[f.name for f in frames]]
+    order = [p for p in pd.unique(runs[POLICY].astype(str)) if p != reference]
+    out[POLICY] = pd.Categorical(out[POLICY], categories=order)
+    out = out.sort_values([POLICY, RUN], kind="stable").reset_index(drop=True)
+    return out[[POLICY, RUN, *[f.name for f in frames]]]
+
+
+def difference_stats(diff: np.ndarray, level: float = 0.95) -> dict:
+    """mean_diff, ci_low, ci_high, share_lower, wilcoxon_p, note of one set of differences."""
+    diff = np.asarray(diff, dtype=float)
+    mean, low, high = t_interval(diff, level)
+    n = len(diff)
+    share = float((diff < 0).mean()) if n else math.nan
+    note = ""
+    if n and not np.any(diff):
+        # scipy raises (or returns NaN) on all-zero differences; the answer is known
+        p, note = math.nan, IDENTICAL
+    elif n < 2:
+        p = math.nan
+    else:
+        with warnings.catch_warnings():
+            # few non-zero differences: scipy warns that its normal approximation is rough
+            warnings.simplefilter("ignore", UserWarning)
+            p = float(sps.wilcoxon(diff, zero_method="wilcox").pvalue)
+    return {
+        "mean_diff": mean,
+        "ci_low": low,
+        "ci_high": high,
+        "share_lower": share,
+        "wilcoxon_p": p,
+        "note": note,
+    }
+
+
+def paired_table(
+    runs: pd.DataFrame,
+    reference: str | None = None,
+    level: float = 0.95,
+    differences: pd.DataFrame | None = None,
+) -> pd.DataFrame:
+    """paired.csv: one row per (policy, metric) against ``reference`` (PAIRED_COLUMNS).
+
+    ``reference`` None: ``choose_reference(runs)``. ``differences``: the
+    ``per_run_differences`` when the caller has them.
+    """
+    if reference is None:
+        reference = choose_reference(runs)[0]
+    if differences is None:
+        differences = per_run_differences(runs, reference)
+    rows = []
+    metrics = [name for name, _ in METRICS if name in differences.columns]
+    for policy, group in differences.groupby(POLICY, observed=True, sort=True):
+        for metric in metrics:
+            values = group[metric].to_numpy(dtype=float)
+            rows.append(
+                {
+                    "policy": str(policy),
+                    "reference": reference,
+                    "metric": metric,
+                    "runs": len(values),
+                    **difference_stats(values, level),
+                }
+            )
+    return pd.DataFrame(rows, columns=list(PAIRED_COLUMNS))
+
+
+def paired_csv(table: pd.DataFrame) -> str:
+    """paired.csv's text (NaN as empty, as pandas writes it)."""
+    return table.to_csv(index=False, lineterminator="\n")
+
+
+# --------------------------------------------------------------------------- figure
+
+
+def colours(labels: Sequence[str]) -> dict[str, object]:
+    """A distinct colour per label: ``analysis.labels.palette`` when it exists, else
+    Okabe-Ito (colour-blind safe) in label order."""
+    palette = getattr(labels_module, "palette", None)
+    if palette is not None:
+        given = palette(list(labels))
+        if isinstance(given, dict):
+            return {label: given[label] for label in labels}
+        return dict(zip(labels, given, strict=False))
+    return {label: _OKABE_ITO[i % len(_OKABE_ITO)] for i, label in enumerate(labels)}
+
+
+def _symlog_threshold(values: np.ndarray) -> float:
+    """Linear part of the symlog axis: a tenth of the median non-zero |difference|."""
+    nonzero = np.abs(values[np.isfinite(values) & (values != 0)])
+    return float(np.median(nonzero) / 10) if len(nonzero) else 1.0
+
+
+def write_paired_figure(
+    folder: str | Path,
+    runs: pd.DataFrame,
+    reference: str | None = None,
+    differences: pd.DataFrame | None = None,
+    level: float = 0.95,
+    name: str = "paired_differences",
+    title: str | None = None,
+) -> list[Path]:
+    """``folder/figures/<name>.png`` and ``.svg``: each policy's per-run difference from
+    the reference (final cumulative regret, total reward), one dot per run, the mean
+    and its 95% t interval in black, on a symmetric log axis so small and large
+    differences both show. Returns the paths written (none without pairs)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if reference is None:
+        reference = choose_reference(runs)[0]
+    if differences is None:
+        differences = per_run_differences(runs, reference)
+    policies = [str(p) for p in differences[POLICY].cat.categories]
+    metrics = [m for m, _ in METRICS if m in differences.columns]
+    if not policies or not len(differences):
+        return []
+    colour = colours(policies)
+    rng = np.random.default_rng(0)  # the jitter only; fixed so the file is reproducible
+    fig, axes = plt.subplots(
+        1, len(metrics), figsize=(4.2 * len(metrics), 0.9 + 0.55 * len(policies)), squeeze=False
+    )
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        for i, policy in enumerate(policies):
+            values = differences.loc[differences[POLICY] == policy, metric].to_numpy(float)
+            y = i + rng.uniform(-0.22, 0.22, len(values))
+            ax.scatter(values, y, s=8, alpha=0.5, color=colour[policy], lw=0)
+            mean, low, high = t_interval(values, level)
+            if np.isfinite(low):
+                ax.errorbar(
+                    mean, i, xerr=[[mean - low], [high - mean]], fmt="o", ms=4, color="black"
+                )
+        ax.axvline(0.0, color="black", lw=0.8, ls="--")
+        every = differences[metric].to_numpy(float)
+        linthresh = _symlog_threshold(every)
+        ax.set_xscale("symlog", linthresh=linthresh)
+        # a factor of 2 beyond the extremes, on a log axis, keeps every dot inside
+        low_end, high_end = min(np.nanmin(every), 0.0), max(np.nanmax(every), 0.0)
+        ax.set_xlim(
+            low_end * 2 if low_end < 0 else -linthresh, high_end * 2 if high_end > 0 else linthresh
+        )
+        ax.set_yticks(range(len(policies)), policies)
+        ax.set_ylim(len(policies) - 0.5, -0.5)
+        label = "final cumulative regret" if metric == "final_cum_regret" else "total reward"
+        ax.set_xlabel(f"{label}: policy - {reference}, per run")
+        ax.grid(axis="x", alpha=0.3)
+    runs_n = int(differences[RUN].nunique())
+    fig.suptitle(
+        title
+        or f"Paired per-run differences from {reference} ({runs_n} runs; mean, {level:.0%} CI)",
+        fontsize=10,
+    )
+    out_dir = Path(folder) / "figures"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = [out_dir / f"{name}.png", out_dir / f"{name}.svg"]
+    fig.tight_layout()
+    fig.savefig(paths[0], dpi=150, bbox_inches="tight")
+    fig.savefig(paths[1], bbox_inches="tight", metadata={"Date": None})
+    plt.close(fig)
+    return paths
+
+
+__all__ = [
+    "IDENTICAL",
+    "METRICS",
+    "PAIRED_FILE",
+    "choose_reference",
+    "difference_stats",
+    "paired_csv",
+    "paired_table",
+    "per_run_differences",
+    "write_paired_figure",
+]
