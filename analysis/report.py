@@ -267,12 +267,14 @@ def _tukey_table(pairs: pd.DataFrame) -> Table:
     return table
 
 
-def paired_rich_table(paired: pd.DataFrame, title: str, caption: str | None = None) -> Table:
+def paired_rich_table(
+    paired: pd.DataFrame, title: str, caption: str | None = None, p_name: str = "Wilcoxon p"
+) -> Table:
     """Per policy and metric: the mean difference, its CI, the share of runs lower, and p."""
     table = Table(title=title, caption=caption)
     table.add_column("policy", no_wrap=True)
     table.add_column("per run", no_wrap=True)
-    for name in ("mean \u0394", "95% CI", "lower in", "Wilcoxon p"):
+    for name in ("mean \u0394", "95% CI", "lower in", p_name):
         table.add_column(name, justify="right", no_wrap=True)
     heads = {"final_cum_regret": "final regret", "total_reward": "total reward"}
     previous = None

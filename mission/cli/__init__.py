@@ -7,6 +7,7 @@
     mission-sim schema
     mission-sim policies
     mission-sim analyze RESULT_DIR [--no-figures] [--overwrite]
+    mission-sim compare RESULT_DIR RESULT_DIR [...] [--reference LABEL] [--out DIR]
 
 Exit codes: 0 done; 1 some runs failed or the study is incomplete; 2 bad input
 (scenario, options, output folder, a folder another study holds); 130 interrupted
@@ -26,7 +27,7 @@ from collections.abc import Callable
 
 from rich.console import Console
 
-from mission.cli import analyze, info, run
+from mission.cli import analyze, compare, info, run
 from mission.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED_RUNS,
@@ -51,7 +52,7 @@ __all__ = [
     "resume_hint",
 ]
 
-_COMMAND_MODULES = (run, info, analyze)
+_COMMAND_MODULES = (run, info, analyze, compare)
 
 
 def _parser_and_handlers() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
