@@ -41,6 +41,7 @@ from analysis.paired import (
     choose_reference,
     colours,
     difference_stats,
+    figure_size,
     per_run_differences,
     write_paired_figure,
 )
@@ -307,7 +308,7 @@ def _values_figure(out_dir: Path, runs: pd.DataFrame, title: str) -> list[Path]:
     rng = np.random.default_rng(0)
     metrics = [(m, c) for m, c in METRICS if c in runs.columns]
     fig, axes = plt.subplots(
-        1, len(metrics), figsize=(4.2 * len(metrics), 0.9 + 0.55 * len(policies)), squeeze=False
+        1, len(metrics), figsize=figure_size(policies, len(metrics)), squeeze=False
     )
     for ax, (metric, column) in zip(axes[0], metrics, strict=True):
         for i, policy in enumerate(policies):

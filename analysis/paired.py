@@ -31,7 +31,7 @@ METRICS = (("final_cum_regret", "final_cum_regret"), ("total_reward", "reward_su
 #: the word paired.csv's ``note`` holds when every per-run difference is exactly 0
 IDENTICAL = "identical"
 #: Okabe and Ito's colour-blind-safe palette, used when analysis.labels has none
-_OKABE_ITO = ("#E69F00", "#56B4E9", "#009E73", "#F0E442", "#0072B2", "#D55E00", "#CC79A7")
+_OKABE_ITO = ("#E69F00", "#56B4E9", "#009E73", "#0072B2", "#D55E00", "#CC79A7", "#F0E442")
 
 
 def choose_reference(runs: pd.DataFrame, preferred: str | None = None) -> tuple[str, str]:
@@ -153,15 +153,23 @@ def paired_csv(table: pd.DataFrame) -> str:
 
 
 def colours(labels: Sequence[str]) -> dict[str, object]:
-    """A distinct colour per label: ``analysis.labels.palette`` when it exists, else
-    Okabe-Ito (colour-blind safe) in label order."""
+    """A distinct colour per policy: ``analysis.labels.palette`` when it exists, else
+    Okabe-Ito (colour-blind safe) in label order. ``compare``'s ``label@folder`` gets
+    the colour of ``label``, so a policy looks the same in every folder."""
+    base = list(dict.fromkeys(str(label).split("@")[0] for label in labels))
     palette = getattr(labels_module, "palette", None)
     if palette is not None:
-        given = palette(list(labels))
-        if isinstance(given, dict):
-            return {label: given[label] for label in labels}
-        return dict(zip(labels, given, strict=False))
-    return {label: _OKABE_ITO[i % len(_OKABE_ITO)] for i, label in enumerate(labels)}
+        given = palette(base)
+        given = given if isinstance(given, dict) else dict(zip(base, given, strict=False))
+    else:
+        given = {name: _OKABE_ITO[i % len(_OKABE_ITO)] for i, name in enumerate(base)}
+    return {label: given[str(label).split("@")[0]] for label in labels}
+
+
+def figure_size(labels: Sequence[str], panels: int) -> tuple[float, float]:
+    """Room for the longest policy label beside every panel (inches)."""
+    label = 0.075 * max((len(str(x)) for x in labels), default=8)
+    return (panels * (4.6 + label), 1.2 + 0.5 * len(labels))
 
 
 def _symlog_threshold(values: np.ndarray) -> float:
@@ -199,7 +207,7 @@ def write_paired_figure(
     colour = colours(policies)
     rng = np.random.default_rng(0)  # the jitter only; fixed so the file is reproducible
     fig, axes = plt.subplots(
-        1, len(metrics), figsize=(4.2 * len(metrics), 0.9 + 0.55 * len(policies)), squeeze=False
+        1, len(metrics), figsize=figure_size(policies, len(metrics)), squeeze=False
     )
     for ax, metric in zip(axes[0], metrics, strict=True):
         for i, policy in enumerate(policies):
@@ -223,7 +231,7 @@ def write_paired_figure(
         ax.set_yticks(range(len(policies)), policies)
         ax.set_ylim(len(policies) - 0.5, -0.5)
         label = "final cumulative regret" if metric == "final_cum_regret" else "total reward"
-        ax.set_xlabel(f"{label}: policy - {reference}, per run")
+        ax.set_xlabel(f"{label}\npolicy - {reference}, per run")
         ax.grid(axis="x", alpha=0.3)
     runs_n = int(differences[RUN].nunique())
     fig.suptitle(
