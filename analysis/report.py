@@ -328,7 +328,8 @@ def anova_lines(report: Report) -> list[str]:
     if report.anova_event is not None:
         r1 = [v for v in report.autocorrelation.values() if math.isfinite(v)]
         lag = (
-            f"lag-1 autocorrelation {min(r1):.2f} to {max(r1):.2f}, so it overstates the evidence"
+            f"lag-1 autocorrelation {min(r1):.2f} to {max(r1):.2f}"
+            + (", so it overstates the evidence" if max(r1) > 0.2 else "")
             if r1
             else "consecutive events are not independent"
         )

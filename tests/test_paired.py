@@ -3,11 +3,14 @@ out by hand (analysis.paired, analysis.anova, analysis.outcomes)."""
 
 from __future__ import annotations
 
+import io
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+import yaml
 from scipy import stats as sps
 
 from analysis.anova import anova_per_event, lag1_autocorrelation
@@ -244,3 +247,36 @@ def test_a_task_mode_study_folder_reports_its_outcomes(tmp_path):
     assert row["idle_hours"] == pytest.approx(idle)
     regret = mine.groupby("run")["regret"].sum().mean() / (2 * 24.66)
     assert row["regret_per_hour"] == pytest.approx(regret)
+
+
+# --------------------------------------------------------------------------- end to end
+
+
+def _small(tmp_path: Path, name: str, days: float, runs: int) -> Path:
+    data = yaml.safe_load((Path(__file__).parent.parent / "scenarios" / f"{name}.yaml").read_text())
+    data["clock"]["duration_days"] = days
+    data["runs"] = runs
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("name", "days"), [("mars_sol", 0.5), ("mars_traverse", 1.0)])
+def test_run_and_analyze_write_the_same_statistics_files(tmp_path, capsys, name, days):
+    from mission.cli import main
+
+    out = tmp_path / "out"
+    assert main([str(_small(tmp_path, name, days, 3)), "--out", str(out), "--jobs", "1"]) == 0
+    files = {f: (out / f).read_text() for f in ("paired.csv", "anova.csv", "summary.csv")}
+    printed = capsys.readouterr().out
+    assert "unit = run" in printed and "unit = event" in printed and "Paired" in printed
+    assert main(["analyze", str(out), "--no-figures"]) == 0
+    # the run's in-memory columns and analyze's read of the file give the same numbers
+    for f, text in files.items():
+        assert pd.read_csv(out / f).equals(pd.read_csv(io.StringIO(text))), f
+    summary = pd.read_csv(out / "summary.csv")
+    assert ("earth_share" in summary) == (name == "mars_traverse")
+    if name == "mars_traverse":
+        assert "Task mode" in capsys.readouterr().out
+        assert summary["earth_share"].between(0, 1).all() and (summary["idle_hours"] > 0).all()
