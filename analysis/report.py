@@ -11,7 +11,6 @@ import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
-from analysis.anova import anova_per_event, lag1_autocorrelation
 from analysis.contract import ANOVA_COLUMNS, ANOVA_FILE, CELL, PAIRED_FILE, POLICY, SUMMARY_FILE
 from analysis.digest import StudyDigest, cell_digests, digest_frame, read_digest
 from analysis.labels import (
@@ -22,6 +21,7 @@ from analysis.labels import (
     value_labels,
 )
 from analysis.load import is_sweep, ledger_file
+from analysis.oneway import anova_per_event, lag1_autocorrelation
 from analysis.outcomes import HORIZON_NOTE, read_task_outcomes, with_task_outcomes
 from analysis.paired import IDENTICAL, choose_reference, paired_csv, paired_table
 from analysis.stats import (

@@ -1,6 +1,6 @@
 """One row per (policy, run): the unit every run-level statistic starts from.
 
-Shared by ``analysis.stats`` (summary, curves, crossover), ``analysis.anova`` (ANOVA,
+Shared by ``analysis.stats`` (summary, curves, crossover), ``analysis.oneway`` (ANOVA,
 Tukey) and ``analysis.paired`` (paired differences), so none of them imports another.
 """
 

@@ -2,7 +2,7 @@
 
 Every aggregate is a vectorised group-by over (policy, run) or (policy, event);
 loops only run over policies or sweep cells, never over ledger rows. The per-run
-table is ``analysis.runs``; ANOVA and Tukey are ``analysis.anova`` (their names are
+table is ``analysis.runs``; ANOVA and Tukey are ``analysis.oneway`` (their names are
 re-exported here, where callers have always found them).
 """
 
@@ -15,13 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from analysis.anova import TUKEY_COLUMNS as TUKEY_COLUMNS
-from analysis.anova import AnovaResult as AnovaResult
-from analysis.anova import anova as anova
-from analysis.anova import compact_letters as compact_letters
-from analysis.anova import format_p as format_p
-from analysis.anova import p_relation as p_relation
-from analysis.anova import tukey as tukey
 from analysis.contract import (
     ACTOR,
     ASLEEP,
@@ -38,6 +31,13 @@ from analysis.contract import (
     RUN,
     SUBTASK,
 )
+from analysis.oneway import TUKEY_COLUMNS as TUKEY_COLUMNS
+from analysis.oneway import AnovaResult as AnovaResult
+from analysis.oneway import anova as anova
+from analysis.oneway import compact_letters as compact_letters
+from analysis.oneway import format_p as format_p
+from analysis.oneway import p_relation as p_relation
+from analysis.oneway import tukey as tukey
 from analysis.runs import _with_ordered_policy, policy_order, t_interval
 from analysis.runs import per_run as per_run
 from analysis.runs import run_mean_ci as run_mean_ci

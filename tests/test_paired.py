@@ -1,5 +1,5 @@
 """Paired statistics, the two ANOVAs and task-mode outcomes, against answers worked
-out by hand (analysis.paired, analysis.anova, analysis.outcomes)."""
+out by hand (analysis.paired, analysis.oneway, analysis.outcomes)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 import yaml
 from scipy import stats as sps
 
-from analysis.anova import anova_per_event, lag1_autocorrelation
+from analysis.oneway import anova_per_event, lag1_autocorrelation
 from analysis.outcomes import per_run_outcomes, task_outcomes, with_task_outcomes
 from analysis.paired import (
     IDENTICAL,
@@ -280,3 +280,17 @@ def test_run_and_analyze_write_the_same_statistics_files(tmp_path, capsys, name,
     if name == "mars_traverse":
         assert "Task mode" in capsys.readouterr().out
         assert summary["earth_share"].between(0, 1).all() and (summary["idle_hours"] > 0).all()
+
+
+def test_no_analysis_submodule_shadows_a_public_name():
+    """`from analysis import anova` must stay the function after every submodule is
+    imported (a module named analysis/anova.py would replace it: issue #14)."""
+    import importlib
+    import pkgutil
+
+    import analysis
+
+    for info in pkgutil.iter_modules(analysis.__path__):
+        importlib.import_module(f"analysis.{info.name}")
+    for name in analysis.__all__:
+        assert callable(getattr(analysis, name)), name
