@@ -7,6 +7,8 @@
     mission-sim schema
     mission-sim policies
     mission-sim analyze RESULT_DIR [--no-figures] [--overwrite]
+    mission-sim compare RESULT_DIR RESULT_DIR [...] [--reference LABEL] [--out DIR]
+    mission-sim evaluate RESULT_DIR --policy NAME [--param K=V ...] [--logging LABEL] [--truth]
     mission-sim --version
 
 Global: ``--import MODULE`` (repeatable, anywhere on the line) imports a module or
@@ -32,7 +34,7 @@ from collections.abc import Callable
 
 from rich.console import Console
 
-from mission.cli import analyze, evaluate, info, run
+from mission.cli import analyze, compare, evaluate, info, run
 from mission.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED_RUNS,
@@ -58,7 +60,7 @@ __all__ = [
     "resume_hint",
 ]
 
-_COMMAND_MODULES = (run, info, analyze, evaluate)
+_COMMAND_MODULES = (run, info, analyze, compare, evaluate)
 
 
 def _parser_and_handlers() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
