@@ -30,8 +30,6 @@ from analysis.runs import t_interval
 METRICS = (("final_cum_regret", "final_cum_regret"), ("total_reward", "reward_sum"))
 #: the word paired.csv's ``note`` holds when every per-run difference is exactly 0
 IDENTICAL = "identical"
-#: Okabe and Ito's colour-blind-safe palette, used when analysis.labels has none
-_OKABE_ITO = ("#E69F00", "#56B4E9", "#009E73", "#0072B2", "#D55E00", "#CC79A7", "#F0E442")
 
 
 def choose_reference(runs: pd.DataFrame, preferred: str | None = None) -> tuple[str, str]:
@@ -153,17 +151,12 @@ def paired_csv(table: pd.DataFrame) -> str:
 
 
 def colours(labels: Sequence[str]) -> dict[str, object]:
-    """A distinct colour per policy: ``analysis.labels.palette`` when it exists, else
-    Okabe-Ito (colour-blind safe) in label order. ``compare``'s ``label@folder`` gets
-    the colour of ``label``, so a policy looks the same in every folder."""
+    """The colour every other figure gives each policy (``analysis.labels.label_styles``).
+    ``compare``'s ``label@folder`` gets the colour of ``label``, so a policy looks the
+    same in every folder."""
     base = list(dict.fromkeys(str(label).split("@")[0] for label in labels))
-    palette = getattr(labels_module, "palette", None)
-    if palette is not None:
-        given = palette(base)
-        given = given if isinstance(given, dict) else dict(zip(base, given, strict=False))
-    else:
-        given = {name: _OKABE_ITO[i % len(_OKABE_ITO)] for i, name in enumerate(base)}
-    return {label: given[str(label).split("@")[0]] for label in labels}
+    styles = labels_module.label_styles(base)
+    return {label: styles[str(label).split("@")[0]][0] for label in labels}
 
 
 def figure_size(labels: Sequence[str], panels: int) -> tuple[float, float]:
@@ -186,6 +179,7 @@ def write_paired_figure(
     level: float = 0.95,
     name: str = "paired_differences",
     title: str | None = None,
+    figures_dir: str | Path | None = None,
 ) -> list[Path]:
     """``folder/figures/<name>.png`` and ``.svg``: each policy's per-run difference from
     the reference (final cumulative regret, total reward), one dot per run, the mean
@@ -239,7 +233,7 @@ def write_paired_figure(
         or f"Paired per-run differences from {reference} ({runs_n} runs; mean, {level:.0%} CI)",
         fontsize=10,
     )
-    out_dir = Path(folder) / "figures"
+    out_dir = Path(figures_dir) if figures_dir is not None else Path(folder) / "figures"
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / f"{name}.png", out_dir / f"{name}.svg"]
     fig.tight_layout()

@@ -142,7 +142,15 @@ def _load() -> dict[str, type]:
         _loaded = True
     found = dict(_BUILTIN)
     for name, cls in _entry_point_classes().items():
-        found.setdefault(name, cls)
+        if name in found and found[name] is not cls:
+            # silently keeping either one would run another policy than the user meant
+            raise PluginError(
+                f"entry point {name!r} of group {ENTRY_POINT_GROUP} "
+                f"({cls.__module__}.{cls.__qualname__}) has the name of another policy "
+                f"({found[name].__module__}.{found[name].__qualname__}); rename the entry "
+                "point in its package's pyproject.toml"
+            )
+        found[name] = cls
     return found
 
 

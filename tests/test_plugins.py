@@ -123,6 +123,28 @@ def test_a_broken_entry_point_is_named_with_its_package(monkeypatch) -> None:
     assert "'bad_policy'" in message and "bad-pkg" in message and "No module named" in message
 
 
+def test_an_entry_point_with_a_built_in_name_is_refused(monkeypatch) -> None:
+    # before: the built-in was kept silently, so a study ran another policy than the
+    # plugin its user installed
+    class Impostor:
+        pass
+
+    class Clash:
+        name, value = "softmax", "other_pkg:Softmax"
+        dist = type("D", (), {"name": "other-pkg"})()
+
+        def load(self):
+            return Impostor
+
+    monkeypatch.setattr(registry, "_ENTRY_POINTS", None)
+    monkeypatch.setattr(registry.metadata, "entry_points", lambda group: [Clash()])
+    with pytest.raises(registry.PluginError) as info:
+        registry.get("softmax")
+    message = str(info.value)
+    assert "'softmax'" in message and "Impostor" in message and "policies.softmax" in message
+    assert "rename the entry point" in message
+
+
 def test_version_option(capsys) -> None:
     with pytest.raises(SystemExit) as info:
         main(["--version"])
@@ -204,9 +226,9 @@ def test_a_worker_that_does_not_fork_imports_the_plugins_itself(tmp_path: Path) 
     assert "last_free_f" in result.csv
 
 
-def _softmax_installed() -> bool:
+def _example_installed() -> bool:
     try:
-        return registry.get("softmax").__module__ == "mission_sim_softmax"
+        return registry.get("mean_softmax").__module__ == "mission_sim_example"
     except registry.UnknownPolicyError:
         return False
 
@@ -214,11 +236,11 @@ def _softmax_installed() -> bool:
 @pytest.mark.slow
 def test_the_example_plugin_package_runs_in_a_study(tmp_path: Path) -> None:
     """scripts/check installs examples/policy_plugin first; CI must not skip this."""
-    if not _softmax_installed():
+    if not _example_installed():
         if os.environ.get("CI") == "true":
             pytest.fail("examples/policy_plugin is not installed (scripts/check installs it)")
         pytest.skip("examples/policy_plugin is not installed: pip install ./examples/policy_plugin")
-    scenario = REPO / "examples" / "policy_plugin" / "softmax_study.yaml"
+    scenario = REPO / "examples" / "policy_plugin" / "example_study.yaml"
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     done = subprocess.run(
         [sys.executable, "-m", "mission.cli", str(scenario), "--out", "out", "--jobs", "2",
@@ -227,11 +249,11 @@ def test_the_example_plugin_package_runs_in_a_study(tmp_path: Path) -> None:
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     summary = (tmp_path / "out" / "summary.csv").read_text()
-    assert "softmax" in summary
+    assert "mean_softmax" in summary
     import pandas as pd
 
     ledger = pd.read_csv(tmp_path / "out" / "ledger.csv")
-    soft = ledger[ledger["policy"] == "softmax"]
+    soft = ledger[ledger["policy"] == "mean_softmax"]
     assert sorted(soft["run"].unique()) == [0, 1]
     # a softmax over 4 actors: logged probabilities are in (0, 1) and not all 1.0
     assert soft["probability"].between(0, 1, inclusive="right").all()

@@ -44,6 +44,7 @@ from analysis.figures.sweep import (
 from analysis.figures.trace import actor_trace
 from analysis.labels import cell_labels, label_styles
 from analysis.load import is_sweep, load_trace, trace_file
+from analysis.paired import choose_reference, write_paired_figure
 from analysis.stats import (
     DEFAULT_POLICY,
     DEFAULT_REFERENCE,
@@ -170,6 +171,13 @@ def write_figures(
     if cross is None or (cross.policy, cross.reference, cross.z) != (policy, reference, z):
         cross = crossover(digest.curves, policy, reference, z)
     paths = study_figures(digest, out, cross, scenario, result, pairs)
+    # the same reference as paired.csv and the printed table
+    paired_reference = getattr(report, "paired_reference", None)
+    if paired_reference is None:
+        paired_reference = choose_reference(digest.runs, reference)[0]
+    paths += write_paired_figure(
+        result_dir, digest.runs, paired_reference, name="paired", figures_dir=out
+    )
     if result_dir.is_dir() and trace_file(result_dir) is not None:
         paths += actor_trace(load_trace(result_dir), out)
     return paths

@@ -68,10 +68,16 @@ def _mark_crossover(ax: plt.Axes, cross: Crossover | None) -> None:
             fontsize=9,
         )
     elif cross is not None:
+        missing = " and ".join(getattr(cross, "absent", ()))
+        note = (
+            f"no crossover computed:\n{missing} absent from the study"
+            if missing
+            else f"no crossover: {cross.policy} never stays\nsignificantly below {cross.reference}"
+        )
         ax.text(
             0.98,
             0.03,
-            f"no crossover: {cross.policy} never stays\nsignificantly below {cross.reference}",
+            note,
             transform=ax.transAxes,
             va="bottom",
             ha="right",

@@ -1,8 +1,9 @@
 """A mission-sim policy in its own package: softmax (Boltzmann) exploration over
-running mean rewards, one table per subtask type.
+running mean rewards, one table per subtask type (the built-in
+``softmax`` scores with a ridge model of the context instead).
 
 Installed with ``pip install ./examples/policy_plugin``, it is found through the
-entry point ``softmax`` of the group ``mission_sim.policies`` (see pyproject.toml):
+entry point ``mean_softmax`` of the group ``mission_sim.policies`` (see pyproject.toml):
 no ``--import`` and no ``@register`` needed.
 """
 
@@ -15,7 +16,7 @@ from policies.registry import Bound
 from policies.warmstart import LearningSelector, PriorSpec
 
 
-class Softmax(LearningSelector):
+class MeanSoftmax(LearningSelector):
     """Softmax exploration over each actor's mean reward per subtask type (no context).
 
     Parameters:
