@@ -232,6 +232,8 @@ FAILED_RUNS_COLUMNS = (RUN, ERROR)
 
 #: paired.csv: each policy against the reference, per metric (``analysis.paired``)
 PAIRED_FILE = "paired.csv"
+#: the self-contained HTML page of a result folder (a sweep: an index of its cells' pages)
+REPORT_FILE = "report.html"
 PAIRED_COLUMNS = (
     "policy",
     "reference",

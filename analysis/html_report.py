@@ -19,14 +19,11 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from analysis.contract import CELL, POLICY, RESOLVED_SCENARIO_FILE
+from analysis.contract import CELL, PAIRED_FILE, POLICY, REPORT_FILE, RESOLVED_SCENARIO_FILE
+from analysis.report import anova_lines
 
 if TYPE_CHECKING:
     from analysis.report import Report
-
-REPORT_FILE = "report.html"
-#: a paired-comparison table beside the summary (written by ``analysis.paired``)
-PAIRED_FILE = "paired.csv"
 
 #: figures in reading order, with a caption; others found in the folder follow
 FIGURE_CAPTIONS = {
@@ -187,16 +184,17 @@ def read_paired(folder: Path) -> pd.DataFrame | None:
 
 def _statistics_html(report: Report) -> str:
     parts = []
-    if report.anova is not None:
+    lines = anova_lines(report)  # both units, each labelled, as printed
+    if lines:
         parts.append(
-            "<h2>ANOVA</h2><p>One-way ANOVA of the runs' mean regret per event across "
-            f"policies (one observation per run and policy): {esc(report.anova.text())}</p>"
+            "<h2>ANOVA</h2>"
+            + "".join(f"<p>{esc(line.replace('[bold]ANOVA[/bold], ', ''))}</p>" for line in lines)
         )
     if report.tukey is not None:
         parts.append("<h2>Tukey HSD</h2>" + table_html(report.tukey))
     cross = report.crossover
     if cross is not None:
-        when = f"event {cross.event}" if cross.event is not None else "never crossed"
+        when = f"event {cross.event}" if cross.event is not None else cross.verdict()
         hours = f" (~{cross.hours:.1f} h)" if cross.hours is not None else ""
         parts.append(
             f"<h2>Crossover</h2><p>{esc(cross.policy)} vs {esc(cross.reference)}, "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import threading
@@ -148,8 +149,15 @@ def test_a_study_whose_dask_scheduler_dies_stops_with_a_message(tmp_path, capfd)
     }
     path.write_text(yaml.safe_dump(data))
     out = tmp_path / "out"
+    # silence_logs: the cluster's own worker process logs its lost heartbeat with a
+    # traceback on the same stderr when the machine is slow; those lines are the test
+    # cluster's, not mission-sim's (whose output is what the asserts below judge)
     cluster = distributed.LocalCluster(
-        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+        n_workers=1,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.CRITICAL,
     )
 
     def hung(signum, frame):

@@ -48,6 +48,8 @@ def test_the_page_is_self_contained_and_escapes_the_scenario(study):
     assert "<?xml" not in text
     for name in ("Summary", "ANOVA", "Tukey HSD", "Crossover", "Scenario"):
         assert f"<h2>{name}</h2>" in text
+    # both ANOVAs, each with its unit of observation, as the printed report has them
+    assert "unit = run" in text and "unit = event" in text and "[bold]" not in text
     assert 'name="viewport"' in text  # a phone shows it at its own width
 
 
