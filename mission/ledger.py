@@ -44,6 +44,11 @@ from mission.ledger_parquet import compact as _compact
 from policies.base import Setting
 from policies.warmstart import LoggedRows, PriorSpec
 
+try:
+    from mission import ledger_text
+except ImportError:  # no pyarrow: the pure-Python formatter writes the same bytes, slower
+    ledger_text = None  # type: ignore[assignment]
+
 
 def frame(columns: dict) -> pd.DataFrame:
     """Columnar run output -> DataFrame with names instead of indices."""
@@ -93,9 +98,19 @@ class LedgerFormatter:
     dtype, shape and bytes are those last formatted (unlike ``==``, that tells -0.0
     from 0.0) and its labels are the same. The text never depends on what was
     formatted before: only the time it takes does.
+
+    ``engine`` is ``"arrow"`` (numpy formats the floats, pyarrow joins the rows:
+    about 2.5x faster; the default when pyarrow is installed) or ``"python"``; both
+    write the same bytes (tested).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, engine: str | None = None) -> None:
+        if engine is None:
+            engine = "python" if ledger_text is None else "arrow"
+        if engine not in ("arrow", "python") or (engine == "arrow" and ledger_text is None):
+            raise ValueError(f"LedgerFormatter: engine {engine!r} is not available")
+        self.engine = engine
+        self._arrow = ledger_text.ArrowFormatter() if engine == "arrow" else None
         #: column -> (values, labels, (distinct fields, index), one string per row)
         self._last: dict[
             str, tuple[np.ndarray, tuple | None, tuple[np.ndarray, np.ndarray], list[str]]
@@ -105,19 +120,35 @@ class LedgerFormatter:
 
     def rows(self, columns: dict) -> str:
         """The rows of one run as CSV text, without header."""
-        return self._format(columns)[0]
+        text = self._format(columns)[0]
+        return text.decode() if isinstance(text, bytes) else text
 
-    def rows_and_read_back(self, columns: dict, keep: Iterable[str]) -> tuple[str, dict]:
-        """``rows`` and the ``keep`` columns as a reader of that text gets them.
+    def rows_bytes(self, columns: dict) -> bytes:
+        """``rows`` encoded as UTF-8, as the ledger's part files hold them."""
+        text = self._format(columns)[0]
+        return text if isinstance(text, bytes) else text.encode()
+
+    def rows_and_read_back(self, columns: dict, keep: Iterable[str]) -> tuple[bytes, dict]:
+        """``rows_bytes`` and the ``keep`` columns as a reader of that text gets them.
 
         The analysis of a study that just ran can then skip parsing the ledger it
         wrote (``read_back``).
         """
         rows, fields = self._format(columns)
         wanted = set(keep)
-        return rows, read_back({k: f for k, f in fields.items() if k in wanted}, columns)
+        kept = read_back({k: f for k, f in fields.items() if k in wanted}, columns)
+        return (rows if isinstance(rows, bytes) else rows.encode()), kept
 
-    def _format(self, columns: dict) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
+    def _format(self, columns: dict) -> tuple[str | bytes, dict[str, tuple[Any, np.ndarray]]]:
+        labels = columns.get("_labels", {})
+        # pyarrow will not quote a field: a label pandas quotes (never a valid name) goes the slow way
+        if self._arrow is not None and not any(
+            ledger_text.quotable(t) for v in labels.values() for t in v
+        ):
+            return self._arrow.format(columns, column_order(columns), {OBSERVED_REWARD: REWARD})
+        return self._format_python(columns)
+
+    def _format_python(self, columns: dict) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
         labels = columns.get("_labels", {})
         last_of = self._last
         fields: list[list[str]] = []
@@ -174,13 +205,9 @@ def read_back(fields: dict[str, tuple[np.ndarray, np.ndarray]], columns: dict) -
     labels = columns.get("_labels", {})
     out: dict = {}
     floats = [k for k in fields if k not in labels and np.asarray(columns[k]).dtype.kind == "f"]
-    if floats:
-        texts = np.concatenate([fields[k][0] for k in floats])
-        parsed = (
-            pd.read_csv(io.StringIO("\n".join(texts.tolist())), header=None, dtype=np.float64)
-            .iloc[:, 0]
-            .to_numpy()
-        )
+    if floats and sum(len(fields[k][0]) for k in floats):
+        text = b"".join(_lines(fields[k][0]) for k in floats)
+        parsed = pd.read_csv(io.BytesIO(text), header=None, dtype=np.float64).iloc[:, 0].to_numpy()
         start = 0
         for k in floats:
             text, index = fields[k]
@@ -193,6 +220,13 @@ def read_back(fields: dict[str, tuple[np.ndarray, np.ndarray]], columns: dict) -
             values = np.asarray(columns[k])
             out[k] = _compact(values) if values.dtype.kind in "iu" else values
     return {k: out[k] for k in fields}
+
+
+def _lines(text: Any) -> bytes:
+    """Distinct fields (a list of str, or an Arrow string array) one a line."""
+    if isinstance(text, np.ndarray):
+        return "".join(t + "\n" for t in text.tolist()).encode()
+    return ledger_text.lines(text)
 
 
 def to_csv_text(columns: dict, header: bool) -> str:

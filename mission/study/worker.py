@@ -118,7 +118,7 @@ def _formatted(
     elif keep:
         csv, kept = prepared.formatter.rows_and_read_back(result.columns, keep)
     else:
-        csv = prepared.formatter.rows(result.columns)
+        csv = prepared.formatter.rows_bytes(result.columns)
     return WorkResult(
         cell,
         result.run,
