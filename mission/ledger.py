@@ -205,14 +205,34 @@ def read_back(fields: dict[str, tuple[np.ndarray, np.ndarray]], columns: dict) -
     labels = columns.get("_labels", {})
     out: dict = {}
     floats = [k for k in fields if k not in labels and np.asarray(columns[k]).dtype.kind == "f"]
-    if floats and sum(len(fields[k][0]) for k in floats):
-        text = b"".join(_lines(fields[k][0]) for k in floats)
-        parsed = pd.read_csv(io.BytesIO(text), header=None, dtype=np.float64).iloc[:, 0].to_numpy()
-        start = 0
-        for k in floats:
-            text, index = fields[k]
-            out[k] = parsed[start : start + len(text)][index]
-            start += len(text)
+    # columns may share one set of distinct texts (the Arrow formatter's floats): the
+    # fields their rows use are parsed once, and no others
+    sharing: dict[int, list[str]] = {}
+    for k in floats:
+        sharing.setdefault(id(fields[k][0]), []).append(k)
+    chunks = []
+    for names in sharing.values():
+        used, inverse = np.unique(
+            np.concatenate([np.asarray(fields[k][1]) for k in names]), return_inverse=True
+        )
+        chunks.append((names, used, inverse, _lines(_take(fields[names[0]][0], used))))
+    if any(len(used) for _, used, _, _ in chunks):
+        numbers = (
+            pd.read_csv(
+                io.BytesIO(b"".join(text for *_, text in chunks)), header=None, dtype=np.float64
+            )
+            .iloc[:, 0]
+            .to_numpy()
+        )
+    start = 0
+    for names, used, inverse, _ in chunks:
+        values = numbers[start : start + len(used)] if len(used) else np.empty(0)
+        start += len(used)
+        at = 0
+        for k in names:
+            rows = len(fields[k][1])
+            out[k] = values[inverse[at : at + rows]]
+            at += rows
     for k in fields:
         if k in labels:
             out[k] = (_compact(np.asarray(columns[k])), tuple(labels[k]))
@@ -220,6 +240,12 @@ def read_back(fields: dict[str, tuple[np.ndarray, np.ndarray]], columns: dict) -
             values = np.asarray(columns[k])
             out[k] = _compact(values) if values.dtype.kind in "iu" else values
     return {k: out[k] for k in fields}
+
+
+def _take(text: Any, index: np.ndarray) -> Any:
+    if isinstance(text, np.ndarray):
+        return text[index]
+    return text.take(index)
 
 
 def _lines(text: Any) -> bytes:

@@ -252,21 +252,45 @@ class ArrowFormatter:
         labels = columns.get("_labels", {})
         strings: dict[str, pa.Array] = {}
         done: dict[str, tuple[pa.Array, np.ndarray]] = {}
+        fresh: dict[str, tuple[np.ndarray, tuple | None]] = {}
         for name in names:
             values = np.ascontiguousarray(columns[name])
             label = tuple(labels[name]) if name in labels else None
             last = self._last.get(name)
             if last is not None and last[1] == label and _same(last[0], values):
                 done[name], strings[name] = last[2], last[3]
-                continue
-            twin = same_as.get(name)
-            if twin in done and _same(values, np.ascontiguousarray(columns[twin])):
-                done[name], strings[name] = done[twin], strings[twin]
             else:
+                fresh[name] = (values, label)
+        twins = {
+            k: t
+            for k, t in same_as.items()
+            if k in fresh and t in fresh and _same(fresh[k][0], fresh[t][0])
+        }
+        # the float columns share one set of distinct texts: one call formats them all,
+        # and a value two columns hold (reward and oracle_reward, often) is formatted once
+        floats = [
+            k
+            for k, (v, label) in fresh.items()
+            if label is None and v.dtype.kind == "f" and k not in twins
+        ]
+        if floats:
+            text, index = float_strings(np.concatenate([fresh[k][0] for k in floats]))
+            start = 0
+            for k in floats:
+                done[k] = (text, index[start : start + len(fresh[k][0])])
+                start += len(fresh[k][0])
+        for name, (values, label) in fresh.items():
+            if name in twins:
+                continue
+            if name not in done:
                 done[name] = column_strings(values, label)
-                text, index = done[name]
-                strings[name] = text.take(pa.array(index))
+            text, index = done[name]
+            strings[name] = text.take(pa.array(index))
+        for name, twin in twins.items():
+            done[name], strings[name] = done[twin], strings[twin]
+        for name, (values, label) in fresh.items():
             self._last[name] = (values.copy(), label, done[name], strings[name])
+        done = {k: done[k] for k in names}  # in column order, as the Python formatter's
         if not names or len(strings[names[0]]) == 0:
             return b"", done
         return write_rows([strings[k] for k in names], names), done
