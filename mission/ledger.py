@@ -141,7 +141,8 @@ class LedgerFormatter:
 
     def _format(self, columns: dict) -> tuple[str | bytes, dict[str, tuple[Any, np.ndarray]]]:
         labels = columns.get("_labels", {})
-        # pyarrow will not quote a field: a label pandas quotes (never a valid name) goes the slow way
+        # pyarrow refuses a field that needs quotes; such a label (never a valid name)
+        # is written unquoted by the Python formatter, as it always was
         if self._arrow is not None and not any(
             ledger_text.quotable(t) for v in labels.values() for t in v
         ):

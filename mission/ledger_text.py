@@ -11,6 +11,7 @@ and ``pyarrow.csv.write_csv`` assembles the rows in C++. The bytes are those of
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pyarrow as pa
 import pyarrow.csv as pa_csv
 
@@ -178,7 +179,8 @@ def _scale(size: np.ndarray, exponent: np.ndarray, usable: np.ndarray) -> np.nda
     """``size * 10**(9 - exponent)`` with one rounding (0 where not usable)."""
     shift = np.where(usable, DIGITS - 1 - exponent, 0)
     power = _POW10[np.clip(np.abs(shift), 0, 22)]
-    out = np.where(shift >= 0, size * power, size / power)
+    with np.errstate(invalid="ignore", over="ignore"):  # inf and nan are not usable anyway
+        out = np.where(shift >= 0, size * power, size / power)
     out[~usable] = 5e9
     return out
 
@@ -188,9 +190,8 @@ def float_strings(values: np.ndarray) -> tuple[pa.StringArray, np.ndarray]:
 
     Distinct bit patterns, not values: -0.0 equals 0.0 but is written "-0".
     """
-    bits, inverse = np.unique(
-        np.ascontiguousarray(values, dtype=np.float64).view(np.int64), return_inverse=True
-    )
+    # a hash table, not a sort: the order of the distinct texts does not matter
+    inverse, bits = pd.factorize(np.ascontiguousarray(values, dtype=np.float64).view(np.int64))
     offsets, data, slot = format_floats(bits.view(np.float64))
     text = pa.StringArray.from_buffers(len(bits), pa.py_buffer(offsets), pa.py_buffer(data))
     return text, slot[inverse]
