@@ -86,9 +86,8 @@ _SHOWN, _LENGTH = _masks()
 _FOUR = np.frombuffer(b"".join(b"%04d" % i for i in range(10_000)), dtype=np.uint32)
 _ZEROS = np.array([4 - len((b"%04d" % i).rstrip(b"0")) for i in range(10_000)], dtype=np.int64)
 # exponents 0 .. 399 as three characters, left-aligned ("05" + pad, "123")
-_THREE = np.array(
-    [list((f"{i:02d}" + "0")[:3].encode() if i < 100 else f"{i}".encode()) for i in range(400)],
-    dtype=np.uint8,
+_THREE = np.frombuffer(
+    b"".join((b"%02d0" % i if i < 100 else b"%d" % i) + b"\0" for i in range(400)), dtype=np.uint32
 )
 _CONSTANT = np.frombuffer(b"-.0e", dtype=np.uint8)
 
@@ -127,9 +126,9 @@ def format_floats(values: np.ndarray) -> tuple[np.ndarray, bytes, np.ndarray]:
 
     # values of one style (where the point goes, or an exponent) share a template:
     # grouped, each group's characters are a fixed choice of its source columns
-    style = np.where((exponent >= -4) & (exponent < DIGITS), exponent + 4, 14)
+    style = np.where((exponent >= -4) & (exponent < DIGITS), exponent + 4, 14).astype(np.int8)
     style[~usable] = 15  # formatted by Python, last
-    order = np.argsort(style, kind="stable")
+    order = np.argsort(style, kind="stable")  # a radix sort for int8
     counts = np.bincount(style, minlength=16)
     m = n - counts[15]
     fast = order[:m]
@@ -150,11 +149,11 @@ def format_floats(values: np.ndarray) -> tuple[np.ndarray, bytes, np.ndarray]:
     source[:, _SIGN:_ESIGN] = _CONSTANT
     source[:, _ESIGN] = np.where(exponent < 0, ord("-"), ord("+"))
     power = np.abs(exponent)
-    source[:, _EXP:] = _THREE[power]
+    source[:, _EXP:] = _THREE[power].view(np.uint8).reshape(m, 4)[:, :3]
     zeros = np.where(
         low == 0, np.where(middle == 0, 8 + _ZEROS[top], 4 + _ZEROS[middle]), _ZEROS[low]
     )
-    key = ((style * 11 + DIGITS - zeros) * 2 + negative) * 2 + (power >= 100)
+    key = ((style.astype(np.intp) * 11 + DIGITS - zeros) * 2 + negative) * 2 + (power >= 100)
     shown = _SHOWN[key]
 
     pieces = []
