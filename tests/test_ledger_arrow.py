@@ -134,3 +134,15 @@ def test_an_empty_run_is_empty_text():
 def test_an_unknown_engine_is_refused():
     with pytest.raises(ValueError, match="engine 'fast'"):
         ledger.LedgerFormatter(engine="fast")
+
+
+def test_without_pyarrow_the_python_engine_writes_the_same_bytes(monkeypatch):
+    scenario = small_scenario(policies=POLICIES, runs=1)
+    columns = run_block(scenario, [0], RequestModel(scenario))[0].columns
+    fast = ledger.LedgerFormatter().rows_bytes(columns)
+    monkeypatch.setattr(ledger, "ledger_text", None)  # as when the import failed
+    formatter = ledger.LedgerFormatter()
+    assert formatter.engine == "python"
+    assert formatter.rows_bytes(columns) == fast
+    with pytest.raises(ValueError, match="engine 'arrow' is not available"):
+        ledger.LedgerFormatter(engine="arrow")
