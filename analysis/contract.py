@@ -26,7 +26,7 @@ LEDGER_NAMES = (LEDGER_FILE, LEDGER_FILE_GZ, LEDGER_FILE_PARQUET)
 #: ``output.format``'s values: the CSV is the default, the one ``pandas.read_csv`` reads
 LEDGER_FORMATS = ("csv", "parquet")
 #: what ``output.format: parquet`` needs, and how to get it
-PARQUET_EXTRA_HINT = "needs the 'parquet' extra: pip install 'mission-sim[parquet]'"
+PARQUET_EXTRA_HINT = "needs pyarrow (a dependency of mission-sim that is missing here): pip install pyarrow"
 
 
 def is_parquet(path: object) -> bool:

@@ -238,7 +238,7 @@ def test_parquet_without_pyarrow_is_refused_at_validate(monkeypatch):
     monkeypatch.setattr(
         importlib.util, "find_spec", lambda name, *a: None if name == "pyarrow" else real(name, *a)
     )
-    with pytest.raises(ScenarioError, match=r"pip install 'mission-sim\[parquet\]'"):
+    with pytest.raises(ScenarioError, match=r"needs pyarrow .*: pip install pyarrow"):
         small_scenario(output={"format": "parquet"})
 
 

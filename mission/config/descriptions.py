@@ -121,7 +121,7 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
     "Output": {
         "dir": "result folder below the current one ('null': 'results/<name>'; '--out' overrides)",
         "compress": "write 'ledger.csv.gz' instead of 'ledger.csv'",
-        "format": "ledger file format: 'csv' (ledger.csv, the default) or 'parquet' (ledger.parquet, needs the 'parquet' extra; --format overrides)",
+        "format": "ledger file format: 'csv' (ledger.csv, the default) or 'parquet' (ledger.parquet, written with pyarrow; --format overrides)",
         "trace_run": "the run whose every actor state is written to 'trace.csv' ('null': none)",
     },
     "Plan": {
