@@ -117,24 +117,10 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
     from mission.study import StudyError, StudyIncomplete, WorkersGone, finished_runs, run_study
 
     hint = resume_hint(folder, args.scheduler)
-    executor = None
-    # only the user chooses a scheduler (a scenario's executor.dask is refused at
-    # validate): connecting runs what the scheduler sends
-    address = args.scheduler
-    client = None
-    if address:
-        try:
-            from distributed import Client
-        except ImportError:
-            say("a Dask scheduler needs the 'dask' extra: pip install 'mission-sim[dask]'")
-            return EXIT_BAD_INPUT
-        try:
-            client = Client(address)
-        except (OSError, ValueError, TypeError) as exc:  # unreachable, or not an address
-            say(f"--scheduler {address}: cannot connect to a Dask scheduler there ({exc})")
-            return EXIT_BAD_INPUT
-        executor = client.get_executor()
-        _dask_logs_without_tracebacks()
+    connected = _connect(args.scheduler)
+    if isinstance(connected, int):
+        return connected
+    client, executor = connected
     started = time.perf_counter()
     progress, on_progress = _progress(out)
     # the analysis columns come back from the workers too: the analysis then need
@@ -192,6 +178,36 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
         + f" -> {folder}",
         highlight=False,
     )
+    code = _say_failures(report, folder, hint)
+    if code is not None:
+        return code
+    return _analyze_study(args, report, folder, out, hint)
+
+
+def _connect(address: str | None):
+    """(client, executor) for ``--scheduler ADDRESS`` ((None, None) without one), or the
+    exit code when it cannot be used. Only the user chooses a scheduler (a scenario's
+    executor.dask is refused at validate): connecting runs what the scheduler sends."""
+    if not address:
+        return None, None
+    try:
+        from distributed import Client
+    except ImportError:
+        say("a Dask scheduler needs the 'dask' extra: pip install 'mission-sim[dask]'")
+        return EXIT_BAD_INPUT
+    try:
+        client = Client(address)
+    except (OSError, ValueError, TypeError) as exc:  # unreachable, or not an address
+        say(f"--scheduler {address}: cannot connect to a Dask scheduler there ({exc})")
+        return EXIT_BAD_INPUT
+    _dask_logs_without_tracebacks()
+    return client, client.get_executor()
+
+
+def _say_failures(report, folder: Path, hint: str) -> int | None:
+    """Say which runs crashed or failed; the exit code when no run succeeded, else None."""
+    from mission.study import StudyIncomplete
+
     for cell, run, exit_code in report.crashes:
         code = f" (exit code {exit_code})" if exit_code is not None else ""
         say(
@@ -231,14 +247,21 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
             f"{len(report.failures)} run(s) failed (listed in {FAILED_RUNS_FILE}); the other runs' "
             f"results are kept. Retry them with: {hint}"
         )
+    return None
+
+
+def _analyze_study(args: argparse.Namespace, report, folder: Path, out: Console, hint: str) -> int:
+    """The study's own analysis (from the columns kept in memory when it has them),
+    then success only if every ledger matches its manifest."""
+    from analysis.checked import LedgerError
+    from mission.study import StudyIncomplete
+
     kept = report.take_kept()
     if kept is None:
         try:
             report.check()  # the analysis reads the ledger: it must be whole
         except StudyIncomplete as exc:
             return incomplete(exc, hint)
-    from analysis.checked import LedgerError
-
     try:
         analyze_command.analyze_folder(folder, out, figures=not args.no_figures, kept=kept)
     except LedgerError as exc:
