@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from policies.base import Setting
+from policies.hybrid_lanes import FeatureMajorHybridLanes, fits
 from policies.lanes import OneLane
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec, with_intercept
@@ -144,8 +145,14 @@ class LinUCBHybrid(OneLane, LearningSelector):
         self.intercept = intercept
         self.prior = prior
 
-    def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> HybridLanes:
-        return HybridLanes(settings[0], len(settings), self.alpha, self.intercept)
+    def lanes(
+        self, settings: list[Setting], rngs: list[np.random.Generator]
+    ) -> HybridLanes | FeatureMajorHybridLanes:
+        s = settings[0]
+        d, k = len(s.actor_features) + bool(self.intercept), len(s.shared_features)
+        # the same bits either way; the feature-major layout is 2-3x faster (short sums only)
+        lanes = FeatureMajorHybridLanes if fits(d, k) else HybridLanes
+        return lanes(s, len(settings), self.alpha, self.intercept)
 
 
 def _sym_inverse(A: np.ndarray) -> np.ndarray:
