@@ -1,174 +1,334 @@
 """Engine benchmark: events per second per policy, study wall time, memory, speed-up.
 
-    python benchmarks/bench_engine.py            # the full benchmark (several minutes)
-    python benchmarks/bench_engine.py --quick    # tiny sizes: proves it runs (CI)
-    python benchmarks/bench_engine.py --save     # also write benchmarks/results/<date>-engine.md
+    python benchmarks/bench_engine.py                    # this tree alone (several minutes)
+    python benchmarks/bench_engine.py --baseline a2cda6f # side by side with an old commit
+    python benchmarks/bench_engine.py --quick            # tiny sizes: proves it runs (CI)
+    python benchmarks/bench_engine.py --save             # also write benchmarks/results/<date>-engine.md
+
+With ``--baseline REV`` the old commit is checked out into a temporary git worktree
+(removed at the end) and every measurement runs once per side, alternating old and
+new, ``--pairs`` times; the tables give medians and the ratio old / new (above 1:
+the new code is faster). Each side runs its own code and its own scenario files
+(``PYTHONPATH`` = that tree, the CLI through ``from mission.cli import main``, which
+both the old module and the new package provide). On a shared machine the numbers
+are noisy: alternating pairs and medians keep a slow spell from favouring one side.
 
 An *event* is one assignment decision of one policy. Per-policy figures time one
-worker replaying a block of runs with that policy alone (world simulation and
-tape included); the study figures run the CLI end to end (ledger written,
-analysis and figures done: the README's command) in a subprocess and read its
-peak memory.
+worker replaying a block of runs with that policy alone (world simulation and tape
+included, CPU time of that process). The study targets run the CLI end to end (ledger
+written, analysis and figures: the README's command) in a subprocess; peak memory is
+sampled from ``/proc`` as the total RSS of the subprocess and its workers.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as dt
+import json
 import os
 import platform
 import re
-import resource
+import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from mission.config import load_scenario  # noqa: E402
-from mission.engine.lockstep import run_block  # noqa: E402
-from mission.engine.model import RequestModel  # noqa: E402
-
+CLI = "import sys; from mission.cli import main; sys.exit(main())"
+STUDY_POLICIES = ["random", "uninformed_static", "informed_static", "linucb_hybrid", "klempucb"]
+EXTRA_POLICIES = ["linucb_disjoint", "linucb_discounted", "lints", "epsilon_greedy"]
 SIZES = {"2+2": {"crew": 2, "ground": 2}, "10+10": {"crew": 10, "ground": 10}}
 
-
-def events_per_second(actors: dict, policy: str, runs: int, days: float) -> float:
-    scenario = load_scenario(
-        ROOT / "scenarios" / "mars_sol.yaml",
-        {
-            "actors": actors,
-            "policies": [{"name": policy}],
-            "clock.duration_days": days,
-            "output.trace_run": None,
-        },
-    )
+# Run inside each tree, one process per side: events per CPU second of run_block for
+# each (size, policy), imports excluded.
+RATE_SNIPPET = """
+import json, sys, time
+from mission.config import load_scenario
+from mission.engine.lockstep import run_block
+from mission.engine.model import RequestModel
+cases, runs, days = json.loads(sys.argv[1])
+rates = []
+for actors, policy in cases:
+    scenario = load_scenario("scenarios/mars_sol.yaml", {
+        "actors": actors, "policies": [{"name": policy}],
+        "clock.duration_days": days, "output.trace_run": None})
     model = RequestModel(scenario)
+    started = time.process_time()
+    rows = sum(r.n_rows for r in run_block(scenario, list(range(runs)), model))
+    rates.append(rows / (time.process_time() - started))
+print(json.dumps(rates))
+"""
+
+
+@dataclass
+class Study:
+    wall: float  # end to end, s
+    runs: float  # the CLI's "N run(s) in S s"
+    peak_mib: float  # peak total RSS of the process tree
+
+
+def _env(tree: Path) -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(tree), "PYTHONHASHSEED": "0"}
+
+
+def _tree_rss(pid: int) -> int:
+    """Total resident bytes of ``pid`` and its descendants (0 once gone)."""
+    total, todo = 0, [pid]
+    page = os.sysconf("SC_PAGE_SIZE")
+    while todo:
+        p = todo.pop()
+        try:
+            with open(f"/proc/{p}/statm") as f:
+                total += int(f.read().split()[1]) * page
+            for task in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{task}/children") as f:
+                    todo += [int(c) for c in f.read().split()]
+        except (OSError, ValueError):
+            continue
+    return total
+
+
+def run_measured(command: list[str], tree: Path, cwd: Path) -> tuple[float, str, float]:
+    """Wall seconds, stdout and peak tree RSS (MiB) of one command."""
     started = time.perf_counter()
-    results = run_block(scenario, list(range(runs)), model)
+    proc = subprocess.Popen(
+        command, cwd=cwd, env=_env(tree), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    peak = [0]
+
+    def sample() -> None:
+        while proc.poll() is None:
+            peak[0] = max(peak[0], _tree_rss(proc.pid))
+            time.sleep(0.05)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    out, err = proc.communicate()
     elapsed = time.perf_counter() - started
-    return sum(r.n_rows for r in results) / elapsed
+    sampler.join()
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(command[3:])} in {tree} failed ({proc.returncode}):\n{err}")
+    return elapsed, out, peak[0] / 2**20
 
 
-def seconds_per_run(actors: dict, runs: int, days: float) -> float:
-    """One worker, the study's five policies, rows formatted: the cost of one run."""
-    from mission.ledger import format_rows
-
-    scenario = load_scenario(
-        ROOT / "scenarios" / "mars_sol.yaml",
-        {"actors": actors, "clock.duration_days": days, "output.trace_run": None},
-    )
-    model = RequestModel(scenario)
-    started = time.perf_counter()
-    for result in run_block(scenario, list(range(runs)), model):
-        format_rows(result.columns)
-    return (time.perf_counter() - started) / runs
-
-
-def study(actors: dict, runs: int, jobs: int, days: float) -> tuple[float, float, float]:
-    """Wall time (s), time of the runs alone (s) and peak memory (MiB) of a CLI study."""
+def study(tree: Path, scenario: str, runs: int, jobs: int, days: float | None, extra=()) -> Study:
+    """One CLI study of ``tree``'s own ``scenario`` (ledger, analysis and figures)."""
     with tempfile.TemporaryDirectory() as tmp:
-        scenario_file = Path(tmp) / "bench.yaml"
-        data = yaml.safe_load((ROOT / "scenarios" / "mars_sol.yaml").read_text())
-        data["actors"] = actors
-        data["clock"]["duration_days"] = days
-        data["name"] = "bench"
-        scenario_file.write_text(yaml.safe_dump(data))
-        command = [
-            sys.executable,
-            "-c",
-            "import sys; from mission.cli import main; sys.exit(main())",
-            str(scenario_file),
-            "--runs",
-            str(runs),
-            "--jobs",
-            str(jobs),
-            "--out",
-            str(Path(tmp) / "out"),
-        ]
-        started = time.perf_counter()
-        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-        done = subprocess.run(command, check=True, capture_output=True, cwd=ROOT, text=True)
-        elapsed = time.perf_counter() - started
-        peak = max(before, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024
-        # the CLI reports "N run(s) in S s": the runs without start-up and analysis
-        found = re.search(r"run\(s\) in ([0-9.]+) s", done.stdout)
-        return elapsed, float(found.group(1)) if found else float("nan"), peak
+        path = tree / scenario
+        if days is not None:  # --quick: a shortened copy of the tree's own file
+            import yaml
+
+            data = yaml.safe_load(path.read_text())
+            data["clock"]["duration_days"] = days
+            path = Path(tmp) / Path(scenario).name
+            path.write_text(yaml.safe_dump(data))
+        command = [sys.executable, "-c", CLI, str(path), "--runs", str(runs)]
+        command += ["--jobs", str(jobs), "--out", str(Path(tmp) / "out"), *extra]
+        wall, out, peak = run_measured(command, tree, Path(tmp))
+        found = re.search(r"run\(s\) in ([0-9.]+) s", out)
+        return Study(wall, float(found.group(1)) if found else float("nan"), peak)
+
+
+def accepts_parquet(tree: Path) -> bool:
+    """Whether ``tree``'s CLI has ``--format parquet`` (read from ``mission-sim run --help``)."""
+    done = subprocess.run(
+        [sys.executable, "-c", CLI, "run", "--help"],
+        cwd=tree,
+        env=_env(tree),
+        capture_output=True,
+        text=True,
+    )
+    return "--format" in done.stdout and "parquet" in done.stdout
+
+
+def events_per_second(tree: Path, cases: list, runs: int, days: float) -> list[float]:
+    """Events per CPU second of each ``(actors, policy)`` case, in one process of ``tree``."""
+    arg = json.dumps([cases, runs, days])
+    done = subprocess.run(
+        [sys.executable, "-c", RATE_SNIPPET, arg],
+        cwd=tree,
+        env=_env(tree),
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+class Baseline:
+    """A temporary detached git worktree of ``rev``, removed on exit."""
+
+    def __init__(self, rev: str):
+        self.rev = rev
+        self.path = Path(tempfile.mkdtemp(prefix="bench-baseline-")) / "tree"
+
+    def __enter__(self) -> Path:
+        subprocess.run(
+            ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(self.path), self.rev],
+            check=True,
+            capture_output=True,
+        )
+        return self.path
+
+    def __exit__(self, *exc) -> None:
+        subprocess.run(
+            ["git", "-C", str(ROOT), "worktree", "remove", "--force", str(self.path)],
+            capture_output=True,
+        )
+        shutil.rmtree(self.path.parent, ignore_errors=True)
+
+
+def _med(values: list[float]) -> float:
+    return statistics.median(values)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="tiny sizes (CI)")
     parser.add_argument("--save", action="store_true", help="write benchmarks/results/")
+    parser.add_argument("--baseline", metavar="REV", help="old commit to compare side by side")
+    parser.add_argument("--pairs", type=int, default=None, help="old/new pairs (default 3)")
+    parser.add_argument("--skip-rates", action="store_true", help="no per-policy table")
+    parser.add_argument("--skip-speedup", action="store_true", help="no 1-vs-2-worker study")
     args = parser.parse_args()
     quick = args.quick
-    lines = [
-        f"# mission-sim engine benchmark, {dt.date.today().isoformat()}",
-        "",
-        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}",
-        "",
-    ]
-    policies = ["random", "uninformed_static", "informed_static", "linucb_hybrid", "klempucb"]
-    extra = ["linucb_disjoint", "linucb_discounted", "lints", "epsilon_greedy"]
-    days = 0.05 if quick else 7.0
-    block = 2 if quick else 32
-    lines += [
-        f"## events per second, one worker, block of {block} runs of {days} sols",
-        "",
-        "| policy | 2+2 | 10+10 |",
-        "|---|---|---|",
-    ]
-    for policy in policies + extra:
-        rates = [events_per_second(SIZES[s], policy, block, days) for s in SIZES]
-        lines.append(f"| {policy} | {rates[0]:,.0f} | {rates[1]:,.0f} |")
-        print(lines[-1], flush=True)
-    lines.append("")
-    lines += [
-        f"## cost of one run (5 study policies, rows formatted), one worker, block of {block}",
-        "",
-        "| actors | sols | requests per policy | seconds per run |",
-        "|---|---|---|---|",
-    ]
-    for size, sols in (("2+2", days / 2), ("2+2", days), ("10+10", days)):
-        cost = seconds_per_run(SIZES[size], block, sols)
-        requests = int(round(sols * 24.66 * 12))
-        lines.append(f"| {size} | {sols:g} | {requests} | {cost:.4f} |")
-        print(lines[-1], flush=True)
-    lines.append("")
+    pairs = args.pairs or (1 if quick else 3)
+    days = 0.05 if quick else None  # None: the scenario files' own 7 sols
     runs = 4 if quick else 500
-    lines += [
-        f"## CLI study, {runs} runs x {days:g} sols x the study's 5 policies (ledger, analysis, figures)",
-        "",
-        "| actors | jobs | wall time, end to end (s) | of which the runs (s) | peak memory of one process (MiB) |",
-        "|---|---|---|---|---|",
-    ]
-    for size in SIZES:
-        elapsed, running, peak = study(SIZES[size], runs, 2, days)
-        lines.append(f"| {size} | 2 | {elapsed:.1f} | {running:.1f} | {peak:.0f} |")
-        print(lines[-1], flush=True)
-    if not quick:  # a speed-up of tiny studies measures process start-up only
-        speed_runs = 512  # blocks of 128 runs with 1 worker and with 2: a like-for-like pair
-        one, one_runs, _ = study(SIZES["2+2"], speed_runs, 1, days)
-        two, two_runs, _ = study(SIZES["2+2"], speed_runs, 2, days)
-        lines += [
+    block = 2 if quick else 32
+
+    with Baseline(args.baseline) if args.baseline else _NoBaseline() as old:
+        sides = {"new": ROOT} if old is None else {"old": old, "new": ROOT}
+        head = subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+        ).stdout.strip()
+        lines = [
+            f"# mission-sim engine benchmark, {dt.date.today().isoformat()}",
             "",
-            f"## parallel speed-up, 2+2, {speed_runs} runs",
+            f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+            f"Python {platform.python_version()}; new = {head} (working tree)"
+            + (f", old = {args.baseline}" if old else ""),
             "",
-            f"runs alone: 1 worker {one_runs:.1f} s, 2 workers {two_runs:.1f} s, "
-            f"speed-up {one_runs / two_runs:.2f}x; end to end (start-up and analysis are "
-            f"serial): {one:.1f} s vs {two:.1f} s, {one / two:.2f}x",
+            f"command: `python benchmarks/bench_engine.py {' '.join(sys.argv[1:])}`",
+            "",
         ]
-        print(lines[-1])
+
+        def emit(line: str = "") -> None:
+            lines.append(line)
+            print(line, flush=True)
+
+        if not args.skip_rates:
+            emit(f"## events per second, one worker (CPU time), block of {block} runs")
+            emit()
+            names = list(sides)
+            head_cells = " | ".join(f"{s} {n}" for s in SIZES for n in names)
+            emit(f"| policy | {head_cells} |" + (" ratio 2+2 | ratio 10+10 |" if old else ""))
+            emit("|---" * (1 + len(SIZES) * len(names) + (2 if old else 0)) + "|")
+            cases = [(SIZES[s], p) for p in STUDY_POLICIES + EXTRA_POLICIES for s in SIZES]
+            found: dict[str, list[list[float]]] = {n: [] for n in sides}
+            for i in range(pairs if old else 1):
+                for name in list(sides) if i % 2 == 0 else list(sides)[::-1]:
+                    found[name].append(events_per_second(sides[name], cases, block, days or 7.0))
+            med = {n: [_med(c) for c in zip(*v, strict=True)] for n, v in found.items()}
+            for i, policy in enumerate(STUDY_POLICIES + EXTRA_POLICIES):
+                rate = {
+                    (s, n): med[n][i * len(SIZES) + j] for j, s in enumerate(SIZES) for n in sides
+                }
+                cells = " | ".join(f"{rate[s, n]:,.0f}" for s in SIZES for n in names)
+                ratios = (
+                    " "
+                    + " | ".join(f"{rate[s, 'new'] / rate[s, 'old']:.2f}x" for s in SIZES)
+                    + " |"
+                    if old
+                    else ""
+                )
+                emit(f"| {policy} | {cells} |{ratios}")
+            emit()
+
+        targets = [("2+2, CSV", "scenarios/mars_sol.yaml", ())]
+        parquet_new = accepts_parquet(ROOT)
+        if parquet_new:
+            targets.append(("2+2, parquet", "scenarios/mars_sol.yaml", ("--format", "parquet")))
+        targets.append(("10+10, CSV", "scenarios/mars_sol_10x10.yaml", ()))
+        emit(
+            f"## CLI study, {runs} runs, 2 workers, ledger + analysis + figures"
+            f" ({pairs} alternating pair(s), medians)"
+        )
+        emit()
+        if not parquet_new:
+            emit(
+                "target 2+2 parquet skipped: this tree's `mission-sim run --help` offers no "
+                "`--format parquet`"
+            )
+            emit()
+        if old:
+            emit(
+                "| target | old wall (s) | new wall (s) | ratio | old runs (s) | new runs (s) "
+                "| old peak (MiB) | new peak (MiB) | new walls |"
+            )
+            emit("|---|---|---|---|---|---|---|---|---|")
+        else:
+            emit("| target | wall (s) | runs (s) | peak (MiB) | walls |")
+            emit("|---|---|---|---|---|")
+        for label, scenario, extra in targets:
+            got: dict[str, list[Study]] = {n: [] for n in sides}
+            for i in range(pairs):
+                # alternate which side goes first, so drift in machine speed evens out
+                order = list(sides) if i % 2 == 0 else list(sides)[::-1]
+                for name in order:
+                    # the old side always writes CSV: the target is against today's ledger
+                    ext = extra if name == "new" else ()
+                    got[name].append(study(sides[name], scenario, runs, 2, days, ext))
+            med = {
+                n: (
+                    _med([s.wall for s in v]),
+                    _med([s.runs for s in v]),
+                    max(s.peak_mib for s in v),
+                )
+                for n, v in got.items()
+            }
+            walls = ", ".join(f"{s.wall:.1f}" for s in got["new"])
+            if old:
+                o, n = med["old"], med["new"]
+                emit(
+                    f"| {label} | {o[0]:.1f} | {n[0]:.1f} | {o[0] / n[0]:.2f}x | {o[1]:.1f} "
+                    f"| {n[1]:.1f} | {o[2]:.0f} | {n[2]:.0f} | {walls} |"
+                )
+            else:
+                n = med["new"]
+                emit(f"| {label} | {n[0]:.1f} | {n[1]:.1f} | {n[2]:.0f} | {walls} |")
+        emit()
+
+        if not quick and not args.skip_speedup:  # tiny studies measure start-up only
+            speed_runs = 512  # blocks of 128 runs with 1 worker and with 2: like for like
+            one = study(ROOT, "scenarios/mars_sol.yaml", speed_runs, 1, None)
+            two = study(ROOT, "scenarios/mars_sol.yaml", speed_runs, 2, None)
+            emit(f"## parallel speed-up (new), 2+2, {speed_runs} runs")
+            emit()
+            emit(
+                f"runs alone: 1 worker {one.runs:.1f} s, 2 workers {two.runs:.1f} s, "
+                f"speed-up {one.runs / two.runs:.2f}x; end to end (start-up and analysis are "
+                f"serial): {one.wall:.1f} s vs {two.wall:.1f} s, {one.wall / two.wall:.2f}x; "
+                f"peak {one.peak_mib:.0f} vs {two.peak_mib:.0f} MiB"
+            )
     text = "\n".join(lines) + "\n"
     if args.save and not quick:
         out = ROOT / "benchmarks" / "results" / f"{dt.date.today().isoformat()}-engine.md"
         out.write_text(text)
         print(f"written {out}")
+
+
+class _NoBaseline:
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc) -> None:
+        return None
 
 
 if __name__ == "__main__":
