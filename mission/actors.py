@@ -177,17 +177,24 @@ class CrewMember(Human):
     def _locations(self):
         P = self.transitions
         rng = self.location_rng
+        # each state's leaving probability and next-state distribution, once per run
+        # rather than once per move (a handful of numpy calls each)
+        leave, cumulative = [], []
+        for here in range(len(P)):
+            row = P[here].copy()
+            row[here] = 0.0
+            leave.append(1.0 - P[here, here])
+            cumulative.append(np.cumsum(row / row.sum()) if leave[-1] > 0.0 else None)
+        last = len(P) - 1
         while True:
             here = self.location
-            p_leave = 1.0 - P[here, here]
+            p_leave = leave[here]
             if p_leave <= 0.0:
                 return  # absorbing state
             yield UrgentTimeout(self.env, float(rng.geometric(p_leave)))
-            row = P[here].copy()
-            row[here] = 0.0
-            cumulative = np.cumsum(row / row.sum())
-            nxt = int(np.searchsorted(cumulative, rng.random() * cumulative[-1], side="right"))
-            self._move(min(nxt, len(row) - 1))
+            c = cumulative[here]
+            nxt = int(np.searchsorted(c, rng.random() * c[-1], side="right"))
+            self._move(min(nxt, last))
 
 
 class GroundController(Human):
@@ -248,7 +255,11 @@ class History:
     def from_human(cls, human: Human) -> History:
         loc = np.array(human.location_log, dtype=float)
         stress = np.array(human.stress_log, dtype=float)
-        awake0 = np.where(np.isin(loc[:, 1], ASLEEP_CODES), np.nan, loc[:, 2])
+        codes = loc[:, 1]
+        asleep = codes == ASLEEP_CODES[0]
+        for code in ASLEEP_CODES[1:]:  # np.isin costs tens of microseconds per call
+            asleep |= codes == code
+        awake0 = np.where(asleep, np.nan, loc[:, 2])
         return cls(
             name=human.name,
             kind=human.kind,

@@ -56,14 +56,23 @@ class DecisionKernel:
         self.n_actors = A
         self.column = model.proficiency_column
         self.step, self.cap = h.proficiency_step, h.proficiency_cap
-        self.proficiency = np.full((n_lanes, A, J), h.proficiency_start)
+        # stored (lane, subtask, actor), so that a lane's row for its request is one
+        # contiguous slice found by one flat index (``proficiency`` is the (R, A, J) view)
+        self._proficiency = np.full((n_lanes, J, A), h.proficiency_start)
         #: how often each actor was the oracle's best, per lane and subtask type
         self.best_counts = np.zeros((n_lanes, J, A), dtype=np.int64)
         self.n_decisions = 0
         self._lane_index = np.arange(n_lanes)
+        self._lane_task = np.arange(n_lanes) * J  # + subtask: flat (lane, subtask)
+        self._lane_actor = np.arange(n_lanes) * A  # + actor: flat (lane, actor)
         self._ones = np.ones(n_lanes)
         # event-major (E, R): one row is written per request
         self._rows = {k: np.empty((max(capacity, 1), n_lanes), dtype=t) for k, t in _DECIDED}
+
+    @property
+    def proficiency(self) -> np.ndarray:
+        """Proficiency ``(R, actors, subtasks)`` before the next request (a view)."""
+        return self._proficiency.transpose(0, 2, 1)
 
     def _broken(self, event: int, lane: int, what: str, why: str) -> PolicyError:
         return PolicyError(
@@ -89,8 +98,9 @@ class DecisionKernel:
         (None: no noise, every actor available); ``context`` ``(R, A, d)`` with the
         proficiency column still zero; ``z`` ``(R, k)``.
         """
-        rr = self._lane_index
-        prof = self.proficiency[rr, :, subtasks]  # (R, A)
+        A = self.n_actors
+        lane_task = self._lane_task + subtasks
+        prof = np.take(self._proficiency.reshape(-1, A), lane_task, axis=0)  # (R, A)
         rewards = base * prof / cost
         if available is None:
             best = rewards.argmax(axis=1)
@@ -115,11 +125,12 @@ class DecisionKernel:
                 fault = lane_fault(actors, probabilities, available, self.n_actors)
                 if fault is not None:
                     raise self._broken(event, *fault)
-        reward = rewards[rr, actors]
-        observed = reward if noise is None else reward + noise[rr, actors]
+        at_actor = self._lane_actor + actors  # flat (lane, actor) of (R, A) arrays
+        reward = rewards.take(at_actor)
+        observed = reward if noise is None else reward + noise.take(at_actor)
         if lanes is not None:
             lanes.update_lanes(subtasks, z, context, actors, observed)
-        chosen_prof = prof[rr, actors]
+        chosen_prof = prof.take(at_actor)
         n = self.n_decisions
         if n == len(self._rows["actor"]):
             self._rows = {k: np.concatenate([v, np.empty_like(v)]) for k, v in self._rows.items()}
@@ -130,13 +141,13 @@ class DecisionKernel:
         rows["reward"][n] = reward
         rows["observed_reward"][n] = observed
         rows["oracle_actor"][n] = best
-        rows["oracle_reward"][n] = rewards[rr, best]
+        rows["oracle_reward"][n] = rewards.take(self._lane_actor + best)
         self.n_decisions = n + 1
         grown = chosen_prof + self.step
-        self.proficiency[rr, actors, subtasks] = (
+        self._proficiency.reshape(-1)[lane_task * A + actors] = (
             grown if self.cap is None else np.minimum(grown, self.cap)
         )
-        self.best_counts[rr, subtasks, best] += 1
+        self.best_counts.reshape(-1)[lane_task * A + best] += 1
         return actors
 
     def records(self, tape: EventArrays) -> dict[str, np.ndarray]:
