@@ -20,6 +20,7 @@ from mission.engine.kernel import DecisionKernel
 from mission.engine.model import (
     EventArrays,
     RequestModel,
+    block_tape,
     build_tape,
     knowledge,
     needs_informed,
@@ -72,19 +73,29 @@ def run_block(
         raise ValueError("the block engine runs study mode (failures.mode: periodic) only")
     model = model or RequestModel(scenario)
     seeds = [run_seed(scenario.seed, r) for r in runs]
-    tapes, types, noises = [], [], []
+    worlds, types, noises = [], [], []
     ticks = robots = None
     for seed in seeds:
         ticks, robots, run_types = study_mode_failures(scenario, seed)
-        histories = simulate_world(scenario, seed, scenario.clock.duration_ticks)
-        tape = build_tape(model, histories, ticks, run_types)
-        if scenario.drift is not None:
-            tape = drifted(model, tape, ticks, run_types, seed)
-        tapes.append(tape)
+        worlds.append(simulate_world(scenario, seed, scenario.clock.duration_ticks))
         types.append(run_types)
         noises.append(observation_noise(scenario, seed, len(ticks), model.n_actors))
-    stacked = stack_arrays(tapes)
     all_types = np.stack(types)
+    if scenario.drift is None:
+        # one pass over the block: no tape per run to copy into the stack
+        stacked = block_tape(model, worlds, ticks, all_types)
+    else:
+        stacked = stack_arrays(
+            [
+                drifted(model, build_tape(model, w, ticks, t), ticks, t, seed)
+                for w, t, seed in zip(worlds, types, seeds, strict=True)
+            ]
+        )
+    del worlds
+    tapes = [
+        EventArrays(*(getattr(stacked, f)[i] for f in EventArrays.__slots__))
+        for i in range(len(runs))
+    ]
     noise = None if noises[0] is None else np.stack(noises)
     hours = (ticks * scenario.clock.hours_per_tick).tolist()
 
