@@ -17,7 +17,8 @@ An *event* is one assignment decision of one policy. Per-policy figures time one
 worker replaying a block of runs with that policy alone (world simulation and tape
 included, CPU time of that process). The study targets run the CLI end to end (ledger
 written, analysis and figures: the README's command) in a subprocess; peak memory is
-sampled from ``/proc`` as the total RSS of the subprocess and its workers.
+sampled from ``/proc`` every 50 ms: the total PSS of the subprocess and its workers
+(shared library pages counted once) and the largest RSS of any one of them.
 """
 
 from __future__ import annotations
@@ -69,41 +70,46 @@ print(json.dumps(rates))
 class Study:
     wall: float  # end to end, s
     runs: float  # the CLI's "N run(s) in S s"
-    peak_mib: float  # peak total RSS of the process tree
+    peak_mib: float  # peak total PSS of the process tree
+    process_mib: float  # peak RSS of its largest process
 
 
 def _env(tree: Path) -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": str(tree), "PYTHONHASHSEED": "0"}
 
 
-def _tree_rss(pid: int) -> int:
-    """Total resident bytes of ``pid`` and its descendants (0 once gone)."""
-    total, todo = 0, [pid]
-    page = os.sysconf("SC_PAGE_SIZE")
+def _tree_memory(pid: int) -> tuple[int, int]:
+    """Total proportional set size (PSS: shared pages split between their users, so
+    numpy's libraries count once) of ``pid`` and its descendants, and the largest RSS
+    of one of them, in bytes (0 once gone)."""
+    total, largest, todo = 0, 0, [pid]
     while todo:
         p = todo.pop()
         try:
-            with open(f"/proc/{p}/statm") as f:
-                total += int(f.read().split()[1]) * page
+            with open(f"/proc/{p}/smaps_rollup") as f:
+                fields = dict(line.split(":", 1) for line in f if ":" in line)
+            total += int(fields["Pss"].split()[0]) * 1024
+            largest = max(largest, int(fields["Rss"].split()[0]) * 1024)
             for task in os.listdir(f"/proc/{p}/task"):
                 with open(f"/proc/{p}/task/{task}/children") as f:
                     todo += [int(c) for c in f.read().split()]
-        except (OSError, ValueError):
+        except (OSError, ValueError, KeyError):
             continue
-    return total
+    return total, largest
 
 
-def run_measured(command: list[str], tree: Path, cwd: Path) -> tuple[float, str, float]:
-    """Wall seconds, stdout and peak tree RSS (MiB) of one command."""
+def run_measured(command: list[str], tree: Path, cwd: Path) -> tuple[float, str, float, float]:
+    """Wall seconds, stdout, peak tree PSS and peak RSS of one process (MiB) of a command."""
     started = time.perf_counter()
     proc = subprocess.Popen(
         command, cwd=cwd, env=_env(tree), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
-    peak = [0]
+    peak = [0, 0]
 
     def sample() -> None:
         while proc.poll() is None:
-            peak[0] = max(peak[0], _tree_rss(proc.pid))
+            total, largest = _tree_memory(proc.pid)
+            peak[0], peak[1] = max(peak[0], total), max(peak[1], largest)
             time.sleep(0.05)
 
     sampler = threading.Thread(target=sample, daemon=True)
@@ -113,7 +119,7 @@ def run_measured(command: list[str], tree: Path, cwd: Path) -> tuple[float, str,
     sampler.join()
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(command[3:])} in {tree} failed ({proc.returncode}):\n{err}")
-    return elapsed, out, peak[0] / 2**20
+    return elapsed, out, peak[0] / 2**20, peak[1] / 2**20
 
 
 def study(tree: Path, scenario: str, runs: int, jobs: int, days: float | None, extra=()) -> Study:
@@ -129,9 +135,9 @@ def study(tree: Path, scenario: str, runs: int, jobs: int, days: float | None, e
             path.write_text(yaml.safe_dump(data))
         command = [sys.executable, "-c", CLI, str(path), "--runs", str(runs)]
         command += ["--jobs", str(jobs), "--out", str(Path(tmp) / "out"), *extra]
-        wall, out, peak = run_measured(command, tree, Path(tmp))
+        wall, out, peak, largest = run_measured(command, tree, Path(tmp))
         found = re.search(r"run\(s\) in ([0-9.]+) s", out)
-        return Study(wall, float(found.group(1)) if found else float("nan"), peak)
+        return Study(wall, float(found.group(1)) if found else float("nan"), peak, largest)
 
 
 def accepts_parquet(tree: Path) -> bool:
@@ -269,11 +275,11 @@ def main() -> None:
         if old:
             emit(
                 "| target | old wall (s) | new wall (s) | ratio | old runs (s) | new runs (s) "
-                "| old peak (MiB) | new peak (MiB) | new walls |"
+                "| old peak tree / process (MiB) | new peak tree / process (MiB) | new walls |"
             )
             emit("|---|---|---|---|---|---|---|---|---|")
         else:
-            emit("| target | wall (s) | runs (s) | peak (MiB) | walls |")
+            emit("| target | wall (s) | runs (s) | peak tree / process (MiB) | walls |")
             emit("|---|---|---|---|---|")
         for label, scenario, extra in targets:
             got: dict[str, list[Study]] = {n: [] for n in sides}
@@ -288,7 +294,7 @@ def main() -> None:
                 n: (
                     _med([s.wall for s in v]),
                     _med([s.runs for s in v]),
-                    max(s.peak_mib for s in v),
+                    f"{max(s.peak_mib for s in v):.0f} / {max(s.process_mib for s in v):.0f}",
                 )
                 for n, v in got.items()
             }
@@ -297,11 +303,11 @@ def main() -> None:
                 o, n = med["old"], med["new"]
                 emit(
                     f"| {label} | {o[0]:.1f} | {n[0]:.1f} | {o[0] / n[0]:.2f}x | {o[1]:.1f} "
-                    f"| {n[1]:.1f} | {o[2]:.0f} | {n[2]:.0f} | {walls} |"
+                    f"| {n[1]:.1f} | {o[2]} | {n[2]} | {walls} |"
                 )
             else:
                 n = med["new"]
-                emit(f"| {label} | {n[0]:.1f} | {n[1]:.1f} | {n[2]:.0f} | {walls} |")
+                emit(f"| {label} | {n[0]:.1f} | {n[1]:.1f} | {n[2]} | {walls} |")
         emit()
 
         if not quick and not args.skip_speedup:  # tiny studies measure start-up only
@@ -314,7 +320,8 @@ def main() -> None:
                 f"runs alone: 1 worker {one.runs:.1f} s, 2 workers {two.runs:.1f} s, "
                 f"speed-up {one.runs / two.runs:.2f}x; end to end (start-up and analysis are "
                 f"serial): {one.wall:.1f} s vs {two.wall:.1f} s, {one.wall / two.wall:.2f}x; "
-                f"peak {one.peak_mib:.0f} vs {two.peak_mib:.0f} MiB"
+                f"peak tree PSS {one.peak_mib:.0f} vs {two.peak_mib:.0f} MiB, largest process "
+                f"{one.process_mib:.0f} vs {two.process_mib:.0f} MiB"
             )
     text = "\n".join(lines) + "\n"
     if args.save and not quick:
