@@ -30,6 +30,7 @@ import os
 import platform
 import re
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
@@ -202,6 +203,8 @@ def main() -> None:
     parser.add_argument("--skip-rates", action="store_true", help="no per-policy table")
     parser.add_argument("--skip-speedup", action="store_true", help="no 1-vs-2-worker study")
     args = parser.parse_args()
+    # SIGTERM unwinds like Ctrl-C, so the baseline worktree is removed either way
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     quick = args.quick
     pairs = args.pairs or (1 if quick else 3)
     days = 0.05 if quick else None  # None: the scenario files' own 7 sols
