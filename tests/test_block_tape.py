@@ -1,4 +1,4 @@
-"""A block's tape built in one pass is the stack of each run's own tape, bit for bit."""
+"""A block's tape, filled run by run, is the stack of each run's own tape, bit for bit."""
 
 from __future__ import annotations
 

@@ -21,11 +21,9 @@ from mission.engine.model import (
     EventArrays,
     RequestModel,
     block_tape,
-    build_tape,
     knowledge,
     needs_informed,
     observation_noise,
-    stack_arrays,
 )
 from mission.engine.rows import PolicyRows, RunResult, assemble, trace
 from mission.ledger import hand_prior
@@ -81,16 +79,14 @@ def run_block(
         types.append(run_types)
         noises.append(observation_noise(scenario, seed, len(ticks), model.n_actors))
     all_types = np.stack(types)
-    if scenario.drift is None:
-        # one pass over the block: no tape per run to copy into the stack
-        stacked = block_tape(model, worlds, ticks, all_types)
-    else:
-        stacked = stack_arrays(
-            [
-                drifted(model, build_tape(model, w, ticks, t), ticks, t, seed)
-                for w, t, seed in zip(worlds, types, seeds, strict=True)
-            ]
-        )
+    adjust = None
+    if scenario.drift is not None:
+
+        def adjust(r: int, tape: EventArrays) -> EventArrays:
+            return drifted(model, tape, ticks, types[r], seeds[r])
+
+    # each run's tape goes straight into the block's arrays: one copy, not two
+    stacked = block_tape(model, worlds, ticks, all_types, adjust)
     del worlds
     tapes = [
         EventArrays(*(getattr(stacked, f)[i] for f in EventArrays.__slots__))

@@ -7,6 +7,7 @@ new cost term or context feature is written once.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,41 +99,38 @@ class RequestModel:
     ) -> EventArrays:
         """Reward-model and context arrays for requests at ``ticks`` of ``types``.
 
-        ``codes`` is ``(..., n, A)`` and ``state`` ``(..., n, A, 4)``: leading axes (the
-        runs of a block) share the ``n`` ticks, whose shared context is computed once.
         ``weights`` ``(n, A, 6)`` replaces the population's fixed weights per event
         (drifting humans, ``mission.drift``); None is the study's model.
         """
         s = self.scenario
-        A = codes.shape[-1]
-        lead = codes.shape[:-1]  # (..., n)
-        z = np.broadcast_to(environment(s.clock, ticks), (*lead, 2))
-        features = np.concatenate([np.broadcast_to(z[..., None, :], (*lead, A, 2)), state], axis=-1)
+        n, A = codes.shape
+        z = environment(s.clock, ticks)
+        features = np.concatenate([np.broadcast_to(z[:, None, :], (n, A, 2)), state], axis=-1)
         if weights is None:
-            weights = np.moveaxis(self.population.weights[:, types, :], 0, -2)
+            weights = self.population.weights[:, types, :].transpose(1, 0, 2)
         base = base_benefit(features, weights)
         # np.isin costs tens of microseconds per call, most of a live request's set-up
         asleep = codes == ASLEEP_CODES[0]
         for code in ASLEEP_CODES[1:]:
             asleep |= codes == code
         cost = assistance_cost(
-            self.population.costs[types][..., None],
+            self.population.costs[types][:, None],
             asleep,
             codes == EVA,
             s.rewards.asleep_penalty,
             s.rewards.eva_penalty,
         )
-        context = np.zeros((*lead, A, len(self.actor_features)))
+        context = np.zeros((n, A, len(self.actor_features)))
         for c, name in enumerate(self.actor_features):
             if name in REWARD_ACTOR_FEATURES:
-                context[..., c] = state[..., REWARD_ACTOR_FEATURES.index(name)]
+                context[:, :, c] = state[:, :, REWARD_ACTOR_FEATURES.index(name)]
             elif name in _LOC_FEATURES:
-                context[..., c] = codes == _LOC_FEATURES[name]
+                context[:, :, c] = codes == _LOC_FEATURES[name]
             elif name == "asleep":
-                context[..., c] = asleep
+                context[:, :, c] = asleep
             elif name == "is_crew":
-                context[..., c] = self.is_crew
-        return EventArrays(z, z[..., self.shared_index], codes, state, base, cost, asleep, context)
+                context[:, :, c] = self.is_crew[None, :]
+        return EventArrays(z, z[:, self.shared_index], codes, state, base, cost, asleep, context)
 
     def no_requests(self) -> EventArrays:
         """The arrays of an empty batch, with every trailing axis in place."""
@@ -149,44 +147,38 @@ def build_tape(
     model: RequestModel, histories: list[History], ticks: np.ndarray, types: np.ndarray
 ) -> EventArrays:
     """The arrays of requests at ``ticks``, the humans read from their recorded histories."""
-    codes, state = read_histories(model, histories, ticks)
-    return model.event_arrays(ticks, codes, state, types)
-
-
-def read_histories(
-    model: RequestModel,
-    histories: list[History],
-    ticks: np.ndarray,
-    codes: np.ndarray | None = None,
-    state: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Location codes ``(n, A)`` and reward features ``(n, A, 4)`` at ``ticks``.
-
-    ``codes`` and ``state`` may be given to be filled in place (a block's run row).
-    """
-    if codes is None:
-        codes = np.empty((len(ticks), model.n_actors), dtype=np.int64)
-    if state is None:
-        state = np.empty((len(ticks), model.n_actors, 4))
+    codes = np.empty((len(ticks), model.n_actors), dtype=np.int64)
+    state = np.empty((len(ticks), model.n_actors, 4))
     for a, hist in enumerate(histories):
         codes[:, a], state[:, a, :] = hist.states_at(ticks)
-    return codes, state
+    return model.event_arrays(ticks, codes, state, types)
 
 
 def block_tape(
-    model: RequestModel, histories: list[list[History]], ticks: np.ndarray, types: np.ndarray
+    model: RequestModel,
+    histories: list[list[History]],
+    ticks: np.ndarray,
+    types: np.ndarray,
+    adjust: Callable[[int, EventArrays], EventArrays] | None = None,
 ) -> EventArrays:
-    """The stacked arrays ``(R, n, ...)`` of a block of runs sharing ``ticks``, in one pass.
+    """The stacked arrays ``(R, n, ...)`` of a block of runs sharing ``ticks``.
 
-    The same numbers as stacking ``build_tape`` of each run (every operation is
-    element-wise or a fixed-order sum over the last axis), without a copy per run.
+    Each run's tape (``build_tape``, then ``adjust(r, tape)`` if given) is copied into
+    the block's arrays as soon as it is made, so a block holds one copy of its tapes,
+    not two; run by run, because one pass over the whole block is slower (its
+    temporaries do not fit in the cache).
     """
-    R, n, A = len(histories), len(ticks), model.n_actors
-    codes = np.empty((R, n, A), dtype=np.int64)
-    state = np.empty((R, n, A, 4))
+    out: dict[str, np.ndarray] = {}
     for r, run in enumerate(histories):
-        read_histories(model, run, ticks, codes[r], state[r])
-    return model.event_arrays(ticks, codes, state, types)
+        tape = build_tape(model, run, ticks, types[r])
+        if adjust is not None:
+            tape = adjust(r, tape)
+        for field in EventArrays.__slots__:
+            value = getattr(tape, field)
+            if field not in out:
+                out[field] = np.empty((len(histories), *value.shape), dtype=value.dtype)
+            out[field][r] = value
+    return EventArrays(**out)
 
 
 def make_selector(scenario: Scenario, model: RequestModel, p: int, seed: int, knowledge: dict):
