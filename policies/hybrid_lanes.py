@@ -93,10 +93,10 @@ class FeatureMajorHybridLanes:
         lt = self.rr * self.S + subtasks
         X = self._features(contexts)  # (d, R, n)
         zT = np.ascontiguousarray(np.asarray(z, dtype=float).T)  # (k, R)
-        Ainv = np.take(self.Ainv, lt, axis=2)  # (d, d, R, n)
-        C = np.take(self.C, lt, axis=2)  # (d, k, R, n)
-        beta = np.take(self.beta, lt, axis=1)  # (k, R)
-        A0inv = np.take(self.A0inv, lt, axis=2)  # (k, k, R)
+        Ainv = self.Ainv.take(lt, axis=2)  # (d, d, R, n)
+        C = self.C.take(lt, axis=2)  # (d, k, R, n)
+        beta = self.beta.take(lt, axis=1)  # (k, R)
+        A0inv = self.A0inv.take(lt, axis=2)  # (k, k, R)
         Xc = X[:, None]
         Ax = np.add.reduce(Xc * Ainv, axis=0)  # (d, R, n)
         u = np.add.reduce(Xc * C, axis=0)  # (k, R, n)
@@ -104,7 +104,7 @@ class FeatureMajorHybridLanes:
         wA = np.add.reduce(w[:, None] * A0inv[:, :, :, None], axis=0)  # (k, R, n)
         s = np.add.reduce(Ax * X, axis=0) + np.add.reduce(wA * w, axis=0)
         np.maximum(s, 0.0, out=s)
-        mean = np.add.reduce(X * np.take(self.Ab, lt, axis=1), axis=0)
+        mean = np.add.reduce(X * self.Ab.take(lt, axis=1), axis=0)
         mean += np.add.reduce(zT * beta, axis=0)[:, None]
         mean -= np.add.reduce(u * beta[:, :, None], axis=0)
         return mean + self.alpha * np.sqrt(s, out=s)
@@ -130,9 +130,9 @@ class FeatureMajorHybridLanes:
         Ainv_all = self.Ainv.reshape(d, d, cells)
         B_all, C_all = self.B.reshape(d, k, cells), self.C.reshape(d, k, cells)
         b_all, Ab_all = self.b.reshape(d, cells), self.Ab.reshape(d, cells)
-        Ainv, B, C = (np.take(m, cell, axis=-1) for m in (Ainv_all, B_all, C_all))
-        b = np.take(b_all, cell, axis=-1)
-        A0, b0 = np.take(self.A0, lt, axis=-1), np.take(self.b0, lt, axis=-1)
+        Ainv, B, C = (m.take(cell, axis=-1) for m in (Ainv_all, B_all, C_all))
+        b = b_all.take(cell, axis=-1)
+        A0, b0 = self.A0.take(lt, axis=-1), self.b0.take(lt, axis=-1)
         # Algorithm 2, lines 17-22, in the order of HybridLanes.update_lanes
         A0 += np.add.reduce(B[:, :, None] * C[:, None, :], axis=0)  # B^T A^-1 B
         b0 += np.add.reduce(C * b[:, None], axis=0)  # B^T A^-1 b

@@ -201,11 +201,11 @@ def _bounds(
             s = new
             if done.any():
                 s_final[rows[done]] = s[done]
-                going = np.flatnonzero(~done)
+                going = (~done).nonzero()[0]
                 if going.size == 0:
                     break
                 rows, s, lo, hi, ea = rows[going], s[going], lo[going], hi[going], ea[going]
-                Pa, Ga = np.take(Pa, going, axis=1), np.ascontiguousarray(Ga[:, : going.size])
+                Pa, Ga = Pa.take(going, axis=1), np.ascontiguousarray(Ga[:, : going.size])
         else:
             s_final[rows] = s
     s = s_final
@@ -343,13 +343,13 @@ class KLLanes:
 
     def _distributions(self, cells: np.ndarray, N_safe: np.ndarray) -> np.ndarray:
         """The empirical distributions of flat cells as columns, shape ``(K, len(cells))``."""
-        counts = np.take(self.counts.reshape(-1, self.bins + 1), cells, axis=0)
+        counts = self.counts.reshape(-1, self.bins + 1).take(cells, axis=0)
         return np.ascontiguousarray((counts / N_safe[:, None]).T)
 
     def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
         S, n = self.pulls.shape[1:]
         lane_task = self.rr * S + subtasks  # flat (lane, subtask)
-        pulls = np.take(self.pulls.reshape(-1, n), lane_task, axis=0)  # (R, n)
+        pulls = self.pulls.reshape(-1, n).take(lane_task, axis=0)  # (R, n)
         if available is None:
             available = np.ones(pulls.shape, dtype=bool)
         untried = available & (pulls == 0)

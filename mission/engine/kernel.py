@@ -100,7 +100,7 @@ class DecisionKernel:
         """
         A = self.n_actors
         lane_task = self._lane_task + subtasks
-        prof = np.take(self._proficiency.reshape(-1, A), lane_task, axis=0)  # (R, A)
+        prof = self._proficiency.reshape(-1, A).take(lane_task, axis=0)  # (R, A)
         rewards = base * prof / cost
         if available is None:
             best = rewards.argmax(axis=1)
