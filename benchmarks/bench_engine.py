@@ -202,6 +202,7 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=None, help="old/new pairs (default 3)")
     parser.add_argument("--skip-rates", action="store_true", help="no per-policy table")
     parser.add_argument("--skip-speedup", action="store_true", help="no 1-vs-2-worker study")
+    parser.add_argument("--skip-studies", action="store_true", help="no CLI study targets")
     args = parser.parse_args()
     # SIGTERM unwinds like Ctrl-C, so the baseline worktree is removed either way
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
@@ -259,59 +260,60 @@ def main() -> None:
                 emit(f"| {policy} | {cells} |{ratios}")
             emit()
 
-        targets = [("2+2, CSV", "scenarios/mars_sol.yaml", ())]
-        parquet_new = accepts_parquet(ROOT)
-        if parquet_new:
-            targets.append(("2+2, parquet", "scenarios/mars_sol.yaml", ("--format", "parquet")))
-        targets.append(("10+10, CSV", "scenarios/mars_sol_10x10.yaml", ()))
-        emit(
-            f"## CLI study, {runs} runs, 2 workers, ledger + analysis + figures"
-            f" ({pairs} alternating pair(s), medians)"
-        )
-        emit()
-        if not parquet_new:
+        if not args.skip_studies:
+            targets = [("2+2, CSV", "scenarios/mars_sol.yaml", ())]
+            parquet_new = accepts_parquet(ROOT)
+            if parquet_new:
+                targets.append(("2+2, parquet", "scenarios/mars_sol.yaml", ("--format", "parquet")))
+            targets.append(("10+10, CSV", "scenarios/mars_sol_10x10.yaml", ()))
             emit(
-                "target 2+2 parquet skipped: this tree's `mission-sim run --help` offers no "
-                "`--format parquet`"
+                f"## CLI study, {runs} runs, 2 workers, ledger + analysis + figures"
+                f" ({pairs} alternating pair(s), medians)"
             )
             emit()
-        if old:
-            emit(
-                "| target | old wall (s) | new wall (s) | ratio | old runs (s) | new runs (s) "
-                "| old peak tree / process (MiB) | new peak tree / process (MiB) | new walls |"
-            )
-            emit("|---|---|---|---|---|---|---|---|---|")
-        else:
-            emit("| target | wall (s) | runs (s) | peak tree / process (MiB) | walls |")
-            emit("|---|---|---|---|---|")
-        for label, scenario, extra in targets:
-            got: dict[str, list[Study]] = {n: [] for n in sides}
-            for i in range(pairs):
-                # alternate which side goes first, so drift in machine speed evens out
-                order = list(sides) if i % 2 == 0 else list(sides)[::-1]
-                for name in order:
-                    # the old side always writes CSV: the target is against today's ledger
-                    ext = extra if name == "new" else ()
-                    got[name].append(study(sides[name], scenario, runs, 2, days, ext))
-            med = {
-                n: (
-                    _med([s.wall for s in v]),
-                    _med([s.runs for s in v]),
-                    f"{max(s.peak_mib for s in v):.0f} / {max(s.process_mib for s in v):.0f}",
-                )
-                for n, v in got.items()
-            }
-            walls = ", ".join(f"{s.wall:.1f}" for s in got["new"])
-            if old:
-                o, n = med["old"], med["new"]
+            if not parquet_new:
                 emit(
-                    f"| {label} | {o[0]:.1f} | {n[0]:.1f} | {o[0] / n[0]:.2f}x | {o[1]:.1f} "
-                    f"| {n[1]:.1f} | {o[2]} | {n[2]} | {walls} |"
+                    "target 2+2 parquet skipped: this tree's `mission-sim run --help` offers no "
+                    "`--format parquet`"
                 )
+                emit()
+            if old:
+                emit(
+                    "| target | old wall (s) | new wall (s) | ratio | old runs (s) | new runs (s) "
+                    "| old peak tree / process (MiB) | new peak tree / process (MiB) | new walls |"
+                )
+                emit("|---|---|---|---|---|---|---|---|---|")
             else:
-                n = med["new"]
-                emit(f"| {label} | {n[0]:.1f} | {n[1]:.1f} | {n[2]} | {walls} |")
-        emit()
+                emit("| target | wall (s) | runs (s) | peak tree / process (MiB) | walls |")
+                emit("|---|---|---|---|---|")
+            for label, scenario, extra in targets:
+                got: dict[str, list[Study]] = {n: [] for n in sides}
+                for i in range(pairs):
+                    # alternate which side goes first, so drift in machine speed evens out
+                    order = list(sides) if i % 2 == 0 else list(sides)[::-1]
+                    for name in order:
+                        # the old side always writes CSV: the target is against today's ledger
+                        ext = extra if name == "new" else ()
+                        got[name].append(study(sides[name], scenario, runs, 2, days, ext))
+                med = {
+                    n: (
+                        _med([s.wall for s in v]),
+                        _med([s.runs for s in v]),
+                        f"{max(s.peak_mib for s in v):.0f} / {max(s.process_mib for s in v):.0f}",
+                    )
+                    for n, v in got.items()
+                }
+                walls = ", ".join(f"{s.wall:.1f}" for s in got["new"])
+                if old:
+                    o, n = med["old"], med["new"]
+                    emit(
+                        f"| {label} | {o[0]:.1f} | {n[0]:.1f} | {o[0] / n[0]:.2f}x | {o[1]:.1f} "
+                        f"| {n[1]:.1f} | {o[2]} | {n[2]} | {walls} |"
+                    )
+                else:
+                    n = med["new"]
+                    emit(f"| {label} | {n[0]:.1f} | {n[1]:.1f} | {n[2]} | {walls} |")
+            emit()
 
         if not quick and not args.skip_speedup:  # tiny studies measure start-up only
             speed_runs = 512  # blocks of 128 runs with 1 worker and with 2: like for like
