@@ -20,11 +20,10 @@ from mission.engine.kernel import DecisionKernel
 from mission.engine.model import (
     EventArrays,
     RequestModel,
-    build_tape,
+    block_tape,
     knowledge,
     needs_informed,
     observation_noise,
-    stack_arrays,
 )
 from mission.engine.rows import PolicyRows, RunResult, assemble, trace
 from mission.ledger import hand_prior
@@ -72,19 +71,27 @@ def run_block(
         raise ValueError("the block engine runs study mode (failures.mode: periodic) only")
     model = model or RequestModel(scenario)
     seeds = [run_seed(scenario.seed, r) for r in runs]
-    tapes, types, noises = [], [], []
+    worlds, types, noises = [], [], []
     ticks = robots = None
     for seed in seeds:
         ticks, robots, run_types = study_mode_failures(scenario, seed)
-        histories = simulate_world(scenario, seed, scenario.clock.duration_ticks)
-        tape = build_tape(model, histories, ticks, run_types)
-        if scenario.drift is not None:
-            tape = drifted(model, tape, ticks, run_types, seed)
-        tapes.append(tape)
+        worlds.append(simulate_world(scenario, seed, scenario.clock.duration_ticks))
         types.append(run_types)
         noises.append(observation_noise(scenario, seed, len(ticks), model.n_actors))
-    stacked = stack_arrays(tapes)
     all_types = np.stack(types)
+    adjust = None
+    if scenario.drift is not None:
+
+        def adjust(r: int, tape: EventArrays) -> EventArrays:
+            return drifted(model, tape, ticks, types[r], seeds[r])
+
+    # each run's tape goes straight into the block's arrays: one copy, not two
+    stacked = block_tape(model, worlds, ticks, all_types, adjust)
+    del worlds
+    tapes = [
+        EventArrays(*(getattr(stacked, f)[i] for f in EventArrays.__slots__))
+        for i in range(len(runs))
+    ]
     noise = None if noises[0] is None else np.stack(noises)
     hours = (ticks * scenario.clock.hours_per_tick).tolist()
 

@@ -7,6 +7,7 @@ new cost term or context feature is written once.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -151,6 +152,33 @@ def build_tape(
     for a, hist in enumerate(histories):
         codes[:, a], state[:, a, :] = hist.states_at(ticks)
     return model.event_arrays(ticks, codes, state, types)
+
+
+def block_tape(
+    model: RequestModel,
+    histories: list[list[History]],
+    ticks: np.ndarray,
+    types: np.ndarray,
+    adjust: Callable[[int, EventArrays], EventArrays] | None = None,
+) -> EventArrays:
+    """The stacked arrays ``(R, n, ...)`` of a block of runs sharing ``ticks``.
+
+    Each run's tape (``build_tape``, then ``adjust(r, tape)`` if given) is copied into
+    the block's arrays as soon as it is made, so a block holds one copy of its tapes,
+    not two; run by run, because one pass over the whole block is slower (its
+    temporaries do not fit in the cache).
+    """
+    out: dict[str, np.ndarray] = {}
+    for r, run in enumerate(histories):
+        tape = build_tape(model, run, ticks, types[r])
+        if adjust is not None:
+            tape = adjust(r, tape)
+        for field in EventArrays.__slots__:
+            value = getattr(tape, field)
+            if field not in out:
+                out[field] = np.empty((len(histories), *value.shape), dtype=value.dtype)
+            out[field][r] = value
+    return EventArrays(**out)
 
 
 def make_selector(scenario: Scenario, model: RequestModel, p: int, seed: int, knowledge: dict):
