@@ -13,6 +13,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
+from analysis.contract import COLUMN_TYPES, TASK_COLUMNS
 from mission.config import Scenario
 from mission.study.folder import CellOutput
 from policies import registry
@@ -171,10 +172,25 @@ def rows_estimate(scenario: Scenario) -> int:
     return requests_per_run(scenario) * len(scenario.policies) * scenario.runs
 
 
-def kept_bytes_estimate(scenario: Scenario, keep: tuple[str, ...]) -> int:
-    """About the bytes the kept columns of a cell take (floats 8, codes and counters 1-4;
-    the baseline's eight digest columns average 5.3).
+#: bytes a kept value takes, by its column's type (``analysis.contract.COLUMN_TYPES``)
+_KEPT_BYTES = {"float": 8, "int": 2, "str": 1, "bool": 1}
 
-    Used to skip keeping up front when it cannot fit; ``ColumnStore`` holds the exact cap.
+
+def kept_bytes_estimate(scenario: Scenario, keep: tuple[str, ...]) -> int:
+    """About the bytes the kept columns of a cell take, by each column's stored type:
+    floats 8; run and event counters 2 (the smallest unsigned type that fits: uint8 or
+    uint16 up to 65,535 runs and events); category codes and booleans 1. Task-mode
+    columns exist only in task mode (a study-mode ledger has none to keep).
+
+    Used to skip keeping up front when it cannot fit; ``ColumnStore`` holds the exact
+    cap. (Counting 6 bytes for every kept column, as before, put the 500-run baseline
+    over the cap once the digest kept cost and actor: its analysis then parsed the
+    1.2 GB ledger again instead of using the 243 MB it could have kept.)
     """
-    return rows_estimate(scenario) * 6 * len(keep)
+    task_mode = scenario.failures.mode == "tasks"
+    per_row = sum(
+        _KEPT_BYTES[COLUMN_TYPES.get(c, "float")]
+        for c in keep
+        if task_mode or c not in TASK_COLUMNS
+    )
+    return rows_estimate(scenario) * per_row
