@@ -210,6 +210,6 @@ def _sweep_figures(
     present = {str(p) for c in curves for p in c["policy"].unique()}
     pair = [p for p in (policy, reference) if p in present]
     if pair:
-        paths += overlaid_regret(list(zip(labels, curves, strict=True)), out, pair)
+        paths += overlaid_regret(list(zip(labels, curves, strict=True)), out, pair, cells=table)
     paths += swept_quantity(table, out, policy, reference)
     return paths

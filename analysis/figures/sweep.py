@@ -9,11 +9,19 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter
+from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullFormatter
 
 from analysis.contract import CELL, EVENT, N_ACTORS, N_SUBTASKS, POLICY
 from analysis.figures.common import LEVEL, Styles, legend_outside, plt, save, t_factor, thin
-from analysis.labels import cell_labels, field_name, label_columns, parse_value
+from analysis.labels import (
+    LINE_STYLES,
+    cell_labels,
+    field_name,
+    label_columns,
+    label_styles,
+    parse_value,
+    value_labels,
+)
 from analysis.stats import (
     DEFAULT_POLICY,
     DEFAULT_REFERENCE,
@@ -167,17 +175,46 @@ def ratio_interval(finals: pd.DataFrame, policy: str, reference: str) -> tuple[f
     return (ratio, ratio - half, ratio + half)
 
 
-def _log_ratio_axis(ax: plt.Axes, values: np.ndarray, axis: str = "y") -> None:
-    """A log axis for ratios (0.5 and 2 equally far from 1), ticks as plain numbers."""
+#: labelled ticks of a ratio axis per decade, densest first; the first that labels
+#: at least four ticks is used, so a narrow range still reads without guessing
+_RATIO_SUBS = ((1.0, 2.0, 5.0), (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0))
+
+
+def ratio_limits(values: np.ndarray) -> tuple[float, float]:
+    """The limits of a log ratio axis: every positive value and 1 with some air."""
     finite = values[np.isfinite(values) & (values > 0)]
     lo = min(0.8, float(finite.min()) / 1.25) if len(finite) else 0.5
     hi = max(1.25, float(finite.max()) * 1.25) if len(finite) else 2.0
+    return lo, hi
+
+
+def ratio_ticks(lo: float, hi: float) -> list[float]:
+    """Labelled ticks of a log ratio axis from ``lo`` to ``hi``.
+
+    1-2-5 per decade; when that labels fewer than four ticks (a range of less than
+    about one decade) the intermediate values too, so no point sits between two
+    labels a factor of two apart.
+    """
+    decades = range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1)
+    ticks: list[float] = []
+    for subs in _RATIO_SUBS:
+        ticks = [
+            float(f"{s * 10.0**d:.6g}") for d in decades for s in subs if lo <= s * 10.0**d <= hi
+        ]
+        if len(ticks) >= 4:
+            break
+    return ticks
+
+
+def _log_ratio_axis(ax: plt.Axes, values: np.ndarray, axis: str = "y") -> None:
+    """A log axis for ratios (0.5 and 2 equally far from 1), ticks as plain numbers."""
+    lo, hi = ratio_limits(values)
     set_scale = ax.set_yscale if axis == "y" else ax.set_xscale
     set_lim = ax.set_ylim if axis == "y" else ax.set_xlim
     which = ax.yaxis if axis == "y" else ax.xaxis
     set_scale("log")
     set_lim(lo, hi)
-    which.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    which.set_major_locator(FixedLocator(ratio_ticks(lo, hi)))
     which.set_minor_formatter(NullFormatter())
     which.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
 
@@ -213,8 +250,12 @@ def relative_regret(
         if "ratio_hi" in cells
         else np.full_like(ratio, np.nan)
     )
-    # a log axis cannot show a bound at or below 0: the bar then runs off the bottom
-    lo = np.where(lo > 0, lo, np.nan)
+    bottom, _ = ratio_limits(np.r_[ratio, lo, hi])
+    # A log axis cannot show a bound at or below 0: that bar runs to the bottom of the
+    # axes and ends in an arrowhead, rather than stopping at the point (which would
+    # read as a tight bound).
+    open_low = np.isfinite(ratio) & ~(lo > 0) & np.isfinite(lo)
+    lo = np.where(lo > 0, lo, np.where(open_low, bottom, np.nan))
     below = np.nan_to_num(ratio, nan=1) < 1
     for mask, who in ((below, policy), (~below, reference)):
         if not mask.any():
@@ -230,13 +271,27 @@ def relative_regret(
             lw=1.2,
             label=f"{policy} lower" if who == policy else f"{reference} lower or equal",
         )
+    if open_low.any():
+        ax.plot(
+            x[open_low],
+            np.full(open_low.sum(), bottom),
+            "v",
+            color="#555555",
+            ms=6,
+            clip_on=False,
+            zorder=4,
+            label="lower bound at or below 0",
+        )
     for xi, r in zip(x, ratio, strict=True):
+        # beside the point, on the side away from the reference line, so a ratio
+        # near 1 is not printed across the dashed line
+        up = math.isnan(r) or r >= 1
         ax.annotate(
             "n/a" if math.isnan(r) else f"{r:.2f}",
             xy=(xi, 1 if math.isnan(r) else r),
-            xytext=(6, 0),
+            xytext=(6, 2 if up else -2),
             textcoords="offset points",
-            va="center",
+            va="bottom" if up else "top",
             fontsize=8,
         )
     ax.axhline(1.0, color="black", lw=1, ls="--", label=f"equal to {reference}")
@@ -265,33 +320,75 @@ def relative_regret(
     return save(fig, Path(out_dir), name)
 
 
+def cell_styles(cells: pd.DataFrame | None, n: int) -> list[tuple[object, str]]:
+    """A (colour, line style) per cell of a sweep's regret curves.
+
+    A grid of two or more fields: the first field's value picks a colour-blind-safe
+    colour and the others' a line style, so cells that differ in one field are told
+    apart at a glance (15 shades of one colour map are not). Otherwise, or when the
+    other fields have more values than there are line styles, a viridis shade per cell.
+    """
+    columns = label_columns(cells) if cells is not None and len(cells) == n else []
+    if len(columns) >= 2:
+        first = value_labels(cells[columns[0]].tolist())
+        rest = cell_labels(cells, columns[1:], sep=", ")
+        levels = list(dict.fromkeys(rest))
+        if len(levels) <= len(LINE_STYLES):
+            colours = label_styles(list(dict.fromkeys(first)))
+            return [
+                (colours[f][0], LINE_STYLES[levels.index(r)])
+                for f, r in zip(first, rest, strict=True)
+            ]
+    cmap = plt.get_cmap("viridis")
+    return [(cmap(i / max(n - 1, 1)), "-") for i in range(n)]
+
+
 def overlaid_regret(
     curves: Sequence[tuple[str, pd.DataFrame]],
     out_dir: str | Path,
     policies: Sequence[str],
     name: str = "sweep_regret_curves",
+    cells: pd.DataFrame | None = None,
 ) -> list[Path]:
     """Mean cumulative regret of ``policies`` in every cell, one panel per policy.
 
-    ``curves``: (cell label, ``regret_curves`` of its ledger). Cells share a colour
-    across panels (viridis, in sweep order); the y axis is symlog so the cells of
-    small regret show beside those of large regret.
+    ``curves``: (cell label, ``regret_curves`` of its ledger), in the order of the
+    rows of ``cells`` (the sweep table, for ``cell_styles``). Cells share a style
+    across panels; the y axis is symlog so the cells of small regret show beside
+    those of large regret. Cells whose curves are the same (a policy that ignores the
+    swept field) are drawn on top of each other, and the panel says how many.
     """
     policies = list(policies)
     fig, axes = plt.subplots(
         1, len(policies), figsize=(5.2 * len(policies) + 2.2, 4.6), sharey=True, squeeze=False
     )
-    cmap = plt.get_cmap("viridis")
+    styles = cell_styles(cells, len(curves))
     top = 0.0
     for ax, policy in zip(axes[0], policies, strict=True):
-        for i, (label, c) in enumerate(curves):
+        seen: set[bytes] = set()
+        hidden = drawn = 0
+        for (label, c), (colour, line) in zip(curves, styles, strict=True):
             one = c[c[POLICY].astype(str) == policy]
             if not len(one):
                 continue
             x, m = thin(one[EVENT].to_numpy(), one["cum_regret_mean"].to_numpy())
             top = max(top, float(np.nanmax(m)))
-            colour = cmap(i / max(len(curves) - 1, 1))
-            ax.plot(x, m, color=colour, lw=1.4, label=label)
+            key = np.round(m.astype(float), 9).tobytes()
+            hidden += key in seen
+            seen.add(key)
+            drawn += 1
+            ax.plot(x, m, color=colour, ls=line, lw=1.4, label=label)
+        if hidden:
+            ax.text(
+                0.98,
+                0.03,
+                f"{hidden} of {drawn} cells repeat another cell's curve\n(drawn on top of it)",
+                transform=ax.transAxes,
+                ha="right",
+                va="bottom",
+                fontsize=8,
+                color="#444444",
+            )
         ax.set_title(policy, fontsize=10)
         ax.set_xlabel("assignment event")
         ax.set_xlim(left=0)
@@ -299,9 +396,11 @@ def overlaid_regret(
     axes[0][0].set_yscale("symlog", linthresh=max(top / 1000, 1e-6))
     axes[0][0].set_ylim(bottom=0)
     axes[0][0].set_ylabel("mean cumulative regret (symlog)")
-    legend_outside(axes[0][-1], fontsize=8, title="cell")
     fig.suptitle("Cumulative regret of every sweep cell", fontsize=11)
+    # the subplots are spaced before the legend is added: a long legend outside the
+    # axes is then part of the saved box (save) and does not squeeze them
     fig.tight_layout()
+    legend_outside(axes[0][-1], fontsize=8, title="cell")
     return save(fig, Path(out_dir), name)
 
 
@@ -336,6 +435,7 @@ def swept_quantity(
     lo = cells.get("ratio_lo", pd.Series(np.nan, index=cells.index)).to_numpy(dtype=float)
     hi = cells.get("ratio_hi", pd.Series(np.nan, index=cells.index)).to_numpy(dtype=float)
     cross = cells["crossover"].to_numpy(dtype=float)
+    bottom, _ = ratio_limits(np.r_[ratio, lo, hi])
     cmap = plt.get_cmap("viridis")
     for j, (column, x) in enumerate(numeric.items()):
         others = [c for c in columns if c != column]
@@ -347,9 +447,9 @@ def swept_quantity(
             colour = cmap(i / max(len(levels) - 1, 1)) if len(levels) > 1 else "#0072B2"
             xs = x[mask][order]
             r, rl, rh = ratio[mask][order], lo[mask][order], hi[mask][order]
-            yerr = np.vstack(
-                [np.nan_to_num(r - np.where(rl > 0, rl, np.nan)), np.nan_to_num(rh - r)]
-            )
+            # a bound at or below 0 runs to the bottom of the log axis (as relative_regret)
+            rl = np.where(rl > 0, rl, np.where(np.isfinite(rl), bottom, np.nan))
+            yerr = np.vstack([np.nan_to_num(r - rl), np.nan_to_num(rh - r)])
             axes[0][j].errorbar(
                 xs, r, yerr=yerr, fmt="o-", color=colour, capsize=4, lw=1.2, label=level or None
             )
@@ -363,6 +463,8 @@ def swept_quantity(
         axes[0][j].grid(alpha=0.3, which="both")
         axes[1][j].grid(alpha=0.3)
         axes[1][j].set_xlabel(field_name(column))
+        if np.all(x == np.round(x)):  # counts and seeds: no ticks at 2.5
+            axes[1][j].xaxis.set_major_locator(MaxNLocator(integer=True))
         axes[1][j].set_ylim(
             bottom=-0.05 * max(1.0, float(np.nanmax(cross)) if np.isfinite(cross).any() else 1.0)
         )
