@@ -61,14 +61,22 @@ def scaling(
         # Points of the same other count share a colour (and a fitted line).
         group_col = next(f for f in SCALING_FACTORS if f != xcol)
         levels = sorted(cells[group_col].unique()) if group_col in cells else [None]
+        # Cells of one count but different other counts often cross at nearly the same
+        # event: each group is shifted a little sideways so no point hides another
+        # (the fitted lines stay at the true counts).
+        xs_all = np.unique(cells[xcol].to_numpy(dtype=float))
+        step = float(np.diff(xs_all).min()) if len(xs_all) > 1 else 1.0
         for i, level in enumerate(levels):
             colour = cmap(i / max(len(levels) - 1, 1))
             part = crossed if level is None else crossed[crossed[group_col] == level]
             part = part.sort_values(xcol)
+            dodge = (i - (len(levels) - 1) / 2) * step * 0.07
             ax.scatter(
-                part[xcol],
+                part[xcol].to_numpy(dtype=float) + dodge,
                 part["crossover"],
                 color=colour,
+                edgecolors="black",
+                linewidths=0.4,
                 s=40,
                 zorder=3,
                 label=f"{group_col} = {level}" if level is not None else None,
@@ -91,7 +99,10 @@ def scaling(
                 label="never crossed (plotted at top)",
             )
         ax.set_xlabel(_FACTOR_LABELS[xcol])
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        if len(xs_all) <= 12:  # the grid's own counts, not 6, 10, 14 between them
+            ax.set_xticks(xs_all, [f"{v:g}" for v in xs_all])
+        else:
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8, frameon=False)
@@ -250,7 +261,8 @@ def relative_regret(
         if "ratio_hi" in cells
         else np.full_like(ratio, np.nan)
     )
-    bottom, _ = ratio_limits(np.r_[ratio, lo, hi])
+    shown = np.r_[ratio, lo, hi]  # the axis limits come from these (ratio_limits)
+    bottom, _ = ratio_limits(shown)
     # A log axis cannot show a bound at or below 0: that bar runs to the bottom of the
     # axes and ends in an arrowhead, rather than stopping at the point (which would
     # read as a tight bound).
@@ -313,7 +325,7 @@ def relative_regret(
         f"(error bars: {LEVEL:.0%} CI over paired runs, delta method)",
         fontsize=10,
     )
-    _log_ratio_axis(ax, np.r_[ratio, lo, hi])
+    _log_ratio_axis(ax, shown)
     legend_outside(ax, fontsize=9)
     ax.grid(axis="y", alpha=0.3, which="both")
     fit_tick_labels(fig, ax, flat)
@@ -393,7 +405,10 @@ def overlaid_regret(
         ax.set_xlabel("assignment event")
         ax.set_xlim(left=0)
         ax.grid(alpha=0.3)
-    axes[0][0].set_yscale("symlog", linthresh=max(top / 1000, 1e-6))
+    # a power of ten, so the first log tick is the threshold itself and is not
+    # printed on top of the "0" a fraction of a decade below it
+    linthresh = 10.0 ** math.floor(math.log10(max(top / 1000, 1e-6)))
+    axes[0][0].set_yscale("symlog", linthresh=linthresh)
     axes[0][0].set_ylim(bottom=0)
     axes[0][0].set_ylabel("mean cumulative regret (symlog)")
     fig.suptitle("Cumulative regret of every sweep cell", fontsize=11)
