@@ -153,3 +153,28 @@ def test_many_cells_overlay_without_layout_warnings_and_coinciding_curves_are_sa
     assert notes[POL] == []
     assert notes[REF] == ["10 of 15 cells repeat another cell's curve\n(drawn on top of it)"]
     assert fig.axes[0].get_yscale() == "symlog"
+
+
+def test_a_swept_seed_gets_integer_ticks_and_no_line_between_seeds(tmp_path, kept):
+    cells = pd.DataFrame(
+        {
+            "cell": ["s1", "s2", "s3"],
+            "rewards.population_seed": [1, 2, 3],
+            "crossover": [735.0, np.nan, 192.0],
+            "ratio": [0.67, 0.35, 0.44],
+            "ratio_lo": [0.55, 0.27, 0.36],
+            "ratio_hi": [0.80, 0.43, 0.53],
+        }
+    )
+    sweep.swept_quantity(cells, tmp_path, POL, REF)
+    fig = kept["sweep_quantity"]
+    top, bottom = fig.axes[0], fig.axes[1]
+    fig.canvas.draw()
+    assert {line.get_linestyle() for line in top.get_lines() if len(line.get_xdata()) == 3} == {
+        "None"
+    }
+    ticks = [t for t in bottom.get_xticks() if 1 <= t <= 3]
+    assert ticks == [1, 2, 3]
+    # the ratio axis of 0.27 to 1 labels more than 0.5 and 1
+    labels = [t.get_text() for t in top.get_yticklabels() if t.get_text()]
+    assert {"0.3", "0.5", "1"} <= set(labels) and len(labels) >= 4

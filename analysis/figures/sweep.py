@@ -453,6 +453,8 @@ def swept_quantity(
     bottom, _ = ratio_limits(np.r_[ratio, lo, hi])
     cmap = plt.get_cmap("viridis")
     for j, (column, x) in enumerate(numeric.items()):
+        # a seed is a label, not a quantity: a line between seeds would suggest a trend
+        fmt = "o" if field_name(column).endswith("seed") else "o-"
         others = [c for c in columns if c != column]
         keys = cell_labels(cells, others, sep=", ") if others else [""] * len(cells)
         levels = list(dict.fromkeys(keys))
@@ -466,11 +468,11 @@ def swept_quantity(
             rl = np.where(rl > 0, rl, np.where(np.isfinite(rl), bottom, np.nan))
             yerr = np.vstack([np.nan_to_num(r - rl), np.nan_to_num(rh - r)])
             axes[0][j].errorbar(
-                xs, r, yerr=yerr, fmt="o-", color=colour, capsize=4, lw=1.2, label=level or None
+                xs, r, yerr=yerr, fmt=fmt, color=colour, capsize=4, lw=1.2, label=level or None
             )
             cx = cross[mask][order]
             ok = np.isfinite(cx)
-            axes[1][j].plot(xs[ok], cx[ok], "o-", color=colour, lw=1.2)
+            axes[1][j].plot(xs[ok], cx[ok], fmt, color=colour, lw=1.2)
             if (~ok).any():
                 axes[1][j].plot(xs[~ok], np.zeros((~ok).sum()), "v", color="#D55E00", ms=7)
         axes[0][j].axhline(1.0, color="black", lw=1, ls="--")
