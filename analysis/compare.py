@@ -36,6 +36,7 @@ from analysis.contract import (
     SWEEP_FILE,
 )
 from analysis.digest import read_digest
+from analysis.figure_files import save
 from analysis.paired import (
     METRICS,
     choose_reference,
@@ -329,14 +330,8 @@ def _values_figure(out_dir: Path, runs: pd.DataFrame, title: str) -> list[Path]:
         ax.set_xlabel(f"{label}, per run")
         ax.grid(axis="x", alpha=0.3)
     fig.suptitle(title, fontsize=10)
-    figures = out_dir / "figures"
-    figures.mkdir(parents=True, exist_ok=True)
-    paths = [figures / "compare.png", figures / "compare.svg"]
     fig.tight_layout()
-    fig.savefig(paths[0], dpi=150, bbox_inches="tight")
-    fig.savefig(paths[1], bbox_inches="tight", metadata={"Date": None})
-    plt.close(fig)
-    return paths
+    return save(fig, out_dir / "figures", "compare")
 
 
 def runs_per_folder(result: Comparison) -> dict[str, int]:

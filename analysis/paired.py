@@ -24,6 +24,7 @@ from scipy import stats as sps
 
 import analysis.labels as labels_module
 from analysis.contract import PAIRED_COLUMNS, PAIRED_FILE, POLICY, RUN
+from analysis.figure_files import save
 from analysis.runs import t_interval
 
 #: per-run metrics compared, as (name in paired.csv, column of the per-run table)
@@ -234,13 +235,8 @@ def write_paired_figure(
         fontsize=10,
     )
     out_dir = Path(figures_dir) if figures_dir is not None else Path(folder) / "figures"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [out_dir / f"{name}.png", out_dir / f"{name}.svg"]
     fig.tight_layout()
-    fig.savefig(paths[0], dpi=150, bbox_inches="tight")
-    fig.savefig(paths[1], bbox_inches="tight", metadata={"Date": None})
-    plt.close(fig)
-    return paths
+    return save(fig, out_dir, name)
 
 
 __all__ = [

@@ -48,7 +48,7 @@ def test_study_figures(tmp_path, with_trace):
     folder = write_study(tmp_path / "study", ledger, make_trace() if with_trace else None)
     paths = write_figures(folder)
     stems = ["cumulative_regret", "crossover", "regret_per_event", "single_run"]
-    stems += ["outcomes_over_time", "actor_share"]
+    stems += ["outcomes_over_time", "actor_share", "paired"]
     if with_trace:
         stems.append("actor_trace")
     assert _names(paths) == {f"{s}.{ext}" for s in stems for ext in ("png", "svg")}

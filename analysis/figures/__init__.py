@@ -171,10 +171,9 @@ def write_figures(
     if cross is None or (cross.policy, cross.reference, cross.z) != (policy, reference, z):
         cross = crossover(digest.curves, policy, reference, z)
     paths = study_figures(digest, out, cross, scenario, result, pairs)
-    # the same reference as paired.csv and the printed table
-    paired_reference = getattr(report, "paired_reference", None)
-    if paired_reference is None:
-        paired_reference = choose_reference(digest.runs, reference)[0]
+    # chosen as analyze() chooses it for paired.csv and the printed table, from this
+    # call's reference (a report made for another pair is not reused for this one)
+    paired_reference = choose_reference(digest.runs, reference)[0]
     paths += write_paired_figure(
         result_dir, digest.runs, paired_reference, name="paired", figures_dir=out
     )

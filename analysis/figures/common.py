@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import matplotlib
 
@@ -16,6 +15,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from scipy import stats as sps  # noqa: E402
 
+from analysis.figure_files import save  # noqa: E402, F401 - the figures' one writer
 from analysis.labels import label_styles  # noqa: E402
 
 #: the confidence level of every band and error bar but the crossover figure's
@@ -45,21 +45,6 @@ LOCATION_COLOURS = {
     "on_duty": "#b0d7a8",
     "eva": "#f4a582",
 }
-
-
-def save(fig: plt.Figure, out_dir: Path, name: str) -> list[Path]:
-    """The figure as ``name``.png and ``name``.svg in ``out_dir``; closes it."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [out_dir / f"{name}.png", out_dir / f"{name}.svg"]
-    # the tight box is measured once (a full draw) and used for both files
-    box = fig.get_tightbbox().padded(plt.rcParams["savefig.pad_inches"])
-    fig.savefig(paths[0], dpi=150, bbox_inches=box)
-    # no date and fixed element ids: the same ledger gives the same bytes, so
-    # figures can be compared (and kept under version control) like the ledger
-    with plt.rc_context({"svg.hashsalt": name}):
-        fig.savefig(paths[1], bbox_inches=box, metadata={"Date": None})
-    plt.close(fig)
-    return paths
 
 
 class Styles:

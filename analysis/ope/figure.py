@@ -10,8 +10,6 @@ with the estimator's coverage of its interval in the label.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -20,6 +18,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from analysis.figure_files import save  # noqa: E402
 
 
 def estimate_figure(
@@ -79,22 +79,4 @@ def estimate_figure(
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     out_stem = Path(out_stem)
-    out_stem.parent.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for suffix in (".png", ".svg"):
-        final = out_stem.with_suffix(suffix)
-        # written beside and renamed: a reader never sees half a figure
-        fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.name}.", suffix=suffix)
-        os.close(fd)
-        try:
-            if suffix == ".png":
-                fig.savefig(tmp, dpi=150)
-            else:
-                fig.savefig(tmp, metadata={"Date": None})
-            os.replace(tmp, final)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        paths.append(final)
-    plt.close(fig)
-    return paths
+    return save(fig, out_stem.parent, out_stem.name)
