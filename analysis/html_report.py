@@ -53,7 +53,7 @@ _CSS = """
 * { box-sizing: border-box; }
 body { margin: 0; font: 16px/1.5 system-ui, -apple-system, "Segoe UI", sans-serif;
   color: var(--ink); background: #fff; }
-main { max-width: 1100px; margin: 0 auto; padding: 1rem; }
+main { max-width: 1440px; margin: 0 auto; padding: 1rem 2rem; }
 h1 { font-size: 1.6rem; margin: 0.5rem 0; } h2 { font-size: 1.25rem; margin-top: 2rem;
   border-bottom: 1px solid var(--rule); }
 p.meta { color: var(--muted); }

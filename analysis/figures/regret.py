@@ -174,13 +174,16 @@ def crossover_figure(
         ax.plot(x, m, color=colour, ls=line, lw=1.6, label=policy)
         ax.fill_between(x, m - z * se, m + z * se, color=colour, alpha=0.2, lw=0)
     _mark_crossover(ax, cross)
+    # symlog as in the regret figure: a static table's curve near 0 stays visible
+    pair = curves[curves[POLICY].astype(str).isin((cross.policy, cross.reference))]
+    ax.set_yscale("symlog", linthresh=symlog_threshold(pair["cum_regret_mean"].to_numpy()))
     ax.set_ylim(bottom=0)
     runs = int(curves["n"].max()) if len(curves) else 0
     _frame(
         fig,
         ax,
         "assignment event (index within run)",
-        "cumulative regret (reward units)",
+        "cumulative regret (reward units, symlog)",
         f"Crossover test: {cross.policy} vs {cross.reference} ({runs} runs)\n"
         f"bands \u00b1{z:g} SE: the crossover criterion, not a confidence interval",
     )
@@ -224,12 +227,14 @@ def regret_per_event(
     ax.bar(x, means, color=colours, alpha=0.85, width=0.6)
     ax.errorbar(x, means, yerr=[low, high], fmt="none", ecolor="black", capsize=5, lw=1.2)
     top = float(np.nanmax(means + high)) if len(means) else 1.0
+    # symlog: a static table's bar (regret per event near 0) is visible beside random's
+    ax.set_yscale("symlog", linthresh=symlog_threshold(means))
     for xi, policy, m, h in zip(x, table[POLICY], means, high, strict=True):
         if policy in letters:
-            ax.text(xi, m + h + 0.02 * top, letters[policy], ha="center", va="bottom", fontsize=10)
+            ax.text(xi, (m + h) * 1.15, letters[policy], ha="center", va="bottom", fontsize=10)
     ax.set_xticks(x, table[POLICY], rotation=20, ha="right")
-    ax.set_ylabel("mean regret per event (reward units)")
-    ax.set_ylim(0, top * 1.25)
+    ax.set_ylabel("mean regret per event (reward units, symlog)")
+    ax.set_ylim(0, top * 12)  # room above the bars for the ANOVA text and the letters
     anova_text = (
         f"ANOVA: F({result.df_between}, {result.df_within}) = {result.f:.4g}, "
         f"p {p_relation(result.p)}, \u03b7\u00b2 = {result.eta_squared:.3f}"
