@@ -223,7 +223,7 @@ def test_a_worker_that_does_not_fork_imports_the_plugins_itself(tmp_path: Path) 
     with cf.ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
         [result] = pool.submit(execute, item).result(timeout=120)
     assert result.error is None, result.error
-    assert "last_free_f" in result.csv
+    assert b"last_free_f" in result.csv  # the part's CSV bytes
 
 
 def _example_installed() -> bool:
