@@ -34,7 +34,13 @@ from analysis.contract import (
     is_context_column,
     is_parquet,
 )
-from analysis.ledger_rules import Expected, LedgerError, Structure, expected_of, value_problem
+from analysis.ledger_rules import (
+    Expected,
+    LedgerError,
+    Structure,
+    check_chunk,
+    expected_of,
+)
 from analysis.load import DIGEST_COLUMNS, MISSING_NUMBER, ledger_file, parse_options, tidy
 
 _LONGEST_LINE = 1 << 20  # a ledger line is a few hundred bytes; more is not a ledger
@@ -349,15 +355,7 @@ def read_checked_chunks(
                     raise unconvertible(exc) from None
                 if not len(chunk):
                     continue
-                bad = value_problem(chunk, last)
-                try:
-                    pid = structure.ids_of(chunk[POLICY])
-                    structure.check(chunk[RUN].to_numpy(), pid, chunk[EVENT].to_numpy(), done)
-                except LedgerError as exc:
-                    if bad is None or exc.line is None or exc.line <= done + bad[0] + 2:
-                        raise refuse(exc.line or done + 2, exc.message) from None
-                if bad is not None:
-                    raise refuse(done + bad[0] + 2, bad[1])
+                check_chunk(chunk, structure, last, done, refuse)
                 done += len(chunk)
                 for column in drop:
                     del chunk[column]  # in place: drop() would copy the chunk

@@ -24,7 +24,7 @@ from analysis.contract import (
     RUN,
     TASK_COLUMNS,
 )
-from analysis.ledger_rules import Expected, LedgerError, Structure, value_problem
+from analysis.ledger_rules import Expected, LedgerError, Structure, check_chunk
 from analysis.load import parquet_frame, tidy
 
 
@@ -109,15 +109,7 @@ def read_checked_parquet(
                 if not batch.num_rows:
                     continue
                 chunk = parquet_frame(batch)
-                bad = value_problem(chunk, last)
-                try:
-                    pid = structure.ids_of(chunk[POLICY])
-                    structure.check(chunk[RUN].to_numpy(), pid, chunk[EVENT].to_numpy(), done)
-                except LedgerError as exc:
-                    if bad is None or exc.line is None or exc.line <= done + bad[0] + 2:
-                        raise at_row(exc.line or done + 2, exc.message) from None
-                if bad is not None:
-                    raise at_row(done + bad[0] + 2, bad[1])
+                check_chunk(chunk, structure, last, done, at_row)
                 done += len(chunk)
                 if last not in set(columns):
                     del chunk[last]

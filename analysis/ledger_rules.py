@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,8 +19,10 @@ import pandas as pd
 from analysis.contract import (
     ASLEEP,
     CUM_REGRET,
+    EVENT,
     FAILED_RUNS_FILE,
     HOURS,
+    POLICY,
     REGRET,
     RESOLVED_SCENARIO_FILE,
     REWARD,
@@ -305,3 +308,26 @@ def value_problem(frame: pd.DataFrame, last: str) -> tuple[int, str] | None:
                 lambda i: f"the last column, {last}, is empty or not a number",
             )
     return min(found) if found else None
+
+
+def check_chunk(
+    chunk: pd.DataFrame,
+    structure: Structure,
+    last: str,
+    done: int,
+    refuse: Callable[[int, str], LedgerError],
+) -> None:
+    """Every rule on one chunk whose first row follows ``done`` rows (CSV and Parquet alike).
+
+    Raises ``refuse(line, message)`` for the first problem in the file's order: a
+    structure problem (order, gaps, runs) before a bad value only if it comes first.
+    """
+    bad = value_problem(chunk, last)
+    try:
+        pid = structure.ids_of(chunk[POLICY])
+        structure.check(chunk[RUN].to_numpy(), pid, chunk[EVENT].to_numpy(), done)
+    except LedgerError as exc:
+        if bad is None or exc.line is None or exc.line <= done + bad[0] + 2:
+            raise refuse(exc.line or done + 2, exc.message) from None
+    if bad is not None:
+        raise refuse(done + bad[0] + 2, bad[1])

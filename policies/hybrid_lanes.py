@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from policies.base import Setting
+from policies.lanes import ArgmaxLanes
 
 #: numpy sums fewer terms than this strictly left to right along any axis
 _SEQUENTIAL = 8
@@ -52,7 +53,7 @@ def _sym_inverse(A: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.moveaxis(inv, 0, -1))
 
 
-class FeatureMajorHybridLanes:
+class FeatureMajorHybridLanes(ArgmaxLanes):
     """R lanes of hybrid LinUCB; the model and the symbols of :class:`HybridLanes`.
 
     Shapes (LT = R * S lane-subtask bandits, n actors): ``A0``, ``A0inv`` (k, k, LT);
@@ -108,13 +109,6 @@ class FeatureMajorHybridLanes:
         mean += np.add.reduce(zT * beta, axis=0)[:, None]
         mean -= np.add.reduce(u * beta[:, :, None], axis=0)
         return mean + self.alpha * np.sqrt(s, out=s)
-
-    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
-        scores = self.scores(subtasks, z, contexts)
-        self.last_scores = scores
-        if available is not None:
-            scores = np.where(available, scores, -np.inf)
-        return scores.argmax(axis=1), np.ones(len(scores))
 
     def update_lanes(self, subtasks, z, contexts, actors, rewards):
         R, n, d, k = len(self.rr), self.n, self.d, self.k

@@ -58,6 +58,18 @@ class LaneSelector(Protocol):
         ...
 
 
+class ArgmaxLanes:
+    """``select_lanes`` of lanes that take the best ``scores`` among the available actors
+    (a deterministic choice: probability 1); the scores stay in ``last_scores``."""
+
+    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
+        scores = self.scores(subtasks, z, contexts)
+        self.last_scores = scores
+        if available is not None:
+            scores = np.where(available, scores, -np.inf)
+        return scores.argmax(axis=1), np.ones(len(scores))
+
+
 class ScalarLanes:
     """Lanes made of R ordinary selectors (any third-party policy works this way)."""
 

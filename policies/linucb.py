@@ -19,7 +19,7 @@ import numpy as np
 
 from policies.base import Setting
 from policies.hybrid_lanes import FeatureMajorHybridLanes, fits
-from policies.lanes import OneLane
+from policies.lanes import ArgmaxLanes, OneLane
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec, with_intercept
 
@@ -192,7 +192,7 @@ def _sym_inverse(A: np.ndarray) -> np.ndarray:
     return np.stack([np.linalg.solve(m, eye) for m in flat]).reshape(A.shape)
 
 
-class HybridLanes:
+class HybridLanes(ArgmaxLanes):
     """R lanes of hybrid LinUCB, state with a leading lane axis.
 
     Shapes (R lanes, S subtask bandits, n actors, k shared and d actor features):
@@ -236,13 +236,6 @@ class HybridLanes:
         mean += (z * beta).sum(axis=-1)[:, None]
         mean -= (u * beta[:, None, :]).sum(axis=-1)
         return mean + self.alpha * np.sqrt(s, out=s)
-
-    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
-        scores = self.scores(subtasks, z, contexts)
-        self.last_scores = scores
-        if available is not None:
-            scores = np.where(available, scores, -np.inf)
-        return scores.argmax(axis=1), np.ones(len(scores))
 
     def update_lanes(self, subtasks, z, contexts, actors, rewards):
         rr, j, a = self.rr, subtasks, actors
