@@ -61,7 +61,7 @@ class FeatureMajorHybridLanes(ArgmaxLanes):
     ``b``, ``Ab`` (d, LT, n).
     """
 
-    def __init__(self, setting: Setting, R: int, alpha: float, intercept: bool):
+    def __init__(self, setting: Setting, R: int, alpha: float, intercept: bool, lam: float = 1.0):
         S, n = setting.n_subtasks, setting.n_actors
         k = len(setting.shared_features)
         d = len(setting.actor_features) + bool(intercept)
@@ -70,12 +70,13 @@ class FeatureMajorHybridLanes(ArgmaxLanes):
         self.rr = np.arange(R)
         LT = R * S
         self.A0 = np.zeros((k, k, LT))
-        self.A0[np.arange(k), np.arange(k)] = 1.0
-        self.A0inv = self.A0.copy()
+        self.A0[np.arange(k), np.arange(k)] = lam
+        self.A0inv = np.zeros((k, k, LT))
+        self.A0inv[np.arange(k), np.arange(k)] = 1.0 / lam
         self.b0 = np.zeros((k, LT))
         self.beta = np.zeros((k, LT))
         self.Ainv = np.zeros((d, d, LT, n))
-        self.Ainv[np.arange(d), np.arange(d)] = 1.0
+        self.Ainv[np.arange(d), np.arange(d)] = 1.0 / lam
         self.C = np.zeros((d, k, LT, n))
         self.B = np.zeros((d, k, LT, n))
         self.b = np.zeros((d, LT, n))

@@ -135,7 +135,7 @@ class LinUCBHybrid(OneLane, LearningSelector):
     Model ``E[r] = z . beta + x_a . theta_a`` with shared features ``z = request.z``
     (the same for every actor) and per-actor features ``x_a = request.contexts[a]``
     (plus a constant 1 if ``intercept``), one independent bandit per subtask type,
-    ridge identity prior (``A0 = I_k``, ``A_a = I_d``, ``B_a = 0``). Score as in the
+    ridge prior (``A0 = lambda_ I_k``, ``A_a = lambda_ I_d``, ``B_a = 0``; identity by default). Score as in the
     paper, ``z.beta + x.theta_a + alpha * sqrt(s_a)``; the variance term ``s_a`` is
     evaluated as ``(z - u)^T A0^-1 (z - u) + x^T A_a^-1 x`` with
     ``u = B_a^T A_a^-1 x``, which is the paper's four-term expression regrouped.
@@ -148,12 +148,21 @@ class LinUCBHybrid(OneLane, LearningSelector):
         alpha: width of the confidence bound (exploration), default 1.0.
         intercept: append a constant 1 to the per-actor features, default False.
         prior: ledger CSV path (or list of paths) to warm-start from, default None.
+        lambda_: ridge regularisation of both blocks (``A0 = lambda_ I_k``,
+            ``A_a = lambda_ I_d``), default 1.0 (the paper's identity prior).
     """
 
-    def __init__(self, alpha: float = 1.0, intercept: bool = False, prior: PriorSpec = None):
+    def __init__(
+        self,
+        alpha: float = 1.0,
+        intercept: bool = False,
+        prior: PriorSpec = None,
+        lambda_: float = 1.0,
+    ):
         self.alpha = alpha
         self.intercept = intercept
         self.prior = prior
+        self.lambda_ = lambda_
 
     def lanes(
         self, settings: list[Setting], rngs: list[np.random.Generator]
@@ -162,7 +171,7 @@ class LinUCBHybrid(OneLane, LearningSelector):
         d, k = len(s.actor_features) + bool(self.intercept), len(s.shared_features)
         # the same bits either way; the feature-major layout is 2-3x faster (short sums only)
         lanes = FeatureMajorHybridLanes if fits(d, k) else HybridLanes
-        return lanes(s, len(settings), self.alpha, self.intercept)
+        return lanes(s, len(settings), self.alpha, self.intercept, float(self.lambda_))
 
 
 def _sym_inverse(A: np.ndarray) -> np.ndarray:
@@ -201,17 +210,17 @@ class HybridLanes(ArgmaxLanes):
     (R, S, n, d). Products are element-wise multiplications summed along one axis.
     """
 
-    def __init__(self, setting: Setting, R: int, alpha: float, intercept: bool):
+    def __init__(self, setting: Setting, R: int, alpha: float, intercept: bool, lam: float = 1.0):
         S, n = setting.n_subtasks, setting.n_actors
         k = len(setting.shared_features)
         d = len(setting.actor_features) + bool(intercept)
         self.k, self.d, self.alpha, self.intercept = k, d, alpha, intercept
         self.rr = np.arange(R)
-        self.A0 = np.broadcast_to(np.eye(k), (R, S, k, k)).copy()
-        self.A0inv = self.A0.copy()
+        self.A0 = np.broadcast_to(np.eye(k) * lam, (R, S, k, k)).copy()
+        self.A0inv = np.broadcast_to(np.eye(k) / lam, (R, S, k, k)).copy()
         self.b0 = np.zeros((R, S, k))
         self.beta = np.zeros((R, S, k))
-        self.Ainv = np.broadcast_to(np.eye(d), (R, S, n, d, d)).copy()
+        self.Ainv = np.broadcast_to(np.eye(d) / lam, (R, S, n, d, d)).copy()
         self.C = np.zeros((R, S, n, d, k))
         self.B = np.zeros((R, S, n, d, k))
         self.b = np.zeros((R, S, n, d))

@@ -241,7 +241,10 @@ BUILTIN_BOUNDS: dict[str, dict[str, Bound]] = {
         "alpha": Bound(0.0, 1e3, lo_open=True),
         "lambda_": Bound(0.0, 1e6, lo_open=True),
     },
-    "linucb_hybrid": {"alpha": Bound(0.0, 1e3, lo_open=True)},
+    "linucb_hybrid": {
+        "alpha": Bound(0.0, 1e3, lo_open=True),
+        "lambda_": Bound(0.0, 1e6, lo_open=True),
+    },
     "linucb_discounted": {
         "gamma": Bound(0.0, 1.0, lo_open=True),
         "lambda_": Bound(0.0, 1e6, lo_open=True),

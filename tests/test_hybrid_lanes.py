@@ -71,3 +71,41 @@ def test_long_sums_keep_the_lane_major_layout() -> None:
         actor_features=tuple(f"f{i}" for i in range(8)),
     )
     assert isinstance(LinUCBHybrid().lanes([wide], rng), HybridLanes)
+
+
+@pytest.mark.parametrize("lanes", [HybridLanes, FeatureMajorHybridLanes])
+@pytest.mark.parametrize("lam", [0.25, 1.0, 4.0])
+def test_ridge_strength_known_answer_before_any_update(lanes, lam: float) -> None:
+    # with A0 = lambda I and A_a = lambda I, nothing learnt: the mean is 0 and the
+    # variance term is (|z|^2 + |x|^2) / lambda, so the score is alpha * that ** 0.5
+    setting = _setting(3, 2, 4)
+    lane = lanes(setting, 2, 0.7, False, lam)
+    z = np.array([[0.5, -1.0], [2.0, 0.0]])
+    contexts = np.arange(24, dtype=float).reshape(2, 3, 4) / 10.0
+    scores = lane.scores(np.array([0, 2]), z, contexts)
+    expected = 0.7 * np.sqrt(((z**2).sum(-1)[:, None] + (contexts**2).sum(-1)) / lam)
+    np.testing.assert_allclose(scores, expected, rtol=1e-12)
+
+
+def test_both_layouts_agree_bit_for_bit_with_another_ridge() -> None:
+    setting = _setting(4, 2, 4)
+    old = HybridLanes(setting, 5, 0.7, True, 3.0)
+    new = FeatureMajorHybridLanes(setting, 5, 0.7, True, 3.0)
+    rng = np.random.default_rng(11)
+    for e in range(100):
+        subtasks = rng.integers(3, size=5)
+        z = rng.random((5, 2))
+        contexts = rng.random((5, 4, 4))
+        a_old, _ = old.select_lanes(subtasks, z, contexts, e, 0.0)
+        a_new, _ = new.select_lanes(subtasks, z, contexts, e, 0.0)
+        np.testing.assert_array_equal(a_new, a_old)
+        assert old.last_scores.tobytes() == new.last_scores.tobytes()
+        rewards = rng.normal(size=5)
+        old.update_lanes(subtasks, z, contexts, a_old, rewards)
+        new.update_lanes(subtasks, z, contexts, a_new, rewards)
+
+
+def test_the_hybrid_policy_hands_its_ridge_to_its_lanes() -> None:
+    policy = LinUCBHybrid(lambda_=2.5)
+    lanes = policy.lanes([_setting(3, 2, 4)], [np.random.default_rng(0)])
+    assert float(lanes.A0inv.max()) == 1 / 2.5 and float(lanes.Ainv.max()) == 1 / 2.5
