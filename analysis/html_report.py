@@ -68,7 +68,11 @@ figcaption { color: var(--muted); font-size: 0.9rem; }
 pre { background: #f6f6f6; padding: 0.75rem; overflow-x: auto; font-size: 0.8rem; }
 nav a { margin-right: 1rem; }
 @media (max-width: 600px) { body { font-size: 15px; } main { padding: 0.5rem; }
-  th, td { padding: 0.2rem 0.35rem; } }
+  th, td { padding: 0.2rem 0.35rem; }
+  /* a figure scaled to 390 px has unreadable text: it keeps 640 px and scrolls in its
+     own box, as wide tables do; the page itself never scrolls sideways */
+  figure { overflow-x: auto; -webkit-overflow-scrolling: touch; }
+  figure svg { width: 640px; max-width: none; } }
 """
 
 

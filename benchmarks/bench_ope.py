@@ -1,6 +1,7 @@
 """The tables of docs/ope.md: OPE estimators against the simulated truth.
 
     python benchmarks/bench_ope.py FOLDER[=NAME] ... [--group 5] [--json out.json]
+    python benchmarks/bench_ope.py --quick      # a 4-run study made on the spot (CI)
 
 Each FOLDER is a study-mode result folder of scenarios/mars_sol_ope.yaml (or a
 variant: proficiency growth capped, off). For every logging policy in it and every
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -31,10 +33,34 @@ TARGETS = (
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("folders", nargs="+")
+    parser.add_argument("folders", nargs="*")
     parser.add_argument("--group", type=int, default=5)
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--quick", action="store_true", help="a tiny study of its own (CI)")
     args = parser.parse_args()
+    if args.quick:
+        with tempfile.TemporaryDirectory() as tmp:
+            args.folders, args.group = [str(_tiny_study(Path(tmp)))], 2
+            _run(args)
+        return
+    if not args.folders:
+        parser.error("give one or more result folders (or --quick)")
+    _run(args)
+
+
+def _tiny_study(tmp: Path) -> Path:
+    """A 4-run, half-sol study of scenarios/mars_sol_ope.yaml: proves the path runs."""
+    from mission.config import load_scenario
+    from mission.study import run_study
+
+    root = Path(__file__).resolve().parents[1]
+    overrides = {"runs": 4, "clock.duration_days": 0.5}
+    scenario = load_scenario(root / "scenarios" / "mars_sol_ope.yaml", overrides)
+    run_study(scenario, tmp / "ope", jobs=1).check()
+    return tmp / "ope"
+
+
+def _run(args: argparse.Namespace) -> None:
     rows = []
     for item in args.folders:
         folder, _, name = item.partition("=")

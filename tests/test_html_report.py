@@ -91,6 +91,8 @@ def test_the_report_in_headless_chromium(study, tmp_path):
         assert all(w > 0 and h > 0 for w, h in boxes), (size, boxes)
         # no sideways scrolling of the page itself (wide tables scroll in their box)
         assert found["overflow"][size] <= 0, size
-    # the phone's figures are scaled to its width
-    assert max(w for w, _ in found["boxes"]["phone"]) <= 390
+    # on the phone a figure keeps a readable width and scrolls inside its own box
+    # (the page's own sideways overflow is 0, above); on the laptop it fits the page
+    assert min(w for w, _ in found["boxes"]["phone"]) >= 600
+    assert max(w for w, _ in found["boxes"]["laptop"]) <= 1366
     assert all(p.stat().st_size > 10_000 for p in found["shots"])
