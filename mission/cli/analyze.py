@@ -10,7 +10,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-from mission.cli.common import EXIT_BAD_INPUT, interrupt_code, say, stopped
+from mission.cli.common import EXIT_BAD_INPUT, file_error, interrupt_code, say, stopped
 
 
 def add_commands(sub) -> dict[str, Callable]:
@@ -163,8 +163,7 @@ def _analyze_locked(args: argparse.Namespace, result: Path, out: Console) -> int
         say(f"{result}: {exc}")
         return EXIT_BAD_INPUT
     except OSError as exc:
-        name = f"{exc.filename}: " if exc.filename else ""
-        say(f"{result}: {name}{exc.strerror or exc}")
+        say(f"{result}: {file_error(exc)}")
         return EXIT_BAD_INPUT
     except KeyboardInterrupt as exc:
         say(

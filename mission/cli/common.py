@@ -75,6 +75,12 @@ def say(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
+def file_error(exc: OSError) -> str:
+    """``FILE: what failed`` of an OSError (just what failed when it names no file)."""
+    name = f"{exc.filename}: " if exc.filename else ""
+    return f"{name}{exc.strerror or exc}"
+
+
 def incomplete(exc: Exception, hint: str) -> int:
     """The study's ledger is missing or partial: say what, and how to continue."""
     say(f"{exc}; continue with: {hint}")

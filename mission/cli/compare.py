@@ -15,7 +15,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-from mission.cli.common import EXIT_BAD_INPUT, interrupt_code, say, stopped
+from mission.cli.common import EXIT_BAD_INPUT, file_error, interrupt_code, say, stopped
 
 
 def add_commands(sub) -> dict[str, Callable]:
@@ -60,8 +60,7 @@ def compare_command(args: argparse.Namespace, out: Console, err: Console) -> int
         say(f"compare: {exc}")
         return EXIT_BAD_INPUT
     except OSError as exc:
-        name = f"{exc.filename}: " if exc.filename else ""
-        say(f"compare: {name}{exc.strerror or exc}")
+        say(f"compare: {file_error(exc)}")
         return EXIT_BAD_INPUT
     except KeyboardInterrupt as exc:
         say(f"{stopped(exc)} during compare; nothing was written")
@@ -106,8 +105,7 @@ def _write(result, folder: Path, out: Console) -> int:
         atomic_write(folder / COMPARE_FILE, result.csv())
         paths = write_compare_figure(folder, result)
     except OSError as exc:
-        name = f"{exc.filename}: " if exc.filename else ""
-        say(f"{folder}: {name}{exc.strerror or exc}")
+        say(f"{folder}: {file_error(exc)}")
         return EXIT_BAD_INPUT
     out.print(
         f"{folder / COMPARE_FILE} and {len(paths)} figure file(s) written to {folder}",
