@@ -60,6 +60,16 @@ def _per_run_rates(bins: pd.DataFrame, column: str) -> pd.DataFrame:
     return out
 
 
+def _bin_curves(ax, table: pd.DataFrame, order, styles: Styles, width: float, lw, alpha) -> None:
+    """Each policy's mean over runs per time bin (at the bin's centre) and its band."""
+    for policy in order:
+        one = table[table[POLICY].astype(str) == policy]
+        x = (one["bin"].to_numpy() + 0.5) * width
+        colour, line = styles.colour(policy), styles.line(policy)
+        ax.plot(x, one["mean"], color=colour, ls=line, lw=lw, label=policy)
+        ax.fill_between(x, one["lo"], one["hi"], color=colour, alpha=alpha, lw=0)
+
+
 def outcomes_over_time(
     bins: pd.DataFrame,
     width: float,
@@ -80,12 +90,7 @@ def outcomes_over_time(
     axes = np.atleast_1d(axes)
     for ax, (column, label) in zip(axes, panels, strict=True):
         table = over_runs(_per_run_rates(bins, column), [POLICY, "bin"], "value")
-        for policy in order:
-            one = table[table[POLICY].astype(str) == policy]
-            x = (one["bin"].to_numpy() + 0.5) * width
-            colour, line = styles.colour(policy), styles.line(policy)
-            ax.plot(x, one["mean"], color=colour, ls=line, lw=1.5, label=policy)
-            ax.fill_between(x, one["lo"], one["hi"], color=colour, alpha=0.18, lw=0)
+        _bin_curves(ax, table, order, styles, width, lw=1.5, alpha=0.18)
         ax.set_ylabel(label, fontsize=9)
         ax.grid(alpha=0.3)
         mark_changes(ax, changes, label=ax is axes[0])
@@ -264,12 +269,7 @@ def drift_regret(
         1, 2, figsize=(13, 4.8), gridspec_kw={"width_ratios": [1.6, 1]}
     )
     table = over_runs(_per_run_rates(bins, REGRET), [POLICY, "bin"], "value")
-    for policy in order:
-        one = table[table[POLICY].astype(str) == policy]
-        x = (one["bin"].to_numpy() + 0.5) * width
-        colour, line = styles.colour(policy), styles.line(policy)
-        left.plot(x, one["mean"], color=colour, ls=line, lw=1.4, label=policy)
-        left.fill_between(x, one["lo"], one["hi"], color=colour, alpha=0.15, lw=0)
+    _bin_curves(left, table, order, styles, width, lw=1.4, alpha=0.15)
     mark_changes(left, changes)
     left.set_yscale("symlog", linthresh=max(float(np.nanmax(table["mean"])) / 100, 1e-9))
     left.set_ylim(bottom=0)
