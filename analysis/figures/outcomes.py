@@ -297,6 +297,7 @@ def drift_regret(
                 ms=4,
                 capsize=3,
                 lw=1.1,
+                label=policy if j == 0 else None,  # one legend entry per policy
             )
     ticks = [3 * j + d for j in range(k) for d in (0, 1)]
     right.set_xticks(ticks, ["before", "after"] * k, fontsize=8)
