@@ -81,17 +81,28 @@ def part_name(run: int, rows: int, digest: str, format: str = "csv") -> str:
     return f"run-{run:06d}-{rows}-{digest}{PART_SUFFIXES[format]}"
 
 
-def parse_part_name(name: str) -> tuple[int, int, str] | None:
-    """(run, rows, digest) from ``part_name`` (either format); None for any other name."""
+def parse_part_name(name: str, prefix: str = "run-") -> tuple[int, int, str] | None:
+    """(run, rows, digest) from ``part_name`` (either format) or, with ``prefix``
+    ``COMPLETION_PART_PREFIX``, ``completion_part_name``; None for any other name."""
     suffix = next((s for s in PART_SUFFIXES.values() if name.endswith(s)), None)
-    if not name.startswith("run-") or suffix is None:
+    if not name.startswith(prefix) or suffix is None:
         return None
-    fields = name[4 : -len(suffix)].split("-")
+    fields = name[len(prefix) : -len(suffix)].split("-")
     if len(fields) != 3 or not (fields[0].isdigit() and fields[1].isdigit()):
         return None
     if len(fields[2]) != 32 or any(ch not in "0123456789abcdef" for ch in fields[2]):
         return None
     return int(fields[0]), int(fields[1]), fields[2]
+
+
+#: task mode: each run's rows of ``COMPLETIONS_FILE``, committed beside its ledger part
+COMPLETION_PART_PREFIX = "tasks-"
+COMPLETION_PART_GLOB = COMPLETION_PART_PREFIX + "*.csv"
+
+
+def completion_part_name(run: int, rows: int, digest: str) -> str:
+    """A run's completions part, named like its ledger part (its record in its name)."""
+    return f"{COMPLETION_PART_PREFIX}{run:06d}-{rows}-{digest}.csv"
 
 
 # --------------------------------------------------------------------------- ledger columns
@@ -229,6 +240,24 @@ SWEEP_COUNT_COLUMNS = (N_ACTORS, N_CREW, N_GROUND, N_SUBTASKS)
 #: failed_runs.csv: the run and its error message (JSON text), one row per failed run
 ERROR = "error"
 FAILED_RUNS_COLUMNS = (RUN, ERROR)
+
+# --------------------------------------------------------------------------- tasks.csv
+
+#: task mode only: the work each robot completed, one row per run, policy and robot
+COMPLETIONS_FILE = "tasks.csv"
+SUBTASKS_DONE = "subtasks_done"
+TASKS_DONE = "tasks_done"
+GOALS_DONE = "goals_done"
+#: tasks.csv's columns, in file order (docs/ledger.md, "Work completed")
+COMPLETION_COLUMNS = (RUN, POLICY, ROBOT, SUBTASKS_DONE, TASKS_DONE, GOALS_DONE)
+COMPLETION_TYPES: dict[str, str] = {
+    RUN: "int",
+    POLICY: "str",
+    ROBOT: "str",
+    SUBTASKS_DONE: "int",
+    TASKS_DONE: "int",
+    GOALS_DONE: "int",
+}
 
 # --------------------------------------------------------------------------- statistics files
 

@@ -43,6 +43,9 @@ class RunResult:
     seed: int
     columns: dict[str, np.ndarray]
     trace: dict[str, np.ndarray] | None = None
+    #: task mode: (policy label, robot, subtasks, tasks, goals completed) per policy
+    #: and robot, the run's rows of ``tasks.csv``; None in study mode
+    completions: tuple[tuple[str, str, int, int, int], ...] | None = None
 
     @property
     def n_rows(self) -> int:

@@ -16,6 +16,10 @@ by subtask type and actor kind) plus, for a ground controller, the round-trip
 light-time (``light_time:``): the controller is committed to the request from
 dispatch until the robot hears back.
 
+A task is complete when its last subtask has finished (help included), a goal when
+its last task is; ``TaskLog`` records each, and ``run_tasks`` counts them per policy
+and robot for ``tasks.csv`` (``completions``). Recording draws nothing.
+
 Each policy gets its own world (who is busy, hence when robots resume, depends on
 its choices). Common random numbers: every robot draws its subtask durations,
 failure draws, help-time variates and reward noise from its own streams, one
@@ -102,6 +106,22 @@ class Pending:
     noise: np.ndarray | None
 
 
+#: what finishing a step of a plan completes besides the subtask (``plan_ends``)
+ENDS_NOTHING, ENDS_TASK, ENDS_GOAL = 0, 1, 2
+
+
+@dataclass(frozen=True, slots=True)
+class Completion:
+    """A task completed (its last subtask finished, help included); ``goal_done``: the
+    task was its goal's last, so the goal is complete too."""
+
+    tick: float
+    robot: int
+    goal: str
+    task: str
+    goal_done: bool
+
+
 @dataclass
 class TaskLog:
     """What happened in one policy's world (for the ledger and for tests)."""
@@ -110,6 +130,30 @@ class TaskLog:
     work: list[list[tuple[float, str, str, int]]]
     #: per decision: robot, subtask, actor and the help's ticks
     helps: list[dict] = field(default_factory=list)
+    #: per robot, how many subtasks finished (help included) before the mission ended
+    subtasks_done: list[int] = field(default_factory=list)
+    #: every task completed, in time order; with ``repeat`` each pass counts again
+    completions: list[Completion] = field(default_factory=list)
+
+    def counts(self, robot: int) -> tuple[int, int, int]:
+        """(subtasks, tasks, goals) ``robot`` completed."""
+        mine = [c for c in self.completions if c.robot == robot]
+        return self.subtasks_done[robot], len(mine), sum(c.goal_done for c in mine)
+
+
+def plan_ends(plan: Plan) -> list[int]:
+    """Per step of ``plan.steps()``: ENDS_NOTHING, or ENDS_TASK / ENDS_GOAL when finishing it completes
+    its task / its task and goal (by position: names may repeat)."""
+    goals = (
+        [[len(plan.queue)]]
+        if plan.queue is not None
+        else [[len(t.subtasks) for t in g.tasks] for g in plan.goals or []]
+    )
+    ends: list[int] = []
+    for tasks in goals:
+        for k, n in enumerate(tasks):
+            ends += [ENDS_NOTHING] * (n - 1) + [ENDS_GOAL if k == len(tasks) - 1 else ENDS_TASK]
+    return ends
 
 
 class Dispatcher:
@@ -215,7 +259,7 @@ class TaskRobot:
         scenario: Scenario,
         seed: int,
         dispatcher: Dispatcher,
-        log: list,
+        log: TaskLog,
     ):
         self.env = env
         self.index = index
@@ -232,14 +276,19 @@ class TaskRobot:
     def _run(self):
         s = self.scenario
         t = s.tasks
-        steps = [(g, k, s.subtask_names.index(sub)) for g, k, sub in self.plan.steps()]
+        ends = plan_ends(self.plan)
+        steps = [
+            (g, k, s.subtask_names.index(sub), end)
+            for (g, k, sub), end in zip(self.plan.steps(), ends, strict=True)
+        ]
         tpm = 1.0 / s.clock.tick_minutes
         sd = s.rewards.noise_sd
         n_actors = len(s.actors)
+        work = self.log.work[self.index]
         while True:
-            for goal, task, j in steps:
+            for goal, task, j, end in steps:
                 spec = s.subtasks[j]
-                self.log.append((self.env.now, goal, task, j))
+                work.append((self.env.now, goal, task, j))
                 minutes = sample_duration(
                     self.duration_rng, spec.duration_minutes, t.duration_distribution, t.duration_cv
                 )
@@ -253,8 +302,17 @@ class TaskRobot:
                         )
                     )
                     yield done
+                self._finished(goal, task, end)
             if not self.plan.repeat:
                 return
+
+    def _finished(self, goal: str, task: str, end: int) -> None:
+        # run_until stops the world at the horizon: what is recorded here finished by then
+        self.log.subtasks_done[self.index] += 1
+        if end != ENDS_NOTHING:
+            self.log.completions.append(
+                Completion(self.env.now, self.index, goal, task, end == ENDS_GOAL)
+            )
 
 
 def simulate_policy(
@@ -262,13 +320,14 @@ def simulate_policy(
 ) -> TaskLog:
     """One policy's world through the mission: robots, dispatcher, humans."""
     world = World(scenario, seed)
-    log = TaskLog(work=[[] for _ in scenario.failures.robots])
+    robots = scenario.failures.robots
+    log = TaskLog(work=[[] for _ in robots], subtasks_done=[0] * len(robots))
     drift_path = None
     if scenario.drift is not None:
         drift_path = DriftPath(scenario, model.population, seed)
     dispatcher = Dispatcher(scenario, model, world, decisions, log, drift_path)
     for r in range(len(scenario.failures.robots)):
-        TaskRobot(world.env, r, scenario, seed, dispatcher, log.work[r])
+        TaskRobot(world.env, r, scenario, seed, dispatcher, log)
     world.run_until(scenario.clock.duration_ticks)
     return log
 
@@ -284,17 +343,19 @@ def run_tasks(scenario: Scenario, run: int, model: RequestModel | None = None) -
         informed = oracle.best_counts
     told = knowledge(model, informed)
     rows: list[PolicyRows] = []
+    done: list[tuple[str, str, int, int, int]] = []
     for p in range(len(scenario.policies)):
         selector = make_selector(scenario, model, p, seed, told)
         label = scenario.policies[p].display
         decisions = OnlineDecisions(model, selector, label=label, run=run)
         log = simulate_policy(scenario, model, seed, decisions)
         rows.append(policy_rows(scenario, decisions, log))
+        done += [(label, robot, *log.counts(r)) for r, robot in enumerate(scenario.failures.robots)]
     columns = assemble(scenario, model, run, seed, rows)
     run_trace = None
     if scenario.output.trace_run == run and rows:
         run_trace = trace(scenario, run, rows[0].ticks, rows[0].tape)
-    return RunResult(run, seed, columns, run_trace)
+    return RunResult(run, seed, columns, run_trace, tuple(done))
 
 
 def policy_rows(scenario: Scenario, decisions: OnlineDecisions, log: TaskLog) -> PolicyRows:

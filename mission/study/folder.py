@@ -20,6 +20,10 @@ from typing import Any
 
 from analysis.contract import (
     CELL,
+    COMPLETION_COLUMNS,
+    COMPLETION_PART_GLOB,
+    COMPLETION_PART_PREFIX,
+    COMPLETIONS_FILE,
     FAILED_RUNS_FILE,
     IN_PROGRESS_DIR,
     LEDGER_FILE,
@@ -43,6 +47,9 @@ from mission import ledger, ledger_parquet
 from mission.config import Cell, Scenario, expand_sweep
 from mission.study.errors import StudyError
 from mission.study.lock import NOT_A_STUDY, check_output_folder, held_elsewhere
+
+#: the header of ``COMPLETIONS_FILE``, which every completions part's checksum covers
+COMPLETIONS_HEADER = (",".join(COMPLETION_COLUMNS) + "\n").encode()
 
 
 def part_hash(fingerprint: str, cell: str, run: int, header: bytes) -> Any:
@@ -76,6 +83,8 @@ class CellOutput:
     #: run -> file name of its part, for parts known good in this invocation (committed
     #: now, or kept and verified on resume): the only parts ever joined
     verified: dict[int, str] = field(default_factory=dict, repr=False)
+    #: task mode: run -> file name of its verified completions part (``tasks.csv`` rows)
+    completions: dict[int, str] = field(default_factory=dict, repr=False)
 
     @property
     def parts(self) -> Path:
@@ -90,6 +99,11 @@ class CellOutput:
     @property
     def record_path(self) -> Path:
         return self.folder / LEDGER_RECORD_FILE
+
+    @property
+    def task_mode(self) -> bool:
+        """Whether the cell writes ``COMPLETIONS_FILE`` beside its ledger."""
+        return self.cell.scenario.failures.mode == "tasks"
 
     @functools.cached_property
     def fingerprint(self) -> str:
@@ -135,10 +149,58 @@ class CellOutput:
                 continue
             path.unlink(missing_ok=True)
             rejected.append((run, why))
+        if self.task_mode:
+            rejected += self._verify_completions()
         if header is not None and not self.verified:
             # no part vouches for the header: write it afresh with the next part
             header_path.unlink(missing_ok=True)
         return sorted(rejected)
+
+    def _verify_completions(self) -> list[tuple[int, str]]:
+        """Task mode: a verified run counts only with its completions part, itself
+        verified; else both parts go and the run is rerun. Parts of no verified run
+        (a kill between the two writes) are removed."""
+        found: dict[int, list[Path]] = {}
+        for path in self.parts.glob(COMPLETION_PART_GLOB):
+            parsed = parse_part_name(path.name, COMPLETION_PART_PREFIX)
+            found.setdefault(parsed[0] if parsed else -1, []).append(path)
+        rejected = []
+        for run in sorted(self.verified):
+            paths = found.pop(run, [])
+            why = self._check_completions(run, paths)
+            if why is None:
+                self.completions[run] = paths[0].name
+                continue
+            (self.parts / self.verified.pop(run)).unlink(missing_ok=True)
+            for path in paths:
+                path.unlink(missing_ok=True)
+            rejected.append((run, why))
+        for paths in found.values():
+            for path in paths:
+                path.unlink(missing_ok=True)
+        return rejected
+
+    def _check_completions(self, run: int, paths: list[Path]) -> str | None:
+        """Why a run's completions parts do not match their record, or None."""
+        if not paths:
+            return (
+                f"its {COMPLETIONS_FILE} rows ({COMPLETION_PART_PREFIX}{run:06d}-...) are missing"
+            )
+        if len(paths) > 1:
+            return f"{len(paths)} parts of its {COMPLETIONS_FILE} rows"
+        parsed = parse_part_name(paths[0].name, COMPLETION_PART_PREFIX)
+        if parsed is None:
+            return f"{paths[0].name}: no record of its rows and checksum"
+        data = paths[0].read_bytes()
+        if (
+            part_digest(self.fingerprint, self.cell.name, run, COMPLETIONS_HEADER, data)
+            == parsed[2]
+        ):
+            return None
+        lines = data.count(b"\n")
+        if lines != parsed[1]:
+            return f"{paths[0].name}: {lines} rows, expected {parsed[1]}"
+        return f"{paths[0].name}: checksum mismatch"
 
     def _check_part(
         self, path: Path, run: int, rows: int, digest: str, header: bytes | None
@@ -198,6 +260,19 @@ class CellOutput:
             )
         if not missing and (self.folder / FAILED_RUNS_FILE).exists():
             return f"{where} is whole but {FAILED_RUNS_FILE} is still beside it"
+        if self.task_mode and joined:
+            return self._completions_problem(record)
+        return None
+
+    def _completions_problem(self, record: dict) -> str | None:
+        """Why the cell's ``COMPLETIONS_FILE`` does not match the ledger's record."""
+        path = self.folder / COMPLETIONS_FILE
+        where = f"{self.cell.name}/{COMPLETIONS_FILE}" if self.cell.name else COMPLETIONS_FILE
+        if not path.exists():
+            return f"{where} is missing"
+        actual, size = path.stat().st_size, record.get("completions_bytes")
+        if actual != size:
+            return f"{where} is {actual} bytes, its record says {size}"
         return None
 
     @property

@@ -76,6 +76,10 @@ class WorkResult:
     storage: bool = False
     #: ``output.format`` of the part: ``csv`` or ``parquet``
     format: str = "csv"
+    #: task mode: the run's rows of ``tasks.csv`` (``COMPLETION_COLUMNS``, no header),
+    #: committed as a second part; once committed, that part's file name
+    completions: str | None = None
+    completions_part: str | None = None
 
 
 def _block_size(count: int, jobs: int, lockstep: bool, events_x_actors: int) -> int:

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.contract import (
+    COMPLETIONS_FILE,
     FAILED_RUNS_COLUMNS,
     FAILED_RUNS_FILE,
     PARTS_HEADER_FILE,
@@ -19,7 +20,7 @@ from analysis.contract import (
 )
 from mission import ledger
 from mission.study.errors import StudyIncomplete, os_error_text
-from mission.study.folder import CellOutput
+from mission.study.folder import COMPLETIONS_HEADER, CellOutput
 from mission.study.lock import FolderLock
 
 
@@ -185,10 +186,26 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
         "bytes": c.ledger_path.stat().st_size,
         "digest": combined.hexdigest()[:32],
     }
+    if c.task_mode:
+        record["completions_bytes"] = _join_completions(c, runs)
     ledger.atomic_write(c.record_path, json.dumps(record, indent=1) + "\n")
     if not missing:
         (c.folder / FAILED_RUNS_FILE).unlink(missing_ok=True)
         shutil.rmtree(c.parts, ignore_errors=True)
+
+
+def _join_completions(c: CellOutput, runs: list[int]) -> int:
+    """Join the runs' completions parts into ``COMPLETIONS_FILE``; its size in bytes."""
+    lacking = [r for r in runs if r not in c.completions]
+    if lacking:
+        # commit_part writes both parts of a run and verify_kept keeps none alone
+        raise FileNotFoundError(
+            errno.ENOENT, f"the {COMPLETIONS_FILE} rows of run {lacking[0]} are missing"
+        )
+    target = c.folder / COMPLETIONS_FILE
+    parts = [c.parts / c.completions[r] for r in runs]
+    ledger.concatenate(target, COMPLETIONS_HEADER.decode(), parts, compress=False)
+    return target.stat().st_size
 
 
 def _write_failures(c: CellOutput, report: StudyReport) -> None:

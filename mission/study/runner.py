@@ -159,6 +159,8 @@ def _run_study(
                 except OSError as exc:
                     raise disk_refused(report, os_error_text(exc)) from None
             c.verified[result.run] = result.part
+            if result.completions_part is not None:
+                c.completions[result.run] = result.completions_part
             _keep(report, result)
             report.runs_done += 1
             if on_progress:

@@ -10,13 +10,20 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-from analysis.contract import FLOAT_FORMAT, PARTS_DIR, PARTS_HEADER_FILE, TRACE_FILE, part_name
+from analysis.contract import (
+    FLOAT_FORMAT,
+    PARTS_DIR,
+    PARTS_HEADER_FILE,
+    TRACE_FILE,
+    completion_part_name,
+    part_name,
+)
 from mission import ledger, ledger_parquet
 from mission.actors import LOCATIONS
 from mission.config import Scenario
 from mission.engine.model import RequestModel
 from mission.engine.runner import run_runs
-from mission.study.folder import part_digest
+from mission.study.folder import COMPLETIONS_HEADER, part_digest
 from mission.study.plan import WorkItem, WorkResult
 from policies import registry
 
@@ -131,7 +138,15 @@ def _formatted(
         trace_csv,
         kept=kept,
         format=format,
+        completions=completion_rows(result.run, result.completions),
     )
+
+
+def completion_rows(run: int, completions: tuple | None) -> str | None:
+    """The run's lines of ``tasks.csv`` (``COMPLETION_COLUMNS``); None in study mode."""
+    if completions is None:
+        return None
+    return "".join(f"{run},{','.join(map(str, row))}\n" for row in completions)
 
 
 def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResult:
@@ -147,10 +162,25 @@ def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResul
         ledger.atomic_write(parts / PARTS_HEADER_FILE, header)
     if result.trace_csv is not None:
         ledger.atomic_write(folder / TRACE_FILE, result.trace_csv)
+    done = None
+    if result.completions is not None:
+        # before the ledger part, whose rename commits the run: a committed run always
+        # has its completions (a kill in between leaves a stray one, removed on resume)
+        lines = result.completions.encode()
+        check = part_digest(fingerprint, result.cell, result.run, COMPLETIONS_HEADER, lines)
+        done = completion_part_name(result.run, lines.count(b"\n"), check)
+        ledger.atomic_write(parts / done, lines)
     data = result.csv if isinstance(result.csv, bytes) else (result.csv or "").encode()
     digest = part_digest(fingerprint, result.cell, result.run, header, data)
     name = part_name(result.run, result.rows, digest, result.format)
     ledger.atomic_write(parts / name, data)
     return dataclasses.replace(
-        result, csv=None, header=None, trace_csv=None, written=True, part=name
+        result,
+        csv=None,
+        header=None,
+        trace_csv=None,
+        written=True,
+        part=name,
+        completions=None,
+        completions_part=done,
     )

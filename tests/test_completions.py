@@ -1,0 +1,258 @@
+"""Task mode: goals, tasks and subtasks completed per run, policy and robot (tasks.csv).
+
+Known answers by hand from fixed durations; invariants on real plans; the table
+travels through the study's parts, is verified on resume and joined beside the ledger.
+"""
+
+from __future__ import annotations
+
+import filecmp
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pytest
+from conftest import small_scenario
+
+from analysis.contract import COMPLETION_COLUMNS, COMPLETIONS_FILE, PARTS_DIR
+from mission.config import Scenario, load_scenario
+from mission.engine.kernel import OnlineDecisions
+from mission.engine.model import RequestModel, knowledge, make_selector
+from mission.engine.tasks import ENDS_GOAL, ENDS_NOTHING, ENDS_TASK, plan_ends, run_tasks
+from mission.engine.tasks import simulate_policy as simulate
+from mission.study import run_study
+from mission.world import run_seed
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+FIXED = {"duration_distribution": "fixed"}
+TEN_MINUTES = [
+    {"name": n, "duration_minutes": 10.0, "failure_probability": 0.0}
+    for n in ("navigate", "manipulate", "handle_sample")
+]
+PLAN = {
+    "goals": [
+        {
+            "name": "site",
+            "tasks": [
+                {"name": "drive", "subtasks": ["navigate"]},
+                {"name": "core", "subtasks": ["manipulate", "handle_sample"]},
+            ],
+        },
+        {"name": "home", "tasks": [{"name": "back", "subtasks": ["navigate"]}]},
+    ]
+}
+
+
+def tasks_scenario(**over: Any) -> Scenario:
+    data: dict[str, Any] = {
+        "failures": {"mode": "tasks", "robots": ["R1", "R2"]},
+        "subtasks": TEN_MINUTES,
+        "tasks": {"default": PLAN, **FIXED},
+        # 440 minutes, one tick a minute
+        "clock": {"duration_days": 440 / 1440, "hours_per_day": 24.0, "tick_minutes": 1.0},
+        "policies": ["random", "informed_static"],
+    }
+    data.update(over)
+    return small_scenario(**data)
+
+
+def log_of(scenario: Scenario, policy: int = 0, run: int = 0):
+    model = RequestModel(scenario)
+    seed = run_seed(scenario.seed, run)
+    told = knowledge(model, None)  # what an uninformed policy is told
+    decisions = OnlineDecisions(model, make_selector(scenario, model, policy, seed, told))
+    return simulate(scenario, model, seed, decisions)
+
+
+def test_plan_ends_mark_the_last_subtask_of_each_task_and_goal():
+    scenario = tasks_scenario()
+    plan = scenario.tasks.default
+    assert plan_ends(plan) == [ENDS_TASK, ENDS_NOTHING, ENDS_GOAL, ENDS_GOAL]
+    queue = tasks_scenario(tasks={"default": {"queue": ["navigate", "manipulate"]}}).tasks.default
+    assert plan_ends(queue) == [ENDS_NOTHING, ENDS_GOAL]
+
+
+def test_known_answer_without_failures():
+    # 10-minute subtasks, never failing, a 40-minute pass repeated over 440 minutes:
+    # subtasks end at 10, 20, ..., 440 (44: one ending at the horizon counts); drive at
+    # 10 + 40k (k = 0..10: 11), core and so goal site at 30 + 40k (11), back and goal
+    # home at 40 + 40k (11): 33 tasks, 22 goals
+    scenario = tasks_scenario()
+    assert scenario.clock.duration_ticks == 440
+    log = log_of(scenario)
+    assert log.helps == []
+    for robot in (0, 1):
+        assert log.counts(robot) == (44, 33, 22)
+    mine = [c for c in log.completions if c.robot == 0]
+    assert mine[-1].tick == 440 and mine[-1].task == "back"
+    assert [(c.tick, c.task, c.goal_done) for c in mine[:4]] == [
+        (10.0, "drive", False),
+        (30.0, "core", True),
+        (40.0, "back", True),
+        (50.0, "drive", False),
+    ]
+    assert [c.goal for c in mine[:3]] == ["site", "site", "home"]
+
+
+def test_known_answer_with_help_one_actor_two_robots():
+    # subtasks always fail, one crew member helps for a fixed 30 minutes: she helps R1
+    # 10-40, R2 40-70, R1 70-100, ... so R1 finishes a subtask at 40 + 60k and R2 at
+    # 70 + 60k; over 440 minutes each finishes 7, and with two subtasks per task and goal
+    # (a queue) completes 3 (R1 at 100, 220, 340; R2 at 130, 250, 370)
+    subtasks = [dict(s, failure_probability=1.0) for s in TEN_MINUTES]
+    scenario = tasks_scenario(
+        subtasks=subtasks,
+        actors={"crew": 1},
+        tasks={"default": {"queue": ["navigate", "manipulate"]}, **FIXED},
+        assistance={"duration": {"crew": {"distribution": "fixed", "mean_minutes": 30}}},
+    )
+    log = log_of(scenario)
+    assert log.counts(0) == (7, 3, 3) and log.counts(1) == (7, 3, 3)
+    assert [c.tick for c in log.completions] == [100, 130, 220, 250, 340, 370]
+    # a task completes when the help of its last subtask ends, never before
+    ends = {h["end"] for h in log.helps}
+    assert all(c.tick in ends for c in log.completions)
+
+
+def test_no_repeat_completes_the_plan_once():
+    log = log_of(tasks_scenario(tasks={"default": dict(PLAN, repeat=False), **FIXED}))
+    assert log.counts(0) == (4, 3, 2)
+
+
+def test_run_tasks_reports_every_policy_and_robot_in_order():
+    scenario = tasks_scenario()
+    result = run_tasks(scenario, 0)
+    assert [(p, r) for p, r, *_ in result.completions] == [
+        ("random", "R1"),
+        ("random", "R2"),
+        ("informed_static", "R1"),
+        ("informed_static", "R2"),
+    ]
+    assert {tuple(row[2:]) for row in result.completions} == {(44, 33, 22)}
+
+
+@pytest.fixture(scope="module")
+def traverse() -> Scenario:
+    # the policies that need no oracle's counts (log_of has none)
+    policies = [{"name": "random"}, {"name": "uninformed_static"}, {"name": "klempucb"}]
+    return load_scenario(SCENARIOS / "mars_traverse.yaml", {"runs": 2, "policies": policies})
+
+
+def test_invariants_on_the_traverse(traverse):
+    for run in range(2):
+        for policy in range(len(traverse.policies)):
+            log = log_of(traverse, policy, run)
+            for robot in range(2):
+                subtasks, tasks, goals = log.counts(robot)
+                assert 0 < goals <= tasks <= subtasks
+                # every subtask begun finished, but perhaps the last (cut by the horizon)
+                assert len(log.work[robot]) - 1 <= subtasks <= len(log.work[robot])
+
+
+def test_a_robot_never_kept_waiting_completes_at_least_as_much(traverse):
+    # common random numbers: a robot draws the same durations and failures in every
+    # world; without help time or light-time it resumes at once (actors are never
+    # held), so each of its subtasks ends no later than in a world where it waits
+    instant = traverse.model_copy(update={"assistance": None, "light_time": None})
+    for policy in range(len(traverse.policies)):
+        slow, fast = log_of(traverse, policy), log_of(instant, policy)
+        assert fast.helps and all(h["end"] == h["request"] for h in fast.helps)
+        for robot in range(2):
+            assert all(f >= s for f, s in zip(fast.counts(robot), slow.counts(robot), strict=True))
+        assert fast.counts(0) != slow.counts(0)  # the traverse's waits do cost work
+
+
+# --------------------------------------------------------------------------- the study
+
+
+def _study(out: Path, runs: int = 4, **kw: Any) -> Scenario:
+    scenario = tasks_scenario(
+        subtasks=[dict(s, failure_probability=0.3) for s in TEN_MINUTES],
+        assistance={"duration": {"crew": {"mean_minutes": 20}, "ground": {"mean_minutes": 10}}},
+        tasks={"default": PLAN},
+        runs=runs,
+    )
+    report = run_study(scenario, out, **kw)
+    assert report.ok, report
+    return scenario
+
+
+def test_the_study_writes_tasks_csv_beside_the_ledger(tmp_path):
+    scenario = _study(tmp_path / "a", jobs=2)
+    table = pd.read_csv(tmp_path / "a" / COMPLETIONS_FILE)
+    assert tuple(table.columns) == COMPLETION_COLUMNS
+    assert len(table) == 4 * 2 * 2  # runs x policies x robots
+    for run in range(4):
+        expected = run_tasks(scenario, run).completions
+        got = table[table["run"] == run].drop(columns="run").itertuples(index=False)
+        assert [tuple(row) for row in got] == list(expected)
+    assert not (tmp_path / "a" / PARTS_DIR).exists()
+    _study(tmp_path / "b", jobs=1)
+    assert filecmp.cmp(tmp_path / "a" / COMPLETIONS_FILE, tmp_path / "b" / COMPLETIONS_FILE)
+
+
+def test_study_mode_writes_no_tasks_csv(tmp_path):
+    assert run_study(small_scenario(runs=2), tmp_path, jobs=1).ok
+    assert not (tmp_path / COMPLETIONS_FILE).exists()
+
+
+def _interrupted(out: Path, after: int) -> None:
+    def stop(done: int, total: int) -> None:
+        if done == after:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        _study(out, jobs=1, on_progress=stop)
+
+
+def test_resume_keeps_the_table_byte_identical(tmp_path):
+    _study(tmp_path / "whole", jobs=1)
+    out = tmp_path / "cut"
+    _interrupted(out, 2)
+    assert len(list((out / PARTS_DIR).glob("tasks-*.csv"))) == 2
+    report = run_study(load_scenario(out / "scenario.resolved.yaml"), out, jobs=1, resume=True)
+    assert report.ok and report.runs_resumed == 2 and not report.rejected
+    for name in (COMPLETIONS_FILE, "ledger.csv"):
+        assert filecmp.cmp(out / name, tmp_path / "whole" / name, shallow=False)
+
+
+@pytest.mark.parametrize("damage", ["edit", "remove", "stray"])
+def test_resume_reruns_a_run_whose_completions_part_is_damaged(tmp_path, damage):
+    _study(tmp_path / "whole", jobs=1)
+    out = tmp_path / "cut"
+    _interrupted(out, 3)
+    parts = out / PARTS_DIR
+    (part,) = parts.glob("tasks-000001-*.csv")
+    if damage == "edit":
+        part.write_bytes(part.read_bytes().replace(b",R1,", b",R2,", 1))
+    elif damage == "remove":
+        part.unlink()
+    else:  # a kill between the two writes of run 3: its completions part alone
+        part.with_name(part.name.replace("000001", "000003")).write_bytes(part.read_bytes())
+    notices: list[str] = []
+    scenario = load_scenario(out / "scenario.resolved.yaml")
+    report = run_study(scenario, out, jobs=1, resume=True, on_notice=notices.append)
+    assert report.ok
+    if damage == "stray":
+        assert report.runs_resumed == 3 and not report.rejected
+    else:
+        why = "checksum mismatch" if damage == "edit" else "tasks.csv rows (tasks-000001-...)"
+        assert report.runs_resumed == 2 and [r for _, r, _ in report.rejected] == [1]
+        assert why in report.rejected[0][2] and "run 1: " in notices[0]
+    for name in (COMPLETIONS_FILE, "ledger.csv"):
+        assert filecmp.cmp(out / name, tmp_path / "whole" / name, shallow=False)
+
+
+def test_a_missing_or_changed_tasks_csv_is_not_a_finished_study(tmp_path):
+    scenario = _study(tmp_path, runs=2, jobs=1)
+    table = tmp_path / COMPLETIONS_FILE
+    before = table.read_bytes()
+    table.write_bytes(before[:-10])
+    report = run_study(scenario, tmp_path, jobs=1, resume=True)
+    assert report.runs_resumed == 0 and report.runs_done == 2  # rerun: parts were joined
+    assert table.read_bytes() == before
+    table.unlink()
+    notices: list[str] = []
+    run_study(scenario, tmp_path, jobs=1, resume=True, on_notice=notices.append)
+    assert notices == ["tasks.csv is missing; writing it again"]
+    assert table.read_bytes() == before
