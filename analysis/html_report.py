@@ -34,9 +34,9 @@ FIGURE_CAPTIONS = {
     "outcomes_over_time": "Reward, cost and share of requests sent to a sleeping or "
     "off-duty actor over mission time (95% CI over runs).",
     "actor_share": "Each actor's share of a policy's requests over mission time.",
-    "task_outcomes": "Task mode: robot idle hours, requests, wait, help, light-time delay "
-    "and share of requests sent to Earth (95% CI). Policies see different numbers of "
-    "events, so compare regret per event, not final regret.",
+    "task_outcomes": "Task mode: robot idle hours, requests, wait, help, light-time delay, "
+    "share of requests sent to Earth, and tasks and goals completed per run (95% CI). "
+    "Policies see different numbers of events, so compare regret per event, not final regret.",
     "drift_regret": "Regret per request over time with each change marked, and the rate in "
     "the 24 h before and after each change (95% CI).",
     "single_run": "One run's cumulative regret, choices of an asleep actor marked.",
@@ -254,6 +254,8 @@ def outcome_tables(report: Report, scenario: dict | None) -> list[str]:
             "horizons: use regret per event.</p>",
             table_html(means.reset_index()),
         ]
+    if report.task_mode:
+        out.append(completions_html(report))
     changes = drift_changes(scenario)
     if changes and digest.bins is not None:
         rates = change_rates(digest.bins, digest.bin_hours, changes)
@@ -263,6 +265,21 @@ def outcome_tables(report: Report, scenario: dict | None) -> list[str]:
             table_html(rates),
         ]
     return out
+
+
+def completions_html(report: Report) -> str:
+    """Task mode: tasks and goals completed per run per policy, or why they are not shown."""
+    from analysis.outcomes import COMPLETION_SUMMARY_COLUMNS
+
+    head = "<h2>Work completed</h2>"
+    if report.completions_note is not None:
+        return f"{head}<p>{esc(report.completions_note)}</p>"
+    return (
+        f"{head}<p>Subtasks, tasks and goals completed per run (summed over robots), means "
+        "over runs with 95% CI: a task is complete when its last subtask has finished "
+        "(help included), a goal when its last task has.</p>"
+        + table_html(report.summary[[POLICY, *COMPLETION_SUMMARY_COLUMNS]])
+    )
 
 
 def write_study_report(

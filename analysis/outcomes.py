@@ -8,7 +8,10 @@ sent to Earth (ground controllers) say what the choices cost the robots.
 
 Everything comes from the ledger's task-mode columns (docs/ledger.md), read a chunk
 at a time; the actors' kinds and the mission's length come from the folder's
-``scenario.resolved.yaml`` (read as plain YAML, not validated).
+``scenario.resolved.yaml`` (read as plain YAML, not validated). The work each policy
+got done (subtasks, tasks, goals completed) comes from the folder's ``tasks.csv``,
+checked before use: a folder without it (an older study) or with a damaged one still
+analyses, saying why the completions are not reported.
 """
 
 from __future__ import annotations
@@ -23,19 +26,26 @@ import yaml
 
 from analysis.contract import (
     ACTOR,
+    COMPLETION_COLUMNS,
+    COMPLETIONS_FILE,
     DELAY_HOURS,
     END_HOURS,
     EVENT,
+    GOALS_DONE,
     HELP_HOURS,
     POLICY,
     REGRET,
     REQUEST_HOURS,
     RESOLVED_SCENARIO_FILE,
+    ROBOT,
     RUN,
+    SUBTASKS_DONE,
     TASK_COLUMNS,
+    TASKS_DONE,
     WAIT_HOURS,
 )
 from analysis.load import ledger_file, read_ledger_chunks
+from analysis.runs import t_interval
 
 #: the columns task outcomes read
 OUTCOME_COLUMNS = (RUN, POLICY, EVENT, ACTOR, REGRET, REQUEST_HOURS, END_HOURS) + (
@@ -51,6 +61,22 @@ TASK_SUMMARY_COLUMNS = (
     "help_hours",
     "delay_hours",
     "earth_share",
+)
+#: what tasks.csv adds to a task-mode summary.csv, after TASK_SUMMARY_COLUMNS: per
+#: run (summed over robots), the mean over runs and, for tasks and goals, its t interval
+COMPLETION_SUMMARY_COLUMNS = (
+    "subtasks_per_run",
+    "tasks_per_run",
+    "tasks_ci_low",
+    "tasks_ci_high",
+    "goals_per_run",
+    "goals_ci_low",
+    "goals_ci_high",
+)
+#: why a task-mode folder's summary has no completions: it has no tasks.csv
+NOT_RECORDED = (
+    f"{COMPLETIONS_FILE} is absent (a study from before mission-sim recorded them): "
+    "tasks and goals completed are not recorded"
 )
 #: the caption of every task-mode table
 HORIZON_NOTE = (
@@ -157,12 +183,97 @@ def read_task_outcomes(folder: str | Path) -> pd.DataFrame | None:
     return task_outcomes(runs, hours, ground is not None)
 
 
-def with_task_outcomes(summary: pd.DataFrame, outcomes: pd.DataFrame | None) -> pd.DataFrame:
-    """The summary with the task-mode columns appended (unchanged in study mode)."""
+def with_task_outcomes(
+    summary: pd.DataFrame, outcomes: pd.DataFrame | None, completed: pd.DataFrame | None = None
+) -> pd.DataFrame:
+    """The summary with the task-mode columns appended (unchanged in study mode), and
+    ``completion_outcomes`` after them when there are any."""
     if outcomes is None:
         return summary
     merged = summary.merge(outcomes, on=POLICY, how="left", sort=False)
-    return merged[[*summary.columns, *TASK_SUMMARY_COLUMNS]]
+    columns = [*summary.columns, *TASK_SUMMARY_COLUMNS]
+    if completed is not None:
+        merged = merged.merge(completed, on=POLICY, how="left", sort=False)
+        columns += COMPLETION_SUMMARY_COLUMNS
+    return merged[columns]
+
+
+def completion_outcomes(table: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
+    """One row per policy (in ``table``'s order): COMPLETION_SUMMARY_COLUMNS, from a
+    checked ``tasks.csv`` (``read_completions``)."""
+    per_run = table.groupby([POLICY, RUN], sort=False)[
+        [SUBTASKS_DONE, TASKS_DONE, GOALS_DONE]
+    ].sum()
+    rows = []
+    for policy, group in per_run.groupby(level=0, sort=False):
+        row = {POLICY: str(policy), "subtasks_per_run": float(group[SUBTASKS_DONE].mean())}
+        for name, column in (("tasks", TASKS_DONE), ("goals", GOALS_DONE)):
+            mean, low, high = t_interval(group[column].to_numpy(), level)
+            row.update({f"{name}_per_run": mean, f"{name}_ci_low": low, f"{name}_ci_high": high})
+        rows.append(row)
+    return pd.DataFrame(rows, columns=[POLICY, *COMPLETION_SUMMARY_COLUMNS])
+
+
+def read_completions(
+    folder: str | Path, runs: Iterable[int], policies: Iterable[str]
+) -> tuple[pd.DataFrame | None, str | None]:
+    """``(tasks.csv, None)`` of a task-mode folder whose ledger holds ``runs`` and
+    ``policies``, or ``(None, why it is not used)``: absent (NOT_RECORDED), unreadable,
+    or breaking a rule of docs/ledger.md (counts whole and >= 0, goals <= tasks <=
+    subtasks, one row per run, policy and robot, the ledger's runs and policies)."""
+    path = Path(folder) / COMPLETIONS_FILE
+    if not path.is_file():
+        return None, NOT_RECORDED
+    try:
+        table = pd.read_csv(path, dtype={POLICY: str, ROBOT: str}, keep_default_na=False)
+        why = _completions_problem(table, set(runs), set(policies))
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        why = f"cannot be read as a table ({str(exc).splitlines()[0]})"
+    if why is None:
+        return table, None
+    return None, f"{path}: {why}; tasks and goals completed are not reported"
+
+
+def _completions_problem(table: pd.DataFrame, runs: set[int], policies: set[str]) -> str | None:
+    if tuple(table.columns) != COMPLETION_COLUMNS:
+        return f"columns {', '.join(map(str, table.columns))} (expected {', '.join(COMPLETION_COLUMNS)})"
+    if not len(table):
+        return "no rows"
+    counts = [RUN, SUBTASKS_DONE, TASKS_DONE, GOALS_DONE]
+    for column in counts:
+        values = pd.to_numeric(table[column], errors="coerce")
+        bad = ~(values >= 0) | (values != values.round())
+        if bad.any():
+            i = int(bad.to_numpy().argmax())
+            return f"line {i + 2}: {column} is {table[column].iloc[i]!r} (expected a whole number >= 0)"
+        table[column] = values.astype("int64")
+    order = (table[GOALS_DONE] > table[TASKS_DONE]) | (table[TASKS_DONE] > table[SUBTASKS_DONE])
+    if order.any():
+        i = int(order.to_numpy().argmax())
+        r = table.iloc[i]
+        return (
+            f"line {i + 2}: {r[GOALS_DONE]} goals, {r[TASKS_DONE]} tasks, {r[SUBTASKS_DONE]} "
+            "subtasks (expected goals <= tasks <= subtasks: a goal is done when its tasks are)"
+        )
+    twice = table.duplicated([RUN, POLICY, ROBOT])
+    if twice.any():
+        i = int(twice.to_numpy().argmax())
+        r = table.iloc[i]
+        return f"line {i + 2}: run {r[RUN]}, policy {r[POLICY]}, robot {r[ROBOT]} a second time"
+    have = set(table[RUN].tolist())
+    if have != runs:
+        extra = sorted(have - runs)
+        if extra:
+            return f"holds run(s) {_few(extra)}, which the ledger does not"
+        return f"lacks run(s) {_few(sorted(runs - have))} of the ledger"
+    unknown = sorted(set(table[POLICY]) - policies)
+    if unknown:
+        return f"policy {unknown[0]!r} is not one of the ledger's ({', '.join(sorted(policies))})"
+    return None
+
+
+def _few(values: list[int], most: int = 5) -> str:
+    return ", ".join(map(str, values[:most])) + (" ..." if len(values) > most else "")
 
 
 def format_hours(value: float) -> str:

@@ -11,7 +11,15 @@ import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
-from analysis.contract import ANOVA_COLUMNS, ANOVA_FILE, CELL, PAIRED_FILE, POLICY, SUMMARY_FILE
+from analysis.contract import (
+    ANOVA_COLUMNS,
+    ANOVA_FILE,
+    CELL,
+    PAIRED_FILE,
+    POLICY,
+    RUN,
+    SUMMARY_FILE,
+)
 from analysis.digest import StudyDigest, cell_digests, digest_frame, read_digest
 from analysis.labels import (
     DERIVED_COLUMNS,
@@ -22,7 +30,13 @@ from analysis.labels import (
 )
 from analysis.load import is_sweep, ledger_file
 from analysis.oneway import anova_per_event, lag1_autocorrelation
-from analysis.outcomes import HORIZON_NOTE, read_task_outcomes, with_task_outcomes
+from analysis.outcomes import (
+    HORIZON_NOTE,
+    completion_outcomes,
+    read_completions,
+    read_task_outcomes,
+    with_task_outcomes,
+)
 from analysis.paired import IDENTICAL, choose_reference, paired_csv, paired_table
 from analysis.stats import (
     ABSENT,
@@ -75,6 +89,10 @@ class Report:
     paired_reference_why: str = ""
     # Task mode only: the summary's task columns (analysis.outcomes) are in `summary`.
     task_mode: bool = False
+    # Task mode: the folder's checked tasks.csv (its means are in `summary`), or None
+    # and why (absent from an older study, damaged) in `completions_note`.
+    completions: pd.DataFrame | None = field(default=None, repr=False)
+    completions_note: str | None = None
 
     def statistics_files(self) -> dict[str, str]:
         """File name -> text of the statistics files beside summary.csv (a study only)."""
@@ -143,7 +161,13 @@ def analyze(
     folder = path if path.is_dir() else path.parent
     # task outcomes need columns the digest does not keep; task ledgers are small
     task = read_task_outcomes(path) if _has_ledger(path) else None
-    summary = with_task_outcomes(summary, task)
+    completions, note, completed = None, None, None
+    if task is not None:
+        completions, note = read_completions(
+            folder, runs[RUN].astype(int).unique(), runs[POLICY].astype(str).unique()
+        )
+        completed = completion_outcomes(completions, level) if completions is not None else None
+    summary = with_task_outcomes(summary, task, completed)
     paired_ref, why = choose_reference(runs, reference)
     return Report(
         kind="study",
@@ -161,6 +185,8 @@ def analyze(
         paired_reference=paired_ref,
         paired_reference_why=why,
         task_mode=task is not None,
+        completions=completions,
+        completions_note=note,
     )
 
 
@@ -317,6 +343,29 @@ def _task_table(summary: pd.DataFrame) -> Table:
     return table
 
 
+def _completions_table(summary: pd.DataFrame) -> Table:
+    table = Table(
+        title="Task mode: work completed per run (summed over robots; means over runs)",
+        caption="a task is complete when its last subtask has finished (help included), "
+        "a goal when its last task has",
+    )
+    table.add_column("policy", no_wrap=True)
+    for name in ("subtasks", "tasks", "95% CI", "goals", "95% CI"):
+        table.add_column(name, justify="right", no_wrap=True)
+    for row in summary.sort_values("tasks_per_run", ascending=False, kind="stable").itertuples(
+        index=False
+    ):
+        table.add_row(
+            str(row.policy),
+            _num(row.subtasks_per_run, 5),
+            _num(row.tasks_per_run, 5),
+            f"{_num(row.tasks_ci_low, 5)}-{_num(row.tasks_ci_high, 5)}",
+            _num(row.goals_per_run, 5),
+            f"{_num(row.goals_ci_low, 5)}-{_num(row.goals_ci_high, 5)}",
+        )
+    return table
+
+
 def anova_lines(report: Report) -> list[str]:
     """The two ANOVAs, each with its unit of observation."""
     lines = []
@@ -448,6 +497,10 @@ def render(report: Report, console: Console | None = None) -> None:
         console.print(_summary_table(report.summary, report.letters, "Policies ranked by regret"))
         if report.task_mode:
             console.print(_task_table(report.summary))
+            if report.completions_note is not None:
+                console.print(report.completions_note, style="yellow", markup=False)
+            else:
+                console.print(_completions_table(report.summary))
         if report.paired is not None and len(report.paired):
             console.print(
                 paired_rich_table(

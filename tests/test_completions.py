@@ -7,6 +7,7 @@ travels through the study's parts, is verified on resume and joined beside the l
 from __future__ import annotations
 
 import filecmp
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,11 @@ import pandas as pd
 import pytest
 from conftest import small_scenario
 
+import analysis
 from analysis.contract import COMPLETION_COLUMNS, COMPLETIONS_FILE, PARTS_DIR
+from analysis.figures import with_completions
+from analysis.outcomes import COMPLETION_SUMMARY_COLUMNS, NOT_RECORDED, completion_outcomes
+from mission.cli import main
 from mission.config import Scenario, load_scenario
 from mission.engine.kernel import OnlineDecisions
 from mission.engine.model import RequestModel, knowledge, make_selector
@@ -256,3 +261,110 @@ def test_a_missing_or_changed_tasks_csv_is_not_a_finished_study(tmp_path):
     run_study(scenario, tmp_path, jobs=1, resume=True, on_notice=notices.append)
     assert notices == ["tasks.csv is missing; writing it again"]
     assert table.read_bytes() == before
+
+
+# --------------------------------------------------------------------------- the analysis
+
+
+def test_completion_outcomes_known_answer():
+    # policy p: run 0 completes 3 + 1 tasks (2 goals), run 1 completes 6 (3 goals):
+    # mean 5 tasks, t(0.975, 1) x sd (sqrt 2) / sqrt 2 = 12.706 either side
+    table = pd.DataFrame(
+        [(0, "p", "R1", 9, 3, 2), (0, "p", "R2", 2, 1, 0), (1, "p", "R1", 12, 6, 3)],
+        columns=COMPLETION_COLUMNS,
+    )
+    (row,) = completion_outcomes(table).to_dict("records")
+    assert row["subtasks_per_run"] == pytest.approx(11.5)
+    assert row["tasks_per_run"] == pytest.approx(5.0)
+    assert row["tasks_ci_high"] - 5.0 == pytest.approx(12.7062, abs=1e-4)
+    assert (row["goals_per_run"], row["goals_ci_low"]) == pytest.approx((2.5, 2.5 - 6.3531), 1e-4)
+    merged = with_completions(
+        pd.DataFrame({"policy": ["p", "p"], "run": [1, 0], "events": [4, 5]}), table
+    )
+    assert merged["tasks_done"].tolist() == [6, 4] and merged["goals_done"].tolist() == [3, 2]
+
+
+@pytest.fixture(scope="module")
+def analysed(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("analysed")
+    _study(out, runs=3, jobs=1)
+    return out
+
+
+def _copy(folder: Path, into: Path) -> Path:
+    shutil.copytree(folder, into, ignore=shutil.ignore_patterns(".lock", "figures"))
+    return into
+
+
+def test_analyze_reports_tasks_and_goals_per_run(analysed, tmp_path, capsys):
+    folder = _copy(analysed, tmp_path / "a")
+    report = analysis.analyze(folder)
+    table = pd.read_csv(folder / COMPLETIONS_FILE)
+    per_run = table.groupby(["policy", "run"])["tasks_done"].sum()
+    summary = report.summary.set_index("policy")
+    for policy in ("random", "informed_static"):
+        assert summary.loc[policy, "tasks_per_run"] == pytest.approx(per_run[policy].mean())
+    assert report.completions_note is None
+    assert main(["analyze", str(folder)]) == 0
+    printed = capsys.readouterr().out
+    assert "work completed per run" in printed
+    assert (folder / "figures" / "task_outcomes.png").is_file()
+    page = (folder / "report.html").read_text()
+    assert "Work completed" in page and "tasks_ci_low" in page
+    written = pd.read_csv(folder / "summary.csv")
+    assert set(COMPLETION_SUMMARY_COLUMNS) <= set(written.columns)
+
+
+def test_a_folder_without_tasks_csv_still_analyses_and_says_so(analysed, tmp_path, capsys):
+    folder = _copy(analysed, tmp_path / "old")
+    (folder / COMPLETIONS_FILE).unlink()
+    report = analysis.analyze(folder)
+    assert report.completions_note == NOT_RECORDED and report.completions is None
+    assert "tasks_per_run" not in report.summary and "idle_hours" in report.summary
+    assert main(["analyze", str(folder), "--overwrite"]) == 0
+    out = capsys.readouterr().out
+    assert "tasks.csv is absent" in " ".join(out.split())
+    assert "not recorded" in (folder / "report.html").read_text()
+
+
+def _edit(old: bytes, new: bytes):
+    return lambda data: data.replace(old, new, 1)
+
+
+@pytest.mark.parametrize(
+    ("damage", "why"),
+    [
+        (
+            _edit(b"goals_done\n", b"goals\n"),
+            "columns run, policy, robot, subtasks_done, tasks_done, goals",
+        ),
+        (lambda d: d.replace(b"\n0,random,R1,", b"\n0,random,R1,x", 1), "line 2: subtasks_done is"),
+        (lambda d: d[: d.index(b"\n") + 1], "no rows"),
+        (lambda d: d + d.split(b"\n")[1] + b"\n", "a second time"),
+        (lambda d: d.replace(b"\n2,", b"\n7,"), "holds run(s) 7, which the ledger does not"),
+        (
+            lambda d: b"\n".join(x for x in d.split(b"\n") if not x.startswith(b"2,")),
+            "lacks run(s) 2",
+        ),
+        (lambda d: d.replace(b"\n0,random,", b"\n0,randomised,", 1), "policy 'randomised'"),
+        (lambda d: b"\xff\xfe\x00garbage", "cannot be read as a table"),
+    ],
+)
+def test_a_damaged_tasks_csv_is_named_and_left_out(analysed, tmp_path, damage, why):
+    folder = _copy(analysed, tmp_path / "bad")
+    path = folder / COMPLETIONS_FILE
+    path.write_bytes(damage(path.read_bytes()))
+    report = analysis.analyze(folder)
+    assert report.completions is None and "tasks_per_run" not in report.summary
+    assert why in report.completions_note and str(path) in report.completions_note
+
+
+def test_goals_above_tasks_are_refused_at_their_line(analysed, tmp_path):
+    folder = _copy(analysed, tmp_path / "order")
+    path = folder / COMPLETIONS_FILE
+    lines = path.read_text().splitlines(keepends=True)
+    run, policy, robot, subtasks, tasks, _ = lines[3].strip().split(",")
+    lines[3] = f"{run},{policy},{robot},{subtasks},{tasks},{int(tasks) + 1}\n"
+    path.write_text("".join(lines))
+    note = analysis.analyze(folder).completions_note
+    assert f"line 4: {int(tasks) + 1} goals, {tasks} tasks" in note

@@ -11,9 +11,22 @@ LEDGER_DOC = Path(__file__).resolve().parents[1] / "docs" / "ledger.md"
 ROW = re.compile(r"^\| `([^`]+)` \| (\w+) \|")
 
 
-def documented_columns() -> list[tuple[str, str]]:
-    """(column, type) of every row of docs/ledger.md's column tables, in page order."""
-    return [m.groups() for m in map(ROW.match, LEDGER_DOC.read_text().splitlines()) if m]
+#: the heading of docs/ledger.md's section on tasks.csv, whose table is not the ledger's
+COMPLETIONS_SECTION = "## Work completed (`tasks.csv`"
+
+
+def documented_columns(completions: bool = False) -> list[tuple[str, str]]:
+    """(column, type) of every row of docs/ledger.md's ledger column tables (or, with
+    ``completions``, of its tasks.csv table), in page order."""
+    ledger, _, tasks = LEDGER_DOC.read_text().partition(COMPLETIONS_SECTION)
+    text = tasks.split("\n## ")[0] if completions else ledger
+    return [m.groups() for m in map(ROW.match, text.splitlines()) if m]
+
+
+def test_docs_list_the_tasks_csv_columns_in_order_with_their_types():
+    expected = [(c, contract.COMPLETION_TYPES[c]) for c in contract.COMPLETION_COLUMNS]
+    assert documented_columns(completions=True) == expected
+    assert f"`{contract.COMPLETIONS_FILE}`" in LEDGER_DOC.read_text()
 
 
 def test_docs_list_the_contract_columns_in_order_with_their_types():

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from analysis.contract import CELL, RESOLVED_SCENARIO_FILE
+from analysis.contract import CELL, POLICY, RESOLVED_SCENARIO_FILE, RUN
 from analysis.digest import StudyDigest, cell_digests, digest_frame, read_digest
 from analysis.figures.common import LEVEL, Change, Styles, save
 from analysis.figures.outcomes import (
@@ -24,6 +24,7 @@ from analysis.figures.outcomes import (
     outcomes_over_time,
     task_outcomes,
     task_table,
+    with_completions,
 )
 from analysis.figures.regret import (
     crossover_figure,
@@ -44,6 +45,7 @@ from analysis.figures.sweep import (
 from analysis.figures.trace import actor_trace
 from analysis.labels import cell_labels, label_styles
 from analysis.load import is_sweep, load_trace, trace_file
+from analysis.outcomes import read_completions
 from analysis.paired import choose_reference, write_paired_figure
 from analysis.stats import (
     DEFAULT_POLICY,
@@ -87,6 +89,7 @@ __all__ = [
     "task_outcomes",
     "task_table",
     "tick_labels_overlap",
+    "with_completions",
     "write_figures",
 ]
 
@@ -118,8 +121,10 @@ def study_figures(
     scenario: dict,
     result=None,
     pairs=None,
+    completions: pd.DataFrame | None = None,
 ) -> list[Path]:
-    """Every figure of one study from its digest (and its ANOVA and Tukey, if known)."""
+    """Every figure of one study from its digest (and its ANOVA and Tukey, if known;
+    ``completions``: its checked tasks.csv, task mode only)."""
     styles = Styles([str(p) for p in digest.runs["policy"].cat.categories])
     changes = drift_changes(scenario)
     paths = cumulative_regret(digest.curves, out, cross, styles, changes=changes)
@@ -134,7 +139,7 @@ def study_figures(
         paths += actor_share(digest.actors, width, out, changes)
     if digest.tasks is not None and len(digest.tasks):
         table = task_table(digest.tasks, digest.actor_runs, earth_actors(scenario))
-        paths += task_outcomes(table, out, styles)
+        paths += task_outcomes(with_completions(table, completions), out, styles)
     if changes and digest.bins is not None and len(digest.bins):
         paths += drift_regret(digest.bins, width, changes, out, styles)
     return paths
@@ -170,7 +175,10 @@ def write_figures(
     cross = report.crossover if report is not None else None
     if cross is None or (cross.policy, cross.reference, cross.z) != (policy, reference, z):
         cross = crossover(digest.curves, policy, reference, z)
-    paths = study_figures(digest, out, cross, scenario, result, pairs)
+    completions = (
+        report.completions if report is not None else study_completions(result_dir, digest)
+    )
+    paths = study_figures(digest, out, cross, scenario, result, pairs, completions)
     # chosen as analyze() chooses it for paired.csv and the printed table, from this
     # call's reference (a report made for another pair is not reused for this one)
     paired_reference = choose_reference(digest.runs, reference)[0]
@@ -180,6 +188,16 @@ def write_figures(
     if result_dir.is_dir() and trace_file(result_dir) is not None:
         paths += actor_trace(load_trace(result_dir), out)
     return paths
+
+
+def study_completions(folder: Path, digest: StudyDigest) -> pd.DataFrame | None:
+    """A task-mode folder's checked tasks.csv (None: study mode, absent or damaged)."""
+    if digest.tasks is None or not folder.is_dir():
+        return None
+    runs = digest.runs
+    return read_completions(
+        folder, runs[RUN].astype(int).unique(), runs[POLICY].astype(str).unique()
+    )[0]
 
 
 def _sweep_figures(
@@ -198,7 +216,13 @@ def _sweep_figures(
         curves.append(digest.curves)
         if cells:
             folder = result_dir / str(cell[CELL])
-            paths += study_figures(digest, folder / "figures", cross, read_scenario(folder))
+            paths += study_figures(
+                digest,
+                folder / "figures",
+                cross,
+                read_scenario(folder),
+                completions=study_completions(folder, digest),
+            )
     table = pd.DataFrame(rows)
     # A sweep over anything but the counts has nothing to plot against them.
     factors = varying_factors(table)

@@ -19,11 +19,13 @@ from analysis.contract import (
     ASLEEP,
     COST,
     DELAY_HOURS,
+    GOALS_DONE,
     HELP_HOURS,
     POLICY,
     REGRET,
     REWARD,
     RUN,
+    TASKS_DONE,
     WAIT_HOURS,
 )
 from analysis.figures.common import (
@@ -174,6 +176,19 @@ def task_table(
     return out
 
 
+def with_completions(table: pd.DataFrame, completions: pd.DataFrame | None) -> pd.DataFrame:
+    """``task_table`` with each (policy, run)'s tasks and goals completed, summed over
+    robots, from a checked ``tasks.csv`` (``analysis.outcomes.read_completions``)."""
+    if completions is None:
+        return table
+    sums = completions.groupby([POLICY, RUN])[[TASKS_DONE, GOALS_DONE]].sum()
+    index = pd.MultiIndex.from_arrays([table[POLICY].astype(str), table[RUN].astype(int)])
+    out = table.copy()
+    for column in (TASKS_DONE, GOALS_DONE):
+        out[column] = sums[column].reindex(index).to_numpy()
+    return out
+
+
 _TASK_PANELS = (
     ("idle_hours", "robot idle hours per run\n(end - request, summed)"),
     ("events", "requests per run"),
@@ -181,6 +196,8 @@ _TASK_PANELS = (
     (HELP_HOURS, "help per request (h)"),
     (DELAY_HOURS, "light-time delay\nper request (h)"),
     ("earth_share", "share of requests\nsent to Earth"),
+    (TASKS_DONE, "tasks completed per run\n(summed over robots)"),
+    (GOALS_DONE, "goals completed per run\n(summed over robots)"),
 )
 
 
@@ -190,8 +207,9 @@ def task_outcomes(
     styles: Styles | None = None,
     name: str = "task_outcomes",
 ) -> list[Path]:
-    """Task mode: idle hours, requests, wait, help, light-time delay and Earth share per
-    policy (means over runs, 95% t intervals)."""
+    """Task mode: idle hours, requests, wait, help, light-time delay, Earth share and,
+    when ``table`` has them (``with_completions``), tasks and goals completed per policy
+    (means over runs, 95% t intervals)."""
     panels = [(c, label) for c, label in _TASK_PANELS if c in table.columns]
     order = _policies(table)
     styles = styles or Styles(order)
@@ -217,7 +235,8 @@ def task_outcomes(
     for ax in axes[len(panels) :]:
         ax.set_visible(False)
     runs = table[RUN].nunique()
-    fig.suptitle(f"Task mode: robot time and where requests go ({runs} runs, {LEVEL:.0%} CI)")
+    what = "robot time, where requests go" + (", work done" if TASKS_DONE in table.columns else "")
+    fig.suptitle(f"Task mode: {what} ({runs} runs, {LEVEL:.0%} CI)")
     fig.tight_layout()
     return save(fig, Path(out_dir), name)
 
@@ -365,4 +384,5 @@ __all__ = [
     "outcomes_over_time",
     "task_outcomes",
     "task_table",
+    "with_completions",
 ]
