@@ -368,3 +368,15 @@ def test_goals_above_tasks_are_refused_at_their_line(analysed, tmp_path):
     path.write_text("".join(lines))
     note = analysis.analyze(folder).completions_note
     assert f"line 4: {int(tasks) + 1} goals, {tasks} tasks" in note
+
+
+def test_a_task_mode_study_is_joined_before_run_study_returns(tmp_path, monkeypatch):
+    # its analysis reads the ledger's task columns and tasks.csv from disk at once
+    from mission.study import StudyReport
+
+    def background(self, lock):
+        pytest.fail("a task-mode study's parts were joined in the background")
+
+    monkeypatch.setattr(StudyReport, "join_in_background", background)
+    _study(tmp_path, runs=2, jobs=1, background=True)
+    assert (tmp_path / COMPLETIONS_FILE).is_file() and (tmp_path / "ledger.csv").is_file()

@@ -55,8 +55,8 @@ def run_study(
     ``executor`` (any ``concurrent.futures.Executor``) overrides ``jobs``; the
     default is a process pool with one worker per core (``jobs``). ``keep`` names
     ledger columns to hand back in memory as well (``StudyReport.take_kept``), as
-    long as they fit in KEEP_BYTES. With ``background``, the parts are joined into
-    the ledger in a thread after return: call ``StudyReport.wait()`` before reading it,
+    long as they fit in KEEP_BYTES. With ``background`` (ignored in task mode), the
+    parts are joined into the ledger in a thread after return: call ``StudyReport.wait()`` before reading it,
     or ``StudyReport.check()`` to also confirm each ledger matches its manifest.
     ``on_notice`` hears what the user should know at once (kept parts that failed
     verification and are rerun). Raises StudyIncomplete when the disk refuses a
@@ -117,6 +117,10 @@ def _run_study(
         ) from None
 
     jobs = jobs or os.cpu_count() or 1
+    if any(c.task_mode for c in outputs):
+        # a task-mode analysis reads the joined ledger and tasks.csv from disk (the kept
+        # columns lack the task columns), so it must not start before they are written
+        background = False
     pending = WorkPlan()
     report = StudyReport(out, outputs, runs_total=sum(c.cell.scenario.runs for c in outputs))
     if keep and sum(kept_bytes_estimate(c.cell.scenario, keep) for c in outputs) > KEEP_BYTES:
