@@ -308,7 +308,8 @@ def test_analyze_reports_tasks_and_goals_per_run(analysed, tmp_path, capsys):
     assert main(["analyze", str(folder)]) == 0
     printed = capsys.readouterr().out
     assert "work completed per run" in printed
-    assert (folder / "figures" / "task_outcomes.png").is_file()
+    figure = (folder / "figures" / "task_outcomes.svg").read_text()
+    assert "tasks completed per run" in figure and "goals completed per run" in figure
     page = (folder / "report.html").read_text()
     assert "Work completed" in page and "tasks_ci_low" in page
     written = pd.read_csv(folder / "summary.csv")
@@ -325,6 +326,7 @@ def test_a_folder_without_tasks_csv_still_analyses_and_says_so(analysed, tmp_pat
     out = capsys.readouterr().out
     assert "tasks.csv is absent" in " ".join(out.split())
     assert "not recorded" in (folder / "report.html").read_text()
+    assert "tasks completed per run" not in (folder / "figures" / "task_outcomes.svg").read_text()
 
 
 def _edit(old: bytes, new: bytes):

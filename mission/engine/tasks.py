@@ -142,8 +142,8 @@ class TaskLog:
 
 
 def plan_ends(plan: Plan) -> list[int]:
-    """Per step of ``plan.steps()``: ENDS_NOTHING, or ENDS_TASK / ENDS_GOAL when finishing it completes
-    its task / its task and goal (by position: names may repeat)."""
+    """Per step of ``plan.steps()``: ENDS_NOTHING, or ENDS_TASK / ENDS_GOAL when
+    finishing it completes its task / its task and goal (by position: names may repeat)."""
     goals = (
         [[len(plan.queue)]]
         if plan.queue is not None

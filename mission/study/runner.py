@@ -56,8 +56,9 @@ def run_study(
     default is a process pool with one worker per core (``jobs``). ``keep`` names
     ledger columns to hand back in memory as well (``StudyReport.take_kept``), as
     long as they fit in KEEP_BYTES. With ``background`` (ignored in task mode), the
-    parts are joined into the ledger in a thread after return: call ``StudyReport.wait()`` before reading it,
-    or ``StudyReport.check()`` to also confirm each ledger matches its manifest.
+    parts are joined into the ledger in a thread after return: call
+    ``StudyReport.wait()`` before reading it, or ``StudyReport.check()`` to also
+    confirm each ledger matches its manifest.
     ``on_notice`` hears what the user should know at once (kept parts that failed
     verification and are rerun). Raises StudyIncomplete when the disk refuses a
     write (full, over quota, over the file-size limit): what was committed is kept.
