@@ -120,12 +120,12 @@ class LedgerFormatter:
 
     def rows(self, columns: dict) -> str:
         """The rows of one run as CSV text, without header."""
-        text = self._format(columns)[0]
+        text = self._format(columns)
         return text.decode() if isinstance(text, bytes) else text
 
     def rows_bytes(self, columns: dict) -> bytes:
         """``rows`` encoded as UTF-8, as the ledger's part files hold them."""
-        text = self._format(columns)[0]
+        text = self._format(columns)
         return text if isinstance(text, bytes) else text.encode()
 
     def rows_and_read_back(self, columns: dict, keep: Iterable[str]) -> tuple[bytes, dict]:
@@ -134,20 +134,25 @@ class LedgerFormatter:
         The analysis of a study that just ran can then skip parsing the ledger it
         wrote (``read_back``).
         """
-        rows, fields = self._format(columns)
         wanted = set(keep)
-        kept = read_back({k: f for k, f in fields.items() if k in wanted}, columns)
-        return (rows if isinstance(rows, bytes) else rows.encode()), kept
+        if self._arrow is not None:
+            rows, fields = self._format_arrow(columns)
+            kept = {
+                k: _exact(k, columns) if f.parsed is None else f.parsed
+                for k, f in fields.items()
+                if k in wanted
+            }
+            return rows, kept
+        text, done = self._format_python(columns)
+        return text.encode(), read_back({k: f for k, f in done.items() if k in wanted}, columns)
 
-    def _format(self, columns: dict) -> tuple[str | bytes, dict[str, tuple[Any, np.ndarray]]]:
-        labels = columns.get("_labels", {})
-        # pyarrow refuses a field that needs quotes; such a label (never a valid name)
-        # is written unquoted by the Python formatter, as it always was
-        if self._arrow is not None and not any(
-            ledger_text.quotable(t) for v in labels.values() for t in v
-        ):
-            return self._arrow.format(columns, column_order(columns), {OBSERVED_REWARD: REWARD})
-        return self._format_python(columns)
+    def _format(self, columns: dict) -> str | bytes:
+        if self._arrow is not None:
+            return self._format_arrow(columns)[0]
+        return self._format_python(columns)[0]
+
+    def _format_arrow(self, columns: dict) -> tuple[bytes, dict]:
+        return self._arrow.format(columns, column_order(columns), {OBSERVED_REWARD: REWARD})
 
     def _format_python(self, columns: dict) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
         labels = columns.get("_labels", {})
@@ -197,7 +202,7 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 def read_back(fields: dict[str, tuple[np.ndarray, np.ndarray]], columns: dict) -> dict:
-    """What ``pandas.read_csv`` makes of formatted columns, without the text.
+    """What ``pandas.read_csv`` makes of the Python formatter's columns, without the text.
 
     Floats are parsed from their formatted text (ten significant digits, not the
     full value), by pandas' own parser, once per distinct field; labels stay codes
@@ -206,54 +211,28 @@ def read_back(fields: dict[str, tuple[np.ndarray, np.ndarray]], columns: dict) -
     labels = columns.get("_labels", {})
     out: dict = {}
     floats = [k for k in fields if k not in labels and np.asarray(columns[k]).dtype.kind == "f"]
-    # columns may share one set of distinct texts (the Arrow formatter's floats): the
-    # fields their rows use are parsed once, and no others
-    sharing: dict[int, list[str]] = {}
+    chunks = []  # (column, distinct fields it uses, each row's among them, their lines)
     for k in floats:
-        sharing.setdefault(id(fields[k][0]), []).append(k)
-    chunks = []
-    for names in sharing.values():
-        used, inverse = np.unique(
-            np.concatenate([np.asarray(fields[k][1]) for k in names]), return_inverse=True
-        )
-        chunks.append((names, used, inverse, _lines(_take(fields[names[0]][0], used))))
-    if any(len(used) for _, used, _, _ in chunks):
-        numbers = (
-            pd.read_csv(
-                io.BytesIO(b"".join(text for *_, text in chunks)), header=None, dtype=np.float64
-            )
-            .iloc[:, 0]
-            .to_numpy()
-        )
+        used, inverse = np.unique(fields[k][1], return_inverse=True)
+        lines = "".join(t + "\n" for t in fields[k][0][used].tolist())
+        chunks.append((k, len(used), inverse, lines))
+    if any(lines for *_, lines in chunks):
+        source = io.StringIO("".join(lines for *_, lines in chunks))
+        numbers = pd.read_csv(source, header=None, dtype=np.float64).iloc[:, 0].to_numpy()
     start = 0
-    for names, used, inverse, _ in chunks:
-        values = numbers[start : start + len(used)] if len(used) else np.empty(0)
-        start += len(used)
-        at = 0
-        for k in names:
-            rows = len(fields[k][1])
-            out[k] = values[inverse[at : at + rows]]
-            at += rows
-    for k in fields:
-        if k in labels:
-            out[k] = (_compact(np.asarray(columns[k])), tuple(labels[k]))
-        elif k not in out:
-            values = np.asarray(columns[k])
-            out[k] = _compact(values) if values.dtype.kind in "iu" else values
-    return {k: out[k] for k in fields}
+    for k, used, inverse, _ in chunks:
+        out[k] = numbers[start : start + used][inverse] if used else np.empty(0)
+        start += used
+    return {k: out[k] if k in out else _exact(k, columns) for k in fields}
 
 
-def _take(text: Any, index: np.ndarray) -> Any:
-    if isinstance(text, np.ndarray):
-        return text[index]
-    return text.take(index)
-
-
-def _lines(text: Any) -> bytes:
-    """Distinct fields (a list of str, or an Arrow string array) one a line."""
-    if isinstance(text, np.ndarray):
-        return "".join(t + "\n" for t in text.tolist()).encode()
-    return ledger_text.lines(text)
+def _exact(name: str, columns: dict) -> Any:
+    """A column that is not a float as its reader gets it: labels as (codes, labels)."""
+    values = np.asarray(columns[name])
+    labels = columns.get("_labels", {})
+    if name in labels:
+        return (_compact(values), tuple(labels[name]))
+    return _compact(values) if values.dtype.kind in "iu" else values
 
 
 def to_csv_text(columns: dict, header: bool) -> str:

@@ -1,120 +1,78 @@
-"""The ledger's CSV text built column by column in numpy and written by pyarrow.
+"""The ledger's CSV text built in numpy and assembled by one pyarrow ``take``.
 
 ``mission.ledger.LedgerFormatter`` uses this when pyarrow is installed. Python's
 ``'%.10g' % value`` costs about 0.3 us a value and joining the fields row by row
-about as much again per field; here each distinct float is formatted by array
-arithmetic (a value whose rounding numpy cannot decide safely is handed to Python)
-and ``pyarrow.csv.write_csv`` assembles the rows in C++. The bytes are those of
-``DataFrame.to_csv(float_format="%.10g")`` (tests compare the two on random frames).
+about as much again per field. Here each distinct float is formatted by array
+arithmetic into a fixed-width slot (a value whose rounding numpy cannot decide
+safely is handed to Python), every distinct field's text ends in a comma, and a
+run's rows are one ``take`` of those texts in row-major order: the taken array's
+data buffer is the CSV text once each row's last comma is made a newline. The
+bytes are those of ``DataFrame.to_csv(float_format="%.10g")`` (tests compare the
+two on random frames).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-import pyarrow.csv as pa_csv
 
 from analysis.contract import FLOAT_FORMAT
 
 DIGITS = 10  # FLOAT_FORMAT's precision, %.10g
 _POW10 = 10.0 ** np.arange(23)  # exact doubles: every power of ten up to 1e22 is one
-_IPOW10 = 10 ** np.arange(DIGITS, dtype=np.int64)
-_WRITE = pa_csv.WriteOptions(include_header=False, quoting_style="none", batch_size=1 << 16)
-
-# A value's text is taken from a row of `source` (sign, the ten digits of its rounded
-# mantissa, constant characters, the exponent's sign and digits) through one of the
-# templates below, then the characters it does not have are masked out: the sign
-# of a positive value, trailing zero digits and the point before them, a third
-# exponent digit below 1e100.
-_SIGN, _DOT, _ZERO, _E, _ESIGN, _EXP = 10, 11, 12, 13, 14, 15
-_WIDTH = 17  # sign, d . ddddddddd e +ddd
-_NONE = -1  # template slot unused
-_ALWAYS = 0  # slot needs digit 0, which every value has
-
-
-def _templates() -> tuple[np.ndarray, np.ndarray]:
-    """Per style (fixed with exponent -4 .. 9, then exponential): source column and need.
-
-    A slot's need is the index of the significant digit it requires (shown only if
-    the value has that many significant digits): a digit needs itself, the point
-    needs the digit after it; -2 marks the sign, -3 the third exponent digit.
-    """
-    columns = np.full((15, _WIDTH), _ZERO, dtype=np.intp)
-    needs = np.full((15, _WIDTH), _NONE, dtype=np.intp)
-
-    def put(style: int, slots: list[tuple[int, int]]) -> None:
-        slots = [(_SIGN, -2), *slots]
-        for j, (column, need) in enumerate(slots):
-            columns[style, j], needs[style, j] = column, need
-
-    for exponent in range(-4, DIGITS):
-        style = exponent + 4
-        if exponent < 0:  # 0.000ddddddddddd
-            lead = [(_ZERO, _ALWAYS), (_DOT, _ALWAYS)] + [(_ZERO, _ALWAYS)] * (-exponent - 1)
-            put(style, lead + [(d, d) for d in range(DIGITS)])
-        else:  # ddd.ddddddd
-            whole = [(d, _ALWAYS) for d in range(exponent + 1)]
-            point = [(_DOT, exponent + 1)] if exponent + 1 < DIGITS else []
-            put(style, whole + point + [(d, d) for d in range(exponent + 1, DIGITS)])
-    put(
-        14,
-        [(0, _ALWAYS), (_DOT, 1)]
-        + [(d, d) for d in range(1, DIGITS)]
-        + [(_E, _ALWAYS), (_ESIGN, _ALWAYS), (_EXP, _ALWAYS), (_EXP + 1, _ALWAYS), (_EXP + 2, -3)],
-    )
-    return columns, needs
-
-
-_COLUMNS, _NEEDS = _templates()
-
-
-def _masks() -> tuple[np.ndarray, np.ndarray]:
-    """Shown slots and text length by (style, significant digits, negative, e+100)."""
-    style, significant, negative, hundreds = np.meshgrid(
-        np.arange(15), np.arange(11), [0, 1], [0, 1], indexing="ij"
-    )
-    need = _NEEDS[style.ravel()]
-    shown = (need >= 0) & (need < significant.reshape(-1, 1))
-    shown |= (need == -2) & (negative.reshape(-1, 1) == 1)
-    shown |= (need == -3) & (hundreds.reshape(-1, 1) == 1)
-    return shown, shown.sum(axis=1)
-
-
-_SHOWN, _LENGTH = _masks()
+#: a value's slot: a spare byte for the sign, up to 15 characters of digits, zeros
+#: and point, "e+dd", the comma (21 bytes), in whole words
+_SLOT = 24
+#: rows per ``take``: the text of one stays far below 2 GB (Arrow's 32-bit offsets)
+CHUNK_ROWS = 1 << 16
+#: a dictionary at least this large gets 64-bit offsets (tests lower it)
+LARGE = 2**31 - 1
 # every number 0 .. 9999 as four digit characters (one uint32), and its trailing zeros
 _FOUR = np.frombuffer(b"".join(b"%04d" % i for i in range(10_000)), dtype=np.uint32)
 _ZEROS = np.array([4 - len((b"%04d" % i).rstrip(b"0")) for i in range(10_000)], dtype=np.int64)
-# exponents 0 .. 399 as three characters, left-aligned ("05" + pad, "123")
-_THREE = np.frombuffer(
-    b"".join((b"%02d0" % i if i < 100 else b"%d" % i) + b"\0" for i in range(400)), dtype=np.uint32
-)
-_CONSTANT = np.frombuffer(b"-.0e", dtype=np.uint8)
+_TWO = np.frombuffer(b"".join(b"%02d" % i for i in range(100)), dtype=np.uint16)
+_ZERO, _POINT, _MINUS, _PLUS, _E, _COMMA, _NEWLINE = (ord(c) for c in "0.-+e,\n")
 
 
-def format_floats(values: np.ndarray) -> tuple[np.ndarray, bytes, np.ndarray]:
-    """``FLOAT_FORMAT % v`` of each value as Arrow string buffers: (offsets, data, slot).
+@dataclass(frozen=True, slots=True)
+class Field:
+    """One CSV field of every row: distinct texts (separator included) and each row's.
 
-    Value ``i``'s text is text number ``slot[i]`` (those numpy formats come first). Exact for every double: the
-    rounding to ten digits is done in binary (one correctly rounded multiplication
-    or division by an exact power of ten, error under 1e-6 of a unit of the tenth
-    digit), and any value within 1e-5 of a tie, zero, non-finite, or outside
-    1e-12 .. 1e31 is formatted by Python instead.
+    ``parsed`` is, for a float column, the value a reader parses from each row's
+    text (the %.10g-rounded value, not the full double); None otherwise.
+    """
+
+    text: pa.Array
+    index: np.ndarray
+    parsed: np.ndarray | None = None
+
+
+def float_texts(values: np.ndarray) -> tuple[pa.Array, np.ndarray, np.ndarray]:
+    """``FLOAT_FORMAT % v + ","`` of each value: (texts, where, parsed).
+
+    Value ``i``'s text is ``texts[where[i]]`` (the strings between are unused), and
+    ``parsed[i]`` is what ``float`` or ``pandas.read_csv`` makes of it. Exact for
+    every double: the rounding to ten digits is done in binary (one correctly
+    rounded multiplication or division by an exact power of ten, error under 1e-6
+    of a unit of the tenth digit), and any value within 1e-5 of a tie, zero,
+    non-finite, or outside 1e-12 .. 1e31 is formatted by Python instead.
     """
     values = np.asarray(values, dtype=np.float64)
     n = len(values)
     negative = np.signbit(values)
     size = np.abs(values)
     usable = np.isfinite(size) & (size >= 1e-12) & (size < 1e31)
-    exponent = np.zeros(n, dtype=np.int64)
-    exponent[usable] = np.floor(np.log10(size[usable]))
-    scaled = _scale(size, exponent, usable)
+    size = np.where(usable, size, 1.0)  # the others are Python's: any harmless number
+    exponent = np.floor(np.log10(size)).astype(np.int64)
+    scaled = _scale(size, exponent)
     # log10 can be one off next to a power of ten: move into [1e9, 1e10)
-    high = scaled >= 1e10
-    low = scaled < 1e9
-    if high.any() or low.any():
-        exponent += high.astype(np.int64) - low
-        scaled = _scale(size, exponent, usable)
+    off = np.flatnonzero((scaled >= 1e10) | (scaled < 1e9))
+    if len(off):
+        exponent[off] += np.where(scaled[off] >= 1e10, 1, -1)
+        scaled[off] = _scale(size[off], exponent[off])
     whole = np.floor(scaled)
     fraction = scaled - whole  # exact for doubles >= 1
     mantissa = whole.astype(np.int64) + (fraction > 0.5)
@@ -123,142 +81,209 @@ def format_floats(values: np.ndarray) -> tuple[np.ndarray, bytes, np.ndarray]:
     exponent += carry
     usable &= (np.abs(fraction - 0.5) > 1e-5) & (mantissa >= 10 ** (DIGITS - 1))
     usable &= mantissa < 10**DIGITS
+    mantissa[~usable] = 10 ** (DIGITS - 1)
 
-    # values of one style (where the point goes, or an exponent) share a template:
-    # grouped, each group's characters are a fixed choice of its source columns
-    style = np.where((exponent >= -4) & (exponent < DIGITS), exponent + 4, 14).astype(np.int8)
-    style[~usable] = 15  # formatted by Python, last
-    order = np.argsort(style, kind="stable")  # a radix sort for int8
-    counts = np.bincount(style, minlength=16)
-    m = n - counts[15]
-    fast = order[:m]
-    mantissa, exponent, negative, style = (
-        mantissa[fast],
-        exponent[fast],
-        negative[fast],
-        style[fast],
-    )
-    source = np.empty((m, _EXP + 3), dtype=np.uint8)
+    # the text's value, as a reader computes it: the ten digits times 10**(exponent-9),
+    # both exact doubles (|exponent - 9| <= 22 here), so one correctly rounded operation
+    shift = exponent - (DIGITS - 1)
+    power = _POW10[np.abs(shift)]
+    parsed = np.where(shift >= 0, mantissa * power, mantissa / power)
+    np.negative(parsed, out=parsed, where=negative)
+
     high, low = np.divmod(mantissa, 10_000)
     top, middle = np.divmod(high, 10_000)
-    four = np.empty((m, 3), dtype=np.uint32)  # as characters: "00dd" "dddd" "dddd"
-    four[:, 0] = _FOUR[top]
-    four[:, 1] = _FOUR[middle]
-    four[:, 2] = _FOUR[low]
-    source[:, :DIGITS] = four.view(np.uint8).reshape(m, 12)[:, 2:]
-    source[:, _SIGN:_ESIGN] = _CONSTANT
-    source[:, _ESIGN] = np.where(exponent < 0, ord("-"), ord("+"))
-    power = np.abs(exponent)
-    source[:, _EXP:] = _THREE[power].view(np.uint8).reshape(m, 4)[:, :3]
-    zeros = np.where(
-        low == 0, np.where(middle == 0, 8 + _ZEROS[top], 4 + _ZEROS[middle]), _ZEROS[low]
+    zeros = _ZEROS[low]  # trailing zeros of the ten digits
+    zeros += (zeros == 4) * (_ZEROS[middle] + (_ZEROS[middle] == 4) * _ZEROS[top])
+    significant = DIGITS - zeros
+    fixed = (exponent >= -4) & (exponent < DIGITS)
+    point_after = np.where(fixed, exponent, 0)  # the exponential form is d.ddd then e+dd
+    point = 6 + point_after  # the point's column in the slot (column 0 is for a sign)
+    slots = np.zeros((n, _SLOT // 8), dtype=np.uint64)
+    slots[:, 0], slots[:, 1] = _with_point(_FOUR[top], _FOUR[middle], _FOUR[low], point)
+    base = np.arange(0, n * _SLOT, _SLOT, dtype=np.int64)
+    flat = slots.view(np.uint8).reshape(-1)
+    first = 4 + np.minimum(point_after, 0)  # a sign's column: the text starts after it
+    flat[base + first] = _MINUS
+    stop = np.where(significant - 1 > point_after, 6 + significant, point)
+    scientific = np.flatnonzero(~fixed & usable)
+    if len(scientific):  # "e-05": the stripped zeros' columns take it
+        at = (base + stop)[scientific]
+        flat[at] = _E
+        flat[at + 1] = np.where(exponent[scientific] < 0, _MINUS, _PLUS)
+        two = _TWO[np.abs(exponent[scientific])].view(np.uint8).reshape(-1, 2)
+        flat[at + 2] = two[:, 0]
+        flat[at + 3] = two[:, 1]
+        stop[scientific] += 4
+    flat[base + stop] = _COMMA
+
+    rest = np.flatnonzero(~usable)
+    texts = [FLOAT_FORMAT % v for v in values[rest].tolist()]
+    parsed[rest] = [float(t) for t in texts]  # "-0" is -0.0, as for read_csv
+    extra = [(t + ",").encode() for t in texts]
+    offsets = np.empty(2 * n + len(rest) + 1, dtype=np.int64)
+    offsets[0 : 2 * n : 2] = base + first + 1 - negative
+    offsets[1 : 2 * n : 2] = base + stop + 1
+    offsets[2 * n] = n * _SLOT
+    np.cumsum([len(t) for t in extra], out=offsets[2 * n + 1 :])
+    offsets[2 * n + 1 :] += n * _SLOT
+    where = np.arange(0, 2 * n, 2, dtype=np.int64)
+    where[rest] = 2 * n + np.arange(len(rest))
+    data = flat if not extra else np.concatenate([flat, np.frombuffer(b"".join(extra), np.uint8)])
+    return _strings(offsets, data), where, parsed
+
+
+def _masks() -> np.ndarray:
+    """Per point column c: the 128-bit masks of the bytes before c and after c, and
+    the point at c, each as (low word, high word)."""
+    every = (1 << 128) - 1
+    words = []
+    for c in range(16):
+        below = (1 << 8 * c) - 1
+        above = every ^ ((1 << 8 * (c + 1)) - 1)
+        words.append([w for x in (below, above, _POINT << 8 * c) for w in (x % 2**64, x >> 64)])
+    return np.array(words, dtype=np.uint64).T
+
+
+_MASKS = _masks()
+_ZEROS_LOW = np.uint64(int.from_bytes(b"000", "little"))
+_ZERO_HIGH = np.uint64(_ZERO << 56)
+
+
+def _with_point(top: np.ndarray, middle: np.ndarray, low: np.ndarray, point: np.ndarray):
+    """The 16 characters "0" "0000" ten digits "0" with a point put in before column
+    ``point``, the characters after it moved right by one, as two words.
+
+    ``top``, ``middle``, ``low`` are the digits as four characters each ("00dd",
+    "dddd", "dddd"). Every fixed-point text is then a contiguous piece: 12.5 is
+    "0000012.50000000", 0.00125 "00.000125000000", each starting after column 4
+    (or one more zero before the point).
+    """
+    u64 = np.uint64
+    top, middle, low = (x.astype(u64) for x in (top, middle, low))
+    first = _ZEROS_LOW | (top << u64(24)) | ((middle & u64(0xFF)) << u64(56))
+    second = (middle >> u64(8)) | (low << u64(24)) | _ZERO_HIGH
+    moved_first = first << u64(8)
+    moved_second = (second << u64(8)) | (first >> u64(56))
+    below_1, below_2, above_1, above_2, dot_1, dot_2 = (m[point] for m in _MASKS)
+    return (
+        (first & below_1) | (moved_first & above_1) | dot_1,
+        (second & below_2) | (moved_second & above_2) | dot_2,
     )
-    key = ((style.astype(np.intp) * 11 + DIGITS - zeros) * 2 + negative) * 2 + (power >= 100)
-    shown = _SHOWN[key]
 
-    pieces = []
+
+def _scale(size: np.ndarray, exponent: np.ndarray) -> np.ndarray:
+    """``size * 10**(9 - exponent)`` with one rounding."""
+    shift = DIGITS - 1 - exponent
+    power = _POW10[np.abs(shift)]
+    return np.where(shift >= 0, size * power, size / power)
+
+
+def _strings(offsets: np.ndarray, data: np.ndarray) -> pa.Array:
+    """A string array over ``data`` (64-bit offsets only when 32 bits cannot hold them)."""
+    if offsets[-1] >= LARGE:
+        kind, offsets = pa.large_string(), offsets.astype(np.int64, copy=False)
+    else:
+        kind, offsets = pa.string(), offsets.astype(np.int32)
+    return pa.Array.from_buffers(
+        kind, len(offsets) - 1, [None, pa.py_buffer(offsets), pa.py_buffer(data)]
+    )
+
+
+def _offset_type(text: pa.Array) -> type:
+    return np.int64 if pa.types.is_large_string(text.type) else np.int32
+
+
+def float_fields(columns: dict[str, np.ndarray], names: list[str]) -> dict[str, Field]:
+    """The float columns ``names`` as Fields sharing one set of distinct texts.
+
+    Distinct bit patterns, not values: -0.0 equals 0.0 but is written "-0". A value
+    two columns hold (reward and oracle_reward, often) is formatted once.
+    """
+    sizes = [len(columns[k]) for k in names]
+    values = np.concatenate([columns[k] for k in names]).astype(np.float64, copy=False)
+    # a hash table, not a sort: the order of the distinct texts does not matter
+    inverse, bits = pd.factorize(values.view(np.int64))
+    text, where, parsed = float_texts(bits.view(np.float64))
+    out = {}
     start = 0
-    for group in np.flatnonzero(counts[:15]).tolist():
-        end = start + counts[group]
-        chars = source[start:end].take(_COLUMNS[group], axis=1)
-        pieces.append(chars[shown[start:end]].tobytes())
-        start = end
-    lengths = np.empty(n, dtype=np.int64)
-    lengths[:m] = _LENGTH[key]
-    rest = [(FLOAT_FORMAT % v).encode() for v in values[order[m:]].tolist()]
-    lengths[m:] = [len(t) for t in rest]
-    offsets = np.zeros(n + 1, dtype=np.int32)
-    np.cumsum(lengths, out=offsets[1:])
-    position = np.empty(n, dtype=np.intp)
-    position[order] = np.arange(n)
-    return offsets, b"".join(pieces + rest), position
-
-
-def _scale(size: np.ndarray, exponent: np.ndarray, usable: np.ndarray) -> np.ndarray:
-    """``size * 10**(9 - exponent)`` with one rounding (0 where not usable)."""
-    shift = np.where(usable, DIGITS - 1 - exponent, 0)
-    power = _POW10[np.clip(np.abs(shift), 0, 22)]
-    with np.errstate(invalid="ignore", over="ignore"):  # inf and nan are not usable anyway
-        out = np.where(shift >= 0, size * power, size / power)
-    out[~usable] = 5e9
+    for name, size in zip(names, sizes, strict=True):
+        index = inverse[start : start + size]
+        out[name] = Field(text, where[index], parsed[index])
+        start += size
     return out
 
 
-def float_strings(values: np.ndarray) -> tuple[pa.StringArray, np.ndarray]:
-    """A float column as (its distinct texts, each row's index into them).
-
-    Distinct bit patterns, not values: -0.0 equals 0.0 but is written "-0".
-    """
-    # a hash table, not a sort: the order of the distinct texts does not matter
-    inverse, bits = pd.factorize(np.ascontiguousarray(values, dtype=np.float64).view(np.int64))
-    offsets, data, slot = format_floats(bits.view(np.float64))
-    text = pa.StringArray.from_buffers(len(bits), pa.py_buffer(offsets), pa.py_buffer(data))
-    return text, slot[inverse]
-
-
-def column_strings(
-    values: np.ndarray, labels: tuple[str, ...] | None
-) -> tuple[pa.Array, np.ndarray]:
-    """One column as (distinct CSV fields, index of each row's field)."""
+def other_field(values: np.ndarray, labels: tuple[str, ...] | None) -> Field:
+    """A label, boolean or integer column as a Field."""
     if labels is not None:
-        return pa.array(labels, type=pa.string()), values
+        return Field(pa.array([t + "," for t in labels], type=pa.string()), values)
     if values.dtype == bool:
-        return pa.array(["False", "True"]), values.astype(np.intp)
-    if values.dtype.kind in "iu":
-        unique, inverse = np.unique(values, return_inverse=True)
-        return pa.array(unique).cast(pa.string()), inverse  # exact decimal, as str()
-    return float_strings(values)
+        return Field(pa.array(["False,", "True,"]), values.astype(np.intp))
+    # exact decimal, as str(); one distinct value (run, seed) is the common case
+    if len(values) and values.min() == values.max():
+        return Field(pa.array([f"{values[0]},"]), np.zeros(len(values), dtype=np.intp))
+    inverse, unique = pd.factorize(values)
+    return Field(pa.array([f"{v}," for v in unique.tolist()], type=pa.string()), inverse)
 
 
-def quotable(text: str) -> bool:
-    """Whether pandas would quote ``text`` (pyarrow refuses to write it unquoted)."""
-    return not text or any(c in text for c in ',"\r\n')
+def rows_text(fields: list[Field]) -> bytes:
+    """The rows of ``fields``, one ``take`` a chunk of rows.
 
-
-def write_rows(strings: list[pa.Array], names: list[str]) -> bytes:
-    """The rows of equally long string columns, comma-separated, one line each."""
-    sink = pa.BufferOutputStream()
-    pa_csv.write_csv(pa.Table.from_arrays(strings, names=names), sink, _WRITE)
-    return sink.getvalue().to_pybytes()
-
-
-def lines(text: pa.Array) -> bytes:
-    """Distinct fields one a line, for a CSV parser."""
-    return write_rows([text], ["text"])
+    Every text ends in a comma, so the taken strings' data is the rows' text but for
+    the comma that ends each row, which becomes the newline.
+    """
+    # fields share texts (the float columns all do): each set of texts once
+    shared = {id(f.text): f.text for f in fields}
+    first = dict(zip(shared, np.cumsum([0] + [len(t) for t in shared.values()])[:-1], strict=True))
+    starts = [first[id(f.text)] for f in fields]
+    texts = list(shared.values())
+    if any(pa.types.is_large_string(t.type) for t in texts):
+        texts = [t.cast(pa.large_string()) for t in texts]
+    every = pa.concat_arrays(texts)
+    rows = len(fields[0].index)
+    chunks = []
+    for lo in range(0, rows, CHUNK_ROWS):
+        hi = min(rows, lo + CHUNK_ROWS)
+        index = np.empty((hi - lo, len(fields)), dtype=np.int64)
+        for j, field in enumerate(fields):
+            np.add(field.index[lo:hi], starts[j], out=index[:, j])
+        taken = every.take(pa.array(index.reshape(-1)))
+        offsets = np.frombuffer(taken.buffers()[1], dtype=_offset_type(taken))
+        data = taken.buffers()[2]
+        np.frombuffer(data, dtype=np.uint8)[offsets[len(fields) :: len(fields)] - 1] = _NEWLINE
+        chunks.append(data[: offsets[len(taken)]].to_pybytes())
+    return chunks[0] if len(chunks) == 1 else b"".join(chunks)
 
 
 class ArrowFormatter:
-    """``LedgerFormatter``'s work in Arrow: a column's rows as one string array.
+    """``LedgerFormatter``'s work in numpy and Arrow.
 
     A column whose dtype, shape, bytes and labels are those of the previous run
     (the request times and shared context are the same in every run of a study)
-    reuses that run's array.
+    reuses that run's Field.
     """
 
     def __init__(self) -> None:
-        #: column -> (values, labels, (distinct fields, index), one string per row)
-        self._last: dict[
-            str, tuple[np.ndarray, tuple | None, tuple[pa.Array, np.ndarray], pa.Array]
-        ] = {}
+        #: column -> (values, labels, its Field)
+        self._last: dict[str, tuple[np.ndarray, tuple | None, Field]] = {}
 
     def format(
         self, columns: dict, names: list[str], same_as: dict[str, str]
-    ) -> tuple[bytes, dict[str, tuple[pa.Array, np.ndarray]]]:
-        """The CSV rows of ``names`` and each column's (distinct fields, index).
+    ) -> tuple[bytes, dict[str, Field]]:
+        """The CSV rows of ``names`` and each column's Field.
 
         ``same_as`` maps a column to an earlier one whose text it has when the two
         hold the same bytes (observed_reward is reward without observation noise).
         """
         labels = columns.get("_labels", {})
-        strings: dict[str, pa.Array] = {}
-        done: dict[str, tuple[pa.Array, np.ndarray]] = {}
+        done: dict[str, Field] = {}
         fresh: dict[str, tuple[np.ndarray, tuple | None]] = {}
         for name in names:
             values = np.ascontiguousarray(columns[name])
             label = tuple(labels[name]) if name in labels else None
             last = self._last.get(name)
             if last is not None and last[1] == label and _same(last[0], values):
-                done[name], strings[name] = last[2], last[3]
+                done[name] = last[2]
             else:
                 fresh[name] = (values, label)
         twins = {
@@ -266,34 +291,24 @@ class ArrowFormatter:
             for k, t in same_as.items()
             if k in fresh and t in fresh and _same(fresh[k][0], fresh[t][0])
         }
-        # the float columns share one set of distinct texts: one call formats them all,
-        # and a value two columns hold (reward and oracle_reward, often) is formatted once
         floats = [
             k
             for k, (v, label) in fresh.items()
             if label is None and v.dtype.kind == "f" and k not in twins
         ]
         if floats:
-            text, index = float_strings(np.concatenate([fresh[k][0] for k in floats]))
-            start = 0
-            for k in floats:
-                done[k] = (text, index[start : start + len(fresh[k][0])])
-                start += len(fresh[k][0])
+            done.update(float_fields({k: fresh[k][0] for k in floats}, floats))
         for name, (values, label) in fresh.items():
-            if name in twins:
-                continue
-            if name not in done:
-                done[name] = column_strings(values, label)
-            text, index = done[name]
-            strings[name] = text.take(pa.array(index))
+            if name not in done and name not in twins:
+                done[name] = other_field(values, label)
         for name, twin in twins.items():
-            done[name], strings[name] = done[twin], strings[twin]
+            done[name] = done[twin]
         for name, (values, label) in fresh.items():
-            self._last[name] = (values.copy(), label, done[name], strings[name])
+            self._last[name] = (values.copy(), label, done[name])
         done = {k: done[k] for k in names}  # in column order, as the Python formatter's
-        if not names or len(strings[names[0]]) == 0:
+        if not names or len(done[names[0]].index) == 0:
             return b"", done
-        return write_rows([strings[k] for k in names], names), done
+        return rows_text(list(done.values())), done
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:

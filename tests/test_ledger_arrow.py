@@ -20,9 +20,10 @@ POLICIES = [{"name": "random"}, {"name": "informed_static"}, {"name": "klempucb"
 
 
 def _texts(values: np.ndarray) -> list[str]:
-    offsets, data, slot = ledger_text.format_floats(values)
-    texts = [data[offsets[i] : offsets[i + 1]].decode() for i in range(len(values))]
-    return [texts[s] for s in slot]
+    text, where, _ = ledger_text.float_texts(values)
+    texts = [text[int(w)].as_py() for w in where]
+    assert all(t.endswith(",") for t in texts)
+    return [t[:-1] for t in texts]
 
 
 @settings(max_examples=100, deadline=None)
