@@ -283,6 +283,8 @@ class ArrowFormatter:
             label = tuple(labels[name]) if name in labels else None
             last = self._last.get(name)
             if last is not None and last[1] == label and _same(last[0], values):
+                if len(last[2].text) > len(values):  # reused: keep only the texts it uses
+                    self._last[name] = last = (last[0], label, _own(last[2]))
                 done[name] = last[2]
             else:
                 fresh[name] = (values, label)
@@ -309,6 +311,12 @@ class ArrowFormatter:
         if not names or len(done[names[0]].index) == 0:
             return b"", done
         return rows_text(list(done.values())), done
+
+
+def _own(field: Field) -> Field:
+    """``field`` with texts of its own: those its rows use, not the run's shared ones."""
+    used, index = np.unique(field.index, return_inverse=True)
+    return Field(field.text.take(pa.array(used)), index, field.parsed)
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:

@@ -147,3 +147,31 @@ def test_without_pyarrow_the_python_engine_writes_the_same_bytes(monkeypatch):
     assert formatter.rows_bytes(columns) == fast
     with pytest.raises(ValueError, match="engine 'arrow' is not available"):
         ledger.LedgerFormatter(engine="arrow")
+
+
+def test_the_parsed_values_are_what_read_csv_makes_of_the_texts():
+    # the kept columns of a study are these values instead of its ledger read back
+    rng = np.random.default_rng(7)
+    bits = rng.integers(0, 2**64, 20_000, dtype=np.uint64).view(np.float64)
+    spread = 10.0 ** rng.uniform(-14, 33, 20_000) * rng.choice([-1, 1], 20_000)
+    ties = (rng.integers(10**9, 10**10, 2000) + 0.5) * 10.0 ** rng.integers(-15, 25, 2000)
+    special = np.array([0.0, -0.0, 1e-5, 0.5, 1e22, 1e23, 5e-324, np.inf, -np.inf])
+    values = np.concatenate([bits[np.isfinite(bits)], spread, ties, special])
+    text, where, parsed = ledger_text.float_texts(values)
+    lines = "".join(text[int(w)].as_py()[:-1] + "\n" for w in where)
+    import io
+
+    import pandas as pd
+
+    read = pd.read_csv(io.StringIO(lines), header=None, dtype=np.float64).iloc[:, 0].to_numpy()
+    np.testing.assert_array_equal(parsed.view(np.int64), read.view(np.int64))
+
+
+def test_large_texts_and_many_chunks_write_the_same_bytes(monkeypatch):
+    scenario = small_scenario(policies=POLICIES, runs=2)
+    results = run_block(scenario, [0, 1], RequestModel(scenario))
+    expected = [ledger.to_csv_text(r.columns, header=False).encode() for r in results]
+    monkeypatch.setattr(ledger_text, "LARGE", 1000)  # 64-bit offsets from 1000 bytes on
+    monkeypatch.setattr(ledger_text, "CHUNK_ROWS", 7)  # and a take every seven rows
+    formatter = ledger.LedgerFormatter("arrow")
+    assert [formatter.rows_bytes(r.columns) for r in results] == expected
