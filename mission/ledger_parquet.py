@@ -11,6 +11,7 @@ never needs it (the ``parquet`` extra).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable
 from pathlib import Path
 from typing import IO, Any
@@ -31,6 +32,7 @@ from analysis.contract import (
     column_order,
     shared_column,
 )
+from mission import parquet_footer
 from policies.base import Setting
 from policies.warmstart import LoggedRows
 
@@ -73,10 +75,16 @@ def arrow_table(columns: dict) -> Any:
 
 
 def part_bytes(columns: dict) -> bytes:
-    """One run's part: a whole Parquet file, in memory (its checksum is of these bytes)."""
+    """One run's part: a whole Parquet file, in memory (its checksum is of these bytes).
+
+    Only the label columns are dictionary-encoded: their dictionary (the labels) is
+    the same in every run, so the join can copy the parts' pages into one column
+    chunk; a float's dictionary would be the run's own values.
+    """
     pa, pq = _arrow()
     sink = pa.BufferOutputStream()
-    pq.write_table(arrow_table(columns), sink, compression=COMPRESSION)
+    labels = [k for k in column_order(columns) if k in columns.get("_labels", {})]
+    pq.write_table(arrow_table(columns), sink, compression=COMPRESSION, use_dictionary=labels)
     return sink.getvalue().to_pybytes()
 
 
@@ -109,12 +117,50 @@ def part_rows(path: Path) -> int | None:
 
 
 def write_joined(raw: IO[bytes], parts: Iterable[Path]) -> None:
-    """Join the run parts, in order, into the open file ``raw``, a row group at a time
+    """Join the run parts, in order, into the open file ``raw``
     (``mission.ledger.concatenate_parquet`` makes the file atomic).
 
-    Parts are read one after another and written as soon as ``GROUP_ROWS`` rows are
-    in hand, so memory stays at one row group whatever the study size.
+    The parts' pages are copied into row groups of ``GROUP_ROWS`` rows and their
+    footers merged (``mission.parquet_footer``): nothing is decoded or compressed
+    again. Parts it cannot join so (written by another version, say) are read and
+    written again instead, a row group at a time.
     """
+    parts = list(parts)
+    try:
+        plan = parquet_footer.plan(parts)
+    except (OSError, parquet_footer.Unjoinable):
+        _encode_joined(raw, parts)  # a part pyarrow cannot read fails there, with its message
+        return
+    parquet_footer.write(raw, plan, GROUP_ROWS, _append)
+
+
+def _append(source: IO[bytes], start: int, size: int, sink: IO[bytes]) -> None:
+    """Append ``size`` bytes of ``source`` from ``start`` to ``sink``, in the kernel
+    where it can (``copy_file_range``), else through a buffer."""
+    sink.flush()  # the kernel copy appends at the descriptor's offset
+    done = 0
+    copy = getattr(os, "copy_file_range", None)
+    try:
+        while copy is not None and done < size:
+            step = copy(source.fileno(), sink.fileno(), size - done, start + done)
+            if step == 0:
+                break
+            done += step
+    except OSError:
+        if done:
+            raise  # part-way: the rest must not be appended a second time
+    source.seek(start + done)
+    while done < size:
+        chunk = source.read(min(1 << 20, size - done))
+        if not chunk:
+            raise OSError(f"{source.name}: ended {size - done} bytes early")
+        sink.write(chunk)
+        done += len(chunk)
+
+
+def _encode_joined(raw: IO[bytes], parts: list[Path]) -> None:
+    """Read the parts and write them again, ``GROUP_ROWS`` rows a row group, so that
+    memory stays at one row group whatever the study size."""
     pa, pq = _arrow()
     writer = None
     waiting: list[Any] = []

@@ -257,3 +257,69 @@ def test_the_csv_default_of_output_format_leaves_the_fingerprint_as_before(tmp_p
     assert scenario.fingerprint() == old
     parquet = load_scenario(root / "scenarios" / "mars_sol.yaml", {"output.format": "parquet"})
     assert parquet.fingerprint() != old
+
+
+def _parts(tmp_path, runs: int, write=None):
+    """Parts of ``runs`` runs as files, written by ``part_bytes`` or by ``write``."""
+    from mission import ledger_parquet
+    from mission.engine.runner import run_runs
+
+    scenario = small_scenario(policies=POLICIES, runs=runs)
+    paths = []
+    for result in run_runs(scenario, list(range(runs))):
+        path = tmp_path / f"run-{result.run}.parquet"
+        if write is None:
+            path.write_bytes(ledger_parquet.part_bytes(result.columns))
+        else:
+            write(ledger_parquet.arrow_table(result.columns), path)
+        paths.append(path)
+    return paths
+
+
+def test_the_join_copies_the_parts_pages_into_row_groups(tmp_path, monkeypatch):
+    from mission import ledger_parquet
+
+    paths = _parts(tmp_path, 5)
+    rows = pq.ParquetFile(paths[0]).metadata.num_rows
+    monkeypatch.setattr(ledger_parquet, "GROUP_ROWS", 2 * rows)  # two runs a row group
+
+    def refuse(*_):
+        raise AssertionError("re-encoded")
+
+    monkeypatch.setattr(ledger_parquet, "_encode_joined", refuse)
+    target = tmp_path / LEDGER_FILE_PARQUET
+    ledger.concatenate_parquet(target, paths)
+    joined = pq.read_table(target)
+    assert joined.equals(pa.concat_tables([pq.read_table(p) for p in paths]))
+    file = pq.ParquetFile(target)
+    assert [file.metadata.row_group(g).num_rows for g in range(3)] == [2 * rows, 2 * rows, rows]
+    run = file.schema_arrow.get_field_index("run")
+    stats = [file.metadata.row_group(g).column(run).statistics for g in range(3)]
+    assert [(s.min, s.max, s.null_count) for s in stats] == [(0, 1, 0), (2, 3, 0), (4, 4, 0)]
+    frame = pd.read_parquet(target, filters=[("run", "=", 3)])  # row groups skipped by stats
+    assert set(frame["run"]) == {3} and len(frame) == rows
+    assert list(frame["policy"].cat.categories) == [p["name"] for p in POLICIES]
+
+
+def test_parts_the_join_cannot_copy_are_read_and_written_again(tmp_path):
+    # parquet-cpp's defaults: every column dictionary-encoded, each run its own floats'
+    # dictionary, so their pages cannot share a column chunk
+    paths = _parts(tmp_path, 3, write=lambda table, path: pq.write_table(table, path))
+    from mission import parquet_footer
+
+    with pytest.raises(parquet_footer.Unjoinable, match="dictionary page differs"):
+        parquet_footer.plan(paths)
+    target = tmp_path / LEDGER_FILE_PARQUET
+    ledger.concatenate_parquet(target, paths)
+    assert pq.read_table(target).equals(pa.concat_tables([pq.read_table(p) for p in paths]))
+
+
+def test_a_footer_is_read_and_written_back_byte_for_byte(tmp_path):
+    from mission import parquet_footer
+
+    data = _parts(tmp_path, 1)[0].read_bytes()
+    length = int.from_bytes(data[-8:-4], "little")
+    footer = data[-8 - length : -8]
+    again = bytearray()
+    parquet_footer.write_struct(parquet_footer._Reader(footer).struct(), again)
+    assert bytes(again) == footer
