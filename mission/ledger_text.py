@@ -28,6 +28,9 @@ _POW10 = 10.0 ** np.arange(23)  # exact doubles: every power of ten up to 1e22 i
 _SLOT = 24
 #: rows per ``take``: the text of one stays far below 2 GB (Arrow's 32-bit offsets)
 CHUNK_ROWS = 1 << 16
+#: neighbouring fresh columns with at most this many combinations of texts (subtask,
+#: actor, location, asleep: 120) are one field of the take: fewer strings to lay out
+COMBINE = 1024
 #: a dictionary at least this large gets 64-bit offsets (tests lower it)
 LARGE = 2**31 - 1
 # every number 0 .. 9999 as four digit characters (one uint32), and its trailing zeros
@@ -232,27 +235,56 @@ def rows_text(fields: list[Field]) -> bytes:
     Every text ends in a comma, so the taken strings' data is the rows' text but for
     the comma that ends each row, which becomes the newline.
     """
-    # fields share texts (the float columns all do): each set of texts once
-    shared = {id(f.text): f.text for f in fields}
-    first = dict(zip(shared, np.cumsum([0] + [len(t) for t in shared.values()])[:-1], strict=True))
-    starts = [first[id(f.text)] for f in fields]
-    texts = list(shared.values())
-    if any(pa.types.is_large_string(t.type) for t in texts):
-        texts = [t.cast(pa.large_string()) for t in texts]
-    every = pa.concat_arrays(texts)
+    every, starts = _catalogue(fields)
     rows = len(fields[0].index)
     chunks = []
     for lo in range(0, rows, CHUNK_ROWS):
         hi = min(rows, lo + CHUNK_ROWS)
-        index = np.empty((hi - lo, len(fields)), dtype=np.int64)
-        for j, field in enumerate(fields):
-            np.add(field.index[lo:hi], starts[j], out=index[:, j])
-        taken = every.take(pa.array(index.reshape(-1)))
+        taken = _take(every, starts, [f.index[lo:hi] for f in fields])
         offsets = np.frombuffer(taken.buffers()[1], dtype=_offset_type(taken))
         data = taken.buffers()[2]
         np.frombuffer(data, dtype=np.uint8)[offsets[len(fields) :: len(fields)] - 1] = _NEWLINE
         chunks.append(data[: offsets[len(taken)]].to_pybytes())
     return chunks[0] if len(chunks) == 1 else b"".join(chunks)
+
+
+def joined(fields: list[Field], every_row: bool = False) -> Field:
+    """Neighbouring fields as one: the combinations of their texts the rows use (with
+    ``every_row``, each row's own, for fields whose combinations would be too many)."""
+    if every_row:
+        members = [f.index for f in fields]
+        index = np.arange(len(fields[0].index))
+    else:
+        sizes = [len(f.text) for f in fields]
+        code = np.zeros(len(fields[0].index), dtype=np.int64)
+        for field, size in zip(fields, sizes, strict=True):
+            code = code * size + field.index
+        present = np.bincount(code, minlength=int(np.prod(sizes))) > 0
+        members = list(np.unravel_index(np.flatnonzero(present), sizes))
+        index = (np.cumsum(present) - 1)[code]
+    taken = _take(*_catalogue(fields), members)
+    offsets = np.frombuffer(taken.buffers()[1], dtype=_offset_type(taken))
+    data = np.frombuffer(taken.buffers()[2], dtype=np.uint8)
+    return Field(_strings(offsets[: len(taken) + 1 : len(fields)].copy(), data), index)
+
+
+def _catalogue(fields: list[Field]) -> tuple[pa.Array, list[int]]:
+    """Every field's texts in one array (a set of texts fields share, once: the float
+    columns all share one), and where each field's start."""
+    shared = {id(f.text): f.text for f in fields}
+    first = dict(zip(shared, np.cumsum([0] + [len(t) for t in shared.values()])[:-1], strict=True))
+    texts = list(shared.values())
+    if any(pa.types.is_large_string(t.type) for t in texts):
+        texts = [t.cast(pa.large_string()) for t in texts]
+    return pa.concat_arrays(texts), [first[id(f.text)] for f in fields]
+
+
+def _take(every: pa.Array, starts: list[int], indexes: list[np.ndarray]) -> pa.Array:
+    """For each row, the texts ``indexes[j][row]`` of field ``j``, one after another."""
+    index = np.empty((len(indexes[0]), len(indexes)), dtype=np.int64)
+    for j, (field_index, start) in enumerate(zip(indexes, starts, strict=True)):
+        np.add(field_index, start, out=index[:, j])
+    return every.take(pa.array(index.reshape(-1)))
 
 
 class ArrowFormatter:
@@ -266,6 +298,8 @@ class ArrowFormatter:
     def __init__(self) -> None:
         #: column -> (values, labels, its Field)
         self._last: dict[str, tuple[np.ndarray, tuple | None, Field]] = {}
+        #: neighbouring reused columns -> (their Fields, those as one)
+        self._joined: dict[tuple[str, ...], tuple[list[Field], Field]] = {}
 
     def format(
         self, columns: dict, names: list[str], same_as: dict[str, str]
@@ -310,7 +344,41 @@ class ArrowFormatter:
         done = {k: done[k] for k in names}  # in column order, as the Python formatter's
         if not names or len(done[names[0]].index) == 0:
             return b"", done
-        return rows_text(list(done.values())), done
+        return rows_text(self._fewer(names, fresh, done)), done
+
+    def _fewer(self, names: list[str], fresh: dict, done: dict[str, Field]) -> list[Field]:
+        """The rows' fields, fewer: neighbouring reused columns as one (made once, kept
+        while they are reused), neighbouring fresh ones with few combinations as one."""
+        out: list[Field] = []
+        stretch: list[str] = []
+        combinations = 0  # of the fresh stretch; 0 while it is one of reused columns
+
+        def close() -> None:
+            fields = [done[k] for k in stretch]
+            if len(fields) == 1:
+                out.append(fields[0])
+            elif combinations:
+                out.append(joined(fields))
+            else:
+                key = tuple(stretch)
+                last = self._joined.get(key)
+                if last is None or any(a is not b for a, b in zip(last[0], fields, strict=True)):
+                    last = self._joined[key] = (fields, joined(fields, every_row=True))
+                out.append(last[1])
+
+        for name in names:
+            size = len(done[name].text) if name in fresh else 0  # 0: reused
+            both_reused = stretch and not size and not combinations
+            both_few = size and combinations and size * combinations <= COMBINE
+            if both_reused or both_few:
+                stretch.append(name)
+                combinations *= size
+                continue
+            if stretch:
+                close()
+            stretch, combinations = [name], size
+        close()
+        return out
 
 
 def _own(field: Field) -> Field:
