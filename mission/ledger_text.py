@@ -270,7 +270,7 @@ def joined(fields: list[Field], every_row: bool = False) -> Field:
 
 def _catalogue(fields: list[Field]) -> tuple[pa.Array, list[int]]:
     """Every field's texts in one array (a set of texts fields share, once: the float
-    columns all share one), and where each field's start."""
+    columns all share one), and the position of each field's first text in it."""
     shared = {id(f.text): f.text for f in fields}
     first = dict(zip(shared, np.cumsum([0] + [len(t) for t in shared.values()])[:-1], strict=True))
     texts = list(shared.values())
