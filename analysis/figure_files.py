@@ -1,21 +1,59 @@
 """Writing a figure to disk: one place for every figure of the analysis (the study's,
-the paired and compare figures, OPE's), so that all of them are reproducible files."""
+the paired and compare figures, OPE's), so that all of them are reproducible files;
+and where figures are drawn: one after the other here, or in worker processes while
+the caller goes on (``Drawer``).
+
+The figures of a study are independent of each other and of the printed report, and
+once the runs are done a machine's other cores would sit idle while one process draws
+them all (most of the analysis' time). ``Drawer(workers)`` hands each figure to a
+process pool instead; ``paths`` waits for them and lists their files in the order they
+were asked for, so the result is the same list, and the same bytes, either way.
+
+The workers come from a forkserver that imports the drawing modules once, before any
+worker exists: forking the caller instead would copy a process whose threads (the
+ledger joiner, rich's console) may hold locks, and spawning would import matplotlib in
+every worker. Nothing here imports matplotlib: the statistics import this module too.
+"""
 
 from __future__ import annotations
 
+import multiprocessing
 import os
+import signal
 import tempfile
+from concurrent.futures import Future, ProcessPoolExecutor
+from multiprocessing import forkserver
 from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING
 
-import matplotlib
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
-matplotlib.use("Agg")  # files only; never a window
+#: what the forkserver imports before forking workers: the drawing modules, and the
+#: main script (as multiprocessing does by default), which every worker would
+#: otherwise import again to unpickle what it may define
+_PRELOAD = [
+    "__main__",
+    "analysis.figures.outcomes",
+    "analysis.figures.regret",
+    "analysis.figures.sweep",
+    "analysis.figures.trace",
+]
+#: at most this many workers: a study has about ten figures, and a worker holds
+#: matplotlib and a figure's tables (about 150 MB)
+MAX_WORKERS = 4
 
-import matplotlib.pyplot as plt  # noqa: E402
 
-
-def save(fig: plt.Figure, out_dir: Path, name: str) -> list[Path]:
+def save(fig: Figure, out_dir: Path, name: str) -> list[Path]:
     """The figure as ``name``.png and ``name``.svg in ``out_dir``; closes it."""
+    # imported here, not above (see the module's docstring); whoever made ``fig`` has
+    # imported it already
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only; never a window
+    import matplotlib.pyplot as plt
+
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / f"{name}.png", out_dir / f"{name}.svg"]
     # the tight box is measured once (a full draw) and used for both files
@@ -31,7 +69,7 @@ def save(fig: plt.Figure, out_dir: Path, name: str) -> list[Path]:
     return paths
 
 
-def _write(fig: plt.Figure, final: Path, **options) -> None:
+def _write(fig: Figure, final: Path, **options) -> None:
     """Written beside and renamed: a reader (the report, a browser) never sees half a figure."""
     fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.stem}.", suffix=final.suffix)
     os.close(fd)
@@ -41,3 +79,92 @@ def _write(fig: plt.Figure, final: Path, **options) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def usable_cores() -> int:
+    """Cores this process may run on (a container's or taskset's limit, not the machine's)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
+
+
+class Drawer:
+    """Draws figures now (``workers=0``) or in ``workers`` processes; ``paths`` collects them.
+
+    A figure is a drawing function of ``analysis.figures``, named, and its keyword
+    arguments (which must pickle: frames, dataclasses, paths). The name, not the
+    function, is what a worker gets: the caller need not import matplotlib for it.
+    The workers' forkserver imports the caller's main script, as ``multiprocessing``
+    does: a script that draws in workers needs an ``if __name__ == "__main__":`` guard.
+    """
+
+    def __init__(self, workers: int = 0) -> None:
+        self._done: list[Future | list[Path]] = []
+        self._pool: ProcessPoolExecutor | None = None
+        self._workers = workers if "forkserver" in multiprocessing.get_all_start_methods() else 0
+        if self._workers:
+            forkserver.set_forkserver_preload(_PRELOAD)
+            # started now, without waiting for it: its imports (seconds) overlap what
+            # the caller does before the first figure (the runs, the digest). The pool
+            # and its thread come with the first figure, so that a caller forking
+            # processes meanwhile (the study's workers) has no thread more.
+            forkserver.ensure_running()
+
+    def draw(self, figure: str, **kwargs) -> None:
+        """Draw one figure: now, or queued for a worker (its errors raise in ``paths``)."""
+        if not self._workers:
+            self._done.append(_draw(figure, kwargs))
+            return
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(
+                self._workers,
+                mp_context=multiprocessing.get_context("forkserver"),
+                initializer=_ignore_sigint,
+            )
+        self._done.append(self._pool.submit(_draw, figure, kwargs))
+
+    def paths(self) -> list[Path]:
+        """The files of every figure drawn so far, in the order they were asked for."""
+        out: list[Path] = []
+        for done in self._done:
+            out += done.result() if isinstance(done, Future) else done
+        self._done = []
+        return out
+
+    def close(self) -> None:
+        """Stop the workers; figures not yet started are dropped (after an error, Ctrl-C)."""
+        self._done = []
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> Drawer:
+        return self
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        trace: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def parallel_drawer() -> Drawer:
+    """A ``Drawer`` with a worker per usable core (up to ``MAX_WORKERS``); one that draws
+    in this process on a single core, where workers would only add their start."""
+    cores = usable_cores()
+    return Drawer(min(cores, MAX_WORKERS) if cores > 1 else 0)
+
+
+def _draw(figure: str, kwargs: dict) -> list[Path]:
+    """``analysis.figures.<figure>(**kwargs)``: the files it wrote."""
+    import analysis.figures
+
+    return getattr(analysis.figures, figure)(**kwargs)
+
+
+def _ignore_sigint() -> None:
+    # Ctrl-C reaches the whole process group: the caller handles it and closes the pool
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -233,12 +233,7 @@ def study_page(
 
 def outcome_tables(report: Report, scenario: dict | None) -> list[str]:
     """Task-mode means and drift rates from the report's digest, as HTML sections."""
-    from analysis.figures.outcomes import (
-        change_rates,
-        drift_changes,
-        earth_actors,
-        task_table,
-    )
+    from analysis.figures.inputs import change_rates, drift_changes, earth_actors, task_table
 
     digest = report.digest
     out: list[str] = []
@@ -345,7 +340,7 @@ def write_report(
 ) -> list[Path]:
     """``report.html`` of a study or sweep folder (``paired``: a paired-statistics table;
     default: ``paired.csv`` of the folder if there is one)."""
-    from analysis.figures import read_scenario
+    from analysis.figures.inputs import read_scenario
 
     folder = Path(folder)
     if report.kind == "sweep":

@@ -2,51 +2,39 @@
 and the sweep figures, from CSV results only.
 
 Every figure is written as PNG and SVG; functions return the paths they wrote.
-``write_figures`` writes every figure that applies to a result folder.
+``write_figures`` writes every figure that applies to a result folder. It, and
+everything ``analysis.figures.inputs`` computes, runs without matplotlib: the drawing
+functions are imported on first use, so a process that hands its figures to workers
+(``analysis.figure_files.Drawer``) never imports it.
 """
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import pandas as pd
 
-from analysis.contract import CELL, POLICY, RESOLVED_SCENARIO_FILE, RUN
+from analysis.contract import CELL, POLICY, RUN
 from analysis.digest import StudyDigest, cell_digests, digest_frame, read_digest
-from analysis.figures.common import LEVEL, Change, Styles, save
-from analysis.figures.outcomes import (
-    actor_share,
+from analysis.figure_files import Drawer, save
+from analysis.figures.inputs import (
+    LEVEL,
+    Change,
+    Styles,
     change_rates,
     drift_changes,
-    drift_regret,
     earth_actors,
-    outcomes_over_time,
-    task_outcomes,
+    ratio_interval,
+    read_scenario,
     task_table,
     with_completions,
 )
-from analysis.figures.regret import (
-    crossover_figure,
-    cumulative_regret,
-    regret_per_event,
-    single_run,
-    symlog_threshold,
-)
-from analysis.figures.sweep import (
-    fit_tick_labels,
-    overlaid_regret,
-    ratio_interval,
-    relative_regret,
-    scaling,
-    swept_quantity,
-    tick_labels_overlap,
-)
-from analysis.figures.trace import actor_trace
 from analysis.labels import cell_labels, label_styles
-from analysis.load import is_sweep, load_trace, trace_file
+from analysis.load import is_sweep, trace_file
 from analysis.outcomes import read_completions
-from analysis.paired import choose_reference, write_paired_figure
+from analysis.paired import choose_reference
 from analysis.stats import (
     DEFAULT_POLICY,
     DEFAULT_REFERENCE,
@@ -61,6 +49,28 @@ from analysis.stats import (
 if TYPE_CHECKING:
     from analysis.report import Report
 
+# the drawing functions, by the module that draws them (imported on first use)
+_HOMES = {
+    "actor_share": "analysis.figures.outcomes",
+    "drift_regret": "analysis.figures.outcomes",
+    "outcomes_over_time": "analysis.figures.outcomes",
+    "task_outcomes": "analysis.figures.outcomes",
+    "crossover_figure": "analysis.figures.regret",
+    "cumulative_regret": "analysis.figures.regret",
+    "regret_per_event": "analysis.figures.regret",
+    "single_run": "analysis.figures.regret",
+    "symlog_threshold": "analysis.figures.regret",
+    "fit_tick_labels": "analysis.figures.sweep",
+    "overlaid_regret": "analysis.figures.sweep",
+    "relative_regret": "analysis.figures.sweep",
+    "scaling": "analysis.figures.sweep",
+    "swept_quantity": "analysis.figures.sweep",
+    "tick_labels_overlap": "analysis.figures.sweep",
+    "actor_trace": "analysis.figures.trace",
+    "trace_figure": "analysis.figures.trace",
+    "write_paired_figure": "analysis.paired",
+}
+
 __all__ = [
     "LEVEL",
     "Change",
@@ -70,6 +80,8 @@ __all__ = [
     "change_rates",
     "crossover_figure",
     "cumulative_regret",
+    "draw_study_figures",
+    "draw_test_figure",
     "drift_changes",
     "drift_regret",
     "earth_actors",
@@ -94,55 +106,120 @@ __all__ = [
 ]
 
 
+def __getattr__(name: str) -> Any:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'analysis.figures' has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_HOMES})
+
+
 def policy_colour(policy: str, labels: list[str] | None = None) -> str:
     """The colour ``policy`` gets in a figure of ``labels`` (default: it alone)."""
     return label_styles(labels or [policy])[policy][0]
 
 
-def read_scenario(folder: str | Path) -> dict:
-    """A result folder's scenario.resolved.yaml as plain data ({} if absent or unreadable).
-
-    Only read, never validated: an analyst's folder with a hand-edited file still
-    gets its figures (without the drift marks or Earth share it cannot find).
-    """
-    import yaml
-
-    try:
-        data = yaml.safe_load((Path(folder) / RESOLVED_SCENARIO_FILE).read_text())
-    except (OSError, UnicodeDecodeError, yaml.YAMLError):
-        return {}
-    return data if isinstance(data, dict) else {}
-
-
-def study_figures(
+def _digest_figures(
+    drawer: Drawer,
     digest: StudyDigest,
     out: Path,
     cross,
     scenario: dict,
-    result=None,
-    pairs=None,
     completions: pd.DataFrame | None = None,
-) -> list[Path]:
-    """Every figure of one study from its digest (and its ANOVA and Tukey, if known;
+) -> None:
+    """Every figure of one study that its digest gives (all but ``draw_test_figure``'s;
     ``completions``: its checked tasks.csv, task mode only)."""
     styles = Styles([str(p) for p in digest.runs["policy"].cat.categories])
     changes = drift_changes(scenario)
-    paths = cumulative_regret(digest.curves, out, cross, styles, changes=changes)
+    curves, width = digest.curves, digest.bin_hours
+    drawer.draw(
+        "cumulative_regret", curves=curves, out_dir=out, cross=cross, styles=styles, changes=changes
+    )
     if cross is not None:
-        paths += crossover_figure(digest.curves, out, cross, styles)
-    paths += regret_per_event(None, out, result, pairs, runs=digest.runs, styles=styles)
-    paths += single_run(digest.first_run, out, styles=styles, changes=changes)
-    width = digest.bin_hours
+        drawer.draw("crossover_figure", curves=curves, out_dir=out, cross=cross, styles=styles)
+    drawer.draw("single_run", ledger=digest.first_run, out_dir=out, styles=styles, changes=changes)
     if digest.bins is not None and len(digest.bins):
-        paths += outcomes_over_time(digest.bins, width, out, styles, changes)
+        drawer.draw(
+            "outcomes_over_time",
+            bins=digest.bins,
+            width=width,
+            out_dir=out,
+            styles=styles,
+            changes=changes,
+        )
     if digest.actors is not None and len(digest.actors):
-        paths += actor_share(digest.actors, width, out, changes)
+        drawer.draw("actor_share", actors=digest.actors, width=width, out_dir=out, changes=changes)
     if digest.tasks is not None and len(digest.tasks):
         table = task_table(digest.tasks, digest.actor_runs, earth_actors(scenario))
-        paths += task_outcomes(with_completions(table, completions), out, styles)
+        table = with_completions(table, completions)
+        drawer.draw("task_outcomes", table=table, out_dir=out, styles=styles)
     if changes and digest.bins is not None and len(digest.bins):
-        paths += drift_regret(digest.bins, width, changes, out, styles)
-    return paths
+        drawer.draw(
+            "drift_regret",
+            bins=digest.bins,
+            width=width,
+            changes=changes,
+            out_dir=out,
+            styles=styles,
+        )
+
+
+def draw_test_figure(
+    drawer: Drawer, digest: StudyDigest, out: Path, result=None, pairs=None
+) -> None:
+    """Regret per event with the ANOVA and Tukey letters (computed when not given)."""
+    styles = Styles([str(p) for p in digest.runs["policy"].cat.categories])
+    drawer.draw(
+        "regret_per_event",
+        ledger=None,
+        out_dir=out,
+        result=result,
+        pairs=pairs,
+        runs=digest.runs,
+        styles=styles,
+    )
+
+
+def draw_study_figures(
+    drawer: Drawer,
+    result_dir: str | Path,
+    digest: StudyDigest,
+    out: Path | None = None,
+    policy: str = DEFAULT_POLICY,
+    reference: str = DEFAULT_REFERENCE,
+    z: float = DEFAULT_Z,
+    cross=None,
+    completions: pd.DataFrame | None = None,
+) -> None:
+    """Every figure of a study folder but ``draw_test_figure``'s, from its digest alone,
+    so that they can be drawn while its tests are computed (``cross``: the crossover
+    for this pair, ``completions``: its checked tasks.csv, if known)."""
+    result_dir = Path(result_dir)
+    out = out if out is not None else result_dir / "figures"
+    scenario = read_scenario(result_dir) if result_dir.is_dir() else {}
+    if cross is None or (cross.policy, cross.reference, cross.z) != (policy, reference, z):
+        cross = crossover(digest.curves, policy, reference, z)
+    if completions is None:
+        completions = study_completions(result_dir, digest)
+    _digest_figures(drawer, digest, out, cross, scenario, completions)
+    # chosen as analyze() chooses it for paired.csv and the printed table, from this
+    # call's reference (a report made for another pair is not reused for this one)
+    paired_reference = choose_reference(digest.runs, reference)[0]
+    drawer.draw(
+        "write_paired_figure",
+        folder=result_dir,
+        runs=digest.runs,
+        reference=paired_reference,
+        name="paired",
+        figures_dir=out,
+    )
+    if result_dir.is_dir() and trace_file(result_dir) is not None:
+        drawer.draw("trace_figure", folder=result_dir, out_dir=out)
 
 
 def write_figures(
@@ -153,6 +230,7 @@ def write_figures(
     z: float = DEFAULT_Z,
     ledger: pd.DataFrame | None = None,
     report: Report | None = None,
+    drawer: Drawer | None = None,
 ) -> list[Path]:
     """Write every figure that applies to a study or sweep folder (default: <dir>/figures).
 
@@ -161,33 +239,25 @@ def write_figures(
     in memory. ``report``: ``analyze``'s result for the same ledger, whose digest and
     tests are then reused rather than computed again. A sweep also gets each cell's
     study figures in ``<cell>/figures`` (for its page of the HTML report).
+    ``drawer``: where the figures are drawn (``analysis.figure_files.Drawer``; default: one
+    after the other in this process); either way this returns once all are written.
     """
+    drawer = drawer if drawer is not None else Drawer()
     result_dir = Path(result_dir)
     out = Path(out_dir) if out_dir is not None else result_dir / "figures"
-    scenario = read_scenario(result_dir) if result_dir.is_dir() else {}
     if is_sweep(result_dir):
-        return _sweep_figures(result_dir, out, policy, reference, z, cells=out_dir is None)
+        _sweep_figures(drawer, result_dir, out, policy, reference, z, cells=out_dir is None)
+        return drawer.paths()
     if report is not None and report.digest is not None:
         digest, result, pairs = report.digest, report.anova, report.tukey
     else:
         digest = digest_frame(ledger) if ledger is not None else read_digest(result_dir)
         result, pairs = None, None
     cross = report.crossover if report is not None else None
-    if cross is None or (cross.policy, cross.reference, cross.z) != (policy, reference, z):
-        cross = crossover(digest.curves, policy, reference, z)
-    completions = (
-        report.completions if report is not None else study_completions(result_dir, digest)
-    )
-    paths = study_figures(digest, out, cross, scenario, result, pairs, completions)
-    # chosen as analyze() chooses it for paired.csv and the printed table, from this
-    # call's reference (a report made for another pair is not reused for this one)
-    paired_reference = choose_reference(digest.runs, reference)[0]
-    paths += write_paired_figure(
-        result_dir, digest.runs, paired_reference, name="paired", figures_dir=out
-    )
-    if result_dir.is_dir() and trace_file(result_dir) is not None:
-        paths += actor_trace(load_trace(result_dir), out)
-    return paths
+    completions = report.completions if report is not None else None
+    draw_study_figures(drawer, result_dir, digest, out, policy, reference, z, cross, completions)
+    draw_test_figure(drawer, digest, out, result, pairs)
+    return drawer.paths()
 
 
 def study_completions(folder: Path, digest: StudyDigest) -> pd.DataFrame | None:
@@ -201,10 +271,9 @@ def study_completions(folder: Path, digest: StudyDigest) -> pd.DataFrame | None:
 
 
 def _sweep_figures(
-    result_dir: Path, out: Path, policy: str, reference: str, z: float, cells: bool
-) -> list[Path]:
+    drawer: Drawer, result_dir: Path, out: Path, policy: str, reference: str, z: float, cells: bool
+) -> None:
     rows, curves = [], []
-    paths: list[Path] = []
     for cell, digest in cell_digests(result_dir):
         cross = crossover(digest.curves, policy, reference, z)
         row = cell_crossover_row(None, cell, policy, reference, z, curves=digest.curves)
@@ -216,23 +285,26 @@ def _sweep_figures(
         curves.append(digest.curves)
         if cells:
             folder = result_dir / str(cell[CELL])
-            paths += study_figures(
-                digest,
-                folder / "figures",
-                cross,
-                read_scenario(folder),
-                completions=study_completions(folder, digest),
+            completions = study_completions(folder, digest)
+            _digest_figures(
+                drawer, digest, folder / "figures", cross, read_scenario(folder), completions
             )
+            draw_test_figure(drawer, digest, folder / "figures")
     table = pd.DataFrame(rows)
     # A sweep over anything but the counts has nothing to plot against them.
     factors = varying_factors(table)
     if factors:
-        paths += scaling(table, out, factors=factors)
-    paths += relative_regret(table, out, policy, reference)
+        drawer.draw("scaling", cells=table, out_dir=out, factors=factors)
+    drawer.draw("relative_regret", cells=table, out_dir=out, policy=policy, reference=reference)
     labels = cell_labels(table, sep=", ")
     present = {str(p) for c in curves for p in c["policy"].unique()}
     pair = [p for p in (policy, reference) if p in present]
     if pair:
-        paths += overlaid_regret(list(zip(labels, curves, strict=True)), out, pair, cells=table)
-    paths += swept_quantity(table, out, policy, reference)
-    return paths
+        drawer.draw(
+            "overlaid_regret",
+            curves=list(zip(labels, curves, strict=True)),
+            out_dir=out,
+            policies=pair,
+            cells=table,
+        )
+    drawer.draw("swept_quantity", cells=table, out_dir=out, policy=policy, reference=reference)

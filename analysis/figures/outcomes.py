@@ -40,19 +40,21 @@ from analysis.figures.common import (
     save,
 )
 
+# computed without matplotlib (report.html uses them too); re-exported from here
+from analysis.figures.inputs import (
+    _policies,
+    change_rates,
+    drift_changes,
+    earth_actors,
+    task_table,
+    with_completions,
+)
+
 _PANELS = (
     (REWARD, "reward per request"),
     (COST, "cost per request"),
     (ASLEEP, "share of requests to a\nsleeping / off-duty actor"),
 )
-
-
-def _policies(table: pd.DataFrame) -> list[str]:
-    column = table[POLICY]
-    if isinstance(column.dtype, pd.CategoricalDtype):
-        present = set(column.astype(str))
-        return [str(p) for p in column.cat.categories if str(p) in present]
-    return [str(p) for p in pd.unique(column)]
 
 
 def _per_run_rates(bins: pd.DataFrame, column: str) -> pd.DataFrame:
@@ -159,36 +161,6 @@ def actor_share(
     return save(fig, Path(out_dir), name)
 
 
-def task_table(
-    tasks: pd.DataFrame, actor_runs: pd.DataFrame | None, ground: Sequence[str]
-) -> pd.DataFrame:
-    """Per (policy, run): idle hours, events, mean wait/help/delay per request, Earth share."""
-    out = tasks[[POLICY, RUN, "events", "idle_hours"]].copy()
-    for column in (WAIT_HOURS, HELP_HOURS, DELAY_HOURS):
-        if column in tasks.columns:
-            out[column] = tasks[column] / tasks["events"]
-    if actor_runs is not None and len(ground):
-        earth = actor_runs[actor_runs[ACTOR].astype(str).isin(set(ground))]
-        sent = earth.groupby([POLICY, RUN], observed=True)["n"].sum()
-        total = actor_runs.groupby([POLICY, RUN], observed=True)["n"].sum()
-        share = (sent.reindex(total.index, fill_value=0) / total).rename("earth_share")
-        out = out.merge(share.reset_index(), on=[POLICY, RUN], how="left")
-    return out
-
-
-def with_completions(table: pd.DataFrame, completions: pd.DataFrame | None) -> pd.DataFrame:
-    """``task_table`` with each (policy, run)'s tasks and goals completed, summed over
-    robots, from a checked ``tasks.csv`` (``analysis.outcomes.read_completions``)."""
-    if completions is None:
-        return table
-    sums = completions.groupby([POLICY, RUN])[[TASKS_DONE, GOALS_DONE]].sum()
-    index = pd.MultiIndex.from_arrays([table[POLICY].astype(str), table[RUN].astype(int)])
-    out = table.copy()
-    for column in (TASKS_DONE, GOALS_DONE):
-        out[column] = sums[column].reindex(index).to_numpy()
-    return out
-
-
 _TASK_PANELS = (
     ("idle_hours", "robot idle hours per run\n(end - request, summed)"),
     ("events", "requests per run"),
@@ -239,36 +211,6 @@ def task_outcomes(
     fig.suptitle(f"Task mode: {what} ({runs} runs, {LEVEL:.0%} CI)")
     fig.tight_layout()
     return save(fig, Path(out_dir), name)
-
-
-def change_rates(
-    bins: pd.DataFrame, width: float, changes: Sequence[Change], window: float = 24.0
-) -> pd.DataFrame:
-    """Mean regret per request in the ``window`` hours before and after each change.
-
-    Per run the regret of the requests whose time bin lies wholly inside the window,
-    over their number; then the mean over runs with a 95% t interval. Columns:
-    change, hours, policy, before, before_lo, before_hi, after, after_lo, after_hi.
-    """
-    rows = []
-    start = bins["bin"].to_numpy() * width
-    end = start + width
-    for change in changes:
-        before = (start >= change.hours - window) & (end <= change.hours)
-        after = (start >= change.hours) & (end <= change.hours + window)
-        parts = {}
-        for side, mask in (("before", before), ("after", after)):
-            part = bins[mask].groupby([POLICY, RUN], observed=True)[[REGRET, "n"]].sum()
-            part["value"] = part[REGRET] / part["n"]
-            parts[side] = over_runs(part.reset_index(), [POLICY], "value").set_index(POLICY)
-        for policy in _policies(bins):
-            row = {"change": change.text, "hours": change.hours, POLICY: policy}
-            for side, table in parts.items():
-                got = table.loc[policy] if policy in table.index else None
-                for suffix, column in (("", "mean"), ("_lo", "lo"), ("_hi", "hi")):
-                    row[side + suffix] = float(got[column]) if got is not None else math.nan
-            rows.append(row)
-    return pd.DataFrame(rows)
 
 
 def drift_regret(
@@ -342,37 +284,6 @@ def drift_regret(
     )
     fig.tight_layout()
     return save(fig, Path(out_dir), name)
-
-
-def earth_actors(scenario: dict | None) -> list[str]:
-    """The ground controllers' names of a resolved scenario (``actors``)."""
-    actors = (scenario or {}).get("actors")
-    if isinstance(actors, dict):
-        ground = actors.get("ground") or []
-        return [str(g if not isinstance(g, dict) else g.get("name")) for g in ground]
-    if isinstance(actors, list):
-        return [
-            str(a.get("name"))
-            for a in actors
-            if isinstance(a, dict) and str(a.get("kind", "")).lower() == "ground"
-        ]
-    return []
-
-
-def drift_changes(scenario: dict | None) -> list[Change]:
-    """The step changes of a resolved scenario's ``drift`` block, in hours."""
-    scenario = scenario or {}
-    drift = scenario.get("drift") or {}
-    clock = scenario.get("clock") or {}
-    per_day = float(clock.get("hours_per_day", 24.66) or 24.66)
-    out = []
-    for step in drift.get("steps") or []:
-        if not isinstance(step, dict) or "sol" not in step:
-            continue
-        what = {"scale": "injured", "redraw": "replaced"}.get(str(step.get("change")), "changed")
-        who = step.get("actor", "")
-        out.append(Change(float(step["sol"]) * per_day, f"{who} {what} (sol {step['sol']:g})"))
-    return sorted(out, key=lambda c: c.hours)
 
 
 __all__ = [

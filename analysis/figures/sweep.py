@@ -12,7 +12,7 @@ import pandas as pd
 from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullFormatter
 
 from analysis.contract import CELL, EVENT, N_ACTORS, N_SUBTASKS, POLICY
-from analysis.figures.common import LEVEL, Styles, legend_outside, plt, save, t_factor, thin
+from analysis.figures.common import LEVEL, Styles, legend_outside, plt, save, thin
 from analysis.labels import (
     LINE_STYLES,
     cell_labels,
@@ -161,29 +161,6 @@ def fit_tick_labels(fig: plt.Figure, ax: plt.Axes, flat: Sequence[str] | None = 
         if not tick_labels_overlap(fig, ax, angle):
             break
     return angle
-
-
-def ratio_interval(finals: pd.DataFrame, policy: str, reference: str) -> tuple[float, ...]:
-    """Ratio of mean final regrets (``policy`` / ``reference``) with a ``LEVEL`` interval.
-
-    ``finals``: per-run ``final_cum_regret`` (``digest.runs``). Every policy sees the
-    same worlds, so the runs are paired: the delta method with the covariance of
-    the two policies' final regrets over runs. NaNs when a policy is missing.
-    """
-    a = finals[finals[POLICY].astype(str) == policy].set_index("run")["final_cum_regret"]
-    b = finals[finals[POLICY].astype(str) == reference].set_index("run")["final_cum_regret"]
-    both = pd.concat([a, b], axis=1, join="inner").dropna()
-    n = len(both)
-    if n == 0 or both.iloc[:, 1].mean() == 0:
-        return (math.nan, math.nan, math.nan)
-    ma, mb = both.iloc[:, 0].mean(), both.iloc[:, 1].mean()
-    ratio = ma / mb
-    if n < 2:
-        return (ratio, math.nan, math.nan)
-    cov = np.cov(both.to_numpy().T, ddof=1)
-    var = ratio**2 * (cov[0, 0] / ma**2 + cov[1, 1] / mb**2 - 2 * cov[0, 1] / (ma * mb)) / n
-    half = float(t_factor(n)) * math.sqrt(max(var, 0.0))
-    return (ratio, ratio - half, ratio + half)
 
 
 #: labelled ticks of a ratio axis per decade, densest first; the first that labels

@@ -9,6 +9,7 @@ import pandas as pd
 
 from analysis.contract import ACTOR, HOURS, LOCATION, RUN
 from analysis.figures.common import LOCATION_COLOURS, plt, save
+from analysis.load import load_trace
 
 _TRACE_PANELS = (
     ("time_awake", "time awake (h)"),
@@ -69,3 +70,9 @@ def actor_trace(
     fig.suptitle(f"State of {actor}" + (f" in run {run}" if run is not None else ""), y=1.0)
     fig.tight_layout()
     return save(fig, Path(out_dir), name)
+
+
+def trace_figure(folder: str | Path, out_dir: str | Path) -> list[Path]:
+    """``actor_trace`` of a study folder's trace file (read where the figure is drawn,
+    so a worker process is handed a path, not the table)."""
+    return actor_trace(load_trace(folder), out_dir)

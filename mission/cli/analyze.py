@@ -7,10 +7,14 @@ import argparse
 import shlex
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 
 from mission.cli.common import EXIT_BAD_INPUT, file_error, interrupt_code, say, stopped
+
+if TYPE_CHECKING:
+    from analysis.figure_files import Drawer
 
 
 def add_commands(sub) -> dict[str, Callable]:
@@ -37,6 +41,7 @@ def analyze_folder(
     kept: dict | None = None,
     own: bool = True,
     report_page: bool = True,
+    drawer: Drawer | None = None,
 ) -> None:
     """Report, summary.csv, figures and report.html; ``kept``: the study's columns in memory, if any.
 
@@ -45,17 +50,60 @@ def analyze_folder(
     if it cannot be trusted, before anything is printed or written). ``own``: the
     summary is the study's own (a run writing it, or ``analyze --overwrite``);
     otherwise a summary.csv with other contents is left as it is and the summary
-    goes beside it, into ``SUMMARY_BESIDE_FILE``.
+    goes beside it, into ``SUMMARY_BESIDE_FILE``. ``drawer``: where the figures are
+    drawn (default: worker processes started now, one per core).
     """
+    from analysis.figure_files import Drawer, parallel_drawer
+
+    mine = drawer is None
+    if drawer is None:
+        drawer = parallel_drawer() if figures else Drawer()
+    try:
+        report, paths = _analyze_and_draw(folder, out, figures, kept, own, drawer)
+    finally:
+        if mine:
+            drawer.close()
+    if paths:
+        out.print(f"{len(paths)} figure file(s) written to {folder}", highlight=False)
+    if report_page:
+        from analysis.html_report import write_report
+
+        pages = write_report(folder, report)
+        out.print(f"report: {pages[-1]}", highlight=False)
+
+
+def _analyze_and_draw(
+    folder: Path, out: Console, figures: bool, kept: dict | None, own: bool, drawer: Drawer
+):
+    import analysis
+    from analysis.digest import digest_frame, read_digest
+    from analysis.figures import draw_study_figures, draw_test_figure
+    from analysis.load import frame_from_columns, is_sweep
+
+    settings = analysis_settings(folder)
+    if kept is not None:
+        digest = digest_frame(frame_from_columns(kept))
+    else:
+        digest = None if is_sweep(folder) else read_digest(folder)
+    if figures and digest is not None:
+        # drawn by the workers while the statistics are computed and printed
+        draw_study_figures(drawer, folder, digest, **settings)
+    report = _report(folder, out, digest, own, settings)
+    if not figures:
+        return report, []
+    if digest is None:  # a sweep: its figures need every cell's digest, read in turn
+        return report, analysis.write_figures(folder, report=report, drawer=drawer, **settings)
+    draw_test_figure(drawer, digest, folder / "figures", report.anova, report.tukey)
+    return report, drawer.paths()
+
+
+def _report(folder: Path, out: Console, digest, own: bool, settings: dict):
+    """The analysis printed, and summary.csv, paired.csv and anova.csv written."""
     import analysis
     from analysis.contract import SUMMARY_BESIDE_FILE, SUMMARY_FILE
-    from analysis.digest import digest_frame
-    from analysis.load import frame_from_columns
     from analysis.report import render, summary_matches
     from mission.ledger import atomic_write
 
-    settings = analysis_settings(folder)
-    digest = digest_frame(frame_from_columns(kept)) if kept is not None else None
     report = analysis.analyze(folder, digest=digest, **settings)
     render(report, out)
     summary = getattr(report, "summary", None)
@@ -78,15 +126,7 @@ def analyze_folder(
     statistics = getattr(report, "statistics_files", None)
     for name, text in (statistics() if statistics is not None else {}).items():
         atomic_write(folder / name, text)
-    if figures:
-        paths = analysis.write_figures(folder, report=report, **settings)
-        if paths:
-            out.print(f"{len(paths)} figure file(s) written to {folder}", highlight=False)
-    if report_page:
-        from analysis.html_report import write_report
-
-        pages = write_report(folder, report)
-        out.print(f"report: {pages[-1]}", highlight=False)
+    return report
 
 
 def analysis_settings(folder: Path) -> dict:

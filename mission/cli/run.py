@@ -13,6 +13,7 @@ from pathlib import Path
 from rich.console import Console
 
 from analysis.contract import LEDGER_FORMATS
+from analysis.figure_files import Drawer, parallel_drawer
 from mission.cli import analyze as analyze_command
 from mission.cli.common import (
     EXIT_BAD_INPUT,
@@ -108,12 +109,17 @@ def run_command(args: argparse.Namespace, out: Console, err: Console) -> int:
         say(str(exc))
         return EXIT_BAD_INPUT
     try:
-        return _run_locked(args, scenario, folder, out)
+        # the figure workers' forkserver starts before the runs: its imports (matplotlib,
+        # the figure modules) are done by the time the figures are drawn
+        with Drawer() if args.no_figures else parallel_drawer() as drawer:
+            return _run_locked(args, scenario, folder, out, drawer)
     finally:
         lock.release()
 
 
-def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) -> int:
+def _run_locked(
+    args: argparse.Namespace, scenario, folder: Path, out: Console, drawer: Drawer
+) -> int:
     from mission.study import StudyError, StudyIncomplete, WorkersGone, finished_runs, run_study
 
     hint = resume_hint(folder, args.scheduler)
@@ -181,7 +187,7 @@ def _run_locked(args: argparse.Namespace, scenario, folder: Path, out: Console) 
     code = _say_failures(report, folder, hint)
     if code is not None:
         return code
-    return _analyze_study(args, report, folder, out, hint)
+    return _analyze_study(args, report, folder, out, hint, drawer)
 
 
 def _connect(address: str | None):
@@ -250,7 +256,9 @@ def _say_failures(report, folder: Path, hint: str) -> int | None:
     return None
 
 
-def _analyze_study(args: argparse.Namespace, report, folder: Path, out: Console, hint: str) -> int:
+def _analyze_study(
+    args: argparse.Namespace, report, folder: Path, out: Console, hint: str, drawer: Drawer
+) -> int:
     """The study's own analysis (from the columns kept in memory when it has them),
     then success only if every ledger matches its manifest."""
     from analysis.checked import LedgerError
@@ -263,7 +271,9 @@ def _analyze_study(args: argparse.Namespace, report, folder: Path, out: Console,
         except StudyIncomplete as exc:
             return incomplete(exc, hint)
     try:
-        analyze_command.analyze_folder(folder, out, figures=not args.no_figures, kept=kept)
+        analyze_command.analyze_folder(
+            folder, out, figures=not args.no_figures, kept=kept, drawer=drawer
+        )
     except LedgerError as exc:
         # a ledger the study wrote but its own checks refuse (a sweep's cells are read
         # back from disk): report no numbers from it
