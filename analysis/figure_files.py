@@ -126,10 +126,10 @@ class Drawer:
 
     def paths(self) -> list[Path]:
         """The files of every figure drawn so far, in the order they were asked for."""
+        asked, self._done = self._done, []
         out: list[Path] = []
-        for done in self._done:
+        for done in asked:
             out += done.result() if isinstance(done, Future) else done
-        self._done = []
         return out
 
     def close(self) -> None:

@@ -82,6 +82,30 @@ def _in_appearance_order(series: pd.Series) -> pd.Series:
     return series.cat.reorder_categories(order) if len(order) else series
 
 
+#: up to this many categories, ``_used_in_appearance_order`` finds each one's first
+#: row with a scan of its own; past it, one sort of the codes is cheaper
+_FEW_CATEGORIES = 64
+
+
+def _used_in_appearance_order(series: pd.Series) -> pd.Series:
+    """The categories in use, ordered by first appearance: what
+    ``_in_appearance_order(series.cat.remove_unused_categories())`` gives, from a count
+    and a scan of the codes per category instead of sorting them (a ledger's millions of
+    rows name a few policies and actors)."""
+    categories = series.cat.categories
+    codes = series.cat.codes.to_numpy()
+    if len(categories) > _FEW_CATEGORIES or not len(codes) or codes.min() < 0:
+        return _in_appearance_order(series.cat.remove_unused_categories())
+    used = np.flatnonzero(np.bincount(codes, minlength=len(categories)))
+    order = used[np.argsort([np.argmax(codes == k) for k in used], kind="stable")]
+    if len(order) == len(categories) and (order == np.arange(len(order))).all():
+        return series
+    recode = np.zeros(len(categories), dtype=codes.dtype)
+    recode[order] = np.arange(len(order))
+    column = pd.Categorical.from_codes(recode[codes], categories=categories[order])
+    return pd.Series(column, index=series.index, name=series.name)
+
+
 def read_ledger(path: str | Path, columns: Iterable[str] | None = None) -> pd.DataFrame:
     """Read one ledger file (CSV or Parquet) with compact dtypes; `columns` limits what is
     parsed."""
@@ -163,7 +187,7 @@ def tidy(frame: pd.DataFrame) -> pd.DataFrame:
         frame[ASLEEP] = _as_bool(frame[ASLEEP])
     for c in CATEGORY_COLUMNS:
         if c in frame.columns:
-            frame[c] = _in_appearance_order(frame[c].cat.remove_unused_categories())
+            frame[c] = _used_in_appearance_order(frame[c])
     return frame
 
 
@@ -183,7 +207,7 @@ def frame_from_columns(columns: dict[str, Any]) -> pd.DataFrame:
         if isinstance(values, tuple):
             codes, labels = values
             column = pd.Series(pd.Categorical.from_codes(codes, categories=list(labels)))
-            data[name] = _in_appearance_order(column.cat.remove_unused_categories())
+            data[name] = _used_in_appearance_order(column)
         elif name in INT_DTYPES:
             data[name] = values.astype(INT_DTYPES[name], copy=False)
         elif values.dtype == bool:

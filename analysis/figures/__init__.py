@@ -82,6 +82,7 @@ __all__ = [
     "cumulative_regret",
     "draw_study_figures",
     "draw_test_figure",
+    "draw_trace_figure",
     "drift_changes",
     "drift_regret",
     "earth_actors",
@@ -195,10 +196,12 @@ def draw_study_figures(
     z: float = DEFAULT_Z,
     cross=None,
     completions: pd.DataFrame | None = None,
+    trace: bool = True,
 ) -> None:
     """Every figure of a study folder but ``draw_test_figure``'s, from its digest alone,
     so that they can be drawn while its tests are computed (``cross``: the crossover
-    for this pair, ``completions``: its checked tasks.csv, if known)."""
+    for this pair, ``completions``: its checked tasks.csv, if known; ``trace``: with
+    ``draw_trace_figure``'s)."""
     result_dir = Path(result_dir)
     out = out if out is not None else result_dir / "figures"
     scenario = read_scenario(result_dir) if result_dir.is_dir() else {}
@@ -218,7 +221,15 @@ def draw_study_figures(
         name="paired",
         figures_dir=out,
     )
+    if trace:
+        draw_trace_figure(drawer, result_dir, out)
+
+
+def draw_trace_figure(drawer: Drawer, result_dir: str | Path, out: Path | None = None) -> None:
+    """One actor's state over run 0, when the study folder has a trace file."""
+    result_dir = Path(result_dir)
     if result_dir.is_dir() and trace_file(result_dir) is not None:
+        out = out if out is not None else result_dir / "figures"
         drawer.draw("trace_figure", folder=result_dir, out_dir=out)
 
 

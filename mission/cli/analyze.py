@@ -77,17 +77,23 @@ def _analyze_and_draw(
 ):
     import analysis
     from analysis.digest import digest_frame, read_digest
-    from analysis.figures import draw_study_figures, draw_test_figure
+    from analysis.figures import draw_study_figures, draw_test_figure, draw_trace_figure
     from analysis.load import frame_from_columns, is_sweep
 
     settings = analysis_settings(folder)
+    # the study's own columns are not checked like a ledger file (which may be refused
+    # before anything is written): the trace figure, from trace.csv alone, is drawn
+    # while they are digested
+    early_trace = figures and kept is not None
+    if early_trace:
+        draw_trace_figure(drawer, folder)
     if kept is not None:
         digest = digest_frame(frame_from_columns(kept))
     else:
         digest = None if is_sweep(folder) else read_digest(folder)
     if figures and digest is not None:
         # drawn by the workers while the statistics are computed and printed
-        draw_study_figures(drawer, folder, digest, **settings)
+        draw_study_figures(drawer, folder, digest, trace=not early_trace, **settings)
     report = _report(folder, out, digest, own, settings)
     if not figures:
         return report, []
