@@ -6,7 +6,11 @@ events. Nothing wakes on every tick: state that changes continuously (time awake
 time in location, time since food, stress decay) is derived from the times of the
 last events when read, by one function (``derive_states``), for the humans' current
 events at one tick (``states_now``) or for an array of ticks from the recorded history
-(``History.states_at``).
+(``History.states_at``; ``read_histories`` for many humans at once).
+
+A study's humans meet no robot, so their histories need no shared calendar:
+``record_history`` plays one human's processes alone, the same draws in the same
+order, for the same history in a fraction of the time.
 
 Ordering within a tick: world events are scheduled with SimPy's URGENT priority and
 robots raise failures with NORMAL priority, so a location change, meal or stress
@@ -15,6 +19,9 @@ event in a tick takes effect before a failure raised in the same tick.
 
 from __future__ import annotations
 
+import itertools
+from bisect import bisect_right
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,6 +154,21 @@ class Human:
     def history(self) -> History:
         return History.from_human(self)
 
+    def location_steps(self) -> Iterator[tuple[float, int]] | None:
+        """The location changes as ``(delay in ticks, new location)``, from the start.
+
+        None when they cannot be drawn without the calendar (``record_history`` needs
+        them); a subclass that has them runs them on the calendar by starting
+        ``_step_locations``.
+        """
+        return None
+
+    def _step_locations(self):
+        """The location process: ``location_steps`` played on the calendar."""
+        for delay, code in self.location_steps():
+            yield UrgentTimeout(self.env, delay)
+            self._move(code)
+
 
 class CrewMember(Human):
     """Local crew: location is a Markov chain over sleeping/habitat/eva, one step per tick.
@@ -172,29 +194,30 @@ class CrewMember(Human):
         super().__init__(env, name, scenario, initial_location, meal_rng, stress_rng)
         self.transitions = transitions
         self.location_rng = location_rng
-        env.process(self._locations())
+        env.process(self._step_locations())
 
-    def _locations(self):
+    def location_steps(self) -> Iterator[tuple[float, int]]:
         P = self.transitions
         rng = self.location_rng
         # each state's leaving probability and next-state distribution, once per run
-        # rather than once per move (a handful of numpy calls each)
+        # rather than once per move (a handful of numpy calls each); bisect on a list
+        # finds what np.searchsorted(side="right") finds, without a numpy call per move
         leave, cumulative = [], []
         for here in range(len(P)):
             row = P[here].copy()
             row[here] = 0.0
             leave.append(1.0 - P[here, here])
-            cumulative.append(np.cumsum(row / row.sum()) if leave[-1] > 0.0 else None)
+            cumulative.append(np.cumsum(row / row.sum()).tolist() if leave[-1] > 0.0 else None)
         last = len(P) - 1
+        here = self.location
         while True:
-            here = self.location
             p_leave = leave[here]
             if p_leave <= 0.0:
                 return  # absorbing state
-            yield UrgentTimeout(self.env, float(rng.geometric(p_leave)))
+            delay = float(rng.geometric(p_leave))
             c = cumulative[here]
-            nxt = int(np.searchsorted(c, rng.random() * c[-1], side="right"))
-            self._move(min(nxt, last))
+            here = min(bisect_right(c, rng.random() * c[-1]), last)
+            yield delay, here
 
 
 class GroundController(Human):
@@ -226,14 +249,15 @@ class GroundController(Human):
         first = (g.on_duty_hours - phase) if on_duty else (cycle - phase)
         self.on_ticks = g.on_duty_hours * self.ticks_per_hour
         self.off_ticks = g.off_duty_hours * self.ticks_per_hour
-        env.process(self._shifts(first * self.ticks_per_hour))
+        self.first_change = first * self.ticks_per_hour
+        env.process(self._step_locations())
 
-    def _shifts(self, first_change: float):
-        yield UrgentTimeout(self.env, first_change)
+    def location_steps(self) -> Iterator[tuple[float, int]]:
+        here, delay = self.location, self.first_change
         while True:
-            going_on = self.location == OFF_DUTY
-            self._move(ON_DUTY if going_on else OFF_DUTY)
-            yield UrgentTimeout(self.env, self.on_ticks if going_on else self.off_ticks)
+            here = ON_DUTY if here == OFF_DUTY else OFF_DUTY
+            yield delay, here
+            delay = self.on_ticks if here == ON_DUTY else self.off_ticks
 
 
 @dataclass(frozen=True, slots=True)
@@ -253,22 +277,37 @@ class History:
 
     @classmethod
     def from_human(cls, human: Human) -> History:
-        loc = np.array(human.location_log, dtype=float)
-        stress = np.array(human.stress_log, dtype=float)
-        codes = loc[:, 1]
+        ticks, codes, awake_since = zip(*human.location_log, strict=True)
+        stress_ticks, stress_levels = zip(*human.stress_log, strict=True)
+        return cls.from_logs(
+            human, ticks, codes, awake_since, human.meal_log, stress_ticks, stress_levels
+        )
+
+    @classmethod
+    def from_logs(
+        cls,
+        human: Human,
+        location_ticks: Sequence[float],
+        location_codes: Sequence[int],
+        awake_since: Sequence[float],
+        meal_ticks: Sequence[float],
+        stress_ticks: Sequence[float],
+        stress_levels: Sequence[float],
+    ) -> History:
+        """The arrays of ``human``'s event logs, one sequence per field."""
+        codes = np.array(location_codes, dtype=np.int64)
         asleep = codes == ASLEEP_CODES[0]
         for code in ASLEEP_CODES[1:]:  # np.isin costs tens of microseconds per call
             asleep |= codes == code
-        awake0 = np.where(asleep, np.nan, loc[:, 2])
         return cls(
             name=human.name,
             kind=human.kind,
-            location_ticks=loc[:, 0],
-            location_codes=loc[:, 1].astype(np.int64),
-            awake_since=awake0,
-            meal_ticks=np.array(human.meal_log, dtype=float),
-            stress_ticks=stress[:, 0],
-            stress_levels=stress[:, 1],
+            location_ticks=np.array(location_ticks, dtype=float),
+            location_codes=codes,
+            awake_since=np.where(asleep, np.nan, np.array(awake_since, dtype=float)),
+            meal_ticks=np.array(meal_ticks, dtype=float),
+            stress_ticks=np.array(stress_ticks, dtype=float),
+            stress_levels=np.array(stress_levels, dtype=float),
             stress_decay=human.stress_decay,
             hours_per_tick=human.hours_per_tick,
         )
@@ -319,6 +358,53 @@ def derive_states(
     return np.stack([time_awake, time_in_location, time_since_food, stress], axis=-1)
 
 
+def read_histories(
+    histories: Sequence[History], ticks: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Location codes ``(E, A)`` and reward features ``(E, A, 4)`` of every history at ``ticks``.
+
+    ``History.states_at`` of each history side by side, the same numbers, for ticks in
+    ascending order (a study's failure ticks): every entry of every history is placed
+    at the first tick it is in force for, in one binary search of the ticks, and a
+    running count per history gives, at each tick, its last entry at or before the
+    tick (``searchsorted(side="right") - 1``). A few numpy calls for all the humans,
+    rather than three binary searches of every tick and a dozen calls per human.
+    """
+    ticks = np.asarray(ticks, dtype=float)
+    E, A = len(ticks), len(histories)
+    if E > 1 and (ticks[1:] < ticks[:-1]).any():
+        raise ValueError("read_histories needs the ticks in ascending order")
+    if A == 0:
+        return np.empty((E, 0), dtype=np.int64), np.empty((E, 0, 4))
+
+    def last(times: list[np.ndarray]) -> np.ndarray:
+        """Per tick and history, the flat index into ``concatenate(times)`` of the entry in force."""
+        lengths = [len(t) for t in times]
+        # entry k of history a is in force from tick index first[k] on
+        first = np.searchsorted(ticks, np.concatenate(times), side="left")
+        first += np.repeat(np.arange(A) * (E + 1), lengths)
+        counts = np.bincount(first, minlength=A * (E + 1)).reshape(A, E + 1)[:, :E]
+        counts.cumsum(axis=1, out=counts)
+        counts += (np.cumsum(lengths) - lengths - 1)[:, None]  # + the history's offset, - 1
+        return np.ascontiguousarray(counts.T)  # (E, A): the gathered arrays come out C-ordered
+
+    cat = np.concatenate
+    at = last([h.location_ticks for h in histories])
+    meal = last([h.meal_ticks for h in histories])
+    stress = last([h.stress_ticks for h in histories])
+    state = derive_states(
+        ticks[:, None],
+        cat([h.location_ticks for h in histories])[at],
+        cat([h.awake_since for h in histories])[at],
+        cat([h.meal_ticks for h in histories])[meal],
+        cat([h.stress_ticks for h in histories])[stress],
+        cat([h.stress_levels for h in histories])[stress],
+        np.array([h.stress_decay for h in histories]),
+        histories[0].hours_per_tick,
+    )
+    return cat([h.location_codes for h in histories])[at], state
+
+
 def states_now(humans: list[Human], tick: float) -> tuple[np.ndarray, np.ndarray]:
     """Location codes ``(A,)`` and reward features ``(A, 4)`` of ``humans`` at ``tick``.
 
@@ -351,3 +437,72 @@ def states_now(humans: list[Human], tick: float) -> tuple[np.ndarray, np.ndarray
         humans[0].hours_per_tick if humans else 1.0,
     )
     return codes, state
+
+
+def _exponentials(rng: np.random.Generator, mean: float) -> Iterator[float]:
+    """``rng.exponential(mean)`` again and again, drawn in blocks: the same numbers."""
+    while True:
+        yield from rng.exponential(mean, size=64).tolist()
+
+
+def record_history(human: Human, steps: Iterator[tuple[float, int]], end: float) -> History:
+    """The history ``human`` records on a calendar run to ``end``, without the calendar.
+
+    Alone (no robots), a human's three processes meet only in its own state: a meal
+    due while asleep waits for waking, and a location change is a stress event. So the
+    location path is drawn first (``steps``, from ``human.location_steps()``), then the
+    meals and stress events against it, each process adding its delays to its own
+    clock exactly as the calendar does (``now + delay``) and drawing its own stream in
+    the same order; events at or after ``end`` are not run, as ``env.run(until=end)``.
+    A tie between two processes' times has probability zero (the continuous meal and
+    stress clocks never land on a move), so their order never matters.
+    ``tests/test_world.py`` holds this to the calendar's histories.
+    """
+    here = human.location
+    awake = here not in ASLEEP_CODES
+    now = awake_since = 0.0
+    moves, codes, awake_log = [0.0], [here], [0.0]  # Human.location_log, by field
+    asleep = [not awake]
+    wakes: list[float] = []  # the ticks a sleeper woke, which release a waiting meal
+    for delay, here in steps:
+        now = now + delay
+        if not now < end:
+            break
+        was_awake, awake = awake, here not in ASLEEP_CODES
+        if awake and not was_awake:
+            awake_since = now
+            wakes.append(now)
+        moves.append(now)
+        codes.append(here)
+        awake_log.append(awake_since if awake else np.nan)
+        asleep.append(not awake)
+
+    meals = [0.0]
+    now = 0.0
+    for delay in _exponentials(human.meal_rng, human.meal_mean_ticks):
+        now = now + delay
+        if not now < end:
+            break
+        if asleep[bisect_right(moves, now) - 1]:
+            woke = bisect_right(wakes, now)
+            if woke == len(wakes):
+                break  # asleep through the end of the run
+            now = wakes[woke]
+        meals.append(now)
+
+    stress_ticks = []
+    now = 0.0
+    for delay in _exponentials(human.stress_rng, human.stress_mean_ticks):
+        now = now + delay
+        if not now < end:
+            break
+        stress_ticks.append(now)
+    stress_ticks = [0.0, *sorted(stress_ticks + moves[1:])]
+    levels = [0.0]
+    level = 0.0
+    decay, step = human.stress_decay, human.stress_step
+    for since, tick in itertools.pairwise(stress_ticks):
+        # Human._add_stress, term for term
+        level = max(level - decay * (tick - since), 0.0) + step
+        levels.append(level)
+    return History.from_logs(human, moves, codes, awake_log, meals, stress_ticks, levels)

@@ -7,6 +7,7 @@ held constant across runs and policies.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,15 +59,18 @@ def draw_population(scenario: Scenario) -> Population:
     return Population(successes.astype(float), failures.astype(float), weights, costs)
 
 
-def base_benefit(features: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """``[z, x_v] . w`` over the last axis, summed in a fixed order.
+def base_benefit(features: Sequence[np.ndarray], weights: Sequence[np.ndarray]) -> np.ndarray:
+    """``[z, x_v] . w``: one term per feature of ``[z, x_v]``, summed in a fixed order.
 
-    The explicit left-to-right sum (rather than einsum or dot) makes the result
-    independent of array shape, so the fast and live engines agree bit for bit.
+    ``features[f]`` and ``weights[f]`` are feature f's values and weights, of any
+    shapes that broadcast together (a shared feature's ``(n, 1)`` against the actors'
+    ``(n, A)`` weights). The explicit left-to-right sum (rather than einsum or dot)
+    makes the result independent of array shape, so the fast and live engines agree
+    bit for bit.
     """
-    total = features[..., 0] * weights[..., 0]
-    for f in range(1, features.shape[-1]):
-        total = total + features[..., f] * weights[..., f]
+    total = features[0] * weights[0]
+    for f in range(1, len(features)):
+        total = total + features[f] * weights[f]
     return total
 
 

@@ -19,10 +19,14 @@ from mission.actors import (
     GroundController,
     History,
     Human,
+    record_history,
 )
 from mission.clock import SolClock
 from mission.config import Scenario
 from mission.schedule import ScheduledCrew, follows_schedule
+
+#: how far past its last tick a world is run, so that the events at that tick are in
+RUN_PAST = 1e-9
 
 # stream keys: (source, index)
 FAILURES, LOCATION, MEALS, STRESS, PHASE, TRANSITIONS, NOISE, POLICY = range(8)
@@ -138,14 +142,24 @@ class World:
 
     def run_until(self, tick: float) -> None:
         """Advance the calendar through ``tick`` (events at ``tick`` included)."""
-        self.env.run(until=tick + 1e-9)
+        self.env.run(until=tick + RUN_PAST)
 
     def histories(self) -> list[History]:
         return [h.history() for h in self.humans]
 
 
 def simulate_world(scenario: Scenario, seed: int, until: float) -> list[History]:
-    """Run the humans alone through ``until`` and return their histories."""
+    """Run the humans alone through ``until`` and return their histories.
+
+    Without robots no human's events depend on another's, so each history is
+    recorded from its own processes alone (``record_history``, several times faster
+    than the calendar and the same to the last bit); the calendar runs only when
+    some human's location needs it (a scheduled crew member).
+    """
     world = World(scenario, seed)
-    world.run_until(until)
-    return world.histories()
+    steps = [h.location_steps() for h in world.humans]
+    if any(s is None for s in steps):
+        world.run_until(until)
+        return world.histories()
+    end = until + RUN_PAST
+    return [record_history(h, s, end) for h, s in zip(world.humans, steps, strict=True)]

@@ -12,11 +12,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mission.actors import ASLEEP_CODES, EVA, History
+from mission.actors import ASLEEP_CODES, EVA, History, read_histories
 from mission.clock import environment
 from mission.config import REWARD_ACTOR_FEATURES, Scenario
 from mission.ledger import hand_prior
-from mission.rewards import Population, assistance_cost, base_benefit, draw_population
+from mission.rewards import (
+    N_REWARD_FEATURES,
+    Population,
+    assistance_cost,
+    base_benefit,
+    draw_population,
+)
 from mission.world import NOISE, policy_stream, stream
 from policies import registry
 from policies.base import Setting
@@ -77,6 +83,11 @@ class RequestModel:
         )
         self.n_actors = len(scenario.actors)
         self.n_subtasks = len(scenario.subtasks)
+        # (subtasks, actors) per reward feature: a request's weights are one row of each
+        self._weights_by_feature = [
+            np.ascontiguousarray(self.population.weights[:, :, f].T)
+            for f in range(N_REWARD_FEATURES)
+        ]
 
     def setting(self, knowledge: dict) -> Setting:
         s = self.scenario
@@ -105,10 +116,12 @@ class RequestModel:
         s = self.scenario
         n, A = codes.shape
         z = environment(s.clock, ticks)
-        features = np.concatenate([np.broadcast_to(z[:, None, :], (n, A, 2)), state], axis=-1)
+        features = [z[:, 0:1], z[:, 1:2], *(state[:, :, i] for i in range(state.shape[-1]))]
         if weights is None:
-            weights = self.population.weights[:, types, :].transpose(1, 0, 2)
-        base = base_benefit(features, weights)
+            by_feature = [table.take(types, axis=0) for table in self._weights_by_feature]
+        else:
+            by_feature = [weights[..., f] for f in range(N_REWARD_FEATURES)]
+        base = base_benefit(features, by_feature)
         # np.isin costs tens of microseconds per call, most of a live request's set-up
         asleep = codes == ASLEEP_CODES[0]
         for code in ASLEEP_CODES[1:]:
@@ -147,10 +160,7 @@ def build_tape(
     model: RequestModel, histories: list[History], ticks: np.ndarray, types: np.ndarray
 ) -> EventArrays:
     """The arrays of requests at ``ticks``, the humans read from their recorded histories."""
-    codes = np.empty((len(ticks), model.n_actors), dtype=np.int64)
-    state = np.empty((len(ticks), model.n_actors, 4))
-    for a, hist in enumerate(histories):
-        codes[:, a], state[:, a, :] = hist.states_at(ticks)
+    codes, state = read_histories(histories, ticks)
     return model.event_arrays(ticks, codes, state, types)
 
 
