@@ -30,27 +30,29 @@ def fits(d: int, k: int) -> bool:
     return d < _SEQUENTIAL and k < _SEQUENTIAL
 
 
-def _sym_inverse(A: np.ndarray) -> np.ndarray:
-    """``policies.linucb._sym_inverse`` for matrices on the two leading axes ``(k, k, m)``."""
+def _sym_inverse(A: np.ndarray, out: np.ndarray) -> None:
+    """``policies.linucb._sym_inverse`` for matrices on the two leading axes ``(k, k, m)``,
+    written into ``out`` (not ``A``'s memory)."""
     k = A.shape[0]
     if k == 0:
-        return A.copy()
+        return
     if k == 1:
-        return 1.0 / A
+        np.divide(1.0, A, out=out)
+        return
     if k == 2:
         a, d = A[0, 0], A[1, 1]
         b = 0.5 * (A[0, 1] + A[1, 0])
         det = a * d - b * b
-        out = np.empty_like(A)
-        out[0, 0] = d / det
-        out[0, 1] = out[1, 0] = -b / det
-        out[1, 1] = a / det
-        return out
+        np.divide(d, det, out=out[0, 0])
+        np.divide(-b, det, out=out[0, 1])
+        out[1, 0] = out[0, 1]
+        np.divide(a, det, out=out[1, 1])
+        return
     from_lanes = np.ascontiguousarray(np.moveaxis(A, -1, 0))  # (m, k, k): one LAPACK call each
     sym = 0.5 * (from_lanes + np.swapaxes(from_lanes, -1, -2))
     eye = np.eye(k)
     inv = np.stack([np.linalg.solve(m, eye) for m in sym]) if len(sym) else sym.copy()
-    return np.ascontiguousarray(np.moveaxis(inv, 0, -1))
+    out[...] = np.moveaxis(inv, 0, -1)
 
 
 class FeatureMajorHybridLanes(ArgmaxLanes):
@@ -58,7 +60,15 @@ class FeatureMajorHybridLanes(ArgmaxLanes):
 
     Shapes (LT = R * S lane-subtask bandits, n actors): ``A0``, ``A0inv`` (k, k, LT);
     ``b0``, ``beta`` (k, LT); ``Ainv`` (d, d, LT, n); ``C``, ``B`` (d, k, LT, n);
-    ``b``, ``Ab`` (d, LT, n).
+    ``b``, ``Ab`` (d, LT, n): views of two arrays with one row per number, every
+    cell's (lane-subtask, actor) in ``_cells`` and every bandit's in ``_bandits``. A
+    step's cost at these sizes is its count of numpy calls, so the rows are laid out
+    for few calls: a step gathers and scatters each array once, and products that
+    share a factor and a summed axis are one product. Row i of ``[Ainv | C | Ab]``
+    times ``x_i`` gives ``x^T A^-1``, ``u`` and ``x . A^-1 b`` in one sum over i; row i
+    of ``[B | b]`` gives both of Algorithm 2's ``B^T A^-1 B`` and ``b^T A^-1 B``
+    (``[A0; b0]`` is one block too). Each element is still the same products summed in
+    the same order (a product's operands commute exactly).
     """
 
     def __init__(self, setting: Setting, R: int, alpha: float, intercept: bool, lam: float = 1.0):
@@ -68,82 +78,91 @@ class FeatureMajorHybridLanes(ArgmaxLanes):
         self.k, self.d, self.n, self.S = k, d, n, S
         self.alpha, self.intercept = alpha, intercept
         self.rr = np.arange(R)
+        self._first_bandit = self.rr * S  # + subtask: a lane's bandit
         LT = R * S
-        self.A0 = np.zeros((k, k, LT))
+        self._scored = d * (d + k + 1)  # the rows of [Ainv | C | Ab], all that scores reads
+        self._cells = np.zeros((self._scored + d * (k + 1), LT, n))
+        self._bandits = np.zeros((2 * k * k + 2 * k, LT))
+        M, Bb = self._cell_blocks(self._cells)
+        self.Ainv, self.C, self.Ab = M[:, :d], M[:, d : d + k], M[:, d + k]
+        self.B, self.b = Bb[:, :k], Bb[:, k]
+        self.A0inv, self.beta, A0b0 = self._bandit_blocks(self._bandits)
+        self.A0, self.b0 = A0b0[:k], A0b0[k]
         self.A0[np.arange(k), np.arange(k)] = lam
-        self.A0inv = np.zeros((k, k, LT))
         self.A0inv[np.arange(k), np.arange(k)] = 1.0 / lam
-        self.b0 = np.zeros((k, LT))
-        self.beta = np.zeros((k, LT))
-        self.Ainv = np.zeros((d, d, LT, n))
         self.Ainv[np.arange(d), np.arange(d)] = 1.0 / lam
-        self.C = np.zeros((d, k, LT, n))
-        self.B = np.zeros((d, k, LT, n))
-        self.b = np.zeros((d, LT, n))
-        self.Ab = np.zeros((d, LT, n))
         self.last_scores = np.zeros((R, n))
+
+    def _cell_blocks(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``[Ainv | C | Ab]`` ``(d, d + k + 1, ...)`` and ``[B | b]`` ``(d, k + 1, ...)``,
+        views of ``cells`` ``(rows, ...)``."""
+        d, k, tail = self.d, self.k, cells.shape[1:]
+        M = cells[: self._scored].reshape(d, d + k + 1, *tail)
+        return M, cells[self._scored :].reshape(d, k + 1, *tail)
+
+    def _bandit_blocks(self, bandits: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``A0inv`` ``(k, k, ...)``, ``beta`` ``(k, ...)`` and ``[A0; b0]`` ``(k + 1, k, ...)``,
+        views of ``bandits`` ``(rows, ...)``."""
+        k, tail = self.k, bandits.shape[1:]
+        A0inv = bandits[: k * k].reshape(k, k, *tail)
+        return A0inv, bandits[k * k : k * k + k], bandits[k * k + k :].reshape(k + 1, k, *tail)
 
     def _features(self, contexts: np.ndarray) -> np.ndarray:
         """``(R, n, d0)`` contexts as ``(d, R, n)``, with the constant 1 if ``intercept``."""
-        X = np.moveaxis(np.asarray(contexts, dtype=float), -1, 0)
+        # transpose, not np.moveaxis: the same view for a tenth of the Python overhead
+        X = np.asarray(contexts, dtype=float).transpose(2, 0, 1)
         if self.intercept:
             X = np.concatenate([X, np.ones((1, *X.shape[1:]))])
         return np.ascontiguousarray(X)
 
     def scores(self, subtasks: np.ndarray, z: np.ndarray, contexts: np.ndarray) -> np.ndarray:
         """Every actor's score ``(R, n)`` for each lane's request."""
-        lt = self.rr * self.S + subtasks
+        d, k = self.d, self.k
+        lt = self._first_bandit + subtasks
         X = self._features(contexts)  # (d, R, n)
         zT = np.ascontiguousarray(np.asarray(z, dtype=float).T)  # (k, R)
-        Ainv = self.Ainv.take(lt, axis=2)  # (d, d, R, n)
-        C = self.C.take(lt, axis=2)  # (d, k, R, n)
-        beta = self.beta.take(lt, axis=1)  # (k, R)
-        A0inv = self.A0inv.take(lt, axis=2)  # (k, k, R)
-        Xc = X[:, None]
-        Ax = np.add.reduce(Xc * Ainv, axis=0)  # (d, R, n)
-        u = np.add.reduce(Xc * C, axis=0)  # (k, R, n)
+        R, n = X.shape[1:]
+        M = self._cells[: self._scored].take(lt, axis=1).reshape(d, d + k + 1, R, n)
+        bandits = self._bandits[: k * k + k].take(lt, axis=1)
+        A0inv, beta = bandits[: k * k].reshape(k, k, R), bandits[k * k :]
+        # x^T A^-1 (A^-1 symmetric), u = B^T A^-1 x and x . A^-1 b: (d + k + 1, R, n)
+        xM = np.add.reduce(X[:, None] * M, axis=0)
+        Ax, u, mean = xM[:d], xM[d : d + k], xM[d + k]
         w = zT[:, :, None] - u
         wA = np.add.reduce(w[:, None] * A0inv[:, :, :, None], axis=0)  # (k, R, n)
         s = np.add.reduce(Ax * X, axis=0) + np.add.reduce(wA * w, axis=0)
         np.maximum(s, 0.0, out=s)
-        mean = np.add.reduce(X * self.Ab.take(lt, axis=1), axis=0)
         mean += np.add.reduce(zT * beta, axis=0)[:, None]
         mean -= np.add.reduce(u * beta[:, :, None], axis=0)
         return mean + self.alpha * np.sqrt(s, out=s)
 
     def update_lanes(self, subtasks, z, contexts, actors, rewards):
         R, n, d, k = len(self.rr), self.n, self.d, self.k
-        lt = self.rr * self.S + subtasks
+        lt = self._first_bandit + subtasks
         cell = lt * n + actors
         chosen = np.asarray(contexts, dtype=float)[self.rr, actors]  # (R, d0)
         x = np.ascontiguousarray(chosen.T)
         if self.intercept:
             x = np.concatenate([x, np.ones((1, R))])
-        zT = np.ascontiguousarray(np.asarray(z, dtype=float).T)  # (k, R)
-        r = np.asarray(rewards, dtype=float)
-        cells = self.Ainv.shape[2] * n
-        Ainv_all = self.Ainv.reshape(d, d, cells)
-        B_all, C_all = self.B.reshape(d, k, cells), self.C.reshape(d, k, cells)
-        b_all, Ab_all = self.b.reshape(d, cells), self.Ab.reshape(d, cells)
-        Ainv, B, C = (m.take(cell, axis=-1) for m in (Ainv_all, B_all, C_all))
-        b = b_all.take(cell, axis=-1)
-        A0, b0 = self.A0.take(lt, axis=-1), self.b0.take(lt, axis=-1)
-        # Algorithm 2, lines 17-22, in the order of HybridLanes.update_lanes
-        A0 += np.add.reduce(B[:, :, None] * C[:, None, :], axis=0)  # B^T A^-1 B
-        b0 += np.add.reduce(C * b[:, None], axis=0)  # B^T A^-1 b
+        zT = np.asarray(z, dtype=float).T  # (k, R)
+        zr = np.concatenate([zT, np.asarray(rewards, dtype=float)[None]])  # [z; r] (k + 1, R)
+        all_cells = self._cells.reshape(len(self._cells), -1)
+        cells = all_cells.take(cell, axis=1)  # (rows, R), updated in place below
+        bandits = self._bandits.take(lt, axis=1)
+        M, Bb = self._cell_blocks(cells)
+        Ainv, C = M[:, :d], M[:, d : d + k]
+        A0inv, beta, A0b0 = self._bandit_blocks(bandits)
+        # Algorithm 2, lines 17-22, in the order of HybridLanes.update_lanes; [A0; b0]
+        # and [B | b] step together (B^T A^-1 B with b^T A^-1 B, x z^T with x r)
+        A0b0 += np.add.reduce(Bb[:, :, None] * C[:, None, :], axis=0)
         u = np.add.reduce(Ainv * x[None], axis=1)
         xu = np.add.reduce(x * u, axis=0)
         Ainv -= (u[:, None] * u[None, :]) / (1.0 + xu)
-        B += x[:, None] * zT[None]
-        b += r * x
-        C = np.add.reduce(Ainv[:, :, None] * B[None], axis=1)
-        Ab = np.add.reduce(Ainv * b[None], axis=1)
-        A0 += zT[:, None] * zT[None] - np.add.reduce(B[:, :, None] * C[:, None, :], axis=0)
-        b0 += r * zT - np.add.reduce(C * b[:, None], axis=0)
-        Ainv_all[:, :, cell], B_all[:, :, cell], b_all[:, cell] = Ainv, B, b
-        C_all[:, :, cell], Ab_all[:, cell] = C, Ab
-        self.A0[:, :, lt], self.b0[:, lt] = A0, b0
+        Bb += x[:, None] * zr[None]
+        np.add.reduce(Ainv[:, :, None] * Bb[None], axis=1, out=M[:, d:])  # [C | Ab]
+        A0b0 += zr[:, None] * zT[None] - np.add.reduce(Bb[:, :, None] * C[:, None, :], axis=0)
+        all_cells[:, cell] = cells
         if k:
-            A0inv = _sym_inverse(A0)
-            self.A0inv[:, :, lt] = A0inv
-            self.beta[:, lt] = np.add.reduce(A0inv * b0[None], axis=1)
+            _sym_inverse(A0b0[:k], out=A0inv)
+            np.add.reduce(A0inv * A0b0[k][None], axis=1, out=beta)
+        self._bandits[:, lt] = bandits

@@ -142,12 +142,14 @@ def lane_fault(
             f"actors {actors!r} and probabilities {probabilities!r}",
             "expected an integer array of actors and an array of probabilities, one per lane",
         )
-    # the common case in four reductions (a NaN fails both comparisons, inf the second)
+    # the common case in three reductions: viewed unsigned, a negative actor is huge; a
+    # NaN probability fails both comparisons, inf the second. ufunc.reduce directly:
+    # the array methods add a Python call each, a third of a small reduction's cost
+    unsigned = actors.view(actors.dtype.str.replace("i", "u"))
     if (
-        actors.min() >= 0
-        and actors.max() < n_actors
-        and probabilities.min() > 0.0
-        and probabilities.max() <= 1.0
+        np.maximum.reduce(unsigned) < n_actors
+        and np.minimum.reduce(probabilities) > 0.0
+        and np.maximum.reduce(probabilities) <= 1.0
         and (available is None or available[np.arange(R), actors].all())
     ):
         return None

@@ -19,6 +19,7 @@ from policies.lanes import LaneSelector, ScalarLanes, lane_fault
 
 #: what ``decide`` records per request and lane; the rest is gathered from the tape
 _DECIDED = (
+    ("subtask", np.int64),
     ("actor", np.int64),
     ("probability", np.float64),
     ("proficiency", np.float64),
@@ -59,8 +60,7 @@ class DecisionKernel:
         # stored (lane, subtask, actor), so that a lane's row for its request is one
         # contiguous slice found by one flat index (``proficiency`` is the (R, A, J) view)
         self._proficiency = np.full((n_lanes, J, A), h.proficiency_start)
-        #: how often each actor was the oracle's best, per lane and subtask type
-        self.best_counts = np.zeros((n_lanes, J, A), dtype=np.int64)
+        self.n_subtasks = J
         self.n_decisions = 0
         self._lane_index = np.arange(n_lanes)
         self._lane_task = np.arange(n_lanes) * J  # + subtask: flat (lane, subtask)
@@ -73,6 +73,17 @@ class DecisionKernel:
     def proficiency(self) -> np.ndarray:
         """Proficiency ``(R, actors, subtasks)`` before the next request (a view)."""
         return self._proficiency.transpose(0, 2, 1)
+
+    @property
+    def best_counts(self) -> np.ndarray:
+        """How often each actor was the oracle's best, per lane and subtask type ``(R, J, A)``.
+
+        Counted from the records when asked, rather than by a scatter-add per request.
+        """
+        R, J, A, n = len(self._lane_index), self.n_subtasks, self.n_actors, self.n_decisions
+        rows = self._rows
+        cell = (self._lane_task + rows["subtask"][:n]) * A + rows["oracle_actor"][:n]
+        return np.bincount(cell.reshape(-1), minlength=R * J * A).reshape(R, J, A)
 
     def _broken(self, event: int, lane: int, what: str, why: str) -> PolicyError:
         return PolicyError(
@@ -99,13 +110,20 @@ class DecisionKernel:
         proficiency column still zero; ``z`` ``(R, k)``.
         """
         A = self.n_actors
+        n = self.n_decisions
+        if n == len(self._rows["actor"]):
+            self._rows = {k: np.concatenate([v, np.empty_like(v)]) for k, v in self._rows.items()}
+        # each record is written where it is computed (out=): one numpy call, not two
+        rows = self._rows
         lane_task = self._lane_task + subtasks
         prof = self._proficiency.reshape(-1, A).take(lane_task, axis=0)  # (R, A)
-        rewards = base * prof / cost
+        rewards = base * prof
+        rewards /= cost
+        best = rows["oracle_actor"][n]
         if available is None:
-            best = rewards.argmax(axis=1)
+            rewards.argmax(axis=1, out=best)
         else:
-            best = np.where(available, rewards, -np.inf).argmax(axis=1)
+            np.where(available, rewards, -np.inf).argmax(axis=1, out=best)
         lanes = self.lanes
         if lanes is None:
             actors, probabilities = best, self._ones
@@ -126,28 +144,24 @@ class DecisionKernel:
                 if fault is not None:
                     raise self._broken(event, *fault)
         at_actor = self._lane_actor + actors  # flat (lane, actor) of (R, A) arrays
-        reward = rewards.take(at_actor)
-        observed = reward if noise is None else reward + noise.take(at_actor)
+        reward = rewards.take(at_actor, out=rows["reward"][n])
+        if noise is None:
+            observed = rows["observed_reward"][n]
+            observed[:] = reward
+        else:
+            observed = np.add(reward, noise.take(at_actor), out=rows["observed_reward"][n])
         if lanes is not None:
             lanes.update_lanes(subtasks, z, context, actors, observed)
-        chosen_prof = prof.take(at_actor)
-        n = self.n_decisions
-        if n == len(self._rows["actor"]):
-            self._rows = {k: np.concatenate([v, np.empty_like(v)]) for k, v in self._rows.items()}
-        rows = self._rows
+        chosen_prof = prof.take(at_actor, out=rows["proficiency"][n])
+        rows["subtask"][n] = subtasks
         rows["actor"][n] = actors
         rows["probability"][n] = probabilities
-        rows["proficiency"][n] = chosen_prof
-        rows["reward"][n] = reward
-        rows["observed_reward"][n] = observed
-        rows["oracle_actor"][n] = best
-        rows["oracle_reward"][n] = rewards.take(self._lane_actor + best)
+        rewards.take(self._lane_actor + best, out=rows["oracle_reward"][n])
         self.n_decisions = n + 1
         grown = chosen_prof + self.step
         self._proficiency.reshape(-1)[lane_task * A + actors] = (
             grown if self.cap is None else np.minimum(grown, self.cap)
         )
-        self.best_counts.reshape(-1)[lane_task * A + best] += 1
         return actors
 
     def records(self, tape: EventArrays) -> dict[str, np.ndarray]:
@@ -159,7 +173,7 @@ class DecisionKernel:
         """
         n = self.n_decisions
         R = len(self._lane_index)
-        rows = {k: np.ascontiguousarray(v[:n].T) for k, v in self._rows.items()}
+        rows = {k: np.ascontiguousarray(v[:n].T) for k, v in self._rows.items() if k != "subtask"}
         actor, proficiency = rows["actor"], rows.pop("proficiency")
 
         def chosen(values: np.ndarray) -> np.ndarray:  # (R, n, A, ...) -> (R, n, ...)
