@@ -8,10 +8,6 @@ last events when read, by one function (``derive_states``), for the humans' curr
 events at one tick (``states_now``) or for an array of ticks from the recorded history
 (``History.states_at``; ``read_histories`` for many humans at once).
 
-A study's humans meet no robot, so their histories need no shared calendar:
-``record_history`` plays one human's processes alone, the same draws in the same
-order, for the same history in a fraction of the time.
-
 Ordering within a tick: world events are scheduled with SimPy's URGENT priority and
 robots raise failures with NORMAL priority, so a location change, meal or stress
 event in a tick takes effect before a failure raised in the same tick.
@@ -19,7 +15,6 @@ event in a tick takes effect before a failure raised in the same tick.
 
 from __future__ import annotations
 
-import itertools
 from bisect import bisect_right
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -157,9 +152,8 @@ class Human:
     def location_steps(self) -> Iterator[tuple[float, int]] | None:
         """The location changes as ``(delay in ticks, new location)``, from the start.
 
-        None when they cannot be drawn without the calendar (``record_history`` needs
-        them); a subclass that has them runs them on the calendar by starting
-        ``_step_locations``.
+        None for a human without its own location process; a subclass that has one
+        runs it on the calendar by starting ``_step_locations``.
         """
         return None
 
@@ -437,72 +431,3 @@ def states_now(humans: list[Human], tick: float) -> tuple[np.ndarray, np.ndarray
         humans[0].hours_per_tick if humans else 1.0,
     )
     return codes, state
-
-
-def _exponentials(rng: np.random.Generator, mean: float) -> Iterator[float]:
-    """``rng.exponential(mean)`` again and again, drawn in blocks: the same numbers."""
-    while True:
-        yield from rng.exponential(mean, size=64).tolist()
-
-
-def record_history(human: Human, steps: Iterator[tuple[float, int]], end: float) -> History:
-    """The history ``human`` records on a calendar run to ``end``, without the calendar.
-
-    Alone (no robots), a human's three processes meet only in its own state: a meal
-    due while asleep waits for waking, and a location change is a stress event. So the
-    location path is drawn first (``steps``, from ``human.location_steps()``), then the
-    meals and stress events against it, each process adding its delays to its own
-    clock exactly as the calendar does (``now + delay``) and drawing its own stream in
-    the same order; events at or after ``end`` are not run, as ``env.run(until=end)``.
-    A tie between two processes' times has probability zero (the continuous meal and
-    stress clocks never land on a move), so their order never matters.
-    ``tests/test_world.py`` holds this to the calendar's histories.
-    """
-    here = human.location
-    awake = here not in ASLEEP_CODES
-    now = awake_since = 0.0
-    moves, codes, awake_log = [0.0], [here], [0.0]  # Human.location_log, by field
-    asleep = [not awake]
-    wakes: list[float] = []  # the ticks a sleeper woke, which release a waiting meal
-    for delay, here in steps:
-        now = now + delay
-        if not now < end:
-            break
-        was_awake, awake = awake, here not in ASLEEP_CODES
-        if awake and not was_awake:
-            awake_since = now
-            wakes.append(now)
-        moves.append(now)
-        codes.append(here)
-        awake_log.append(awake_since if awake else np.nan)
-        asleep.append(not awake)
-
-    meals = [0.0]
-    now = 0.0
-    for delay in _exponentials(human.meal_rng, human.meal_mean_ticks):
-        now = now + delay
-        if not now < end:
-            break
-        if asleep[bisect_right(moves, now) - 1]:
-            woke = bisect_right(wakes, now)
-            if woke == len(wakes):
-                break  # asleep through the end of the run
-            now = wakes[woke]
-        meals.append(now)
-
-    stress_ticks = []
-    now = 0.0
-    for delay in _exponentials(human.stress_rng, human.stress_mean_ticks):
-        now = now + delay
-        if not now < end:
-            break
-        stress_ticks.append(now)
-    stress_ticks = [0.0, *sorted(stress_ticks + moves[1:])]
-    levels = [0.0]
-    level = 0.0
-    decay, step = human.stress_decay, human.stress_step
-    for since, tick in itertools.pairwise(stress_ticks):
-        # Human._add_stress, term for term
-        level = max(level - decay * (tick - since), 0.0) + step
-        levels.append(level)
-    return History.from_logs(human, moves, codes, awake_log, meals, stress_ticks, levels)

@@ -19,7 +19,6 @@ from mission.actors import (
     GroundController,
     History,
     Human,
-    record_history,
 )
 from mission.clock import SolClock
 from mission.config import Scenario
@@ -149,17 +148,7 @@ class World:
 
 
 def simulate_world(scenario: Scenario, seed: int, until: float) -> list[History]:
-    """Run the humans alone through ``until`` and return their histories.
-
-    Without robots no human's events depend on another's, so each history is
-    recorded from its own processes alone (``record_history``, several times faster
-    than the calendar and the same to the last bit); the calendar runs only when
-    some human's location needs it (a scheduled crew member).
-    """
+    """Run the humans alone through ``until`` on the calendar and return their histories."""
     world = World(scenario, seed)
-    steps = [h.location_steps() for h in world.humans]
-    if any(s is None for s in steps):
-        world.run_until(until)
-        return world.histories()
-    end = until + RUN_PAST
-    return [record_history(h, s, end) for h, s in zip(world.humans, steps, strict=True)]
+    world.run_until(until)
+    return world.histories()

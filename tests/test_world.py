@@ -15,9 +15,8 @@ from mission.actors import (
     CrewMember,
     GroundController,
     read_histories,
-    record_history,
 )
-from mission.world import World, simulate_world, transition_matrix
+from mission.world import simulate_world, transition_matrix
 
 DEFAULT = transition_matrix(small_scenario().crew.transitions)
 QUIET = {"stress_mean_hours": 1e12, "meal_mean_hours": 1e12}  # no meals or stress events
@@ -158,71 +157,6 @@ def test_scalar_and_vector_reads_agree_bit_for_bit():
     seen = np.array(seen)
     np.testing.assert_array_equal(seen[:, 0], codes)
     np.testing.assert_array_equal(seen[:, 1:], state)
-
-
-def _same_history(a, b) -> None:
-    for field in a.__slots__:
-        x, y = getattr(a, field), getattr(b, field)
-        if isinstance(x, np.ndarray):
-            assert x.dtype == y.dtype and x.shape == y.shape, field
-            np.testing.assert_array_equal(x, y, err_msg=field)  # NaN matches NaN
-        else:
-            assert x == y, field
-
-
-LONG_SLEEPS = [[0.998, 0.002, 0.0], [0.01, 0.98, 0.01], [0.0, 0.05, 0.95]]
-
-
-@pytest.mark.parametrize(
-    "overrides",
-    [
-        {},
-        {"actors": {"crew": 3, "ground": 3}, "clock": {"duration_days": 3.0}},
-        # meals fall due while asleep and wait for waking; stress events are frequent
-        {
-            "crew": {
-                "transitions": {
-                    a: dict(zip(("sleeping", "habitat", "eva"), row, strict=True))
-                    for a, row in zip(("sleeping", "habitat", "eva"), LONG_SLEEPS, strict=True)
-                },
-                "initial_location": "sleeping",
-            },
-            "humans": {"meal_mean_hours": 0.5, "stress_mean_hours": 0.2},
-            "clock": {"duration_days": 2.0},
-        },
-        {"crew": {"transition_prior": {"concentration": 20.0}}, "clock": {"duration_days": 1.5}},
-        # fixed phases put the duty changes on exact ticks; one crew member starts asleep
-        {
-            "actors": [
-                {"name": "C1", "kind": "crew", "initial_location": "sleeping"},
-                {"name": "C2", "kind": "crew"},
-                {"name": "G1", "kind": "ground", "phase_hours": 0.0},
-                {"name": "G2", "kind": "ground", "phase_hours": 13.0},
-            ],
-            "clock": {"duration_days": 2.0},
-        },
-    ],
-)
-def test_histories_recorded_without_the_calendar_are_the_calendars(overrides):
-    """simulate_world records each human alone (record_history): the calendar's bits."""
-    scenario = small_scenario(**overrides)
-    until = scenario.clock.duration_ticks
-    for seed in range(6):
-        world = World(scenario, seed)
-        world.run_until(until)
-        calendar = world.histories()
-        recorded = simulate_world(scenario, seed, until)
-        assert len(recorded) == len(calendar)
-        for a, b in zip(calendar, recorded, strict=True):
-            _same_history(a, b)
-
-
-def test_an_absorbing_crew_member_is_recorded_with_no_moves():
-    scenario = small_scenario(humans=QUIET)
-    env, crew = _crew(scenario, np.eye(3), seed=2)
-    hist = record_history(crew, crew.location_steps(), 5000.0)
-    assert hist.location_ticks.tolist() == [0.0] and hist.location_codes.tolist() == [HABITAT]
-    assert hist.meal_ticks.tolist() == [0.0] and hist.stress_ticks.tolist() == [0.0]
 
 
 def test_histories_read_together_are_each_history_read_alone():
