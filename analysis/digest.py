@@ -96,17 +96,15 @@ def _codes(column: pd.Series) -> tuple[np.ndarray, list[str]]:
     return codes.astype(np.int64), [str(c) for c in labels]
 
 
-def _count_by(keys: list[tuple[np.ndarray, int]], sums: dict[str, np.ndarray]) -> tuple:
-    """Rows and weighted sums per combination of integer ``keys`` (values, size): one
-    ``np.bincount`` per sum instead of a pandas group-by (several times faster here)."""
-    flat = np.zeros(len(keys[0][0]), dtype=np.int64)
-    for values, size in keys:
-        flat = flat * size + values
-    total = int(np.prod([size for _, size in keys]))
-    n = np.bincount(flat, minlength=total)
+def _count_by(key: np.ndarray, shape: tuple[int, ...], sums: dict[str, np.ndarray]) -> tuple:
+    """Rows and weighted sums per cell of ``shape`` (``key``: each row's flat cell index,
+    C order): one ``np.bincount`` per sum instead of a pandas group-by (several times
+    faster here); only the cells that have rows, in the order of their flat index."""
+    total = math.prod(shape)
+    n = np.bincount(key, minlength=total)
     present = np.flatnonzero(n)
-    parts = np.unravel_index(present, [size for _, size in keys])
-    out = {k: np.bincount(flat, weights=v, minlength=total)[present] for k, v in sums.items()}
+    parts = np.unravel_index(present, shape)
+    out = {k: np.bincount(key, weights=v, minlength=total)[present] for k, v in sums.items()}
     return parts, n[present], out
 
 
@@ -116,14 +114,16 @@ def _outcomes(group: pd.DataFrame, width: float) -> dict[str, pd.DataFrame]:
     if HOURS not in group.columns:
         return out
     policy, policies = _codes(group[POLICY])
-    run = group[RUN].to_numpy().astype(np.int64)
+    run = group[RUN].to_numpy()
     first = int(run.min())
-    run -= first
-    runs = int(run.max()) + 1
+    runs = int(run.max()) - first + 1
     binned = (group[HOURS].to_numpy() // width).astype(np.int64)
     bins = int(binned.max()) + 1
+    # flat cell indices built once and extended: (policy, run), then (policy, run, bin)
+    by_run = policy * runs + run - first
+    by_bin = by_run * bins + binned
     sums = {c: group[c].to_numpy(dtype=float) for c in (REWARD, COST, ASLEEP, REGRET) if c in group}
-    (p, r, b), n, totals = _count_by([(policy, len(policies)), (run, runs), (binned, bins)], sums)
+    (p, r, b), n, totals = _count_by(by_bin, (len(policies), runs, bins), sums)
     names = np.array(policies, dtype=object)
     out["bins"] = pd.DataFrame(
         {POLICY: names[p], RUN: (r + first).astype(np.int32), "bin": b.astype(np.int32), "n": n}
@@ -132,14 +132,13 @@ def _outcomes(group: pd.DataFrame, width: float) -> dict[str, pd.DataFrame]:
     if ACTOR in group.columns:
         actor, actors = _codes(group[ACTOR])
         who = np.array(actors, dtype=object)
-        (p, b, a), n, _ = _count_by(
-            [(policy, len(policies)), (binned, bins), (actor, len(actors))], {}
-        )
+        key = (policy * bins + binned) * len(actors) + actor
+        (p, b, a), n, _ = _count_by(key, (len(policies), bins, len(actors)), {})
         out["actors"] = pd.DataFrame(
             {POLICY: names[p], "bin": b.astype(np.int32), ACTOR: who[a], "n": n}
         )
         (p, r, a), n, _ = _count_by(
-            [(policy, len(policies)), (run, runs), (actor, len(actors))], {}
+            by_run * len(actors) + actor, (len(policies), runs, len(actors)), {}
         )
         out["actor_runs"] = pd.DataFrame(
             {POLICY: names[p], RUN: (r + first).astype(np.int32), ACTOR: who[a], "n": n}
@@ -149,7 +148,7 @@ def _outcomes(group: pd.DataFrame, width: float) -> dict[str, pd.DataFrame]:
         for c in (WAIT_HOURS, HELP_HOURS, DELAY_HOURS):
             if c in group.columns:
                 task[c] = group[c].to_numpy(dtype=float)
-        (p, r), n, totals = _count_by([(policy, len(policies)), (run, runs)], task)
+        (p, r), n, totals = _count_by(by_run, (len(policies), runs), task)
         out["tasks"] = pd.DataFrame(
             {POLICY: names[p], RUN: (r + first).astype(np.int32), "events": n} | totals
         )
