@@ -21,6 +21,7 @@ import multiprocessing
 import os
 import signal
 import tempfile
+import threading
 from concurrent.futures import Future, ProcessPoolExecutor
 from multiprocessing import forkserver
 from pathlib import Path
@@ -109,7 +110,7 @@ class Drawer:
             # the caller does before the first figure (the runs, the digest). The pool
             # and its thread come with the first figure, so that a caller forking
             # processes meanwhile (the study's workers) has no thread more.
-            forkserver.ensure_running()
+            _start_forkserver()
 
     def draw(self, figure: str, **kwargs) -> None:
         """Draw one figure: now, or queued for a worker (its errors raise in ``paths``)."""
@@ -158,6 +159,23 @@ def parallel_drawer() -> Drawer:
     return Drawer(min(cores, MAX_WORKERS) if cores > 1 else 0)
 
 
+def _start_forkserver() -> None:
+    """``forkserver.ensure_running`` with Ctrl-C ignored meanwhile: a terminal sends
+    SIGINT to the whole process group, the caller handles it, and the forkserver (busy
+    importing for seconds) would print a KeyboardInterrupt traceback. A Python started
+    with SIGINT ignored keeps it ignored, and so do the workers forked from it."""
+    handler = signal.getsignal(signal.SIGINT)
+    # only the main thread may change handlers; None: set outside Python, not restorable
+    ignoring = handler is not None and threading.current_thread() is threading.main_thread()
+    if ignoring:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        forkserver.ensure_running()
+    finally:
+        if ignoring:
+            signal.signal(signal.SIGINT, handler)
+
+
 def _draw(figure: str, kwargs: dict) -> list[Path]:
     """``analysis.figures.<figure>(**kwargs)``: the files it wrote."""
     import analysis.figures
@@ -167,4 +185,5 @@ def _draw(figure: str, kwargs: dict) -> list[Path]:
 
 def _ignore_sigint() -> None:
     # Ctrl-C reaches the whole process group: the caller handles it and closes the pool
+    # (for a forkserver started outside the main thread, which could not ignore it)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
