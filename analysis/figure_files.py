@@ -17,6 +17,7 @@ every worker. Nothing here imports matplotlib: the statistics import this module
 
 from __future__ import annotations
 
+import importlib
 import multiprocessing
 import os
 import signal
@@ -34,6 +35,8 @@ if TYPE_CHECKING:
 #: what the forkserver imports before forking workers: the drawing modules, and the
 #: main script (as multiprocessing does by default), which every worker would
 #: otherwise import again to unpickle what it may define
+#: where ``Drawer`` finds a figure's drawing function by its name
+FIGURES = "analysis.figures"
 _PRELOAD = [
     "__main__",
     "analysis.figures.outcomes",
@@ -177,10 +180,12 @@ def _start_forkserver() -> None:
 
 
 def _draw(figure: str, kwargs: dict) -> list[Path]:
-    """``analysis.figures.<figure>(**kwargs)``: the files it wrote."""
-    import analysis.figures
+    """``analysis.figures.<figure>(**kwargs)``: the files it wrote.
 
-    return getattr(analysis.figures, figure)(**kwargs)
+    The module is named, as in ``_PRELOAD``, not imported here: the figures import this
+    module to save, so a static import back would make the two a cycle.
+    """
+    return getattr(importlib.import_module(FIGURES), figure)(**kwargs)
 
 
 def _ignore_sigint() -> None:
