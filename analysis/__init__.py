@@ -11,11 +11,9 @@ analysis, do not need).
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
 # Imported now, not on first use: the submodule analysis.load shares the function's
 # name, and importing it would otherwise leave ``analysis.load`` the module.
+from analysis.lazy import lazy_exports
 from analysis.load import load, load_trace
 
 _HOMES = {
@@ -45,14 +43,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module 'analysis' has no attribute {name!r}")
-    value = getattr(importlib.import_module(home), name)
-    globals()[name] = value  # later lookups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_HOMES})
+__getattr__, __dir__ = lazy_exports(__name__, globals(), _HOMES)

@@ -10,9 +10,8 @@ functions are imported on first use, so a process that hands its figures to work
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import pandas as pd
 
@@ -32,6 +31,7 @@ from analysis.figures.inputs import (
     with_completions,
 )
 from analysis.labels import cell_labels, label_styles
+from analysis.lazy import lazy_exports
 from analysis.load import is_sweep, trace_file
 from analysis.outcomes import read_completions
 from analysis.paired import choose_reference
@@ -107,17 +107,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module 'analysis.figures' has no attribute {name!r}")
-    value = getattr(importlib.import_module(home), name)
-    globals()[name] = value  # later lookups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_HOMES})
+__getattr__, __dir__ = lazy_exports(__name__, globals(), _HOMES)
 
 
 def policy_colour(policy: str, labels: list[str] | None = None) -> str:
