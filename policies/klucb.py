@@ -26,7 +26,11 @@ to +inf at M when ``p(M) > 0``. Hence:
 
 from __future__ import annotations
 
+import functools
+import importlib.util
+import warnings
 from collections.abc import Callable
+from types import ModuleType
 
 import numpy as np
 
@@ -34,6 +38,30 @@ from policies.base import Setting
 from policies.lanes import OneLane
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec
+
+
+@functools.cache
+def compiled_kernels() -> ModuleType | None:
+    """:mod:`policies.klucb_kernel`, or None where Numba is not installed.
+
+    Imported on first use: Numba takes ~0.6 s to import, which commands that run
+    no KL-UCB lane (validate, analyze) should not pay.
+    """
+    if importlib.util.find_spec("numba") is None:
+        return None
+    try:
+        from policies import klucb_kernel
+
+        klucb_kernel.warm_up()
+    except Exception as error:  # a broken Numba install: the numpy code is as exact
+        warnings.warn(
+            f"KL-UCB runs without its compiled kernel (Numba failed: {error}); "
+            "results are the same, only slower",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return None
+    return klucb_kernel
 
 
 def _sums(terms: np.ndarray) -> np.ndarray:
@@ -227,6 +255,7 @@ def kl_upper_bounds(
     mu_start: np.ndarray | None = None,
     rtol: float = 1e-9,
     max_iter: int = 200,
+    use_kernel: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """KL upper confidence bounds of several distributions on one support.
 
@@ -240,6 +269,8 @@ def kl_upper_bounds(
         rtol: the iteration stops once a Newton step moves ``mu - M`` by less than
             this fraction (the error left is then of the order of its square).
         max_iter: cap on iterations (the bracket guarantees progress regardless).
+        use_kernel: solve with the compiled kernel (:mod:`policies.klucb_kernel`)
+            where Numba is installed; False runs the numpy code (the same bits).
 
     Returns:
         ``(U, mu)``: the bounds and the dual solutions ``mu*`` (``nan`` where the
@@ -250,7 +281,23 @@ def kl_upper_bounds(
     """
     P = np.atleast_2d(np.asarray(P, dtype=float))
     eps = np.broadcast_to(np.asarray(eps, dtype=float), P.shape[:1])
-    sup = _Support(np.asarray(v, dtype=float))
+    v = np.asarray(v, dtype=float)
+    kernels = compiled_kernels() if use_kernel else None
+    if kernels is not None:
+        U, mu = np.empty(len(P)), np.empty(len(P))
+        start = np.full(len(P), np.nan) if mu_start is None else mu_start
+        start = np.broadcast_to(np.asarray(start, dtype=float), U.shape)
+
+        def writeable(a: np.ndarray) -> np.ndarray:
+            # one array type per argument (C order, writeable), so one compiled version
+            return np.require(a, float, ["C", "W"])
+
+        kernels.bounds(
+            writeable(P), *kernels.support_arrays(v), writeable(eps), writeable(start),
+            float(rtol), int(max_iter), U, mu,
+        )  # fmt: skip
+        return U, mu
+    sup = _Support(v)
     # distributions as columns, so that sums over the support run down the slow axis
     PT = np.ascontiguousarray(P.T)
     return _bounds(
@@ -324,12 +371,23 @@ class KLLanes:
     radius-free sums of each distribution are kept until its counts change.
     """
 
-    def __init__(self, setting: Setting, R: int, c: float, reward_max: float, bins: int):
+    def __init__(
+        self,
+        setting: Setting,
+        R: int,
+        c: float,
+        reward_max: float,
+        bins: int,
+        use_kernel: bool = True,
+    ):
         S, n = setting.n_subtasks, setting.n_actors
         self.c, self.reward_max, self.bins = c, float(reward_max), bins
         width = self.reward_max / bins
         self.support = np.append((np.arange(bins) + 0.5) * width, self.reward_max)
         self._support = _Support(self.support)
+        self.kernels = compiled_kernels() if use_kernel else None
+        if self.kernels is not None:
+            self._support_arrays = self.kernels.support_arrays(self.support)
         self.counts = np.zeros((R, S, n, bins + 1))
         self.pulls = np.zeros((R, S, n), dtype=np.int64)
         self.t = np.ones((R, S), dtype=np.int64)
@@ -357,7 +415,14 @@ class KLLanes:
         scores = np.where(untried, np.inf, -np.inf)
         actors = untried.argmax(axis=1)  # lowest-index untried available actor
         known = np.flatnonzero(~exploring)
-        if known.size:
+        if known.size and self.kernels is not None:
+            self.kernels.select_known(
+                known, lane_task, self.counts.reshape(-1, self.bins + 1),
+                self.pulls.reshape(-1, n), self.t.reshape(-1), self.mu.reshape(-1),
+                self.stats, self.fresh, available, float(self.c), self._support_arrays,
+                scores, actors,
+            )  # fmt: skip
+        elif known.size:
             cells = ((lane_task[known] * n)[:, None] + np.arange(n)).ravel()
             N = pulls[known].astype(float)  # (m, n), all >= 1 where available
             N_safe = np.maximum(N, 1.0)

@@ -7,7 +7,7 @@ import pytest
 from scipy.optimize import minimize
 
 from policies.base import Decision, Request, Setting
-from policies.klucb import KLEmpUCB, kl_upper_bound, kl_upper_bounds
+from policies.klucb import KLEmpUCB, KLLanes, compiled_kernels, kl_upper_bound, kl_upper_bounds
 
 
 def brute_force(p: np.ndarray, v: np.ndarray, eps: float) -> float:
@@ -362,8 +362,17 @@ def assert_same(got: tuple[np.ndarray, np.ndarray], want: tuple[np.ndarray, np.n
     assert np.array_equal(got[1], want[1], equal_nan=True)
 
 
+#: both solvers: the compiled kernel (where Numba is installed) and the numpy code
+SOLVERS = [
+    pytest.param(True, id="kernel", marks=pytest.mark.skipif(
+        compiled_kernels() is None, reason="Numba is not installed")),
+    pytest.param(False, id="numpy"),
+]  # fmt: skip
+
+
 @pytest.mark.slow
-def test_solver_bitwise_equal_to_reference() -> None:
+@pytest.mark.parametrize("use_kernel", SOLVERS)
+def test_solver_bitwise_equal_to_reference(use_kernel: bool) -> None:
     rng = np.random.default_rng(20240601)
     regimes = np.zeros(3, dtype=int)  # closed form, Newton, warm-started Newton
     with np.errstate(all="ignore"):  # the junk warm starts warn in both
@@ -378,7 +387,7 @@ def test_solver_bitwise_equal_to_reference() -> None:
                     "max_iter": int(rng.choice([0, 1, 3, 50])),
                 }
             want = reference(P, v, eps, **kwargs)
-            assert_same(kl_upper_bounds(P, v, eps, **kwargs), want)
+            assert_same(kl_upper_bounds(P, v, eps, use_kernel=use_kernel, **kwargs), want)
             regimes[0] += int(np.isnan(want[1]).sum())
             regimes[1] += int(np.isfinite(want[1]).sum())
             # warm starts: a previous solution at another radius, or junk to ignore
@@ -386,21 +395,26 @@ def test_solver_bitwise_equal_to_reference() -> None:
             start[rng.random(n) < 0.2] = rng.choice([np.nan, -1.0, v[-1], v[-1] + 1e-300, 1e6])
             eps2 = eps * rng.choice([0.5, 0.999, 1.0, 2.0], n)
             want = reference(P, v, eps2, mu_start=start, **kwargs)
-            assert_same(kl_upper_bounds(P, v, eps2, mu_start=start, **kwargs), want)
+            assert_same(
+                kl_upper_bounds(P, v, eps2, mu_start=start, use_kernel=use_kernel, **kwargs), want
+            )
             regimes[2] += int(np.isfinite(want[1]).sum())
     assert regimes.min() > 500  # every regime was exercised
 
 
-def test_solver_rows_are_independent() -> None:
+@pytest.mark.parametrize("use_kernel", SOLVERS)
+def test_solver_rows_are_independent(use_kernel: bool) -> None:
     """A row's bits do not depend on the other rows of the call (nor on their number)."""
     rng = np.random.default_rng(3)
     P, v, eps = random_block(rng, 60, 51)
-    U, mu = kl_upper_bounds(P, v, eps)
+    U, mu = kl_upper_bounds(P, v, eps, use_kernel=use_kernel)
     for rows in (slice(0, 1), slice(5, 7), slice(10, 13), slice(None, None, 2)):
-        assert_same(kl_upper_bounds(P[rows], v, eps[rows]), (U[rows], mu[rows]))
+        got = kl_upper_bounds(P[rows], v, eps[rows], use_kernel=use_kernel)
+        assert_same(got, (U[rows], mu[rows]))
 
 
-def test_solver_unsafe_dual_values_match_reference() -> None:
+@pytest.mark.parametrize("use_kernel", SOLVERS)
+def test_solver_unsafe_dual_values_match_reference(use_kernel: bool) -> None:
     """Huge supports, and radii so small that mu - M overflows: zero masses are zeroed."""
     rng = np.random.default_rng(11)
     with np.errstate(all="ignore"):
@@ -408,13 +422,14 @@ def test_solver_unsafe_dual_values_match_reference() -> None:
             P, v, eps = random_block(rng, 20, 6)
             for scale in (1e160, 1e-160):
                 want = reference(P, v * scale, eps)
-                assert_same(kl_upper_bounds(P, v * scale, eps), want)
+                assert_same(kl_upper_bounds(P, v * scale, eps, use_kernel=use_kernel), want)
             tiny = np.full(20, 1e-320)
-            assert_same(kl_upper_bounds(P, v, tiny), reference(P, v, tiny))
+            assert_same(kl_upper_bounds(P, v, tiny, use_kernel=use_kernel), reference(P, v, tiny))
 
 
+@pytest.mark.parametrize("use_kernel", SOLVERS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_lanes_bitwise_equal_to_reference(seed: int) -> None:
+def test_lanes_bitwise_equal_to_reference(seed: int, use_kernel: bool) -> None:
     """The cached per-distribution sums and flat indexing change no decision, score or mu."""
     rng = np.random.default_rng(seed)
     R, S, n = 9, 3, 4
@@ -425,7 +440,7 @@ def test_lanes_bitwise_equal_to_reference(seed: int) -> None:
         shared_features=("z0",),
         actor_features=("x0",),
     )
-    fast = KLEmpUCB(c=2.0, bins=12).lanes([setting_] * R, [rng] * R)
+    fast = KLLanes(setting_, R, 2.0, 2.5, 12, use_kernel=use_kernel)
     reference = _ReferenceLanes(setting_, R, 2.0, 2.5, 12)
     means = rng.uniform(0.3, 2.2, (R, S, n))
     for event in range(400):
