@@ -1,0 +1,133 @@
+"""The ledger text's compiled kernel: its factorize, and the faults around it (no Numba,
+no cache place, a damaged cache). Its bytes equal numpy's in test_ledger_arrow.py and
+test_ledger_text.py, whose every test runs on both paths."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from mission import ledger, ledger_text
+from mission.engine.lockstep import run_block
+from mission.engine.model import RequestModel
+from tests.conftest import small_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+needs_numba = pytest.mark.skipif(
+    ledger_text.compiled_kernels() is None, reason="Numba is not installed"
+)
+
+
+def _rows(runs: int = 1) -> tuple[list[dict], list[bytes]]:
+    scenario = small_scenario(policies=[{"name": "random"}, {"name": "klempucb"}], runs=runs)
+    results = run_block(scenario, list(range(runs)), RequestModel(scenario))
+    columns = [r.columns for r in results]
+    return columns, [ledger.to_csv_text(c, header=False).encode() for c in columns]
+
+
+@needs_numba
+@pytest.mark.parametrize("size", [0, 1, 7, 5000])
+def test_the_compiled_factorize_is_pandas_factorize(size: int) -> None:
+    rng = np.random.default_rng(size)
+    # few distinct keys, many repeats, and keys that differ only in their low or high bits
+    pool = np.concatenate([rng.integers(-(2**63), 2**63, 50), np.arange(40), np.arange(40) << 52])
+    keys = rng.choice(pool, size).astype(np.int64)
+    inverse, distinct = ledger_text.compiled_kernels().distinct(keys)
+    want_inverse, want_distinct = pd.factorize(keys)
+    np.testing.assert_array_equal(inverse, want_inverse)
+    np.testing.assert_array_equal(distinct, want_distinct)
+
+
+def test_without_numba_the_numpy_code_writes_the_same_bytes(monkeypatch) -> None:
+    real_find_spec = importlib.util.find_spec
+
+    def no_numba(name: str, *args):
+        return None if name == "numba" else real_find_spec(name, *args)
+
+    columns, expected = _rows(2)
+    monkeypatch.setattr(importlib.util, "find_spec", no_numba)
+    ledger_text.compiled_kernels.cache_clear()
+    try:
+        formatter = ledger.LedgerFormatter("arrow")
+        assert formatter._arrow.kernels is None
+        assert [formatter.rows_bytes(c) for c in columns] == expected
+    finally:
+        ledger_text.compiled_kernels.cache_clear()
+
+
+@needs_numba
+def test_a_kernel_that_fails_to_load_falls_back_with_a_warning(monkeypatch) -> None:
+    from mission import ledger_text_kernel
+
+    def broken() -> None:
+        raise OSError("llvmlite: cannot load the shared library")
+
+    columns, expected = _rows()
+    monkeypatch.setattr(ledger_text_kernel, "warm_up", broken)
+    ledger_text.compiled_kernels.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="without its compiled kernel.*cannot load"):
+            formatter = ledger.LedgerFormatter("arrow")
+        assert formatter._arrow.kernels is None
+        assert formatter.rows_bytes(columns[0]) == expected[0]
+    finally:
+        ledger_text.compiled_kernels.cache_clear()
+
+
+TEXT = """
+    import numpy as np
+    from mission import ledger_text
+    assert ledger_text.compiled_kernels() is not None
+    fields = ledger_text.float_fields({"x": np.array([0.1, 2.5e-7, -3.0, 0.1])}, ["x"],
+                                      ledger_text.compiled_kernels())
+    print(ledger_text.rows_text(list(fields.values()), ledger_text.compiled_kernels()))
+"""
+WANT = repr(b"0.1\n2.5e-07\n-3\n0.1\n")
+
+
+def _python(code: str, env: dict[str, str]) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-W", "error::RuntimeWarning", "-c", textwrap.dedent(code)],
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT), **env},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+@pytest.mark.slow
+@needs_numba
+def test_a_damaged_cache_is_rebuilt(tmp_path: Path) -> None:
+    env = {"NUMBA_CACHE_DIR": str(tmp_path)}
+    first = _python(TEXT, env)
+    assert first.returncode == 0, first.stderr
+    assert first.stdout.strip() == WANT
+    files = [p for p in tmp_path.rglob("*") if p.suffix in (".nbi", ".nbc")]
+    assert any("ledger_text_kernel" in p.name for p in files), "the kernels were not cached"
+    for path in files:  # a truncated write, or another Numba's files
+        path.write_bytes(b"\x80\x04 not a pickle")
+    again = _python(TEXT, env)
+    assert again.returncode == 0, again.stderr
+    assert again.stdout == first.stdout  # the same text, no warning (warnings are errors)
+    assert _python(TEXT, env).stdout == first.stdout  # and the rebuilt cache loads
+
+
+@pytest.mark.slow
+@needs_numba
+def test_no_writable_cache_place_compiles_in_memory() -> None:
+    code = textwrap.dedent("""
+        import numba.core.caching as caching
+        caching.CacheImpl._locator_classes = []  # what a read-only install and home leave
+    """) + textwrap.dedent(TEXT)
+    done = _python(code, {})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == WANT
