@@ -9,6 +9,10 @@ run's rows are one ``take`` of those texts in row-major order: the taken array's
 data buffer is the CSV text once each row's last comma is made a newline. The
 bytes are those of ``DataFrame.to_csv(float_format="%.10g")`` (tests compare the
 two on random frames).
+
+Where Numba works, :mod:`mission.ledger_text_kernel` does the formatting, the
+factorize and the row layout instead, with the same bytes (``compiled_kernels``);
+the numpy code here is its fallback and its reference.
 """
 
 from __future__ import annotations
