@@ -119,3 +119,28 @@ def test_kl_bounds_are_row_independent_and_blind_to_empty_bins(seed):
         U_one, mu_one = kl_upper_bounds(P[i : i + 1], v, eps[i : i + 1])
         assert U_one[0] == U_all[i]
         assert (np.isnan(mu_one[0]) and np.isnan(mu_all[i])) or mu_one[0] == mu_all[i]
+
+
+def test_iter_block_assembles_each_run_only_when_asked(monkeypatch):
+    """A caller that formats and drops each run holds one run's columns at a time."""
+    import mission.engine.lockstep as lockstep
+
+    scenario = small_scenario(clock={"duration_days": 0.5})
+    model = RequestModel(scenario)
+    whole = run_block(scenario, [0, 1, 2], model)
+    assembled = []
+    real = lockstep.assemble
+
+    def counting(scenario, model, run, seed, rows):
+        assembled.append(run)
+        return real(scenario, model, run, seed, rows)
+
+    monkeypatch.setattr(lockstep, "assemble", counting)
+    results = lockstep.iter_block(scenario, [0, 1, 2], model)
+    first = next(results)
+    assert assembled == [0]
+    rest = list(results)
+    assert assembled == [0, 1, 2]
+    formatter = ledger.LedgerFormatter()
+    for got, want in zip([first, *rest], whole, strict=True):
+        assert formatter.rows(got.columns) == formatter.rows(want.columns)

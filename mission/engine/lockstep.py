@@ -12,6 +12,8 @@ request e of every run of the block, then request e + 1.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 from mission.config import Scenario
@@ -67,6 +69,19 @@ def run_block(
     scenario: Scenario, runs: list[int], model: RequestModel | None = None
 ) -> list[RunResult]:
     """Runs ``runs`` of a study-mode scenario in lockstep; one ``RunResult`` per run."""
+    return list(iter_block(scenario, runs, model))
+
+
+def iter_block(
+    scenario: Scenario, runs: list[int], model: RequestModel | None = None
+) -> Iterator[RunResult]:
+    """:func:`run_block`'s results one at a time, in run order.
+
+    The whole block is simulated and decided at the first ``next``; each run's rows
+    are then assembled as they are asked for, so a caller that writes and drops each
+    run holds one run's columns at a time instead of the block's (255 MiB for 128
+    runs of mars_sol, a quarter of the memory budget of ``--jobs 1``).
+    """
     if scenario.failures.mode != "periodic":
         raise ValueError("the block engine runs study mode (failures.mode: periodic) only")
     model = model or RequestModel(scenario)
@@ -110,7 +125,6 @@ def run_block(
         kernel = replay(model, stacked, all_types, hours, noise, lanes, spec.display, runs)
         per_policy.append(kernel.records(stacked))
 
-    results = []
     for i, (run, seed) in enumerate(zip(runs, seeds, strict=True)):
         rows = [
             PolicyRows(ticks, robots, types[i], tapes[i], {k: v[i] for k, v in rec.items()})
@@ -120,5 +134,4 @@ def run_block(
         run_trace = (
             trace(scenario, run, ticks, tapes[i]) if scenario.output.trace_run == run else None
         )
-        results.append(RunResult(run, seed, columns, run_trace))
-    return results
+        yield RunResult(run, seed, columns, run_trace)

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 from mission.config import Scenario
-from mission.engine.lockstep import run_block
+from mission.engine.lockstep import iter_block
 from mission.engine.model import RequestModel
 from mission.engine.rows import RunResult
 from mission.engine.tasks import run_tasks
@@ -13,10 +15,20 @@ def run_runs(
     scenario: Scenario, runs: list[int], model: RequestModel | None = None
 ) -> list[RunResult]:
     """Runs ``runs`` of ``scenario``: study mode in one lockstep block, task mode one by one."""
+    return list(iter_runs(scenario, runs, model))
+
+
+def iter_runs(
+    scenario: Scenario, runs: list[int], model: RequestModel | None = None
+) -> Iterator[RunResult]:
+    """:func:`run_runs`'s results one at a time (a caller that writes and drops each
+    holds one run's columns, not the block's: see ``iter_block``)."""
     model = model or RequestModel(scenario)
     if scenario.failures.mode == "periodic":
-        return run_block(scenario, list(runs), model)
-    return [run_tasks(scenario, r, model) for r in runs]
+        yield from iter_block(scenario, list(runs), model)
+    else:
+        for r in runs:
+            yield run_tasks(scenario, r, model)
 
 
 def run_engine(scenario: Scenario, run: int, model: RequestModel | None = None) -> RunResult:

@@ -7,6 +7,7 @@ import concurrent.futures as cf
 import dataclasses
 import errno
 import traceback
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from mission import ledger, ledger_parquet
 from mission.actors import LOCATIONS
 from mission.config import Scenario
 from mission.engine.model import RequestModel
-from mission.engine.runner import run_runs
+from mission.engine.runner import iter_runs
 from mission.study.folder import COMPLETIONS_HEADER, part_digest
 from mission.study.plan import WorkItem, WorkResult
 from policies import registry
@@ -61,7 +62,8 @@ def execute(item: WorkItem) -> list[WorkResult]:
     """Run one work item (in whatever process the executor chose) and format its rows."""
     try:
         prepared = _prepared(item)
-        results = run_runs(prepared.scenario, list(item.runs), prepared.model)
+        # one run's columns at a time: each is formatted, committed and dropped
+        results = iter_runs(prepared.scenario, list(item.runs), prepared.model)
         if item.folder is None:
             return [_formatted(item.cell, prepared, r, item.keep) for r in results]
         return _format_and_commit(item, prepared, results)
@@ -85,7 +87,7 @@ def execute_marked(item: WorkItem, marker: str | None) -> list[WorkResult]:
 
 
 def _format_and_commit(
-    item: WorkItem, prepared: _PreparedScenario, results: list
+    item: WorkItem, prepared: _PreparedScenario, results: Iterable
 ) -> list[WorkResult]:
     """Format each run and commit its part, in run order.
 
