@@ -39,7 +39,7 @@ from analysis.contract import (
     is_parquet,
     shared_column,
 )
-from mission import ledger_parquet
+from mission import ledger_parquet, parquet_footer
 from mission.ledger_parquet import compact as _compact
 from policies.base import Setting
 from policies.warmstart import LoggedRows, PriorSpec
@@ -303,10 +303,13 @@ def concatenate(target: Path, header: str, parts: Iterable[Path], compress: bool
             sink.close()
 
 
-def concatenate_parquet(target: Path, parts: Iterable[Path]) -> None:
-    """Join Parquet run parts, in order, into ``target`` atomically (row groups streamed)."""
+def concatenate_parquet(
+    target: Path, parts: Iterable[Path], footers: parquet_footer.Footers | None = None
+) -> None:
+    """Join Parquet run parts, in order, into ``target`` atomically (row groups streamed);
+    ``footers``: those of the parts already read."""
     with _atomic_file(target) as raw:
-        ledger_parquet.write_joined(raw, parts)
+        ledger_parquet.write_joined(raw, parts, footers)
 
 
 def _copy_in_kernel(source: IO[bytes], sink: IO[bytes]) -> bool:

@@ -116,9 +116,12 @@ def part_rows(path: Path) -> int | None:
         return None
 
 
-def write_joined(raw: IO[bytes], parts: Iterable[Path]) -> None:
+def write_joined(
+    raw: IO[bytes], parts: Iterable[Path], footers: parquet_footer.Footers | None = None
+) -> None:
     """Join the run parts, in order, into the open file ``raw``
-    (``mission.ledger.concatenate_parquet`` makes the file atomic).
+    (``mission.ledger.concatenate_parquet`` makes the file atomic); ``footers``: those
+    of the parts read already (``parquet_footer.Footers``).
 
     The parts' pages are copied into row groups of ``GROUP_ROWS`` rows and their
     footers merged (``mission.parquet_footer``): nothing is decoded or compressed
@@ -127,7 +130,7 @@ def write_joined(raw: IO[bytes], parts: Iterable[Path]) -> None:
     """
     parts = list(parts)
     try:
-        plan = parquet_footer.plan(parts)
+        plan = parquet_footer.plan(parts, footers)
     except (OSError, parquet_footer.Unjoinable):
         _encode_joined(raw, parts)  # a part pyarrow cannot read fails there, with its message
         return

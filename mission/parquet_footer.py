@@ -11,7 +11,7 @@ decoded, decompressed or compressed again (``ledger_parquet.part_bytes`` writes
 parts that way: dictionaries for the label columns only).
 
 Only what this needs of the compact protocol is here: footers and page headers are
-read into ``[field id, type, value]`` lists and footers written back (each part's
+read into ``(field id, type, value)`` triples and footers written back (each part's
 footer is checked to come back byte for byte). A part is copied only when every
 field of its footer is one whose meaning is known here: a page index, a bloom
 filter, encryption, a second row group, unlike schemas or dictionaries make ``plan``
@@ -20,12 +20,13 @@ raise ``Unjoinable``, and the caller re-encodes instead.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 MAGIC = b"PAR1"
 # compact protocol types
@@ -58,63 +59,116 @@ _DICTIONARY_PAGE = 2  # PageType
 _DECODE = {0: lambda b: b[0], 1: "<i", 2: "<q", 4: "<f", 5: "<d", 6: bytes}
 
 
+#: a struct's field: (field id, compact protocol type, value)
+Field = tuple[int, int, Any]
+Struct = Sequence[Field]
+
+
 class Unjoinable(ValueError):
     """A part whose footer holds something this module does not move safely."""
 
 
-class _Reader:
-    def __init__(self, data: bytes) -> None:
-        self.data, self.at = data, 0
+_INTEGERS = frozenset({_I16, _I32, _I64})
 
-    def byte(self) -> int:
-        self.at += 1
-        return self.data[self.at - 1]
 
-    def varint(self) -> int:
-        shift = value = 0
-        while True:
-            b = self.byte()
-            value |= (b & 0x7F) << shift
-            shift += 7
-            if not b & 0x80:
-                return value
+# The reading and writing below run once per field of every part's footer (a thousand
+# of them in a ledger part), so they are plain functions on (bytes, offset) with the
+# varints inlined: a method call per byte made the join's footer reading take seconds.
 
-    def zigzag(self) -> int:
-        n = self.varint()
-        return (n >> 1) ^ -(n & 1)
 
-    def value(self, kind: int) -> object:
-        if kind in (_TRUE, _FALSE):  # a struct field's boolean is its type
-            return kind == _TRUE
-        if kind == _I8:
-            return self.byte()
-        if kind in (_I16, _I32, _I64):
-            return self.zigzag()
-        if kind in (_DOUBLE, _BINARY):
-            size = 8 if kind == _DOUBLE else self.varint()
-            self.at += size
-            return self.data[self.at - size : self.at]
-        if kind in (_LIST, _SET):
-            header = self.byte()
-            size, element = header >> 4, header & 0x0F
-            if size == 15:
-                size = self.varint()
+def read_struct(data: bytes, at: int = 0) -> tuple[Struct, int]:
+    """The struct at ``data[at:]`` as ``(field id, type, value)`` triples, and the offset
+    after it. A list or set is ``(element type, items)``; a binary, ``bytes``.
+
+    Tuples, not lists: the join holds the column metadata of every part, and tuples
+    of numbers and bytes are left alone by the garbage collector, whose passes over
+    as many lists took longer than reading the footers.
+
+    Raises:
+        Unjoinable: a type a Parquet footer does not use, or the data ends inside it.
+    """
+    try:
+        return _struct(data, at)
+    except IndexError:
+        raise Unjoinable("a footer or page header cut short") from None
+
+
+def _uvarint(data: bytes, at: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        b = data[at]
+        at += 1
+        value |= (b & 0x7F) << shift
+        if b < 0x80:
+            return value, at
+        shift += 7
+
+
+def _struct(data: bytes, at: int) -> tuple[Struct, int]:
+    fields: list[Field] = []
+    field = 0
+    while True:
+        header = data[at]
+        at += 1
+        if not header:
+            return tuple(fields), at
+        kind = header & 0x0F
+        if header >> 4:
+            field += header >> 4
+        else:
+            n, at = _uvarint(data, at)
+            field = (n >> 1) ^ -(n & 1)
+        if kind in _INTEGERS:
+            n = data[at]
+            if n < 0x80:
+                at += 1
+            else:
+                n, at = _uvarint(data, at)
+            value: object = (n >> 1) ^ -(n & 1)
+        elif kind == _STRUCT:
+            value, at = _struct(data, at)
+        else:
+            value, at = _value(kind, data, at)
+        fields.append((field, kind, value))
+
+
+def _value(kind: int, data: bytes, at: int) -> tuple[object, int]:
+    """A value of any type but a struct (``_struct`` reads those itself)."""
+    if kind in (_TRUE, _FALSE):  # a struct field's boolean is its type
+        return kind == _TRUE, at
+    if kind == _I8:
+        return data[at], at + 1
+    if kind in _INTEGERS:
+        n, at = _uvarint(data, at)
+        return (n >> 1) ^ -(n & 1), at
+    if kind == _DOUBLE:
+        if at + 8 > len(data):
+            raise IndexError
+        return data[at : at + 8], at + 8
+    if kind == _BINARY:
+        size, at = _uvarint(data, at)
+        if at + size > len(data):
+            raise IndexError
+        return data[at : at + size], at + size
+    if kind == _STRUCT:
+        return _struct(data, at)
+    if kind in (_LIST, _SET):
+        header = data[at]
+        at += 1
+        size, element = header >> 4, header & 0x0F
+        if size == 15:
+            size, at = _uvarint(data, at)
+        items: list = []
+        if element in (_TRUE, _FALSE):
             # a boolean element is a byte (1 true, 2 false), kept as it was
-            read = self.byte if element in (_TRUE, _FALSE) else lambda: self.value(element)
-            return (element, [read() for _ in range(size)])
-        if kind == _STRUCT:
-            return self.struct()
-        raise Unjoinable(f"compact protocol type {kind} (not in a Parquet footer)")
-
-    def struct(self) -> list[list]:
-        fields: list[list] = []
-        last = 0
-        while header := self.byte():
-            kind, delta = header & 0x0F, header >> 4
-            field = last + delta if delta else self.zigzag()
-            fields.append([field, kind, self.value(kind)])
-            last = field
-        return fields
+            if at + size > len(data):
+                raise IndexError
+            return (element, tuple(data[at : at + size])), at + size
+        for _ in range(size):
+            item, at = _struct(data, at) if element == _STRUCT else _value(element, data, at)
+            items.append(item)
+        return (element, tuple(items)), at
+    raise Unjoinable(f"compact protocol type {kind} (not in a Parquet footer)")
 
 
 def _varint(n: int, out: bytearray) -> None:
@@ -133,7 +187,7 @@ def _write_value(kind: int, value: object, out: bytearray) -> None:
         return  # in the field's type
     if kind == _I8:
         out.append(value)
-    elif kind in (_I16, _I32, _I64):
+    elif kind in _INTEGERS:
         _zigzag(value, out)
     elif kind == _DOUBLE:
         out += value
@@ -143,10 +197,13 @@ def _write_value(kind: int, value: object, out: bytearray) -> None:
     elif kind in (_LIST, _SET):
         element, items = value
         _list_header(element, len(items), out)
-        for item in items:
-            if element in (_TRUE, _FALSE):
-                out.append(item)
-            else:
+        if element in (_TRUE, _FALSE):
+            out += bytes(items)
+        elif element == _STRUCT:
+            for item in items:
+                write_struct(item, out)
+        else:
+            for item in items:
                 _write_value(element, item, out)
     else:
         write_struct(value, out)
@@ -160,8 +217,8 @@ def _list_header(element: int, size: int, out: bytearray) -> None:
         _varint(size, out)
 
 
-def write_struct(fields: list[list], out: bytearray) -> None:
-    """Append a struct read by ``_Reader.struct`` (possibly changed) to ``out``."""
+def write_struct(fields: Struct, out: bytearray) -> None:
+    """Append a struct read by ``read_struct`` (possibly changed) to ``out``."""
     last = 0
     for field, kind, value in fields:
         if kind in (_TRUE, _FALSE):
@@ -171,7 +228,16 @@ def write_struct(fields: list[list], out: bytearray) -> None:
         else:
             out.append(kind)
             _zigzag(field, out)
-        _write_value(kind, value, out)
+        if kind in _INTEGERS:
+            n = (value << 1) ^ (value >> 63)
+            if n < 0x80:
+                out.append(n)
+            else:
+                _varint(n, out)
+        elif kind == _STRUCT:
+            write_struct(value, out)
+        elif kind not in (_TRUE, _FALSE):
+            _write_value(kind, value, out)
         last = field
     out.append(0)
 
@@ -184,46 +250,97 @@ class _Chunk:
     size: int  # every byte of it (total_compressed_size)
     dictionary: bytes  # the dictionary page, header included (b"": none)
     dictionary_unpacked: int  # that page's header and uncompressed bytes
-    meta: dict[int, list]  # ColumnMetaData fields by id
+    meta: dict[int, Field]  # ColumnMetaData fields by id
+
+
+@dataclass
+class Part:
+    """One part's footer, as the join needs it."""
+
+    path: Path
+    #: the footer's fields, its row group left out (that is ``rows`` and ``chunks``)
+    footer: Struct
+    rows: int
+    chunks: list[_Chunk]
+
+
+class Footers:
+    """Parts' footers, each read once: ``plan`` reads those of its parts, and a study
+    hands it those read while its other runs went on (``note``), so that the join
+    left after the last run is page copies.
+
+    A field equal in several parts (the schema, most column metadata) is held once:
+    500 parts' footers take a few MB instead of 50.
+    """
+
+    def __init__(self) -> None:
+        self._parts: dict[Path, Part] = {}
+        self._shared: dict[Field, Field] = {}
+
+    def read(self, path: Path) -> Part:
+        """``path``'s footer, read now unless it was before.
+
+        Raises:
+            Unjoinable: the footer holds something ``write`` cannot copy as it is.
+            OSError: the part cannot be read.
+        """
+        part = self._parts.get(path)
+        if part is None:
+            with open(path, "rb") as fh:
+                try:
+                    part = _read_part(path, fh, self._shared)
+                except (KeyError, TypeError, struct.error) as exc:  # fields of unlike types
+                    raise Unjoinable(
+                        f"{path.name}: a footer not as written here ({exc!r})"
+                    ) from None
+            self._parts[path] = part
+        return part
+
+    def note(self, path: Path) -> None:
+        """Read ``path``'s footer ahead of the join; one that cannot be read is left
+        for ``plan`` to meet (and say why)."""
+        with contextlib.suppress(OSError, Unjoinable):
+            self.read(path)
+
+    def clear(self) -> None:
+        self._parts.clear()
+        self._shared.clear()
 
 
 @dataclass
 class Plan:
     """What ``write`` joins: the first part's footer fields and each part's columns."""
 
-    template: list[list]
-    parts: list[tuple[Path, int, list[_Chunk]]]  # (path, rows, columns)
+    template: Struct
+    parts: list[Part]
 
 
-def plan(paths: list[Path]) -> Plan:
-    """Read every part's footer (and dictionary pages) and check they can be joined.
+def plan(paths: list[Path], footers: Footers | None = None) -> Plan:
+    """Read every part's footer (and dictionary pages), unless ``footers`` holds it
+    already, and check they can be joined.
 
     Raises:
         Unjoinable: a part holds something ``write`` cannot copy as it is.
         OSError: a part cannot be read.
     """
-    template = None
-    parts = []
-    for path in paths:
-        with open(path, "rb") as fh:
-            fields, chunks, rows = _read_part(fh)
-        kept = [f for f in fields if f[0] not in (_ROWS, _ROW_GROUPS)]
-        if template is None:
-            template, first = fields, (kept, chunks)
-        elif kept != first[0]:
-            raise Unjoinable(f"{path.name}: its schema or file metadata differ")
-        for chunk, other in zip(chunks, first[1], strict=True):
-            if chunk.dictionary != other.dictionary:
-                raise Unjoinable(f"{path.name}: a dictionary page differs")
-            if any(chunk.meta[f] != other.meta[f] for f in _SAME_META):
-                raise Unjoinable(f"{path.name}: a column's type or encodings differ")
-        parts.append((path, rows, chunks))
-    if template is None:
+    footers = footers or Footers()
+    parts = [footers.read(path) for path in paths]
+    if not parts:
         raise Unjoinable("no parts")
-    return Plan(template, parts)
+    first = parts[0]
+    kept = [f for f in first.footer if f[0] not in (_ROWS, _ROW_GROUPS)]
+    for part in parts[1:]:
+        if [f for f in part.footer if f[0] not in (_ROWS, _ROW_GROUPS)] != kept:
+            raise Unjoinable(f"{part.path.name}: its schema or file metadata differ")
+        for chunk, other in zip(part.chunks, first.chunks, strict=True):
+            if chunk.dictionary != other.dictionary:
+                raise Unjoinable(f"{part.path.name}: a dictionary page differs")
+            if any(chunk.meta[f] != other.meta[f] for f in _SAME_META):
+                raise Unjoinable(f"{part.path.name}: a column's type or encodings differ")
+    return Plan(first.footer, parts)
 
 
-def _read_part(fh: IO[bytes]) -> tuple[list[list], list[_Chunk], int]:
+def _read_part(path: Path, fh: IO[bytes], shared: dict[Field, Field]) -> Part:
     size = os.fstat(fh.fileno()).st_size
     head = fh.read(4)
     fh.seek(size - 8)
@@ -236,28 +353,34 @@ def _read_part(fh: IO[bytes]) -> tuple[list[list], list[_Chunk], int]:
         raise Unjoinable("footer longer than the file")
     fh.seek(end)
     footer = fh.read(length)
-    fields = _Reader(footer).struct()
+    fields, _ = read_struct(footer)
     again = bytearray()
     write_struct(fields, again)
     if bytes(again) != footer or {f for f, _, _ in fields} - _FILE_FIELDS:
         raise Unjoinable("a footer this module does not read and write back as it was")
-    groups = next((v[1] for f, _, v in fields if f == _ROW_GROUPS), [])
+    groups = next((v[1] for f, _, v in fields if f == _ROW_GROUPS), ())
     if len(groups) != 1:
         raise Unjoinable(f"{len(groups)} row groups (expected one)")
     group = {f: v for f, _, v in groups[0]}
-    if set(group) - _GROUP_FIELDS:
+    if set(group) - _GROUP_FIELDS or not {1, 3} <= set(group):
         raise Unjoinable("a row group field this module does not know")
-    chunks = [_chunk(fh, c, end) for c in group[1][1]]
-    return fields, chunks, group[3]
+    chunks = [_chunk(fh, c, end, shared) for c in group[1][1]]
+    kept = tuple(
+        (f, kind, (_STRUCT, ()))
+        if f == _ROW_GROUPS
+        else shared.setdefault((f, kind, v), (f, kind, v))
+        for f, kind, v in fields
+    )
+    return Part(path, kept, group[3], chunks)
 
 
-def _chunk(fh: IO[bytes], column: list[list], end: int) -> _Chunk:
+def _chunk(fh: IO[bytes], column: Struct, end: int, shared: dict[Field, Field]) -> _Chunk:
     chunk = {f: v for f, _, v in column}
     # file_path (1) empty, file_offset (2) zero, as parquet-cpp writes them; no page
     # index (4 to 7) or encryption (8, 9)
     if set(chunk) - {1, 2, 3} or chunk.get(1) or chunk.get(2) or 3 not in chunk:
         raise Unjoinable("a column chunk field this module does not move")
-    meta = {f[0]: f for f in chunk[3]}
+    meta = {f[0]: shared.setdefault(f, f) for f in chunk[3]}
     if set(meta) - _META_FIELDS or not {1, 2, 3, 4, 5, 6, 7, 9} <= set(meta):
         raise Unjoinable("a column metadata field this module does not move")
     data, size = meta[9][2], meta[7][2]
@@ -268,11 +391,15 @@ def _chunk(fh: IO[bytes], column: list[list], end: int) -> _Chunk:
     if start < data:
         fh.seek(start)
         dictionary = fh.read(data - start)
-        reader = _Reader(dictionary)
-        header = {f: v for f, _, v in reader.struct()}
-        if header.get(1) != _DICTIONARY_PAGE or reader.at + header.get(3, -1) != len(dictionary):
+        fields, at = read_struct(dictionary)
+        header = {f: v for f, _, v in fields}
+        if (
+            header.get(1) != _DICTIONARY_PAGE
+            or 2 not in header
+            or at + header.get(3, -1) != len(dictionary)
+        ):
             raise Unjoinable("a dictionary page not followed at once by the data pages")
-        unpacked = reader.at + header[2]
+        unpacked = at + header[2]
     return _Chunk(start, size, dictionary, unpacked, meta)
 
 
@@ -283,11 +410,11 @@ def write(sink: IO[bytes], plan: Plan, group_rows: int, append: Callable) -> Non
     sink.write(MAGIC)
     at = len(MAGIC)
     groups = []
-    batch: list[tuple[Path, int, list[_Chunk]]] = []
+    batch: list[Part] = []
     rows = 0
     for number, part in enumerate(plan.parts):
         batch.append(part)
-        rows += part[1]
+        rows += part.rows
         if rows >= group_rows or number == len(plan.parts) - 1:
             group, at = _write_group(sink, batch, at, len(groups), append)
             groups.append(group)
@@ -295,7 +422,7 @@ def write(sink: IO[bytes], plan: Plan, group_rows: int, append: Callable) -> Non
     fields = []
     for field, kind, value in plan.template:
         if field == _ROWS:
-            value = sum(part[1] for part in plan.parts)
+            value = sum(part.rows for part in plan.parts)
         elif field == _ROW_GROUPS:
             value = (_STRUCT, groups)
         fields.append([field, kind, value])
@@ -305,14 +432,14 @@ def write(sink: IO[bytes], plan: Plan, group_rows: int, append: Callable) -> Non
 
 
 def _write_group(
-    sink: IO[bytes], batch: list, at: int, ordinal: int, append: Callable
+    sink: IO[bytes], batch: list[Part], at: int, ordinal: int, append: Callable
 ) -> tuple[list[list], int]:
-    files = [open(path, "rb") for path, _, _ in batch]  # noqa: SIM115 (closed below)
+    files = [open(part.path, "rb") for part in batch]  # noqa: SIM115 (closed below)
     try:
         columns = []
         first_at = at
-        for j in range(len(batch[0][2])):
-            chunks = [chunks[j] for _, _, chunks in batch]
+        for j in range(len(batch[0].chunks)):
+            chunks = [part.chunks[j] for part in batch]
             start = at
             for k, (fh, chunk) in enumerate(zip(files, chunks, strict=True)):
                 skip = len(chunk.dictionary) if k else 0  # the first dictionary serves all
@@ -326,7 +453,7 @@ def _write_group(
     group = [
         [1, _LIST, (_STRUCT, columns)],
         [2, _I64, sum(m[6] for m in metas)],
-        [3, _I64, sum(rows for _, rows, _ in batch)],
+        [3, _I64, sum(part.rows for part in batch)],
         [5, _I64, first_at],
         [6, _I64, sum(m[7] for m in metas)],
         [7, _I16, ordinal],

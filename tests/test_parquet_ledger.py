@@ -321,5 +321,31 @@ def test_a_footer_is_read_and_written_back_byte_for_byte(tmp_path):
     length = int.from_bytes(data[-8:-4], "little")
     footer = data[-8 - length : -8]
     again = bytearray()
-    parquet_footer.write_struct(parquet_footer._Reader(footer).struct(), again)
+    parquet_footer.write_struct(parquet_footer.read_struct(footer)[0], again)
     assert bytes(again) == footer
+
+
+def test_a_footer_cut_short_cannot_be_joined_and_says_so(tmp_path):
+    from mission import parquet_footer
+
+    data = _parts(tmp_path, 1)[0].read_bytes()
+    length = int.from_bytes(data[-8:-4], "little")
+    footer = data[-8 - length : -8]
+    with pytest.raises(parquet_footer.Unjoinable, match="cut short"):
+        parquet_footer.read_struct(footer[: length // 2])
+
+
+def test_footers_are_read_once_and_hold_what_parts_share_once(tmp_path):
+    from mission import parquet_footer
+
+    first, second = _parts(tmp_path, 2)
+    footers = parquet_footer.Footers()
+    a, b = footers.read(first), footers.read(second)
+    assert footers.read(first) is a
+    assert (a.rows, b.rows) == (pq.ParquetFile(first).metadata.num_rows,) * 2
+    schema = [next(f for f in part.footer if f[0] == 2) for part in (a, b)]
+    assert schema[0] is schema[1]
+    # a column's path and codec are the same in every part; its statistics are its own
+    assert a.chunks[0].meta[3] is b.chunks[0].meta[3]
+    assert a.chunks[0].meta[12] != b.chunks[0].meta[12]  # the run column: 0 and 1
+
