@@ -349,3 +349,23 @@ def test_footers_are_read_once_and_hold_what_parts_share_once(tmp_path):
     assert a.chunks[0].meta[3] is b.chunks[0].meta[3]
     assert a.chunks[0].meta[12] != b.chunks[0].meta[12]  # the run column: 0 and 1
 
+
+def test_a_parquet_study_reads_each_footer_once_before_the_join(tmp_path, monkeypatch):
+    from mission import parquet_footer
+
+    reads, read_part = [], parquet_footer._read_part
+    monkeypatch.setattr(
+        parquet_footer,
+        "_read_part",
+        lambda path, *a: reads.append(path.name) or read_part(path, *a),
+    )
+    planned, plan = [], parquet_footer.plan
+    monkeypatch.setattr(
+        parquet_footer,
+        "plan",
+        lambda paths, footers: planned.append(len(reads)) or plan(paths, footers),
+    )
+    scenario = small_scenario(policies=POLICIES, runs=3, output={"format": "parquet"})
+    run_study(scenario, tmp_path / "pq", jobs=1)
+    assert planned == [3] and len(set(reads)) == len(reads) == 3
+    assert sorted(load(tmp_path / "pq")["run"].unique()) == [0, 1, 2]

@@ -43,7 +43,7 @@ from analysis.contract import (
     parse_part_name,
     part_glob,
 )
-from mission import ledger, ledger_parquet
+from mission import ledger, ledger_parquet, parquet_footer
 from mission.config import Cell, Scenario, expand_sweep
 from mission.study.errors import StudyError
 from mission.study.lock import NOT_A_STUDY, check_output_folder, held_elsewhere
@@ -85,6 +85,19 @@ class CellOutput:
     verified: dict[int, str] = field(default_factory=dict, repr=False)
     #: task mode: run -> file name of its verified completions part (``tasks.csv`` rows)
     completions: dict[int, str] = field(default_factory=dict, repr=False)
+    #: Parquet: the footers of the parts committed so far, read while the other runs
+    #: go on (``note_committed``), so that the join after the last run only copies pages
+    footers: parquet_footer.Footers | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.format == "parquet" and self.footers is None:
+            self.footers = parquet_footer.Footers()
+
+    def note_committed(self, run: int, part: str) -> None:
+        """Count ``part`` as run ``run``'s verified part (and read its footer, Parquet)."""
+        self.verified[run] = part
+        if self.footers is not None:
+            self.footers.note(self.parts / part)
 
     @property
     def parts(self) -> Path:

@@ -172,7 +172,9 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
     c.record_path.unlink(missing_ok=True)  # a ledger being replaced has no record
     parts = [c.parts / c.verified[r] for r in runs]
     if c.format == "parquet":
-        ledger.concatenate_parquet(c.ledger_path, parts)
+        ledger.concatenate_parquet(c.ledger_path, parts, c.footers)
+        if c.footers is not None:
+            c.footers.clear()
     else:
         ledger.concatenate(c.ledger_path, header.decode(), parts, c.compress)
     if not c.ledger_path.exists():

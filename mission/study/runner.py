@@ -163,7 +163,7 @@ def _run_study(
                     result = commit_part(c.folder, result, c.fingerprint)
                 except OSError as exc:
                     raise disk_refused(report, os_error_text(exc)) from None
-            c.verified[result.run] = result.part
+            c.note_committed(result.run, result.part)
             if result.completions_part is not None:
                 c.completions[result.run] = result.completions_part
             _keep(report, result)
