@@ -27,6 +27,7 @@ from analysis.contract import (
     PRIOR_COLUMNS,
     PROBABILITY,
     RUN,
+    SEED,
     SUBTASK,
     actor_column,
     column_order,
@@ -41,7 +42,12 @@ from policies.warmstart import LoggedRows
 #: cost is nothing
 GROUP_ROWS = 256_000
 #: zstd: a third smaller than snappy here, and still far faster than the CSV text
+#: (lz4 would take a part 1.6 of its 4.5 ms less to write, for a ledger a fifth larger)
 COMPRESSION = "zstd"
+#: the columns with min/max statistics: those by which a reader can skip row groups,
+#: which hold whole runs; every other column spans about its whole range in each one,
+#: and computing their statistics took a fifth of a part's encoding
+STATISTICS = (RUN, SEED)
 
 
 def _arrow() -> tuple[Any, Any]:
@@ -52,7 +58,11 @@ def _arrow() -> tuple[Any, Any]:
 
 
 def arrow_table(columns: dict) -> Any:
-    """One run's columns (``RunResult.columns``) as a ``pyarrow.Table`` in ledger order."""
+    """One run's columns (``RunResult.columns``) as a ``pyarrow.Table`` in ledger order.
+
+    Every field is required (not nullable): a ledger has no missing values, and a
+    Parquet writer then stores no definition levels (a tenth of a part's encoding).
+    """
     pa, _ = _arrow()
     labels = columns.get("_labels", {})
     arrays, names = [], []
@@ -71,7 +81,10 @@ def arrow_table(columns: dict) -> Any:
             array = pa.array(values.astype(np.float64, copy=False))
         arrays.append(array)
         names.append(name)
-    return pa.table(arrays, names=names)
+    schema = pa.schema(
+        [pa.field(n, a.type, nullable=False) for n, a in zip(names, arrays, strict=True)]
+    )
+    return pa.Table.from_arrays(arrays, schema=schema)
 
 
 def part_bytes(columns: dict) -> bytes:
@@ -83,8 +96,15 @@ def part_bytes(columns: dict) -> bytes:
     """
     pa, pq = _arrow()
     sink = pa.BufferOutputStream()
-    labels = [k for k in column_order(columns) if k in columns.get("_labels", {})]
-    pq.write_table(arrow_table(columns), sink, compression=COMPRESSION, use_dictionary=labels)
+    order = column_order(columns)
+    labels = [k for k in order if k in columns.get("_labels", {})]
+    pq.write_table(
+        arrow_table(columns),
+        sink,
+        compression=COMPRESSION,
+        use_dictionary=labels,
+        write_statistics=[k for k in STATISTICS if k in order],
+    )
     return sink.getvalue().to_pybytes()
 
 
@@ -172,7 +192,11 @@ def _encode_joined(raw: IO[bytes], parts: list[Path]) -> None:
         for part in parts:
             table = pq.read_table(part)
             if writer is None:
-                writer = pq.ParquetWriter(raw, table.schema, compression=COMPRESSION)
+                schema = table.schema
+                writer = pq.ParquetWriter(raw, schema, compression=COMPRESSION)
+            elif table.schema != schema:
+                # parts of an earlier version, whose fields were nullable, beside ours
+                table = table.cast(schema)
             waiting.append(table)
             held += table.num_rows
             if held >= GROUP_ROWS:

@@ -369,3 +369,25 @@ def test_a_parquet_study_reads_each_footer_once_before_the_join(tmp_path, monkey
     run_study(scenario, tmp_path / "pq", jobs=1)
     assert planned == [3] and len(set(reads)) == len(reads) == 3
     assert sorted(load(tmp_path / "pq")["run"].unique()) == [0, 1, 2]
+
+
+def test_a_part_has_required_fields_and_statistics_by_run_and_seed_only(tmp_path):
+    file = pq.ParquetFile(_parts(tmp_path, 1)[0])
+    assert not any(field.nullable for field in file.schema_arrow)
+    group = file.metadata.row_group(0)
+    with_stats = {n for j, n in enumerate(file.schema_arrow.names) if group.column(j).is_stats_set}
+    assert with_stats == {"run", "seed"}
+
+
+def test_parts_of_an_earlier_version_beside_ours_are_joined_by_re_encoding(tmp_path):
+    paths = _parts(tmp_path, 2)
+    # run 0's part as an earlier version wrote it: nullable fields, every statistic
+    table = pq.read_table(paths[0])
+    labels = [f.name for f in table.schema if pa.types.is_dictionary(f.type)]
+    pq.write_table(
+        pa.table(table.columns, names=table.column_names), paths[0], use_dictionary=labels
+    )
+    target = tmp_path / LEDGER_FILE_PARQUET
+    ledger.concatenate_parquet(target, paths)
+    joined = pq.read_table(target)
+    assert joined.equals(pa.concat_tables([pq.read_table(p).cast(joined.schema) for p in paths]))
