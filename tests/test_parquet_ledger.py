@@ -321,5 +321,73 @@ def test_a_footer_is_read_and_written_back_byte_for_byte(tmp_path):
     length = int.from_bytes(data[-8:-4], "little")
     footer = data[-8 - length : -8]
     again = bytearray()
-    parquet_footer.write_struct(parquet_footer._Reader(footer).struct(), again)
+    parquet_footer.write_struct(parquet_footer.read_struct(footer)[0], again)
     assert bytes(again) == footer
+
+
+def test_a_footer_cut_short_cannot_be_joined_and_says_so(tmp_path):
+    from mission import parquet_footer
+
+    data = _parts(tmp_path, 1)[0].read_bytes()
+    length = int.from_bytes(data[-8:-4], "little")
+    footer = data[-8 - length : -8]
+    with pytest.raises(parquet_footer.Unjoinable, match="cut short"):
+        parquet_footer.read_struct(footer[: length // 2])
+
+
+def test_footers_are_read_once_and_hold_what_parts_share_once(tmp_path):
+    from mission import parquet_footer
+
+    first, second = _parts(tmp_path, 2)
+    footers = parquet_footer.Footers()
+    a, b = footers.read(first), footers.read(second)
+    assert footers.read(first) is a
+    assert (a.rows, b.rows) == (pq.ParquetFile(first).metadata.num_rows,) * 2
+    schema = [next(f for f in part.footer if f[0] == 2) for part in (a, b)]
+    assert schema[0] is schema[1]
+    # a column's path and codec are the same in every part; its statistics are its own
+    assert a.chunks[0].meta[3] is b.chunks[0].meta[3]
+    assert a.chunks[0].meta[12] != b.chunks[0].meta[12]  # the run column: 0 and 1
+
+
+def test_a_parquet_study_reads_each_footer_once_before_the_join(tmp_path, monkeypatch):
+    from mission import parquet_footer
+
+    reads, read_part = [], parquet_footer._read_part
+    monkeypatch.setattr(
+        parquet_footer,
+        "_read_part",
+        lambda path, *a: reads.append(path.name) or read_part(path, *a),
+    )
+    planned, plan = [], parquet_footer.plan
+    monkeypatch.setattr(
+        parquet_footer,
+        "plan",
+        lambda paths, footers: planned.append(len(reads)) or plan(paths, footers),
+    )
+    scenario = small_scenario(policies=POLICIES, runs=3, output={"format": "parquet"})
+    run_study(scenario, tmp_path / "pq", jobs=1)
+    assert planned == [3] and len(set(reads)) == len(reads) == 3
+    assert sorted(load(tmp_path / "pq")["run"].unique()) == [0, 1, 2]
+
+
+def test_a_part_has_required_fields_and_statistics_by_run_and_seed_only(tmp_path):
+    file = pq.ParquetFile(_parts(tmp_path, 1)[0])
+    assert not any(field.nullable for field in file.schema_arrow)
+    group = file.metadata.row_group(0)
+    with_stats = {n for j, n in enumerate(file.schema_arrow.names) if group.column(j).is_stats_set}
+    assert with_stats == {"run", "seed"}
+
+
+def test_parts_of_an_earlier_version_beside_ours_are_joined_by_re_encoding(tmp_path):
+    paths = _parts(tmp_path, 2)
+    # run 0's part as an earlier version wrote it: nullable fields, every statistic
+    table = pq.read_table(paths[0])
+    labels = [f.name for f in table.schema if pa.types.is_dictionary(f.type)]
+    pq.write_table(
+        pa.table(table.columns, names=table.column_names), paths[0], use_dictionary=labels
+    )
+    target = tmp_path / LEDGER_FILE_PARQUET
+    ledger.concatenate_parquet(target, paths)
+    joined = pq.read_table(target)
+    assert joined.equals(pa.concat_tables([pq.read_table(p).cast(joined.schema) for p in paths]))
