@@ -17,8 +17,8 @@ An *event* is one assignment decision of one policy. Per-policy figures time one
 worker replaying a block of runs with that policy alone (world simulation and tape
 included, CPU time of that process). The study targets run the CLI end to end (ledger
 written, analysis and figures: the README's command) in a subprocess; peak memory is
-sampled from ``/proc`` every 50 ms: the total PSS of the subprocess and its workers
-(shared library pages counted once) and the largest RSS of any one of them.
+sampled from ``/proc``: the total PSS of the subprocess and its workers (shared library
+pages counted once, every second) and the largest peak RSS (VmHWM) of any one of them.
 """
 
 from __future__ import annotations
@@ -79,24 +79,52 @@ def _env(tree: Path) -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": str(tree), "PYTHONHASHSEED": "0"}
 
 
-def _tree_memory(pid: int) -> tuple[int, int]:
-    """Total proportional set size (PSS: shared pages split between their users, so
-    numpy's libraries count once) of ``pid`` and its descendants, and the largest RSS
-    of one of them, in bytes (0 once gone)."""
-    total, largest, todo = 0, 0, [pid]
+def _tree(pid: int) -> list[int]:
+    """``pid`` and its descendants (0 processes once it is gone)."""
+    found, todo = [], [pid]
     while todo:
         p = todo.pop()
+        try:
+            for task in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{task}/children") as f:
+                    todo += [int(c) for c in f.read().split()]
+        except (OSError, ValueError):
+            continue
+        found.append(p)
+    return found
+
+
+def _tree_pss(pids: list[int]) -> int:
+    """Total proportional set size (PSS: shared pages split between their users, so
+    numpy's libraries count once) of ``pids``, in bytes."""
+    total = 0
+    for p in pids:
         try:
             with open(f"/proc/{p}/smaps_rollup") as f:
                 fields = dict(line.split(":", 1) for line in f if ":" in line)
             total += int(fields["Pss"].split()[0]) * 1024
-            largest = max(largest, int(fields["Rss"].split()[0]) * 1024)
-            for task in os.listdir(f"/proc/{p}/task"):
-                with open(f"/proc/{p}/task/{task}/children") as f:
-                    todo += [int(c) for c in f.read().split()]
         except (OSError, ValueError, KeyError):
             continue
-    return total, largest
+    return total
+
+
+def _largest_peak(pids: list[int]) -> int:
+    """The largest peak RSS (the kernel's VmHWM, a high-water mark) of ``pids``, in bytes."""
+    largest = 0
+    for p in pids:
+        try:
+            with open(f"/proc/{p}/status") as f:
+                fields = dict(line.split(":", 1) for line in f if ":" in line)
+            largest = max(largest, int(fields["VmHWM"].split()[0]) * 1024)
+        except (OSError, ValueError, KeyError):
+            continue
+    return largest
+
+
+#: seconds between samples of the peak RSS (cheap) and of the tree's PSS: reading
+#: smaps_rollup walks a process's page tables under its memory lock, and doing that
+#: every 50 ms slowed a 2-worker study's runs by a quarter (18.2 s vs 13.9 s)
+RSS_EVERY, PSS_EVERY = 0.1, 1.0
 
 
 def run_measured(command: list[str], tree: Path, cwd: Path) -> tuple[float, str, float, float]:
@@ -108,10 +136,14 @@ def run_measured(command: list[str], tree: Path, cwd: Path) -> tuple[float, str,
     peak = [0, 0]
 
     def sample() -> None:
+        last_pss = -PSS_EVERY
         while proc.poll() is None:
-            total, largest = _tree_memory(proc.pid)
-            peak[0], peak[1] = max(peak[0], total), max(peak[1], largest)
-            time.sleep(0.05)
+            pids = _tree(proc.pid)
+            peak[1] = max(peak[1], _largest_peak(pids))
+            if time.perf_counter() - last_pss >= PSS_EVERY:
+                peak[0] = max(peak[0], _tree_pss(pids))
+                last_pss = time.perf_counter()
+            time.sleep(RSS_EVERY)
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
@@ -317,16 +349,28 @@ def main() -> None:
 
         if not quick and not args.skip_speedup:  # tiny studies measure start-up only
             speed_runs = 512  # blocks of 128 runs with 1 worker and with 2: like for like
-            one = study(ROOT, "scenarios/mars_sol.yaml", speed_runs, 1, None)
-            two = study(ROOT, "scenarios/mars_sol.yaml", speed_runs, 2, None)
-            emit(f"## parallel speed-up (new), 2+2, {speed_runs} runs")
+            # alternating, as the pairs above: one measurement each swung by 1.6x here
+            # (a previous study's 2.4 GB still being written back to the disk)
+            ones, twos = [], []
+            for _ in range(pairs):
+                ones.append(study(ROOT, "scenarios/mars_sol.yaml", speed_runs, 1, None))
+                twos.append(study(ROOT, "scenarios/mars_sol.yaml", speed_runs, 2, None))
+            one, two = (
+                Study(*(_med([getattr(s, f) for s in group]) for f in Study.__dataclass_fields__))
+                for group in (ones, twos)
+            )
+            emit(f"## parallel speed-up (new), 2+2, {speed_runs} runs ({pairs} pair(s), medians)")
             emit()
             emit(
                 f"runs alone: 1 worker {one.runs:.1f} s, 2 workers {two.runs:.1f} s, "
                 f"speed-up {one.runs / two.runs:.2f}x; end to end (start-up and analysis are "
                 f"serial): {one.wall:.1f} s vs {two.wall:.1f} s, {one.wall / two.wall:.2f}x; "
                 f"peak tree PSS {one.peak_mib:.0f} vs {two.peak_mib:.0f} MiB, largest process "
-                f"{one.process_mib:.0f} vs {two.process_mib:.0f} MiB"
+                f"{one.process_mib:.0f} vs {two.process_mib:.0f} MiB; runs with 2 workers: "
+                + ", ".join(f"{s.runs:.1f}" for s in twos)
+                + " s, with 1: "
+                + ", ".join(f"{s.runs:.1f}" for s in ones)
+                + " s"
             )
     text = "\n".join(lines) + "\n"
     if args.save and not quick:
