@@ -18,8 +18,6 @@ the numpy code here is its fallback and its reference.
 from __future__ import annotations
 
 import functools
-import importlib.util
-import warnings
 from dataclasses import dataclass
 from types import ModuleType
 
@@ -28,6 +26,7 @@ import pandas as pd
 import pyarrow as pa
 
 from analysis.contract import FLOAT_FORMAT
+from policies import compiled
 
 DIGITS = 10  # FLOAT_FORMAT's precision, %.10g
 _POW10 = 10.0 ** np.arange(23)  # exact doubles: every power of ten up to 1e22 is one
@@ -50,26 +49,9 @@ _ZERO, _POINT, _MINUS, _PLUS, _E, _COMMA, _NEWLINE = (ord(c) for c in "0.-+e,\n"
 
 @functools.cache
 def compiled_kernels() -> ModuleType | None:
-    """:mod:`mission.ledger_text_kernel`, or None where Numba is not installed or fails.
-
-    Imported on first use: Numba takes ~0.6 s to import, which commands that format
-    no ledger (validate, analyze) should not pay.
-    """
-    if importlib.util.find_spec("numba") is None:
-        return None
-    try:
-        from mission import ledger_text_kernel
-
-        ledger_text_kernel.warm_up()
-    except Exception as error:  # a broken Numba install: the numpy code writes the same
-        warnings.warn(
-            f"the ledger text is made without its compiled kernel (Numba failed: {error}); "
-            "the bytes are the same, only slower",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        return None
-    return ledger_text_kernel
+    """:mod:`mission.ledger_text_kernel`, or None where Numba is not installed or fails
+    (:func:`policies.compiled.load`): commands that format no ledger never import it."""
+    return compiled.load("mission.ledger_text_kernel", "the ledger text is made")
 
 
 @dataclass(frozen=True, slots=True)

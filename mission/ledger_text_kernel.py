@@ -28,6 +28,7 @@ import pyarrow as pa
 
 from analysis.contract import FLOAT_FORMAT
 from mission import ledger_text
+from policies import compiled
 
 #: the longest text: a sign, "0.0001" and nine more digits, or d.ddddddddde+dd, a comma
 MAX_TEXT = 18
@@ -36,14 +37,7 @@ _LOW, _HIGH = 10**9, 10**10  # the ten-digit mantissas
 _ZERO, _POINT, _MINUS, _PLUS, _E, _COMMA, _NEWLINE = (ord(c) for c in "0.-+e,\n")
 
 
-def jit(function):
-    """Compiled, with the machine code cached on disk where a place is writable."""
-    try:
-        return numba.njit(cache=True)(function)
-    except RuntimeError:
-        # no writable cache directory (a read-only install and home): compile in
-        # memory, once per process
-        return numba.njit()(function)
+jit = compiled.jit()
 
 
 @jit
@@ -261,22 +255,8 @@ def taken(every: pa.Array, starts: list[int], indexes: list[np.ndarray], newline
 
 
 def warm_up() -> None:
-    """Load (or compile) every kernel now, with the argument types the formatter uses.
-
-    A damaged cache (a truncated file, another Numba's) makes loading raise: the
-    cache is then emptied and the kernels compiled again, once.
-    """
-    for attempt in range(2):
-        try:
-            _tiny_calls()
-            return
-        except Exception:
-            if attempt:
-                raise
-            for kernel in (_scale, format_floats, gather, factorize):
-                cache = getattr(kernel, "_cache", None)
-                if cache is not None:
-                    cache.flush()
+    """Load (or compile) every kernel now, with the argument types the formatter uses."""
+    compiled.warm_up((_scale, format_floats, gather, factorize), _tiny_calls)
 
 
 def _tiny_calls() -> None:

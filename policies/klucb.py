@@ -27,13 +27,12 @@ to +inf at M when ``p(M) > 0``. Hence:
 from __future__ import annotations
 
 import functools
-import importlib.util
-import warnings
 from collections.abc import Callable
 from types import ModuleType
 
 import numpy as np
 
+from policies import compiled
 from policies.base import Setting
 from policies.lanes import OneLane
 from policies.registry import register
@@ -42,26 +41,9 @@ from policies.warmstart import LearningSelector, PriorSpec
 
 @functools.cache
 def compiled_kernels() -> ModuleType | None:
-    """:mod:`policies.klucb_kernel`, or None where Numba is not installed.
-
-    Imported on first use: Numba takes ~0.6 s to import, which commands that run
-    no KL-UCB lane (validate, analyze) should not pay.
-    """
-    if importlib.util.find_spec("numba") is None:
-        return None
-    try:
-        from policies import klucb_kernel
-
-        klucb_kernel.warm_up()
-    except Exception as error:  # a broken Numba install: the numpy code is as exact
-        warnings.warn(
-            f"KL-UCB runs without its compiled kernel (Numba failed: {error}); "
-            "results are the same, only slower",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        return None
-    return klucb_kernel
+    """:mod:`policies.klucb_kernel`, or None where Numba is not installed or fails
+    (:func:`policies.compiled.load`): commands that run no KL-UCB lane never import it."""
+    return compiled.load("policies.klucb_kernel", "KL-UCB runs")
 
 
 def _sums(terms: np.ndarray) -> np.ndarray:

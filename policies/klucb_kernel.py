@@ -25,22 +25,14 @@ from __future__ import annotations
 
 import math
 
-import numba
+import numba  # noqa: F401 - the module fails to import, as documented, without Numba
 import numpy as np
 
+from policies import compiled
 
-def jit(function):
-    """Compiled, with the machine code cached on disk where a place is writable.
-
-    error_model="numpy": a division by zero gives inf or nan as in numpy, where the
-    bracket of the iteration then takes over, instead of raising.
-    """
-    try:
-        return numba.njit(cache=True, error_model="numpy")(function)
-    except RuntimeError:
-        # no writable cache directory (a read-only install and home): compile in
-        # memory, once per process
-        return numba.njit(error_model="numpy")(function)
+#: error_model="numpy": a division by zero gives inf or nan as in numpy, where the
+#: bracket of the iteration then takes over, instead of raising
+jit = compiled.jit(error_model="numpy")
 
 
 @jit
@@ -206,22 +198,8 @@ def support_arrays(v: np.ndarray) -> np.ndarray:
 
 
 def warm_up() -> None:
-    """Load (or compile) every kernel now, with the argument types the policy uses.
-
-    A damaged cache (a truncated file, another Numba's) makes loading raise: the
-    cache is then emptied and the kernels compiled again, once.
-    """
-    for attempt in range(2):
-        try:
-            _tiny_calls()
-            return
-        except Exception:
-            if attempt:
-                raise
-            for kernel in (row_stats, solve, bounds, select_known):
-                cache = getattr(kernel, "_cache", None)
-                if cache is not None:
-                    cache.flush()
+    """Load (or compile) every kernel now, with the argument types the policy uses."""
+    compiled.warm_up((row_stats, solve, bounds, select_known), _tiny_calls)
 
 
 def _tiny_calls() -> None:

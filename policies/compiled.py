@@ -1,0 +1,73 @@
+"""Numba where it is installed: how this project compiles a kernel, loads it and falls back.
+
+Two hot paths have a compiled kernel beside their numpy code, which stays as the
+fallback and the reference (the same bits, tested): KL-UCB's solver
+(:mod:`policies.klucb_kernel`) and the ledger text (:mod:`mission.ledger_text_kernel`).
+Both go through here, so both handle the same faults the same way
+(docs/reliability.md): no Numba, no writable cache place, a damaged cache, a broken
+install. This module sits in ``policies`` because that package imports nothing of
+the others, so the simulator's modules may import it too.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import warnings
+from collections.abc import Callable, Iterable
+from types import ModuleType
+
+
+def jit(**options) -> Callable:
+    """``numba.njit(**options)`` with the machine code cached on disk where a place is
+    writable; compiled in memory, once per process, where none is (a read-only install
+    and home, on which Numba refuses ``cache=True``)."""
+    import numba
+
+    def compile(function: Callable) -> Callable:
+        try:
+            return numba.njit(cache=True, **options)(function)
+        except RuntimeError:
+            return numba.njit(**options)(function)
+
+    return compile
+
+
+def warm_up(kernels: Iterable, tiny_calls: Callable[[], None]) -> None:
+    """Load (or compile) ``kernels`` now, by ``tiny_calls`` with the argument types
+    their callers use. A damaged cache (a truncated file, another Numba's) makes
+    loading raise: the cache is then emptied and the kernels compiled again, once."""
+    kernels = list(kernels)
+    for attempt in range(2):
+        try:
+            tiny_calls()
+            return
+        except Exception:
+            if attempt:
+                raise
+            for kernel in kernels:
+                cache = getattr(kernel, "_cache", None)
+                if cache is not None:
+                    cache.flush()
+
+
+def load(module: str, doing: str) -> ModuleType | None:
+    """The kernel module ``module``, imported and warmed up (its ``warm_up()``), or None
+    where Numba is not installed or fails; then a RuntimeWarning says that ``doing``
+    ("KL-UCB runs") goes on without it. Numba takes ~0.6 s to import: call this on
+    first use, not at import, so that commands that never need the kernel do not pay.
+    """
+    if importlib.util.find_spec("numba") is None:
+        return None
+    try:
+        kernel = importlib.import_module(module)
+        kernel.warm_up()
+    except Exception as error:  # a broken Numba install: the numpy code is as exact
+        warnings.warn(
+            f"{doing} without its compiled kernel (Numba failed: {error}); "
+            "the results are the same, only slower",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return None
+    return kernel
