@@ -1,13 +1,10 @@
-"""KL-UCB's compiled kernel: the faults around it (no Numba, no cache place, a damaged
-cache). That its bits equal the numpy code's and the reference's is in test_klucb.py."""
+"""KL-UCB's compiled kernel: the faults around it (no Numba, a broken load; the cache
+faults of both kernels are in test_compiled.py). That its bits equal the numpy code's
+and the reference's is in test_klucb.py."""
 
 from __future__ import annotations
 
 import importlib.util
-import os
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -60,54 +57,6 @@ def test_without_numba_the_numpy_code_runs_with_the_same_decisions(monkeypatch) 
         assert np.array_equal(without.mu, with_kernel.mu, equal_nan=True)
     finally:
         klucb.compiled_kernels.cache_clear()
-
-
-def _python(code: str, env: dict[str, str]) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-W", "error::RuntimeWarning", "-c", textwrap.dedent(code)],
-        cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT), **env},
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-
-
-BOUND = """
-    import numpy as np
-    from policies.klucb import compiled_kernels, kl_upper_bound
-    assert compiled_kernels() is not None
-    print(repr(kl_upper_bound(np.array([0.25, 0.75, 0.0]), np.array([0.0, 1.0, 2.0]), 0.3)))
-"""
-
-
-@pytest.mark.slow
-@needs_numba
-def test_a_damaged_cache_is_rebuilt(tmp_path: Path) -> None:
-    env = {"NUMBA_CACHE_DIR": str(tmp_path)}
-    first = _python(BOUND, env)
-    assert first.returncode == 0, first.stderr
-    files = [p for p in tmp_path.rglob("*") if p.suffix in (".nbi", ".nbc")]
-    assert files, "the kernels were not cached"
-    for path in files:  # a truncated write, or another Numba's files
-        path.write_bytes(b"\x80\x04 not a pickle")
-    again = _python(BOUND, env)
-    assert again.returncode == 0, again.stderr
-    assert again.stdout == first.stdout  # same bound, no warning (warnings are errors)
-    assert _python(BOUND, env).stdout == first.stdout  # and the rebuilt cache loads
-
-
-@pytest.mark.slow
-@needs_numba
-def test_no_writable_cache_place_compiles_in_memory() -> None:
-    code = textwrap.dedent("""
-        import numba.core.caching as caching
-        caching.CacheImpl._locator_classes = []  # what a read-only install and home leave
-    """) + textwrap.dedent(BOUND)
-    done = _python(code, {})
-    assert done.returncode == 0, done.stderr
-    expected = klucb.kl_upper_bound(np.array([0.25, 0.75, 0.0]), np.array([0.0, 1.0, 2.0]), 0.3)
-    assert float(done.stdout) == expected
 
 
 @needs_numba

@@ -1,14 +1,10 @@
 """The ledger text's compiled kernel: its factorize, and the faults around it (no Numba,
-no cache place, a damaged cache). Its bytes equal numpy's in test_ledger_arrow.py and
+a broken load; the cache faults of both kernels are in test_compiled.py). Its bytes equal numpy's in test_ledger_arrow.py and
 test_ledger_text.py, whose every test runs on both paths."""
 
 from __future__ import annotations
 
 import importlib.util
-import os
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -80,54 +76,3 @@ def test_a_kernel_that_fails_to_load_falls_back_with_a_warning(monkeypatch) -> N
         assert formatter.rows_bytes(columns[0]) == expected[0]
     finally:
         ledger_text.compiled_kernels.cache_clear()
-
-
-TEXT = """
-    import numpy as np
-    from mission import ledger_text
-    assert ledger_text.compiled_kernels() is not None
-    fields = ledger_text.float_fields({"x": np.array([0.1, 2.5e-7, -3.0, 0.1])}, ["x"],
-                                      ledger_text.compiled_kernels())
-    print(ledger_text.rows_text(list(fields.values()), ledger_text.compiled_kernels()))
-"""
-WANT = repr(b"0.1\n2.5e-07\n-3\n0.1\n")
-
-
-def _python(code: str, env: dict[str, str]) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-W", "error::RuntimeWarning", "-c", textwrap.dedent(code)],
-        cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT), **env},
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-
-
-@pytest.mark.slow
-@needs_numba
-def test_a_damaged_cache_is_rebuilt(tmp_path: Path) -> None:
-    env = {"NUMBA_CACHE_DIR": str(tmp_path)}
-    first = _python(TEXT, env)
-    assert first.returncode == 0, first.stderr
-    assert first.stdout.strip() == WANT
-    files = [p for p in tmp_path.rglob("*") if p.suffix in (".nbi", ".nbc")]
-    assert any("ledger_text_kernel" in p.name for p in files), "the kernels were not cached"
-    for path in files:  # a truncated write, or another Numba's files
-        path.write_bytes(b"\x80\x04 not a pickle")
-    again = _python(TEXT, env)
-    assert again.returncode == 0, again.stderr
-    assert again.stdout == first.stdout  # the same text, no warning (warnings are errors)
-    assert _python(TEXT, env).stdout == first.stdout  # and the rebuilt cache loads
-
-
-@pytest.mark.slow
-@needs_numba
-def test_no_writable_cache_place_compiles_in_memory() -> None:
-    code = textwrap.dedent("""
-        import numba.core.caching as caching
-        caching.CacheImpl._locator_classes = []  # what a read-only install and home leave
-    """) + textwrap.dedent(TEXT)
-    done = _python(code, {})
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == WANT
