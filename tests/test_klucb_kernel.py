@@ -9,24 +9,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import hide_numba
+from test_klucb import setting
 
 import policies.klucb as klucb
-from policies.base import Setting
 
 ROOT = Path(__file__).resolve().parents[1]
 needs_numba = pytest.mark.skipif(
     importlib.util.find_spec("numba") is None, reason="Numba is not installed"
 )
-
-
-def _setting(n: int = 3) -> Setting:
-    return Setting(
-        actor_names=tuple(f"a{i}" for i in range(n)),
-        actor_kinds=("crew",) * n,
-        subtask_names=("s0", "s1"),
-        shared_features=("z0",),
-        actor_features=("x0",),
-    )
 
 
 def _decisions(lanes: klucb.KLLanes, seed: int = 5, steps: int = 120) -> list[np.ndarray]:
@@ -42,16 +33,11 @@ def _decisions(lanes: klucb.KLLanes, seed: int = 5, steps: int = 120) -> list[np
 
 
 def test_without_numba_the_numpy_code_runs_with_the_same_decisions(monkeypatch) -> None:
-    real_find_spec = importlib.util.find_spec
-
-    def no_numba(name: str, *args):
-        return None if name == "numba" else real_find_spec(name, *args)
-
-    with_kernel = klucb.KLLanes(_setting(), 6, 2.0, 2.5, 10)
-    monkeypatch.setattr(importlib.util, "find_spec", no_numba)
+    with_kernel = klucb.KLLanes(setting(3), 6, 2.0, 2.5, 10)
+    hide_numba(monkeypatch)
     klucb.compiled_kernels.cache_clear()
     try:
-        without = klucb.KLLanes(_setting(), 6, 2.0, 2.5, 10)
+        without = klucb.KLLanes(setting(3), 6, 2.0, 2.5, 10)
         assert without.kernels is None
         assert np.array_equal(_decisions(without), _decisions(with_kernel))
         assert np.array_equal(without.mu, with_kernel.mu, equal_nan=True)
@@ -70,7 +56,7 @@ def test_a_kernel_that_fails_to_load_falls_back_with_a_warning(monkeypatch) -> N
     klucb.compiled_kernels.cache_clear()
     try:
         with pytest.warns(RuntimeWarning, match="without its compiled kernel.*cannot load"):
-            lanes = klucb.KLLanes(_setting(), 4, 2.0, 2.5, 10)
+            lanes = klucb.KLLanes(setting(3), 4, 2.0, 2.5, 10)
         assert lanes.kernels is None
         assert len(_decisions(lanes, steps=20)) == 20
     finally:

@@ -4,7 +4,6 @@ test_ledger_text.py, whose every test runs on both paths."""
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +13,7 @@ import pytest
 from mission import ledger, ledger_text
 from mission.engine.lockstep import run_block
 from mission.engine.model import RequestModel
-from tests.conftest import small_scenario
+from tests.conftest import hide_numba, small_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 needs_numba = pytest.mark.skipif(
@@ -43,13 +42,8 @@ def test_the_compiled_factorize_is_pandas_factorize(size: int) -> None:
 
 
 def test_without_numba_the_numpy_code_writes_the_same_bytes(monkeypatch) -> None:
-    real_find_spec = importlib.util.find_spec
-
-    def no_numba(name: str, *args):
-        return None if name == "numba" else real_find_spec(name, *args)
-
     columns, expected = _rows(2)
-    monkeypatch.setattr(importlib.util, "find_spec", no_numba)
+    hide_numba(monkeypatch)
     ledger_text.compiled_kernels.cache_clear()
     try:
         formatter = ledger.LedgerFormatter("arrow")
