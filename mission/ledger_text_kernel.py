@@ -15,7 +15,7 @@ the texts and the parsed values against Python on the numpy code's hard cases.
 
 Numba is optional: :func:`mission.ledger_text.compiled_kernels` imports this module
 on first use and runs the numpy code where that fails. The compiled code is cached
-beside this file (``cache=True``): compiled once per machine, loaded after that.
+in ~/.cache/mission-sim/numba (``cache=True``): compiled once per machine, loaded after that.
 """
 
 from __future__ import annotations

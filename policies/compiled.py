@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
 import warnings
 from collections.abc import Callable, Iterable
+from pathlib import Path
 from types import ModuleType
 
 
@@ -22,6 +24,7 @@ def jit(**options) -> Callable:
     """``numba.njit(**options)`` with the machine code cached on disk where a place is
     writable; compiled in memory, once per process, where none is (a read-only install
     and home, on which Numba refuses ``cache=True``)."""
+    _cache_outside_the_install()
     import numba
 
     def compile(function: Callable) -> Callable:
@@ -31,6 +34,17 @@ def jit(**options) -> Callable:
             return numba.njit(**options)(function)
 
     return compile
+
+
+def _cache_outside_the_install() -> None:
+    """Numba's cache in the user's cache folder (``$XDG_CACHE_HOME`` or ``~/.cache``),
+    not beside the installed module, unless ``NUMBA_CACHE_DIR`` says otherwise; before
+    Numba is imported, which reads it once. Files pip did not install stay behind when
+    it uninstalls: a ``policies/__pycache__`` left in site-packages made ``policies`` a
+    namespace package that hid a later editable install (the README's two commands,
+    one after the other, in one venv)."""
+    home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    os.environ.setdefault("NUMBA_CACHE_DIR", str(home / "mission-sim" / "numba"))
 
 
 def warm_up(kernels: Iterable, tiny_calls: Callable[[], None]) -> None:
@@ -59,6 +73,7 @@ def load(module: str, doing: str) -> ModuleType | None:
     """
     if importlib.util.find_spec("numba") is None:
         return None
+    _cache_outside_the_install()
     try:
         kernel = importlib.import_module(module)
         kernel.warm_up()

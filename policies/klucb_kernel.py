@@ -17,7 +17,7 @@ the numpy code and the reference solver.
 
 Numba is optional: importing this module fails where Numba is not installed (a
 Python it does not support yet), and :mod:`policies.klucb` then runs its numpy code,
-with the same results. The compiled code is cached beside this file (``cache=True``):
+with the same results. The compiled code is cached in ~/.cache/mission-sim/numba (``cache=True``):
 compiled once per machine, loaded in ~0.1 s per process after that.
 """
 
