@@ -93,3 +93,23 @@ def test_no_writable_cache_place_compiles_in_memory(module: str, code: str, want
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == want
+
+
+@pytest.mark.parametrize(("module", "code", "want"), KERNELS)
+def test_the_cache_goes_to_the_user_cache_folder(
+    tmp_path: Path, module: str, code: str, want: str
+) -> None:
+    """Not beside the installed module: pip would leave those files behind."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    done = subprocess.run(
+        [sys.executable, "-W", "error::RuntimeWarning", "-c", textwrap.dedent(code)],
+        cwd=ROOT,
+        env={**env, "PYTHONPATH": str(ROOT), "XDG_CACHE_HOME": str(tmp_path)},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == want
+    cached = list((tmp_path / "mission-sim" / "numba").rglob("*.nbi"))
+    assert any(module in p.name for p in cached), cached
