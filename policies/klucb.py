@@ -333,6 +333,11 @@ class KLEmpUCB(OneLane, LearningSelector):
         self.bins = bins
         self.prior = prior
 
+    @staticmethod
+    def prepare_process() -> None:
+        """Load the compiled solver (see :func:`policies.registry.prepare_process`)."""
+        compiled_kernels()
+
     def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> KLLanes:
         if self.reward_max <= 0 or self.bins < 1:
             raise ValueError("klempucb needs reward_max > 0 and bins >= 1")

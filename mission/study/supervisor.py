@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
+import itertools
 import os
 import shutil
 import threading
@@ -24,7 +25,7 @@ from mission.study.errors import Terminated, WorkersGone
 from mission.study.lock import drop_inherited_locks
 from mission.study.plan import WorkItem, WorkPlan, WorkResult
 from mission.study.report import StudyReport
-from mission.study.worker import execute_marked
+from mission.study.worker import execute_marked, prepare
 
 MAX_ATTEMPTS = 2  # a run is retried once, then reported as failed
 
@@ -71,6 +72,12 @@ def _die_with_parent() -> None:
         os._exit(1)
 
 
+def _forks() -> bool:
+    import multiprocessing as mp
+
+    return "fork" in mp.get_all_start_methods()
+
+
 def _local_executor(jobs: int, isolate: bool = False) -> cf.Executor:
     """In-process for one job; a process pool otherwise, or whenever ``isolate``
     (a run that may kill its process must not take the study with it)."""
@@ -80,7 +87,7 @@ def _local_executor(jobs: int, isolate: bool = False) -> cf.Executor:
 
     # forkserver/spawn would re-import everything per worker; fork is fast and safe here
     # because workers only run pure computations.
-    method = "fork" if "fork" in mp.get_all_start_methods() else None
+    method = "fork" if _forks() else None
     ctx = mp.get_context(method) if method else None
     return cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_ignore_sigint)
 
@@ -282,6 +289,13 @@ def _run_batch(
     if isinstance(pool, InlineExecutor):
         window = 1  # it runs an item on submit: submit the next only when asked
     todo = iter(batch)
+    if executor is None and not isinstance(pool, InlineExecutor) and _forks():
+        # the workers fork at the first submit and inherit what is built here once
+        # (the scenario, Numba's kernels: ~1.3 s of CPU that each worker would repeat)
+        first = next(todo, None)
+        if first is not None:
+            prepare(first)
+            todo = itertools.chain([first], todo)
     running: dict[cf.Future, WorkItem] = {}
     finished = False
     # the pool forgets its processes once broken; keep our own references
