@@ -116,3 +116,25 @@ def test_a_ledger_its_own_analysis_refuses_ends_the_run_with_a_message(
     err = capsys.readouterr().err
     assert f"{out / 'ledger.csv'}:7: a line with 27 fields" in err
     assert "no results are reported" in err and "Traceback" not in err
+
+
+def test_the_statistics_are_imported_once_the_first_run_is_in(monkeypatch):
+    # the import must wait for the first run from the workers (the first call comes
+    # before any pool has forked its workers) and happen once
+    from mission.cli import run
+
+    imported, updates = [], []
+    monkeypatch.setattr(run.importlib, "import_module", imported.append)
+    on_progress = run._statistics_imported_meanwhile(lambda d, t: updates.append((d, t)))
+    on_progress(3, 10)  # resumed runs, before the workers exist
+    assert imported == []
+    on_progress(3, 10)
+    assert imported == []
+    on_progress(4, 10)
+    on_progress(5, 10)
+    assert imported == [run._STATISTICS]
+    assert updates == [(3, 10), (3, 10), (4, 10), (5, 10)]
+    silent = run._statistics_imported_meanwhile(None)  # no progress bar (not a terminal)
+    silent(0, 2)
+    silent(1, 2)
+    assert imported == [run._STATISTICS] * 2

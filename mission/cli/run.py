@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import logging
+import os
 import shlex
 import time
 from collections.abc import Callable
@@ -129,6 +131,8 @@ def _run_locked(
     client, executor = connected
     started = time.perf_counter()
     progress, on_progress = _progress(out)
+    if executor is not None or (args.jobs or os.cpu_count() or 1) > 1:
+        on_progress = _statistics_imported_meanwhile(on_progress)
     # the analysis columns come back from the workers too: the analysis then need
     # not parse the ledger just written (a 500-run ledger is 1.2 GB of text)
     from analysis.load import DIGEST_COLUMNS
@@ -313,6 +317,35 @@ def _dask_logs_without_tracebacks() -> None:
     for handler in logging.getLogger("distributed").handlers:
         if not any(isinstance(f, _NoTraceback) for f in handler.filters):
             handler.addFilter(_NoTraceback())
+
+
+#: what the analysis after a study imports first (its statistics bring scipy.stats)
+_STATISTICS = "analysis.digest"
+
+
+def _statistics_imported_meanwhile(
+    update: Callable[[int, int], None] | None,
+) -> Callable[[int, int], None]:
+    """``update``, and once the first run is in from the workers, the analysis' imports
+    (scipy.stats: about a second of CPU that would otherwise follow the last run).
+
+    Here, in the main thread between two results, the import cannot overlap a fork: the
+    study's pools fork their workers from this thread too (a fork while another thread
+    imports could leave a child waiting forever on the import's lock). The first call
+    (the runs already done, before any pool exists) only sets the count to beat.
+    """
+    before: list[int] = []
+
+    def on_progress(done: int, total: int) -> None:
+        if update is not None:
+            update(done, total)
+        if not before:
+            before.append(done)
+        elif len(before) == 1 and done > before[0]:
+            before.append(done)
+            importlib.import_module(_STATISTICS)
+
+    return on_progress
 
 
 def _progress(console: Console):

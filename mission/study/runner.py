@@ -59,6 +59,8 @@ def run_study(
     parts are joined into the ledger in a thread after return: call
     ``StudyReport.wait()`` before reading it, or ``StudyReport.check()`` to also
     confirm each ledger matches its manifest.
+    ``on_progress(done, total)`` is called once with the runs already done before any
+    work starts (no worker exists yet), then in this thread after each run is committed.
     ``on_notice`` hears what the user should know at once (kept parts that failed
     verification and are rerun). Raises StudyIncomplete when the disk refuses a
     write (full, over quota, over the file-size limit): what was committed is kept.
