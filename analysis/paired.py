@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy import stats as sps
 
 import analysis.labels as labels_module
 from analysis.contract import PAIRED_COLUMNS, PAIRED_FILE, POLICY, RUN
@@ -100,7 +99,9 @@ def difference_stats(diff: np.ndarray, level: float = 0.95) -> dict:
         with warnings.catch_warnings():
             # few non-zero differences: scipy warns that its normal approximation is rough
             warnings.simplefilter("ignore", UserWarning)
-            p = float(sps.wilcoxon(diff, zero_method="wilcox").pvalue)
+            from scipy import stats  # here: the figure workers import this module too
+
+            p = float(stats.wilcoxon(diff, zero_method="wilcox").pvalue)
     return {
         "mean_diff": mean,
         "ci_low": low,

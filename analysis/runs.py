@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pandas as pd
-from scipy import stats as sps
+from scipy import special
 
 from analysis.contract import ASLEEP, CUM_REGRET, EVENT, POLICY, REGRET, REWARD, RUN
 
@@ -61,6 +61,13 @@ def per_run(ledger: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index()
 
 
+def t_quantile(q: float, df: np.ndarray | float) -> np.ndarray | float:
+    """Student's t quantile: ``scipy.stats.t.ppf(q, df)``, bit for bit (it is the function
+    that ``t.ppf`` calls), without importing scipy.stats, a second of CPU for a process
+    that only draws figures. NaN where df <= 0 or is NaN, as ``t.ppf`` gives."""
+    return special.stdtrit(df, q)
+
+
 def t_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
     """Mean and two-sided t confidence interval (NaN bounds with fewer than 2 values)."""
     values = np.asarray(values, dtype=float)
@@ -68,7 +75,7 @@ def t_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, f
     mean = float(values.mean()) if n else math.nan
     if n < 2:
         return mean, math.nan, math.nan
-    half = sps.t.ppf(0.5 + level / 2, n - 1) * values.std(ddof=1) / math.sqrt(n)
+    half = t_quantile(0.5 + level / 2, n - 1) * values.std(ddof=1) / math.sqrt(n)
     return mean, mean - half, mean + half
 
 

@@ -476,3 +476,15 @@ def test_package_names_are_the_functions_whatever_was_imported_first():
     )
     subprocess.run([sys.executable, "-c", code], check=True)
     assert callable(importlib.import_module("analysis").load)
+
+
+def test_t_quantile_is_scipy_stats_t_ppf_bit_for_bit():
+    from scipy import stats
+
+    from analysis.runs import t_quantile
+
+    df = np.r_[np.arange(1, 2001), 1e6, np.inf, 0.0, -1.0, np.nan]
+    for q in (0.9, 0.95, 0.975, 0.995):
+        want, got = stats.t.ppf(q, df), t_quantile(q, df)
+        assert np.array_equal(want, got, equal_nan=True), q
+    assert t_quantile(0.975, 10) == pytest.approx(2.228139, abs=1e-6)  # the t table's value
