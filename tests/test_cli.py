@@ -132,9 +132,9 @@ def test_the_statistics_are_imported_once_the_first_run_is_in(monkeypatch):
     assert imported == []
     on_progress(4, 10)
     on_progress(5, 10)
-    assert imported == [run._STATISTICS]
+    assert imported == list(run._STATISTICS)
     assert updates == [(3, 10), (3, 10), (4, 10), (5, 10)]
     silent = run._statistics_imported_meanwhile(None)  # no progress bar (not a terminal)
     silent(0, 2)
     silent(1, 2)
-    assert imported == [run._STATISTICS] * 2
+    assert imported == list(run._STATISTICS) * 2

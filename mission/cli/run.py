@@ -319,8 +319,9 @@ def _dask_logs_without_tracebacks() -> None:
             handler.addFilter(_NoTraceback())
 
 
-#: what the analysis after a study imports first (its statistics bring scipy.stats)
-_STATISTICS = "analysis.digest"
+#: what the analysis after a study imports first: the digest, and scipy.stats for its tests
+#: (imported where a test is run, so that the figure workers need not import it)
+_STATISTICS = ("analysis.digest", "scipy.stats")
 
 
 def _statistics_imported_meanwhile(
@@ -343,7 +344,8 @@ def _statistics_imported_meanwhile(
             before.append(done)
         elif len(before) == 1 and done > before[0]:
             before.append(done)
-            importlib.import_module(_STATISTICS)
+            for module in _STATISTICS:
+                importlib.import_module(module)
 
     return on_progress
 
