@@ -23,6 +23,7 @@ import os
 import signal
 import tempfile
 import threading
+from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from multiprocessing import forkserver
 from pathlib import Path
@@ -41,6 +42,7 @@ _PRELOAD = [
     "__main__",
     "analysis.figures.outcomes",
     "analysis.figures.regret",
+    "analysis.figures.render",
     "analysis.figures.sweep",
     "analysis.figures.trace",
 ]
@@ -50,20 +52,27 @@ MAX_WORKERS = 4
 
 
 def save(fig: Figure, out_dir: Path, name: str) -> list[Path]:
-    """The figure as ``name``.png and ``name``.svg in ``out_dir``; closes it."""
+    """The figure as ``name``.png and ``name``.svg in ``out_dir``; closes it.
+
+    Both show the same box: the figure's ink and a pad around it, found in the PNG's
+    draw (``analysis.figures.render``), not in a layout pass of its own.
+    """
     # imported here, not above (see the module's docstring); whoever made ``fig`` has
-    # imported it already
+    # imported matplotlib already
     import matplotlib
 
     matplotlib.use("Agg")  # files only; never a window
     import matplotlib.pyplot as plt
 
+    from analysis.figures import render
+
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / f"{name}.png", out_dir / f"{name}.svg"]
-    # the tight box is measured once (a full draw) and used for both files
-    box = fig.get_tightbbox().padded(plt.rcParams["savefig.pad_inches"])
     try:
-        _write(fig, paths[0], dpi=150, bbox_inches=box)
+        render.plain_log_labels(fig)
+        render.drop_finished_layout(fig)
+        pixels, box = render.png_and_box(fig, plt.rcParams["savefig.pad_inches"])
+        _replace(paths[0], lambda tmp: Path(tmp).write_bytes(render.png_bytes(pixels)))
         # no date and fixed element ids: the same ledger gives the same bytes, so
         # figures can be compared (and kept under version control) like the ledger
         with plt.rc_context({"svg.hashsalt": name}):
@@ -74,11 +83,17 @@ def save(fig: Figure, out_dir: Path, name: str) -> list[Path]:
 
 
 def _write(fig: Figure, final: Path, **options) -> None:
-    """Written beside and renamed: a reader (the report, a browser) never sees half a figure."""
+    """``fig.savefig(**options)`` to ``final`` (``_replace``)."""
+    _replace(final, lambda tmp: fig.savefig(tmp, **options))
+
+
+def _replace(final: Path, write: Callable[[str], None]) -> None:
+    """``write(path)`` beside ``final``, then renamed: a reader (the report, a browser)
+    never sees half a file."""
     fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.stem}.", suffix=final.suffix)
     os.close(fd)
     try:
-        fig.savefig(tmp, **options)
+        write(tmp)
         os.replace(tmp, final)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

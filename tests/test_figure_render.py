@@ -1,0 +1,168 @@
+"""How ``save`` writes a figure (analysis.figures.render): one draw gives the PNG and the
+box of both files, which hold everything drawn (legends and texts far outside the axes
+too) and a pad around it; log tick labels without mathtext; a PNG any reader decodes."""
+
+from __future__ import annotations
+
+import io
+import re
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+from matplotlib import mathtext
+from matplotlib.figure import Figure
+from PIL import Image
+
+from analysis.figure_files import save
+from analysis.figures import render
+
+PAD = round(plt.rcParams["savefig.pad_inches"] * render.DPI)
+
+
+def _svg_pixels(path: Path) -> tuple[int, int]:
+    """The SVG's width and height (points) in PNG pixels."""
+    head = path.read_text()[:2000]
+    width, height = (
+        float(re.search(rf'{key}="([\d.]+)pt"', head)[1]) for key in ("width", "height")
+    )
+    return round(width * render.DPI / 72), round(height * render.DPI / 72)
+
+
+def _ink_margins(png: Path) -> tuple[int, int, int, int]:
+    """Blank rows and columns of the PNG at its top, left, bottom and right."""
+    pixels = np.asarray(Image.open(png).convert("RGB"))
+    ink = (pixels != 255).any(axis=2)
+    rows, columns = np.flatnonzero(ink.any(axis=1)), np.flatnonzero(ink.any(axis=0))
+    return (
+        int(rows[0]),
+        int(columns[0]),
+        ink.shape[0] - 1 - int(rows[-1]),
+        ink.shape[1] - 1 - int(columns[-1]),
+    )
+
+
+@pytest.mark.parametrize(
+    ("label", "plain"),
+    [
+        (r"$\mathdefault{10^{2}}$", "10\u00b2"),
+        (r"$\mathdefault{-10^{3}}$", "\u221210\u00b3"),
+        (r"$\mathdefault{10^{-2}}$", "10\u207b\u00b2"),
+        (r"$\mathdefault{2\times10^{-3}}$", "2\u00d710\u207b\u00b3"),
+        (r"$\mathdefault{0}$", "0"),
+        ("", ""),
+        ("a $x$ label", "a $x$ label"),
+    ],
+)
+def test_log_tick_labels_in_unicode(label, plain):
+    assert render.plain_label(label) == plain
+
+
+def test_a_symlog_axis_is_written_without_mathtext(tmp_path, monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("mathtext parsed")
+
+    monkeypatch.setattr(mathtext.MathTextParser, "parse", refuse)
+    fig, ax = plt.subplots()
+    ax.plot([0, 1, 2], [-500, 0, 20000])
+    ax.set_yscale("symlog", linthresh=1)
+    save(fig, tmp_path, "symlog")
+    labels = {t.get_text() for t in ax.get_yticklabels()}
+    assert {"\u221210\u00b2", "0", "10\u2074"} <= labels
+
+
+def test_both_files_hold_a_legend_outside_the_axes_with_the_pad_around(tmp_path):
+    fig, ax = plt.subplots(figsize=(4, 3))
+    ax.plot([0, 1], label="a label long enough to reach past the figure's right edge")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    tight = fig.get_tightbbox()
+    png, svg = save(fig, tmp_path, "outside")
+    width, height = Image.open(png).size
+    assert _svg_pixels(svg) == (width, height)
+    assert _ink_margins(png) == (PAD, PAD, PAD, PAD)
+    # the ink box is the tight box, but for the blank of some text boxes
+    assert abs(width - 2 * PAD - tight.width * render.DPI) < 0.1 * render.DPI
+    assert width > 4.5 * render.DPI  # the legend, not just the 4-inch figure
+
+
+@pytest.mark.parametrize("where", ["text", "legend", "tick labels"])
+def test_what_lies_far_outside_the_figure_is_in_the_files(tmp_path, where):
+    """A text or legend anywhere sizes the canvas; long tick labels reach its edge and
+    the figure is measured instead."""
+    fig, ax = plt.subplots(figsize=(4, 3))
+    ax.plot([0, 1])
+    if where == "text":
+        fig.text(-0.9, 0.5, "far to the left")
+    elif where == "legend":
+        ax.legend(["far to the right"], loc="center", bbox_to_anchor=(3, 0.5))
+    else:
+        ax.set_yticks([0, 1], ["a tick label far longer than the room left of the axes", "b"])
+    tight = fig.get_tightbbox().padded(plt.rcParams["savefig.pad_inches"])
+    png, svg = save(fig, tmp_path, where)
+    width, height = Image.open(png).size
+    # measured (tick labels), the box is not whole pixels: the PNG rounds it down
+    assert all(0 <= s - p <= 1 for s, p in zip(_svg_pixels(svg), (width, height), strict=True))
+    assert abs(width - tight.width * render.DPI) < 0.1 * render.DPI
+    assert abs(height - tight.height * render.DPI) < 0.1 * render.DPI
+
+
+def test_a_blank_figure_is_its_own_area_and_the_pad(tmp_path):
+    png, svg = save(plt.figure(figsize=(2, 1)), tmp_path, "blank")
+    assert Image.open(png).size == (2 * render.DPI + 2 * PAD, render.DPI + 2 * PAD)
+    assert _svg_pixels(svg) == Image.open(png).size
+
+
+def test_a_transparent_figure_keeps_its_alpha(tmp_path):
+    fig, ax = plt.subplots(figsize=(3, 2))
+    ax.plot([0, 1])
+    fig.patch.set_alpha(0)
+    png, _ = save(fig, tmp_path, "clear")
+    image = Image.open(png)
+    assert image.mode == "RGBA"
+    assert image.getpixel((0, 0))[3] == 0
+
+
+def test_an_opaque_figure_is_rgb(tmp_path):
+    fig, ax = plt.subplots(figsize=(3, 2))
+    ax.plot([0, 1])
+    png, _ = save(fig, tmp_path, "opaque")
+    assert Image.open(png).mode == "RGB"
+
+
+@pytest.mark.parametrize("channels", [3, 4])
+def test_the_png_decodes_to_the_pixels_it_was_given(channels):
+    pixels = np.random.default_rng(7).integers(0, 256, (37, 53, channels), dtype=np.uint8)
+    image = Image.open(io.BytesIO(render.png_bytes(pixels)))
+    assert image.mode == ("RGB" if channels == 3 else "RGBA")
+    assert np.array_equal(np.asarray(image), pixels)
+    assert round(image.info["dpi"][0]) == render.DPI
+    assert image.info["Software"].startswith("Matplotlib version")
+
+
+def test_a_figure_laid_out_already_is_drawn_once_a_file(tmp_path, monkeypatch):
+    draws = []
+    draw = Figure.draw
+
+    def counted(self, renderer):
+        draws.append(renderer)
+        return draw(self, renderer)
+
+    monkeypatch.setattr(Figure, "draw", counted)
+    fig, axes = plt.subplots(1, 2)
+    for ax in axes:
+        ax.set_ylabel("a label tight_layout makes room for")
+    fig.tight_layout()
+    save(fig, tmp_path, "laid_out")
+    assert len(draws) == 2  # the PNG's and the SVG's, no layout pass before either
+
+
+def test_the_same_figure_gives_the_same_bytes(tmp_path):
+    def draw(folder: Path) -> list[bytes]:
+        fig, ax = plt.subplots(figsize=(4, 3))
+        ax.plot([0, 1, 10, 100], label="x")
+        ax.set_yscale("symlog")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0))
+        return [p.read_bytes() for p in save(fig, folder, "same")]
+
+    assert draw(tmp_path / "a") == draw(tmp_path / "b")
