@@ -239,3 +239,32 @@ def test_figures_from_a_report_equal_figures_computed_afresh(tmp_path):
     other = analyze(study, ledger=ledger, policy="random", reference="informed_static", z=2.0)
     again = write_figures(study, tmp_path / "again", ledger=ledger, report=other)
     assert {p.name: p.read_bytes() for p in again} == alone
+
+
+def test_the_trace_shades_each_location_span_in_its_colour_on_every_panel(monkeypatch):
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PolyCollection
+    from matplotlib.colors import to_rgba
+
+    from analysis.figures import trace
+    from analysis.figures.common import LOCATION_COLOURS
+
+    kept = {}
+    monkeypatch.setattr(trace, "save", lambda fig, out_dir, name: kept.setdefault(name, fig))
+    # Hab-1 sleeps while (hours % 24.66) < 8, sampled every half hour
+    trace.actor_trace(make_trace(hours=60.0), "unused", actor="Hab-1")
+    fig = kept["actor_trace"]
+    spans = [(0.0, 8.0), (8.0, 25.0), (25.0, 33.0), (33.0, 49.5), (49.5, 57.5), (57.5, 59.5)]
+    where = ["sleeping", "habitat"] * 3
+    assert len(fig.axes) == 4
+    for ax in fig.axes:
+        shades = [c for c in ax.collections if isinstance(c, PolyCollection)]
+        assert len(shades) == 1 and not ax.patches  # one artist, not a patch a span
+        paths = shades[0].get_paths()
+        assert [(p.vertices[:, 0].min(), p.vertices[:, 0].max()) for p in paths] == spans
+        # as tall as the axes, whatever the data's range
+        assert all((p.vertices[:, 1].min(), p.vertices[:, 1].max()) == (0, 1) for p in paths)
+        assert shades[0].get_transform() == ax.get_xaxis_transform()
+        expected = [to_rgba(LOCATION_COLOURS[w], 0.25) for w in where]
+        assert np.allclose(shades[0].get_facecolor(), expected)
+    plt.close(fig)

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib.collections import PolyCollection
 
 from analysis.contract import ACTOR, HOURS, LOCATION, RUN
 from analysis.figures.common import LOCATION_COLOURS, plt, save
@@ -44,9 +45,21 @@ def actor_trace(
         starts = np.r_[0, change]
         ends = np.r_[change, len(loc) - 1]
         spans = [(hours[s], hours[e], loc[s]) for s, e in zip(starts, ends, strict=True)]
+    shades = [[(start, 0), (start, 1), (end, 1), (end, 0)] for start, end, _ in spans]
+    colours = [LOCATION_COLOURS.get(where, "#dddddd") for *_, where in spans]
     for ax, (column, label) in zip(axes, panels, strict=True):
-        for start, end, where in spans:
-            ax.axvspan(start, end, color=LOCATION_COLOURS.get(where, "#dddddd"), alpha=0.25, lw=0)
+        # every span in one collection, as tall as the axes (x in data, y in axes units):
+        # an axvspan each is a patch each, hundreds of artists to add, lay out and draw
+        ax.add_collection(
+            PolyCollection(
+                shades,
+                facecolors=colours,
+                edgecolors="none",
+                alpha=0.25,
+                transform=ax.get_xaxis_transform(),
+            ),
+            autolim=False,  # the line below spans the same hours
+        )
         # Samples of quantities that grow or decay continuously: join them linearly.
         ax.plot(hours, one[column].to_numpy(), color="black", lw=1.2)
         ax.set_ylabel(label, fontsize=9)
