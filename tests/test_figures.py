@@ -268,3 +268,11 @@ def test_the_trace_shades_each_location_span_in_its_colour_on_every_panel(monkey
         expected = [to_rgba(LOCATION_COLOURS[w], 0.25) for w in where]
         assert np.allclose(shades[0].get_facecolor(), expected)
     plt.close(fig)
+
+
+def test_a_tables_policies_are_its_used_categories_in_their_order():
+    from analysis.figures.inputs import _policies
+
+    policy = pd.Categorical(["b", "a", None, "b"], categories=["c", "b", "a"])
+    assert _policies(pd.DataFrame({"policy": policy})) == ["b", "a"]
+    assert _policies(pd.DataFrame({"policy": ["y", "x", "y"]})) == ["y", "x"]

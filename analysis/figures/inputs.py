@@ -85,8 +85,10 @@ class Change:
 def _policies(table: pd.DataFrame) -> list[str]:
     column = table[POLICY]
     if isinstance(column.dtype, pd.CategoricalDtype):
-        present = set(column.astype(str))
-        return [str(p) for p in column.cat.categories if str(p) in present]
+        # the codes in use, not the values as text: a digest's table has a row per
+        # policy, run and bin (tens of thousands)
+        used = np.unique(column.cat.codes.to_numpy())
+        return [str(column.cat.categories[code]) for code in used if code >= 0]
     return [str(p) for p in pd.unique(column)]
 
 
