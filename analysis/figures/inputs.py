@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy import stats as sps
 
 from analysis.contract import (
     ACTOR,
@@ -31,6 +30,7 @@ from analysis.contract import (
     WAIT_HOURS,
 )
 from analysis.labels import label_styles
+from analysis.runs import t_quantile
 
 #: the confidence level of every band and error bar but the crossover figure's
 LEVEL = 0.95
@@ -60,7 +60,7 @@ def t_factor(n: np.ndarray | float, level: float = LEVEL) -> np.ndarray:
     """Student's t quantile for a two-sided ``level`` interval of a mean of ``n`` values."""
     n = np.asarray(n, dtype=float)
     with np.errstate(invalid="ignore"):
-        return np.where(n > 1, sps.t.ppf(0.5 + level / 2, np.maximum(n - 1, 1)), np.nan)
+        return np.where(n > 1, t_quantile(0.5 + level / 2, np.maximum(n - 1, 1)), np.nan)
 
 
 def over_runs(table: pd.DataFrame, keys: list[str], value: str) -> pd.DataFrame:
