@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
+from analysis import tukey_range
 from analysis.contract import EVENT, POLICY
 from analysis.runs import per_run
 
@@ -148,21 +149,47 @@ def tukey(
     names, groups = _groups(ledger, runs)
     if len(groups) < 2 or any(len(g) < 2 for g in groups):
         return pd.DataFrame(columns=list(TUKEY_COLUMNS))
-    res = sps.tukey_hsd(*groups)
-    ci = res.confidence_interval(confidence_level=level)
+    diff, low, high, p = _tukey_hsd(groups, level)
     rows = [
         {
             "policy_a": names[i],
             "policy_b": names[j],
-            "mean_diff": float(res.statistic[i, j]),
-            "ci_low": float(ci.low[i, j]),
-            "ci_high": float(ci.high[i, j]),
-            "p": float(res.pvalue[i, j]),
-            "significant": bool(res.pvalue[i, j] < 1 - level),
+            "mean_diff": float(diff[n]),
+            "ci_low": float(low[n]),
+            "ci_high": float(high[n]),
+            "p": float(p[n]),
+            "significant": bool(p[n] < 1 - level),
         }
-        for i, j in combinations(range(len(names)), 2)
+        for n, (i, j) in enumerate(combinations(range(len(names)), 2))
     ]
     return pd.DataFrame(rows, columns=list(TUKEY_COLUMNS))
+
+
+def _tukey_hsd(
+    groups: list[np.ndarray], level: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``scipy.stats.tukey_hsd(*groups)`` and its ``confidence_interval(level)``, term
+    by term in scipy's own arithmetic (Tukey-Kramer standard errors for unequal sizes),
+    for the pairs i < j in ``combinations`` order, with the studentized range from
+    ``analysis.tukey_range`` instead of scipy's adaptive integration (~0.8 s per table).
+    """
+    if not 0 < level < 1:
+        raise ValueError(f"Tukey HSD: the confidence level must be in (0, 1), not {level}")
+    if any(np.isinf(g).any() for g in groups):
+        raise ValueError("Tukey HSD: a policy's mean regret per run is infinite")
+    k = len(groups)
+    means = np.asarray([np.mean(g) for g in groups])
+    sizes = np.asarray([g.size for g in groups])
+    df = int(np.sum(sizes)) - k
+    mse = np.sum(np.asarray([np.var(g, ddof=1) for g in groups]) * (sizes - 1)) / df
+    i, j = np.triu_indices(k, 1)
+    stand_err = np.sqrt((1 / sizes[i] + 1 / sizes[j]) * mse / 2)
+    diff = means[i] - means[j]
+    # zero variance within every group: |d| / 0 = inf gives p = 0, 0 / 0 a NaN p, as scipy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = tukey_range.sf(np.abs(diff) / stand_err, k, df)
+    radius = tukey_range.quantile(level, k, df) * stand_err
+    return diff, diff - radius, diff + radius, p
 
 
 def compact_letters(means: dict[str, float], pairs: pd.DataFrame) -> dict[str, str]:
