@@ -121,7 +121,9 @@ def _cdf_sf(q: np.ndarray, k: int, df: float) -> tuple[np.ndarray, np.ndarray]:
             inner_cdf, inner_sf = _range_probs(q[same[part], None] * scale[part], k)
             cdf[same[part]] = np.sum(weight[part] * inner_cdf, axis=-1)
             sf[same[part]] = np.sum(weight[part] * inner_sf, axis=-1)
-    return cdf, sf
+    # each sum has its own rounding; the smaller one holds the digits
+    upper = sf < 0.5
+    return np.where(upper, 1 - sf, cdf), np.where(upper, sf, 1 - cdf)
 
 
 def _check(k: int, df: float) -> None:
