@@ -171,7 +171,8 @@ def _tukey_hsd(
     """``scipy.stats.tukey_hsd(*groups)`` and its ``confidence_interval(level)``, term
     by term in scipy's own arithmetic (Tukey-Kramer standard errors for unequal sizes),
     for the pairs i < j in ``combinations`` order, with the studentized range from
-    ``analysis.tukey_range`` instead of scipy's adaptive integration (~0.8 s per table).
+    ``analysis.tukey_range`` instead of scipy's adaptive integration (0.3 s of CPU per table for
+    4 policies x 500 runs, 1.6 s for 11).
     """
     if not 0 < level < 1:
         raise ValueError(f"Tukey HSD: the confidence level must be in (0, 1), not {level}")

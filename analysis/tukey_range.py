@@ -2,7 +2,7 @@
 quadrature, for Tukey HSD.
 
 ``scipy.stats.studentized_range`` runs an adaptive ``nquad`` per point (tens of ms
-each, ~0.8 s of CPU for one 4-policy Tukey table); here every point of an array is
+each, 0.3 s of CPU for one 4-policy Tukey table); here every point of an array is
 integrated at once on the same fixed rules, in numpy.
 
 With s = sqrt(chi2_df / df) the studentized range is W / s, W the range of k standard
