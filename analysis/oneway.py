@@ -13,7 +13,6 @@ from itertools import combinations
 
 import numpy as np
 import pandas as pd
-from scipy import stats as sps
 
 from analysis import tukey_range
 from analysis.contract import EVENT, POLICY
@@ -131,7 +130,9 @@ def _one_way(groups: list[np.ndarray], unit: str) -> AnovaResult:
         f = math.inf if ss_between > 0 else math.nan
         p = 0.0 if ss_between > 0 else math.nan
     else:
-        res = sps.f_oneway(*groups)
+        from scipy import stats  # here: the figure workers import this module too
+
+        res = stats.f_oneway(*groups)
         f, p = float(res.statistic), float(res.pvalue)
     return AnovaResult(f, df_between, df_within, p, eta, k, n, unit)
 
