@@ -42,7 +42,7 @@ _PRELOAD = [
     "__main__",
     "analysis.figures.outcomes",
     "analysis.figures.regret",
-    "analysis.figures.render",
+    "analysis.figure_render",
     "analysis.figures.sweep",
     "analysis.figures.trace",
 ]
@@ -55,7 +55,7 @@ def save(fig: Figure, out_dir: Path, name: str) -> list[Path]:
     """The figure as ``name``.png and ``name``.svg in ``out_dir``; closes it.
 
     Both show the same box: the figure's ink and a pad around it, found in the PNG's
-    draw (``analysis.figures.render``), not in a layout pass of its own.
+    draw (``analysis.figure_render``), not in a layout pass of its own.
     """
     # imported here, not above (see the module's docstring); whoever made ``fig`` has
     # imported matplotlib already
@@ -64,7 +64,7 @@ def save(fig: Figure, out_dir: Path, name: str) -> list[Path]:
     matplotlib.use("Agg")  # files only; never a window
     import matplotlib.pyplot as plt
 
-    from analysis.figures import render
+    from analysis import figure_render as render
 
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / f"{name}.png", out_dir / f"{name}.svg"]

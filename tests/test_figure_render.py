@@ -1,4 +1,4 @@
-"""How ``save`` writes a figure (analysis.figures.render): one draw gives the PNG and the
+"""How ``save`` writes a figure (analysis.figure_render): one draw gives the PNG and the
 box of both files, which hold everything drawn (legends and texts far outside the axes
 too) and a pad around it; log tick labels without mathtext; a PNG any reader decodes."""
 
@@ -15,8 +15,8 @@ from matplotlib import mathtext
 from matplotlib.figure import Figure
 from PIL import Image
 
+from analysis import figure_render as render
 from analysis.figure_files import save
-from analysis.figures import render
 
 PAD = round(plt.rcParams["savefig.pad_inches"] * render.DPI)
 
