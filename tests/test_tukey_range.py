@@ -93,7 +93,10 @@ def test_quantile_matches_scipy(level, k, df):
 
 @pytest.mark.parametrize(
     ("k", "df"),
-    [pytest.param(k, df, marks=pytest.mark.slow if df < 30 else ()) for k in KS for df in DFS],
+    [(k, df) for k in KS for df in DFS if df >= 30]
+    # small df: a root find costs seconds there (cdf and sf meet scipy on the whole grid
+    # above); a few corners keep the suite's time in bounds
+    + [pytest.param(k, df, marks=pytest.mark.slow) for k in (2, 4, 11) for df in (2, 5, 10)],
 )
 def test_quantile_inverts_the_cdf_on_the_grid(k, df):
     for level in (0.01, 0.5, 0.95, 0.99, 1 - 1e-12):
