@@ -108,6 +108,15 @@ def usable_cores() -> int:
         return os.cpu_count() or 1
 
 
+def start_server() -> None:
+    """Start the workers' forkserver now, where ``parallel_drawer`` will draw in workers,
+    so that its imports overlap what the caller does before the first figure; a
+    ``Drawer`` made later uses the server that runs (once per process)."""
+    if _worker_count() and "forkserver" in multiprocessing.get_all_start_methods():
+        forkserver.set_forkserver_preload(_PRELOAD)
+        _start_forkserver()
+
+
 class Drawer:
     """Draws figures now (``workers=0``) or in ``workers`` processes; ``paths`` collects them.
 
@@ -173,8 +182,12 @@ class Drawer:
 def parallel_drawer() -> Drawer:
     """A ``Drawer`` with a worker per usable core (up to ``MAX_WORKERS``); one that draws
     in this process on a single core, where workers would only add their start."""
+    return Drawer(_worker_count())
+
+
+def _worker_count() -> int:
     cores = usable_cores()
-    return Drawer(min(cores, MAX_WORKERS) if cores > 1 else 0)
+    return min(cores, MAX_WORKERS) if cores > 1 else 0
 
 
 def _start_forkserver() -> None:

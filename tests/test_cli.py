@@ -138,3 +138,64 @@ def test_the_statistics_are_imported_once_the_first_run_is_in(monkeypatch):
     silent(0, 2)
     silent(1, 2)
     assert imported == list(run._STATISTICS) * 2
+
+
+def test_the_command_names_known_before_the_parser_are_the_parsers():
+    from mission.cli import COMMANDS, DRAWING_COMMANDS, _parser_and_handlers
+
+    parser, handlers = _parser_and_handlers()
+    assert sorted(COMMANDS) == sorted(handlers)
+    sub = next(a for a in parser._actions if a.dest == "command")
+    for name in DRAWING_COMMANDS:
+        options = {o for a in sub.choices[name]._actions for o in a.option_strings}
+        assert "--no-figures" in options, name
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["scenarios/mars_sol.yaml", "--runs", "5"], True),
+        (["run", "scenarios/mars_sol.yaml"], True),
+        (["--resume", "--out", "results/x"], True),
+        (["resume", "results/x"], True),
+        (["analyze", "results/x"], True),
+        (["scenarios/mars_sol.yaml", "--no-figures"], False),
+        (["analyze", "results/x", "--no-figures"], False),
+        (["validate", "scenarios/mars_sol.yaml"], False),
+        (["compare", "a", "b"], False),
+        (["policies"], False),
+        (["--version"], False),
+        (["run", "--help"], False),
+        ([], False),
+    ],
+)
+def test_which_command_lines_start_the_figure_workers_first(argv, expected):
+    from mission.cli import draws_figures
+
+    assert draws_figures(argv) is expected
+
+
+def test_the_figure_workers_start_before_the_simulator_is_imported(tmp_path):
+    # in a fresh interpreter: this one has imported everything already
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import analysis.figure_files as ff\n"
+        "seen = []\n"
+        "ff._start_forkserver = lambda: seen.append('mission.config' in sys.modules)\n"
+        "ff._worker_count = lambda: 2\n"
+        "from mission.cli import main\n"
+        "assert 'mission.config' not in sys.modules and 'pandas' in sys.modules\n"
+        "codes = [main([sys.argv[1]])]\n"
+        "first = list(seen)\n"
+        "codes += [main([sys.argv[1], '--no-figures']), main(['validate', sys.argv[1]])]\n"
+        "print(first, seen, codes)\n"
+    )
+    missing = str(tmp_path / "missing.yaml")
+    done = subprocess.run(
+        [sys.executable, "-c", code, missing], capture_output=True, text=True, check=True
+    )
+    # started for the run that draws, before mission.config was imported; not again
+    assert done.stdout.split("\n")[-2] == "[False] [False] [2, 2, 2]"

@@ -32,9 +32,6 @@ import argparse
 import sys
 from collections.abc import Callable
 
-from rich.console import Console
-
-from mission.cli import analyze, compare, evaluate, info, run
 from mission.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED_RUNS,
@@ -47,8 +44,6 @@ from mission.cli.common import (
     sigterm_as_interrupt,
     stopped,
 )
-from mission.config import ScenarioError
-from policies import registry
 
 __all__ = [
     "EXIT_BAD_INPUT",
@@ -60,10 +55,19 @@ __all__ = [
     "resume_hint",
 ]
 
-_COMMAND_MODULES = (run, info, analyze, compare, evaluate)
+#: the command modules, imported when the parser is built, not with this package: a
+#: study's figure workers start before them (see ``_start_figure_workers``)
+_COMMAND_MODULES = ("run", "info", "analyze", "compare", "evaluate")
+#: every command's name, known before the modules that define them are imported
+#: (tests check it against the parser)
+COMMANDS = ("run", "resume", "validate", "schema", "policies", "analyze", "compare", "evaluate")
+#: the commands that draw a study's figures in worker processes (``parallel_drawer``)
+DRAWING_COMMANDS = ("run", "resume", "analyze")
 
 
 def _parser_and_handlers() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
+    import importlib
+
     parser = Parser(
         prog="mission-sim", description="Robots on a Mars mission: whom to ask for help."
     )
@@ -79,8 +83,8 @@ def _parser_and_handlers() -> tuple[argparse.ArgumentParser, dict[str, Callable]
     )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     handlers: dict[str, Callable] = {}
-    for module in _COMMAND_MODULES:
-        handlers.update(module.add_commands(sub))
+    for name in _COMMAND_MODULES:
+        handlers.update(importlib.import_module(f"mission.cli.{name}").add_commands(sub))
     return parser, handlers
 
 
@@ -109,8 +113,35 @@ def _plugins_first(argv: list[str]) -> tuple[list[str], list[str]]:
     return plugins, rest
 
 
+def draws_figures(argv: list[str]) -> bool:
+    """Whether ``argv`` (without ``--import``) asks for a command that draws a study's
+    figures in worker processes; a guess made before the arguments are parsed, which
+    may only err towards an idle server."""
+    if not argv or any(a in ("-h", "--help", "--version", "--no-figures") for a in argv):
+        return False
+    command = argv[0] if argv[0] in COMMANDS else "run"
+    return command in DRAWING_COMMANDS
+
+
+def _start_figure_workers(argv: list[str]) -> None:
+    """Start the figure workers' server first, for a command that will draw: its imports
+    (matplotlib, pandas: over a second of CPU) then run on a core that this process,
+    importing the simulator and reading the scenario on one core, leaves idle,
+    instead of competing with the study's workers for both cores later."""
+    if draws_figures(argv):
+        from analysis.figure_files import start_server
+
+        start_server()
+
+
 def main(argv: list[str] | None = None) -> int:
     plugins, argv = _plugins_first(list(sys.argv[1:] if argv is None else argv))
+    _start_figure_workers(argv)
+    from rich.console import Console
+
+    from mission.config import ScenarioError
+    from policies import registry
+
     parser, handlers = _parser_and_handlers()
     if argv and argv[0] not in handlers and argv[0] not in ("-h", "--help", "--version"):
         argv.insert(0, "run")  # also `mission-sim --resume --out DIR`
