@@ -23,7 +23,7 @@ Exit codes: 0 done; 1 some runs failed or the study is incomplete; 2 bad input
 
 One module per group of commands; each has ``add_commands(subparsers)``, which
 adds its subcommands and returns their handlers, ``handler(args, out, err) -> int``.
-A new command is a new module listed in ``_COMMAND_MODULES``.
+A new command is a new module listed in ``_COMMAND_MODULES``, its name in ``COMMANDS``.
 """
 
 from __future__ import annotations
