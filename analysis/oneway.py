@@ -13,6 +13,7 @@ from itertools import combinations
 
 import numpy as np
 import pandas as pd
+from scipy import special
 
 from analysis import tukey_range
 from analysis.contract import EVENT, POLICY
@@ -130,11 +131,44 @@ def _one_way(groups: list[np.ndarray], unit: str) -> AnovaResult:
         f = math.inf if ss_between > 0 else math.nan
         p = 0.0 if ss_between > 0 else math.nan
     else:
-        from scipy import stats  # here: the figure workers import this module too
-
-        res = stats.f_oneway(*groups)
-        f, p = float(res.statistic), float(res.pvalue)
+        f, p = _f_oneway(groups)
     return AnovaResult(f, df_between, df_within, p, eta, k, n, unit)
+
+
+def _f_oneway(groups: list[np.ndarray]) -> tuple[float, float]:
+    """``scipy.stats.f_oneway(*groups)`` (1-D groups), term by term in scipy's own
+    arithmetic (scipy 1.17: the same offset, sums, order and ``special.fdtrc``), so the
+    same bits, without importing scipy.stats: about 0.75 s of CPU in the main process
+    while the study's workers want both cores.
+    """
+    if any(len(g) == 0 for g in groups):
+        return math.nan, math.nan  # scipy: too small, NaN
+    alldata = np.concatenate(groups)
+    bign = alldata.shape[-1]
+    # scipy's own guards, before the sums: every group constant gives F = inf, and one
+    # value throughout gives NaN, whatever the rounding left in the sums of squares
+    all_const = all(bool(np.all(np.diff(g) == 0)) for g in groups)
+    all_same_const = bool(np.all(np.diff(alldata) == 0))
+    # centred on the grand mean, as scipy does: 1e6 + noise keeps its digits
+    offset = np.mean(alldata, axis=-1, keepdims=True)
+    alldata = alldata - offset
+    normalized_ss = np.sum(alldata, axis=-1) ** 2.0 / bign
+    sstot = np.vecdot(alldata, alldata, axis=-1) - normalized_ss
+    ssbn = 0
+    for g in groups:
+        ssbn = ssbn + np.sum(g - offset, axis=-1) ** 2.0 / g.shape[-1]
+    ssbn = ssbn - normalized_ss
+    sswn = sstot - ssbn
+    msb = ssbn / (len(groups) - 1)
+    msw = sswn / (bign - len(groups))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = msb / msw
+    if all_same_const:
+        f = np.float64(math.nan)
+    elif all_const:
+        f = np.float64(math.inf)
+    p = special.fdtrc(len(groups) - 1, bign - len(groups), f)
+    return float(f), float(p)
 
 
 TUKEY_COLUMNS = ("policy_a", "policy_b", "mean_diff", "ci_low", "ci_high", "p", "significant")

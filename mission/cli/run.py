@@ -319,16 +319,17 @@ def _dask_logs_without_tracebacks() -> None:
             handler.addFilter(_NoTraceback())
 
 
-#: what the analysis after a study imports first: the digest, and scipy.stats for its tests
-#: (imported where a test is run, so that the figure workers need not import it)
-_STATISTICS = ("analysis.digest", "scipy.stats")
+#: what the analysis after a study imports first: the digest. Not scipy.stats: the
+#: default analysis gets scipy's ANOVA and Wilcoxon p through scipy.special (only a
+#: Wilcoxon test of 50 runs or fewer imports it, where it is quick beside the runs)
+_STATISTICS = ("analysis.digest",)
 
 
 def _statistics_imported_meanwhile(
     update: Callable[[int, int], None] | None,
 ) -> Callable[[int, int], None]:
     """``update``, and once the first run is in from the workers, the analysis' imports
-    (scipy.stats: about a second of CPU that would otherwise follow the last run).
+    (CPU that would otherwise follow the last run, when nothing else runs beside it).
 
     Here, in the main thread between two results, the import cannot overlap a fork: the
     study's pools fork their workers from this thread too (a fork while another thread
