@@ -47,6 +47,14 @@ def _succeed_urgently(event: simpy.Event) -> None:
     event.env.schedule(event, URGENT)
 
 
+def _gaps(rng: np.random.Generator, mean: float, end: float) -> Iterator[float]:
+    """``rng.exponential(mean)`` again and again, drawn in blocks: the same numbers
+    (a block is its draws one after the other), a numpy call per block, not per gap."""
+    size = int(end / mean) + 16
+    while True:
+        yield from rng.exponential(mean, size=size).tolist()
+
+
 @dataclass(frozen=True, slots=True)
 class ActorState:
     """One human's state at one instant, in hours (stress in units)."""
@@ -149,8 +157,71 @@ class Human:
     def history(self) -> History:
         return History.from_human(self)
 
-    def location_steps(self) -> Iterator[tuple[float, int]] | None:
-        """The location changes as ``(delay in ticks, new location)``, from the start.
+    def history_alone(self, end: float) -> History:
+        """The history this human's processes record on a calendar run to ``end``
+        (events before ``end``), played without the calendar; ``self`` must be fresh.
+
+        In study mode nothing acts on a human but its own three processes, so each
+        can be played by itself: the same draws from the same streams, the same sums
+        of delays, at a fifth of SimPy's cost per event. They meet at two points:
+        every move is a stress event too (the order of a move and a stress event at
+        one instant changes no number), and a meal due while asleep waits for the
+        next waking; a meal due at the very instant of a move (probability zero: meal
+        times are sums of exponential gaps) is taken as after the move.
+        ``tests/test_world.py`` holds it to ``World.run_until``'s histories.
+        """
+        awake, since = self.awake, self.awake_since
+        location_log, move_ticks, awake_after, wakes = [self.location_log[0]], [], [], []
+        t = 0.0
+        for delay, code in self.location_steps() or ():
+            t = t + delay  # the calendar's own sum: now + delay
+            if not t < end:
+                break
+            if code is None:
+                continue
+            now_awake = code not in ASLEEP_CODES
+            if now_awake and not awake:
+                since = t
+                wakes.append(t)
+            awake = now_awake
+            location_log.append((t, code, since if awake else np.nan))
+            move_ticks.append(t)
+            awake_after.append(awake)
+        meals, t = [0.0], 0.0
+        gaps = _gaps(self.meal_rng, self.meal_mean_ticks, end)
+        while True:
+            t = t + next(gaps)
+            if not t < end:
+                break
+            k = bisect_right(move_ticks, t)
+            if not (awake_after[k - 1] if k else self.awake):
+                w = bisect_right(wakes, t)
+                if w == len(wakes):
+                    break  # asleep through the end: the meal never comes
+                t = wakes[w]
+            meals.append(t)
+        stress_ticks, t = [], 0.0
+        gaps = _gaps(self.stress_rng, self.stress_mean_ticks, end)
+        while True:
+            t = t + next(gaps)
+            if not t < end:
+                break
+            stress_ticks.append(t)
+        stress_ticks = sorted(stress_ticks + move_ticks)
+        level, at, decay, step = 0.0, 0.0, self.stress_decay, self.stress_step
+        levels = [0.0]
+        for t in stress_ticks:
+            level = max(level - decay * (t - at), 0.0) + step  # _add_stress
+            at = t
+            levels.append(level)
+        ticks, codes, awake_since = zip(*location_log, strict=True)
+        return History.from_logs(
+            self, ticks, codes, awake_since, meals, [0.0, *stress_ticks], levels
+        )
+
+    def location_steps(self) -> Iterator[tuple[float, int | None]] | None:
+        """The location changes as ``(delay in ticks, new location)``, from the start
+        (new location None: the process wakes and stays).
 
         None for a human without its own location process; a subclass that has one
         runs it on the calendar by starting ``_step_locations``.
@@ -161,7 +232,8 @@ class Human:
         """The location process: ``location_steps`` played on the calendar."""
         for delay, code in self.location_steps():
             yield UrgentTimeout(self.env, delay)
-            self._move(code)
+            if code is not None:
+                self._move(code)
 
 
 class CrewMember(Human):

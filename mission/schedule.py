@@ -14,7 +14,7 @@ from collections.abc import Iterator
 import numpy as np
 import simpy
 
-from mission.actors import CREW_LOCATIONS, Human, UrgentTimeout
+from mission.actors import CREW_LOCATIONS, Human
 from mission.config import Scenario, Schedule
 
 
@@ -72,10 +72,15 @@ class ScheduledCrew(Human):
         self.offset_hours = float(schedule.offset_hours.get(name, 0.0))
         start = location_at(schedule, self.hours_per_day, self.offset_hours, 0.0)
         super().__init__(env, name, scenario, start, meal_rng, stress_rng)
-        env.process(self._locations())
+        env.process(self._step_locations())
 
-    def _locations(self):
+    def location_steps(self) -> Iterator[tuple[float, int | None]]:
+        """A step per timeline entry; None where the entry keeps the location."""
+        # the process's own clock: on the calendar env.now is this same sum of delays
+        now, here = 0.0, self.location
         for hour, code in boundaries(self.schedule, self.hours_per_day, self.offset_hours):
-            yield UrgentTimeout(self.env, max(hour * self.ticks_per_hour - self.env.now, 0.0))
-            if code != self.location:
-                self._move(code)
+            delay = max(hour * self.ticks_per_hour - now, 0.0)
+            now = now + delay
+            moved = code != here
+            here = code
+            yield delay, code if moved else None

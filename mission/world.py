@@ -148,7 +148,7 @@ class World:
 
 
 def simulate_world(scenario: Scenario, seed: int, until: float) -> list[History]:
-    """Run the humans alone through ``until`` on the calendar and return their histories."""
+    """The humans' histories through ``until``: ``World.run_until(until)``'s, each human
+    played alone (``Human.history_alone``), as nothing else acts on them here."""
     world = World(scenario, seed)
-    world.run_until(until)
-    return world.histories()
+    return [h.history_alone(until + RUN_PAST) for h in world.humans]

@@ -2,7 +2,7 @@
 
 Help is instantaneous and only proficiency depends on the policy's choices, so the
 world of a run is the same for every policy by construction (common random
-numbers). Each run's humans are simulated once on its calendar
+numbers). Each run's humans are simulated once, each played alone
 (``mission.world.simulate_world``), and their histories read at every failure tick
 in one vectorised step (a *tape*, ``build_tape``). Every run of a study has the same failure ticks, so the tapes of a
 block of runs stack into arrays with a leading run axis, and each policy replays
