@@ -16,8 +16,12 @@ the two layouts to the same bits.
 
 from __future__ import annotations
 
+import functools
+from types import ModuleType
+
 import numpy as np
 
+from policies import compiled
 from policies.base import Setting
 from policies.lanes import ArgmaxLanes
 
@@ -28,6 +32,19 @@ _SEQUENTIAL = 8
 def fits(d: int, k: int) -> bool:
     """Whether the feature-major layout reproduces the lane-major bits (all sums short)."""
     return d < _SEQUENTIAL and k < _SEQUENTIAL
+
+
+def compiled_sizes(d: int, k: int) -> bool:
+    """Whether :mod:`policies.hybrid_kernel` steps lanes of ``d`` actor and ``k`` shared
+    features (``A0``'s inverse in closed form); the numpy code steps the others."""
+    return d >= 1 and k in (1, 2)
+
+
+@functools.cache
+def compiled_kernels() -> ModuleType | None:
+    """:mod:`policies.hybrid_kernel`, or None where Numba is not installed or fails
+    (:func:`policies.compiled.load`)."""
+    return compiled.load("policies.hybrid_kernel", "hybrid LinUCB runs")
 
 
 def _sym_inverse(A: np.ndarray, out: np.ndarray) -> None:
@@ -71,10 +88,21 @@ class FeatureMajorHybridLanes(ArgmaxLanes):
     the same order (a product's operands commute exactly).
     """
 
-    def __init__(self, setting: Setting, R: int, alpha: float, intercept: bool, lam: float = 1.0):
+    def __init__(
+        self,
+        setting: Setting,
+        R: int,
+        alpha: float,
+        intercept: bool,
+        lam: float = 1.0,
+        use_kernel: bool = True,
+    ):
         S, n = setting.n_subtasks, setting.n_actors
         k = len(setting.shared_features)
         d = len(setting.actor_features) + bool(intercept)
+        # the same bits either way (tests/test_hybrid_lanes.py); compiled, a step is
+        # two calls instead of some fifty
+        self.kernels = compiled_kernels() if use_kernel and compiled_sizes(d, k) else None
         self.k, self.d, self.n, self.S = k, d, n, S
         self.alpha, self.intercept = alpha, intercept
         self.rr = np.arange(R)
@@ -82,6 +110,7 @@ class FeatureMajorHybridLanes(ArgmaxLanes):
         LT = R * S
         self._scored = d * (d + k + 1)  # the rows of [Ainv | C | Ab], all that scores reads
         self._cells = np.zeros((self._scored + d * (k + 1), LT, n))
+        self._cell_rows = self._cells.reshape(len(self._cells), LT * n)  # the kernels' view
         self._bandits = np.zeros((2 * k * k + 2 * k, LT))
         M, Bb = self._cell_blocks(self._cells)
         self.Ainv, self.C, self.Ab = M[:, :d], M[:, d : d + k], M[:, d + k]
@@ -115,10 +144,22 @@ class FeatureMajorHybridLanes(ArgmaxLanes):
             X = np.concatenate([X, np.ones((1, *X.shape[1:]))])
         return np.ascontiguousarray(X)
 
+    @staticmethod
+    def _kernel_inputs(contexts: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # one array type per argument (C order), so one compiled version of each kernel
+        return np.ascontiguousarray(contexts, dtype=float), np.ascontiguousarray(z, dtype=float)
+
     def scores(self, subtasks: np.ndarray, z: np.ndarray, contexts: np.ndarray) -> np.ndarray:
         """Every actor's score ``(R, n)`` for each lane's request."""
         d, k = self.d, self.k
         lt = self._first_bandit + subtasks
+        if self.kernels is not None:
+            out = np.empty(np.shape(contexts)[:2])
+            self.kernels.scores(
+                self._cell_rows, self._bandits, lt, *self._kernel_inputs(contexts, z),
+                d, k, bool(self.intercept), float(self.alpha), out,
+            )  # fmt: skip
+            return out
         X = self._features(contexts)  # (d, R, n)
         zT = np.ascontiguousarray(np.asarray(z, dtype=float).T)  # (k, R)
         R, n = X.shape[1:]
@@ -139,6 +180,13 @@ class FeatureMajorHybridLanes(ArgmaxLanes):
     def update_lanes(self, subtasks, z, contexts, actors, rewards):
         R, n, d, k = len(self.rr), self.n, self.d, self.k
         lt = self._first_bandit + subtasks
+        if self.kernels is not None:
+            self.kernels.update(
+                self._cell_rows, self._bandits, lt, *self._kernel_inputs(contexts, z),
+                np.asarray(actors, dtype=np.int64), np.asarray(rewards, dtype=float),
+                d, k, bool(self.intercept),
+            )  # fmt: skip
+            return
         cell = lt * n + actors
         chosen = np.asarray(contexts, dtype=float)[self.rr, actors]  # (R, d0)
         x = np.ascontiguousarray(chosen.T)

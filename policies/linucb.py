@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from policies.base import Setting
-from policies.hybrid_lanes import FeatureMajorHybridLanes, fits
+from policies.hybrid_lanes import FeatureMajorHybridLanes, compiled_kernels, fits
 from policies.lanes import ArgmaxLanes, OneLane
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec, with_intercept
@@ -163,6 +163,11 @@ class LinUCBHybrid(OneLane, LearningSelector):
         self.intercept = intercept
         self.prior = prior
         self.lambda_ = lambda_
+
+    @staticmethod
+    def prepare_process() -> None:
+        """Load the compiled lane step (see :func:`policies.registry.prepare_process`)."""
+        compiled_kernels()
 
     def lanes(
         self, settings: list[Setting], rngs: list[np.random.Generator]

@@ -15,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_hybrid_lanes import _setting, _steps
 
+from policies.hybrid_lanes import FeatureMajorHybridLanes as HYBRID
 from policies.klucb import kl_upper_bounds
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,6 +39,20 @@ KERNELS = [
         """,
         repr(float(kl_upper_bounds(np.array([P]), np.array(V), 0.3, use_kernel=False)[0][0])),
         id="klucb",
+    ),
+    pytest.param(
+        "hybrid_kernel",
+        """
+        import sys
+        sys.path.insert(0, "tests")
+        from policies.hybrid_lanes import FeatureMajorHybridLanes
+        from test_hybrid_lanes import _setting, _steps
+        lanes = FeatureMajorHybridLanes(_setting(3, 2, 4), 2, 1.0, True)
+        assert lanes.kernels is not None
+        print(repr(_steps(lanes, 2, 4, 0, 20)))
+        """,
+        repr(_steps(HYBRID(_setting(3, 2, 4), 2, 1.0, True, use_kernel=False), 2, 4, 0, 20)),
+        id="hybrid",
     ),
     pytest.param(
         "ledger_text_kernel",

@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
+from conftest import hide_numba
 
+import policies.hybrid_lanes as hybrid_lanes
 from policies.base import Setting
 from policies.hybrid_lanes import FeatureMajorHybridLanes, fits
 from policies.linucb import HybridLanes, LinUCBHybrid
+
+needs_numba = pytest.mark.skipif(
+    importlib.util.find_spec("numba") is None, reason="Numba is not installed"
+)
 
 ACTOR_FEATURES = ("time_awake", "time_in_location", "time_since_food", "stress", "asleep")
 
@@ -109,3 +117,54 @@ def test_the_hybrid_policy_hands_its_ridge_to_its_lanes() -> None:
     policy = LinUCBHybrid(lambda_=2.5)
     lanes = policy.lanes([_setting(3, 2, 4)], [np.random.default_rng(0)])
     assert float(lanes.A0inv.max()) == 1 / 2.5 and float(lanes.Ainv.max()) == 1 / 2.5
+
+
+def _steps(lanes: FeatureMajorHybridLanes, k: int, d: int, seed: int, steps: int = 200):
+    """Scores and choices of ``steps`` requests with wide magnitudes, zeros and masks."""
+    R, n = len(lanes.rr), lanes.n
+    rng = np.random.default_rng(seed)
+    seen = []
+    for e in range(steps):
+        subtasks = rng.integers(3, size=R)
+        z = rng.random((R, k)) * 10.0 ** rng.integers(-2, 3, size=(R, k))
+        contexts = rng.random((R, n, d)) * 10.0 ** rng.integers(-3, 4, size=(R, n, d))
+        contexts[rng.random((R, n, d)) < 0.1] = 0.0
+        available = rng.random((R, n)) < 0.8 if e % 3 else None
+        if available is not None:
+            available[:, 0] = True
+        actors, _ = lanes.select_lanes(subtasks, z, contexts, e, 0.0, available)
+        seen.append((actors.tolist(), lanes.last_scores.tobytes()))
+        lanes.update_lanes(subtasks, z, contexts, actors, rng.normal(size=R) * 3.0)
+    return seen
+
+
+@needs_numba
+@pytest.mark.parametrize(
+    ("R", "n", "k", "d", "intercept"),
+    [(40, 20, 2, 4, False), (3, 4, 2, 5, True), (5, 3, 1, 4, False), (2, 1, 1, 1, True)],
+)
+def test_the_kernel_gives_the_numpy_codes_bits(R: int, n: int, k: int, d: int, intercept) -> None:
+    setting = _setting(n, k, d)
+    compiled = FeatureMajorHybridLanes(setting, R, 0.7, intercept, 0.5)
+    plain = FeatureMajorHybridLanes(setting, R, 0.7, intercept, 0.5, use_kernel=False)
+    assert compiled.kernels is not None and plain.kernels is None
+    assert _steps(compiled, k, d, R + n) == _steps(plain, k, d, R + n)
+    assert compiled._cells.tobytes() == plain._cells.tobytes()
+    assert compiled._bandits.tobytes() == plain._bandits.tobytes()
+
+
+def test_sizes_without_a_closed_form_inverse_run_the_numpy_code() -> None:
+    assert FeatureMajorHybridLanes(_setting(3, 0, 4), 2, 1.0, True).kernels is None
+    assert not hybrid_lanes.compiled_sizes(4, 3) and not hybrid_lanes.compiled_sizes(0, 2)
+
+
+def test_without_numba_the_numpy_code_runs_with_the_same_choices(monkeypatch) -> None:
+    with_kernel = FeatureMajorHybridLanes(_setting(4, 2, 4), 6, 1.0, True)
+    hide_numba(monkeypatch)
+    hybrid_lanes.compiled_kernels.cache_clear()
+    try:
+        without = FeatureMajorHybridLanes(_setting(4, 2, 4), 6, 1.0, True)
+        assert without.kernels is None
+        assert _steps(without, 2, 4, 3, 60) == _steps(with_kernel, 2, 4, 3, 60)
+    finally:
+        hybrid_lanes.compiled_kernels.cache_clear()

@@ -62,6 +62,14 @@ def test_klempucb_prepares_its_compiled_solver():
     assert klucb.compiled_kernels.cache_info().currsize == 1
 
 
+def test_linucb_hybrid_prepares_its_compiled_lane_step():
+    from policies import hybrid_lanes
+
+    hybrid_lanes.compiled_kernels.cache_clear()
+    registry.prepare_process(["linucb_hybrid"])
+    assert hybrid_lanes.compiled_kernels.cache_info().currsize == 1
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("jobs", [1, 2])
 def test_a_study_prepares_in_its_own_process_only(tmp_path, log, jobs):
