@@ -55,6 +55,12 @@ def _gaps(rng: np.random.Generator, mean: float, end: float) -> Iterator[float]:
         yield from rng.exponential(mean, size=size).tolist()
 
 
+def decayed_stress(level: float, since: float, tick: float, decay: float) -> float:
+    """Stress ``level`` set at ``since``, decayed linearly to ``tick`` (never below 0):
+    the one rule for both the calendar's humans and ``Human.history_alone``."""
+    return max(level - decay * (tick - since), 0.0)
+
+
 @dataclass(frozen=True, slots=True)
 class ActorState:
     """One human's state at one instant, in hours (stress in units)."""
@@ -113,7 +119,7 @@ class Human:
 
     # -- lazy reads ---------------------------------------------------------------------
     def stress_at(self, tick: float) -> float:
-        return max(self.stress_level - self.stress_decay * (tick - self.stress_since), 0.0)
+        return decayed_stress(self.stress_level, self.stress_since, tick, self.stress_decay)
 
     def state_at(self, tick: float) -> ActorState:
         """State at ``tick`` (not before the last event): ``states_now`` of this human alone."""
@@ -211,7 +217,7 @@ class Human:
         level, at, decay, step = 0.0, 0.0, self.stress_decay, self.stress_step
         levels = [0.0]
         for t in stress_ticks:
-            level = max(level - decay * (t - at), 0.0) + step  # _add_stress
+            level = decayed_stress(level, at, t, decay) + step  # as _add_stress
             at = t
             levels.append(level)
         ticks, codes, awake_since = zip(*location_log, strict=True)
