@@ -47,7 +47,7 @@ EXTRA_POLICIES = ["linucb_disjoint", "linucb_discounted", "lints", "epsilon_gree
 SIZES = {"2+2": {"crew": 2, "ground": 2}, "10+10": {"crew": 10, "ground": 10}}
 
 # Run inside each tree, one process per side: events per CPU second of run_block for
-# each (size, policy), imports excluded.
+# each (size, policy), imports and the loading of compiled kernels excluded.
 RATE_SNIPPET = """
 import json, sys, time
 from mission.config import load_scenario
@@ -60,6 +60,11 @@ for actors, policy in cases:
         "actors": actors, "policies": [{"name": policy}],
         "clock.duration_days": days, "output.trace_run": None})
     model = RequestModel(scenario)
+    try:  # compiled kernels loaded first, as a study's parent does: not an event's cost
+        from policies.registry import prepare_process
+        prepare_process([policy])
+    except ImportError:  # a tree from before the hook
+        pass
     started = time.process_time()
     rows = sum(r.n_rows for r in run_block(scenario, list(range(runs)), model))
     rates.append(rows / (time.process_time() - started))
