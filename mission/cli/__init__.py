@@ -115,8 +115,8 @@ def _plugins_first(argv: list[str]) -> tuple[list[str], list[str]]:
 
 def draws_figures(argv: list[str]) -> bool:
     """Whether ``argv`` (without ``--import``) asks for a command that draws a study's
-    figures in worker processes; a guess made before the arguments are parsed, which
-    may only err towards an idle server."""
+    figures in worker processes; a guess made before the arguments are parsed, and a
+    wrong one costs only time (a server left idle, or one the ``Drawer`` starts later)."""
     if not argv or any(a in ("-h", "--help", "--version", "--no-figures") for a in argv):
         return False
     command = argv[0] if argv[0] in COMMANDS else "run"
