@@ -114,7 +114,7 @@ def start_server() -> None:
     ``Drawer`` made later uses the server that runs (once per process)."""
     if _worker_count() and "forkserver" in multiprocessing.get_all_start_methods():
         forkserver.set_forkserver_preload(_PRELOAD)
-        _start_forkserver()
+        _started()
 
 
 class Drawer:
@@ -137,7 +137,8 @@ class Drawer:
             # the caller does before the first figure (the runs, the digest). The pool
             # and its thread come with the first figure, so that a caller forking
             # processes meanwhile (the study's workers) has no thread more.
-            _start_forkserver()
+            if not _started():
+                self._workers = 0
 
     def draw(self, figure: str, **kwargs) -> None:
         """Draw one figure: now, or queued for a worker (its errors raise in ``paths``)."""
@@ -188,6 +189,17 @@ def parallel_drawer() -> Drawer:
 def _worker_count() -> int:
     cores = usable_cores()
     return min(cores, MAX_WORKERS) if cores > 1 else 0
+
+
+def _started() -> bool:
+    """``_start_forkserver``; False where the server cannot start (no writable temporary
+    folder for its socket, the user's process limit reached): the figures are then
+    drawn in this process instead, as on one core."""
+    try:
+        _start_forkserver()
+    except OSError:
+        return False
+    return True
 
 
 def _start_forkserver() -> None:

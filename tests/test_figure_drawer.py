@@ -70,6 +70,24 @@ def test_a_drawer_without_workers_draws_at_once(tmp_path):
     assert drawer.paths() == []
 
 
+def test_a_figure_server_that_cannot_start_leaves_the_figures_drawn_here(tmp_path, monkeypatch):
+    import errno
+
+    import analysis.figure_files as figure_files
+
+    def refused() -> None:
+        raise BlockingIOError(errno.EAGAIN, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(figure_files, "_start_forkserver", refused)
+    monkeypatch.setattr(figure_files, "_worker_count", lambda: 2)
+    figure_files.start_server()  # the CLI's early start: quietly nothing
+    study = write_study(tmp_path / "study", make_ledger(runs=2, events=30), make_trace())
+    with Drawer(2) as drawer:
+        drawer.draw("trace_figure", folder=study, out_dir=tmp_path / "f")
+        assert drawer._pool is None  # drawn at once, in this process
+        assert [p.name for p in drawer.paths()] == ["actor_trace.png", "actor_trace.svg"]
+
+
 def test_planning_and_reporting_import_no_matplotlib():
     # the process handing its figures to workers: statistics, figure plans, report.html
     code = (
