@@ -82,6 +82,17 @@ def scores(cells, bandits, lt, contexts, z, d, k, intercept, alpha, out):
 
 
 @jit
+def _bt_c(cells, cell, d, k, p, q):
+    """Entry ``(p, q)`` of ``[B | b]^T C`` of one cell, summed over its ``d`` rows in order
+    (the update adds it to ``[A0; b0]`` before the cell changes and takes it off after)."""
+    scored = d * (d + k + 1)
+    s = 0.0
+    for i in range(d):
+        s += cells[scored + i * (k + 1) + p, cell] * cells[i * (d + k + 1) + d + q, cell]
+    return s
+
+
+@jit
 def update(cells, bandits, lt, contexts, z, actors, rewards, d, k, intercept):
     """``FeatureMajorHybridLanes.update_lanes``, in place on ``cells`` and ``bandits``
     (the arguments of :func:`scores`; ``actors`` and ``rewards`` ``(R,)``)."""
@@ -105,11 +116,8 @@ def update(cells, bandits, lt, contexts, z, actors, rewards, d, k, intercept):
         # [A0; b0] += [B | b]^T C, before either changes
         for p in range(k + 1):
             for q in range(k):
-                s = 0.0
-                for i in range(d):
-                    s += cells[scored + i * (k + 1) + p, cell] * cells[i * width + d + q, cell]
                 at = ab + p * k + q
-                bandits[at, bandit] = bandits[at, bandit] + s
+                bandits[at, bandit] = bandits[at, bandit] + _bt_c(cells, cell, d, k, p, q)
         for i in range(d):  # u = A^-1 x
             s = 0.0
             for j in range(d):
@@ -135,10 +143,8 @@ def update(cells, bandits, lt, contexts, z, actors, rewards, d, k, intercept):
         # [A0; b0] += [z; r] z^T - [B | b]^T C, with the new ones
         for p in range(k + 1):
             for q in range(k):
-                s = 0.0
-                for i in range(d):
-                    s += cells[scored + i * (k + 1) + p, cell] * cells[i * width + d + q, cell]
                 at = ab + p * k + q
+                s = _bt_c(cells, cell, d, k, p, q)
                 bandits[at, bandit] = bandits[at, bandit] + (zr[p] * zr[q] - s)
         # A0inv = A0^-1 in closed form (_sym_inverse), then beta = A0^-1 b0
         if k == 1:
@@ -160,8 +166,8 @@ def update(cells, bandits, lt, contexts, z, actors, rewards, d, k, intercept):
 
 
 def warm_up() -> None:
-    """Load (or compile) both kernels now, with the argument types the lanes use."""
-    compiled.warm_up((scores, update), _tiny_calls)
+    """Load (or compile) the kernels now, with the argument types the lanes use."""
+    compiled.warm_up((scores, _bt_c, update), _tiny_calls)
 
 
 def _tiny_calls() -> None:
