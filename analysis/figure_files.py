@@ -113,7 +113,6 @@ def start_server() -> None:
     so that its imports overlap what the caller does before the first figure; a
     ``Drawer`` made later uses the server that runs (once per process)."""
     if _worker_count() and "forkserver" in multiprocessing.get_all_start_methods():
-        forkserver.set_forkserver_preload(_PRELOAD)
         _started()
 
 
@@ -131,14 +130,12 @@ class Drawer:
         self._done: list[Future | list[Path]] = []
         self._pool: ProcessPoolExecutor | None = None
         self._workers = workers if "forkserver" in multiprocessing.get_all_start_methods() else 0
-        if self._workers:
-            forkserver.set_forkserver_preload(_PRELOAD)
-            # started now, without waiting for it: its imports (seconds) overlap what
-            # the caller does before the first figure (the runs, the digest). The pool
-            # and its thread come with the first figure, so that a caller forking
-            # processes meanwhile (the study's workers) has no thread more.
-            if not _started():
-                self._workers = 0
+        # the server started now, without waiting for it: its imports (seconds) overlap
+        # what the caller does before the first figure (the runs, the digest). The pool
+        # and its thread come with the first figure, so that a caller forking
+        # processes meanwhile (the study's workers) has no thread more.
+        if self._workers and not _started():
+            self._workers = 0
 
     def draw(self, figure: str, **kwargs) -> None:
         """Draw one figure: now, or queued for a worker (its errors raise in ``paths``)."""
@@ -192,9 +189,11 @@ def _worker_count() -> int:
 
 
 def _started() -> bool:
-    """``_start_forkserver``; False where the server cannot start (no writable temporary
-    folder for its socket, the user's process limit reached): the figures are then
-    drawn in this process instead, as on one core."""
+    """The workers' forkserver, with the drawing modules preloaded, running (started
+    now or before); False where it cannot start (no writable temporary folder for its
+    socket, the user's process limit reached): the figures are then drawn in this
+    process instead, as on one core."""
+    forkserver.set_forkserver_preload(_PRELOAD)
     try:
         _start_forkserver()
     except OSError:
