@@ -63,6 +63,8 @@ _COMMAND_MODULES = ("run", "info", "analyze", "compare", "evaluate")
 COMMANDS = ("run", "resume", "validate", "schema", "policies", "analyze", "compare", "evaluate")
 #: the commands that draw a study's figures in worker processes (``parallel_drawer``)
 DRAWING_COMMANDS = ("run", "resume", "analyze")
+#: options that answer without running a command
+_ANSWERING = ("-h", "--help", "--version")
 
 
 def _parser_and_handlers() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
@@ -117,7 +119,7 @@ def draws_figures(argv: list[str]) -> bool:
     """Whether ``argv`` (without ``--import``) asks for a command that draws a study's
     figures in worker processes; a guess made before the arguments are parsed, and a
     wrong one costs only time (a server left idle, or one the ``Drawer`` starts later)."""
-    if not argv or any(a in ("-h", "--help", "--version", "--no-figures") for a in argv):
+    if not argv or any(a in (*_ANSWERING, "--no-figures") for a in argv):
         return False
     command = argv[0] if argv[0] in COMMANDS else "run"
     return command in DRAWING_COMMANDS
@@ -143,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     from policies import registry
 
     parser, handlers = _parser_and_handlers()
-    if argv and argv[0] not in handlers and argv[0] not in ("-h", "--help", "--version"):
+    if argv and argv[0] not in handlers and argv[0] not in _ANSWERING:
         argv.insert(0, "run")  # also `mission-sim --resume --out DIR`
     args = parser.parse_args(argv)
     if "" in plugins:
