@@ -67,8 +67,13 @@ def row_stats(p, N, v, vv, log_gap, gap_below, out, col):
 
 
 @jit
-def solve(p, N, gap, v, v0, stats, col, eps, mu_start, rtol, max_iter):
-    """``(U, mu)`` of one distribution ``p / N``, as ``_bounds`` computes them."""
+def solve(p, N, gap, v, v0, stats, col, eps, mu_start, rtol, max_iter, work):
+    """``(U, mu)`` of one distribution ``p / N``, as ``_bounds`` computes them.
+
+    ``work`` ``(3, K)``: scratch for the masses, gaps and values of the support points
+    with mass, gathered once so that each Newton step divides no count by ``N`` again
+    and skips no empty point (the same quotients, summed in the same order).
+    """
     mean = stats[0, col]
     S2 = stats[1, col]
     A_M = stats[2, col]
@@ -94,21 +99,28 @@ def solve(p, N, gap, v, v0, stats, col, eps, mu_start, rtol, max_iter):
     start = mu_start - M
     if math.isfinite(start) and start > 0:
         s = start
+    masses, gaps, values = work[0], work[1], work[2]
+    m = 0
+    for k in range(K):
+        c = p[k]
+        if c != 0.0:
+            masses[m] = c / N
+            gaps[m] = gap[k]
+            values[m] = v[k]
+            m += 1
     lo = 0.0
     hi = math.inf
     for _ in range(max_iter):
         B = 0.0
         C = 0.0
         A = 0.0
-        for k in range(K):
-            c = p[k]
-            if c != 0.0:
-                q = c / N
-                y = gap[k] + s
-                w = q / y
-                B += w
-                C += w / y
-                A += q * math.log(y)
+        for i in range(m):
+            q = masses[i]
+            y = gaps[i] + s
+            w = q / y
+            B += w
+            C += w / y
+            A += q * math.log(y)
         g = A + math.log(B) - eps
         # np.minimum / np.maximum with s, which is never nan where g is not
         if g < 0 and not hi <= s:
@@ -131,12 +143,10 @@ def solve(p, N, gap, v, v0, stats, col, eps, mu_start, rtol, max_iter):
             break
     den = 0.0
     num = 0.0
-    for k in range(K):
-        c = p[k]
-        if c != 0.0:
-            w = (c / N) / (gap[k] + s)
-            den += w
-            num += w * v[k]
+    for i in range(m):
+        w = masses[i] / (gaps[i] + s)
+        den += w
+        num += w * values[i]
     return num / den, M + s
 
 
@@ -145,9 +155,12 @@ def bounds(P, v, gap, vv, log_gap, gap_below, eps, mu_start, rtol, max_iter, U, 
     """:func:`policies.klucb.kl_upper_bounds` of the rows of ``P``."""
     n = P.shape[0]
     stats = np.empty((5, n))
+    work = np.empty((3, P.shape[1]))
     for r in range(n):
         row_stats(P[r], 1.0, v, vv, log_gap, gap_below, stats, r)
-        U[r], mu[r] = solve(P[r], 1.0, gap, v, v[0], stats, r, eps[r], mu_start[r], rtol, max_iter)
+        U[r], mu[r] = solve(
+            P[r], 1.0, gap, v, v[0], stats, r, eps[r], mu_start[r], rtol, max_iter, work
+        )
 
 
 @jit
@@ -157,6 +170,7 @@ def select_known(
     """The step of ``KLLanes.select_lanes`` for the lanes without an untried actor."""
     v, gap, vv, log_gap, gap_below = sup[0], sup[1], sup[2], sup[3], sup[4]
     n = pulls.shape[1]
+    work = np.empty((3, counts.shape[1]))
     for i in range(known.size):
         lane = known[i]
         task = lane_task[lane]
@@ -172,7 +186,7 @@ def select_known(
                 fresh[cell] = True
             U, mu_new = solve(
                 counts[cell], N_safe, gap, v, v[0], stats, cell, log_t / N_safe,
-                mu[cell], 1e-9, 200,
+                mu[cell], 1e-9, 200, work,
             )  # fmt: skip
             if N > 0:
                 mu[cell] = mu_new
