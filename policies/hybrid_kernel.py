@@ -5,6 +5,9 @@ Why compiled: a step of the feature-major lanes is some fifty numpy calls on arr
 a few thousand numbers (40 lanes of 20 actors), so the calls, their temporaries and
 the gathers and scatters of the state cost more than the arithmetic. Here each lane's
 cell is read and written in place, one scalar loop per lane.
+The kernels get the state cell-major: one cell's 70-odd numbers lie together, so a
+step touches a few cache lines per lane instead of one line per number (feature-major,
+a cell's numbers are a row of all the lanes' cells apart: 12 KB at 125 lanes).
 
 Why the bits are the same: every number is the same IEEE operations in the same
 order as the numpy code. Its sums all have fewer than 8 terms (``hybrid_lanes.fits``),
@@ -36,8 +39,9 @@ jit = compiled.jit(error_model="numpy")
 def scores(cells, bandits, lt, contexts, z, d, k, intercept, alpha, out):
     """``FeatureMajorHybridLanes.scores`` into ``out`` ``(R, n)``.
 
-    ``cells`` ``(rows, LT * n)`` and ``bandits`` ``(rows, LT)`` are the lanes' state,
-    ``lt`` each lane's bandit, ``contexts`` ``(R, n, d0)``, ``z`` ``(R, k)``.
+    ``cells`` ``(LT * n, rows)`` and ``bandits`` ``(LT, rows)`` are the lanes' state, one
+    cell's or bandit's numbers contiguous (``FeatureMajorHybridLanes._cell_major``), ``lt``
+    each lane's bandit, ``contexts`` ``(R, n, d0)``, ``z`` ``(R, k)``.
     """
     R, n, d0 = contexts.shape
     width = d + k + 1  # the columns of [Ainv | C | Ab]
@@ -55,7 +59,7 @@ def scores(cells, bandits, lt, contexts, z, d, k, intercept, alpha, out):
             for c in range(width):  # x^T A^-1, u = B^T A^-1 x and x . A^-1 b
                 s = 0.0
                 for i in range(d):
-                    s += X[i] * cells[i * width + c, cell]
+                    s += X[i] * cells[cell, i * width + c]
                 xM[c] = s
             for q in range(k):
                 w[q] = z[r, q] - xM[d + q]
@@ -66,7 +70,7 @@ def scores(cells, bandits, lt, contexts, z, d, k, intercept, alpha, out):
             for q2 in range(k):
                 wA = 0.0
                 for q1 in range(k):
-                    wA += w[q1] * bandits[q1 * k + q2, bandit]  # A0inv[q1, q2]
+                    wA += w[q1] * bandits[bandit, q1 * k + q2]  # A0inv[q1, q2]
                 s2 += wA * w[q2]
             var = s1 + s2
             if not var > 0.0 and var == var:  # np.maximum(s, 0.0): +0.0, nan stays nan
@@ -74,9 +78,9 @@ def scores(cells, bandits, lt, contexts, z, d, k, intercept, alpha, out):
             zb = 0.0  # z . beta
             ub = 0.0  # u . beta
             for q in range(k):
-                zb += z[r, q] * bandits[k * k + q, bandit]
+                zb += z[r, q] * bandits[bandit, k * k + q]
             for q in range(k):
-                ub += xM[d + q] * bandits[k * k + q, bandit]
+                ub += xM[d + q] * bandits[bandit, k * k + q]
             mean = (xM[d + k] + zb) - ub
             out[r, a] = mean + alpha * math.sqrt(var)
 
@@ -88,7 +92,7 @@ def _bt_c(cells, cell, d, k, p, q):
     scored = d * (d + k + 1)
     s = 0.0
     for i in range(d):
-        s += cells[scored + i * (k + 1) + p, cell] * cells[i * (d + k + 1) + d + q, cell]
+        s += cells[cell, scored + i * (k + 1) + p] * cells[cell, i * (d + k + 1) + d + q]
     return s
 
 
@@ -117,11 +121,11 @@ def update(cells, bandits, lt, contexts, z, actors, rewards, d, k, intercept):
         for p in range(k + 1):
             for q in range(k):
                 at = ab + p * k + q
-                bandits[at, bandit] = bandits[at, bandit] + _bt_c(cells, cell, d, k, p, q)
+                bandits[bandit, at] = bandits[bandit, at] + _bt_c(cells, cell, d, k, p, q)
         for i in range(d):  # u = A^-1 x
             s = 0.0
             for j in range(d):
-                s += cells[i * width + j, cell] * x[j]
+                s += cells[cell, i * width + j] * x[j]
             u[i] = s
         xu = 0.0
         for i in range(d):
@@ -129,40 +133,40 @@ def update(cells, bandits, lt, contexts, z, actors, rewards, d, k, intercept):
         den = 1.0 + xu
         for i in range(d):  # Sherman-Morrison
             for j in range(d):
-                cells[i * width + j, cell] = cells[i * width + j, cell] - (u[i] * u[j]) / den
+                cells[cell, i * width + j] = cells[cell, i * width + j] - (u[i] * u[j]) / den
         for i in range(d):  # [B | b] += x [z; r]^T
             for p in range(k + 1):
                 at = scored + i * (k + 1) + p
-                cells[at, cell] = cells[at, cell] + x[i] * zr[p]
+                cells[cell, at] = cells[cell, at] + x[i] * zr[p]
         for i in range(d):  # [C | Ab] = A^-1 [B | b], with the new A^-1, B and b
             for p in range(k + 1):
                 s = 0.0
                 for j in range(d):
-                    s += cells[i * width + j, cell] * cells[scored + j * (k + 1) + p, cell]
-                cells[i * width + d + p, cell] = s
+                    s += cells[cell, i * width + j] * cells[cell, scored + j * (k + 1) + p]
+                cells[cell, i * width + d + p] = s
         # [A0; b0] += [z; r] z^T - [B | b]^T C, with the new ones
         for p in range(k + 1):
             for q in range(k):
                 at = ab + p * k + q
                 s = _bt_c(cells, cell, d, k, p, q)
-                bandits[at, bandit] = bandits[at, bandit] + (zr[p] * zr[q] - s)
+                bandits[bandit, at] = bandits[bandit, at] + (zr[p] * zr[q] - s)
         # A0inv = A0^-1 in closed form (_sym_inverse), then beta = A0^-1 b0
         if k == 1:
-            bandits[0, bandit] = 1.0 / bandits[ab, bandit]
+            bandits[bandit, 0] = 1.0 / bandits[bandit, ab]
         else:
-            a_, d_ = bandits[ab, bandit], bandits[ab + 3, bandit]
-            b_ = 0.5 * (bandits[ab + 1, bandit] + bandits[ab + 2, bandit])
+            a_, d_ = bandits[bandit, ab], bandits[bandit, ab + 3]
+            b_ = 0.5 * (bandits[bandit, ab + 1] + bandits[bandit, ab + 2])
             det = a_ * d_ - b_ * b_
-            bandits[0, bandit] = d_ / det
-            bandits[1, bandit] = -b_ / det
-            bandits[2, bandit] = bandits[1, bandit]
-            bandits[3, bandit] = a_ / det
+            bandits[bandit, 0] = d_ / det
+            bandits[bandit, 1] = -b_ / det
+            bandits[bandit, 2] = bandits[bandit, 1]
+            bandits[bandit, 3] = a_ / det
         b0 = ab + k * k
         for p in range(k):
             s = 0.0
             for q in range(k):
-                s += bandits[p * k + q, bandit] * bandits[b0 + q, bandit]
-            bandits[k * k + p, bandit] = s
+                s += bandits[bandit, p * k + q] * bandits[bandit, b0 + q]
+            bandits[bandit, k * k + p] = s
 
 
 def warm_up() -> None:
@@ -172,8 +176,8 @@ def warm_up() -> None:
 
 def _tiny_calls() -> None:
     d, k = 2, 2
-    cells = np.zeros((d * (d + k + 1) + d * (k + 1), 1))
-    bandits = np.zeros((2 * k * k + 2 * k, 1))
+    cells = np.zeros((1, d * (d + k + 1) + d * (k + 1)))
+    bandits = np.zeros((1, 2 * k * k + 2 * k))
     one = np.zeros(1, dtype=np.int64)
     contexts, z = np.ones((1, 1, 1)), np.ones((1, k))
     scores(cells, bandits, one, contexts, z, d, k, True, 1.0, np.empty((1, 1)))

@@ -109,9 +109,17 @@ class FeatureMajorHybridLanes(ArgmaxLanes):
         self._first_bandit = self.rr * S  # + subtask: a lane's bandit
         LT = R * S
         self._scored = d * (d + k + 1)  # the rows of [Ainv | C | Ab], all that scores reads
-        self._cells = np.zeros((self._scored + d * (k + 1), LT, n))
-        self._cell_rows = self._cells.reshape(len(self._cells), LT * n)  # the kernels' view
-        self._bandits = np.zeros((2 * k * k + 2 * k, LT))
+        rows, bandit_rows = self._scored + d * (k + 1), 2 * k * k + 2 * k
+        if self.kernels is not None:
+            # stored cell-major for the kernels' scalar loops (hybrid_kernel's docstring);
+            # _cells and _bandits are the same feature-major views over that memory
+            self._cell_major = np.zeros((LT * n, rows))
+            self._bandit_major = np.zeros((LT, bandit_rows))
+            self._cells = self._cell_major.T.reshape(rows, LT, n)
+            self._bandits = self._bandit_major.T
+        else:
+            self._cells = np.zeros((rows, LT, n))
+            self._bandits = np.zeros((bandit_rows, LT))
         M, Bb = self._cell_blocks(self._cells)
         self.Ainv, self.C, self.Ab = M[:, :d], M[:, d : d + k], M[:, d + k]
         self.B, self.b = Bb[:, :k], Bb[:, k]
@@ -156,7 +164,7 @@ class FeatureMajorHybridLanes(ArgmaxLanes):
         if self.kernels is not None:
             out = np.empty(np.shape(contexts)[:2])
             self.kernels.scores(
-                self._cell_rows, self._bandits, lt, *self._kernel_inputs(contexts, z),
+                self._cell_major, self._bandit_major, lt, *self._kernel_inputs(contexts, z),
                 d, k, bool(self.intercept), float(self.alpha), out,
             )  # fmt: skip
             return out
@@ -182,7 +190,7 @@ class FeatureMajorHybridLanes(ArgmaxLanes):
         lt = self._first_bandit + subtasks
         if self.kernels is not None:
             self.kernels.update(
-                self._cell_rows, self._bandits, lt, *self._kernel_inputs(contexts, z),
+                self._cell_major, self._bandit_major, lt, *self._kernel_inputs(contexts, z),
                 np.asarray(actors, dtype=np.int64), np.asarray(rewards, dtype=float),
                 d, k, bool(self.intercept),
             )  # fmt: skip
