@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import optimize, special
+from scipy import special
 
 # Mass of the scale's distribution left out on each side of the outer window.
 _TAIL = 1e-18
@@ -178,4 +178,8 @@ def quantile(level: float, k: int, df: float) -> float:
     top = 8.0
     while gap(top) < 0:
         top *= 2
+    # imported here: the figure workers import this module (through the statistics)
+    # but never solve for a quantile, and scipy.optimize costs them 0.2 s of CPU at start
+    from scipy import optimize
+
     return float(optimize.brentq(gap, 0.0, top, xtol=1e-300, rtol=1e-14, maxiter=200))

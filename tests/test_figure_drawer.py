@@ -102,6 +102,21 @@ def test_planning_and_reporting_import_no_matplotlib():
     assert done.returncode == 0, done.stderr
 
 
+def test_the_figure_workers_import_no_solver_and_no_scipy_stats():
+    # what the figure server preloads (its imports compete with a study's workers for
+    # the cores): none of it solves for a Tukey quantile or runs a scipy.stats test
+    code = (
+        "import importlib, sys\n"
+        "from analysis.figure_files import _PRELOAD\n"
+        "for module in _PRELOAD[1:]:\n"
+        "    importlib.import_module(module)\n"
+        "heavy = [m for m in ('scipy.optimize', 'scipy.stats') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
 def _series(codes, categories):
     return pd.Series(pd.Categorical.from_codes(np.asarray(codes), categories=categories))
 
