@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_decide_kernel import oracle_digest
 from test_hybrid_lanes import _setting, _steps
 
 from policies.hybrid_lanes import FeatureMajorHybridLanes as HYBRID
@@ -53,6 +54,17 @@ KERNELS = [
         """,
         repr(_steps(HYBRID(_setting(3, 2, 4), 2, 1.0, True, use_kernel=False), 2, 4, 0, 20)),
         id="hybrid",
+    ),
+    pytest.param(
+        "decide_kernel",
+        """
+        import sys
+        sys.path.insert(0, "tests")
+        from test_decide_kernel import oracle_digest
+        print(oracle_digest(True))
+        """,
+        oracle_digest(False),
+        id="decide",
     ),
     pytest.param(
         "ledger_text_kernel",
