@@ -147,7 +147,9 @@ def _tiny_calls() -> None:
     ints, floats = np.zeros((3, E, R), dtype=np.int64), np.zeros((5, E, R))
     actors, ones = np.zeros(R, dtype=np.int64), np.ones(R)
     prepare(proficiency, types[0], base[0], cost[0], mask, True, prof, rewards, ints, floats, 0)
-    record(actors, ones, True, mask, True, types[0], noise[0], True, prof, rewards, proficiency,
-           0.1, 1.0, True, ints, floats, 0)  # fmt: skip
+    # actors in a strided view too, as some lanes answer (a column of their table)
+    for chosen in (actors, np.zeros((2, 2), dtype=np.int64)[:, 0]):
+        record(chosen, ones, True, mask, True, types[0], noise[0], True, prof, rewards,
+               proficiency, 0.1, 1.0, True, ints, floats, 0)  # fmt: skip
     oracle_pass(proficiency, types, base, cost, noise, True, 0.1, 1.0, True, prof, rewards,
                 ones, ints, floats, 0)  # fmt: skip
