@@ -46,6 +46,7 @@ from analysis.contract import (
     WAIT_HOURS,
 )
 from analysis.load import DIGEST_COLUMNS, read_sweep_index, tidy, unify_categories
+from analysis.runs import _INTS, compiled_kernels
 from analysis.stats import event_moments, per_run, regret_curves
 
 #: rows of whole runs analysed at a time (about 90 MB of analysis columns)
@@ -89,9 +90,10 @@ def bin_width(hours: float, bins: int = TIME_BINS) -> float:
 
 
 def _codes(column: pd.Series) -> tuple[np.ndarray, list[str]]:
-    """Integer codes and their labels of a category (or any) column."""
+    """Integer codes (of the narrowest type) and their labels of a category (or any)
+    column."""
     if isinstance(column.dtype, pd.CategoricalDtype):
-        return column.cat.codes.to_numpy().astype(np.int64), [str(c) for c in column.cat.categories]
+        return column.array.codes, [str(c) for c in column.cat.categories]
     labels, codes = np.unique(column.astype(str).to_numpy(), return_inverse=True)
     return codes.astype(np.int64), [str(c) for c in labels]
 
@@ -99,13 +101,75 @@ def _codes(column: pd.Series) -> tuple[np.ndarray, list[str]]:
 def _count_by(key: np.ndarray, shape: tuple[int, ...], sums: dict[str, np.ndarray]) -> tuple:
     """Rows and weighted sums per cell of ``shape`` (``key``: each row's flat cell index,
     C order): one ``np.bincount`` per sum instead of a pandas group-by (several times
-    faster here); only the cells that have rows, in the order of their flat index."""
+    faster here)."""
     total = math.prod(shape)
-    n = np.bincount(key, minlength=total)
+    n = np.bincount(key, minlength=total).reshape(shape)
+    return n, {k: np.bincount(key, weights=v, minlength=total) for k, v in sums.items()}
+
+
+def _present(n: np.ndarray, sums: dict[str, np.ndarray]) -> tuple:
+    """The cells of ``n`` that have rows, in the order of their flat index: their
+    indices along each axis, their rows and their ``sums``."""
     present = np.flatnonzero(n)
-    parts = np.unravel_index(present, shape)
-    out = {k: np.bincount(key, weights=v, minlength=total)[present] for k, v in sums.items()}
-    return parts, n[present], out
+    parts = np.unravel_index(present, n.shape)
+    return parts, n.reshape(-1)[present], {k: v.reshape(-1)[present] for k, v in sums.items()}
+
+
+@dataclass(frozen=True)
+class _Keys:
+    """A group's rows as integers: policy and actor codes (``actor`` None without the
+    column), run numbers from ``first``, and the numbers of each."""
+
+    policy: np.ndarray
+    policies: int
+    run: np.ndarray
+    first: int
+    runs: int
+    actor: np.ndarray | None
+    actors: int
+
+
+def _numpy_counts(keys: _Keys, hours: np.ndarray, width: float, sums: dict) -> tuple:
+    """``_compiled_counts``' tables by ``np.bincount``, one call per table and sum."""
+    binned = (hours // width).astype(np.int64)
+    bins = int(binned.max()) + 1
+    # flat cell indices built once and extended: (policy, run), then (policy, run, bin)
+    by_run = keys.policy.astype(np.int64) * keys.runs + keys.run - keys.first
+    n, totals = _count_by(by_run * bins + binned, (keys.policies, keys.runs, bins), sums)
+    if keys.actor is None:
+        return n, totals, None, None
+    actor, actors = keys.actor.astype(np.int64), keys.actors
+    key = (keys.policy.astype(np.int64) * bins + binned) * actors + actor
+    actor_n, _ = _count_by(key, (keys.policies, bins, actors), {})
+    run_n, _ = _count_by(by_run * actors + actor, (keys.policies, keys.runs, actors), {})
+    return n, totals, actor_n, run_n
+
+
+def _compiled_counts(keys: _Keys, hours: np.ndarray, width: float, sums: dict) -> tuple | None:
+    """Rows and ``sums`` per (policy, run, bin), rows per (policy, bin, actor) and per
+    (policy, run, actor), as dense arrays, in one pass of the compiled kernel (the same
+    additions in the same order as ``np.bincount``); None where Numba or the columns'
+    types do not allow it."""
+    kernels = compiled_kernels()
+    if kernels is None or hours.dtype != np.float64 or keys.run.dtype not in _INTS or not sums:
+        return None
+    binned = np.empty(len(hours), dtype=np.int64)
+    bins = kernels.time_bins(hours, width, binned) + 1
+    if bins <= 0:
+        return None
+    actors = keys.actors if keys.actor is not None else 0
+    n = np.zeros((keys.policies, keys.runs, bins), dtype=np.int64)
+    totals = np.zeros((len(sums), *n.shape))
+    actor_n = np.zeros((keys.policies, bins, actors), dtype=np.int64)
+    run_n = np.zeros((keys.policies, keys.runs, actors), dtype=np.int64)
+    actor = keys.actor if keys.actor is not None else np.zeros(0, dtype=np.int8)
+    weights = tuple(sums.values())
+    args = (keys.policy, keys.run, keys.first, binned, actor, weights, n, totals, actor_n, run_n)
+    if not kernels.outcome_table(*args):
+        return None
+    if keys.actor is None:
+        actor_n = run_n = None
+    return n, dict(zip(sums, totals, strict=True)), actor_n, run_n
 
 
 def _outcomes(group: pd.DataFrame, width: float) -> dict[str, pd.DataFrame]:
@@ -114,32 +178,27 @@ def _outcomes(group: pd.DataFrame, width: float) -> dict[str, pd.DataFrame]:
     if HOURS not in group.columns:
         return out
     policy, policies = _codes(group[POLICY])
+    actor, actors = _codes(group[ACTOR]) if ACTOR in group.columns else (None, [])
     run = group[RUN].to_numpy()
     first = int(run.min())
-    runs = int(run.max()) - first + 1
-    binned = (group[HOURS].to_numpy() // width).astype(np.int64)
-    bins = int(binned.max()) + 1
-    # flat cell indices built once and extended: (policy, run), then (policy, run, bin)
-    by_run = policy * runs + run - first
-    by_bin = by_run * bins + binned
+    keys = _Keys(policy, len(policies), run, first, int(run.max()) - first + 1, actor, len(actors))
     sums = {c: group[c].to_numpy(dtype=float) for c in (REWARD, COST, ASLEEP, REGRET) if c in group}
-    (p, r, b), n, totals = _count_by(by_bin, (len(policies), runs, bins), sums)
+    hours = group[HOURS].to_numpy()
+    counted = _compiled_counts(keys, hours, width, sums)
+    n, totals, actor_n, run_n = counted or _numpy_counts(keys, hours, width, sums)
     names = np.array(policies, dtype=object)
+    (p, r, b), n, totals = _present(n, totals)
     out["bins"] = pd.DataFrame(
         {POLICY: names[p], RUN: (r + first).astype(np.int32), "bin": b.astype(np.int32), "n": n}
         | totals
     )
-    if ACTOR in group.columns:
-        actor, actors = _codes(group[ACTOR])
+    if actor is not None:
         who = np.array(actors, dtype=object)
-        key = (policy * bins + binned) * len(actors) + actor
-        (p, b, a), n, _ = _count_by(key, (len(policies), bins, len(actors)), {})
+        (p, b, a), n, _ = _present(actor_n, {})
         out["actors"] = pd.DataFrame(
             {POLICY: names[p], "bin": b.astype(np.int32), ACTOR: who[a], "n": n}
         )
-        (p, r, a), n, _ = _count_by(
-            by_run * len(actors) + actor, (len(policies), runs, len(actors)), {}
-        )
+        (p, r, a), n, _ = _present(run_n, {})
         out["actor_runs"] = pd.DataFrame(
             {POLICY: names[p], RUN: (r + first).astype(np.int32), ACTOR: who[a], "n": n}
         )
@@ -148,7 +207,9 @@ def _outcomes(group: pd.DataFrame, width: float) -> dict[str, pd.DataFrame]:
         for c in (WAIT_HOURS, HELP_HOURS, DELAY_HOURS):
             if c in group.columns:
                 task[c] = group[c].to_numpy(dtype=float)
-        (p, r), n, totals = _count_by(by_run, (len(policies), runs), task)
+        by_run = policy.astype(np.int64) * keys.runs + run - first
+        n, totals = _count_by(by_run, (len(policies), keys.runs), task)
+        (p, r), n, totals = _present(n, totals)
         out["tasks"] = pd.DataFrame(
             {POLICY: names[p], RUN: (r + first).astype(np.int32), "events": n} | totals
         )
@@ -198,8 +259,9 @@ def digest_groups(groups: Iterable[pd.DataFrame]) -> StudyDigest:
             if moments is None:
                 moments, first_group = _moments(first_group), None
             moments = _combine(moments, _moments(group))
-        order += [p for p in map(str, pd.unique(group[POLICY])) if p not in order]
         tables.append(per_run(group))
+        # per_run's policies are a category in the group's order of appearance
+        order += [p for p in tables[-1][POLICY].cat.categories if p not in order]
         if not math.isnan(width):
             outcomes.append(_outcomes(group, width))
     if first_run is None:

@@ -14,9 +14,11 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from test_hybrid_lanes import _setting, _steps
 
+from analysis.runs import per_run
 from policies.hybrid_lanes import FeatureMajorHybridLanes as HYBRID
 from policies.klucb import kl_upper_bounds
 
@@ -27,6 +29,15 @@ pytestmark = [
 ]
 
 P, V = [0.25, 0.75, 0.0], [0.0, 1.0, 2.0]
+
+
+def digest_ledger() -> pd.DataFrame:
+    """A tiny ledger whose regret sums need Kahan's compensation to come out as pandas'."""
+    frame = {"run": [0, 0, 0, 0], "event": [0, 0, 1, 2], "regret": [1e16, 0.5, 1.0, 1.0]}
+    frame = pd.DataFrame(frame).astype({"run": "int32", "event": "int32"})
+    return frame.assign(policy=pd.Categorical(["a", "b", "a", "a"]))
+
+
 #: (kernel module, code that needs it and prints a result, that result by the numpy code)
 KERNELS = [
     pytest.param(
@@ -66,6 +77,19 @@ KERNELS = [
         """,
         repr(b"0.1\n2.5e-07\n-3\n0.1\n"),
         id="ledger_text",
+    ),
+    pytest.param(
+        "digest_kernel",
+        """
+        import sys
+        sys.path.insert(0, "tests")
+        from analysis import runs
+        from test_compiled import digest_ledger
+        assert runs.compiled_kernels() is not None
+        print(repr(runs.per_run(digest_ledger())["regret_sum"].tolist()))
+        """,
+        repr(per_run(digest_ledger(), use_kernel=False)["regret_sum"].tolist()),
+        id="digest",
     ),
 ]
 
