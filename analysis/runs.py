@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from types import ModuleType
 
 import numpy as np
@@ -24,10 +25,20 @@ _INTS = (np.dtype(np.int32), np.dtype(np.int64))
 _FLOAT = np.dtype(np.float64)
 
 
-@functools.cache
 def compiled_kernels() -> ModuleType | None:
-    """:mod:`analysis.digest_kernel`, or None where Numba is not installed or fails
-    (:func:`policies.compiled.load`)."""
+    """:mod:`analysis.digest_kernel` where Numba already runs in this process, else None
+    (and None where Numba is not installed or fails: :func:`policies.compiled.load`).
+
+    Starting Numba costs a process about 1 s of CPU, which these kernels repay only
+    from about 7 million ledger rows (0.17 us a row). A study's main process has
+    started it for the simulator's kernels before its digest, and loading these then
+    takes about 0.07 s; ``analyze`` of a ledger file keeps the pandas code, unless
+    something in the process imported Numba first."""
+    return _load_kernels() if "numba" in sys.modules else None
+
+
+@functools.cache
+def _load_kernels() -> ModuleType | None:
     return compiled.load("analysis.digest_kernel", "the ledger's group-by sums are made")
 
 

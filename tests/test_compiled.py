@@ -83,7 +83,9 @@ KERNELS = [
         """
         import sys
         sys.path.insert(0, "tests")
+        from mission import ledger_text
         from analysis import runs
+        ledger_text.compiled_kernels()  # Numba running, as in a study's main process
         from test_compiled import digest_ledger
         assert runs.compiled_kernels() is not None
         print(repr(runs.per_run(digest_ledger())["regret_sum"].tolist()))

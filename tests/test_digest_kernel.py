@@ -7,6 +7,9 @@ and where a value is not finite, or Numba is missing or broken, the pandas code 
 from __future__ import annotations
 
 import importlib.util
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -22,14 +25,17 @@ pytestmark = pytest.mark.skipif(
     importlib.util.find_spec("numba") is None, reason="Numba is not installed"
 )
 
+ROOT = Path(__file__).resolve().parents[1]
 POLICIES = ("random", "informed_static", "linucb_hybrid", "klempucb")
 TABLES = ("runs", "curves", "first_run", "bins", "actors", "actor_runs", "tasks")
 
 
 @pytest.fixture
 def kernels():
-    loaded = runs.compiled_kernels()
-    assert loaded is not None
+    """The kernels, loaded as a study's main process has them: Numba running (the
+    digest uses them only then, ``runs.compiled_kernels``)."""
+    loaded = runs._load_kernels()
+    assert loaded is not None and runs.compiled_kernels() is loaded
     return loaded
 
 
@@ -219,7 +225,7 @@ def _digests_agree(a: digest.StudyDigest, b: digest.StudyDigest) -> None:
 
 
 @pytest.mark.slow
-def test_a_real_studys_digest_is_the_pandas_codes_without_numba(tmp_path, monkeypatch):
+def test_a_real_studys_digest_is_the_pandas_codes_without_numba(kernels, tmp_path, monkeypatch):
     scenario = small_scenario(policies=[{"name": p} for p in POLICIES], runs=12)
     kept = run_study(scenario, tmp_path, jobs=1, keep=DIGEST_COLUMNS).take_kept()
     frame = frame_from_columns(kept)
@@ -228,16 +234,16 @@ def test_a_real_studys_digest_is_the_pandas_codes_without_numba(tmp_path, monkey
     with_kernel = digest_frame(frame)
     _digests_agree(read_digest(tmp_path), with_kernel)
     hide_numba(monkeypatch)
-    runs.compiled_kernels.cache_clear()
+    runs._load_kernels.cache_clear()
     try:
         assert runs.compiled_kernels() is None
         _digests_agree(digest_frame(frame), with_kernel)
         _digests_agree(read_digest(tmp_path), with_kernel)
     finally:
-        runs.compiled_kernels.cache_clear()
+        runs._load_kernels.cache_clear()
 
 
-def test_a_kernel_that_fails_to_load_falls_back_with_a_warning(monkeypatch):
+def test_a_kernel_that_fails_to_load_falls_back_with_a_warning(kernels, monkeypatch):
     from analysis import digest_kernel
 
     def broken() -> None:
@@ -245,7 +251,7 @@ def test_a_kernel_that_fails_to_load_falls_back_with_a_warning(monkeypatch):
 
     ledger = random_ledger(7)
     monkeypatch.setattr(digest_kernel, "warm_up", broken)
-    runs.compiled_kernels.cache_clear()
+    runs._load_kernels.cache_clear()
     try:
         with pytest.warns(RuntimeWarning, match="without its compiled kernel.*cannot load"):
             table = runs.per_run(ledger)
@@ -254,4 +260,22 @@ def test_a_kernel_that_fails_to_load_falls_back_with_a_warning(monkeypatch):
             table, runs.per_run(ledger, use_kernel=False), check_exact=True
         )
     finally:
-        runs.compiled_kernels.cache_clear()
+        runs._load_kernels.cache_clear()
+
+
+def test_a_process_without_numba_running_keeps_the_pandas_code():
+    # starting Numba (~1 s of CPU) would cost `analyze` of a small ledger more than
+    # the kernels save; a study's main process has it running already
+    code = """
+import sys
+sys.path.insert(0, "tests")
+from analysis import runs
+from analysis_fixtures import make_ledger
+runs.per_run(make_ledger())
+print(runs.compiled_kernels(), "numba" in sys.modules)
+"""
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["None", "False"]
