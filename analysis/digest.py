@@ -153,7 +153,7 @@ def _compiled_counts(keys: _Keys, hours: np.ndarray, width: float, sums: dict) -
     kernels = compiled_kernels()
     if kernels is None or hours.dtype != np.float64 or keys.run.dtype not in _INTS or not sums:
         return None
-    binned = np.empty(len(hours), dtype=np.int64)
+    binned = np.empty(len(hours), dtype=np.int32)
     bins = kernels.time_bins(hours, width, binned) + 1
     if bins <= 0:
         return None

@@ -150,7 +150,7 @@ def _time_bins(hours, width, out):
         # numpy's float // is CPython's float floor division (fmod, then snap to the
         # nearest integer), the algorithm Numba compiles for //
         b = hours[i] // width
-        if not (b >= 0.0 and b < 9007199254740992.0):
+        if not (b >= 0.0 and b < 2147483647.0):  # an int32 bin, as out holds
             return -1
         k = int(b)
         out[i] = k
@@ -224,8 +224,8 @@ def event_table(cell, cum, regret, hours, n, means, spreads) -> bool:
 
 
 def time_bins(hours: np.ndarray, width: float, out: np.ndarray) -> int:
-    """``(hours // width).astype(np.int64)`` into ``out``; the largest bin, or -1 where
-    an hour is not a number or its bin is negative or past 2**53."""
+    """``(hours // width).astype(np.int64)`` into ``out`` (int32); the largest bin, or -1
+    where an hour is not a number or its bin is negative or past 2**31 - 2."""
     return _time_bins(_frozen(hours), width, out)
 
 
@@ -255,7 +255,7 @@ def warm_up() -> None:
 
 
 def _tiny_calls() -> None:
-    cell = np.zeros(1, dtype=np.int64)
+    cell = np.zeros(1, dtype=np.int32)
     lut = np.zeros(1, dtype=np.int64)
     # the ledger's types (analysis.contract.INT_DTYPES); others compile on first use
     key, code = np.zeros(1, dtype=np.int32), np.zeros(1, dtype=np.int8)
@@ -267,7 +267,10 @@ def _tiny_calls() -> None:
         run_table(cell, key, one, reward, asleep, n, np.zeros((2, 1)), n.copy(), n.copy())
     for hours in (one, none):
         event_table(cell, one, one, hours, n, np.zeros((3, 1)), np.zeros((2, 1)))
-    time_bins(one, 1.0, cell)
+    binned = key.copy()
+    time_bins(one, 1.0, binned)
     counts = np.zeros((1, 1, 1), dtype=np.int64)
     sums = np.zeros((4, 1, 1, 1))
-    outcome_table(code, key, 0, cell, code, (one,) * 4, counts, sums, counts.copy(), counts.copy())
+    outcome_table(
+        code, key, 0, binned, code, (one,) * 4, counts, sums, counts.copy(), counts.copy()
+    )

@@ -87,9 +87,9 @@ def dense_cells(
     lut = np.full(len(names), -1, dtype=np.int64)
     lut[seen] = np.arange(len(seen))
     low, width = int(values.min()), int(values.max()) - int(values.min()) + 1
-    if len(order) * width > 4 * len(values) + 4096:
+    if len(order) * width > min(4 * len(values) + 4096, 2**31 - 1):
         return None
-    cells = np.empty(len(values), dtype=np.int64)
+    cells = np.empty(len(values), dtype=np.int32)
     if not kernels.cells(column.array.codes, lut, values, low, width, cells):
         return None
     return cells, np.zeros(len(order) * width, dtype=np.int64), order, low, width

@@ -203,16 +203,16 @@ def test_time_bins_are_numpys_floor_division(kernels):
             rng.uniform(0, 1e4, 10_000),
             np.arange(2_000) * width,
             np.nextafter(np.arange(1, 2_000) * width, 0.0),
-            np.array([0.0, -0.0, 5e-324, 1e14]),
+            np.array([0.0, -0.0, 5e-324, 2e8]),
         ]
     )
-    out = np.empty(len(hours), dtype=np.int64)
+    out = np.empty(len(hours), dtype=np.int32)
     top = kernels.time_bins(hours, width, out)
     expected = (hours // width).astype(np.int64)
     assert np.array_equal(out, expected) and top == expected.max()
     assert kernels.time_bins(np.array([1.0, np.nan]), width, out[:2]) == -1
     assert kernels.time_bins(np.array([1.0, -0.5]), width, out[:2]) == -1
-    assert kernels.time_bins(np.array([1.0, 1e15]), width, out[:2]) == -1  # past 2**53
+    assert kernels.time_bins(np.array([1.0, 1e15]), width, out[:2]) == -1  # past 2**31
 
 
 def _digests_agree(a: digest.StudyDigest, b: digest.StudyDigest) -> None:
