@@ -22,7 +22,9 @@ reassociates no floating-point sum without ``fastmath``, which these kernels lea
 tests/test_digest_kernel.py checks the bits against the pandas code.
 
 Numba is optional: importing this module fails where it is not installed, and the
-digest runs its pandas code (:func:`analysis.runs.compiled_kernels`).
+digest runs its pandas code. The kernels are used only where Numba runs already (a
+study's main process, for the simulator's kernels): starting it for them alone would
+cost more than they save below ~7 million rows (:func:`analysis.runs.compiled_kernels`).
 """
 
 from __future__ import annotations

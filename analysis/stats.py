@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 import pandas as pd
@@ -84,7 +85,9 @@ def event_moments(ledger: pd.DataFrame, spread: str, use_kernel: bool = True) ->
     return grouped.agg(**agg).reset_index()
 
 
-def _compiled_moments(ledger: pd.DataFrame, spread: str, kernels) -> pd.DataFrame | None:
+def _compiled_moments(
+    ledger: pd.DataFrame, spread: str, kernels: ModuleType
+) -> pd.DataFrame | None:
     """``event_moments`` by the compiled kernel, or None where the columns do not allow it."""
     floats = [CUM_REGRET, REGRET] + ([HOURS] if HOURS in ledger.columns else [])
     if spread not in ("std", "var") or any(ledger[c].dtype != _FLOAT for c in floats):
