@@ -227,6 +227,18 @@ class Baseline:
         shutil.rmtree(self.path.parent, ignore_errors=True)
 
 
+def _byte_compiled(tree: Path) -> None:
+    """Write the bytecode of ``tree``'s packages, as ``pip install`` does for a user.
+
+    Without it a side whose tree was never imported with bytecode writing on (a fresh
+    worktree, or PYTHONDONTWRITEBYTECODE=1 in the environment) compiles its modules
+    from source in every process of every study: about 0.2 s of CPU each, which would
+    count against that side alone.
+    """
+    packages = [str(tree / p) for p in ("mission", "analysis", "policies") if (tree / p).is_dir()]
+    subprocess.run([sys.executable, "-m", "compileall", "-q", *packages], check=True)
+
+
 def _med(values: list[float]) -> float:
     return statistics.median(values)
 
@@ -251,6 +263,8 @@ def main() -> None:
 
     with Baseline(args.baseline) if args.baseline else _NoBaseline() as old:
         sides = {"new": ROOT} if old is None else {"old": old, "new": ROOT}
+        for tree in sides.values():
+            _byte_compiled(tree)
         head = subprocess.run(
             ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
         ).stdout.strip()
