@@ -1,11 +1,12 @@
 """Numba where it is installed: how this project compiles a kernel, loads it and falls back.
 
-Two hot paths have a compiled kernel beside their numpy code, which stays as the
-fallback and the reference (the same bits, tested): KL-UCB's solver
-(:mod:`policies.klucb_kernel`) and the ledger text (:mod:`mission.ledger_text_kernel`).
-Both go through here, so both handle the same faults the same way
-(docs/reliability.md): no Numba, no writable cache place, a damaged cache, a broken
-install. This module sits in ``policies`` because that package imports nothing of
+Each hot path with a compiled kernel keeps its numpy code beside it as the fallback
+and the reference (the same bits, tested): KL-UCB's solver (:mod:`policies.klucb_kernel`),
+hybrid LinUCB's lane step (:mod:`policies.hybrid_kernel`), the engine's decision step
+(:mod:`mission.engine.decide_kernel`), the ledger text (:mod:`mission.ledger_text_kernel`)
+and the study digest's sums (:mod:`analysis.digest_kernel`). All go through here, so all
+handle the same faults the same way (docs/reliability.md): no Numba, no writable cache
+place, a damaged cache, a broken install. This module sits in ``policies`` because that package imports nothing of
 the others, so the simulator's modules may import it too.
 """
 
