@@ -65,6 +65,11 @@ for actors, policy in cases:
         prepare_process([policy])
     except ImportError:  # a tree from before the hook
         pass
+    try:  # and the engine's own decision kernel, as a study's worker loads it
+        from mission.engine.kernel import compiled_kernels
+        compiled_kernels()
+    except ImportError:  # a tree from before that kernel
+        pass
     started = time.process_time()
     rows = sum(r.n_rows for r in run_block(scenario, list(range(runs)), model))
     rates.append(rows / (time.process_time() - started))
