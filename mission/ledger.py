@@ -260,11 +260,12 @@ _FILE_MODE = 0o666 & ~_umask()  # what open() would give; mkstemp alone makes fi
 
 
 @contextlib.contextmanager
-def _atomic_file(path: Path) -> Iterator[IO[bytes]]:
+def _atomic_file(path: Path, durable: bool = True) -> Iterator[IO[bytes]]:
     """A binary file that appears under ``path`` whole, or not at all.
 
-    Written to a temporary file beside ``path``, flushed to disk, then renamed
-    over it; on any error the temporary file is removed and ``path`` is untouched.
+    Written to a temporary file beside ``path``, flushed to disk (``durable``; without,
+    left to the kernel's writeback), then renamed over it; on any error the temporary
+    file is removed and ``path`` is untouched.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -273,7 +274,8 @@ def _atomic_file(path: Path) -> Iterator[IO[bytes]]:
         with os.fdopen(fd, "wb") as fh:
             yield fh
             fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                os.fsync(fh.fileno())
         os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, path)
     except BaseException:
@@ -281,9 +283,14 @@ def _atomic_file(path: Path) -> Iterator[IO[bytes]]:
         raise
 
 
-def atomic_write(path: Path, data: bytes | str) -> None:
-    """Write ``path`` so that it either has the new content whole or is untouched."""
-    with _atomic_file(path) as fh:
+def atomic_write(path: Path, data: bytes | str, durable: bool = True) -> None:
+    """Write ``path`` so that it either has the new content whole or is untouched.
+
+    ``durable=False``: no fsync. Whole or untouched still holds for a killed process;
+    after a power loss or an OS crash the file may be missing, empty or cut short, so
+    it is only for files checked before use (a run's part and its checksum).
+    """
+    with _atomic_file(path, durable) as fh:
         fh.write(data.encode() if isinstance(data, str) else data)
 
 

@@ -123,6 +123,27 @@ def test_resume_reruns_the_kept_parts_that_fail_verification(reference, tmp_path
     assert filecmp.cmp(out / "ledger.csv", reference, shallow=False)
 
 
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="names an fd through /proc")
+def test_a_runs_part_is_left_to_writeback_and_the_ledger_is_fsynced(tmp_path, monkeypatch):
+    # a part needs no fsync: resume trusts it only once its checksum verifies (a part
+    # a power loss emptied or cut short is rerun, as above); what is trusted without a
+    # check (the joined ledger, its record, the header of the parts) is fsynced
+    synced: list[str] = []
+    real = ledger.os.fsync
+
+    def fsync(fd: int) -> None:
+        synced.append(Path(ledger.os.readlink(f"/proc/self/fd/{fd}")).name)
+        real(fd)
+
+    monkeypatch.setattr(ledger.os, "fsync", fsync)
+    out = tmp_path / "out"
+    assert run_study(small_scenario(runs=3), out, jobs=1).ok
+    assert not [name for name in synced if name.startswith(".run-")], synced
+    assert any(name.startswith(".ledger.csv.") for name in synced), synced
+    assert any(name.startswith(".ledger.record.json.") for name in synced), synced
+    assert any(name.startswith(".header.csv.") for name in synced), synced
+
+
 def test_a_part_from_another_study_is_not_joined(reference, tmp_path):
     """A part with a valid name copied from a study with another seed does not verify."""
     out = tmp_path / "out"
@@ -286,11 +307,11 @@ def test_a_full_disk_while_writing_parts_stops_the_study(reference, tmp_path, mo
     real = ledger.atomic_write
     refused: list[str] = []
 
-    def fills_up(path, data):
+    def fills_up(path, data, **options):
         if Path(path).name.startswith("run-000002-"):
             refused.append(Path(path).name)
             raise OSError(errno.ENOSPC, "No space left on device")
-        return real(path, data)
+        return real(path, data, **options)
 
     monkeypatch.setattr(ledger, "atomic_write", fills_up)
     assert main([str(scenario), "--out", str(out), "--jobs", "1", "--no-figures"]) == 1

@@ -187,11 +187,14 @@ def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResul
         lines = result.completions.encode()
         check = part_digest(fingerprint, result.cell, result.run, COMPLETIONS_HEADER, lines)
         done = completion_part_name(result.run, lines.count(b"\n"), check)
-        ledger.atomic_write(parts / done, lines)
+        ledger.atomic_write(parts / done, lines, durable=False)
     data = result.csv if isinstance(result.csv, bytes) else (result.csv or "").encode()
     digest = part_digest(fingerprint, result.cell, result.run, header, data)
     name = part_name(result.run, result.rows, digest, result.format)
-    ledger.atomic_write(parts / name, data)
+    # no fsync: resume trusts a part only once its checksum verifies, so a part the
+    # disk lost or cut short in a power loss is run again; the joined ledger is fsynced.
+    # Two workers waiting on each part's fsync spent more time there than formatting.
+    ledger.atomic_write(parts / name, data, durable=False)
     return dataclasses.replace(
         result,
         csv=None,
