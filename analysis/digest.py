@@ -46,7 +46,7 @@ from analysis.contract import (
     WAIT_HOURS,
 )
 from analysis.load import DIGEST_COLUMNS, read_sweep_index, tidy, unify_categories
-from analysis.runs import _INTS, compiled_kernels
+from analysis.runs import KEY_DTYPES, compiled_kernels
 from analysis.stats import event_moments, per_run, regret_curves
 
 #: rows of whole runs analysed at a time (about 90 MB of analysis columns)
@@ -151,7 +151,7 @@ def _compiled_counts(keys: _Keys, hours: np.ndarray, width: float, sums: dict) -
     additions in the same order as ``np.bincount``); None where Numba or the columns'
     types do not allow it."""
     kernels = compiled_kernels()
-    if kernels is None or hours.dtype != np.float64 or keys.run.dtype not in _INTS or not sums:
+    if kernels is None or hours.dtype != np.float64 or keys.run.dtype not in KEY_DTYPES or not sums:
         return None
     binned = np.empty(len(hours), dtype=np.int32)
     bins = kernels.time_bins(hours, width, binned) + 1

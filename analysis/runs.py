@@ -21,7 +21,8 @@ from scipy import special
 from analysis.contract import ASLEEP, CUM_REGRET, EVENT, POLICY, REGRET, REWARD, RUN
 from policies import compiled
 
-_INTS = (np.dtype(np.int32), np.dtype(np.int64))
+#: the integer dtypes a group-by key may have for the compiled sums (digest_kernel's types)
+KEY_DTYPES = (np.dtype(np.int32), np.dtype(np.int64))
 _FLOAT = np.dtype(np.float64)
 
 
@@ -77,7 +78,7 @@ def dense_cells(
     values = ledger[key].to_numpy()
     if not len(ledger) or not isinstance(column.dtype, pd.CategoricalDtype) or column.cat.ordered:
         return None
-    if values.dtype not in _INTS:
+    if values.dtype not in KEY_DTYPES:
         return None
     names = [str(c) for c in column.cat.categories]
     seen = kernels.first_seen(column.array.codes, len(names))
@@ -107,7 +108,7 @@ def _compiled_per_run(ledger: pd.DataFrame, kernels: ModuleType) -> pd.DataFrame
     """``per_run`` by the compiled kernel, or None where the columns do not allow it."""
     has = {c: c in ledger.columns for c in (CUM_REGRET, REWARD, ASLEEP)}
     floats = [REGRET] + [c for c in (CUM_REGRET, REWARD) if has[c]]
-    if any(ledger[c].dtype != _FLOAT for c in floats) or ledger[EVENT].dtype not in _INTS:
+    if any(ledger[c].dtype != _FLOAT for c in floats) or ledger[EVENT].dtype not in KEY_DTYPES:
         return None
     if has[ASLEEP] and ledger[ASLEEP].dtype != np.dtype(bool):
         return None
