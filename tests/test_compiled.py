@@ -6,11 +6,14 @@ as errors: a fallback to the numpy code would fail the test, not pass it silentl
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import importlib.util
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -109,61 +112,119 @@ KERNELS = [
 
 
 def _python(code: str, env: dict[str, str]) -> subprocess.CompletedProcess:
+    # the cache's place comes from XDG_CACHE_HOME (policies/compiled.py), never from a
+    # NUMBA_CACHE_DIR of the shell that runs the tests
+    inherited = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     return subprocess.run(
         [sys.executable, "-W", "error::RuntimeWarning", "-c", textwrap.dedent(code)],
         cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT), **env},
+        env={**inherited, "PYTHONPATH": str(ROOT), **env},
         capture_output=True,
         text=True,
         timeout=300,
     )
 
 
-@pytest.mark.parametrize(("module", "code", "want"), KERNELS)
-def test_a_damaged_cache_is_rebuilt(tmp_path: Path, module: str, code: str, want: str) -> None:
-    env = {"NUMBA_CACHE_DIR": str(tmp_path)}
-    first = _python(code, env)
-    assert first.returncode == 0, first.stderr
-    assert first.stdout.strip() == want
-    files = [p for p in tmp_path.rglob("*") if p.suffix in (".nbi", ".nbc")]
-    assert any(module in p.name for p in files), "the kernels were not cached"
-    for path in files:  # a truncated write, or another Numba's files
-        path.write_bytes(b"\x80\x04 not a pickle")
+def _cache_files(home: Path) -> list[Path]:
+    return [p for p in (home / "mission-sim" / "numba").rglob("*") if p.suffix in (".nbi", ".nbc")]
+
+
+GARBAGE = b"\x80\x04 not a pickle"  # a truncated write, or another Numba's files
+
+IN_MEMORY = """
+import numba.core.caching as caching
+caching.CacheImpl._locator_classes = []  # what a read-only install and home leave
+"""
+
+
+@dataclass
+class Damaged:
+    found: list[Path]  # the first compile's cache files, overwritten with GARBAGE
+    again: subprocess.CompletedProcess  # the code run on them
+    rebuilt: list[Path]  # the kernel's cache files after that
+    reloaded: subprocess.CompletedProcess  # the code run once more
+
+
+def _damage_and_rerun(module: str, code: str, first_home: Path, home: Path) -> Damaged:
+    shutil.copytree(first_home, home)  # the first compile's folder stays intact for its test
+    found = _cache_files(home)
+    for path in found:
+        path.write_bytes(GARBAGE)
+    env = {"XDG_CACHE_HOME": str(home)}
     again = _python(code, env)
-    assert again.returncode == 0, again.stderr  # no warning: warnings are errors
-    assert again.stdout == first.stdout
-    assert _python(code, env).stdout == first.stdout  # and the rebuilt cache loads
+    rebuilt = [p for p in _cache_files(home) if module in p.name]
+    return Damaged(found, again, rebuilt, _python(code, env))
 
 
-@pytest.mark.parametrize(("module", "code", "want"), KERNELS)
-def test_no_writable_cache_place_compiles_in_memory(module: str, code: str, want: str) -> None:
-    done = _python(
-        textwrap.dedent("""
-            import numba.core.caching as caching
-            caching.CacheImpl._locator_classes = []  # what a read-only install and home leave
-        """)
-        + textwrap.dedent(code),
-        {},
-    )
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == want
+@pytest.fixture(scope="module")
+def compiled(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], cf.Future]:
+    """Every kernel's subprocesses, run two at a time, by (kernel module, case).
+
+    A fresh compile is most of these tests' time (seconds per kernel), and the test
+    process only waits for it: on both cores, the cases take half the wall time. Each
+    kernel is compiled afresh into an empty user cache folder once ("first"); that
+    folder is what two tests need (where the cache went; a cache to damage, in a copy).
+    """
+    pool = cf.ThreadPoolExecutor(max_workers=2)
+    cases: dict[tuple[str, str], cf.Future] = {}
+    for param in KERNELS:
+        module, code, _ = param.values
+        home = tmp_path_factory.mktemp(f"first-{module}")
+        cases[module, "first"] = pool.submit(_python, code, {"XDG_CACHE_HOME": str(home)})
+        cases[module, "first home"] = cf.Future()
+        cases[module, "first home"].set_result(home)
+    for param in KERNELS:
+        module, code, _ = param.values
+        memory_home = tmp_path_factory.mktemp(f"memory-{module}")
+        cases[module, "in memory"] = pool.submit(
+            lambda c=code, h=memory_home: (
+                h,
+                _python(IN_MEMORY + textwrap.dedent(c), {"XDG_CACHE_HOME": str(h)}),
+            )
+        )
+    for param in KERNELS:
+        module, code, _ = param.values
+        first, first_home = cases[module, "first"], cases[module, "first home"].result()
+        damaged_home = tmp_path_factory.mktemp(f"damaged-{module}") / "home"
+        cases[module, "damaged"] = pool.submit(
+            lambda m=module, c=code, f=first, h=first_home, d=damaged_home: (
+                f.result(),
+                _damage_and_rerun(m, c, h, d),
+            )
+        )
+    yield cases
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 @pytest.mark.parametrize(("module", "code", "want"), KERNELS)
 def test_the_cache_goes_to_the_user_cache_folder(
-    tmp_path: Path, module: str, code: str, want: str
+    compiled: dict, module: str, code: str, want: str
 ) -> None:
     """Not beside the installed module: pip would leave those files behind."""
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    done = subprocess.run(
-        [sys.executable, "-W", "error::RuntimeWarning", "-c", textwrap.dedent(code)],
-        cwd=ROOT,
-        env={**env, "PYTHONPATH": str(ROOT), "XDG_CACHE_HOME": str(tmp_path)},
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    first, home = compiled[module, "first"].result(), compiled[module, "first home"].result()
+    assert first.returncode == 0, first.stderr
+    assert first.stdout.strip() == want
+    cached = [p for p in _cache_files(home) if p.suffix == ".nbi"]
+    assert any(module in p.name for p in cached), cached
+
+
+@pytest.mark.parametrize(("module", "code", "want"), KERNELS)
+def test_a_damaged_cache_is_rebuilt(compiled: dict, module: str, code: str, want: str) -> None:
+    first, damaged = compiled[module, "damaged"].result()
+    assert first.returncode == 0, first.stderr
+    assert any(module in p.name for p in damaged.found), "the kernels were not cached"
+    assert damaged.again.returncode == 0, damaged.again.stderr  # no warning: warnings are errors
+    assert damaged.again.stdout == first.stdout
+    # the damaged files were where the cache is looked for, and were written anew
+    assert damaged.rebuilt and all(p.read_bytes() != GARBAGE for p in damaged.rebuilt)
+    assert damaged.reloaded.stdout == first.stdout  # and the rebuilt cache loads
+
+
+@pytest.mark.parametrize(("module", "code", "want"), KERNELS)
+def test_no_writable_cache_place_compiles_in_memory(
+    compiled: dict, module: str, code: str, want: str
+) -> None:
+    home, done = compiled[module, "in memory"].result()
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == want
-    cached = list((tmp_path / "mission-sim" / "numba").rglob("*.nbi"))
-    assert any(module in p.name for p in cached), cached
+    assert not _cache_files(home), "a cache was written"
