@@ -11,9 +11,15 @@ from analysis import analyze, write_figures
 from analysis.html_report import REPORT_FILE, write_report
 
 try:
-    from analysis_fixtures import make_ledger, write_study, write_value_sweep
+    from analysis_fixtures import CONTEXTS, HUMANS, make_ledger, write_study, write_value_sweep
 except ImportError:  # tests/ imported as a package
-    from tests.analysis_fixtures import make_ledger, write_study, write_value_sweep
+    from tests.analysis_fixtures import (
+        CONTEXTS,
+        HUMANS,
+        make_ledger,
+        write_study,
+        write_value_sweep,
+    )
 
 HOSTILE = 'description: "<script>alert(1)</script> & <b>bold</b>"\n'
 
@@ -64,7 +70,10 @@ def test_a_paired_table_is_shown_when_given_or_found(study):
 
 @pytest.mark.slow
 def test_a_sweep_gets_an_index_linking_each_cells_page(tmp_path):
-    folder, index = write_value_sweep(tmp_path / "sweep", runs=2, events=60)
+    # two values of each of two settings: a two-way sweep, four cells (not all twelve)
+    folder, index = write_value_sweep(
+        tmp_path / "sweep", HUMANS[:2], CONTEXTS[:2], runs=2, events=60
+    )
     pages = _report(folder)
     top = folder / REPORT_FILE
     assert pages[-1] == top
