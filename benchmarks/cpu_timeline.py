@@ -1,0 +1,146 @@
+"""How many cores a command keeps busy, process by process, over time (Linux ``/proc``).
+
+    python benchmarks/cpu_timeline.py -- mission-sim run scenarios/mars_sol.yaml \\
+        --runs 512 --jobs 1 --no-figures --out /tmp/one --force
+
+Every ``--every`` seconds the CPU time (user + system, all threads) of the command and
+of every process under it is read from ``/proc``; the table gives, per interval, the
+cores each process used (1.00: one core all the time). When the command prints
+mission-sim's ``N run(s) in T s`` line, the summary also gives the cores in use while
+those runs ran (the ``T`` seconds before the line appeared): the figure that bounds what
+more workers can gain. With ``--jobs 1`` the runs are in the study's own process, yet
+it formats one run while a second thread checksums and writes the one before, so one
+"worker" already keeps more than one core busy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+
+RUNS_LINE = re.compile(r"run\(s\) in ([0-9.]+) s")
+TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def tree(pid: int) -> list[int]:
+    """``pid`` and every process under it."""
+    found, todo = [], [pid]
+    while todo:
+        pid = todo.pop()
+        found.append(pid)
+        try:
+            for task in os.listdir(f"/proc/{pid}/task"):
+                with open(f"/proc/{pid}/task/{task}/children") as f:
+                    todo.extend(int(c) for c in f.read().split())
+        except OSError:
+            continue  # it ended between the two reads
+    return found
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU seconds of all of ``pid``'s threads; None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / TICKS
+
+
+def role(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            words = f.read().split(b"\0")
+    except OSError:
+        return "?"
+    text = b" ".join(words).decode(errors="replace")
+    if "forkserver" in text:
+        return "forkserver"
+    if "resource_tracker" in text:
+        return "tracker"
+    return os.path.basename(words[0].decode(errors="replace")) if words[0] else "?"
+
+
+def measure(command: list[str], every: float) -> dict:
+    """Run ``command``; its CPU samples, the output, and when the runs line appeared."""
+    started = time.perf_counter()
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    output: list[str] = []
+    runs_seen: list[tuple[float, float]] = []  # (time the line appeared, its T)
+
+    def read() -> None:
+        for line in proc.stdout:
+            output.append(line)
+            found = RUNS_LINE.search(line)
+            if found:
+                runs_seen.append((time.perf_counter() - started, float(found.group(1))))
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    last: dict[int, float] = {}
+    roles: dict[int, str] = {}
+    samples: list[tuple[float, dict[int, float]]] = []
+    while proc.poll() is None:
+        now = time.perf_counter() - started
+        used = {}
+        for pid in tree(proc.pid):
+            seconds = cpu_seconds(pid)
+            if seconds is None:
+                continue
+            roles.setdefault(pid, role(pid) if pid != proc.pid else "main")
+            used[pid] = seconds - last.get(pid, 0.0)
+            last[pid] = seconds
+        samples.append((now, used))
+        time.sleep(every)
+    reader.join()
+    wall = time.perf_counter() - started
+    return {"samples": samples, "roles": roles, "output": output, "runs": runs_seen, "wall": wall}
+
+
+def cores_between(samples: list, start: float, end: float) -> float:
+    """Mean cores in use over [start, end] (intervals counted by where they end)."""
+    inside = [sum(used.values()) for t, used in samples if start < t <= end]
+    spans = [t for t, _ in samples if start < t <= end]
+    if len(spans) < 2:
+        return float("nan")
+    return sum(inside[1:]) / (spans[-1] - spans[0])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--every", type=float, default=0.25, help="seconds between samples")
+    parser.add_argument("command", nargs=argparse.REMAINDER, help="-- the command to run")
+    args = parser.parse_args()
+    command = args.command[1:] if args.command[:1] == ["--"] else args.command
+    if not command:
+        parser.error("give the command to measure after --")
+    if not os.path.exists("/proc/self/task"):
+        raise SystemExit("cpu_timeline reads /proc: Linux only")
+    got = measure(command, args.every)
+    pids = sorted(got["roles"])
+    print("seconds " + " ".join(f"{got['roles'][p][:10]:>10}" for p in pids) + "      all")
+    previous = 0.0
+    for t, used in got["samples"]:
+        span = max(t - previous, 1e-9)
+        previous = t
+        cells = " ".join(f"{used.get(p, 0.0) / span:10.2f}" for p in pids)
+        print(f"{t:7.2f} {cells} {sum(used.values()) / span:8.2f}")
+    total = sum(sum(used.values()) for _, used in got["samples"])
+    print(
+        f"\nwall {got['wall']:.1f} s, CPU {total:.1f} s, {total / got['wall']:.2f} cores on average"
+    )
+    for at, runs in got["runs"]:
+        cores = cores_between(got["samples"], at - runs, at)
+        print(f"while the runs ran ({at - runs:.1f} to {at:.1f} s): {cores:.2f} cores in use")
+    if not got["runs"]:
+        print("(no 'run(s) in T s' line in the output)")
+    sys.stdout.write("".join(got["output"][-3:]))
+
+
+if __name__ == "__main__":
+    main()

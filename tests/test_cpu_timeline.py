@@ -1,0 +1,47 @@
+"""benchmarks/cpu_timeline.py: the cores a command keeps busy, and while its runs ran."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+TOOL = ROOT / "benchmarks" / "cpu_timeline.py"
+
+#: one thread busy for 1.2 s, then idle for 0.6 s, then the line a study prints: "the
+#: runs" (the 1.8 s before the line) kept 1.2 / 1.8 = 0.67 of a core busy
+BUSY_THEN_IDLE = """
+import time
+end = time.process_time() + 1.2
+while time.process_time() < end:
+    pass
+time.sleep(0.6)
+print("3 run(s) in 1.8 s -> nowhere", flush=True)
+time.sleep(0.3)
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc (Linux)")
+def test_the_cores_while_the_runs_ran_are_measured_from_the_runs_line() -> None:
+    done = subprocess.run(
+        [sys.executable, str(TOOL), "--every", "0.05", "--", sys.executable, "-c", BUSY_THEN_IDLE],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 0, done.stderr
+    line = next(x for x in done.stdout.splitlines() if x.startswith("while the runs ran"))
+    cores = float(line.split(":")[1].split()[0])
+    # sampling at 0.05 s and a clock tick of 0.01 s: a few percent either way; a busy
+    # machine can only lower it (the loop counts its own CPU time, not the wall's)
+    assert 0.55 <= cores <= 0.75, line
+    assert "3 run(s) in 1.8 s" in done.stdout  # the command's own output is passed on
+
+
+def test_a_missing_command_is_refused_with_a_message() -> None:
+    done = subprocess.run([sys.executable, str(TOOL)], capture_output=True, text=True)
+    assert done.returncode != 0 and "give the command" in done.stderr
