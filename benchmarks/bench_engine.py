@@ -28,7 +28,6 @@ import datetime as dt
 import json
 import os
 import platform
-import re
 import shutil
 import signal
 import statistics
@@ -39,6 +38,8 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+import cpu_timeline  # beside this file (a script's folder is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = "import sys; from mission.cli import main; sys.exit(main())"
@@ -83,25 +84,11 @@ class Study:
     runs: float  # the CLI's "N run(s) in S s"
     peak_mib: float  # peak total PSS of the process tree
     process_mib: float  # peak RSS of its largest process
+    runs_cores: float  # cores the process tree kept busy while the runs ran
 
 
 def _env(tree: Path) -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": str(tree), "PYTHONHASHSEED": "0"}
-
-
-def _tree(pid: int) -> list[int]:
-    """``pid`` and its descendants (0 processes once it is gone)."""
-    found, todo = [], [pid]
-    while todo:
-        p = todo.pop()
-        try:
-            for task in os.listdir(f"/proc/{p}/task"):
-                with open(f"/proc/{p}/task/{task}/children") as f:
-                    todo += [int(c) for c in f.read().split()]
-        except (OSError, ValueError):
-            continue
-        found.append(p)
-    return found
 
 
 def _tree_pss(pids: list[int]) -> int:
@@ -137,32 +124,65 @@ def _largest_peak(pids: list[int]) -> int:
 RSS_EVERY, PSS_EVERY = 0.1, 1.0
 
 
-def run_measured(command: list[str], tree: Path, cwd: Path) -> tuple[float, str, float, float]:
-    """Wall seconds, stdout, peak tree PSS and peak RSS of one process (MiB) of a command."""
+def run_measured(
+    command: list[str], tree: Path, cwd: Path
+) -> tuple[float, str, float, float, float]:
+    """Wall seconds, stdout, peak tree PSS and peak RSS of one process (MiB) of a
+    command, and the cores its process tree kept busy while its runs ran (from the
+    CLI's ``run(s) in T s`` line: the T seconds before the line appeared)."""
     started = time.perf_counter()
     proc = subprocess.Popen(
         command, cwd=cwd, env=_env(tree), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     peak = [0, 0]
+    busy: list[tuple[float, float]] = []  # (time, CPU seconds of the tree since the last sample)
+    out_lines: list[str] = []
+    runs_line: list[tuple[float, float]] = []  # (time the line appeared, its T)
+    err: list[str] = []
 
     def sample() -> None:
         last_pss = -PSS_EVERY
+        last_cpu: dict[int, float] = {}
         while proc.poll() is None:
-            pids = _tree(proc.pid)
+            pids = cpu_timeline.tree(proc.pid)
             peak[1] = max(peak[1], _largest_peak(pids))
             if time.perf_counter() - last_pss >= PSS_EVERY:
                 peak[0] = max(peak[0], _tree_pss(pids))
                 last_pss = time.perf_counter()
+            used = 0.0
+            for pid in pids:
+                seconds = cpu_timeline.cpu_seconds(pid)
+                if seconds is not None:
+                    used += seconds - last_cpu.get(pid, 0.0)
+                    last_cpu[pid] = seconds
+            busy.append((time.perf_counter() - started, used))
             time.sleep(RSS_EVERY)
 
-    sampler = threading.Thread(target=sample, daemon=True)
-    sampler.start()
-    out, err = proc.communicate()
+    def read_out() -> None:
+        for line in proc.stdout:
+            out_lines.append(line)
+            found = cpu_timeline.RUNS_LINE.search(line)
+            if found:
+                runs_line.append((time.perf_counter() - started, float(found.group(1))))
+
+    threads = [
+        threading.Thread(target=sample, daemon=True),
+        threading.Thread(target=read_out, daemon=True),
+        threading.Thread(target=lambda: err.append(proc.stderr.read()), daemon=True),
+    ]
+    for thread in threads:
+        thread.start()
+    proc.wait()
     elapsed = time.perf_counter() - started
-    sampler.join()
+    for thread in threads:
+        thread.join()
     if proc.returncode != 0:
-        raise SystemExit(f"{' '.join(command[3:])} in {tree} failed ({proc.returncode}):\n{err}")
-    return elapsed, out, peak[0] / 2**20, peak[1] / 2**20
+        raise SystemExit(f"{' '.join(command[3:])} in {tree} failed ({proc.returncode}):\n{err[0]}")
+    cores = float("nan")
+    if runs_line:
+        at, runs = runs_line[0]
+        cores = cpu_timeline.cores_between(busy, at - runs, at)
+    return elapsed, "".join(out_lines), peak[0] / 2**20, peak[1] / 2**20, cores
 
 
 def study(tree: Path, scenario: str, runs: int, jobs: int, days: float | None, extra=()) -> Study:
@@ -178,9 +198,9 @@ def study(tree: Path, scenario: str, runs: int, jobs: int, days: float | None, e
             path.write_text(yaml.safe_dump(data))
         command = [sys.executable, "-c", CLI, str(path), "--runs", str(runs)]
         command += ["--jobs", str(jobs), "--out", str(Path(tmp) / "out"), *extra]
-        wall, out, peak, largest = run_measured(command, tree, Path(tmp))
-        found = re.search(r"run\(s\) in ([0-9.]+) s", out)
-        return Study(wall, float(found.group(1)) if found else float("nan"), peak, largest)
+        wall, out, peak, largest, cores = run_measured(command, tree, Path(tmp))
+        found = cpu_timeline.RUNS_LINE.search(out)
+        return Study(wall, float(found.group(1)) if found else float("nan"), peak, largest, cores)
 
 
 def accepts_parquet(tree: Path) -> bool:
@@ -395,6 +415,19 @@ def main() -> None:
                 + " s, with 1: "
                 + ", ".join(f"{s.runs:.1f}" for s in ones)
                 + " s"
+            )
+            emit()
+            # the speed-up is exactly (cores busy with 2 / with 1) x (CPU per run with 1 /
+            # with 2): one worker already keeps more than a core busy (its commit thread
+            # checksums and writes a run while the next is formatted), and the CPU a run
+            # takes differs between the two set-ups; both are shown, so that a speed-up
+            # can be read as the one or the other
+            cpu_ms = [1000 * s.runs * s.runs_cores / speed_runs for s in (one, two)]
+            emit(
+                f"cores in use while the runs ran: 1 worker {one.runs_cores:.2f}, 2 workers "
+                f"{two.runs_cores:.2f} ({two.runs_cores / one.runs_cores:.2f}x); CPU per run "
+                f"{cpu_ms[0]:.1f} vs {cpu_ms[1]:.1f} ms ({cpu_ms[0] / cpu_ms[1]:.2f}x); the "
+                "speed-up is their product (benchmarks/cpu_timeline.py draws either over time)"
             )
     text = "\n".join(lines) + "\n"
     if args.save and not quick:

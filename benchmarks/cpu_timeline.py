@@ -102,13 +102,13 @@ def measure(command: list[str], every: float) -> dict:
     return {"samples": samples, "roles": roles, "output": output, "runs": runs_seen, "wall": wall}
 
 
-def cores_between(samples: list, start: float, end: float) -> float:
-    """Mean cores in use over [start, end] (intervals counted by where they end)."""
-    inside = [sum(used.values()) for t, used in samples if start < t <= end]
-    spans = [t for t, _ in samples if start < t <= end]
-    if len(spans) < 2:
+def cores_between(samples: list[tuple[float, float]], start: float, end: float) -> float:
+    """Mean cores in use over [start, end]; ``samples``: (time, CPU seconds used since
+    the sample before), each interval counted where it ends."""
+    inside = [(t, used) for t, used in samples if start < t <= end]
+    if len(inside) < 2:
         return float("nan")
-    return sum(inside[1:]) / (spans[-1] - spans[0])
+    return sum(used for _, used in inside[1:]) / (inside[-1][0] - inside[0][0])
 
 
 def main() -> None:
@@ -135,7 +135,8 @@ def main() -> None:
         f"\nwall {got['wall']:.1f} s, CPU {total:.1f} s, {total / got['wall']:.2f} cores on average"
     )
     for at, runs in got["runs"]:
-        cores = cores_between(got["samples"], at - runs, at)
+        totals = [(t, sum(used.values())) for t, used in got["samples"]]
+        cores = cores_between(totals, at - runs, at)
         print(f"while the runs ran ({at - runs:.1f} to {at:.1f} s): {cores:.2f} cores in use")
     if not got["runs"]:
         print("(no 'run(s) in T s' line in the output)")
