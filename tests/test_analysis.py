@@ -281,6 +281,7 @@ def test_load_trace(tmp_path):
 # --------------------------------------------------------------------------- sweeps, robustness
 
 
+@pytest.mark.slow
 def test_crossover_by_cell_grows_with_size(tmp_path):
     folder, _ = write_sweep(tmp_path / "sweep", actors=(4, 12), subtasks=(3,), events=250)
     table = crossover_by_cell(load(folder))
@@ -327,6 +328,7 @@ def test_analyze_study_reproduces_summary_csv(tmp_path):
     assert "linucb_hybrid" in text and "ANOVA" in text and "Crossover" in text
 
 
+@pytest.mark.slow
 def test_analyze_sweep(tmp_path):
     folder, _ = write_sweep(tmp_path / "sweep", actors=(4, 8), subtasks=(3, 5), events=220)
     report = analyze(folder)
@@ -351,6 +353,7 @@ def _render_text(report, width: int = 132) -> str:
     return console.export_text()
 
 
+@pytest.mark.slow
 def test_no_scaling_fit_when_counts_are_constant(tmp_path):
     # A sweep over a model parameter and a context list: counts are the same everywhere.
     folder, index = write_value_sweep(tmp_path / "sweep", runs=2, events=120)
@@ -369,6 +372,7 @@ def test_no_scaling_fit_when_counts_are_constant(tmp_path):
     assert max(map(len, text.splitlines())) <= 132
 
 
+@pytest.mark.slow
 def test_scaling_fit_of_actors_only_when_only_actors_vary(tmp_path):
     folder, _ = write_value_sweep(
         tmp_path / "sweep",

@@ -98,6 +98,7 @@ def test_unreadable_bytes(folder, capsys):
     assert f"{ledger}:{line}: bytes that are not UTF-8 text" in err
 
 
+@pytest.mark.slow
 def test_the_studys_summary_is_not_replaced_by_other_contents(folder, capsys):
     assert analyze(capsys, folder)[0] == 0  # no summary.csv yet: written
     recomputed = (folder / "summary.csv").read_text()
@@ -114,6 +115,7 @@ def test_the_studys_summary_is_not_replaced_by_other_contents(folder, capsys):
     assert (folder / "summary.csv").read_text() == recomputed
 
 
+@pytest.mark.slow
 def test_a_summary_that_agrees_is_left_untouched(folder, capsys):
     assert analyze(capsys, folder)[0] == 0
     path = folder / "summary.csv"

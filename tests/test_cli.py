@@ -48,6 +48,7 @@ def test_run_writes_ledger_summary_resolved_scenario_and_figures(tmp_path, capsy
     assert (again / "ledger.csv").read_bytes() == (out / "ledger.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_analyze_reproduces_the_summary_the_run_wrote(tmp_path, capsys):
     out = tmp_path / "out"
     assert main([str(_write(tmp_path)), "--out", str(out), "--no-figures"]) == 0
@@ -58,6 +59,7 @@ def test_analyze_reproduces_the_summary_the_run_wrote(tmp_path, capsys):
     assert "ANOVA" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_runs_and_seed_options_override_the_file(tmp_path):
     out = tmp_path / "out"
     assert (
@@ -175,6 +177,7 @@ def test_which_command_lines_start_the_figure_workers_first(argv, expected):
     assert draws_figures(argv) is expected
 
 
+@pytest.mark.slow
 def test_the_figure_workers_start_before_the_simulator_is_imported(tmp_path):
     # in a fresh interpreter: this one has imported everything already
     import subprocess

@@ -57,6 +57,7 @@ def test_same_world_and_seed_is_paired_with_labels_suffixed(tmp_path):
     assert row["test"] == "wilcoxon" and row["runs"] == 4
 
 
+@pytest.mark.slow
 def test_a_shared_fingerprint_is_paired(tmp_path):
     a = study(tmp_path / "a")
     b = study(tmp_path / "b", data_seed=3)
@@ -65,6 +66,7 @@ def test_a_shared_fingerprint_is_paired(tmp_path):
     assert "fingerprint" in compare([a, b]).why
 
 
+@pytest.mark.slow
 def test_another_seed_is_unpaired_and_says_why(tmp_path, capsys):
     a = study(tmp_path / "a")
     b = study(tmp_path / "b", seed=7, data_seed=3)
@@ -96,6 +98,7 @@ def test_welch_known_answer():
     assert (got["ci_low"], got["ci_high"]) == pytest.approx((ci.low, ci.high))
 
 
+@pytest.mark.slow
 def test_out_writes_the_table_and_the_figure(tmp_path, capsys):
     a = study(tmp_path / "a", data_seed=1)
     b = study(tmp_path / "b", data_seed=2)

@@ -143,6 +143,7 @@ def traverse() -> Scenario:
     return load_scenario(SCENARIOS / "mars_traverse.yaml", {"runs": 2, "policies": policies})
 
 
+@pytest.mark.slow
 def test_invariants_on_the_traverse(traverse):
     for run in range(2):
         for policy in range(len(traverse.policies)):
@@ -154,6 +155,7 @@ def test_invariants_on_the_traverse(traverse):
                 assert len(log.work[robot]) - 1 <= subtasks <= len(log.work[robot])
 
 
+@pytest.mark.slow
 def test_a_robot_never_kept_waiting_completes_at_least_as_much(traverse):
     # common random numbers: a robot draws the same durations and failures in every
     # world; without help time or light-time it resumes at once (actors are never
@@ -182,6 +184,7 @@ def _study(out: Path, runs: int = 4, **kw: Any) -> Scenario:
     return scenario
 
 
+@pytest.mark.slow
 def test_the_study_writes_tasks_csv_beside_the_ledger(tmp_path):
     scenario = _study(tmp_path / "a", jobs=2)
     table = pd.read_csv(tmp_path / "a" / COMPLETIONS_FILE)
@@ -210,6 +213,7 @@ def _interrupted(out: Path, after: int) -> None:
         _study(out, jobs=1, on_progress=stop)
 
 
+@pytest.mark.slow
 def test_resume_keeps_the_table_byte_identical(tmp_path):
     _study(tmp_path / "whole", jobs=1)
     out = tmp_path / "cut"
@@ -222,6 +226,7 @@ def test_resume_keeps_the_table_byte_identical(tmp_path):
 
 
 @pytest.mark.parametrize("damage", ["edit", "remove", "stray"])
+@pytest.mark.slow
 def test_resume_reruns_a_run_whose_completions_part_is_damaged(tmp_path, damage):
     _study(tmp_path / "whole", jobs=1)
     out = tmp_path / "cut"
@@ -248,6 +253,7 @@ def test_resume_reruns_a_run_whose_completions_part_is_damaged(tmp_path, damage)
         assert filecmp.cmp(out / name, tmp_path / "whole" / name, shallow=False)
 
 
+@pytest.mark.slow
 def test_a_missing_or_changed_tasks_csv_is_not_a_finished_study(tmp_path):
     scenario = _study(tmp_path, runs=2, jobs=1)
     table = tmp_path / COMPLETIONS_FILE
@@ -296,6 +302,7 @@ def _copy(folder: Path, into: Path) -> Path:
     return into
 
 
+@pytest.mark.slow
 def test_analyze_reports_tasks_and_goals_per_run(analysed, tmp_path, capsys):
     folder = _copy(analysed, tmp_path / "a")
     report = analysis.analyze(folder)
@@ -316,6 +323,7 @@ def test_analyze_reports_tasks_and_goals_per_run(analysed, tmp_path, capsys):
     assert set(COMPLETION_SUMMARY_COLUMNS) <= set(written.columns)
 
 
+@pytest.mark.slow
 def test_a_folder_without_tasks_csv_still_analyses_and_says_so(analysed, tmp_path, capsys):
     folder = _copy(analysed, tmp_path / "old")
     (folder / COMPLETIONS_FILE).unlink()

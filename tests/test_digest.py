@@ -25,6 +25,7 @@ def study(tmp_path):
 
 
 @pytest.mark.parametrize("group_rows, chunk_rows", [(10**9, 10**9), (400, 333), (1, 97)])
+@pytest.mark.slow
 def test_groups_of_runs_give_the_whole_ledgers_statistics(
     study, monkeypatch, group_rows, chunk_rows
 ):

@@ -263,6 +263,7 @@ def test_a_kernel_that_fails_to_load_falls_back_with_a_warning(kernels, monkeypa
         runs._load_kernels.cache_clear()
 
 
+@pytest.mark.slow
 def test_a_process_without_numba_running_keeps_the_pandas_code():
     # starting Numba (~1 s of CPU) would cost `analyze` of a small ledger more than
     # the kernels save; a study's main process has it running already

@@ -57,6 +57,7 @@ def test_a_figure_that_fails_in_a_worker_raises_its_error_here(tmp_path):
         assert [p.suffix for p in drawer.paths()] == [".png", ".svg"]
 
 
+@pytest.mark.slow
 def test_a_drawer_without_workers_draws_at_once(tmp_path):
     study = write_study(tmp_path / "study", make_ledger(runs=2, events=30), make_trace())
     drawer = Drawer()
@@ -70,6 +71,7 @@ def test_a_drawer_without_workers_draws_at_once(tmp_path):
     assert drawer.paths() == []
 
 
+@pytest.mark.slow
 def test_a_figure_server_that_cannot_start_leaves_the_figures_drawn_here(tmp_path, monkeypatch):
     import errno
 
@@ -88,6 +90,7 @@ def test_a_figure_server_that_cannot_start_leaves_the_figures_drawn_here(tmp_pat
         assert [p.name for p in drawer.paths()] == ["actor_trace.png", "actor_trace.svg"]
 
 
+@pytest.mark.slow
 def test_planning_and_reporting_import_no_matplotlib():
     # the process handing its figures to workers: statistics, figure plans, report.html
     code = (
@@ -102,6 +105,7 @@ def test_planning_and_reporting_import_no_matplotlib():
     assert done.returncode == 0, done.stderr
 
 
+@pytest.mark.slow
 def test_the_figure_workers_import_no_solver_and_no_scipy_stats():
     # what the figure server preloads (its imports compete with a study's workers for
     # the cores): none of it solves for a Tukey quantile or runs a scipy.stats test

@@ -72,6 +72,7 @@ def test_a_symlog_axis_is_written_without_mathtext(tmp_path, monkeypatch):
     assert {"\u221210\u00b2", "0", "10\u2074"} <= labels
 
 
+@pytest.mark.slow
 def test_both_files_hold_a_legend_outside_the_axes_with_the_pad_around(tmp_path):
     fig, ax = plt.subplots(figsize=(4, 3))
     ax.plot([0, 1], label="a label long enough to reach past the figure's right edge")

@@ -56,6 +56,7 @@ def test_study_figures(tmp_path, with_trace):
     _check(paths)
 
 
+@pytest.mark.slow
 def test_sweep_figures(tmp_path):
     folder, _ = write_sweep(tmp_path / "sweep", actors=(4, 8), subtasks=(3, 5), events=200)
     out = tmp_path / "out"
@@ -142,6 +143,7 @@ def test_paired_ratio_interval_shrinks_with_correlated_runs():
     assert lo < ratio < hi and hi - lo < 0.02
 
 
+@pytest.mark.slow
 def test_value_sweep_has_no_scaling_figure(tmp_path):
     folder, _ = write_value_sweep(tmp_path / "sweep", runs=2, events=120)
     paths = write_figures(folder, tmp_path / "out")
@@ -151,6 +153,7 @@ def test_value_sweep_has_no_scaling_figure(tmp_path):
     _check(paths)
 
 
+@pytest.mark.slow
 def test_scaling_figure_of_actors_only(tmp_path):
     folder, _ = write_value_sweep(
         tmp_path / "sweep",
@@ -169,6 +172,7 @@ def _tick_texts(ax):
     return [t.get_text() for t in ax.get_xticklabels()]
 
 
+@pytest.mark.slow
 def test_relative_regret_ticks_are_short_and_never_overlap(tmp_path, monkeypatch):
     import matplotlib.pyplot as plt
 
@@ -206,6 +210,7 @@ def test_relative_regret_ticks_are_short_and_never_overlap(tmp_path, monkeypatch
     plt.close(fig)
 
 
+@pytest.mark.slow
 def test_fit_tick_labels_keeps_short_labels_horizontal():
     import matplotlib.pyplot as plt
 

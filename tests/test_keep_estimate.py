@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from analysis.load import DIGEST_COLUMNS
 from mission.config import load_scenario
 from mission.study import KEEP_BYTES, run_study
@@ -13,6 +15,7 @@ from mission.study.plan import kept_bytes_estimate
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_the_estimate_is_near_and_above_the_kept_bytes(tmp_path: Path) -> None:
     scenario = load_scenario(
         ROOT / "scenarios" / "mars_sol.yaml", {"runs": 3, "clock.duration_days": 2}

@@ -414,6 +414,7 @@ def test_solver_rows_are_independent(use_kernel: bool) -> None:
 
 
 @pytest.mark.parametrize("use_kernel", SOLVERS)
+@pytest.mark.slow
 def test_solver_unsafe_dual_values_match_reference(use_kernel: bool) -> None:
     """Huge supports, and radii so small that mu - M overflows: zero masses are zeroed."""
     rng = np.random.default_rng(11)
@@ -429,6 +430,7 @@ def test_solver_unsafe_dual_values_match_reference(use_kernel: bool) -> None:
 
 @pytest.mark.parametrize("use_kernel", SOLVERS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.slow
 def test_lanes_bitwise_equal_to_reference(seed: int, use_kernel: bool) -> None:
     """The cached per-distribution sums and flat indexing change no decision, score or mu."""
     rng = np.random.default_rng(seed)

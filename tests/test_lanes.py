@@ -39,6 +39,7 @@ def test_every_policy_in_the_registry_is_exercised():
     assert builtin <= covered
 
 
+@pytest.mark.slow
 def test_block_of_runs_equals_each_run_alone_and_the_live_engine():
     scenario = small_scenario(policies=ALL_POLICIES, clock={"duration_days": 0.5})
     model = RequestModel(scenario)

@@ -60,6 +60,7 @@ PLANTED_PARAMS = {"linucb_discounted": {"gamma": 0.998}}
 
 
 @pytest.mark.parametrize("name", [p for p in CONTEXTUAL if p != "epsilon_greedy"])
+@pytest.mark.slow
 def test_regret_falls_on_planted_linear_model(name: str) -> None:
     regret = planted_regret(name, PLANTED_PARAMS.get(name, {}), seed=0)
     first, last = regret[:500].mean(), regret[-500:].mean()
@@ -67,6 +68,7 @@ def test_regret_falls_on_planted_linear_model(name: str) -> None:
     assert last < first / 5
 
 
+@pytest.mark.slow
 def test_epsilon_greedy_regret_falls_on_planted_linear_model() -> None:
     # A constant epsilon keeps a regret floor of about epsilon * (regret of a
     # uniform choice) ~ 0.15 at the default 0.1, close to what the first 500
@@ -107,6 +109,7 @@ def drifting_choices(name: str, params: dict, steps: int = 2600, change: int = 1
     return chosen
 
 
+@pytest.mark.slow
 def test_discounted_recovers_after_change_disjoint_does_not() -> None:
     discounted = drifting_choices("linucb_discounted", {"gamma": 0.99})
     disjoint = drifting_choices("linucb_disjoint", {})
@@ -234,6 +237,7 @@ def score_sets(draw):
 
 @settings(max_examples=60, deadline=None)
 @given(problem=score_sets())
+@pytest.mark.slow
 def test_thompson_probabilities_sum_to_one_and_lanes_are_independent(problem) -> None:
     mean, sd, available = problem
     R, n = mean.shape
@@ -278,6 +282,7 @@ def test_thompson_reported_probability_is_choice_frequency() -> None:
             assert reported[0] == pytest.approx(np.mean(chosen == a), abs=0.015)
 
 
+@pytest.mark.slow
 def test_epsilon_greedy_probabilities() -> None:
     n = 4
     policy = registry.make("epsilon_greedy", {"epsilon": 0.3})

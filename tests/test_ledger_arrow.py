@@ -81,6 +81,7 @@ def frames(draw):
 
 @settings(max_examples=40, deadline=None, suppress_health_check=ONE_PATH_PER_TEST)
 @given(frames())
+@pytest.mark.slow
 def test_random_ledger_frames_give_pandas_bytes_in_both_engines(columns):
     reference = ledger.to_csv_text(columns, header=False)
     assert ledger.LedgerFormatter(engine="arrow").rows(columns) == reference

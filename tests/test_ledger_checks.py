@@ -150,6 +150,7 @@ def test_the_first_of_two_problems_is_named(tmp_path):
 @settings(
     max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
+@pytest.mark.slow
 def test_any_line_with_another_count_of_fields_is_found(tmp_path, damages):
     # adding or removing commas on up to three lines: the first damaged line is named,
     # whatever the lines' order and whether the damages cancel in the comma count
@@ -333,6 +334,7 @@ def test_without_a_scenario_file_the_first_run_sets_the_policies(tmp_path):
 
 
 @pytest.mark.parametrize("chunk_rows", [1, 7, 8, 500_000])
+@pytest.mark.slow
 def test_checks_across_chunk_boundaries(tmp_path, monkeypatch, chunk_rows):
     # chunks of 1, 7 and 8 rows cut blocks anywhere: the same problem, the same line
     monkeypatch.setattr(digest_module, "_CHUNK_ROWS", chunk_rows)

@@ -73,6 +73,7 @@ def random_stream(seed: int, steps: int, n: int, k: int, d: int):
 
 
 @pytest.mark.parametrize(("k", "steps"), [(2, 2000), (1, 300), (3, 300)])
+@pytest.mark.slow
 def test_hybrid_matches_literal_algorithm_2(k: int, steps: int) -> None:
     # k = 2 is the study's case; k = 1 and 3 take the other A0 inversion paths
     n, d = 5, 4
@@ -112,6 +113,7 @@ def test_disjoint_matches_literal_algorithm_1() -> None:
 
 
 @pytest.mark.parametrize("intercept", [False, True])
+@pytest.mark.slow
 def test_hybrid_without_shared_features_is_disjoint(intercept: bool) -> None:
     n, d = 5, 4
     hybrid = LinUCBHybrid(intercept=intercept)

@@ -146,6 +146,7 @@ def test_lag1_autocorrelation_of_an_ar1_series():
     assert lag1_autocorrelation(curves)["p"] == pytest.approx(0.8, abs=0.02)
 
 
+@pytest.mark.slow
 def test_analyze_reports_both_anovas_and_the_paired_table(tmp_path):
     ledger = make_ledger(runs=6, events=120, seed=2)
     report = analyze(write_study(tmp_path / "s", ledger))
@@ -169,6 +170,7 @@ def test_an_absent_reference_is_said_to_be_absent(tmp_path):
     assert crossover(ledger, "linucb_hybrid", "random").verdict() != "not computed"
 
 
+@pytest.mark.slow
 def test_paired_figure_is_written(tmp_path):
     ledger = make_ledger(runs=5, events=50)
     paths = write_paired_figure(tmp_path, per_run(ledger), "informed_static")
@@ -222,6 +224,7 @@ def test_task_columns_join_the_summary_after_the_studys():
     assert "earth_share" in merged and with_task_outcomes(summary, None) is summary
 
 
+@pytest.mark.slow
 def test_a_task_mode_study_folder_reports_its_outcomes(tmp_path):
     ledger = make_ledger(runs=3, events=20, seed=4)
     n = len(ledger)

@@ -49,6 +49,7 @@ def _both(tmp_path, make):
     ],
     ids=["periodic", "tasks"],
 )
+@pytest.mark.slow
 def test_parquet_ledger_reads_back_equal_to_the_csv_ledger(tmp_path, make):
     from_csv, from_parquet = _both(tmp_path, make)
     assert list(from_parquet.columns) == list(from_csv.columns)
@@ -84,6 +85,7 @@ def test_kept_columns_equal_the_parquet_ledger_exactly(tmp_path):
     pd.testing.assert_frame_equal(from_memory, load(out, FIGURE_COLUMNS), check_exact=True)
 
 
+@pytest.mark.slow
 def test_parquet_parts_follow_the_csv_parts_naming_and_resume(tmp_path):
     scenario = small_scenario(policies=POLICIES, runs=3, output={"format": "parquet"})
     out = tmp_path / "pq"
@@ -140,6 +142,7 @@ def _set(table, name: str, values) -> object:
     return table.set_column(table.schema.get_field_index(name), name, pa.array(values))
 
 
+@pytest.mark.slow
 def test_a_good_parquet_ledger_passes_the_checks(tmp_path):
     out = _parquet_study(tmp_path)
     rows = sum(len(c) for c in read_checked_chunks(out, DIGEST_COLUMNS, rows=100))
@@ -161,6 +164,7 @@ def test_a_good_parquet_ledger_passes_the_checks(tmp_path):
     ],
     ids=["negative-regret", "inf-hours", "event-gap", "cut-short", "no-column", "bad-dtype"],
 )
+@pytest.mark.slow
 def test_a_damaged_parquet_ledger_is_refused_with_its_row(tmp_path, damage, message):
     out = _parquet_study(tmp_path)
     _rewrite(out, damage)
@@ -212,6 +216,7 @@ def test_warm_start_reads_a_parquet_prior_as_the_csv_one(tmp_path):
     np.testing.assert_allclose(b.observed_reward, a.observed_reward, rtol=TEN_DIGITS)
 
 
+@pytest.mark.slow
 def test_run_format_flag_overrides_the_file(tmp_path, capsys):
     scenario = tmp_path / "s.yaml"
     scenario.write_text(

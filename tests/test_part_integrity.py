@@ -255,6 +255,7 @@ def test_a_ledger_is_complete_only_when_it_matches_its_record(reference, tmp_pat
         again.check()
 
 
+@pytest.mark.slow
 def test_a_study_without_its_ledger_does_not_report_success(tmp_path, monkeypatch, capsys):
     scenario = tmp_path / "small.yaml"
     scenario.write_text(yaml.safe_dump(_small_yaml(), sort_keys=False))
@@ -276,6 +277,7 @@ def test_a_ledger_removed_after_the_study_is_reported_missing(tmp_path):
         report.check()
 
 
+@pytest.mark.slow
 def test_a_full_disk_while_joining_keeps_the_parts_and_says_how_to_resume(
     reference, tmp_path, monkeypatch, capsys
 ):
@@ -300,6 +302,7 @@ def test_a_full_disk_while_joining_keeps_the_parts_and_says_how_to_resume(
     assert filecmp.cmp(out / "ledger.csv", reference, shallow=False)
 
 
+@pytest.mark.slow
 def test_a_full_disk_while_writing_parts_stops_the_study(reference, tmp_path, monkeypatch, capsys):
     scenario = tmp_path / "small.yaml"
     scenario.write_text(yaml.safe_dump(_small_yaml(), sort_keys=False))

@@ -94,6 +94,7 @@ def test_the_randomised_policies_are_known():
 
 @pytest.mark.parametrize("mode", ["periodic", "tasks"])
 @pytest.mark.parametrize("name", NAMES)
+@pytest.mark.slow
 def test_a_policy_rows_do_not_depend_on_the_other_policies(mode: str, name: str):
     """Alone, first, last, in the middle: the policy's rows are byte-identical text."""
     others = [n for n in NAMES if n != name]

@@ -50,6 +50,7 @@ def learnt(name: str, seed: int):
 
 @pytest.mark.parametrize("mask", ["all", "some"])
 @pytest.mark.parametrize("name", NAMES)
+@pytest.mark.slow
 def test_logged_probability_is_the_choice_frequency(name: str, mask: str) -> None:
     policy = learnt(name, seed=3)
     rng = np.random.default_rng(5)

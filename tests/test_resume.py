@@ -150,6 +150,7 @@ def test_interrupt_in_process_keeps_finished_runs(tmp_path):
     assert filecmp.cmp(tmp_path / "a" / "ledger.csv", tmp_path / "b" / "ledger.csv", shallow=False)
 
 
+@pytest.mark.slow
 def test_resume_refuses_changed_seed_or_scenario(tmp_path, capsys):
     path = _write(tmp_path, runs=2, clock={"duration_days": 0.05})
     out = tmp_path / "out"
@@ -182,6 +183,7 @@ def test_resume_into_new_folder_starts_the_study(tmp_path):
     assert report.ok and report.runs_done == 2 and report.runs_resumed == 0
 
 
+@pytest.mark.slow
 def test_refuses_other_study_folder_unless_force(tmp_path, capsys):
     a = _write(tmp_path, name="study_a", runs=2, clock={"duration_days": 0.05})
     b = _write(tmp_path, name="study_b", runs=2, clock={"duration_days": 0.05}, seed=5)

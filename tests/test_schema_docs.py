@@ -43,6 +43,7 @@ def test_bounds_are_json_schema_keywords() -> None:
 
 
 @pytest.mark.parametrize("path", sorted((REPO / "scenarios").glob("*.yaml")), ids=lambda p: p.name)
+@pytest.mark.slow
 def test_every_shipped_scenario_satisfies_the_schema(path: Path) -> None:
     jsonschema.validate(yaml.safe_load(path.read_text()), json_schema())
 
@@ -66,6 +67,7 @@ def test_an_editor_catches_a_bad_policy(policy) -> None:
         jsonschema.validate(scenario_with(policy), json_schema())
 
 
+@pytest.mark.slow
 def test_a_registered_third_party_policy_has_its_own_schema() -> None:
     @policies.register("test_schema_policy")
     class Mine(BaseSelector):

@@ -48,6 +48,7 @@ def _cells(ratios, lows, highs) -> pd.DataFrame:
     )
 
 
+@pytest.mark.slow
 def test_ratio_labels_keep_off_the_reference_line(tmp_path, kept):
     # ratios that print as 1.00 (or nearly), on both sides of the line, and far from it
     ratios = [1.0, 0.999, 1.004, 0.98, 0.5, 2.0]
@@ -155,6 +156,7 @@ def test_many_cells_overlay_without_layout_warnings_and_coinciding_curves_are_sa
     assert fig.axes[0].get_yscale() == "symlog"
 
 
+@pytest.mark.slow
 def test_a_swept_seed_gets_integer_ticks_and_no_line_between_seeds(tmp_path, kept):
     cells = pd.DataFrame(
         {

@@ -263,6 +263,7 @@ def random_task_scenarios(draw):
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(random_task_scenarios())
+@pytest.mark.slow
 def test_no_actor_ever_helps_two_requests_at_once(scenario):
     log = one_policy(scenario)
     by_actor: dict[int, list[tuple[float, float]]] = {}
@@ -324,6 +325,7 @@ def test_resolved_task_scenario_round_trips(tmp_path: Path):
     assert a == ledger.LedgerFormatter().rows(run_engine(again, 0).columns)
 
 
+@pytest.mark.slow
 def test_study_and_analysis_run_on_a_task_scenario(tmp_path: Path):
     import analysis
 

@@ -51,6 +51,7 @@ def test_cdf_sf_match_scipy_on_the_grid(k, df):
 
 
 @pytest.mark.parametrize("df", [2, 5, 30, 1996, 10000, math.inf])
+@pytest.mark.slow
 def test_k2_upper_tail_is_twice_student_t_down_to_1e_minus_30(df):
     # The range of two normals is |Z1 - Z2| = sqrt(2) |Z|, so Q = sqrt(2) |T_df|: an exact
     # form whose tail scipy's t computes to full relative precision.
@@ -75,6 +76,7 @@ def test_far_upper_tail_tends_to_the_union_bound(k, df):
 
 
 @pytest.mark.parametrize("k", KS)
+@pytest.mark.slow
 def test_cdf_and_sf_are_complements_and_monotone(k):
     q = np.linspace(0.0, 12.0, 49)
     cdf, sf = tukey_range.cdf(q, k, 30), tukey_range.sf(q, k, 30)
@@ -86,6 +88,7 @@ def test_cdf_and_sf_are_complements_and_monotone(k):
     ("level", "k", "df"),
     [(0.95, 3, 10), (0.95, 4, 1996), (0.99, 5, 60), (0.95, 11, 5489), (0.5, 20, 3)],
 )
+@pytest.mark.slow
 def test_quantile_matches_scipy(level, k, df):
     expected = sps.studentized_range.ppf(level, k, df)
     assert tukey_range.quantile(level, k, df) == pytest.approx(expected, rel=QUANTILE_REL)
@@ -186,6 +189,7 @@ def _groups(seed: int, k: int, equal: bool) -> list[np.ndarray]:
 
 
 @pytest.mark.parametrize(("k", "equal", "level"), [(3, True, 0.95), (4, False, 0.99)])
+@pytest.mark.slow
 def test_tukey_matches_scipy(k, equal, level):
     _assert_like_scipy(_groups(10 + k, k, equal), level)
 

@@ -59,6 +59,7 @@ def test_alias_bomb_refused_fast(tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_deep_nesting_refused_fast(tmp_path):
     f = tmp_path / "deep.yaml"
     f.write_text(HEAD + "description: " + "[" * 100_000 + "]" * 100_000 + "\n")
@@ -280,6 +281,7 @@ def test_cell_names_shipped_scenarios_unchanged():
 # a scenario never makes mission-sim connect to a scheduler
 
 
+@pytest.mark.slow
 def test_run_with_scheduler_in_file_connects_nowhere(tmp_path, capsys):
     listener = socket.socket()
     listener.bind(("127.0.0.1", 0))
