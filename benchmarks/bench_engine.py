@@ -34,7 +34,6 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -130,59 +129,23 @@ def run_measured(
     """Wall seconds, stdout, peak tree PSS and peak RSS of one process (MiB) of a
     command, and the cores its process tree kept busy while its runs ran (from the
     CLI's ``run(s) in T s`` line: the T seconds before the line appeared)."""
-    started = time.perf_counter()
-    proc = subprocess.Popen(
-        command, cwd=cwd, env=_env(tree), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
     peak = [0, 0]
-    busy: list[tuple[float, float]] = []  # (time, CPU seconds of the tree since the last sample)
-    out_lines: list[str] = []
-    runs_line: list[tuple[float, float]] = []  # (time the line appeared, its T)
-    err: list[str] = []
+    last_pss = [-PSS_EVERY]
 
-    def sample() -> None:
-        last_pss = -PSS_EVERY
-        last_cpu: dict[int, float] = {}
-        while proc.poll() is None:
-            pids = cpu_timeline.tree(proc.pid)
-            peak[1] = max(peak[1], _largest_peak(pids))
-            if time.perf_counter() - last_pss >= PSS_EVERY:
-                peak[0] = max(peak[0], _tree_pss(pids))
-                last_pss = time.perf_counter()
-            used = 0.0
-            for pid in pids:
-                seconds = cpu_timeline.cpu_seconds(pid)
-                if seconds is not None:
-                    used += seconds - last_cpu.get(pid, 0.0)
-                    last_cpu[pid] = seconds
-            busy.append((time.perf_counter() - started, used))
-            time.sleep(RSS_EVERY)
+    def memory(pids: list[int]) -> None:
+        peak[1] = max(peak[1], _largest_peak(pids))
+        if time.perf_counter() - last_pss[0] >= PSS_EVERY:
+            peak[0] = max(peak[0], _tree_pss(pids))
+            last_pss[0] = time.perf_counter()
 
-    def read_out() -> None:
-        for line in proc.stdout:
-            out_lines.append(line)
-            found = cpu_timeline.RUNS_LINE.search(line)
-            if found:
-                runs_line.append((time.perf_counter() - started, float(found.group(1))))
-
-    threads = [
-        threading.Thread(target=sample, daemon=True),
-        threading.Thread(target=read_out, daemon=True),
-        threading.Thread(target=lambda: err.append(proc.stderr.read()), daemon=True),
-    ]
-    for thread in threads:
-        thread.start()
-    proc.wait()
-    elapsed = time.perf_counter() - started
-    for thread in threads:
-        thread.join()
-    if proc.returncode != 0:
-        raise SystemExit(f"{' '.join(command[3:])} in {tree} failed ({proc.returncode}):\n{err[0]}")
-    cores = float("nan")
-    if runs_line:
-        at, runs = runs_line[0]
-        cores = cpu_timeline.cores_between(busy, at - runs, at)
-    return elapsed, "".join(out_lines), peak[0] / 2**20, peak[1] / 2**20, cores
+    got = cpu_timeline.watch(command, RSS_EVERY, memory, cwd=cwd, env=_env(tree))
+    if got["returncode"] != 0:
+        raise SystemExit(
+            f"{' '.join(command[3:])} in {tree} failed ({got['returncode']}):\n{got['errors']}"
+        )
+    spans = cpu_timeline.runs_cores(got)
+    cores = spans[0][2] if spans else float("nan")
+    return got["wall"], "".join(got["output"]), peak[0] / 2**20, peak[1] / 2**20, cores
 
 
 def study(tree: Path, scenario: str, runs: int, jobs: int, days: float | None, extra=()) -> Study:

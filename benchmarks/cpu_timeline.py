@@ -7,8 +7,8 @@ Every ``--every`` seconds the CPU time (user + system, all threads) of the comma
 of every process under it is read from ``/proc``; the table gives, per interval, the
 cores each process used (1.00: one core all the time). When the command prints
 mission-sim's ``N run(s) in T s`` line, the summary also gives the cores in use while
-those runs ran (the ``T`` seconds before the line appeared): the figure that bounds what
-more workers can gain. With ``--jobs 1`` the runs are in the study's own process, yet
+those runs ran (the ``T`` seconds before the line appeared): one factor of what more
+workers gain, the other being the CPU a run takes in each set-up. With ``--jobs 1`` the runs are in the study's own process, yet
 it formats one run while a second thread checksums and writes the one before, so one
 "worker" already keeps more than one core busy.
 """
@@ -22,6 +22,8 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
+from typing import Any
 
 RUNS_LINE = re.compile(r"run\(s\) in ([0-9.]+) s")
 TICKS = os.sysconf("SC_CLK_TCK")
@@ -66,12 +68,27 @@ def role(pid: int) -> str:
     return os.path.basename(words[0].decode(errors="replace")) if words[0] else "?"
 
 
-def measure(command: list[str], every: float) -> dict:
-    """Run ``command``; its CPU samples, the output, and when the runs line appeared."""
+def watch(
+    command: list[str],
+    every: float,
+    on_sample: Callable[[list[int]], None] | None = None,
+    **popen: Any,
+) -> dict:
+    """Run ``command`` (``popen``: more ``subprocess.Popen`` arguments) and sample the
+    CPU of its process tree every ``every`` seconds; ``on_sample(pids)`` is called at
+    each sample with the tree's processes (the engine benchmark reads their memory).
+
+    Returns ``samples`` ((time, {pid: CPU seconds since the sample before})), ``roles``,
+    ``output`` (stdout's lines), ``errors`` (stderr), ``runs`` ((time the ``run(s) in T
+    s`` line appeared, T)), ``wall`` and ``returncode``.
+    """
     started = time.perf_counter()
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen
+    )
     output: list[str] = []
-    runs_seen: list[tuple[float, float]] = []  # (time the line appeared, its T)
+    errors: list[str] = []
+    runs_seen: list[tuple[float, float]] = []
 
     def read() -> None:
         for line in proc.stdout:
@@ -80,15 +97,22 @@ def measure(command: list[str], every: float) -> dict:
             if found:
                 runs_seen.append((time.perf_counter() - started, float(found.group(1))))
 
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
+    readers = [
+        threading.Thread(target=read, daemon=True),
+        threading.Thread(target=lambda: errors.append(proc.stderr.read()), daemon=True),
+    ]
+    for reader in readers:
+        reader.start()
     last: dict[int, float] = {}
     roles: dict[int, str] = {}
     samples: list[tuple[float, dict[int, float]]] = []
     while proc.poll() is None:
         now = time.perf_counter() - started
+        pids = tree(proc.pid)
+        if on_sample is not None:
+            on_sample(pids)
         used = {}
-        for pid in tree(proc.pid):
+        for pid in pids:
             seconds = cpu_seconds(pid)
             if seconds is None:
                 continue
@@ -97,9 +121,18 @@ def measure(command: list[str], every: float) -> dict:
             last[pid] = seconds
         samples.append((now, used))
         time.sleep(every)
-    reader.join()
     wall = time.perf_counter() - started
-    return {"samples": samples, "roles": roles, "output": output, "runs": runs_seen, "wall": wall}
+    for reader in readers:
+        reader.join()
+    return {
+        "samples": samples,
+        "roles": roles,
+        "output": output,
+        "errors": "".join(errors),
+        "runs": runs_seen,
+        "wall": wall,
+        "returncode": proc.returncode,
+    }
 
 
 def cores_between(samples: list[tuple[float, float]], start: float, end: float) -> float:
@@ -109,6 +142,12 @@ def cores_between(samples: list[tuple[float, float]], start: float, end: float) 
     if len(inside) < 2:
         return float("nan")
     return sum(used for _, used in inside[1:]) / (inside[-1][0] - inside[0][0])
+
+
+def runs_cores(watched: dict) -> list[tuple[float, float, float]]:
+    """(start, end, cores in use) for each ``run(s) in T s`` line of a ``watch``."""
+    totals = [(t, sum(used.values())) for t, used in watched["samples"]]
+    return [(at - runs, at, cores_between(totals, at - runs, at)) for at, runs in watched["runs"]]
 
 
 def main() -> None:
@@ -121,7 +160,7 @@ def main() -> None:
         parser.error("give the command to measure after --")
     if not os.path.exists("/proc/self/task"):
         raise SystemExit("cpu_timeline reads /proc: Linux only")
-    got = measure(command, args.every)
+    got = watch(command, args.every)
     pids = sorted(got["roles"])
     print("seconds " + " ".join(f"{got['roles'][p][:10]:>10}" for p in pids) + "      all")
     previous = 0.0
@@ -134,13 +173,14 @@ def main() -> None:
     print(
         f"\nwall {got['wall']:.1f} s, CPU {total:.1f} s, {total / got['wall']:.2f} cores on average"
     )
-    for at, runs in got["runs"]:
-        totals = [(t, sum(used.values())) for t, used in got["samples"]]
-        cores = cores_between(totals, at - runs, at)
-        print(f"while the runs ran ({at - runs:.1f} to {at:.1f} s): {cores:.2f} cores in use")
+    for start, end, cores in runs_cores(got):
+        print(f"while the runs ran ({start:.1f} to {end:.1f} s): {cores:.2f} cores in use")
     if not got["runs"]:
         print("(no 'run(s) in T s' line in the output)")
     sys.stdout.write("".join(got["output"][-3:]))
+    if got["returncode"] != 0:
+        sys.stderr.write(got["errors"])
+        raise SystemExit(f"the command exited with {got['returncode']}")
 
 
 if __name__ == "__main__":
