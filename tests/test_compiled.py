@@ -170,9 +170,9 @@ def compiled(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], 
     for param in KERNELS:
         module, code, _ = param.values
         home = tmp_path_factory.mktemp(f"first-{module}")
-        cases[module, "first"] = pool.submit(_python, code, {"XDG_CACHE_HOME": str(home)})
-        cases[module, "first home"] = cf.Future()
-        cases[module, "first home"].set_result(home)
+        cases[module, "first"] = pool.submit(
+            lambda c=code, h=home: (h, _python(c, {"XDG_CACHE_HOME": str(h)}))
+        )
     for param in KERNELS:
         module, code, _ = param.values
         memory_home = tmp_path_factory.mktemp(f"memory-{module}")
@@ -184,12 +184,11 @@ def compiled(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], 
         )
     for param in KERNELS:
         module, code, _ = param.values
-        first, first_home = cases[module, "first"], cases[module, "first home"].result()
         damaged_home = tmp_path_factory.mktemp(f"damaged-{module}") / "home"
         cases[module, "damaged"] = pool.submit(
-            lambda m=module, c=code, f=first, h=first_home, d=damaged_home: (
-                f.result(),
-                _damage_and_rerun(m, c, h, d),
+            lambda m=module, c=code, f=cases[module, "first"], d=damaged_home: (
+                f.result()[1],
+                _damage_and_rerun(m, c, f.result()[0], d),
             )
         )
     yield cases
@@ -201,7 +200,7 @@ def test_the_cache_goes_to_the_user_cache_folder(
     compiled: dict, module: str, code: str, want: str
 ) -> None:
     """Not beside the installed module: pip would leave those files behind."""
-    first, home = compiled[module, "first"].result(), compiled[module, "first home"].result()
+    home, first = compiled[module, "first"].result()
     assert first.returncode == 0, first.stderr
     assert first.stdout.strip() == want
     cached = [p for p in _cache_files(home) if p.suffix == ".nbi"]
