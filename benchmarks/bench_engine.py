@@ -123,12 +123,10 @@ def _largest_peak(pids: list[int]) -> int:
 RSS_EVERY, PSS_EVERY = 0.1, 1.0
 
 
-def run_measured(
-    command: list[str], tree: Path, cwd: Path
-) -> tuple[float, str, float, float, float]:
-    """Wall seconds, stdout, peak tree PSS and peak RSS of one process (MiB) of a
-    command, and the cores its process tree kept busy while its runs ran (from the
-    CLI's ``run(s) in T s`` line: the T seconds before the line appeared)."""
+def run_measured(command: list[str], tree: Path, cwd: Path) -> Study:
+    """One CLI command's wall time, its runs' time (the CLI's ``run(s) in T s`` line),
+    peak tree PSS and peak RSS of one process (MiB), and the cores its process tree
+    kept busy while its runs ran (the T seconds before that line appeared)."""
     peak = [0, 0]
     last_pss = [-PSS_EVERY]
 
@@ -143,9 +141,10 @@ def run_measured(
         raise SystemExit(
             f"{' '.join(command[3:])} in {tree} failed ({got['returncode']}):\n{got['errors']}"
         )
+    runs = got["runs"][0][1] if got["runs"] else float("nan")
     spans = cpu_timeline.runs_cores(got)
     cores = spans[0][2] if spans else float("nan")
-    return got["wall"], "".join(got["output"]), peak[0] / 2**20, peak[1] / 2**20, cores
+    return Study(got["wall"], runs, peak[0] / 2**20, peak[1] / 2**20, cores)
 
 
 def study(tree: Path, scenario: str, runs: int, jobs: int, days: float | None, extra=()) -> Study:
@@ -161,9 +160,7 @@ def study(tree: Path, scenario: str, runs: int, jobs: int, days: float | None, e
             path.write_text(yaml.safe_dump(data))
         command = [sys.executable, "-c", CLI, str(path), "--runs", str(runs)]
         command += ["--jobs", str(jobs), "--out", str(Path(tmp) / "out"), *extra]
-        wall, out, peak, largest, cores = run_measured(command, tree, Path(tmp))
-        found = cpu_timeline.RUNS_LINE.search(out)
-        return Study(wall, float(found.group(1)) if found else float("nan"), peak, largest, cores)
+        return run_measured(command, tree, Path(tmp))
 
 
 def accepts_parquet(tree: Path) -> bool:
