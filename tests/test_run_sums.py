@@ -1,0 +1,33 @@
+"""Every shipped scenario keeps the per-run sums of regret and reward it had at 74641ee.
+
+The engine was rebuilt (issue 26: the world on SimPy's calendar in study mode, one
+implementation of each concept): its numbers must not move. Compared to 1e-8 relative,
+not to the last bit, so that the test holds on every CPU (a vectorised sum or a
+transcendental may round its last bit differently on another machine).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from make_run_sums import SCENARIOS, run_sums
+
+STORED = json.loads((Path(__file__).parent / "data" / "run_sums.json").read_text())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_per_run_sums_match_74641ee(path: Path) -> None:
+    assert path.name in STORED, f"{path.name} has no stored sums: run tests/make_run_sums.py"
+    now = run_sums(path)
+    stored = STORED[path.name]
+    assert sorted(now) == sorted(stored)
+    for cell, policies in stored.items():
+        assert sorted(now[cell]) == sorted(policies), cell
+        for policy, runs in policies.items():
+            flat_now = [x for run in now[cell][policy] for x in run]
+            flat_stored = [x for run in runs for x in run]
+            assert flat_now == pytest.approx(flat_stored, rel=1e-8, abs=1e-9), (cell, policy)
