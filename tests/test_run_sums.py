@@ -12,7 +12,6 @@ import json
 from pathlib import Path
 
 import pytest
-
 from make_run_sums import SCENARIOS, run_sums
 
 STORED = json.loads((Path(__file__).parent / "data" / "run_sums.json").read_text())
