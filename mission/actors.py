@@ -47,18 +47,18 @@ def _succeed_urgently(event: simpy.Event) -> None:
     event.env.schedule(event, URGENT)
 
 
-def _gaps(rng: np.random.Generator, mean: float, end: float) -> Iterator[float]:
-    """``rng.exponential(mean)`` again and again, drawn in blocks: the same numbers
-    (a block is its draws one after the other), a numpy call per block, not per gap."""
-    size = int(end / mean) + 16
-    while True:
-        yield from rng.exponential(mean, size=size).tolist()
-
-
 def decayed_stress(level: float, since: float, tick: float, decay: float) -> float:
-    """Stress ``level`` set at ``since``, decayed linearly to ``tick`` (never below 0):
-    the one rule for both the calendar's humans and ``Human.history_alone``."""
+    """Stress ``level`` set at ``since``, decayed linearly to ``tick`` (never below 0)."""
     return max(level - decay * (tick - since), 0.0)
+
+
+def location_code(location: int | str) -> int:
+    """A location's code from its name (``"habitat"``) or its code."""
+    if isinstance(location, str):
+        if location not in LOCATIONS:
+            raise ValueError(f"unknown location {location!r} (expected one of {LOCATIONS})")
+        return LOCATIONS.index(location)
+    return int(location)
 
 
 @dataclass(frozen=True, slots=True)
@@ -110,12 +110,54 @@ class Human:
         self.stress_level = 0.0
         self.stress_since = 0.0
         self._woke = env.event()
+        # what a world process may set (mission.processes): whether the human can be
+        # asked at all, a cost added to asking them, and locations they may not enter
+        self.available = True
+        self.extra_cost = 0.0
+        self.barred: frozenset[int] = frozenset()
+        #: called after every change of ``available`` or ``extra_cost`` (task mode's
+        #: dispatcher serves its queue when an actor becomes available again)
+        self.on_condition_change: list = []
         # history, for vectorised reads
         self.location_log: list[tuple[float, int, float]] = [(0.0, location, 0.0)]
         self.meal_log: list[float] = [0.0]
         self.stress_log: list[tuple[float, float]] = [(0.0, 0.0)]
+        self.condition_log: list[tuple[float, bool, float]] = [(0.0, True, 0.0)]
         env.process(self._meals())
         env.process(self._stress_events())
+
+    # -- what a world process may do ----------------------------------------------------
+    def move_to(self, location: int | str) -> None:
+        """Move now (a stress event, as every move), unless already there."""
+        code = location_code(location)
+        if code != self.location:
+            self._move(code)
+
+    def bar(self, *locations: int | str) -> None:
+        """Forbid entering ``locations`` from now on: a move the human's own process
+        draws into one is not made (the draw is still taken, so no other number
+        moves), and the human stays where they are. Staying is not leaving: move
+        the human out with ``move_to`` if they are there already."""
+        self.barred = self.barred | {location_code(x) for x in locations}
+
+    def allow(self, *locations: int | str) -> None:
+        """Lift ``bar`` for ``locations`` (every location when none is given)."""
+        codes = {location_code(x) for x in locations}
+        self.barred = self.barred - codes if codes else frozenset()
+
+    def set_condition(self, available: bool | None = None, extra_cost: float | None = None) -> None:
+        """Whether the human can be asked from now on, and the cost added to asking
+        them (reward units, >= 0); None leaves a value as it is."""
+        if available is not None:
+            self.available = bool(available)
+        if extra_cost is not None:
+            cost = float(extra_cost)
+            if not (cost >= 0.0 and np.isfinite(cost)):
+                raise ValueError(f"extra_cost must be finite and >= 0 (got {extra_cost!r})")
+            self.extra_cost = cost
+        self.condition_log.append((self.env.now, self.available, self.extra_cost))
+        for notify in self.on_condition_change:
+            notify()
 
     # -- lazy reads ---------------------------------------------------------------------
     def stress_at(self, tick: float) -> float:
@@ -163,68 +205,6 @@ class Human:
     def history(self) -> History:
         return History.from_human(self)
 
-    def history_alone(self, end: float) -> History:
-        """The history this human's processes record on a calendar run to ``end``
-        (events before ``end``), played without the calendar; ``self`` must be fresh.
-
-        In study mode nothing acts on a human but its own three processes, so each
-        can be played by itself: the same draws from the same streams, the same sums
-        of delays, at a fifth of SimPy's cost per event. They meet at two points:
-        every move is a stress event too (the order of a move and a stress event at
-        one instant changes no number), and a meal due while asleep waits for the
-        next waking; a meal due at the very instant of a move (probability zero: meal
-        times are sums of exponential gaps) is taken as after the move.
-        ``tests/test_world.py`` holds it to ``World.run_until``'s histories.
-        """
-        awake, since = self.awake, self.awake_since
-        location_log, move_ticks, awake_after, wakes = [self.location_log[0]], [], [], []
-        t = 0.0
-        for delay, code in self.location_steps() or ():
-            t = t + delay  # the calendar's own sum: now + delay
-            if not t < end:
-                break
-            if code is None:
-                continue
-            now_awake = code not in ASLEEP_CODES
-            if now_awake and not awake:
-                since = t
-                wakes.append(t)
-            awake = now_awake
-            location_log.append((t, code, since if awake else np.nan))
-            move_ticks.append(t)
-            awake_after.append(awake)
-        meals, t = [0.0], 0.0
-        gaps = _gaps(self.meal_rng, self.meal_mean_ticks, end)
-        while True:
-            t = t + next(gaps)
-            if not t < end:
-                break
-            k = bisect_right(move_ticks, t)
-            if not (awake_after[k - 1] if k else self.awake):
-                w = bisect_right(wakes, t)
-                if w == len(wakes):
-                    break  # asleep through the end: the meal never comes
-                t = wakes[w]
-            meals.append(t)
-        stress_ticks, t = [], 0.0
-        gaps = _gaps(self.stress_rng, self.stress_mean_ticks, end)
-        while True:
-            t = t + next(gaps)
-            if not t < end:
-                break
-            stress_ticks.append(t)
-        stress_ticks = sorted(stress_ticks + move_ticks)
-        level, at, decay, step = 0.0, 0.0, self.stress_decay, self.stress_step
-        levels = [0.0]
-        for t in stress_ticks:
-            level = decayed_stress(level, at, t, decay) + step  # as _add_stress
-            at = t
-            levels.append(level)
-        ticks, codes, awake_since = zip(*location_log, strict=True)
-        return History.from_logs(
-            self, ticks, codes, awake_since, meals, [0.0, *stress_ticks], levels
-        )
-
     def location_steps(self) -> Iterator[tuple[float, int | None]] | None:
         """The location changes as ``(delay in ticks, new location)``, from the start
         (new location None: the process wakes and stays).
@@ -235,10 +215,11 @@ class Human:
         return None
 
     def _step_locations(self):
-        """The location process: ``location_steps`` played on the calendar."""
+        """The location process: ``location_steps`` played on the calendar (a move
+        into a ``barred`` location, or to where the human already is, is not made)."""
         for delay, code in self.location_steps():
             yield UrgentTimeout(self.env, delay)
-            if code is not None:
+            if code is not None and code != self.location and code not in self.barred:
                 self._move(code)
 
 
@@ -281,15 +262,15 @@ class CrewMember(Human):
             leave.append(1.0 - P[here, here])
             cumulative.append(np.cumsum(row / row.sum()).tolist() if leave[-1] > 0.0 else None)
         last = len(P) - 1
-        here = self.location
         while True:
+            # where the human is now, which a world process may have changed
+            here = self.location
             p_leave = leave[here]
             if p_leave <= 0.0:
                 return  # absorbing state
             delay = float(rng.geometric(p_leave))
             c = cumulative[here]
-            here = min(bisect_right(c, rng.random() * c[-1]), last)
-            yield delay, here
+            yield delay, min(bisect_right(c, rng.random() * c[-1]), last)
 
 
 class GroundController(Human):
@@ -346,43 +327,41 @@ class History:
     stress_levels: np.ndarray
     stress_decay: float
     hours_per_tick: float
+    #: when a world process changed the human's ``available`` / ``extra_cost``
+    condition_ticks: np.ndarray
+    available: np.ndarray
+    extra_cost: np.ndarray
 
     @classmethod
     def from_human(cls, human: Human) -> History:
+        """The arrays of ``human``'s event logs."""
         ticks, codes, awake_since = zip(*human.location_log, strict=True)
         stress_ticks, stress_levels = zip(*human.stress_log, strict=True)
-        return cls.from_logs(
-            human, ticks, codes, awake_since, human.meal_log, stress_ticks, stress_levels
-        )
-
-    @classmethod
-    def from_logs(
-        cls,
-        human: Human,
-        location_ticks: Sequence[float],
-        location_codes: Sequence[int],
-        awake_since: Sequence[float],
-        meal_ticks: Sequence[float],
-        stress_ticks: Sequence[float],
-        stress_levels: Sequence[float],
-    ) -> History:
-        """The arrays of ``human``'s event logs, one sequence per field."""
-        codes = np.array(location_codes, dtype=np.int64)
+        condition_ticks, available, extra_cost = zip(*human.condition_log, strict=True)
+        codes = np.array(codes, dtype=np.int64)
         asleep = codes == ASLEEP_CODES[0]
         for code in ASLEEP_CODES[1:]:  # np.isin costs tens of microseconds per call
             asleep |= codes == code
         return cls(
             name=human.name,
             kind=human.kind,
-            location_ticks=np.array(location_ticks, dtype=float),
+            location_ticks=np.array(ticks, dtype=float),
             location_codes=codes,
             awake_since=np.where(asleep, np.nan, np.array(awake_since, dtype=float)),
-            meal_ticks=np.array(meal_ticks, dtype=float),
+            meal_ticks=np.array(human.meal_log, dtype=float),
             stress_ticks=np.array(stress_ticks, dtype=float),
             stress_levels=np.array(stress_levels, dtype=float),
             stress_decay=human.stress_decay,
             hours_per_tick=human.hours_per_tick,
+            condition_ticks=np.array(condition_ticks, dtype=float),
+            available=np.array(available, dtype=bool),
+            extra_cost=np.array(extra_cost, dtype=float),
         )
+
+    @property
+    def conditions_changed(self) -> bool:
+        """Whether a world process ever set this human's conditions."""
+        return len(self.condition_ticks) > 1
 
     def states_at(self, ticks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Location codes ``(E,)`` and reward features ``(E, 4)`` at each tick.
@@ -475,6 +454,24 @@ def read_histories(
         histories[0].hours_per_tick,
     )
     return cat([h.location_codes for h in histories])[at], state
+
+
+def read_conditions(
+    histories: Sequence[History], ticks: np.ndarray
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Availability ``(E, A)`` and extra cost ``(E, A)`` of every history at ``ticks``,
+    or None where no world process changed any (the study's model: all available,
+    nothing added). A change at a tick is in force for a request at that tick."""
+    if not any(h.conditions_changed for h in histories):
+        return None
+    ticks = np.asarray(ticks, dtype=float)
+    available = np.empty((len(ticks), len(histories)), dtype=bool)
+    extra = np.empty((len(ticks), len(histories)))
+    for a, h in enumerate(histories):
+        i = np.searchsorted(h.condition_ticks, ticks, side="right") - 1
+        available[:, a] = h.available[i]
+        extra[:, a] = h.extra_cost[i]
+    return available, extra
 
 
 def states_now(humans: list[Human], tick: float) -> tuple[np.ndarray, np.ndarray]:

@@ -1,4 +1,4 @@
-"""One run's exogenous world: seeds, humans on one SimPy calendar, the failure stream.
+"""One run's exogenous world on one SimPy calendar: seeds, clock, humans, robots, processes.
 
 Common random numbers (model-spec section 7): every source of randomness draws from
 its own stream, spawned from the run's seed with a fixed key, so that every policy
@@ -13,12 +13,14 @@ import hashlib
 import numpy as np
 import simpy
 
+from mission import processes
 from mission.actors import (
     CREW_LOCATIONS,
     CrewMember,
     GroundController,
     History,
     Human,
+    UrgentTimeout,
 )
 from mission.clock import SolClock
 from mission.config import Scenario
@@ -34,6 +36,8 @@ TASK_DURATION, TASK_FAILURE, HELP_TIME, DRIFT, TASK_NOISE = range(8, 13)
 # a policy's stream, keyed by its label (policy_stream); POLICY (keyed by position in
 # `policies:`) is retired: a policy's choices must not depend on the policies before it
 POLICY_LABEL = 13
+# a world process's stream (mission.processes), keyed by its label
+WORLD_PROCESS = 14
 
 
 def run_seed(study_seed: int, run: int) -> int:
@@ -106,15 +110,39 @@ def study_mode_failures(scenario: Scenario, seed: int) -> tuple[np.ndarray, np.n
     return ticks, robots, types
 
 
+class PeriodicRobot:
+    """Study mode's robot: a SimPy process that fails at its ticks and raises each
+    failure as a request on the world's calendar (``World.requests``). Its failures
+    are the world's, not the policies': help is instantaneous in study mode."""
+
+    def __init__(self, world: World, index: int, ticks: list[float], subtasks: list[int]):
+        self.world = world
+        self.index = index
+        world.env.process(self._run(ticks, subtasks))
+
+    def _run(self, ticks: list[float], subtasks: list[int]):
+        env, raised = self.world.env, self.world.requests
+        for tick, subtask in zip(ticks, subtasks, strict=True):
+            # NORMAL priority: world events of the same tick (URGENT) come first
+            yield env.timeout(tick - env.now)
+            raised.append((env.now, self.index, subtask))
+
+
 class World:
-    """The humans of one run on one SimPy environment (no robots, no policies)."""
+    """One run's world on one SimPy calendar: the sun/season clock, the humans, in
+    study mode the robots raising their failures, and the scenario's own world
+    processes (``world_processes:``, :mod:`mission.processes`). No policies: the
+    engines decide the requests (study mode after the run, task mode as they come)."""
 
     def __init__(self, scenario: Scenario, seed: int, env: simpy.Environment | None = None):
         self.scenario = scenario
         self.seed = seed
         self.env = env or simpy.Environment()
+        self.ticks_per_hour = scenario.clock.ticks_per_hour
         self.clock = SolClock(self.env, scenario.clock)
         self.humans: list[Human] = []
+        #: study mode's requests as raised: ``(tick, robot, subtask)`` in calendar order
+        self.requests: list[tuple[float, int, int]] = []
         g = scenario.ground
         for i, spec in enumerate(scenario.actors):
             meal, stress = stream(seed, MEALS, i), stream(seed, STRESS, i)
@@ -138,7 +166,45 @@ class World:
                     phase = float(stream(seed, PHASE, i).uniform(0.0, g.cycle_hours))
                 human = GroundController(self.env, spec.name, scenario, phase, meal, stress)
             self.humans.append(human)
+        if scenario.failures.mode == "periodic":
+            ticks, robots, types = study_mode_failures(scenario, seed)
+            for r in range(len(scenario.failures.robots)):
+                mine = robots == r
+                PeriodicRobot(self, r, ticks[mine].tolist(), types[mine].tolist())
+        for spec in scenario.world_processes:
+            rng = np.random.default_rng(
+                np.random.SeedSequence(seed, spawn_key=(WORLD_PROCESS, *label_key(spec.display)))
+            )
+            self.env.process(processes.get(spec.name)(self, rng, **spec.params))
 
+    # -- for world processes ------------------------------------------------------------
+    @property
+    def crew(self) -> list[Human]:
+        return [h for h in self.humans if h.kind == "crew"]
+
+    @property
+    def ground(self) -> list[Human]:
+        return [h for h in self.humans if h.kind == "ground"]
+
+    def human(self, name: str) -> Human:
+        for h in self.humans:
+            if h.name == name:
+                return h
+        raise KeyError(f"no actor named {name!r}")
+
+    @property
+    def now_hours(self) -> float:
+        return self.env.now / self.ticks_per_hour
+
+    def timeout(self, ticks: float) -> simpy.Event:
+        """An event ``ticks`` from now, processed before a failure at that instant."""
+        return UrgentTimeout(self.env, ticks)
+
+    def after_hours(self, hours: float) -> simpy.Event:
+        """An event ``hours`` from now, processed before a failure at that instant."""
+        return UrgentTimeout(self.env, hours * self.ticks_per_hour)
+
+    # -- for the engines ----------------------------------------------------------------
     def run_until(self, tick: float) -> None:
         """Advance the calendar through ``tick`` (events at ``tick`` included)."""
         self.env.run(until=tick + RUN_PAST)
@@ -146,9 +212,20 @@ class World:
     def histories(self) -> list[History]:
         return [h.history() for h in self.humans]
 
+    def raised(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Study mode's requests: ticks, robot indices and subtask indices."""
+        if not self.requests:
+            return np.empty(0), np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
+        ticks, robots, types = zip(*self.requests, strict=True)
+        return (
+            np.array(ticks, dtype=np.float64),
+            np.array(robots, dtype=np.int64),
+            np.array(types, dtype=np.int64),
+        )
 
-def simulate_world(scenario: Scenario, seed: int, until: float) -> list[History]:
-    """The humans' histories through ``until``: ``World.run_until(until)``'s, each human
-    played alone (``Human.history_alone``), as nothing else acts on them here."""
+
+def simulate_world(scenario: Scenario, seed: int) -> World:
+    """One run's world, run on its calendar through the mission's last tick."""
     world = World(scenario, seed)
-    return [h.history_alone(until + RUN_PAST) for h in world.humans]
+    world.run_until(scenario.clock.duration_ticks)
+    return world

@@ -7,7 +7,7 @@ from conftest import small_scenario
 
 from mission.engine.kernel import DecisionKernel
 from mission.engine.model import EventArrays, RequestModel, block_tape, build_tape, stack_arrays
-from mission.world import run_seed, simulate_world, study_mode_failures
+from mission.world import run_seed, simulate_world
 
 
 def test_block_tape_is_the_stack_of_run_tapes() -> None:
@@ -21,8 +21,9 @@ def test_block_tape_is_the_stack_of_run_tapes() -> None:
     ticks = None
     for r in range(5):
         seed = run_seed(scenario.seed, r)
-        ticks, _, run_types = study_mode_failures(scenario, seed)
-        worlds.append(simulate_world(scenario, seed, scenario.clock.duration_ticks))
+        world = simulate_world(scenario, seed)
+        ticks, _, run_types = world.raised()
+        worlds.append(world.histories())
         types.append(run_types)
     one_pass = block_tape(model, worlds, ticks, np.stack(types))
     stacked = stack_arrays(

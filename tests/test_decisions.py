@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 import yaml
 from conftest import small_scenario
-from reference_engine import run_live
 
 from mission.engine.kernel import PolicyError as RunPolicyError
 from mission.engine.lockstep import run_block
@@ -102,14 +101,6 @@ def test_block_engine_names_policy_run_event_and_fault(answer: str):
     message = str(info.value)
     assert message.startswith("policy 'mine' ")
     assert EXPECTED[answer].format(run=2) in message
-
-
-@pytest.mark.parametrize("answer", ["int", "unknown", "zero", "nan"])
-def test_live_engine_names_policy_run_event_and_fault(answer: str):
-    with pytest.raises(PolicyError) as info:
-        run_live(scenario(answer), 1)
-    assert str(info.value).startswith("policy 'mine' ")
-    assert EXPECTED[answer].format(run=1) in str(info.value)
 
 
 TASKS = {

@@ -7,10 +7,12 @@ import math
 import numpy as np
 import pytest
 from conftest import small_scenario
-from reference_engine import run_live
+from live_reads import live_tape
 
 from mission import ledger
 from mission.drift import DriftPath
+from mission.engine.lockstep import simulate_block
+from mission.engine.model import RequestModel
 from mission.engine.runner import run_engine
 from mission.rewards import draw_population
 
@@ -85,12 +87,15 @@ def test_random_walk_scale_per_sol():
     assert not np.array_equal(grid, DriftPath(scenario, pop, seed=4).grid)
 
 
-def test_engines_agree_under_drift():
+def test_drift_is_read_alike_from_histories_and_live():
     scenario = small_scenario(
         drift={"sd_per_sol": 0.3, "steps": [{"sol": 0.1, "actor": "Crew-1", "change": "redraw"}]}
     )
+    model = RequestModel(scenario)
+    block = simulate_block(scenario, model, [0])
+    live = live_tape(scenario, model, block.seeds[0])
+    np.testing.assert_array_equal(block.run_tape(0).base, live.base)
     a = ledger.LedgerFormatter().rows(run_engine(scenario, 0).columns)
-    assert a == ledger.LedgerFormatter().rows(run_live(scenario, 0).columns)
     assert a != ledger.LedgerFormatter().rows(run_engine(small_scenario(), 0).columns)
 
 

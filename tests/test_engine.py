@@ -8,13 +8,14 @@ import numpy as np
 import pandas as pd
 import pytest
 from conftest import small_scenario
-from reference_engine import run_live
+from live_reads import live_tape
 
 from mission import ledger
-from mission.engine.model import RequestModel, build_tape
+from mission.engine.lockstep import simulate_block
+from mission.engine.model import EventArrays, RequestModel, build_tape
 from mission.engine.runner import run_engine
 from mission.study import run_study
-from mission.world import run_seed, simulate_world, study_mode_failures
+from mission.world import World, run_seed, simulate_world, study_mode_failures
 from policies.base import BaseSelector, Decision
 from policies.registry import register
 
@@ -52,7 +53,7 @@ def test_two_policies_in_one_run_face_the_same_world():
             {"name": "test_recorder", "label": "b", "offset": 1},
         ]
     )
-    run_live(scenario, 0)  # the live engine builds a separate world for each policy
+    run_engine(scenario, 0)
     first, second = Recorder.seen
     assert len(first) == len(second) > 50
     for (j1, z1, x1, h1), (j2, z2, x2, h2) in zip(first, second, strict=True):
@@ -64,9 +65,13 @@ def test_two_policies_in_one_run_face_the_same_world():
 def test_world_depends_on_the_run_seed_only():
     scenario = small_scenario()
     seed = run_seed(scenario.seed, 1)
-    a = simulate_world(scenario, seed, 2000)
-    b = simulate_world(scenario, seed, 2000)
-    c = simulate_world(scenario, run_seed(scenario.seed, 2), 2000)
+
+    def histories(seed: int) -> list:
+        world = World(scenario, seed)
+        world.run_until(2000)
+        return world.histories()
+
+    a, b, c = histories(seed), histories(seed), histories(run_seed(scenario.seed, 2))
     for ha, hb in zip(a, b, strict=True):
         np.testing.assert_array_equal(ha.location_ticks, hb.location_ticks)
         np.testing.assert_array_equal(ha.meal_ticks, hb.meal_ticks)
@@ -77,16 +82,25 @@ def test_world_depends_on_the_run_seed_only():
     )
 
 
-def test_fast_and_live_engines_write_identical_ledgers():
+def test_study_mode_runs_on_the_calendar_and_reads_requests_as_they_are_raised():
     scenario = small_scenario(
         policies=[{"name": "random"}, {"name": "informed_static"}, {"name": "uninformed_static"}],
         rewards={"noise_sd": 0.01},
         failures={"robots": ["R1", "R2"], "every_ticks": 2},
+        context={"actor": ["stress", "loc_eva", "asleep", "is_crew", "time_awake"]},
     )
-    for run in range(2):
-        fast = ledger.LedgerFormatter().rows(run_engine(scenario, run).columns)
-        live = ledger.LedgerFormatter().rows(run_live(scenario, run).columns)
-        assert fast == live
+    model = RequestModel(scenario)
+    block = simulate_block(scenario, model, [0, 1])
+    for i, seed in enumerate(block.seeds):
+        # the robots raised their failures on the calendar: every 2 ticks, R1 then R2
+        ticks, robots, types = study_mode_failures(scenario, seed)
+        np.testing.assert_array_equal(block.ticks, ticks)
+        np.testing.assert_array_equal(block.robots, robots)
+        np.testing.assert_array_equal(block.types[i], types)
+        live = live_tape(scenario, model, seed)
+        tape = block.run_tape(i)
+        for field in EventArrays.__slots__:
+            np.testing.assert_array_equal(getattr(tape, field), getattr(live, field), field)
 
 
 def test_fast_formatter_matches_pandas():
@@ -127,9 +141,7 @@ def _omniscient_counts(scenario, run):
     model = RequestModel(scenario)
     seed = run_seed(scenario.seed, run)
     ticks, _, types = study_mode_failures(scenario, seed)
-    tape = build_tape(
-        model, simulate_world(scenario, seed, scenario.clock.duration_ticks), ticks, types
-    )
+    tape = build_tape(model, simulate_world(scenario, seed).histories(), ticks, types)
     proficiency = np.ones((model.n_actors, model.n_subtasks))
     counts = np.zeros((model.n_subtasks, model.n_actors), dtype=int)
     for e, j in enumerate(types):

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import small_scenario
-from reference_engine import run_live
 
 import policies
 from mission import ledger
@@ -40,7 +39,7 @@ def test_every_policy_in_the_registry_is_exercised():
 
 
 @pytest.mark.slow
-def test_block_of_runs_equals_each_run_alone_and_the_live_engine():
+def test_block_of_runs_equals_each_run_alone():
     scenario = small_scenario(policies=ALL_POLICIES, clock={"duration_days": 0.5})
     model = RequestModel(scenario)
     block = run_block(scenario, [0, 1, 2], model)
@@ -49,10 +48,6 @@ def test_block_of_runs_equals_each_run_alone_and_the_live_engine():
         assert ledger.LedgerFormatter().rows(block[i].columns) == ledger.LedgerFormatter().rows(
             alone.columns
         )
-    live = run_live(scenario, 1, model)
-    assert ledger.LedgerFormatter().rows(block[1].columns) == ledger.LedgerFormatter().rows(
-        live.columns
-    )
 
 
 def test_block_order_does_not_matter():

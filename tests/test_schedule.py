@@ -50,7 +50,7 @@ def test_history_changes_exactly_at_the_timeline_boundaries():
     scenario = _scheduled(offset_hours={"Crew-2": 3.0})
     world = World(scenario, 11)
     assert all(isinstance(h, ScheduledCrew) for h in world.humans[:2])
-    hist = simulate_world(scenario, 11, scenario.clock.duration_ticks)
+    hist = simulate_world(scenario, 11).histories()
     tph = scenario.clock.ticks_per_hour
     one = hist[0]
     # Crew-1 changes at 8, 10, 14, then 24 + (0, 8, 10, 14), and 48 (the last tick)
@@ -64,7 +64,7 @@ def test_history_changes_exactly_at_the_timeline_boundaries():
 
 def test_time_awake_resets_on_waking():
     scenario = _scheduled()
-    hist = simulate_world(scenario, 3, scenario.clock.duration_ticks)[0]
+    hist = simulate_world(scenario, 3).histories()[0]
     tph = scenario.clock.ticks_per_hour
     codes, state = hist.states_at(np.array([9.0 * tph, 20.0 * tph]))
     np.testing.assert_allclose(state[:, 0], [1.0, 12.0])  # awake since 08:00

@@ -215,13 +215,12 @@ def test_a_non_number_is_named_by_file_line_and_column(tmp_path: Path) -> None:
 
 def test_engines_hand_the_prior_to_the_policy(tmp_path: Path) -> None:
     # a study with `prior:` reads the ledger on the simulator's side; the lockstep
-    # engine (native lanes) and the live engine (bind) must prime alike
+    # engine primes the policy before its first decision
     from conftest import small_scenario
 
     from mission import ledger
     from mission.engine.lockstep import run_block
     from mission.engine.model import RequestModel
-    from tests.reference_engine import run_live
 
     logging = small_scenario(policies=[{"name": "random"}], runs=1)
     result = run_block(logging, [0], RequestModel(logging))[0]
@@ -233,6 +232,4 @@ def test_engines_hand_the_prior_to_the_policy(tmp_path: Path) -> None:
     primed = small_scenario(policies=[{"name": "linucb_hybrid", "prior": str(path)}], runs=1)
     fresh = ledger.LedgerFormatter().rows(run_block(plain, [0], RequestModel(plain))[0].columns)
     block = ledger.LedgerFormatter().rows(run_block(primed, [0], RequestModel(primed))[0].columns)
-    live = ledger.LedgerFormatter().rows(run_live(primed, 0).columns)
-    assert block == live
     assert block != fresh  # priming changed the decisions

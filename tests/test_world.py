@@ -16,7 +16,7 @@ from mission.actors import (
     GroundController,
     read_histories,
 )
-from mission.world import World, simulate_world, transition_matrix
+from mission.world import simulate_world, transition_matrix
 
 DEFAULT = transition_matrix(small_scenario().crew.transitions)
 QUIET = {"stress_mean_hours": 1e12, "meal_mean_hours": 1e12}  # no meals or stress events
@@ -161,7 +161,7 @@ def test_scalar_and_vector_reads_agree_bit_for_bit():
 
 def test_histories_read_together_are_each_history_read_alone():
     scenario = small_scenario(actors={"crew": 3, "ground": 2}, clock={"duration_days": 1.0})
-    histories = simulate_world(scenario, 4, scenario.clock.duration_ticks)
+    histories = simulate_world(scenario, 4).histories()
     rng = np.random.default_rng(0)
     # whole ticks (where crew moves land: ties with 'right'), repeats, fractions, tick 0
     ticks = np.sort(np.r_[0.0, np.arange(1.0, 290.0), rng.uniform(0, 296, 200), [50.0] * 3])
@@ -173,46 +173,3 @@ def test_histories_read_together_are_each_history_read_alone():
         np.testing.assert_array_equal(state[:, a], alone_state)
     with pytest.raises(ValueError, match="ascending"):
         read_histories(histories, ticks[::-1])
-
-
-def _fields(history) -> list:
-    return [
-        v.tobytes() + str(v.dtype).encode() if isinstance(v, np.ndarray) else v
-        for v in (getattr(history, f) for f in history.__dataclass_fields__)
-    ]
-
-
-@pytest.mark.parametrize(
-    "overrides",
-    [
-        {"actors": {"crew": 10, "ground": 10}, "clock": {"duration_days": 3.0}},
-        # asleep at the start, meals due while asleep: meals deferred to the waking
-        {"crew": {"initial_location": "sleeping"}, "humans": {"meal_mean_hours": 1.0}},
-        {"crew": {"transition_prior": {"concentration": 20.0}}, "clock": {"duration_days": 2.0}},
-        {
-            "clock": {"duration_days": 2.0, "hours_per_day": 24.0},
-            "schedule": {
-                "timeline": [
-                    {"start_hour": 0.0, "location": "sleeping"},
-                    {"start_hour": 8.0, "location": "habitat"},
-                    {"start_hour": 10.0, "location": "habitat"},  # a boundary that moves nothing
-                    {"start_hour": 14.0, "location": "eva"},
-                ],
-                "offset_hours": {"Crew-2": 3.5},
-            },
-        },
-    ],
-)
-def test_each_human_played_alone_records_the_calendars_history(overrides):
-    # simulate_world plays every human without the calendar (Human.history_alone):
-    # the same histories, bit for bit, as the SimPy world, at any horizon
-    scenario = small_scenario(**overrides)
-    end = scenario.clock.duration_ticks
-    for seed in range(6):
-        for until in (end, end / 3.0, 12.0):
-            world = World(scenario, seed)
-            world.run_until(until)
-            alone = simulate_world(scenario, seed, until)
-            assert len(alone) == len(world.humans)
-            for calendar, played in zip(world.histories(), alone, strict=True):
-                assert _fields(played) == _fields(calendar)

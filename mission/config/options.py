@@ -9,19 +9,22 @@ by ``check_options`` once the whole scenario is known.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal
+import difflib
+from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from mission.config.base import (
     AU_MAX,
     DAYS_MAX,
     HOURS_MAX,
     MINUTES_MAX,
+    FieldIssues,
     Name,
     NonNegativeFloat,
     Strict,
     bounded,
+    check_name,
 )
 
 if TYPE_CHECKING:
@@ -271,3 +274,55 @@ def check_options(s: Scenario) -> None:
             )
     if problems:
         raise ValueError("; ".join(dict.fromkeys(problems)))
+
+
+# --------------------------------------------------------------------------------------
+# 6. world processes of the user's own (mission.processes)
+
+
+class ProcessSpec(BaseModel):
+    """A world process by registered name, an optional label, and its parameters."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    name: str
+    label: Name | None = None
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+    @property
+    def display(self) -> str:
+        return self.label or self.name
+
+    @model_validator(mode="after")
+    def _known(self) -> ProcessSpec:
+        from mission import processes
+
+        try:
+            processes.get(self.name)
+        except processes.UnknownProcessError:
+            known = processes.names()
+            near = difflib.get_close_matches(self.name, known, n=1)
+            hint = f"did you mean {near[0]!r}? " if near else ""
+            raise FieldIssues(
+                [
+                    (
+                        ("name",),
+                        f"unknown world process {self.name!r} ({hint}registered: "
+                        f"{', '.join(known) or 'none'}; a process of your own is a "
+                        "@world_process function in a file given to mission-sim --import "
+                        "FILE, see examples/world_process)",
+                    )
+                ]
+            ) from None
+        issues = processes.parameter_problems(self.name, self.params)
+        if self.label is None:
+            try:
+                check_name(self.name)
+            except ValueError as exc:
+                issues.append((("name",), f"{exc} (give this process a 'label')"))
+        if issues:
+            raise FieldIssues(issues)
+        return self

@@ -36,7 +36,15 @@ from mission.config.humans import (
     actors_with_origins,
     expand_actors,
 )
-from mission.config.options import Assistance, Drift, LightTime, Schedule, Tasks, check_options
+from mission.config.options import (
+    Assistance,
+    Drift,
+    LightTime,
+    ProcessSpec,
+    Schedule,
+    Tasks,
+    check_options,
+)
 from mission.config.paths import first_model, set_path
 from mission.config.policy_specs import PolicySpec, default_policies, prior_problem
 from mission.config.problems import Problem, ScenarioError, dedupe, problems_from_error
@@ -77,6 +85,10 @@ class Scenario(Strict):
     light_time: LightTime | None = None
     drift: Drift | None = None
     schedule: Schedule | None = None
+    #: SimPy processes of the user's own (mission.processes), run in both modes
+    world_processes: Annotated[list[ProcessSpec], Field(max_length=MAX_POLICIES)] = Field(
+        default_factory=list
+    )
 
     #: the mapping this scenario was validated from (sweeps edit it per cell)
     _source: dict = PrivateAttr(default_factory=dict)
@@ -108,6 +120,23 @@ class Scenario(Strict):
         # `policies: [random, informed_static]` is shorthand for `- name: random`, ...
         if isinstance(v, list):
             return [{"name": p} if isinstance(p, str) else p for p in v]
+        return v
+
+    @field_validator("world_processes", mode="before")
+    @classmethod
+    def _process_names(cls, v: Any) -> Any:
+        # `world_processes: [dust_storm]` is shorthand for `- name: dust_storm`
+        if isinstance(v, list):
+            return [{"name": p} if isinstance(p, str) else p for p in v]
+        return v
+
+    @field_validator("world_processes")
+    @classmethod
+    def _unique_processes(cls, v: list[ProcessSpec]) -> list[ProcessSpec]:
+        refuse_repeats(
+            [p.display for p in v],
+            "world process {!r} appears twice (expected a distinct 'label' for each repeat)",
+        )
         return v
 
     @field_validator("actors")

@@ -2,10 +2,11 @@
 
 Help is instantaneous and only proficiency depends on the policy's choices, so the
 world of a run is the same for every policy by construction (common random
-numbers). Each run's humans are simulated once, each played alone
-(``mission.world.simulate_world``), and their histories read at every failure tick
-in one vectorised step (a *tape*, ``build_tape``). Every run of a study has the same failure ticks, so the tapes of a
-block of runs stack into arrays with a leading run axis, and each policy replays
+numbers). Each run's world (clock, humans, robots raising their failures, the
+scenario's own world processes) runs once on its SimPy calendar
+(``mission.world.simulate_world``); the humans' recorded histories are then read at
+every request the robots raised, in one vectorised step (a *tape*, ``build_tape``).
+Every run of a study has the same failure ticks, so the tapes of a block of runs stack into arrays with a leading run axis, and each policy replays
 them through the decision kernel with one lane per run (``policies.lanes``):
 request e of every run of the block, then request e + 1.
 """
@@ -13,9 +14,11 @@ request e of every run of the block, then request e + 1.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 
+from mission.actors import read_conditions
 from mission.config import Scenario
 from mission.drift import drifted
 from mission.engine.kernel import DecisionKernel, RequestColumns, compiled_kernels
@@ -29,7 +32,7 @@ from mission.engine.model import (
 )
 from mission.engine.rows import PolicyRows, RunResult, assemble, trace
 from mission.ledger import hand_prior
-from mission.world import policy_stream, run_seed, simulate_world, study_mode_failures
+from mission.world import policy_stream, run_seed, simulate_world
 from policies import registry
 from policies.lanes import LaneSelector, lanes_of
 
@@ -44,16 +47,18 @@ def replay(
     label: str = "",
     runs: list[int] | None = None,
     columns: RequestColumns | None = None,
+    available: np.ndarray | None = None,
 ) -> DecisionKernel:
     """Replay stacked tapes ``(R, E, ...)`` with one policy (``None``: the oracle's pass).
 
     ``columns`` are the tapes' ``RequestColumns``, made once for the block's passes
     (made here if not given, where the kernel is compiled). Returns the kernel, holding
-    each lane's records and the oracle's best counts.
+    each lane's records and the oracle's best counts. ``available`` ``(R, E, A)``:
+    who can be asked at each request (None: everyone, the study's model).
     """
     R, E, _ = tape.base.shape
     kernel = DecisionKernel(model, R, lanes, label, runs, capacity=E)
-    if kernel.kernels is None:  # the numpy code, which reads the tapes as they are
+    if kernel.kernels is None or available is not None:
         for e in range(E):
             kernel.decide(
                 types[:, e],
@@ -64,6 +69,7 @@ def replay(
                 e,
                 hours[e],
                 None if noise is None else noise[:, e],
+                None if available is None else available[:, e],
             )
         return kernel
     if columns is None:
@@ -93,6 +99,96 @@ def run_block(
     return list(iter_block(scenario, runs, model))
 
 
+@dataclass(frozen=True)
+class BlockWorld:
+    """The worlds of a block of study-mode runs, read at the requests their robots raised.
+
+    ``tape`` holds arrays ``(R, E, ...)`` (``R`` runs, ``E`` requests each); ``ticks``,
+    ``robots`` and ``hours`` are the requests', the same in every run; ``available``
+    ``(R, E, A)`` is None unless a world process changed who can be asked.
+    """
+
+    runs: list[int]
+    seeds: list[int]
+    ticks: np.ndarray
+    robots: np.ndarray
+    types: np.ndarray  # (R, E)
+    tape: EventArrays
+    noise: np.ndarray | None
+    available: np.ndarray | None
+    hours_per_tick: float
+
+    @property
+    def hours(self) -> list[float]:
+        return (self.ticks * self.hours_per_tick).tolist()
+
+    def run_tape(self, i: int) -> EventArrays:
+        """Run ``i``'s own tape (views into the block's arrays)."""
+        return EventArrays(*(getattr(self.tape, f)[i] for f in EventArrays.__slots__))
+
+
+def simulate_block(scenario: Scenario, model: RequestModel, runs: list[int]) -> BlockWorld:
+    """Each run's world on its SimPy calendar through the mission, then every run's
+    requests read from its humans' histories into the block's stacked tape."""
+    seeds = [run_seed(scenario.seed, r) for r in runs]
+    histories, types, noises, conditions = [], [], [], []
+    ticks = robots = None
+    for seed in seeds:
+        world = simulate_world(scenario, seed)
+        run_ticks, run_robots, run_types = world.raised()
+        if ticks is None:
+            ticks, robots = run_ticks, run_robots
+        elif not (np.array_equal(run_ticks, ticks) and np.array_equal(run_robots, robots)):
+            # study mode's robots fail on their period whatever the world does
+            raise RuntimeError(
+                "study mode needs every run's robots to fail at the same ticks "
+                "(a world process may change the world, not when robots fail)"
+            )
+        run_histories = world.histories()
+        histories.append(run_histories)
+        conditions.append(read_conditions(run_histories, ticks))
+        types.append(run_types)
+        noises.append(observation_noise(scenario, seed, len(ticks), model.n_actors))
+        del world
+    all_types = np.stack(types)
+    adjust = None
+    if scenario.drift is not None:
+
+        def adjust(r: int, tape: EventArrays) -> EventArrays:
+            return drifted(model, tape, ticks, types[r], seeds[r])
+
+    # each run's tape goes straight into the block's arrays: one copy, not two
+    stacked = block_tape(model, histories, ticks, all_types, adjust)
+    del histories
+    available = None
+    if any(c is not None for c in conditions):
+        # a world process changed who can be asked, or at what cost
+        R, E, A = stacked.cost.shape
+        available = np.ones((R, E, A), dtype=bool)
+        for r, c in enumerate(conditions):
+            if c is not None:
+                available[r] = c[0]
+                stacked.cost[r] += c[1]
+        nobody = ~available.any(axis=2)
+        if nobody.any():
+            r, e = map(int, np.argwhere(nobody)[0])
+            raise RuntimeError(
+                f"run {runs[r]}, request {e} (hour {ticks[e] * scenario.clock.hours_per_tick:g}):"
+                " no actor is available (a world process made every actor unavailable)"
+            )
+    return BlockWorld(
+        list(runs),
+        seeds,
+        ticks,
+        robots,
+        all_types,
+        stacked,
+        None if noises[0] is None else np.stack(noises),
+        available,
+        scenario.clock.hours_per_tick,
+    )
+
+
 def iter_block(
     scenario: Scenario, runs: list[int], model: RequestModel | None = None
 ) -> Iterator[RunResult]:
@@ -106,37 +202,20 @@ def iter_block(
     if scenario.failures.mode != "periodic":
         raise ValueError("the block engine runs study mode (failures.mode: periodic) only")
     model = model or RequestModel(scenario)
-    seeds = [run_seed(scenario.seed, r) for r in runs]
-    worlds, types, noises = [], [], []
-    ticks = robots = None
-    for seed in seeds:
-        ticks, robots, run_types = study_mode_failures(scenario, seed)
-        worlds.append(simulate_world(scenario, seed, scenario.clock.duration_ticks))
-        types.append(run_types)
-        noises.append(observation_noise(scenario, seed, len(ticks), model.n_actors))
-    all_types = np.stack(types)
-    adjust = None
-    if scenario.drift is not None:
-
-        def adjust(r: int, tape: EventArrays) -> EventArrays:
-            return drifted(model, tape, ticks, types[r], seeds[r])
-
-    # each run's tape goes straight into the block's arrays: one copy, not two
-    stacked = block_tape(model, worlds, ticks, all_types, adjust)
-    del worlds
-    tapes = [
-        EventArrays(*(getattr(stacked, f)[i] for f in EventArrays.__slots__))
-        for i in range(len(runs))
-    ]
-    noise = None if noises[0] is None else np.stack(noises)
-    hours = (ticks * scenario.clock.hours_per_tick).tolist()
+    block = simulate_block(scenario, model, runs)
+    seeds, ticks, robots, all_types = block.seeds, block.ticks, block.robots, block.types
+    stacked, noise, available = block.tape, block.noise, block.available
+    tapes = [block.run_tape(i) for i in range(len(runs))]
+    hours = block.hours
 
     # the kernel's request-major copy of the tapes, once for all the block's passes
     columns = None if compiled_kernels() is None else RequestColumns.of(all_types, stacked, noise)
     informed = [None] * len(runs)
     if needs_informed(scenario):
         informed = list(
-            replay(model, stacked, all_types, hours, noise, None, columns=columns).best_counts
+            replay(
+                model, stacked, all_types, hours, noise, None, columns=columns, available=available
+            ).best_counts
         )
     told = [knowledge(model, informed[r]) for r in range(len(runs))]
     per_policy = []
@@ -147,12 +226,14 @@ def iter_block(
         hand_prior(selector, settings[0])
         rngs = [policy_stream(seed, spec.display) for seed in seeds]
         lanes = lanes_of(selector, settings, rngs)
-        kernel = replay(model, stacked, all_types, hours, noise, lanes, spec.display, runs, columns)
+        kernel = replay(
+            model, stacked, all_types, hours, noise, lanes, spec.display, runs, columns, available
+        )
         per_policy.append(kernel.records(stacked))
 
     for i, (run, seed) in enumerate(zip(runs, seeds, strict=True)):
         rows = [
-            PolicyRows(ticks, robots, types[i], tapes[i], {k: v[i] for k, v in rec.items()})
+            PolicyRows(ticks, robots, all_types[i], tapes[i], {k: v[i] for k, v in rec.items()})
             for rec in per_policy
         ]
         columns = assemble(scenario, model, run, seed, rows)

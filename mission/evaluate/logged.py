@@ -33,16 +33,11 @@ from analysis.contract import (
     shared_column,
 )
 from mission.config import Scenario, ScenarioError, load_scenario
-from mission.drift import drifted
 from mission.engine.model import (
     EventArrays,
     RequestModel,
-    build_tape,
     knowledge,
-    observation_noise,
-    stack_arrays,
 )
-from mission.world import run_seed, simulate_world, study_mode_failures
 
 #: how closely the rebuilt context must match the ledger's 10-digit text
 _RTOL, _ATOL = 1e-8, 1e-9
@@ -194,30 +189,24 @@ def _logging_label(frame, path: Path, logging: str | None) -> str:
     return stochastic[0]
 
 
-def _world(scenario: Scenario, model: RequestModel, runs: list[int]):
-    """The stacked tapes of ``runs`` as the lockstep engine builds them."""
-    seeds = [run_seed(scenario.seed, r) for r in runs]
-    tapes, types, noises = [], [], []
-    ticks = None
-    for seed in seeds:
-        ticks, _, run_types = study_mode_failures(scenario, seed)
-        histories = simulate_world(scenario, seed, scenario.clock.duration_ticks)
-        tape = build_tape(model, histories, ticks, run_types)
-        if scenario.drift is not None:
-            tape = drifted(model, tape, ticks, run_types, seed)
-        tapes.append(tape)
-        types.append(run_types)
-        noises.append(observation_noise(scenario, seed, len(ticks), model.n_actors))
-    noise = None if noises[0] is None else np.stack(noises)
-    hours = (ticks * scenario.clock.hours_per_tick).tolist()
-    return seeds, stack_arrays(tapes), np.stack(types), hours, noise
-
-
 def _with_world(folder, scenario, model, label, name, rows, z_cols, x_cols, path) -> LoggedStudy:
-    from mission.engine.lockstep import replay
+    from mission.engine.lockstep import replay, simulate_block
 
     runs = sorted(set(rows[RUN].tolist()))
-    seeds, tape, types, hours, noise = _world(scenario, model, runs)
+    block = simulate_block(scenario, model, runs)
+    if block.available is not None:
+        raise EvaluationError(
+            f"{path}: a world process of this study makes actors unavailable at times; "
+            "off-policy estimates assume every actor can be chosen at every request, so "
+            "evaluate refuses it rather than give biased numbers"
+        )
+    seeds, tape, types, hours, noise = (
+        block.seeds,
+        block.tape,
+        block.types,
+        block.hours,
+        block.noise,
+    )
     R, E = types.shape
     counts = rows.groupby(RUN).size()
     short = counts[counts != E]
@@ -254,7 +243,9 @@ def _with_world(folder, scenario, model, label, name, rows, z_cols, x_cols, path
             "ledger): refused rather than evaluated against the wrong worlds"
         )
     # the omniscient pass (one vectorised oracle replay) gives informed tables to targets
-    informed = list(replay(model, tape, types, hours, noise, None).best_counts)
+    informed = list(
+        replay(model, tape, types, hours, noise, None, available=block.available).best_counts
+    )
     return LoggedStudy(
         folder=folder,
         scenario=scenario,
