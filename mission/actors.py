@@ -127,6 +127,11 @@ class Human:
         env.process(self._stress_events())
 
     # -- what a world process may do ----------------------------------------------------
+    @staticmethod
+    def location_code(location: int | str) -> int:
+        """A location's code from its name (``"eva"``), as ``self.location`` holds it."""
+        return location_code(location)
+
     def move_to(self, location: int | str) -> None:
         """Move now (a stress event, as every move), unless already there."""
         code = location_code(location)

@@ -32,6 +32,7 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
         "light_time": "signal delay to ground controllers (task mode)",
         "drift": "drifting reward weights (both modes)",
         "schedule": "daily timeline for crew (both modes)",
+        "world_processes": "SimPy processes of your own (@world_process in a file given to --import), each with an optional 'label' and its parameters (both modes)",
     },
     "ActorSpec": {
         "name": "a name (letters, digits, '_', '.', '-'; starts with a letter or '_')",
@@ -128,6 +129,10 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
         "goals": "the plan as goals -> tasks -> subtask types",
         "queue": "shorthand: subtask types, in order (give 'goals' or 'queue')",
         "repeat": "start over when the plan is done",
+    },
+    "ProcessSpec": {
+        "name": "a registered world process (mission.processes.world_process)",
+        "label": "the name its random stream is keyed by (default: the name); required to list a process twice",
     },
     "PolicySpec": {
         "name": "the policy's registry name ('mission-sim policies' lists them)",

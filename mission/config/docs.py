@@ -53,6 +53,7 @@ SECTIONS = {
     "DriftStep": "drift.steps[]",
     "Schedule": "schedule",
     "ScheduleEntry": "schedule.timeline[]",
+    "ProcessSpec": "world_processes[]",
 }
 
 #: the shipped scenarios an example value is taken from, in this order

@@ -180,13 +180,21 @@ class Dispatcher:
         self.events = 0
         self.tpm = 1.0 / scenario.clock.tick_minutes  # ticks per minute
         self.kinds = [a.kind for a in scenario.actors]
+        # an actor a world process makes available again may serve the queue at once
+        for human in world.humans:
+            human.on_condition_change.append(self._serve)
 
     def request(self, pending: Pending) -> None:
         self.queue.append(pending)
         self._serve()
 
+    def _free(self) -> np.ndarray:
+        """The actors who can take a request now: not busy, and not made unavailable
+        by a world process."""
+        return ~self.busy & np.array([h.available for h in self.world.humans])
+
     def _serve(self) -> None:
-        while self.queue and not self.busy.all():
+        while self.queue and self._free().any():
             self._resolve(self.queue.popleft())
 
     def _help_ticks(self, p: Pending) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -213,6 +221,9 @@ class Dispatcher:
             np.array([now]), codes[None], state[None], np.array([p.subtask]), weights=weights
         )
         duration, delay, mean = self._help_ticks(p)
+        extra = np.array([h.extra_cost for h in self.world.humans])
+        if extra.any():
+            arrays = dataclasses.replace(arrays, cost=arrays.cost + extra[None, :])
         a = self.s.assistance
         if a is not None and a.idle_cost_per_hour > 0:
             idle_hours = (now - p.request_tick + mean + delay) * self.s.clock.hours_per_tick
@@ -223,7 +234,7 @@ class Dispatcher:
         self.events += 1
         hours = now * self.s.clock.hours_per_tick
         actor = self.decisions.assign(
-            e, p.subtask, arrays, 0, hours, available=~self.busy, noise=p.noise
+            e, p.subtask, arrays, 0, hours, available=self._free(), noise=p.noise
         )
         self.busy[actor] = True
         end = now + duration[actor] + delay[actor]
