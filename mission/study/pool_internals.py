@@ -1,22 +1,35 @@
-"""The one place that reaches into executors' private attributes.
+"""How the supervisor sees an executor's workers: public APIs first.
 
-``concurrent.futures.ProcessPoolExecutor`` offers no public way to see its worker
-processes or to unblock its result reader, and Dask's ``ClientExecutor`` none to
-reach its client; the supervisor needs all three to name a dead worker's exit code,
-to stop workers on Ctrl-C, and to notice a cluster with no worker left. Each is
-read with ``getattr`` and a default, so an executor without it (or a Python that
-renamed it) degrades to "unknown" instead of failing the study.
+A process pool's workers are this process's ``multiprocessing`` children
+(``multiprocessing.active_children()``, public): those started after the pool was made
+are its workers, and keeping the ``Process`` objects keeps their exit codes after the
+pool forgets them. Two things have no public way: unblocking a process pool's result
+reader after a worker died half-way through sending (``unblock_result_reader``), and a
+Dask ``ClientExecutor``'s client (``dask_client``, to notice a cluster with no worker
+left). Both are read with ``getattr`` and a default, so a version that renamed them
+degrades to a slower shutdown or an unwatched cluster, not a failure.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import multiprocessing
 from typing import Any
 
 
-def pool_processes(pool: cf.Executor) -> dict[int, Any]:
-    """The pool's worker processes by PID (empty for executors without any)."""
-    return getattr(pool, "_processes", None) or {}
+class PoolChildren:
+    """The worker processes of pools made after this snapshot, by PID."""
+
+    def __init__(self) -> None:
+        self._before = {p.pid for p in multiprocessing.active_children()}
+        self.processes: dict[int, Any] = {}
+
+    def update(self) -> dict[int, Any]:
+        """Add the children started since the snapshot; returns every one seen."""
+        for process in multiprocessing.active_children():
+            if process.pid not in self._before:
+                self.processes.setdefault(process.pid, process)
+        return self.processes
 
 
 def unblock_result_reader(pool: cf.Executor) -> None:
@@ -33,5 +46,6 @@ def unblock_result_reader(pool: cf.Executor) -> None:
 
 
 def dask_client(executor: cf.Executor | None) -> Any:
-    """The Dask client behind a ``ClientExecutor``, or None for any other executor."""
+    """The Dask client behind a ``ClientExecutor``, or None for any other executor
+    (Dask offers no public way from the executor to its client)."""
     return getattr(executor, "_client", None)

@@ -282,6 +282,7 @@ def _run_batch(
     interrupts = interrupts or DeferredInterrupt()
     interrupts.check()
     interrupts.defer = True  # from here until the pool is shut down
+    children = pool_internals.PoolChildren()
     pool = executor or _local_executor(min(width, len(batch)), isolate)
     if isinstance(pool, InlineExecutor):
         interrupts.defer = False  # no pool internals to protect: stop mid-run
@@ -299,7 +300,7 @@ def _run_batch(
     running: dict[cf.Future, WorkItem] = {}
     finished = False
     # the pool forgets its processes once broken; keep our own references
-    processes: dict = {}
+    processes = children.processes
 
     unsent: list[WorkItem] = []
 
@@ -308,7 +309,7 @@ def _run_batch(
             marker = str(_marker(markers, item)) if executor is None else None
             try:
                 running[pool.submit(execute_marked, item, marker)] = item
-                processes.update(pool_internals.pool_processes(pool))
+                children.update()
             except (BrokenProcessPool, RuntimeError):
                 # a worker died: this pool takes no more work; the caller resubmits
                 unsent.append(item)
@@ -343,7 +344,7 @@ def _run_batch(
     finally:
         if executor is None:
             if not finished:
-                _stop_workers(pool, processes)
+                _stop_workers(pool, children)
             pool.shutdown(wait=True, cancel_futures=True)
         else:
             for future in running:
@@ -397,9 +398,9 @@ class _WorkerWatch:
             )
 
 
-def _stop_workers(pool: cf.Executor, processes: dict) -> None:
+def _stop_workers(pool: cf.Executor, children: pool_internals.PoolChildren) -> None:
     """Interrupted: stop runs in progress now (they would not be kept anyway)."""
-    workers = {**processes, **pool_internals.pool_processes(pool)}
+    workers = children.update()
     for process in workers.values():
         if process.exitcode is None:
             process.terminate()
