@@ -31,9 +31,10 @@ def test_every_field_has_a_one_line_description() -> None:
     missing = [k for k, v in props.items() if not v.get("description")]
     assert missing == []
     assert all("\n" not in v["description"] for v in props.values())
-    # units where a number has one
+    # units where a number has one, inside the text: "unit" is no JSON Schema keyword
     assert props["Clock.tick_minutes"]["description"].endswith("[minutes]")
     assert props["Ground.on_duty_hours"]["description"].endswith("[hours]")
+    assert [k for k, v in props.items() if "unit" in v] == []
 
 
 def test_bounds_are_json_schema_keywords() -> None:

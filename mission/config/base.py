@@ -54,6 +54,17 @@ def describe(value: Any) -> str:
     return repr(value)
 
 
+def described(text: str, *, unit: str | None = None, **field: Any) -> Any:
+    """A pydantic ``Field`` (``default=``, ``default_factory=``, bounds: ``**field``)
+    with the one line that ``mission-sim schema`` and docs/scenarios.md show for it,
+    and the unit of a number (``[unit]`` after the line; its own column in the page).
+
+    Every field of a scenario model is declared with one, so that a new field is
+    described where it is declared; tests/test_schema_docs.py fails on one without.
+    """
+    return Field(description=text, json_schema_extra={"unit": unit} if unit else None, **field)
+
+
 # --------------------------------------------------------------------------------------
 # names that reach a file
 

@@ -19,8 +19,6 @@ from typing import Any
 
 import yaml
 
-from mission.config.descriptions import UNITS
-
 ROOT = Path(__file__).resolve().parents[2]
 PAGE = ROOT / "docs" / "scenarios.md"
 
@@ -131,13 +129,14 @@ def _cell(text: str) -> str:
 
 def render(schema: dict[str, Any] | None = None) -> str:
     """The page, from ``schema`` (default: ``json_schema()`` of the built-in policies)."""
-    from mission.config.schema import json_schema
+    from mission.config.schema import field_units, json_schema
     from policies import registry
 
     builtin = [n for n in registry.names() if registry.get(n).__module__.startswith("policies.")]
     schema = schema or json_schema(policy_names=builtin)
     shipped = [yaml.safe_load(p.read_text()) for p in EXAMPLES]
     models = {"Scenario": schema, **schema["$defs"]}
+    all_units = field_units()
     lines = [
         "# Scenario files: every field",
         "",
@@ -165,7 +164,7 @@ def render(schema: dict[str, Any] | None = None) -> str:
             "|---|---|---|---|---|---|---|",
         ]
         required = set(model.get("required", []))
-        units = UNITS.get(name, {})
+        units = all_units.get(name, {})
         for field, prop in model.get("properties", {}).items():
             default = "required" if field in required else _value(prop.get("default"))
             if "default" not in prop and field not in required:

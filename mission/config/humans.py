@@ -9,7 +9,7 @@ import copy
 import difflib
 from typing import Any, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import field_validator, model_validator
 
 from mission.config.base import (
     HOURS_MAX,
@@ -22,6 +22,7 @@ from mission.config.base import (
     Strict,
     bounded,
     describe,
+    described,
 )
 
 CREW_LOCATIONS = ("sleeping", "habitat", "eva")
@@ -87,15 +88,25 @@ class TransitionPrior(Strict):
     """Robustness: each crew member's table drawn per run from a Dirichlet per row,
     centred on the scenario's table, with this concentration (larger = closer)."""
 
-    concentration: bounded(0.0, 1e9, lo_open=True) = 100.0
+    concentration: bounded(0.0, 1e9, lo_open=True) = described(
+        "Dirichlet concentration 'kappa'", default=100.0, unit="Dirichlet concentration"
+    )
 
 
 class Crew(Strict):
     """Local crew location model (model-spec section 3)."""
 
-    transitions: Transitions = Field(default_factory=lambda: copy.deepcopy(DEFAULT_TRANSITIONS))
-    initial_location: Literal["sleeping", "habitat", "eva"] = "habitat"
-    transition_prior: TransitionPrior | None = None
+    transitions: Transitions = described(
+        "rows must sum to 1 (within 1e-6); every entry in [0, 1]",
+        default_factory=lambda: copy.deepcopy(DEFAULT_TRANSITIONS),
+        unit="probability per tick",
+    )
+    initial_location: Literal["sleeping", "habitat", "eva"] = described(
+        "where crew are at t = 0", default="habitat"
+    )
+    transition_prior: TransitionPrior | None = described(
+        "robustness: draw each crew member's table per run (below)", default=None
+    )
 
     _check = field_validator("transitions")(classmethod(lambda cls, v: check_transitions(v)))
 
@@ -103,8 +114,10 @@ class Crew(Strict):
 class Ground(Strict):
     """Ground controller duty cycle (model-spec section 3)."""
 
-    on_duty_hours: HumanHours = 8.0
-    off_duty_hours: HumanHours = 12.0
+    on_duty_hours: HumanHours = described("length of a shift on duty", default=8.0, unit="hours")
+    off_duty_hours: HumanHours = described(
+        "length of the break between shifts", default=12.0, unit="hours"
+    )
 
     @property
     def cycle_hours(self) -> float:
@@ -114,23 +127,43 @@ class Ground(Strict):
 class Humans(Strict):
     """State dynamics shared by crew and controllers (model-spec section 3)."""
 
-    meal_mean_hours: HumanHours = 3.0
-    stress_mean_hours: HumanHours = 4.0
-    stress_decay_per_tick: NonNegativeFloat = 0.1
-    stress_per_change: NonNegativeFloat = 1.0
-    proficiency_start: PositiveFloat = 1.0
-    proficiency_step: NonNegativeFloat = 0.1
-    proficiency_cap: PositiveFloat | None = None
+    meal_mean_hours: HumanHours = described("mean gap between meals", default=3.0, unit="hours")
+    stress_mean_hours: HumanHours = described(
+        "mean gap between stress events", default=4.0, unit="hours"
+    )
+    stress_decay_per_tick: NonNegativeFloat = described(
+        "stress lost per tick", default=0.1, unit="stress units per tick"
+    )
+    stress_per_change: NonNegativeFloat = described(
+        "stress added at each change or stress event", default=1.0, unit="stress units"
+    )
+    proficiency_start: PositiveFloat = described(
+        "every proficiency at the start of a run", default=1.0, unit="factor"
+    )
+    proficiency_step: NonNegativeFloat = described(
+        "proficiency gained per assignment", default=0.1, unit="factor per assignment"
+    )
+    proficiency_cap: PositiveFloat | None = described(
+        "upper limit of proficiency ('null': none)", default=None, unit="factor"
+    )
 
 
 class ActorSpec(Strict):
     """One actor. Kind-specific fields left unset take the kind's defaults."""
 
-    name: Name
-    kind: Literal["crew", "ground"]
-    initial_location: Literal["sleeping", "habitat", "eva"] | None = None
-    transitions: Transitions | None = None
-    phase_hours: bounded(0.0, HOURS_MAX) | None = None
+    name: Name = described("a name (letters, digits, '_', '.', '-'; starts with a letter or '_')")
+    kind: Literal["crew", "ground"] = described("'crew' or 'ground'")
+    initial_location: Literal["sleeping", "habitat", "eva"] | None = described(
+        "crew only: overrides 'crew.initial_location'", default=None
+    )
+    transitions: Transitions | None = described(
+        "crew only: overrides 'crew.transitions' (same shape)", default=None
+    )
+    phase_hours: bounded(0.0, HOURS_MAX) | None = described(
+        "ground only: position in the duty cycle at t = 0; 'null' draws it",
+        default=None,
+        unit="hours",
+    )
 
     @field_validator("transitions")
     @classmethod

@@ -12,7 +12,7 @@ from __future__ import annotations
 import difflib
 from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 
 from mission.config.base import (
     AU_MAX,
@@ -25,6 +25,7 @@ from mission.config.base import (
     Strict,
     bounded,
     check_name,
+    described,
 )
 
 if TYPE_CHECKING:
@@ -55,15 +56,15 @@ AU_LIGHT_MINUTES = 149_597_870_700.0 / 299_792_458.0 / 60.0
 class TaskSpec(Strict):
     """A task: subtask types done in this order (the study's Fig. 3)."""
 
-    name: Name
-    subtasks: list[Name] = Field(min_length=1)
+    name: Name = described("task name")
+    subtasks: list[Name] = described("subtask types, in order", min_length=1)
 
 
 class GoalSpec(Strict):
     """A goal: tasks done in this order."""
 
-    name: Name
-    tasks: list[TaskSpec] = Field(min_length=1)
+    name: Name = described("goal name")
+    tasks: list[TaskSpec] = described("the goal's tasks, in order", min_length=1)
 
 
 class Plan(Strict):
@@ -71,9 +72,13 @@ class Plan(Strict):
     ``queue`` (one goal with one task of these subtask types). With ``repeat`` the
     robot starts over when done, until the mission ends."""
 
-    goals: list[GoalSpec] | None = None
-    queue: list[Name] | None = None
-    repeat: bool = True
+    goals: list[GoalSpec] | None = described(
+        "the plan as goals -> tasks -> subtask types", default=None
+    )
+    queue: list[Name] | None = described(
+        "shorthand: subtask types, in order (give 'goals' or 'queue')", default=None
+    )
+    repeat: bool = described("start over when the plan is done", default=True)
 
     @model_validator(mode="after")
     def _one_form(self) -> Plan:
@@ -99,10 +104,16 @@ class Tasks(Strict):
     ``duration_cv``), then fails with ``SubtaskType.failure_probability``.
     """
 
-    plans: dict[Name, Plan] = Field(default_factory=dict)
-    default: Plan | None = None
-    duration_distribution: Literal["fixed", "exponential", "lognormal"] = "lognormal"
-    duration_cv: CoefficientOfVariation = 0.5
+    plans: dict[Name, Plan] = described("a plan per robot name", default_factory=dict)
+    default: Plan | None = described(
+        "the plan of every robot without one (same fields as a plan)", default=None
+    )
+    duration_distribution: Literal["fixed", "exponential", "lognormal"] = described(
+        "'fixed', 'exponential' or 'lognormal'", default="lognormal"
+    )
+    duration_cv: CoefficientOfVariation = described(
+        "coefficient of variation of a lognormal duration", default=0.5, unit="ratio"
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -112,15 +123,18 @@ class Tasks(Strict):
 class HelpTime(Strict):
     """How long one assistance takes (the actor is busy for it)."""
 
-    distribution: Literal["fixed", "exponential", "lognormal"] = "exponential"
-    mean_minutes: Minutes = 15.0
-    #: lognormal only; default half the mean
-    sd_minutes: PositiveMinutes | None = None
+    distribution: Literal["fixed", "exponential", "lognormal"] = described(
+        "'fixed', 'exponential' or 'lognormal'", default="exponential"
+    )
+    mean_minutes: Minutes = described("mean help duration", default=15.0, unit="minutes")
+    sd_minutes: PositiveMinutes | None = described(
+        "lognormal only: standard deviation ('null': half the mean)", default=None, unit="minutes"
+    )
 
 
 class KindHelpTimes(Strict):
-    crew: HelpTime = Field(default_factory=HelpTime)
-    ground: HelpTime = Field(default_factory=HelpTime)
+    crew: HelpTime = described("help time of a crew member", default_factory=HelpTime)
+    ground: HelpTime = described("help time of a ground controller", default_factory=HelpTime)
 
 
 class Assistance(Strict):
@@ -133,9 +147,18 @@ class Assistance(Strict):
     The default 0 keeps the spec's reward.
     """
 
-    duration: KindHelpTimes = Field(default_factory=KindHelpTimes)
-    by_subtask: dict[Name, KindHelpTimes] = Field(default_factory=dict)
-    idle_cost_per_hour: NonNegativeFloat = 0.0
+    duration: KindHelpTimes = described(
+        "help times by actor kind (crew, ground), for every subtask type",
+        default_factory=KindHelpTimes,
+    )
+    by_subtask: dict[Name, KindHelpTimes] = described(
+        "per subtask type, 'crew' and 'ground' help times replacing 'duration' "
+        "(a kind left out takes the defaults above, not 'duration''s)",
+        default_factory=dict,
+    )
+    idle_cost_per_hour: NonNegativeFloat = described(
+        "cost per hour of the robot's expected idle time", default=0.0, unit="reward units per hour"
+    )
 
     def help_time(self, subtask: str, kind: str) -> HelpTime:
         return getattr(self.by_subtask.get(subtask, self.duration), kind)
@@ -155,11 +178,15 @@ class LightTime(Strict):
     delay ``d * AU / c`` (about 4.4 min at opposition, 21 min at conjunction).
     """
 
-    enabled: bool = True
-    synodic_period_days: PositiveDays = 779.94
-    phase_days: SignedDays = 0.0
-    earth_radius_au: Radius = 1.0
-    mars_radius_au: Radius = 1.524
+    enabled: bool = described("whether the delay applies", default=True)
+    synodic_period_days: PositiveDays = described(
+        "Earth days between oppositions", default=779.94, unit="Earth days"
+    )
+    phase_days: SignedDays = described(
+        "days since opposition at t = 0", default=0.0, unit="Earth days"
+    )
+    earth_radius_au: Radius = described("Earth's orbit radius 'r_e'", default=1.0, unit="AU")
+    mars_radius_au: Radius = described("Mars's orbit radius 'r_m'", default=1.524, unit="AU")
 
 
 # --------------------------------------------------------------------------------------
@@ -171,10 +198,10 @@ class DriftStep(Strict):
     multiplied by ``scale`` (an injury: < 1), or redrawn from the actor's Beta
     (a new crew member)."""
 
-    sol: Days
-    actor: Name
-    change: Literal["scale", "redraw"] = "scale"
-    scale: NonNegativeFloat = 0.5
+    sol: Days = described("the sol at whose start the change happens", unit="sols")
+    actor: Name = described("the actor it changes")
+    change: Literal["scale", "redraw"] = described("'scale' or 'redraw'", default="scale")
+    scale: NonNegativeFloat = described("factor of a 'scale' change", default=0.5, unit="factor")
 
 
 class Drift(Strict):
@@ -185,9 +212,11 @@ class Drift(Strict):
     add step changes. Weights are read at the hour grid point at or before the event.
     """
 
-    sd_per_sol: DriftSd = 0.0
-    step_hours: StepHours = 1.0
-    steps: list[DriftStep] = Field(default_factory=list)
+    sd_per_sol: DriftSd = described(
+        "standard deviation of the random walk per sol", default=0.0, unit="weight units per sol"
+    )
+    step_hours: StepHours = described("hours between steps of the walk", default=1.0, unit="hours")
+    steps: list[DriftStep] = described("step changes", default_factory=list)
 
 
 # --------------------------------------------------------------------------------------
@@ -195,8 +224,10 @@ class Drift(Strict):
 
 
 class ScheduleEntry(Strict):
-    start_hour: Hours
-    location: Literal["sleeping", "habitat", "eva"]
+    start_hour: Hours = described(
+        "hour from the start of the sol (below 'clock.hours_per_day')", unit="hours"
+    )
+    location: Literal["sleeping", "habitat", "eva"] = described("'sleeping', 'habitat' or 'eva'")
 
 
 class Schedule(Strict):
@@ -208,9 +239,13 @@ class Schedule(Strict):
     shifted by ``offset_hours[name]`` (their sol starts that much later).
     """
 
-    timeline: list[ScheduleEntry] = Field(min_length=1)
-    crew: list[Name] | None = None
-    offset_hours: dict[Name, SignedHours] = Field(default_factory=dict)
+    timeline: list[ScheduleEntry] = described(
+        "entries with strictly increasing 'start_hour'", min_length=1
+    )
+    crew: list[Name] | None = described("the crew who follow it ('null': all)", default=None)
+    offset_hours: dict[Name, SignedHours] = described(
+        "per crew member, how much later their sol starts", default_factory=dict, unit="hours"
+    )
 
     @field_validator("timeline")
     @classmethod
@@ -285,8 +320,12 @@ class ProcessSpec(BaseModel):
 
     model_config = ConfigDict(extra="allow", frozen=True)
 
-    name: str
-    label: Name | None = None
+    name: str = described("a registered world process (mission.processes.world_process)")
+    label: Name | None = described(
+        "the name its random stream is keyed by (default: the name); required "
+        "to list a process twice",
+        default=None,
+    )
 
     @property
     def params(self) -> dict[str, Any]:

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel, ConfigDict, model_validator
 
-from mission.config.base import FieldIssues, Name, check_name
+from mission.config.base import FieldIssues, Name, check_name, described
 
 if TYPE_CHECKING:
     from mission.config.scenario import Scenario
@@ -23,8 +23,12 @@ class PolicySpec(BaseModel):
 
     model_config = ConfigDict(extra="allow", frozen=True)
 
-    name: str
-    label: Name | None = None
+    name: str = described("the policy's registry name ('mission-sim policies' lists them)")
+    label: Name | None = described(
+        "the name the ledger holds (default: the registry name); lets one "
+        "policy run twice with different parameters",
+        default=None,
+    )
 
     @property
     def params(self) -> dict[str, Any]:

@@ -26,6 +26,7 @@ from mission.config.base import (
     Seed,
     Strict,
     bounded_int,
+    described,
     refuse_repeats,
 )
 from mission.config.humans import (
@@ -55,39 +56,68 @@ from mission.config.world import Clock, Context, Failures, Rewards, SubtaskType
 class Scenario(Strict):
     """A complete, validated scenario. Build with ``load_scenario`` or ``Scenario.from_dict``."""
 
-    name: Name
-    description: str = ""
-    clock: Clock = Field(default_factory=Clock)
-    actors: Annotated[list[ActorSpec], Field(max_length=MAX_ACTORS)]
-    subtasks: Annotated[list[SubtaskType], Field(max_length=MAX_SUBTASKS)] = Field(
+    name: Name = described("the scenario's name (the default result folder is 'results/<name>')")
+    description: str = described("free text", default="")
+    clock: Clock = described(
+        "the mission clock: tick length, sol length, year, start day, duration",
+        default_factory=Clock,
+    )
+    actors: Annotated[list[ActorSpec], Field(max_length=MAX_ACTORS)] = described(
+        "the actors, in order (the order fixes indices, draws and ties)"
+    )
+    subtasks: Annotated[list[SubtaskType], Field(max_length=MAX_SUBTASKS)] = described(
+        "the subtask types, in order",
         default_factory=lambda: [
             SubtaskType(name=n) for n in ("navigate", "manipulate", "handle_sample")
-        ]
+        ],
     )
-    crew: Crew = Field(default_factory=Crew)
-    ground: Ground = Field(default_factory=Ground)
-    humans: Humans = Field(default_factory=Humans)
-    failures: Failures = Field(default_factory=Failures)
-    rewards: Rewards = Field(default_factory=Rewards)
-    context: Context = Field(default_factory=Context)
-    policies: Annotated[list[PolicySpec], Field(max_length=MAX_POLICIES)] = Field(
-        default_factory=default_policies
+    crew: Crew = described(
+        "crew members' location chain and start location (every crew actor)", default_factory=Crew
     )
-    runs: bounded_int(1, MAX_RUNS) = 20
-    seed: Seed = 2018
-    output: Output = Field(default_factory=Output)
-    analysis: Analysis = Field(default_factory=Analysis)
-    executor: Executor = Field(default_factory=Executor)
-    sweep: Sweep | None = None
+    ground: Ground = described("ground controllers' duty shifts", default_factory=Ground)
+    humans: Humans = described(
+        "meals, stress and proficiency of every human", default_factory=Humans
+    )
+    failures: Failures = described(
+        "when robots fail: study mode (periodic) or task mode, and the robots",
+        default_factory=Failures,
+    )
+    rewards: Rewards = described(
+        "the hidden reward model: population draw, costs, penalties, noise", default_factory=Rewards
+    )
+    context: Context = described("the features the policies see", default_factory=Context)
+    policies: Annotated[list[PolicySpec], Field(max_length=MAX_POLICIES)] = described(
+        "policies run in every run, each with an optional 'label' and parameters",
+        default_factory=default_policies,
+    )
+    runs: bounded_int(1, MAX_RUNS) = described(
+        "Monte Carlo runs of the study", default=20, unit="runs"
+    )
+    seed: Seed = described("the study's seed", default=2018, unit="integer seed")
+    output: Output = described("where and how results are written", default_factory=Output)
+    analysis: Analysis = described(
+        "the crossover statistic: which two policies, how many standard errors",
+        default_factory=Analysis,
+    )
+    executor: Executor = described(
+        "refused: a scenario cannot choose where it runs (use --scheduler)",
+        default_factory=Executor,
+    )
+    sweep: Sweep | None = described("a factorial grid of studies", default=None)
     # beyond the study (mission.config.options): each absent by default, the study's model
-    tasks: Tasks | None = None
-    assistance: Assistance | None = None
-    light_time: LightTime | None = None
-    drift: Drift | None = None
-    schedule: Schedule | None = None
-    #: SimPy processes of the user's own (mission.processes), run in both modes
-    world_processes: Annotated[list[ProcessSpec], Field(max_length=MAX_POLICIES)] = Field(
-        default_factory=list
+    tasks: Tasks | None = described(
+        "task mode's plans (required when 'failures.mode' is 'tasks')", default=None
+    )
+    assistance: Assistance | None = described("help durations (task mode)", default=None)
+    light_time: LightTime | None = described(
+        "signal delay to ground controllers (task mode)", default=None
+    )
+    drift: Drift | None = described("drifting reward weights (both modes)", default=None)
+    schedule: Schedule | None = described("daily timeline for crew (both modes)", default=None)
+    world_processes: Annotated[list[ProcessSpec], Field(max_length=MAX_POLICIES)] = described(
+        "SimPy processes of your own (@world_process in a file given to --import), "
+        "each with an optional 'label' and its parameters (both modes)",
+        default_factory=list,
     )
 
     #: the mapping this scenario was validated from (sweeps edit it per cell)

@@ -1,7 +1,7 @@
 """The JSON Schema of scenario files, for editors (``mission-sim schema``).
 
-Every field carries a one-line description with its unit (``descriptions.py``), and
-each registered policy, third-party ones included, has its own parameter schema: the
+Every field carries the one-line description and unit declared with it
+(``described`` in ``base.py``), and each registered policy, third-party ones included, has its own parameter schema: the
 items of ``policies`` are a union discriminated on ``name``, built from the registry
 when the schema is asked for, so a misspelt parameter is caught by an editor too.
 """
@@ -12,7 +12,7 @@ import inspect
 import re
 from typing import Any
 
-from mission.config.descriptions import DESCRIPTIONS, UNITS
+from mission.config.policy_specs import PolicySpec
 from mission.config.scenario import Scenario
 
 
@@ -25,9 +25,9 @@ def json_schema(policy_names: list[str] | None = None) -> dict[str, Any]:
     one schema per registered policy (``policy_names``: only those).
     """
     schema = Scenario.model_json_schema()
-    _describe(schema, "Scenario")
-    for name, model in schema.get("$defs", {}).items():
-        _describe(model, name)
+    _describe(schema)
+    for model in schema.get("$defs", {}).values():
+        _describe(model)
     props = schema["properties"]
     group = {
         "anyOf": [
@@ -104,13 +104,24 @@ def _json_bounds(node: Any) -> None:
             _json_bounds(value)
 
 
-def _describe(model: dict[str, Any], name: str) -> None:
-    texts, units = DESCRIPTIONS.get(name, {}), UNITS.get(name, {})
+def _describe(model: dict[str, Any]) -> None:
     _json_bounds(model.get("properties", {}))
-    for field, prop in model.get("properties", {}).items():
-        text = texts.get(field)
+    for prop in model.get("properties", {}).values():
+        # "unit" is no JSON Schema keyword: an editor shows it only inside the text
+        unit, text = prop.pop("unit", None), prop.pop("description", None)
         if text:
-            prop["description"] = f"{text} [{units[field]}]" if field in units else text
+            prop["description"] = f"{text} [{unit}]" if unit else text
+
+
+def field_units() -> dict[str, dict[str, str]]:
+    """The unit of each number field that has one, by model (the schema's ``$defs``
+    name, ``Scenario`` for the top level) and field, as declared with ``described``."""
+    schema = Scenario.model_json_schema()
+    models = {"Scenario": schema, **schema.get("$defs", {})}
+    return {
+        name: {f: p["unit"] for f, p in model.get("properties", {}).items() if "unit" in p}
+        for name, model in models.items()
+    }
 
 
 def _registered() -> list[str]:
@@ -166,13 +177,13 @@ def policy_schemas(policy_names: list[str] | None = None) -> dict[str, Any]:
         docs = parameter_docs(cls)
         summary = ((inspect.getdoc(cls) or "").strip().splitlines() or [""])[0]
         props: dict[str, Any] = {
-            "name": {"const": name, "description": DESCRIPTIONS["PolicySpec"]["name"]},
+            "name": {"const": name, "description": PolicySpec.model_fields["name"].description},
             "label": {
                 "anyOf": [
                     {"type": "string", "pattern": "^[A-Za-z_][A-Za-z0-9_.-]{0,63}$"},
                     {"type": "null"},
                 ],
-                "description": DESCRIPTIONS["PolicySpec"]["label"],
+                "description": PolicySpec.model_fields["label"].description,
             },
         }
         required = ["name"]

@@ -19,17 +19,25 @@ from mission.config.base import (
     Strict,
     bounded,
     bounded_int,
+    described,
 )
 
 
 class Output(Strict):
     """Where and how results are written."""
 
-    dir: str | None = None
-    #: gzip the CSV ledger (``ledger.csv.gz``); a Parquet ledger is always compressed
-    compress: bool = False
-    #: ``csv`` (the default: one ``pandas.read_csv``) or ``parquet`` (``ledger.parquet``)
-    format: Literal["csv", "parquet"] = "csv"
+    dir: str | None = described(
+        "result folder below the current one ('null': 'results/<name>'; '--out' overrides)",
+        default=None,
+    )
+    # a Parquet ledger is always compressed
+    compress: bool = described("write 'ledger.csv.gz' instead of 'ledger.csv'", default=False)
+    # csv by default: one pandas.read_csv reads it
+    format: Literal["csv", "parquet"] = described(
+        "ledger file format: 'csv' (ledger.csv, the default) or 'parquet' "
+        "(ledger.parquet, written with pyarrow; --format overrides)",
+        default="csv",
+    )
 
     @field_validator("format")
     @classmethod
@@ -59,22 +67,34 @@ class Output(Strict):
             )
         return v
 
-    trace_run: bounded_int(0, MAX_RUNS) | None = 0
+    trace_run: bounded_int(0, MAX_RUNS) | None = described(
+        "the run whose every actor state is written to 'trace.csv' ('null': none)",
+        default=0,
+        unit="run index",
+    )
 
 
 class Analysis(Strict):
     """Which comparison the crossover statistic makes."""
 
-    crossover_policy: str = "linucb_hybrid"
-    crossover_reference: str = "informed_static"
+    crossover_policy: str = described(
+        "the policy whose crossover is measured", default="linucb_hybrid"
+    )
+    crossover_reference: str = described(
+        "the policy it is compared with", default="informed_static"
+    )
     # a z-score: 100 standard errors is beyond any test
-    z: bounded(0.0, 100.0, lo_open=True) = 5.0
+    z: bounded(0.0, 100.0, lo_open=True) = described(
+        "half-width of the crossover's bands, in standard errors",
+        default=5.0,
+        unit="standard errors",
+    )
 
 
 class Sweep(Strict):
     """A factorial grid: each key a dotted field path, each value the list of values."""
 
-    grid: dict[str, list[Any]]
+    grid: dict[str, list[Any]] = described("dotted field path -> list of values")
 
     @field_validator("grid")
     @classmethod
@@ -102,7 +122,9 @@ class Executor(Strict):
     user may choose one: ``--scheduler`` or ``run_study(executor=...)``.
     """
 
-    dask: str | None = None
+    dask: str | None = described(
+        "kept so that old files read; a scheduler is chosen with '--scheduler' only", default=None
+    )
 
     @field_validator("dask")
     @classmethod

@@ -22,6 +22,7 @@ from mission.config.base import (
     Strict,
     bounded,
     bounded_int,
+    described,
 )
 
 SHARED_FEATURES = ("season", "light")
@@ -46,12 +47,20 @@ class Clock(Strict):
     """Time (model-spec section 2)."""
 
     # a tick: from 6 seconds to a day
-    tick_minutes: bounded(0.1, 1440.0) = 5.0
+    tick_minutes: bounded(0.1, 1440.0) = described("minutes per tick", default=5.0, unit="minutes")
     # a day: an hour to a year (Venus's is 2,802 hours)
-    hours_per_day: bounded(1.0, HOURS_MAX) = 24.66
-    days_per_year: bounded(1.0, 100_000.0) = 668.6
-    start_day: bounded(0.0, 1_000_000.0) = 0.0
-    duration_days: bounded(0.0, 100_000.0, lo_open=True) = 7.0
+    hours_per_day: bounded(1.0, HOURS_MAX) = described(
+        "length of a day, a Mars sol", default=24.66, unit="hours"
+    )
+    days_per_year: bounded(1.0, 100_000.0) = described(
+        "length of a year (Mars)", default=668.6, unit="days"
+    )
+    start_day: bounded(0.0, 1_000_000.0) = described(
+        "day of the year at t = 0 (shifts season and light)", default=0.0, unit="days"
+    )
+    duration_days: bounded(0.0, 100_000.0, lo_open=True) = described(
+        "length of the mission", default=7.0, unit="days (sols)"
+    )
 
     @model_validator(mode="after")
     def _ticks(self) -> Clock:
@@ -80,19 +89,27 @@ class Clock(Strict):
 class SubtaskType(Strict):
     """A subtask type. The task-mode fields are ignored in study mode."""
 
-    name: Name
+    name: Name = described("the type's name")
     # 0.6 seconds to a year: task mode simulates mission minutes / this many subtasks
-    duration_minutes: bounded(0.01, MINUTES_MAX) = 30.0
-    failure_probability: Probability = 0.2
+    duration_minutes: bounded(0.01, MINUTES_MAX) = described(
+        "task mode: mean duration of a subtask of this type", default=30.0, unit="minutes"
+    )
+    failure_probability: Probability = described(
+        "task mode: probability that it fails", default=0.2, unit="probability"
+    )
 
 
 class Failures(Strict):
     """How failures arise (model-spec section 4)."""
 
-    mode: Literal["periodic", "tasks"] = "periodic"
-    every_ticks: bounded_int(1, MAX_TICKS) = 1
-    robots: Annotated[list[Name], Field(max_length=MAX_ROBOTS)] = Field(
-        default_factory=lambda: ["Robot-1"]
+    mode: Literal["periodic", "tasks"] = described(
+        "'periodic' (study mode) or 'tasks' (task mode)", default="periodic"
+    )
+    every_ticks: bounded_int(1, MAX_TICKS) = described(
+        "study mode: ticks between failures of a robot", default=1, unit="ticks"
+    )
+    robots: Annotated[list[Name], Field(max_length=MAX_ROBOTS)] = described(
+        "the robots, in order", default_factory=lambda: ["Robot-1"]
     )
 
     @field_validator("robots")
@@ -113,14 +130,28 @@ FloatRange = tuple[bounded(-FACTOR_MAX, FACTOR_MAX), bounded(-FACTOR_MAX, FACTOR
 class Rewards(Strict):
     """The hidden reward model's population draw (model-spec section 5)."""
 
-    population_seed: Seed = 1
-    crew_successes: IntRange = (1, 10)
-    ground_successes: IntRange = (5, 10)
-    failures: IntRange = (1, 10)
-    cost: FloatRange = (1.0, 10.0)
-    asleep_penalty: NonNegativeFloat = 100.0
-    eva_penalty: NonNegativeFloat = 10.0
-    noise_sd: NonNegativeFloat = 0.0
+    population_seed: Seed = described("seed of the population draw", default=1, unit="integer seed")
+    crew_successes: IntRange = described(
+        "range of a crew member's success counts", default=(1, 10), unit="counts [low, high]"
+    )
+    ground_successes: IntRange = described(
+        "range of a controller's success counts", default=(5, 10), unit="counts [low, high]"
+    )
+    failures: IntRange = described(
+        "range of failure counts (both kinds)", default=(1, 10), unit="counts [low, high]"
+    )
+    cost: FloatRange = described(
+        "range of the fixed cost of a type", default=(1.0, 10.0), unit="cost units [low, high]"
+    )
+    asleep_penalty: NonNegativeFloat = described(
+        "cost added when the actor is sleeping or off duty", default=100.0, unit="cost units"
+    )
+    eva_penalty: NonNegativeFloat = described(
+        "cost added when the actor is on EVA", default=10.0, unit="cost units"
+    )
+    noise_sd: NonNegativeFloat = described(
+        "standard deviation of the observation noise", default=0.0, unit="reward units"
+    )
 
     @field_validator("crew_successes", "ground_successes", "failures", "cost")
     @classmethod
@@ -134,8 +165,13 @@ class Rewards(Strict):
 class Context(Strict):
     """What the policy sees (the reward model always uses the spec's features)."""
 
-    shared: list[Literal["season", "light"]] = Field(default_factory=lambda: list(SHARED_FEATURES))
-    actor: list[str] = Field(default_factory=lambda: list(REWARD_ACTOR_FEATURES))
+    shared: list[Literal["season", "light"]] = described(
+        "shared features the policy sees ('season' = e_s, 'light' = e_l)",
+        default_factory=lambda: list(SHARED_FEATURES),
+    )
+    actor: list[str] = described(
+        "actor features the policy sees", default_factory=lambda: list(REWARD_ACTOR_FEATURES)
+    )
 
     @field_validator("actor")
     @classmethod
