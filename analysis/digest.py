@@ -46,7 +46,6 @@ from analysis.contract import (
     WAIT_HOURS,
 )
 from analysis.load import DIGEST_COLUMNS, read_sweep_index, tidy, unify_categories
-from analysis.runs import KEY_DTYPES, compiled_kernels
 from analysis.stats import event_moments, per_run, regret_curves
 
 #: rows of whole runs analysed at a time (about 90 MB of analysis columns)
@@ -129,8 +128,10 @@ class _Keys:
     actors: int
 
 
-def _numpy_counts(keys: _Keys, hours: np.ndarray, width: float, sums: dict) -> tuple:
-    """``_compiled_counts``' tables by ``np.bincount``, one call per table and sum."""
+def _counts(keys: _Keys, hours: np.ndarray, width: float, sums: dict) -> tuple:
+    """Rows and ``sums`` per (policy, run, bin), rows per (policy, bin, actor) and per
+    (policy, run, actor), as dense arrays (the last two None without an actor column),
+    by ``np.bincount``, one call per table and sum."""
     binned = (hours // width).astype(np.int64)
     bins = int(binned.max()) + 1
     # flat cell indices built once and extended: (policy, run), then (policy, run, bin)
@@ -145,33 +146,6 @@ def _numpy_counts(keys: _Keys, hours: np.ndarray, width: float, sums: dict) -> t
     return n, totals, actor_n, run_n
 
 
-def _compiled_counts(keys: _Keys, hours: np.ndarray, width: float, sums: dict) -> tuple | None:
-    """Rows and ``sums`` per (policy, run, bin), rows per (policy, bin, actor) and per
-    (policy, run, actor), as dense arrays, in one pass of the compiled kernel (the same
-    additions in the same order as ``np.bincount``); None where Numba or the columns'
-    types do not allow it."""
-    kernels = compiled_kernels()
-    if kernels is None or hours.dtype != np.float64 or keys.run.dtype not in KEY_DTYPES or not sums:
-        return None
-    binned = np.empty(len(hours), dtype=np.int32)
-    bins = kernels.time_bins(hours, width, binned) + 1
-    if bins <= 0:
-        return None
-    actors = keys.actors if keys.actor is not None else 0
-    n = np.zeros((keys.policies, keys.runs, bins), dtype=np.int64)
-    totals = np.zeros((len(sums), *n.shape))
-    actor_n = np.zeros((keys.policies, bins, actors), dtype=np.int64)
-    run_n = np.zeros((keys.policies, keys.runs, actors), dtype=np.int64)
-    actor = keys.actor if keys.actor is not None else np.zeros(0, dtype=np.int8)
-    weights = tuple(sums.values())
-    args = (keys.policy, keys.run, keys.first, binned, actor, weights, n, totals, actor_n, run_n)
-    if not kernels.outcome_table(*args):
-        return None
-    if keys.actor is None:
-        actor_n = run_n = None
-    return n, dict(zip(sums, totals, strict=True)), actor_n, run_n
-
-
 def _outcomes(group: pd.DataFrame, width: float) -> dict[str, pd.DataFrame]:
     """One group's sums per (policy, run, bin), (policy, bin, actor), (policy, run, actor)."""
     out: dict[str, pd.DataFrame] = {}
@@ -184,8 +158,7 @@ def _outcomes(group: pd.DataFrame, width: float) -> dict[str, pd.DataFrame]:
     keys = _Keys(policy, len(policies), run, first, int(run.max()) - first + 1, actor, len(actors))
     sums = {c: group[c].to_numpy(dtype=float) for c in (REWARD, COST, ASLEEP, REGRET) if c in group}
     hours = group[HOURS].to_numpy()
-    counted = _compiled_counts(keys, hours, width, sums)
-    n, totals, actor_n, run_n = counted or _numpy_counts(keys, hours, width, sums)
+    n, totals, actor_n, run_n = _counts(keys, hours, width, sums)
     names = np.array(policies, dtype=object)
     (p, r, b), n, totals = _present(n, totals)
     out["bins"] = pd.DataFrame(

@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from types import ModuleType
 
 import numpy as np
 import pandas as pd
@@ -39,15 +38,7 @@ from analysis.oneway import compact_letters as compact_letters
 from analysis.oneway import format_p as format_p
 from analysis.oneway import p_relation as p_relation
 from analysis.oneway import tukey as tukey
-from analysis.runs import (
-    _FLOAT,
-    _with_ordered_policy,
-    cell_keys,
-    compiled_kernels,
-    dense_cells,
-    policy_order,
-    t_interval,
-)
+from analysis.runs import _with_ordered_policy, policy_order, t_interval
 from analysis.runs import per_run as per_run
 from analysis.runs import run_mean_ci as run_mean_ci
 
@@ -59,18 +50,10 @@ DEFAULT_Z = 5.0
 # --------------------------------------------------------------------------- curves
 
 
-def event_moments(ledger: pd.DataFrame, spread: str, use_kernel: bool = True) -> pd.DataFrame:
+def event_moments(ledger: pd.DataFrame, spread: str) -> pd.DataFrame:
     """Per policy and event: n, and the mean and ``spread`` ("std" or "var") over runs
     of cum_regret and regret (columns ``cum_regret_mean``, ``cum_regret_<spread>``, ...),
-    and hours_mean when the ledger has `hours`.
-
-    ``use_kernel``: with the compiled kernel where Numba works and the columns allow it
-    (the same bits as the pandas group-by, tested)."""
-    kernels = compiled_kernels() if use_kernel else None
-    if kernels is not None:
-        out = _compiled_moments(ledger, spread, kernels)
-        if out is not None:
-            return out
+    and hours_mean when the ledger has `hours`."""
     cols = [POLICY, EVENT, REGRET, CUM_REGRET]
     if HOURS in ledger.columns:
         cols.append(HOURS)
@@ -83,34 +66,6 @@ def event_moments(ledger: pd.DataFrame, spread: str, use_kernel: bool = True) ->
     if HOURS in frame:
         agg["hours_mean"] = (HOURS, "mean")
     return grouped.agg(**agg).reset_index()
-
-
-def _compiled_moments(
-    ledger: pd.DataFrame, spread: str, kernels: ModuleType
-) -> pd.DataFrame | None:
-    """``event_moments`` by the compiled kernel, or None where the columns do not allow it."""
-    floats = [CUM_REGRET, REGRET] + ([HOURS] if HOURS in ledger.columns else [])
-    if spread not in ("std", "var") or any(ledger[c].dtype != _FLOAT for c in floats):
-        return None
-    placed = dense_cells(ledger, EVENT, kernels)
-    if placed is None:
-        return None
-    cells, n, order, low, width = placed
-    means, spreads = np.empty((3, len(n))), np.empty((2, len(n)))
-    hours = ledger[HOURS].to_numpy() if HOURS in ledger.columns else np.zeros(0)
-    cum, regret = ledger[CUM_REGRET].to_numpy(), ledger[REGRET].to_numpy()
-    if not kernels.event_table(cells, cum, regret, hours, n, means, spreads):
-        return None
-    present = np.flatnonzero(n)
-    policy, event = cell_keys(present, order, low, width, ledger[EVENT].dtype)
-    out = pd.DataFrame({POLICY: policy, EVENT: event, "n": n[present]})
-    for j, column in enumerate((CUM_REGRET, REGRET)):
-        out[f"{column}_mean"] = means[j, present]
-        var = spreads[j, present]
-        out[f"{column}_{spread}"] = np.sqrt(var) if spread == "std" else var
-    if HOURS in ledger.columns:
-        out["hours_mean"] = means[2, present]
-    return out
 
 
 def regret_curves(ledger: pd.DataFrame) -> pd.DataFrame:

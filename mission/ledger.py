@@ -99,9 +99,8 @@ class LedgerFormatter:
     from 0.0) and its labels are the same. The text never depends on what was
     formatted before: only the time it takes does.
 
-    ``engine`` is ``"arrow"`` (the floats formatted and the rows laid out by the
-    compiled kernels of ``mission.ledger_text_kernel``, or where Numba is missing by
-    numpy and one pyarrow ``take``; kept floats come from the digits, not from
+    ``engine`` is ``"arrow"`` (the floats formatted and the rows laid out by numpy
+    and one pyarrow ``take``; kept floats come from the digits, not from
     parsing the text: about 4x faster; the default when pyarrow is installed) or
     ``"python"``; all write the same bytes and keep the same values (tested).
     """

@@ -9,24 +9,17 @@ run's rows are one ``take`` of those texts in row-major order: the taken array's
 data buffer is the CSV text once each row's last comma is made a newline. The
 bytes are those of ``DataFrame.to_csv(float_format="%.10g")`` (tests compare the
 two on random frames).
-
-Where Numba works, :mod:`mission.ledger_text_kernel` does the formatting, the
-factorize and the row layout instead, with the same bytes (``compiled_kernels``);
-the numpy code here is its fallback and its reference.
 """
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
-from types import ModuleType
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 
 from analysis.contract import FLOAT_FORMAT
-from policies import compiled
 
 DIGITS = 10  # FLOAT_FORMAT's precision, %.10g
 _POW10 = 10.0 ** np.arange(23)  # exact doubles: every power of ten up to 1e22 is one
@@ -45,13 +38,6 @@ _FOUR = np.frombuffer(b"".join(b"%04d" % i for i in range(10_000)), dtype=np.uin
 _ZEROS = np.array([4 - len((b"%04d" % i).rstrip(b"0")) for i in range(10_000)], dtype=np.int64)
 _TWO = np.frombuffer(b"".join(b"%02d" % i for i in range(100)), dtype=np.uint16)
 _ZERO, _POINT, _MINUS, _PLUS, _E, _COMMA, _NEWLINE = (ord(c) for c in "0.-+e,\n")
-
-
-@functools.cache
-def compiled_kernels() -> ModuleType | None:
-    """:mod:`mission.ledger_text_kernel`, or None where Numba is not installed or fails
-    (:func:`policies.compiled.load`): commands that format no ledger never import it."""
-    return compiled.load("mission.ledger_text_kernel", "the ledger text is made")
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,24 +196,17 @@ def _offset_type(text: pa.Array) -> type:
     return np.int64 if pa.types.is_large_string(text.type) else np.int32
 
 
-def float_fields(
-    columns: dict[str, np.ndarray], names: list[str], kernels: ModuleType | None = None
-) -> dict[str, Field]:
+def float_fields(columns: dict[str, np.ndarray], names: list[str]) -> dict[str, Field]:
     """The float columns ``names`` as Fields sharing one set of distinct texts.
 
     Distinct bit patterns, not values: -0.0 equals 0.0 but is written "-0". A value
-    two columns hold (reward and oracle_reward, often) is formatted once. With
-    ``kernels`` (:func:`compiled_kernels`) the texts are the compiled code's.
+    two columns hold (reward and oracle_reward, often) is formatted once.
     """
     sizes = [len(columns[k]) for k in names]
     values = np.concatenate([columns[k] for k in names]).astype(np.float64, copy=False)
     # a hash table, not a sort: the order of the distinct texts does not matter
-    if kernels is None:
-        inverse, bits = pd.factorize(values.view(np.int64))
-        text, where, parsed = float_texts(bits.view(np.float64))
-    else:
-        inverse, bits = kernels.distinct(values.view(np.int64))
-        text, where, parsed = kernels.float_texts(bits.view(np.float64))
+    inverse, bits = pd.factorize(values.view(np.int64))
+    text, where, parsed = float_texts(bits.view(np.float64))
     out = {}
     start = 0
     for name, size in zip(names, sizes, strict=True):
@@ -250,15 +229,13 @@ def other_field(values: np.ndarray, labels: tuple[str, ...] | None) -> Field:
     return Field(pa.array([f"{v}," for v in unique.tolist()], type=pa.string()), inverse)
 
 
-def rows_text(fields: list[Field], kernels: ModuleType | None = None) -> bytes:
-    """The rows of ``fields``, one ``take`` a chunk of rows (or the compiled gather).
+def rows_text(fields: list[Field]) -> bytes:
+    """The rows of ``fields``, one ``take`` a chunk of rows.
 
     Every text ends in a comma, so the taken strings' data is the rows' text but for
     the comma that ends each row, which becomes the newline.
     """
     every, starts = _catalogue(fields)
-    if kernels is not None:  # no chunks: the gather's offsets are 64-bit
-        return kernels.taken(every, starts, [f.index for f in fields], True)[0].tobytes()
     rows = len(fields[0].index)
     chunks = []
     for lo in range(0, rows, CHUNK_ROWS):
@@ -271,9 +248,7 @@ def rows_text(fields: list[Field], kernels: ModuleType | None = None) -> bytes:
     return chunks[0] if len(chunks) == 1 else b"".join(chunks)
 
 
-def joined(
-    fields: list[Field], every_row: bool = False, kernels: ModuleType | None = None
-) -> Field:
+def joined(fields: list[Field], every_row: bool = False) -> Field:
     """Neighbouring fields as one: the combinations of their texts the rows use (with
     ``every_row``, each row's own, for fields whose combinations would be too many)."""
     if every_row:
@@ -287,9 +262,6 @@ def joined(
         present = np.bincount(code, minlength=int(np.prod(sizes))) > 0
         members = list(np.unravel_index(np.flatnonzero(present), sizes))
         index = (np.cumsum(present) - 1)[code]
-    if kernels is not None:
-        data, ends = kernels.taken(*_catalogue(fields), members, False)
-        return Field(_strings(np.concatenate([[0], ends]), data), index)
     taken = _take(*_catalogue(fields), members)
     offsets = np.frombuffer(taken.buffers()[1], dtype=_offset_type(taken))
     data = np.frombuffer(taken.buffers()[2], dtype=np.uint8)
@@ -320,12 +292,10 @@ class ArrowFormatter:
 
     A column whose dtype, shape, bytes and labels are those of the previous run
     (the request times and shared context are the same in every run of a study)
-    reuses that run's Field. ``use_kernel``: make the text with the compiled code
-    (:mod:`mission.ledger_text_kernel`) where Numba works; the bytes are the same.
+    reuses that run's Field.
     """
 
-    def __init__(self, use_kernel: bool = True) -> None:
-        self.kernels = compiled_kernels() if use_kernel else None
+    def __init__(self) -> None:
         #: column -> (values, labels, its Field)
         self._last: dict[str, tuple[np.ndarray, tuple | None, Field]] = {}
         #: neighbouring reused columns -> (their Fields, those as one)
@@ -363,7 +333,7 @@ class ArrowFormatter:
             if label is None and v.dtype.kind == "f" and k not in twins
         ]
         if floats:
-            done.update(float_fields({k: fresh[k][0] for k in floats}, floats, self.kernels))
+            done.update(float_fields({k: fresh[k][0] for k in floats}, floats))
         for name, (values, label) in fresh.items():
             if name not in done and name not in twins:
                 done[name] = other_field(values, label)
@@ -374,7 +344,7 @@ class ArrowFormatter:
         done = {k: done[k] for k in names}  # in column order, as the Python formatter's
         if not names or len(done[names[0]].index) == 0:
             return b"", done
-        return rows_text(self._fewer(names, fresh, done), self.kernels), done
+        return rows_text(self._fewer(names, fresh, done)), done
 
     def _fewer(self, names: list[str], fresh: dict, done: dict[str, Field]) -> list[Field]:
         """The rows' fields, fewer: neighbouring reused columns as one (made once, kept
@@ -388,12 +358,12 @@ class ArrowFormatter:
             if len(fields) == 1:
                 out.append(fields[0])
             elif combinations:
-                out.append(joined(fields, kernels=self.kernels))
+                out.append(joined(fields))
             else:
                 key = tuple(stretch)
                 last = self._joined.get(key)
                 if last is None or any(a is not b for a, b in zip(last[0], fields, strict=True)):
-                    joint = joined(fields, every_row=True, kernels=self.kernels)
+                    joint = joined(fields, every_row=True)
                     last = self._joined[key] = (fields, joint)
                 out.append(last[1])
 

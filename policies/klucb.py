@@ -26,24 +26,14 @@ to +inf at M when ``p(M) > 0``. Hence:
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
-from types import ModuleType
 
 import numpy as np
 
-from policies import compiled
 from policies.base import Setting
 from policies.lanes import OneLane
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec
-
-
-@functools.cache
-def compiled_kernels() -> ModuleType | None:
-    """:mod:`policies.klucb_kernel`, or None where Numba is not installed or fails
-    (:func:`policies.compiled.load`): commands that run no KL-UCB lane never import it."""
-    return compiled.load("policies.klucb_kernel", "KL-UCB runs")
 
 
 def _sums(terms: np.ndarray) -> np.ndarray:
@@ -237,7 +227,6 @@ def kl_upper_bounds(
     mu_start: np.ndarray | None = None,
     rtol: float = 1e-9,
     max_iter: int = 200,
-    use_kernel: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """KL upper confidence bounds of several distributions on one support.
 
@@ -251,8 +240,6 @@ def kl_upper_bounds(
         rtol: the iteration stops once a Newton step moves ``mu - M`` by less than
             this fraction (the error left is then of the order of its square).
         max_iter: cap on iterations (the bracket guarantees progress regardless).
-        use_kernel: solve with the compiled kernel (:mod:`policies.klucb_kernel`)
-            where Numba is installed; False runs the numpy code (the same bits).
 
     Returns:
         ``(U, mu)``: the bounds and the dual solutions ``mu*`` (``nan`` where the
@@ -264,21 +251,6 @@ def kl_upper_bounds(
     P = np.atleast_2d(np.asarray(P, dtype=float))
     eps = np.broadcast_to(np.asarray(eps, dtype=float), P.shape[:1])
     v = np.asarray(v, dtype=float)
-    kernels = compiled_kernels() if use_kernel else None
-    if kernels is not None:
-        U, mu = np.empty(len(P)), np.empty(len(P))
-        start = np.full(len(P), np.nan) if mu_start is None else mu_start
-        start = np.broadcast_to(np.asarray(start, dtype=float), U.shape)
-
-        def writeable(a: np.ndarray) -> np.ndarray:
-            # one array type per argument (C order, writeable), so one compiled version
-            return np.require(a, float, ["C", "W"])
-
-        kernels.bounds(
-            writeable(P), *kernels.support_arrays(v), writeable(eps), writeable(start),
-            float(rtol), int(max_iter), U, mu,
-        )  # fmt: skip
-        return U, mu
     sup = _Support(v)
     # distributions as columns, so that sums over the support run down the slow axis
     PT = np.ascontiguousarray(P.T)
@@ -333,11 +305,6 @@ class KLEmpUCB(OneLane, LearningSelector):
         self.bins = bins
         self.prior = prior
 
-    @staticmethod
-    def prepare_process() -> None:
-        """Load the compiled solver (see :func:`policies.registry.prepare_process`)."""
-        compiled_kernels()
-
     def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> KLLanes:
         if self.reward_max <= 0 or self.bins < 1:
             raise ValueError("klempucb needs reward_max > 0 and bins >= 1")
@@ -365,16 +332,12 @@ class KLLanes:
         c: float,
         reward_max: float,
         bins: int,
-        use_kernel: bool = True,
     ):
         S, n = setting.n_subtasks, setting.n_actors
         self.c, self.reward_max, self.bins = c, float(reward_max), bins
         width = self.reward_max / bins
         self.support = np.append((np.arange(bins) + 0.5) * width, self.reward_max)
         self._support = _Support(self.support)
-        self.kernels = compiled_kernels() if use_kernel else None
-        if self.kernels is not None:
-            self._support_arrays = self.kernels.support_arrays(self.support)
         self.counts = np.zeros((R, S, n, bins + 1))
         self.pulls = np.zeros((R, S, n), dtype=np.int64)
         self.t = np.ones((R, S), dtype=np.int64)
@@ -402,14 +365,7 @@ class KLLanes:
         scores = np.where(untried, np.inf, -np.inf)
         actors = untried.argmax(axis=1)  # lowest-index untried available actor
         known = np.flatnonzero(~exploring)
-        if known.size and self.kernels is not None:
-            self.kernels.select_known(
-                known, lane_task, self.counts.reshape(-1, self.bins + 1),
-                self.pulls.reshape(-1, n), self.t.reshape(-1), self.mu.reshape(-1),
-                self.stats, self.fresh, available, float(self.c), self._support_arrays,
-                scores, actors,
-            )  # fmt: skip
-        elif known.size:
+        if known.size:
             cells = ((lane_task[known] * n)[:, None] + np.arange(n)).ravel()
             N = pulls[known].astype(float)  # (m, n), all >= 1 where available
             N_safe = np.maximum(N, 1.0)

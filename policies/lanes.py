@@ -122,16 +122,23 @@ class ScalarLanes:
 
 
 def lane_fault(
-    actors: np.ndarray, probabilities: np.ndarray, available: np.ndarray | None, n_actors: int
+    actors: np.ndarray,
+    probabilities: np.ndarray,
+    available: np.ndarray | None,
+    n_actors: int,
+    lanes: int | None = None,
 ) -> tuple[int, str, str] | None:
     """The first lane whose answer breaks the protocol, as ``(lane, what, why)``; or None.
 
     ``actors`` must be integers, each a known actor (available where ``available``
-    is given) and ``probabilities`` finite numbers in (0, 1]. One vectorised pass
+    is given) and ``probabilities`` finite numbers in (0, 1], one of each per lane
+    (``lanes`` of them; None: as many as ``probabilities`` has). One vectorised pass
     over the lanes: a handful of numpy operations per request.
     """
     actors, probabilities = np.asarray(actors), np.asarray(probabilities)
     R = len(probabilities) if probabilities.ndim == 1 else -1
+    if lanes is not None and lanes != R:
+        R = -1
     if (
         actors.shape != (R,)
         or actors.dtype.kind not in "iu"

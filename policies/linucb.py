@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 
 from policies.base import Setting
-from policies.hybrid_lanes import FeatureMajorHybridLanes, compiled_kernels, fits
 from policies.lanes import ArgmaxLanes, OneLane
 from policies.registry import register
 from policies.warmstart import LearningSelector, PriorSpec, with_intercept
@@ -164,118 +163,186 @@ class LinUCBHybrid(OneLane, LearningSelector):
         self.prior = prior
         self.lambda_ = lambda_
 
-    @staticmethod
-    def prepare_process() -> None:
-        """Load the compiled lane step (see :func:`policies.registry.prepare_process`)."""
-        compiled_kernels()
-
-    def lanes(
-        self, settings: list[Setting], rngs: list[np.random.Generator]
-    ) -> HybridLanes | FeatureMajorHybridLanes:
-        s = settings[0]
-        d, k = len(s.actor_features) + bool(self.intercept), len(s.shared_features)
-        # the same bits either way; the feature-major layout is 2-3x faster (short sums only)
-        lanes = FeatureMajorHybridLanes if fits(d, k) else HybridLanes
-        return lanes(s, len(settings), self.alpha, self.intercept, float(self.lambda_))
+    def lanes(self, settings: list[Setting], rngs: list[np.random.Generator]) -> HybridLanes:
+        return HybridLanes(
+            settings[0], len(settings), self.alpha, self.intercept, float(self.lambda_)
+        )
 
 
-def _sym_inverse(A: np.ndarray) -> np.ndarray:
-    """Inverses of a stack of small symmetric positive definite matrices ``(..., k, k)``.
+def _sym_inverse(A: np.ndarray, out: np.ndarray) -> None:
+    """Inverses of small symmetric positive definite matrices on the two leading axes
+    ``(k, k, m)``, written into ``out`` (not ``A``'s memory).
 
     ``A`` is symmetrised first (``B^T C`` is symmetric only up to rounding). Closed
     form for k <= 2 (the usual case), element-wise so that each matrix's result is
-    independent of the stack; LAPACK (one matrix at a time) otherwise.
+    independent of the others; LAPACK (one matrix at a time) otherwise.
     """
-    k = A.shape[-1]
+    k = A.shape[0]
     if k == 0:
-        return A.copy()
+        return
     if k == 1:
-        return 1.0 / A
+        np.divide(1.0, A, out=out)
+        return
     if k == 2:
-        a, d = A[..., 0, 0], A[..., 1, 1]
-        b = 0.5 * (A[..., 0, 1] + A[..., 1, 0])
+        a, d = A[0, 0], A[1, 1]
+        b = 0.5 * (A[0, 1] + A[1, 0])
         det = a * d - b * b
-        out = np.empty_like(A)
-        out[..., 0, 0] = d / det
-        out[..., 0, 1] = out[..., 1, 0] = -b / det
-        out[..., 1, 1] = a / det
-        return out
-    sym = 0.5 * (A + np.swapaxes(A, -1, -2))
-    flat = sym.reshape(-1, k, k)
+        np.divide(d, det, out=out[0, 0])
+        np.divide(-b, det, out=out[0, 1])
+        out[1, 0] = out[0, 1]
+        np.divide(a, det, out=out[1, 1])
+        return
+    from_lanes = np.ascontiguousarray(np.moveaxis(A, -1, 0))  # (m, k, k): one LAPACK call each
+    sym = 0.5 * (from_lanes + np.swapaxes(from_lanes, -1, -2))
     eye = np.eye(k)
-    return np.stack([np.linalg.solve(m, eye) for m in flat]).reshape(A.shape)
+    inv = np.stack([np.linalg.solve(m, eye) for m in sym]) if len(sym) else sym.copy()
+    out[...] = np.moveaxis(inv, 0, -1)
+
+
+#: numpy adds fewer terms than this strictly left to right, along any axis
+_SEQUENTIAL = 8
+
+
+def _sum(terms: np.ndarray, axis: int, out: np.ndarray | None = None) -> np.ndarray:
+    """``np.add.reduce(terms, axis)`` in an order that does not depend on the other axes.
+
+    Along a leading axis numpy adds left to right, element by element, but where the
+    axes after it have one element in all (one lane, one actor) the summed axis is the
+    fast one and numpy sums it pairwise from 8 terms on: a lane alone would then round
+    differently from the same lane in a block. Runs of fewer than 8 terms are added
+    left to right either way, so a long axis is summed a run at a time, and the runs'
+    sums added in order.
+    """
+    m = terms.shape[axis]
+    if m < _SEQUENTIAL:
+        return np.add.reduce(terms, axis=axis, out=out)
+    step = _SEQUENTIAL - 1
+    lead = (slice(None),) * axis
+    total = np.add.reduce(terms[(*lead, slice(0, step))], axis=axis)
+    for start in range(step, m, step):
+        total += np.add.reduce(terms[(*lead, slice(start, start + step))], axis=axis)
+    if out is None:
+        return total
+    out[...] = total
+    return out
 
 
 class HybridLanes(ArgmaxLanes):
-    """R lanes of hybrid LinUCB, state with a leading lane axis.
+    """R lanes of hybrid LinUCB (the model of :class:`LinUCBHybrid`), laid out feature-major.
 
-    Shapes (R lanes, S subtask bandits, n actors, k shared and d actor features):
-    ``A0``, ``A0inv`` (R, S, k, k); ``b0``, ``beta`` (R, S, k); ``Ainv`` (R, S, n, d, d);
-    ``C = A_a^-1 B_a`` (R, S, n, d, k); ``B`` (R, S, n, d, k); ``b``, ``Ab = A_a^-1 b_a``
-    (R, S, n, d). Products are element-wise multiplications summed along one axis.
+    Shapes (LT = R * S lane-subtask bandits, n actors, k shared and d actor features):
+    ``A0``, ``A0inv`` (k, k, LT); ``b0``, ``beta`` (k, LT); ``Ainv`` (d, d, LT, n);
+    ``C = A_a^-1 B_a``, ``B`` (d, k, LT, n); ``b``, ``Ab = A_a^-1 b_a`` (d, LT, n):
+    views of two arrays with one row per number, every cell's (lane-subtask, actor)
+    in ``_cells`` and every bandit's in ``_bandits``. The feature axes come first and
+    the cells last, so every ufunc runs one long contiguous loop over the lanes (laid
+    out lane-major, a step of 128 lanes cost as much as 2,000 tiny loops over 2 to 4
+    features). A step's cost at these sizes is its count of numpy calls, so the rows
+    are laid out for few calls: a step gathers and scatters each array once, and
+    products that share a factor and a summed axis are one product. Row i of
+    ``[Ainv | C | Ab]`` times ``x_i`` gives ``x^T A^-1``, ``u`` and ``x . A^-1 b`` in
+    one sum over i; row i of ``[B | b]`` gives both of Algorithm 2's ``B^T A^-1 B``
+    and ``b^T A^-1 B`` (``[A0; b0]`` is one block too). Every sum is :func:`_sum`'s (left
+    to right), so a lane's numbers do not depend on how many lanes there are.
     """
 
     def __init__(self, setting: Setting, R: int, alpha: float, intercept: bool, lam: float = 1.0):
         S, n = setting.n_subtasks, setting.n_actors
         k = len(setting.shared_features)
         d = len(setting.actor_features) + bool(intercept)
-        self.k, self.d, self.alpha, self.intercept = k, d, alpha, intercept
+        self.k, self.d, self.n, self.S = k, d, n, S
+        self.alpha, self.intercept = alpha, intercept
         self.rr = np.arange(R)
-        self.A0 = np.broadcast_to(np.eye(k) * lam, (R, S, k, k)).copy()
-        self.A0inv = np.broadcast_to(np.eye(k) / lam, (R, S, k, k)).copy()
-        self.b0 = np.zeros((R, S, k))
-        self.beta = np.zeros((R, S, k))
-        self.Ainv = np.broadcast_to(np.eye(d) / lam, (R, S, n, d, d)).copy()
-        self.C = np.zeros((R, S, n, d, k))
-        self.B = np.zeros((R, S, n, d, k))
-        self.b = np.zeros((R, S, n, d))
-        self.Ab = np.zeros((R, S, n, d))
+        # numpy's own sum where every sum is short: the same order, one call fewer
+        self._add = np.add.reduce if max(d, k) < _SEQUENTIAL else _sum
+        self._first_bandit = self.rr * S  # + subtask: a lane's bandit
+        LT = R * S
+        self._scored = d * (d + k + 1)  # the rows of [Ainv | C | Ab], all that scores reads
+        self._cells = np.zeros((self._scored + d * (k + 1), LT, n))
+        self._bandits = np.zeros((2 * k * k + 2 * k, LT))
+        M, Bb = self._cell_blocks(self._cells)
+        self.Ainv, self.C, self.Ab = M[:, :d], M[:, d : d + k], M[:, d + k]
+        self.B, self.b = Bb[:, :k], Bb[:, k]
+        self.A0inv, self.beta, A0b0 = self._bandit_blocks(self._bandits)
+        self.A0, self.b0 = A0b0[:k], A0b0[k]
+        self.A0[np.arange(k), np.arange(k)] = lam
+        self.A0inv[np.arange(k), np.arange(k)] = 1.0 / lam
+        self.Ainv[np.arange(d), np.arange(d)] = 1.0 / lam
         self.last_scores = np.zeros((R, n))
 
+    def _cell_blocks(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``[Ainv | C | Ab]`` ``(d, d + k + 1, ...)`` and ``[B | b]`` ``(d, k + 1, ...)``,
+        views of ``cells`` ``(rows, ...)``."""
+        d, k, tail = self.d, self.k, cells.shape[1:]
+        M = cells[: self._scored].reshape(d, d + k + 1, *tail)
+        return M, cells[self._scored :].reshape(d, k + 1, *tail)
+
+    def _bandit_blocks(self, bandits: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``A0inv`` ``(k, k, ...)``, ``beta`` ``(k, ...)`` and ``[A0; b0]`` ``(k + 1, k, ...)``,
+        views of ``bandits`` ``(rows, ...)``."""
+        k, tail = self.k, bandits.shape[1:]
+        A0inv = bandits[: k * k].reshape(k, k, *tail)
+        return A0inv, bandits[k * k : k * k + k], bandits[k * k + k :].reshape(k + 1, k, *tail)
+
+    def _features(self, contexts: np.ndarray) -> np.ndarray:
+        """``(R, n, d0)`` contexts as ``(d, R, n)``, with the constant 1 if ``intercept``."""
+        # transpose, not np.moveaxis: the same view for a tenth of the Python overhead
+        X = np.asarray(contexts, dtype=float).transpose(2, 0, 1)
+        if self.intercept:
+            X = np.concatenate([X, np.ones((1, *X.shape[1:]))])
+        return np.ascontiguousarray(X)
+
     def scores(self, subtasks: np.ndarray, z: np.ndarray, contexts: np.ndarray) -> np.ndarray:
-        rr, j = self.rr, subtasks
-        X = with_intercept(contexts, self.intercept)  # (R, n, d)
-        Ainv = self.Ainv[rr, j]  # (R, n, d, d)
-        C = self.C[rr, j]  # (R, n, d, k)
-        beta = self.beta[rr, j]  # (R, k)
-        Xc = X[..., :, None]
-        Ax = (Xc * Ainv).sum(axis=-2)  # x^T A^-1 (A^-1 symmetric), (R, n, d)
-        u = (Xc * C).sum(axis=-2)  # u = B^T A^-1 x, (R, n, k)
-        w = z[:, None, :] - u
-        wA = (w[..., :, None] * self.A0inv[rr, j][:, None]).sum(axis=-2)
-        s = (Ax * X).sum(axis=-1) + (wA * w).sum(axis=-1)
-        np.maximum(s, 0.0, out=s)  # a sum of positive definite forms: clip rounding
-        # x . theta_a = x . A_a^-1 b_a - u . beta, with theta_a = A_a^-1 (b_a - B_a beta)
-        mean = (X * self.Ab[rr, j]).sum(axis=-1)
-        mean += (z * beta).sum(axis=-1)[:, None]
-        mean -= (u * beta[:, None, :]).sum(axis=-1)
+        """Every actor's score ``(R, n)`` for each lane's request."""
+        d, k, add = self.d, self.k, self._add
+        lt = self._first_bandit + subtasks
+        X = self._features(contexts)  # (d, R, n)
+        zT = np.ascontiguousarray(np.asarray(z, dtype=float).T)  # (k, R)
+        R, n = X.shape[1:]
+        M = self._cells[: self._scored].take(lt, axis=1).reshape(d, d + k + 1, R, n)
+        bandits = self._bandits[: k * k + k].take(lt, axis=1)
+        A0inv, beta = bandits[: k * k].reshape(k, k, R), bandits[k * k :]
+        # x^T A^-1 (A^-1 symmetric), u = B^T A^-1 x and x . A^-1 b: (d + k + 1, R, n)
+        xM = add(X[:, None] * M, axis=0)
+        Ax, u, mean = xM[:d], xM[d : d + k], xM[d + k]
+        w = zT[:, :, None] - u
+        wA = add(w[:, None] * A0inv[:, :, :, None], axis=0)  # (k, R, n)
+        s = add(Ax * X, axis=0) + add(wA * w, axis=0)
+        np.maximum(s, 0.0, out=s)
+        mean += add(zT * beta, axis=0)[:, None]
+        mean -= add(u * beta[:, :, None], axis=0)
         return mean + self.alpha * np.sqrt(s, out=s)
 
     def update_lanes(self, subtasks, z, contexts, actors, rewards):
-        rr, j, a = self.rr, subtasks, actors
-        x = with_intercept(contexts[rr, a], self.intercept)  # (R, d)
-        r = np.asarray(rewards, dtype=float)
-        Ainv, B, b, C = self.Ainv[rr, j, a], self.B[rr, j, a], self.b[rr, j, a], self.C[rr, j, a]
-        A0, b0 = self.A0[rr, j], self.b0[rr, j]
-        # Algorithm 2, lines 17-22
-        A0 += (B[..., :, :, None] * C[..., :, None, :]).sum(axis=-3)  # B^T A^-1 B
-        b0 += (C * b[..., None]).sum(axis=-2)  # B^T A^-1 b
-        u = (Ainv * x[:, None, :]).sum(axis=-1)
-        xu = (x * u).sum(axis=-1)
-        Ainv -= (u[:, :, None] * u[:, None, :]) / (1.0 + xu)[:, None, None]
-        B += x[:, :, None] * z[:, None, :]
-        b += r[:, None] * x
-        C = (Ainv[..., :, :, None] * B[..., None, :, :]).sum(axis=-2)
-        Ab = (Ainv * b[:, None, :]).sum(axis=-1)
-        A0 += z[:, :, None] * z[:, None, :] - (B[..., :, :, None] * C[..., :, None, :]).sum(axis=-3)
-        b0 += r[:, None] * z - (C * b[..., None]).sum(axis=-2)
-        self.Ainv[rr, j, a], self.B[rr, j, a], self.b[rr, j, a] = Ainv, B, b
-        self.C[rr, j, a], self.Ab[rr, j, a] = C, Ab
-        self.A0[rr, j], self.b0[rr, j] = A0, b0
-        if self.k:
-            A0inv = _sym_inverse(A0)
-            self.A0inv[rr, j] = A0inv
-            self.beta[rr, j] = (A0inv * b0[:, None, :]).sum(axis=-1)
+        R, n, d, k, add = len(self.rr), self.n, self.d, self.k, self._add
+        lt = self._first_bandit + subtasks
+        cell = lt * n + actors
+        chosen = np.asarray(contexts, dtype=float)[self.rr, actors]  # (R, d0)
+        x = np.ascontiguousarray(chosen.T)
+        if self.intercept:
+            x = np.concatenate([x, np.ones((1, R))])
+        zT = np.asarray(z, dtype=float).T  # (k, R)
+        zr = np.concatenate([zT, np.asarray(rewards, dtype=float)[None]])  # [z; r] (k + 1, R)
+        all_cells = self._cells.reshape(len(self._cells), -1)
+        cells = all_cells.take(cell, axis=1)  # (rows, R), updated in place below
+        bandits = self._bandits.take(lt, axis=1)
+        M, Bb = self._cell_blocks(cells)
+        Ainv, C = M[:, :d], M[:, d : d + k]
+        A0inv, beta, A0b0 = self._bandit_blocks(bandits)
+        # Algorithm 2, lines 17-22; [A0; b0] and [B | b] step together
+        # (B^T A^-1 B with b^T A^-1 B, x z^T with x r)
+        A0b0 += add(Bb[:, :, None] * C[:, None, :], axis=0)
+        u = add(Ainv * x[None], axis=1)
+        xu = add(x * u, axis=0)
+        Ainv -= (u[:, None] * u[None, :]) / (1.0 + xu)
+        Bb += x[:, None] * zr[None]
+        add(Ainv[:, :, None] * Bb[None], axis=1, out=M[:, d:])  # [C | Ab]
+        A0b0 += zr[:, None] * zT[None] - add(Bb[:, :, None] * C[:, None, :], axis=0)
+        all_cells[:, cell] = cells
+        if k:
+            _sym_inverse(A0b0[:k], out=A0inv)
+            add(A0inv * A0b0[k][None], axis=1, out=beta)
+        self._bandits[:, lt] = bandits
 
 
 @register("linucb_discounted")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import importlib.util
 from typing import Any
 
 import pytest
@@ -31,14 +30,3 @@ def small_scenario(**overrides: Any) -> Scenario:
 @pytest.fixture
 def small() -> Scenario:
     return small_scenario()
-
-
-def hide_numba(monkeypatch: pytest.MonkeyPatch) -> None:
-    """From now on in this test, Numba looks uninstalled (``find_spec`` finds nothing):
-    what a compiled kernel's loader sees on a Python without Numba wheels."""
-    real_find_spec = importlib.util.find_spec
-
-    def without_numba(name: str, *args):
-        return None if name == "numba" else real_find_spec(name, *args)
-
-    monkeypatch.setattr(importlib.util, "find_spec", without_numba)

@@ -110,3 +110,18 @@ def test_bin_width_is_a_round_number_of_hours():
     assert digest_module.bin_width(172.6) == 6.0
     assert digest_module.bin_width(10.0) == 0.25
     assert digest_module.bin_width(24 * 400) == 256.0
+
+
+def test_the_final_cum_regret_is_that_of_the_first_row_of_the_largest_event():
+    """Whatever the rows' order; a repeated last event counts by its first row."""
+    ledger = make_ledger(runs=5, events=30)
+    last = ledger.groupby(["policy", "run"], observed=True)["event"].idxmax().to_numpy()
+    again = ledger.loc[last].assign(cum_regret=-1.0)  # the same events, later or earlier
+    ledger = pd.concat([ledger, again], ignore_index=True)
+    ledger = ledger.sample(frac=1.0, random_state=8).reset_index(drop=True)
+    table = per_run(ledger)
+    assert 0 < (table["final_cum_regret"] == -1.0).sum() < len(table)  # both orders met
+    for row in table.itertuples():
+        rows = ledger[(ledger["policy"] == row.policy) & (ledger["run"] == row.run)]
+        top = rows[rows["event"] == rows["event"].max()]
+        assert row.final_cum_regret == top["cum_regret"].iloc[0]

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from conftest import small_scenario
 
-from mission.engine.kernel import DecisionKernel
+from mission.engine.kernel import DecisionKernel, OnlineDecisions
+from mission.engine.lockstep import replay
 from mission.engine.model import EventArrays, RequestModel
 from policies.base import BaseSelector, Decision, PolicyError
 from policies.lanes import ScalarLanes
@@ -118,3 +119,97 @@ def test_a_busy_actor_chosen_is_refused_with_the_run_and_event():
     kernel = DecisionKernel(model, 1, lanes, label="stubborn", runs=[17])
     with pytest.raises(PolicyError, match=r"'stubborn' returned .* at event 4 of run 17"):
         kernel.decide(np.array([0]), base, cost, context, z, 4, 0.0, None, available)
+
+
+class Answers:
+    """Native lanes (their answers checked by the kernel, not by ``ScalarLanes``) that
+    give ``answer`` at every request."""
+
+    def __init__(self, answer):
+        self.answer = answer
+
+    def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
+        return self.answer
+
+    def update_lanes(self, subtasks, z, contexts, actors, rewards):
+        pass
+
+
+def _answer(actors, probabilities=None):
+    probabilities = np.full(len(actors), 0.5) if probabilities is None else probabilities
+    return np.asarray(actors), np.asarray(probabilities)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        _answer([0, 1, 4]),  # actor 4 of 4
+        _answer([0, -1, 2]),
+        _answer([2, 2, 2]),  # actor 2 is busy in the last lane
+        _answer([0, 0, 0], [0.5, np.nan, 0.5]),
+        _answer([0, 0, 0], [0.5, 0.0, 0.5]),
+        _answer([0, 0, 0], [0.5, 0.5, 1.5]),
+        _answer([0, 0, 0], [np.inf, 0.5, 0.5]),
+        _answer([0, 0]),  # one lane short
+        _answer([0.0, 0.0, 0.0]),  # float actors
+    ],
+)
+def test_a_native_lanes_bad_answer_is_refused_with_the_run_and_event(bad):
+    model = RequestModel(small_scenario(subtasks=2))
+    base, cost, context, z = _request(np.random.default_rng(2), model, 3)
+    available = np.ones((3, model.n_actors), dtype=bool)
+    available[2, 2] = False
+    kernel = DecisionKernel(model, 3, Answers(bad), label="chooser", runs=[5, 6, 7])
+    with pytest.raises(PolicyError, match=r"'chooser' returned .* at event 9 of run [567]"):
+        kernel.decide(np.array([0, 1, 0]), base, cost, context, z, 9, 0.0, None, available)
+    assert kernel.n_decisions == 0  # the request is not recorded
+
+
+@pytest.mark.parametrize(
+    "answer",
+    [(np.array([0, 1, 3], dtype=np.int32), np.ones(3, dtype=np.float32)), ([0, 1, 3], [1.0] * 3)],
+    ids=["int32 and float32", "lists"],
+)
+def test_valid_answers_in_other_types_are_taken(answer):
+    model = RequestModel(small_scenario(subtasks=2))
+    base, cost, context, z = _request(np.random.default_rng(2), model, 3)
+    kernel = DecisionKernel(model, 3, Answers(answer), label="chooser")
+    actors = kernel.decide(np.array([0, 1, 0]), base, cost, context, z, 0, 0.0)
+    np.testing.assert_array_equal(actors, [0, 1, 3])
+    np.testing.assert_array_equal(
+        kernel.records(_tape(base, cost, context, z))["actor"][:, 0], actors
+    )
+
+
+def test_a_block_with_an_unknown_subtask_is_refused_before_any_decision():
+    model = RequestModel(small_scenario(subtasks=2))
+    rng = np.random.default_rng(4)
+    R, E = 2, 6
+    A, d = model.n_actors, len(model.actor_features)
+    tape = EventArrays(
+        np.zeros((R, E, 1)),
+        np.zeros((R, E, len(model.shared_index))),
+        np.zeros((R, E, A), dtype=np.int64),
+        np.zeros((R, E, A, 4)),
+        rng.uniform(0.5, 3.0, size=(R, E, A)),
+        rng.uniform(1.0, 10.0, size=(R, E, A)),
+        np.zeros((R, E, A), dtype=bool),
+        np.zeros((R, E, A, d)),
+    )
+    for bad in (2, -1):
+        types = np.zeros((R, E), dtype=np.int64)
+        types[1, 4] = bad
+        with pytest.raises(IndexError, match="one of the 2 subtask types"):
+            replay(model, tape, types, [0.0] * E, None, None)
+
+
+def test_task_mode_refuses_an_unknown_subtask():
+    model = RequestModel(small_scenario(subtasks=2))
+    online = OnlineDecisions(model, None, omniscient=True)
+    base, cost, context, z = _request(np.random.default_rng(6), model, 1)
+    arrays = _tape(base, cost, context, z)
+    one = EventArrays(*(getattr(arrays, f)[0] for f in EventArrays.__slots__))
+    with pytest.raises(IndexError, match="one of the 2 subtask types"):
+        online.assign(0, 2, one, 0, 0.0)
+    assert online.kernel.n_decisions == 0
+    assert online.assign(0, 1, one, 0, 0.0) in range(model.n_actors)

@@ -7,7 +7,7 @@ import pytest
 from scipy.optimize import minimize
 
 from policies.base import Decision, Request, Setting
-from policies.klucb import KLEmpUCB, KLLanes, compiled_kernels, kl_upper_bound, kl_upper_bounds
+from policies.klucb import KLEmpUCB, KLLanes, kl_upper_bound, kl_upper_bounds
 
 
 def brute_force(p: np.ndarray, v: np.ndarray, eps: float) -> float:
@@ -140,10 +140,13 @@ def test_index_matches_definition_and_discretisation() -> None:
     assert policy.select(Request(0, np.zeros(1), np.zeros((2, 1)), available)).actor == 0
 
 
-# --- the optimised solver against the implementation it replaced -------------
+# --- the solver against the simpler implementation it replaced ----------------
 # Copied verbatim from policies/klucb.py before the dense rewrite (sparse layout,
-# np.bincount sums, the whole interior set every iteration); the rewrite must give
-# the same bits, so every ledger stays the same.
+# np.bincount sums, the whole interior set every iteration): an oracle for every
+# regime of the solver. The two give the same bits on the machines this was written
+# on, but that is not guaranteed on every CPU (a last bit of a vectorised log may
+# differ), so they are compared to a tolerance: a last-bit difference can move the
+# Newton stop by one step, which moves mu - M by at most rtol = 1e-9 of itself.
 
 
 def _reference_kl_upper_bounds(
@@ -356,23 +359,25 @@ def reference(
     return U[:-1], mu[:-1]
 
 
-def assert_same(got: tuple[np.ndarray, np.ndarray], want: tuple[np.ndarray, np.ndarray]) -> None:
+#: how far the solver may be from the reference (see above): relative, on U and mu
+SOLVER_RTOL = 1e-8
+
+
+def assert_close(got: tuple[np.ndarray, np.ndarray], want: tuple[np.ndarray, np.ndarray]) -> None:
+    """The same bounds and dual solutions to ``SOLVER_RTOL``, and the same closed forms."""
     assert got[0].dtype == want[0].dtype == float and got[1].dtype == want[1].dtype == float
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(g, w, rtol=SOLVER_RTOL, atol=0.0, equal_nan=True)
+
+
+def assert_same(got: tuple[np.ndarray, np.ndarray], want: tuple[np.ndarray, np.ndarray]) -> None:
+    """The same bits: for one implementation's rows alone and among others."""
     assert np.array_equal(got[0], want[0], equal_nan=True)
     assert np.array_equal(got[1], want[1], equal_nan=True)
 
 
-#: both solvers: the compiled kernel (where Numba is installed) and the numpy code
-SOLVERS = [
-    pytest.param(True, id="kernel", marks=pytest.mark.skipif(
-        compiled_kernels() is None, reason="Numba is not installed")),
-    pytest.param(False, id="numpy"),
-]  # fmt: skip
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("use_kernel", SOLVERS)
-def test_solver_bitwise_equal_to_reference(use_kernel: bool) -> None:
+def test_solver_matches_reference() -> None:
     rng = np.random.default_rng(20240601)
     regimes = np.zeros(3, dtype=int)  # closed form, Newton, warm-started Newton
     with np.errstate(all="ignore"):  # the junk warm starts warn in both
@@ -387,7 +392,7 @@ def test_solver_bitwise_equal_to_reference(use_kernel: bool) -> None:
                     "max_iter": int(rng.choice([0, 1, 3, 50])),
                 }
             want = reference(P, v, eps, **kwargs)
-            assert_same(kl_upper_bounds(P, v, eps, use_kernel=use_kernel, **kwargs), want)
+            assert_close(kl_upper_bounds(P, v, eps, **kwargs), want)
             regimes[0] += int(np.isnan(want[1]).sum())
             regimes[1] += int(np.isfinite(want[1]).sum())
             # warm starts: a previous solution at another radius, or junk to ignore
@@ -395,27 +400,23 @@ def test_solver_bitwise_equal_to_reference(use_kernel: bool) -> None:
             start[rng.random(n) < 0.2] = rng.choice([np.nan, -1.0, v[-1], v[-1] + 1e-300, 1e6])
             eps2 = eps * rng.choice([0.5, 0.999, 1.0, 2.0], n)
             want = reference(P, v, eps2, mu_start=start, **kwargs)
-            assert_same(
-                kl_upper_bounds(P, v, eps2, mu_start=start, use_kernel=use_kernel, **kwargs), want
-            )
+            assert_close(kl_upper_bounds(P, v, eps2, mu_start=start, **kwargs), want)
             regimes[2] += int(np.isfinite(want[1]).sum())
     assert regimes.min() > 500  # every regime was exercised
 
 
-@pytest.mark.parametrize("use_kernel", SOLVERS)
-def test_solver_rows_are_independent(use_kernel: bool) -> None:
+def test_solver_rows_are_independent() -> None:
     """A row's bits do not depend on the other rows of the call (nor on their number)."""
     rng = np.random.default_rng(3)
     P, v, eps = random_block(rng, 60, 51)
-    U, mu = kl_upper_bounds(P, v, eps, use_kernel=use_kernel)
+    U, mu = kl_upper_bounds(P, v, eps)
     for rows in (slice(0, 1), slice(5, 7), slice(10, 13), slice(None, None, 2)):
-        got = kl_upper_bounds(P[rows], v, eps[rows], use_kernel=use_kernel)
+        got = kl_upper_bounds(P[rows], v, eps[rows])
         assert_same(got, (U[rows], mu[rows]))
 
 
-@pytest.mark.parametrize("use_kernel", SOLVERS)
 @pytest.mark.slow
-def test_solver_unsafe_dual_values_match_reference(use_kernel: bool) -> None:
+def test_solver_unsafe_dual_values_match_reference() -> None:
     """Huge supports, and radii so small that mu - M overflows: zero masses are zeroed."""
     rng = np.random.default_rng(11)
     with np.errstate(all="ignore"):
@@ -423,16 +424,16 @@ def test_solver_unsafe_dual_values_match_reference(use_kernel: bool) -> None:
             P, v, eps = random_block(rng, 20, 6)
             for scale in (1e160, 1e-160):
                 want = reference(P, v * scale, eps)
-                assert_same(kl_upper_bounds(P, v * scale, eps, use_kernel=use_kernel), want)
+                assert_close(kl_upper_bounds(P, v * scale, eps), want)
             tiny = np.full(20, 1e-320)
-            assert_same(kl_upper_bounds(P, v, tiny, use_kernel=use_kernel), reference(P, v, tiny))
+            assert_close(kl_upper_bounds(P, v, tiny), reference(P, v, tiny))
 
 
-@pytest.mark.parametrize("use_kernel", SOLVERS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.slow
-def test_lanes_bitwise_equal_to_reference(seed: int, use_kernel: bool) -> None:
-    """The cached per-distribution sums and flat indexing change no decision, score or mu."""
+def test_lanes_match_reference(seed: int) -> None:
+    """The cached per-distribution sums and flat indexing change no decision, and the
+    scores and mu only within the solver's tolerance."""
     rng = np.random.default_rng(seed)
     R, S, n = 9, 3, 4
     setting_ = Setting(
@@ -442,7 +443,7 @@ def test_lanes_bitwise_equal_to_reference(seed: int, use_kernel: bool) -> None:
         shared_features=("z0",),
         actor_features=("x0",),
     )
-    fast = KLLanes(setting_, R, 2.0, 2.5, 12, use_kernel=use_kernel)
+    fast = KLLanes(setting_, R, 2.0, 2.5, 12)
     reference = _ReferenceLanes(setting_, R, 2.0, 2.5, 12)
     means = rng.uniform(0.3, 2.2, (R, S, n))
     for event in range(400):
@@ -453,9 +454,9 @@ def test_lanes_bitwise_equal_to_reference(seed: int, use_kernel: bool) -> None:
         a_fast, _ = fast.select_lanes(j, None, None, event, 0.0, available)
         a_ref, _ = reference.select_lanes(j, None, None, event, 0.0, available)
         assert np.array_equal(a_fast, a_ref)
-        assert np.array_equal(fast.last_scores, reference.last_scores)
+        np.testing.assert_allclose(fast.last_scores, reference.last_scores, rtol=SOLVER_RTOL)
         rewards = means[np.arange(R), j, a_ref] + rng.normal(0.0, 0.6, R)
         fast.update_lanes(j, None, None, a_fast, rewards)
         reference.update_lanes(j, None, None, a_ref, rewards)
-    assert np.array_equal(fast.mu, reference.mu, equal_nan=True)
+    np.testing.assert_allclose(fast.mu, reference.mu, rtol=SOLVER_RTOL, equal_nan=True)
     assert np.array_equal(fast.counts, reference.counts)

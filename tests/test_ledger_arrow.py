@@ -15,19 +15,18 @@ from mission.engine.model import RequestModel
 from tests.conftest import small_scenario
 
 ledger_text = pytest.importorskip("mission.ledger_text")
-from tests.text_paths import ONE_PATH_PER_TEST, float_texts, text_path  # noqa: E402, F401 (every test on both paths)
 
 POLICIES = [{"name": "random"}, {"name": "informed_static"}, {"name": "klempucb"}]
 
 
 def _texts(values: np.ndarray) -> list[str]:
-    text, where, _ = float_texts(values)
+    text, where, _ = ledger_text.float_texts(values)
     texts = [text[int(w)].as_py() for w in where]
     assert all(t.endswith(",") for t in texts)
     return [t[:-1] for t in texts]
 
 
-@settings(max_examples=100, deadline=None, suppress_health_check=ONE_PATH_PER_TEST)
+@settings(max_examples=100, deadline=None)
 @example([0.0, -0.0, 1e-5, 1e-4, 9999999999.5, 9999999999.4, 0.5, 1e10, 1e16, 1e100, 5e-324])
 @example([float("nan"), float("inf"), -float("inf"), 1.7976931348623157e308, 2.5e-300])
 @given(st.lists(st.floats(), min_size=1, max_size=60))
@@ -79,7 +78,7 @@ def frames(draw):
     }
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=ONE_PATH_PER_TEST)
+@settings(max_examples=40, deadline=None)
 @given(frames())
 @pytest.mark.slow
 def test_random_ledger_frames_give_pandas_bytes_in_both_engines(columns):
@@ -159,7 +158,7 @@ def test_the_parsed_values_are_what_read_csv_makes_of_the_texts():
     ties = (rng.integers(10**9, 10**10, 2000) + 0.5) * 10.0 ** rng.integers(-15, 25, 2000)
     special = np.array([0.0, -0.0, 1e-5, 0.5, 1e22, 1e23, 5e-324, np.inf, -np.inf])
     values = np.concatenate([bits[np.isfinite(bits)], spread, ties, special])
-    text, where, parsed = float_texts(values)
+    text, where, parsed = ledger_text.float_texts(values)
     lines = "".join(text[int(w)].as_py()[:-1] + "\n" for w in where)
     import io
 

@@ -12,7 +12,6 @@ from mission.engine.model import RequestModel
 from mission.engine.tasks import run_tasks
 from tests.conftest import small_scenario
 from tests.test_tasks import task_scenario
-from tests.text_paths import ONE_PATH_PER_TEST, text_path  # noqa: F401 (every test on both paths)
 
 POLICIES = [{"name": "random"}, {"name": "informed_static"}, {"name": "klempucb"}]
 
@@ -36,7 +35,7 @@ def test_task_mode_rows_equal_pandas_to_csv():
 finite = st.floats(allow_nan=False, allow_infinity=False)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=ONE_PATH_PER_TEST)
+@settings(max_examples=60, deadline=None)
 @example([-0.0, 0.0, 1e-300, -1e300, 0.1 + 0.2], [0, -1, 2**62])  # "-0" is not "0"
 @given(
     st.lists(finite, min_size=1, max_size=40),

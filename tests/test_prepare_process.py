@@ -54,22 +54,6 @@ def test_unknown_names_are_left_for_validation(log):
     assert _pids(log) == []
 
 
-def test_klempucb_prepares_its_compiled_solver():
-    from policies import klucb
-
-    klucb.compiled_kernels.cache_clear()
-    registry.prepare_process(["klempucb"])
-    assert klucb.compiled_kernels.cache_info().currsize == 1
-
-
-def test_linucb_hybrid_prepares_its_compiled_lane_step():
-    from policies import hybrid_lanes
-
-    hybrid_lanes.compiled_kernels.cache_clear()
-    registry.prepare_process(["linucb_hybrid"])
-    assert hybrid_lanes.compiled_kernels.cache_info().currsize == 1
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("jobs", [1, 2])
 def test_a_study_prepares_in_its_own_process_only(tmp_path, log, jobs):

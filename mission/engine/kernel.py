@@ -7,73 +7,20 @@ every run, then e + 1); an event-driven world calls it with one lane through
 ``OnlineDecisions``, with the free actors as the availability mask. Every number of
 a ledger row is computed here, element-wise across lanes, so a run's rows do not
 depend on the engine, the block or the block size.
-
-Where Numba is installed, the work around the policy's calls is compiled
-(:mod:`mission.engine.decide_kernel`: one call before the choice, one after, and
-the oracle's pass over a whole block in one call); the numpy code here is the
-fallback and the reference, with the same bits.
 """
 
 from __future__ import annotations
 
-import functools
-from types import ModuleType
-from typing import NamedTuple
-
 import numpy as np
 
 from mission.engine.model import EventArrays, RequestModel, concat_arrays
-from policies import compiled
 from policies.base import PolicyError
 from policies.lanes import LaneSelector, ScalarLanes, lane_fault
 
 #: what ``decide`` records per request and lane (the rest is gathered from the tape),
-#: as rows of two arrays, in the order of :mod:`mission.engine.decide_kernel`'s indices
+#: as rows of two arrays
 _INTS = ("subtask", "actor", "oracle_actor")
 _FLOATS = ("probability", "proficiency", "reward", "observed_reward", "oracle_reward")
-_OBSERVED = _FLOATS.index("observed_reward")
-_ORACLE_ACTOR = _INTS.index("oracle_actor")
-#: stand-ins for a mask or a noise the request has none of: one array type per
-#: argument of the compiled kernels, whatever the request
-_NO_MASK = np.ones((1, 1), dtype=np.bool_)
-_NO_NOISE = np.zeros((1, 1))
-_INT, _FLOAT = np.dtype(np.int64), np.dtype(np.float64)
-
-
-class RequestColumns(NamedTuple):
-    """A block's tapes as the compiled kernel reads them, request-major: ``types``
-    ``(E, R)``, ``base``, ``cost``, ``noise`` ``(E, R, A)`` (``noise`` None: none).
-
-    Request e of every lane is then one contiguous block; in the tapes' run-major
-    layout ``(R, E, ...)`` it is spread over R pages, and reading it cost more than
-    the kernel's arithmetic (a cache and TLB miss per lane and array).
-    """
-
-    types: np.ndarray
-    base: np.ndarray
-    cost: np.ndarray
-    noise: np.ndarray | None
-
-    @classmethod
-    def of(cls, types: np.ndarray, tape: EventArrays, noise: np.ndarray | None) -> RequestColumns:
-        """The columns of stacked tapes ``(R, E, ...)`` (copies)."""
-
-        def major(values: np.ndarray) -> np.ndarray:
-            return np.ascontiguousarray(values.swapaxes(0, 1))
-
-        return cls(
-            major(types),
-            major(tape.base),
-            major(tape.cost),
-            None if noise is None else major(noise),
-        )
-
-
-@functools.cache
-def compiled_kernels() -> ModuleType | None:
-    """:mod:`mission.engine.decide_kernel`, or None where Numba is not installed or fails
-    (:func:`policies.compiled.load`)."""
-    return compiled.load("mission.engine.decide_kernel", "the engine decides")
 
 
 class DecisionKernel:
@@ -81,8 +28,6 @@ class DecisionKernel:
 
     ``runs[lane]`` and ``label`` name the run and the policy in a ``PolicyError``.
     ``capacity`` is the expected number of requests (the buffers grow past it).
-    ``use_kernel=False`` runs the numpy code where the compiled kernel would (the same
-    bits, tests/test_decide_kernel.py).
     """
 
     def __init__(
@@ -93,7 +38,6 @@ class DecisionKernel:
         label: str = "",
         runs: list[int] | None = None,
         capacity: int = 64,
-        use_kernel: bool = True,
     ):
         h = model.scenario.humans
         A, J = model.n_actors, model.n_subtasks
@@ -106,7 +50,6 @@ class DecisionKernel:
         self.n_actors = A
         self.column = model.proficiency_column
         self.step, self.cap = h.proficiency_step, h.proficiency_cap
-        self.kernels = compiled_kernels() if use_kernel else None
         # stored (lane, subtask, actor), so that a lane's row for its request is one
         # contiguous slice found by one flat index (``proficiency`` is the (R, A, J) view)
         self._proficiency = np.full((n_lanes, J, A), h.proficiency_start)
@@ -116,8 +59,6 @@ class DecisionKernel:
         self._lane_task = np.arange(n_lanes) * J  # + subtask: flat (lane, subtask)
         self._lane_actor = np.arange(n_lanes) * A  # + actor: flat (lane, actor)
         self._ones = np.ones(n_lanes)
-        # the compiled kernel's scratch: each request's proficiencies and rewards (R, A)
-        self._prof, self._rewards = np.empty((n_lanes, A)), np.empty((n_lanes, A))
         # event-major (E, R): one row is written per request
         capacity = max(capacity, 1)
         self._ints = np.empty((len(_INTS), capacity, n_lanes), dtype=np.int64)
@@ -159,129 +100,16 @@ class DecisionKernel:
             f"of run {self.runs[lane]}, {why}"
         )
 
-    def _unknown_subtask(self, subtasks: np.ndarray) -> IndexError:
-        return IndexError(
-            f"subtasks {subtasks!r}: each must be one of the {self.n_subtasks} subtask types"
-        )
+    def check_subtasks(self, subtasks: np.ndarray) -> None:
+        """Refuse requests of subtask types outside the table (``IndexError``), before
+        ``decide`` reads a wrong row for them: callers check a block's at once."""
+        subtasks = np.asarray(subtasks)
+        if subtasks.size and not 0 <= subtasks.min() <= subtasks.max() < self.n_subtasks:
+            raise IndexError(
+                f"subtasks {subtasks!r}: each must be one of the {self.n_subtasks} subtask types"
+            )
 
     def decide(
-        self,
-        subtasks: np.ndarray,
-        base: np.ndarray,
-        cost: np.ndarray,
-        context: np.ndarray,
-        z: np.ndarray,
-        event: int,
-        hours: float,
-        noise: np.ndarray | None = None,
-        available: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """Resolve one request in every lane; returns the chosen actors ``(R,)``.
-
-        ``subtasks`` ``(R,)``; ``base``, ``cost``, ``noise`` and ``available`` ``(R, A)``
-        (None: no noise, every actor available); ``context`` ``(R, A, d)`` with the
-        proficiency column still zero; ``z`` ``(R, k)``.
-        """
-        if self.kernels is None:
-            return self._decide_numpy(
-                subtasks, base, cost, context, z, event, hours, noise, available
-            )
-        return self._decide_compiled(
-            subtasks, base, cost, context, z, event, hours, noise, available
-        )
-
-    def decide_oracle(self, columns: RequestColumns) -> None:
-        """Every request of ``columns`` (a block's tapes) with the oracle's choices, in
-        one compiled call where Numba is installed; for a kernel without lanes."""
-        if self.lanes is not None:
-            raise ValueError("decide_oracle is the pass of a kernel without lanes")
-        types, base, cost, noise = columns
-        if self.kernels is None:
-            for e in range(len(types)):
-                self._decide_numpy(
-                    types[e], base[e], cost[e], None, None, e, 0.0,
-                    None if noise is None else noise[e],
-                )  # fmt: skip
-            return
-        n = self._reserve(len(types))
-        cap = self.cap
-        stopped = self.kernels.oracle_pass(
-            self._proficiency, types, base, cost, _NO_NOISE[None] if noise is None else noise,
-            noise is not None, self.step, 0.0 if cap is None else cap, cap is not None,
-            self._prof, self._rewards, self._ones, self._ints, self._floats, n,
-        )  # fmt: skip
-        if stopped >= 0:
-            self.n_decisions = n + stopped
-            raise self._unknown_subtask(types[stopped])
-        self.n_decisions = n + len(types)
-
-    def _decide_compiled(
-        self,
-        subtasks: np.ndarray,
-        base: np.ndarray,
-        cost: np.ndarray,
-        context: np.ndarray,
-        z: np.ndarray,
-        event: int,
-        hours: float,
-        noise: np.ndarray | None,
-        available: np.ndarray | None,
-    ) -> np.ndarray:
-        # the numpy code's steps, with the work before the policy's choice and after it
-        # one compiled call each (mission.engine.decide_kernel)
-        kernels, lanes = self.kernels, self.lanes
-        n = self._reserve(1)
-        masked = available is not None
-        mask = available if masked else _NO_MASK
-        if kernels.prepare(
-            self._proficiency, subtasks, base, cost, mask, masked, self._prof, self._rewards,
-            self._ints, self._floats, n,
-        ) >= 0:  # fmt: skip
-            raise self._unknown_subtask(subtasks)
-        if lanes is None:
-            actors, probabilities, check = self._ints[_ORACLE_ACTOR, n], self._ones, False
-        else:
-            if self.column is not None:
-                context = context.copy()
-                context[:, :, self.column] = self._prof
-            try:
-                actors, probabilities = lanes.select_lanes(
-                    subtasks, z, context, event, hours, available
-                )
-            except PolicyError as exc:
-                if exc.lane is None:
-                    raise
-                raise self._broken(event, exc.lane, exc.what, exc.why) from None
-            check = self._check_arrays
-            shape = subtasks.shape
-            if check and not (
-                type(actors) is np.ndarray
-                and actors.dtype is _INT
-                and actors.shape == shape
-                and type(probabilities) is np.ndarray
-                and probabilities.dtype is _FLOAT
-                and probabilities.shape == shape
-            ):  # the kernel checks int64 and float64 arrays; lane_fault the others
-                fault = lane_fault(actors, probabilities, available, self.n_actors)
-                if fault is not None:
-                    raise self._broken(event, *fault)
-                actors = np.asarray(actors, dtype=np.int64)
-                probabilities = np.asarray(probabilities, dtype=np.float64)
-        cap = self.cap
-        bad = kernels.record(
-            actors, probabilities, check, mask, masked, subtasks,
-            _NO_NOISE if noise is None else noise, noise is not None, self._prof,
-            self._rewards, self._proficiency, self.step, 0.0 if cap is None else cap,
-            cap is not None, self._ints, self._floats, n,
-        )  # fmt: skip
-        if bad >= 0:  # the kernel found a fault: lane_fault words it
-            raise self._broken(event, *lane_fault(actors, probabilities, available, self.n_actors))
-        if lanes is not None:
-            lanes.update_lanes(subtasks, z, context, actors, self._floats[_OBSERVED, n])
-        self.n_decisions = n + 1
-        return actors
-
-    def _decide_numpy(
         self,
         subtasks: np.ndarray,
         base: np.ndarray,
@@ -293,6 +121,13 @@ class DecisionKernel:
         noise: np.ndarray | None = None,
         available: np.ndarray | None = None,
     ) -> np.ndarray:
+        """Resolve one request in every lane; returns the chosen actors ``(R,)``.
+
+        ``subtasks`` ``(R,)``, each a known type (:meth:`check_subtasks`); ``base``,
+        ``cost``, ``noise`` and ``available`` ``(R, A)`` (None: no noise, every actor
+        available); ``context`` ``(R, A, d)`` with the proficiency column still zero;
+        ``z`` ``(R, k)`` (both unused, and may be None, for the oracle's pass).
+        """
         A = self.n_actors
         n = self._reserve(1)
         # each record is written where it is computed (out=): one numpy call, not two
@@ -322,7 +157,7 @@ class DecisionKernel:
                     raise
                 raise self._broken(event, exc.lane, exc.what, exc.why) from None
             if self._check_arrays:
-                fault = lane_fault(actors, probabilities, available, self.n_actors)
+                fault = lane_fault(actors, probabilities, available, self.n_actors, len(subtasks))
                 if fault is not None:
                     raise self._broken(event, *fault)
         at_actor = self._lane_actor + actors  # flat (lane, actor) of (R, A) arrays
@@ -427,6 +262,8 @@ class OnlineDecisions:
         the chosen actor's reward to give the observed one.
         """
         one = slice(row, row + 1)
+        if not 0 <= subtask < self.kernel.n_subtasks:
+            self.kernel.check_subtasks(np.array([subtask]))
         actors = self.kernel.decide(
             np.array([subtask]),
             arrays.base[one],

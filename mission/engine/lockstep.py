@@ -18,7 +18,7 @@ import numpy as np
 
 from mission.config import Scenario
 from mission.drift import drifted
-from mission.engine.kernel import DecisionKernel, RequestColumns, compiled_kernels
+from mission.engine.kernel import DecisionKernel
 from mission.engine.model import (
     EventArrays,
     RequestModel,
@@ -43,45 +43,24 @@ def replay(
     lanes: LaneSelector | None,
     label: str = "",
     runs: list[int] | None = None,
-    columns: RequestColumns | None = None,
 ) -> DecisionKernel:
     """Replay stacked tapes ``(R, E, ...)`` with one policy (``None``: the oracle's pass).
 
-    ``columns`` are the tapes' ``RequestColumns``, made once for the block's passes
-    (made here if not given, where the kernel is compiled). Returns the kernel, holding
-    each lane's records and the oracle's best counts.
+    Returns the kernel, holding each lane's records and the oracle's best counts.
     """
     R, E, _ = tape.base.shape
     kernel = DecisionKernel(model, R, lanes, label, runs, capacity=E)
-    if kernel.kernels is None:  # the numpy code, which reads the tapes as they are
-        for e in range(E):
-            kernel.decide(
-                types[:, e],
-                tape.base[:, e],
-                tape.cost[:, e],
-                tape.context[:, e],
-                tape.policy_z[:, e],
-                e,
-                hours[e],
-                None if noise is None else noise[:, e],
-            )
-        return kernel
-    if columns is None:
-        columns = RequestColumns.of(types, tape, noise)
-    if lanes is None:
-        kernel.decide_oracle(columns)
-        return kernel
-    decide, noises = kernel.decide, columns.noise
-    for e, (subtasks, base, cost) in enumerate(zip(*columns[:3], strict=True)):
-        decide(
-            subtasks,
-            base,
-            cost,
+    kernel.check_subtasks(types)  # the whole block's at once, before any decision
+    for e in range(E):
+        kernel.decide(
+            types[:, e],
+            tape.base[:, e],
+            tape.cost[:, e],
             tape.context[:, e],
             tape.policy_z[:, e],
             e,
             hours[e],
-            None if noises is None else noises[e],
+            None if noise is None else noise[:, e],
         )
     return kernel
 
@@ -131,13 +110,9 @@ def iter_block(
     noise = None if noises[0] is None else np.stack(noises)
     hours = (ticks * scenario.clock.hours_per_tick).tolist()
 
-    # the kernel's request-major copy of the tapes, once for all the block's passes
-    columns = None if compiled_kernels() is None else RequestColumns.of(all_types, stacked, noise)
     informed = [None] * len(runs)
     if needs_informed(scenario):
-        informed = list(
-            replay(model, stacked, all_types, hours, noise, None, columns=columns).best_counts
-        )
+        informed = list(replay(model, stacked, all_types, hours, noise, None).best_counts)
     told = [knowledge(model, informed[r]) for r in range(len(runs))]
     per_policy = []
     for spec in scenario.policies:
@@ -147,7 +122,7 @@ def iter_block(
         hand_prior(selector, settings[0])
         rngs = [policy_stream(seed, spec.display) for seed in seeds]
         lanes = lanes_of(selector, settings, rngs)
-        kernel = replay(model, stacked, all_types, hours, noise, lanes, spec.display, runs, columns)
+        kernel = replay(model, stacked, all_types, hours, noise, lanes, spec.display, runs)
         per_policy.append(kernel.records(stacked))
 
     for i, (run, seed) in enumerate(zip(runs, seeds, strict=True)):

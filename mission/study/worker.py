@@ -22,7 +22,6 @@ from analysis.contract import (
 from mission import ledger, ledger_parquet
 from mission.actors import LOCATIONS
 from mission.config import Scenario
-from mission.engine.kernel import compiled_kernels
 from mission.engine.model import RequestModel
 from mission.engine.runner import iter_runs
 from mission.study.folder import COMPLETIONS_HEADER, part_digest
@@ -54,7 +53,6 @@ def _prepared(item: WorkItem) -> _PreparedScenario:
         registry.import_plugins(item.plugins)  # before validation: it looks policies up
         scenario = Scenario.model_validate(item.scenario)
         registry.prepare_process(spec.name for spec in scenario.policies)
-        compiled_kernels()  # the decision kernel's, as the policies' above: before the fork
         prepared = _PreparedScenario(scenario, RequestModel(scenario), ledger.LedgerFormatter())
         _PREPARED.clear()
         _PREPARED[item.fingerprint] = prepared
