@@ -191,23 +191,6 @@ def get(name: str) -> type:
         raise UnknownPolicyError(name) from None
 
 
-def prepare_process(names: Iterable[str]) -> None:
-    """Run the ``prepare_process`` hook of each named policy class that has one, once.
-
-    The hook loads what every process running the policy needs and keeps (compiled
-    kernels): a study calls it in the parent before forking its workers, which then
-    inherit it. Unknown names are left for validation to report.
-    """
-    for name in dict.fromkeys(names):
-        try:
-            cls = get(name)
-        except UnknownPolicyError:
-            continue
-        hook = getattr(cls, "prepare_process", None)
-        if hook is not None:
-            hook()
-
-
 def constructor_parameters(cls: type) -> dict[str, Any]:
     """Constructor parameters of a selector class with their defaults.
 

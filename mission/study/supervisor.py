@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
-import itertools
 import os
 import shutil
 import threading
@@ -25,7 +24,7 @@ from mission.study.errors import Terminated, WorkersGone
 from mission.study.lock import drop_inherited_locks
 from mission.study.plan import WorkItem, WorkPlan, WorkResult
 from mission.study.report import StudyReport
-from mission.study.worker import execute_marked, prepare
+from mission.study.worker import execute_marked
 
 MAX_ATTEMPTS = 2  # a run is retried once, then reported as failed
 
@@ -289,13 +288,6 @@ def _run_batch(
     if isinstance(pool, InlineExecutor):
         window = 1  # it runs an item on submit: submit the next only when asked
     todo = iter(batch)
-    if executor is None and not isinstance(pool, InlineExecutor) and _forks():
-        # the workers fork at the first submit and inherit what is built here once
-        # (the scenario, Numba's kernels: ~1.3 s of CPU that each worker would repeat)
-        first = next(todo, None)
-        if first is not None:
-            prepare(first)
-            todo = itertools.chain([first], todo)
     running: dict[cf.Future, WorkItem] = {}
     finished = False
     # the pool forgets its processes once broken; keep our own references

@@ -52,24 +52,10 @@ def _prepared(item: WorkItem) -> _PreparedScenario:
     if prepared is None:
         registry.import_plugins(item.plugins)  # before validation: it looks policies up
         scenario = Scenario.model_validate(item.scenario)
-        registry.prepare_process(spec.name for spec in scenario.policies)
         prepared = _PreparedScenario(scenario, RequestModel(scenario), ledger.LedgerFormatter())
         _PREPARED.clear()
         _PREPARED[item.fingerprint] = prepared
     return prepared
-
-
-def prepare(item: WorkItem) -> None:
-    """Build in this process what ``execute`` needs for ``item``'s scenario, ahead of it.
-
-    A parent calls it before its pool forks workers: they inherit the validated scenario
-    and the compiled kernels instead of each loading them. A scenario that fails here is
-    left for ``execute``, which records the error as the item's result.
-    """
-    try:
-        _prepared(item)
-    except Exception:  # noqa: BLE001 - reported by execute, per run, like any failed run
-        return
 
 
 def execute(item: WorkItem) -> list[WorkResult]:
