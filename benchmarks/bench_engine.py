@@ -47,7 +47,8 @@ EXTRA_POLICIES = ["linucb_disjoint", "linucb_discounted", "lints", "epsilon_gree
 SIZES = {"2+2": {"crew": 2, "ground": 2}, "10+10": {"crew": 10, "ground": 10}}
 
 # Run inside each tree, one process per side: events per CPU second of run_block for
-# each (size, policy), imports and the loading of compiled kernels excluded.
+# each (size, policy), imports excluded, and for an old tree that had Numba kernels
+# (before issue 26) their loading too, as its study's parent loaded them before the fork.
 RATE_SNIPPET = """
 import json, sys, time
 from mission.config import load_scenario
@@ -60,15 +61,15 @@ for actors, policy in cases:
         "actors": actors, "policies": [{"name": policy}],
         "clock.duration_days": days, "output.trace_run": None})
     model = RequestModel(scenario)
-    try:  # compiled kernels loaded first, as a study's parent does: not an event's cost
+    try:  # an old tree's compiled kernels: loaded, not an event's cost
         from policies.registry import prepare_process
         prepare_process([policy])
-    except ImportError:  # a tree from before the hook
+    except ImportError:  # none: a tree without kernels (or from before the hook)
         pass
-    try:  # and the engine's own decision kernel, as a study's worker loads it
+    try:  # and its engine's own decision kernel, as its study's worker loaded it
         from mission.engine.kernel import compiled_kernels
         compiled_kernels()
-    except ImportError:  # a tree from before that kernel
+    except ImportError:
         pass
     started = time.process_time()
     rows = sum(r.n_rows for r in run_block(scenario, list(range(runs)), model))
