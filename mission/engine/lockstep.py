@@ -21,7 +21,7 @@ import numpy as np
 from mission.actors import read_conditions
 from mission.config import Scenario
 from mission.drift import drifted
-from mission.engine.kernel import DecisionKernel, RequestColumns, compiled_kernels
+from mission.engine.kernel import DecisionKernel
 from mission.engine.model import (
     EventArrays,
     RequestModel,
@@ -46,48 +46,28 @@ def replay(
     lanes: LaneSelector | None,
     label: str = "",
     runs: list[int] | None = None,
-    columns: RequestColumns | None = None,
     available: np.ndarray | None = None,
 ) -> DecisionKernel:
     """Replay stacked tapes ``(R, E, ...)`` with one policy (``None``: the oracle's pass).
 
-    ``columns`` are the tapes' ``RequestColumns``, made once for the block's passes
-    (made here if not given, where the kernel is compiled). Returns the kernel, holding
-    each lane's records and the oracle's best counts. ``available`` ``(R, E, A)``:
-    who can be asked at each request (None: everyone, the study's model).
+    Returns the kernel, holding each lane's records and the oracle's best counts.
+    ``available`` ``(R, E, A)``: who can be asked at each request (None: everyone,
+    the study's model).
     """
     R, E, _ = tape.base.shape
     kernel = DecisionKernel(model, R, lanes, label, runs, capacity=E)
-    if kernel.kernels is None or available is not None:
-        for e in range(E):
-            kernel.decide(
-                types[:, e],
-                tape.base[:, e],
-                tape.cost[:, e],
-                tape.context[:, e],
-                tape.policy_z[:, e],
-                e,
-                hours[e],
-                None if noise is None else noise[:, e],
-                None if available is None else available[:, e],
-            )
-        return kernel
-    if columns is None:
-        columns = RequestColumns.of(types, tape, noise)
-    if lanes is None:
-        kernel.decide_oracle(columns)
-        return kernel
-    decide, noises = kernel.decide, columns.noise
-    for e, (subtasks, base, cost) in enumerate(zip(*columns[:3], strict=True)):
-        decide(
-            subtasks,
-            base,
-            cost,
+    kernel.check_subtasks(types)  # the whole block's at once, before any decision
+    for e in range(E):
+        kernel.decide(
+            types[:, e],
+            tape.base[:, e],
+            tape.cost[:, e],
             tape.context[:, e],
             tape.policy_z[:, e],
             e,
             hours[e],
-            None if noises is None else noises[e],
+            None if noise is None else noise[:, e],
+            None if available is None else available[:, e],
         )
     return kernel
 
@@ -208,14 +188,10 @@ def iter_block(
     tapes = [block.run_tape(i) for i in range(len(runs))]
     hours = block.hours
 
-    # the kernel's request-major copy of the tapes, once for all the block's passes
-    columns = None if compiled_kernels() is None else RequestColumns.of(all_types, stacked, noise)
     informed = [None] * len(runs)
     if needs_informed(scenario):
         informed = list(
-            replay(
-                model, stacked, all_types, hours, noise, None, columns=columns, available=available
-            ).best_counts
+            replay(model, stacked, all_types, hours, noise, None, available=available).best_counts
         )
     told = [knowledge(model, informed[r]) for r in range(len(runs))]
     per_policy = []
@@ -227,7 +203,7 @@ def iter_block(
         rngs = [policy_stream(seed, spec.display) for seed in seeds]
         lanes = lanes_of(selector, settings, rngs)
         kernel = replay(
-            model, stacked, all_types, hours, noise, lanes, spec.display, runs, columns, available
+            model, stacked, all_types, hours, noise, lanes, spec.display, runs, available=available
         )
         per_policy.append(kernel.records(stacked))
 
