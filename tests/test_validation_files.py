@@ -4,6 +4,7 @@ sweep folder names, and a scenario that names a scheduler."""
 from __future__ import annotations
 
 import json
+import os
 import socket
 import time
 from pathlib import Path
@@ -316,3 +317,15 @@ def test_output_dir_relative_is_kept(tmp_path):
     f = tmp_path / "o.yaml"
     f.write_text(HEAD + "output: {dir: results/mars_1}\n")
     assert load_scenario(f).output.dir == "results/mars_1"
+
+
+def test_prior_that_is_a_fifo_or_a_device_is_named_so(tmp_path):
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    for special, kind in ((fifo, "a named pipe (FIFO)"), (Path("/dev/zero"), "a character device")):
+        f = _prior_file(tmp_path, str(special))
+        (line,) = _problems(f)
+        assert line.startswith(
+            f"{f}:6: policies[1].prior: got '{special}': is {kind}, not a ledger file or folder "
+            "(expected "
+        ), line

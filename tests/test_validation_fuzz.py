@@ -18,7 +18,6 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
@@ -30,6 +29,7 @@ from mission.config import (
     SHARED_FEATURES,
     ScenarioError,
     check_name,
+    dump_yaml,
     load_scenario,
 )
 from mission.study import run_study
@@ -71,7 +71,7 @@ def _accepted(name: str) -> bool:
 
 def _write(folder: Path, data: dict) -> Path:
     path = folder / "fuzz.yaml"
-    path.write_text(yaml.safe_dump(data, sort_keys=False, allow_unicode=True), encoding="utf-8")
+    path.write_text(dump_yaml(data, default_flow_style=False, allow_unicode=True), encoding="utf-8")
     return path
 
 
@@ -237,3 +237,54 @@ def test_hostile_scenarios_refused_with_file_line_or_run_to_a_readable_ledger(da
     assert all(e == first for e in events) or scenario.failures.mode == "tasks"
     assert len(ledger) == len(first) * len(labels) * scenario.runs
     assert ledger[["reward", "regret", "cum_regret", "probability"]].notna().all().all()
+
+
+# Number forms as a user types them: every non-decimal form (leading zero, 0x, 0o,
+# 0b, colon), quoted numbers and whole numbers with a point are refused at their
+# line with the decimal number to write; decimal forms are read as the number written.
+_DIGITS = st.integers(0, 400)
+number_texts = st.one_of(
+    _DIGITS.map(lambda n: f"0{n}"),
+    _DIGITS.map(lambda n: f"0x{n:x}"),
+    _DIGITS.map(lambda n: f"0o{n:o}"),
+    _DIGITS.map(lambda n: f"0b{n:b}"),
+    st.tuples(st.integers(1, 9), st.integers(0, 59)).map(lambda t: f"{t[0]}:{t[1]:02d}"),
+    _DIGITS.map(lambda n: f'"{n + 1}"'),
+    _DIGITS.map(lambda n: f"{n + 1}.0"),
+    _DIGITS.map(lambda n: f"{n + 1}e0"),
+    _DIGITS.map(lambda n: str(n + 1)),
+)
+NUMBER_FIELDS = [(None, "seed"), (None, "runs"), ("failures", "every_ticks")]
+
+
+def _meant(text: str) -> int | None:
+    """The whole number a text means when written in decimal, or None if refused."""
+    if text.startswith(('"', "0")) and text != "0" or ":" in text or "." in text or "e" in text:
+        return None
+    return int(text)
+
+
+@_FUZZ
+@given(text=number_texts, field=st.sampled_from(NUMBER_FIELDS))
+def test_number_forms_are_read_as_written_or_refused_with_the_number_meant(text, field):
+    block, key = field
+    line = f"{block}:\n  {key}: {text}\n" if block else f"{key}: {text}\n"
+    body = "name: numbers\nactors: {crew: 1, ground: 1}\nclock: {duration_days: 0.02}\n"
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "numbers.yaml"
+        path.write_text(body + line)
+        meant = _meant(text)
+        try:
+            scenario = load_scenario(path)
+        except ScenarioError as exc:
+            _assert_file_line(path, exc)
+            assert meant is None or meant > 10**6, (text, str(exc))
+            (problem,) = exc.problems
+            assert problem.line == (5 if block else 4), str(exc)
+            assert "write " in problem.message or meant is not None, str(exc)
+            event("refused")
+            return
+    assert meant is not None, f"{text} accepted"
+    value = getattr(getattr(scenario, block), key) if block else getattr(scenario, key)
+    assert value == meant
+    event("read")

@@ -12,9 +12,8 @@ import re
 from pathlib import Path
 
 import pytest
-import yaml
 
-from mission.config import NAME_MAX, ScenarioError, check_name, load_scenario
+from mission.config import NAME_MAX, ScenarioError, check_name, dump_yaml, load_scenario
 from policies import registry
 
 # A name refused, and why: the traps beyond commas, quotes and newlines.
@@ -51,7 +50,7 @@ HOSTILE_NAMES = [
 
 def _write(tmp_path: Path, data: dict, name: str = "s.yaml") -> Path:
     path = tmp_path / name
-    path.write_text(yaml.safe_dump(data, sort_keys=False, allow_unicode=True))
+    path.write_text(dump_yaml(data, default_flow_style=False, allow_unicode=True))
     return path
 
 
@@ -444,3 +443,166 @@ def test_third_party_policy_may_declare_its_bounds(tmp_path, monkeypatch):
     assert _problems(f) == [
         f"{f}:{_line_of(f, 'k:')}: policies[3].k: got 20 (expected a whole number >= 1 and <= 10)"
     ]
+
+
+def _text_file(tmp_path: Path, body: str) -> Path:
+    """A scenario written as text: the number forms below are what a user types."""
+    path = tmp_path / "typed.yaml"
+    path.write_text("name: typed\nactors: {crew: 1, ground: 1}\n" + body)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("body", "path", "told"),
+    [
+        (
+            "seed: 010\n",
+            "seed",
+            "got 010: a leading zero, YAML 1.1 reads it as the octal number 8 "
+            "(expected a decimal number: write 10 without the leading zero, or 8 if you meant octal",
+        ),
+        (
+            "seed: 08\n",
+            "seed",
+            "got 08: a leading zero, YAML 1.1 reads it as text (expected a "
+            "decimal number: write 8 without the leading zero",
+        ),
+        (
+            "seed: 0x10\n",
+            "seed",
+            "got 0x10: a hexadecimal number, 16 in decimal (expected a decimal number: write 16",
+        ),
+        (
+            "seed: 0o10\n",
+            "seed",
+            "got 0o10: an octal number, 8 in decimal (expected a decimal number: write 8",
+        ),
+        (
+            "seed: 0b101\n",
+            "seed",
+            "got 0b101: a binary number, 5 in decimal (expected a decimal number: write 5",
+        ),
+        (
+            "runs: 1:00\n",
+            "runs",
+            "got 1:00: a YAML 1.1 base-60 number, read as 60 (expected a decimal number: write 60",
+        ),
+        (
+            "clock:\n  duration_days: 1:30.5\n",
+            "clock.duration_days",
+            "got 1:30.5: a YAML 1.1 "
+            "base-60 number, read as 90.5 (expected a decimal number: write 90.5",
+        ),
+        (
+            "policies:\n  - {name: klempucb, bins: 012}\n",
+            "policies[0].bins",
+            "got 012: a leading zero, YAML 1.1 reads it as the octal number 10",
+        ),
+    ],
+)
+def test_non_decimal_number_forms_refused_with_the_decimal_meant(tmp_path, body, path, told):
+    f = _text_file(tmp_path, body)
+    (line,) = _problems(f)
+    assert line.startswith(f"{f}:{2 + body.count(chr(10))}: {path}: {told}"), line
+
+
+@pytest.mark.parametrize(
+    ("body", "path", "told"),
+    [
+        (
+            'seed: "7"\n',
+            "seed",
+            "got '7' (expected a whole number >= 0 and <= 2**63 - 1; "
+            "write 7 without quotes: a quoted value is text)",
+        ),
+        (
+            "clock: {tick_minutes: '5'}\n",
+            "clock.tick_minutes",
+            "got '5' (expected a finite number >= 0.1 and <= 1440; write 5 without quotes",
+        ),
+        (
+            'policies: [{name: linucb_hybrid, alpha: "1.0"}]\n',
+            "policies[0].alpha",
+            "got '1.0' (expected a number > 0 and <= 1000; write 1.0 without quotes",
+        ),
+        (
+            'actors: {crew: "2"}\n',
+            "actors.crew",
+            "got '2' (expected a count >= 0 or a list of names; write 2 without quotes",
+        ),
+        (
+            'subtasks: "3"\n',
+            "subtasks",
+            "got '3' (expected a number of subtask types from 1 to "
+            "1000, or a list of names; write 3 without quotes",
+        ),
+        (
+            "runs: 6.0\n",
+            "runs",
+            "got 6.0 (expected a whole number >= 1 and <= 1000000; write 6: "
+            "a whole number is written without a decimal point)",
+        ),
+        (
+            "seed: 7e0\n",
+            "seed",
+            "got 7.0 (expected a whole number >= 0 and <= 2**63 - 1; write 7: a whole number",
+        ),
+        (
+            "failures: {every_ticks: 2.0}\n",
+            "failures.every_ticks",
+            "got 2.0 (expected a whole number >= 1 and <= 10000000; write 2:",
+        ),
+        (
+            "policies: [{name: klempucb, bins: 7e0}]\n",
+            "policies[0].bins",
+            "got 7.0 (expected a whole number >= 1 and <= 10000; write 7:",
+        ),
+        (
+            "actors: {crew: 2.0}\n",
+            "actors.crew",
+            "got 2.0 (expected a count >= 0 or a list of names; write 2:",
+        ),
+    ],
+)
+def test_one_rule_for_quoted_numbers_and_whole_numbers_with_a_point(tmp_path, body, path, told):
+    # the rule is the same for every field: a quoted number is text, and a whole-number
+    # field takes digits only
+    f = _text_file(tmp_path, body.replace("actors: {crew: 1, ground: 1}\n", ""))
+    if body.startswith("actors:"):
+        f.write_text("name: typed\n" + body)
+    lines = _problems(f)
+    assert any(f": {path}: {told}" in ln for ln in lines), lines
+
+
+def test_exponents_are_numbers_and_resolved_files_read_back(tmp_path):
+    # YAML 1.1 reads 1e-2 as the text '1e-2'; every other reader of the file, a number
+    f = _text_file(
+        tmp_path,
+        "clock: {duration_days: 1e-2, tick_minutes: 5}\n"
+        "policies: [{name: linucb_disjoint, alpha: 5E-1}]\n"
+        "description: '08 0o10'\n",
+    )
+    s = load_scenario(f)
+    assert s.clock.duration_days == 0.01 and s.policies[0].params["alpha"] == 0.5
+    # a text that reads as a number or a refused form is quoted when written back
+    for text in ("1e3", "08", "0o10", "1:00", "0X1F", "-07", "7E+0"):
+        data = {**s.resolved(), "description": text}
+        again = tmp_path / "again.yaml"
+        again.write_text(dump_yaml(data))
+        assert load_scenario(again).description == text
+
+
+def test_a_merge_key_is_named_as_unsupported(tmp_path):
+    f = _text_file(tmp_path, "base: &b {noise_sd: 0.1}\nrewards:\n  <<: *b\n  noise_sd: 0.2\n")
+    lines = _problems(f)
+    assert f"{f}:5: rewards: a YAML merge key '<<:' is not supported (expected each field " in (
+        "\n".join(lines)
+    ), lines
+    assert not any("!!merge" in ln for ln in lines)
+
+
+def test_too_many_actors_says_the_count_and_the_limit(tmp_path):
+    actors = [{"name": f"A{i}", "kind": "crew"} for i in range(1002)]
+    f = _write(tmp_path, {"name": "many", "actors": actors})
+    lines = _problems(f)
+    assert f"{f}:2: actors: got 1,002 items (expected at most 1,000 item(s))" in lines, lines

@@ -117,7 +117,14 @@ from mission.config.world import (
     Rewards,
     SubtaskType,
 )
-from mission.config.yaml_reader import MAX_DEPTH, MAX_FILE_BYTES, MAX_NODES, read_yaml
+from mission.config.yaml_reader import (
+    MAX_DEPTH,
+    MAX_FILE_BYTES,
+    MAX_NODES,
+    dump_yaml,
+    number_form_problem,
+    read_yaml,
+)
 
 __all__ = [
     "AU_LIGHT_MINUTES",
@@ -222,6 +229,8 @@ __all__ = [
     "json_schema",
     "load_scenario",
     "prior_problem",
+    "dump_yaml",
+    "number_form_problem",
     "read_yaml",
     "refuse_repeats",
     "set_path",

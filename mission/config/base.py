@@ -7,6 +7,7 @@ it imports none of them.
 
 from __future__ import annotations
 
+import math
 import re
 from typing import Annotated, Any
 
@@ -112,11 +113,35 @@ def _range_text(lo: float, hi: float, lo_open: bool, kind: str) -> str:
     return f"{kind} {'>' if lo_open else '>='} {bound_text(lo)} and <= {bound_text(hi)}"
 
 
-def _not_bool(expected: str):
+def number_hint(value: Any, whole: bool) -> str:
+    """How to write ``value`` as the number a number field takes, or "" if no hint helps.
+
+    The one rule for every number, scenario fields and policy parameters alike: a
+    quoted number is text (``"7"``: write 7 without quotes), and a whole-number
+    field takes digits only (``6.0`` or ``7e0``: write 6, 7).
+    """
+    if isinstance(value, str):
+        text = value.strip()
+        try:
+            number = float(text)
+        except ValueError:
+            return ""
+        if math.isfinite(number):
+            return f"; write {text} without quotes: a quoted value is text"
+        return ""
+    if whole and isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        return f"; write {int(value)}: a whole number is written without a decimal point"
+    return ""
+
+
+def _plain_number(expected: str, whole: bool):
     def check(value: object) -> object:
         # YAML's true/false would pass as 1/0: a typo, never a count or a duration
         if isinstance(value, bool):
             raise ValueError(f"got {str(value).lower()} (expected {expected})")
+        # pydantic would read "7" as 7 and 6.0 as 6: a number is taken only as written
+        if isinstance(value, str) or (whole and isinstance(value, float)):
+            raise ValueError(f"got {value!r} (expected {expected}{number_hint(value, whole)})")
         return value
 
     return BeforeValidator(check)
@@ -126,13 +151,15 @@ def bounded(lo: float, hi: float, *, lo_open: bool = False) -> object:
     """A finite float in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``)."""
     low = {"gt": lo} if lo_open else {"ge": lo}
     expected = _range_text(lo, hi, lo_open, "a finite number")
-    return Annotated[float, _not_bool(expected), Field(le=hi, allow_inf_nan=False, **low)]
+    return Annotated[
+        float, _plain_number(expected, False), Field(le=hi, allow_inf_nan=False, **low)
+    ]
 
 
 def bounded_int(lo: int, hi: int) -> object:
     """A whole number in ``[lo, hi]``."""
     expected = _range_text(lo, hi, False, "a whole number")
-    return Annotated[int, _not_bool(expected), Field(ge=lo, le=hi)]
+    return Annotated[int, _plain_number(expected, True), Field(ge=lo, le=hi)]
 
 
 # Bounds of every number (docs/model.md "Bounds"): physical limits far beyond any

@@ -150,6 +150,14 @@ def render(schema: dict[str, Any] | None = None) -> str:
         "behind each field, with its equations, is in [model.md](model.md). Example values",
         "come from the shipped `scenarios/*.yaml` where one of them sets the field.",
         "",
+        "Numbers are read as written, in decimal, the same in every field and policy",
+        "parameter: `0.5`, `1e-3`, `1_000`. A quoted value is text, so a number field",
+        'refuses `"7"` (write 7 without quotes); a whole-number field takes digits only',
+        "(`6.0` and `7e0` are refused: write 6, 7). Forms YAML 1.1 reads in another base",
+        "are refused everywhere with the decimal number meant: a leading zero (`010`, read",
+        "as 8), `0x10`, `0o10`, `0b101` and colon forms (`1:00`, read as 60). Merge keys",
+        "(`<<: *base`) are not supported; an alias (`*base`) may stand for a whole value.",
+        "",
     ]
     for name, section in SECTIONS.items():
         model = models.get(name)

@@ -22,6 +22,7 @@ from mission.config.base import (
     Strict,
     bounded,
     describe,
+    number_hint,
 )
 
 CREW_LOCATIONS = ("sleeping", "habitat", "eva")
@@ -179,7 +180,8 @@ def actors_with_origins(v: Any) -> tuple[Any, list[tuple]]:
         if entry is None:
             entry = 0
         if isinstance(entry, bool) or not isinstance(entry, int | list):
-            issues.append(((kind,), f"got {describe(entry)} ({expected})"))
+            hint = number_hint(entry, whole=True)
+            issues.append(((kind,), f"got {describe(entry)} ({expected}{hint})"))
         elif isinstance(entry, int):
             if not 0 <= entry <= MAX_ACTORS:
                 issues.append(((kind,), f"got {entry} ({expected}, at most {MAX_ACTORS})"))

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import difflib
 import inspect
+import stat
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -134,6 +135,20 @@ def _prior_contents(path: Path) -> tuple[tuple[str, ...], frozenset, frozenset]:
     return _PRIOR_CACHE[key]
 
 
+def special_file_kind(path: Path) -> str:
+    """What an existing path that is neither a regular file nor a folder is, in words."""
+    mode = path.stat().st_mode
+    for test, kind in (
+        (stat.S_ISFIFO, "a named pipe (FIFO)"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return kind
+    return "a special file"
+
+
 def prior_problem(prior: str, s: Scenario) -> str | None:
     """Why the ledger ``prior`` cannot warm-start a policy of ``s``, or None.
 
@@ -148,7 +163,12 @@ def prior_problem(prior: str, s: Scenario) -> str | None:
     path = Path(prior)
     expected = "expected a mission-sim ledger such as results/NAME/ledger.csv or ledger.csv.gz"
     if not path.is_file():
-        what = "is a folder" if path.is_dir() else "no such file"
+        if path.is_dir():
+            what = "is a folder"
+        elif path.exists():
+            what = f"is {special_file_kind(path)}, not a ledger file or folder"
+        else:
+            what = "no such file"
         return f"{what} ({expected}; a relative path is read from the current folder)"
     try:
         columns, actors, subtasks = _prior_contents(path)

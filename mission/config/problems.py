@@ -137,8 +137,10 @@ def _expected(root: type[BaseModel], err: dict, loc: tuple = ()) -> str:
         return "expected letters, digits, '_', '.' or '-' only"
     if kind in ("list_type", "tuple_type"):
         return "expected a list"
-    if kind in ("too_short", "too_long"):
-        return f"expected {ctx.get('min_length', ctx.get('max_length'))} item(s)"
+    if kind == "too_long":
+        return f"expected at most {ctx.get('max_length'):,} item(s)"
+    if kind == "too_short":
+        return f"expected at least {ctx.get('min_length'):,} item(s)"
     if kind in ("dict_type", "model_type", "model_attributes_type"):
         return "expected a mapping"
     if kind == "literal_error":
@@ -225,6 +227,8 @@ def _problem(
         return Problem(source, line, path, msg[len("Value error, ") :])
     if expected:
         got = describe(err.get("input"))
+        if kind in ("too_short", "too_long") and "actual_length" in (err.get("ctx") or {}):
+            got = f"{err['ctx']['actual_length']:,} items"
         return Problem(source, line, path, f"got {got} ({expected})")
     if "input" in err:
         msg = f"{msg}, got {describe(err['input'])}"

@@ -11,7 +11,6 @@ import hashlib
 import json
 from typing import Annotated, Any
 
-import yaml
 from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from mission.config.base import (
@@ -26,6 +25,7 @@ from mission.config.base import (
     Seed,
     Strict,
     bounded_int,
+    number_hint,
     refuse_repeats,
 )
 from mission.config.humans import (
@@ -42,6 +42,7 @@ from mission.config.policy_specs import PolicySpec, default_policies, prior_prob
 from mission.config.problems import Problem, ScenarioError, dedupe, problems_from_error
 from mission.config.settings import Analysis, Executor, Output, Sweep
 from mission.config.world import Clock, Context, Failures, Rewards, SubtaskType
+from mission.config.yaml_reader import dump_yaml
 
 
 class Scenario(Strict):
@@ -100,6 +101,12 @@ class Scenario(Strict):
             return [{"name": f"type-{i + 1}"} for i in range(v)]
         if isinstance(v, list):
             return [{"name": s} if isinstance(s, str) else s for s in v]
+        hint = number_hint(v, whole=True)
+        if hint:
+            raise ValueError(
+                f"got {v!r} (expected a number of subtask types from 1 to {MAX_SUBTASKS}, "
+                f"or a list of names{hint})"
+            )
         return v
 
     @field_validator("policies", mode="before")
@@ -228,7 +235,7 @@ class Scenario(Strict):
         return self.model_dump(mode="json", exclude_none=False)
 
     def resolved_yaml(self) -> str:
-        return yaml.safe_dump(self.resolved(), sort_keys=False, default_flow_style=None)
+        return dump_yaml(self.resolved())
 
     def fingerprint(self) -> str:
         """Hash of the resolved scenario: a changed field changes it.

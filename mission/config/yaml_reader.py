@@ -5,6 +5,7 @@ at its line. Also the line of every key path, for the problems found later.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -20,10 +21,134 @@ _SAFE_TAGS = frozenset(
 )
 
 
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader, reading ``1e3`` and ``7e0`` as the numbers they are.
+
+    YAML 1.1 (PyYAML) wants a dot and a signed exponent (``1.0e+3``) and reads
+    ``1e3`` as the text '1e3'; YAML 1.2, JSON and every reader of the file take it
+    as a number.
+    """
+
+
+_EXPONENT = r"[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+"
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(f"^{_EXPONENT}$"), list("-+0123456789.")
+)
+
+
+class _Dumper(yaml.SafeDumper):
+    """PyYAML's safe dumper, quoting every text this module's reader would not read
+    back as that text (``'1e3'``, ``'08'``, ``'0o10'``)."""
+
+
+_NOT_DECIMAL = (
+    r"[-+]?(?:0[0-9_]+|0[xXoObB][0-9a-fA-F_]+|[0-9][0-9_]*(?::[0-5]?[0-9])+(?:\.[0-9_]*)?)"
+)
+_Dumper.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(f"^{_EXPONENT}$"), list("-+0123456789.")
+)
+_Dumper.add_implicit_resolver(
+    "tag:yaml.org,2002:int", re.compile(f"^{_NOT_DECIMAL}$"), list("-+0123456789")
+)
+
+
+def dump_yaml(
+    data: Any, default_flow_style: bool | None = None, allow_unicode: bool = False
+) -> str:
+    """``data`` as YAML text that ``read_yaml`` reads back as ``data``: a resolved
+    scenario file repeats its study."""
+    return yaml.dump(
+        data,
+        Dumper=_Dumper,
+        sort_keys=False,
+        default_flow_style=default_flow_style,
+        allow_unicode=allow_unicode,
+    )
+
+
+# Numbers YAML 1.1 reads in a base other than ten (``010`` is 8, ``0x10`` 16, ``0b101``
+# 5, ``1:00`` 60) or not at all (``08`` and ``0o10`` are text): every reader of the
+# file would take the digits as decimal, so each form is refused with the number meant.
+_PREFIXED = re.compile(r"([-+]?)0([xob])([0-9a-f_]+)", re.IGNORECASE)
+_LEADING_ZERO = re.compile(r"([-+]?)0([0-9_]+)")
+_BASE_60 = re.compile(r"([-+]?)([0-9][0-9_]*(?::[0-5]?[0-9])+)(\.[0-9_]*)?")
+_BASES = {"x": (16, "a hexadecimal"), "o": (8, "an octal"), "b": (2, "a binary")}
+
+
+def _decimal(value: float) -> str:
+    return str(int(value)) if float(value).is_integer() else repr(value)
+
+
+def number_form_problem(text: str) -> str | None:
+    """Why a plain (unquoted) scalar is a number written other than in decimal, or None.
+
+    The message shows the decimal number to write (``write 8``), and how to keep
+    the text as text (quotes).
+    """
+    quote = f"or '{text}' in quotes if it is text"
+    match = _PREFIXED.fullmatch(text)
+    if match:
+        sign, letter, digits = match.groups()
+        base, kind = _BASES[letter.lower()]
+        try:
+            value = int(sign + digits.replace("_", ""), base)
+        except ValueError:
+            return None
+        return (
+            f"got {text}: {kind} number, {value} in decimal (expected a decimal number: "
+            f"write {value}, {quote})"
+        )
+    match = _LEADING_ZERO.fullmatch(text)
+    if match:
+        sign, digits = match.groups()
+        decimal = int(sign + digits.replace("_", "") or "0")
+        if set(digits) <= set("01234567_"):
+            octal = int(sign + (digits.replace("_", "") or "0"), 8)
+            read = f"YAML 1.1 reads it as the octal number {octal}"
+            fix = f"write {decimal} without the leading zero, or {octal} if you meant octal"
+            if octal == decimal:
+                fix = f"write {decimal} without the leading zero"
+        else:
+            read = "YAML 1.1 reads it as text"
+            fix = f"write {decimal} without the leading zero"
+        return f"got {text}: a leading zero, {read} (expected a decimal number: {fix}, {quote})"
+    match = _BASE_60.fullmatch(text)
+    if match:
+        sign, groups, fraction = match.groups()
+        value: float = 0
+        for part in groups.replace("_", "").split(":"):
+            value = value * 60 + int(part)
+        if fraction and fraction.replace("_", "") != ".":
+            value += float("0" + fraction.replace("_", ""))
+        value = -value if sign == "-" else value
+        return (
+            f"got {text}: a YAML 1.1 base-60 number, read as {_decimal(value)} (expected a "
+            f"decimal number: write {_decimal(value)}, {quote})"
+        )
+    return None
+
+
 def _scan_nodes(node: yaml.Node, source: str, path: tuple = ()) -> list[Problem]:
-    """Unsafe tags and duplicate keys anywhere in the composed document, all of them."""
+    """Unsafe tags, merge keys, duplicate keys and non-decimal numbers anywhere in the
+    composed document, all of them."""
     problems: list[Problem] = []
     line = node.start_mark.line + 1
+    if node.tag == "tag:yaml.org,2002:merge":
+        problems.append(
+            Problem(
+                source,
+                line,
+                dotted(path),
+                "a YAML merge key '<<:' is not supported (expected each field written out; "
+                "an alias *name may stand for a whole value, but blocks are not merged)",
+            )
+        )
+        return problems
+    if isinstance(node, yaml.ScalarNode) and node.style is None:
+        why = number_form_problem(node.value)
+        if why is not None:
+            problems.append(Problem(source, line, dotted(path), why))
+            return problems
     if node.tag not in _SAFE_TAGS:
         tag = node.tag.replace("tag:yaml.org,2002:", "!!")
         problems.append(
@@ -47,6 +172,9 @@ def _scan_nodes(node: yaml.Node, source: str, path: tuple = ()) -> list[Problem]
                         source, key_line, dotted(path), "a key is not plain text (expected a name)"
                     )
                 )
+                continue
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                problems.extend(_scan_nodes(key_node, source, path))
                 continue
             if key in seen:
                 problems.append(
@@ -89,7 +217,7 @@ def _scalar_key(key_node: yaml.Node) -> Any:
     if key_node.tag == "tag:yaml.org,2002:str" or not isinstance(key_node, yaml.ScalarNode):
         return key_node.value
     try:
-        return yaml.safe_load(key_node.value)
+        return yaml.load(key_node.value, Loader=_Loader)  # noqa: S506 - a safe loader
     except yaml.YAMLError:
         return key_node.value
 
@@ -115,7 +243,7 @@ def _check_structure(text: str, source: str) -> None:
     total = 0
     starts: list[tuple[int, str | None]] = []
     sizes: dict[str, int] = {}
-    for event in yaml.parse(text, Loader=yaml.SafeLoader):
+    for event in yaml.parse(text, Loader=_Loader):
         line = event.start_mark.line + 1
         if isinstance(event, yaml.CollectionStartEvent):
             depth += 1
@@ -241,7 +369,7 @@ def read_yaml(path: Path) -> tuple[Any, dict]:
     try:
         _check_structure(text, source)
         # compose only: builds YAML nodes, never Python objects
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        node = yaml.compose(text, Loader=_Loader)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark else None
@@ -274,7 +402,7 @@ def read_yaml(path: Path) -> tuple[Any, dict]:
             ]
         )
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - a safe loader
     except yaml.YAMLError as exc:  # pragma: no cover - compose and scan accepted it
         raise ScenarioError([Problem(source, None, "", f"YAML error: {exc}")]) from None
     return data, _line_map(node)

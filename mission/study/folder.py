@@ -418,9 +418,9 @@ def top_resolved_yaml(scenario: Scenario) -> str:
     since each cell's folder holds that cell's own resolved scenario."""
     if scenario.sweep is None:
         return scenario.resolved_yaml()
-    import yaml
+    from mission.config.yaml_reader import dump_yaml
 
-    return yaml.safe_dump(scenario.source_data, sort_keys=False)
+    return dump_yaml(scenario.source_data, default_flow_style=False)
 
 
 def write_cell_metadata(c: CellOutput) -> None:
