@@ -284,6 +284,31 @@ BUILTIN_BOUNDS: dict[str, dict[str, Bound]] = {
 }
 
 
+#: The built-in policies whose every choice is deterministic (an argmax with a fixed
+#: tie rule): each logs probability exactly 1. A third-party selector may say so with
+#: a class attribute ``deterministic = True``; ``evaluate`` then refuses a ledger in
+#: which its rows hold any other probability.
+BUILTIN_DETERMINISTIC = frozenset(
+    {
+        "informed_static",
+        "uninformed_static",
+        "linucb_disjoint",
+        "linucb_hybrid",
+        "linucb_discounted",
+        "klempucb",
+        "proficiency_ucb",
+    }
+)
+
+
+def is_deterministic(cls: type) -> bool:
+    """Whether every choice of a ``cls`` selector has probability 1."""
+    declared = getattr(cls, "deterministic", None)
+    if declared is not None:
+        return bool(declared)
+    return getattr(cls, "registry_name", "") in BUILTIN_DETERMINISTIC
+
+
 @dataclass(frozen=True, slots=True)
 class Parameter:
     """One declared constructor parameter of a selector."""
@@ -321,7 +346,17 @@ class Parameter:
                 and (isinstance(value, int) or (not whole and math.isfinite(value)))
                 and (self.bound is None or self.bound.ok(value))
             )
-        return None if ok else f"got {value!r} (expected {self.expected})"
+        if ok:
+            return None
+        # the scenario's rule for numbers (mission.config.base), imported here because
+        # mission.config reads this registry
+        from mission.config.base import number_hint
+
+        hint = number_hint(value, self.kind == "whole number") if self.kind in _NUMBERS else ""
+        return f"got {value!r} (expected {self.expected}{hint})"
+
+
+_NUMBERS = ("number", "whole number")
 
 
 def _kind(annotation: Any, default: Any) -> str:

@@ -248,3 +248,17 @@ def test_a_fixed_target_replays_from_choices_drawn_from_its_probabilities() -> N
     np.testing.assert_allclose(freq, [0.1, 0.0, 0.6, 0.3], atol=4 * np.sqrt(0.25 / chosen.size))
     target = ope.FixedChoices(chosen[0])
     assert [target.choose(e) for e in range(3)] == chosen[0, :3].tolist()
+
+
+def test_kish_ess_of_huge_weights_does_not_overflow():
+    assert ope.kish_ess(np.array([1e300, 1e300, 0.0])) == pytest.approx(2.0)
+    assert ope.kish_ess(np.array([1e200, 1e100])) == pytest.approx(1.0)
+
+
+def test_overflowing_weight_names_the_largest():
+    assert ope.overflowing_weight(np.ones((3, 4))) is None
+    w = np.ones((3, 4))
+    w[2, 1] = 1e300
+    assert ope.overflowing_weight(w) == (2, 1)
+    w[0, 3] = np.inf
+    assert ope.overflowing_weight(w) == (0, 3)

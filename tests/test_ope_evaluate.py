@@ -170,3 +170,48 @@ def test_refuses_a_task_mode_folder(tmp_path, capsys) -> None:
     folder = tmp_path / "tasks"
     run_study(task_scenario(policies=[{"name": "epsilon_greedy"}], runs=2), folder, jobs=1)
     _refused(capsys, [str(folder), "--policy", "random"], "study mode", "task mode")
+
+
+def _edited(folders, tmp_path: Path, name: str, policy: str, value) -> tuple[Path, int, int]:
+    """A copy of the logged folder with one row of ``policy`` given probability ``value``."""
+    copy = tmp_path / name
+    shutil.copytree(folders["logged"], copy)
+    ledger = pd.read_csv(copy / "ledger.csv", keep_default_na=False)
+    i = int(ledger.index[ledger.policy == policy][17])
+    ledger["probability"] = ledger["probability"].astype(object)
+    ledger.loc[i, "probability"] = value
+    ledger.to_csv(copy / "ledger.csv", index=False)
+    return copy, int(ledger.loc[i, "run"]), int(ledger.loc[i, "event"])
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "0", "-0.2", "1.5", "high", ""])
+def test_refuses_a_logged_probability_that_is_not_a_propensity(folders, tmp_path, capsys, value):
+    copy, run, event = _edited(folders, tmp_path, "bad", "epsilon_greedy", value)
+    shown = value if value in ("nan", "inf", "0", "-0.2", "1.5") else repr(value)
+    _refused(
+        capsys,
+        [str(copy), "--policy", "random"],
+        f"policy 'epsilon_greedy' logged probability {shown} at run {run}, event {event}",
+        "expected a finite number > 0 and <= 1",
+    )
+
+
+def test_refuses_a_deterministic_policy_row_that_is_not_exactly_one(folders, tmp_path, capsys):
+    copy, run, event = _edited(folders, tmp_path, "det", "linucb_hybrid", "0.999")
+    _refused(
+        capsys,
+        [str(copy), "--policy", "random"],
+        f"policy 'linucb_hybrid' logged probability 0.999 at run {run}, event {event}",
+        "expected exactly 1",
+    )
+
+
+def test_refuses_weights_that_overflow_naming_run_and_event(folders, tmp_path, capsys):
+    # 1e-300 is a propensity, but 1/1e-300 squared overflows: was OverflowError in kish_ess
+    copy, run, event = _edited(folders, tmp_path, "tiny", "epsilon_greedy", "1e-300")
+    _refused(
+        capsys,
+        [str(copy), "--policy", "random"],
+        f"run {run}, event {event} of policy 'epsilon_greedy': the importance weight",
+        "logged probability 1e-300",
+    )

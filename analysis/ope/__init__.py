@@ -18,6 +18,7 @@ from analysis.ope.estimators import (
     estimate,
     importance_weights,
     kish_ess,
+    overflowing_weight,
     ridge_reward_model,
     run_sums,
 )
@@ -49,6 +50,7 @@ __all__ = [
     "from_obp",
     "importance_weights",
     "kish_ess",
+    "overflowing_weight",
     "replay",
     "ridge_reward_model",
     "run_sums",

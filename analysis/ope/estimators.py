@@ -55,10 +55,36 @@ def importance_weights(target: np.ndarray, action: np.ndarray, pscore: np.ndarra
 
 
 def kish_ess(weights: np.ndarray) -> float:
-    """``(sum w)^2 / sum w^2``; 0 when every weight is 0."""
-    w = np.asarray(weights, dtype=float).ravel()
-    square = float(np.dot(w, w))
-    return float(w.sum()) ** 2 / square if square > 0 else 0.0
+    """``(sum w)^2 / sum w^2``; 0 when every weight is 0.
+
+    Computed on ``w / max w`` (the ratio does not change): the squares of weights
+    beyond 1e154 would overflow.
+    """
+    w = np.abs(np.asarray(weights, dtype=float).ravel())
+    top = float(w.max()) if w.size else 0.0
+    if top == 0.0:
+        return 0.0
+    w = w / top
+    return float(w.sum()) ** 2 / float(np.dot(w, w))
+
+
+def overflowing_weight(weights: np.ndarray) -> tuple[int, ...] | None:
+    """The index of the largest weight if the estimators' sums could overflow, else None.
+
+    Every estimator sums ``w_i y_i`` (|y| <= ~1e6) and the ESS sums squares: a weight
+    above ``sqrt(float max / n)`` (about 1e150 for a million events) can make a
+    sum infinite. Such a weight means a logged propensity near 0 (``1e-300``), a
+    log no estimator can reweight.
+    """
+    w = np.asarray(weights, dtype=float)
+    if w.size == 0:
+        return None
+    limit = np.sqrt(np.finfo(float).max / w.size) / 1e6
+    finite = np.isfinite(w)
+    if finite.all() and float(np.abs(w).max()) <= limit:
+        return None
+    flat = int(np.argmax(np.where(finite, np.abs(w), np.inf)))
+    return tuple(int(i) for i in np.unravel_index(flat, w.shape))
 
 
 def run_sums(

@@ -24,6 +24,8 @@ from analysis.ope import (
     bootstrap_interval,
     draw_choices,
     estimate,
+    importance_weights,
+    overflowing_weight,
     replay,
     ridge_reward_model,
 )
@@ -100,6 +102,22 @@ def _per_decision(
     return out
 
 
+def _check_weights(study: LoggedStudy, target: np.ndarray, policy: str) -> None:
+    """Refuse, naming the run and event, importance weights the estimators cannot sum."""
+    weights = importance_weights(target, study.action, study.pscore)
+    where = overflowing_weight(weights)
+    if where is None:
+        return
+    r, e = where
+    raise EvaluationError(
+        f"{study.folder}: run {study.runs[r]}, event {e} of policy {study.label!r}: the "
+        f"importance weight {weights[r, e]:.3g} (target {policy} probability "
+        f"{weights[r, e] * study.pscore[r, e]:.3g} / logged probability "
+        f"{study.pscore[r, e]:.3g}) is too large for the estimators' sums to stay finite; "
+        "a logged probability this close to 0 cannot be reweighted (refused, no estimate)"
+    )
+
+
 def _replay_estimate(
     accepted: np.ndarray, y: np.ndarray, runs: slice, rng: np.random.Generator
 ) -> Estimate:
@@ -143,6 +161,7 @@ def evaluate(
     target = None
     if kind == FIXED:
         target = fixed_probabilities(study, scenario)
+        _check_weights(study, target, policy)
         for o, table in _per_decision(study, target, everything, seed).items():
             estimates[o].update(table)
     seconds["per_decision"] = time.perf_counter() - clock

@@ -149,14 +149,11 @@ def load_logged(folder: Path, logging: str | None = None) -> LoggedStudy:
         dtype={POLICY: str, SUBTASK: str, ACTOR: str},
         keep_default_na=False,
     )
+    frame[PROBABILITY] = checked_probabilities(frame, path, scenario)
     label = _logging_label(frame, path, logging)
     rows = frame[frame[POLICY] == label].sort_values([RUN, EVENT], kind="stable")
     name = next(p.name for p in scenario.policies if p.display == label)
     p = rows[PROBABILITY].to_numpy(dtype=float)
-    if not (p > 0).all() or not (p <= 1).all():
-        raise EvaluationError(
-            f"{path}: policy {label!r} logged a probability outside (0, 1]: not a propensity"
-        )
     if (p == 1.0).all():
         raise EvaluationError(
             f"{path}: policy {label!r} ({name}) logged probability 1.0 at every event: it is "
@@ -166,6 +163,39 @@ def load_logged(folder: Path, logging: str | None = None) -> LoggedStudy:
             "and evaluate that folder"
         )
     return _with_world(folder, scenario, model, label, name, rows, z_cols, x_cols, path)
+
+
+def checked_probabilities(frame, path: Path, scenario: Scenario):
+    """The ``probability`` column as numbers, each a propensity; or EvaluationError at
+    the first row that is not: text, not finite, not in (0, 1], or not exactly 1 in
+    the rows of a policy that always chooses deterministically."""
+    import pandas as pd
+
+    from policies import registry
+
+    p = pd.to_numeric(frame[PROBABILITY], errors="coerce").to_numpy(dtype=float)
+    bad = ~(np.isfinite(p) & (p > 0) & (p <= 1))
+    why = "expected a finite number > 0 and <= 1, the chance the policy chose this actor"
+    deterministic = {
+        spec.display
+        for spec in scenario.policies
+        if registry.is_deterministic(registry.get(spec.name))
+    }
+    fixed = frame[POLICY].isin(deterministic).to_numpy()
+    if not bad.any() and (fixed & (p != 1.0)).any():
+        bad = fixed & (p != 1.0)
+        why = "expected exactly 1: the policy chooses deterministically"
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        row = frame.iloc[i]
+        given = frame[PROBABILITY].iloc[i]
+        shown = f"{p[i]:g}" if not np.isnan(p[i]) or str(given).strip() == "nan" else repr(given)
+        raise EvaluationError(
+            f"{path}: policy {row[POLICY]!r} logged probability {shown} "
+            f"at run {row[RUN]}, event {row[EVENT]} ({why}): a damaged or edited ledger; "
+            f"{int(bad.sum()):,} such row(s), refused before any estimate"
+        )
+    return p
 
 
 def _logging_label(frame, path: Path, logging: str | None) -> str:
