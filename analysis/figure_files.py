@@ -30,6 +30,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING
 
+from analysis.links import refuse_link_write
+
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
@@ -66,6 +68,7 @@ def save(fig: Figure, out_dir: Path, name: str) -> list[Path]:
 
     from analysis import figure_render as render
 
+    refuse_link_write(out_dir)  # nothing written through a link inside a result folder
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / f"{name}.png", out_dir / f"{name}.svg"]
     try:
@@ -90,6 +93,7 @@ def _write(fig: Figure, final: Path, **options) -> None:
 def _replace(final: Path, write: Callable[[str], None]) -> None:
     """``write(path)`` beside ``final``, then renamed: a reader (the report, a browser)
     never sees half a file."""
+    refuse_link_write(final)
     fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.stem}.", suffix=final.suffix)
     os.close(fd)
     try:

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import pandas as pd
 
 from analysis.contract import CELL, PAIRED_FILE, POLICY, REPORT_FILE, RESOLVED_SCENARIO_FILE
+from analysis.links import refuse_link_write
 from analysis.report import anova_lines
 
 if TYPE_CHECKING:
@@ -144,6 +145,7 @@ def page(title: str, body: str) -> str:
 
 def write_atomic(path: Path, text: str) -> Path:
     """``text`` into ``path`` through a temporary file and a rename: never half written."""
+    refuse_link_write(path)  # nothing written through a link inside a result folder
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:

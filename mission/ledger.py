@@ -39,6 +39,7 @@ from analysis.contract import (
     is_parquet,
     shared_column,
 )
+from analysis.links import refuse_link_write
 from mission import ledger_parquet, parquet_footer
 from mission.ledger_parquet import compact as _compact
 from policies.base import Setting
@@ -268,6 +269,7 @@ def _atomic_file(path: Path, durable: bool = True) -> Iterator[IO[bytes]]:
     file is removed and ``path`` is untouched.
     """
     path = Path(path)
+    refuse_link_write(path)  # nothing written through a link inside a result folder
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:

@@ -288,3 +288,81 @@ def test_number_forms_are_read_as_written_or_refused_with_the_number_meant(text,
     value = getattr(getattr(scenario, block), key) if block else getattr(scenario, key)
     assert value == meant
     event("read")
+
+
+# Symbolic links planted in a result folder: whichever entry (or a new folder the
+# tool would create) is a link, and whether to a file or a folder, every command that
+# writes the folder refuses it with a message naming the link, and the link's
+# target is left exactly as it was.
+_LINKED_RESULT: dict[str, Path] = {}
+
+
+def _linked_result() -> Path:
+    if "folder" not in _LINKED_RESULT:
+        root = Path(tempfile.mkdtemp(prefix="links-"))
+        path = _write(root, _tiny(runs=2))
+        from mission.cli import main
+
+        assert main([str(path), "--out", str(root / "out"), "--jobs", "1", "--no-figures"]) == 0
+        _LINKED_RESULT["folder"] = root / "out"
+        _LINKED_RESULT["scenario"] = path
+    return _LINKED_RESULT["folder"]
+
+
+def _entries(folder: Path) -> list[str]:
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+@pytest.mark.slow
+@settings(max_examples=12, deadline=None, derandomize=True)
+@given(
+    pick=st.integers(0, 10**6),
+    extra=st.sampled_from([None, "figures", "parts", "figures/sub"]),
+    to_folder=st.booleans(),
+    command=st.sampled_from(["analyze", "run", "evaluate"]),
+)
+def test_a_link_anywhere_in_a_result_folder_is_refused_and_its_target_kept(
+    pick, extra, to_folder, command
+):
+    import shutil
+
+    from mission.cli import main
+
+    source = _linked_result()
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp) / "copy"
+        shutil.copytree(source, folder, symlinks=True)
+        entries = _entries(folder)
+        name = extra or entries[pick % len(entries)]
+        link = folder / name
+        if link.is_dir() and not link.is_symlink():
+            shutil.rmtree(link)
+        elif link.exists():
+            link.unlink()
+        link.parent.mkdir(parents=True, exist_ok=True)
+        bait = Path(tmp) / "bait"
+        if to_folder:
+            bait.mkdir()
+        else:
+            bait.write_text("precious\n")
+        link.symlink_to(bait, target_is_directory=to_folder)
+        argv = {
+            "analyze": ["analyze", str(folder)],
+            "run": [str(_LINKED_RESULT["scenario"]), "--out", str(folder), "--force"],
+            "evaluate": ["evaluate", str(folder), "--policy", "random"],
+        }[command]
+        import contextlib
+        import io
+
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err):
+            code = main(argv)
+        assert code == 2, err.getvalue()
+        assert f"{link}: is a symbolic link (to {bait})" in err.getvalue()
+        assert "Traceback" not in err.getvalue()
+        assert link.is_symlink()
+        if to_folder:
+            assert list(bait.iterdir()) == []
+        else:
+            assert bait.read_text() == "precious\n"
+    event(f"{command}: {name.split('/')[0]}")

@@ -104,6 +104,18 @@ def run_command(args: argparse.Namespace, out: Console, err: Console) -> int:
             return EXIT_BAD_INPUT
     scenario = load_scenario(source, _overrides(args))
     folder = args.out or Path(scenario.output.dir or Path("results") / scenario.name)
+    if args.out is None:
+        # the file chose the folder: it must stay below the current one, links included
+        from analysis.links import leaves_folder
+
+        why = leaves_folder(folder, Path.cwd())
+        if why is not None:
+            field = "output.dir" if scenario.output.dir else "the default folder"
+            say(
+                f"{source}: {field} {why} (expected a folder below the current one; "
+                "remove the link, or choose the folder with --out)"
+            )
+            return EXIT_BAD_INPUT
     # held across the study and its analysis (which writes summary.csv and figures)
     try:
         lock = lock_folder(folder)

@@ -7,11 +7,13 @@ anything by hand.
 
 from __future__ import annotations
 
+import errno
 import os
 import threading
 from pathlib import Path
 
 from analysis.contract import LOCK_FILE, MANIFEST_FILE
+from analysis.links import LinkRefused, link_message, refuse_links_below
 from mission.study.errors import StudyError
 
 
@@ -40,6 +42,9 @@ class FolderLock:
 _LOCKS: dict[str, FolderLock] = {}
 
 _LOCKS_GUARD = threading.Lock()
+
+#: 0 where the OS has no O_NOFOLLOW (Windows, where there is no flock either)
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 
 
 def check_output_folder(out: Path) -> None:
@@ -98,8 +103,14 @@ def lock_folder(out: Path, study: bool = True) -> FolderLock:
             _LOCKS[key] = FolderLock(key, None)
             return _LOCKS[key]
         try:
-            fd = os.open(out / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+            # never through a link: a planted .lock would have its target overwritten
+            refuse_links_below(out)
+            fd = os.open(out / LOCK_FILE, os.O_RDWR | os.O_CREAT | _NOFOLLOW, 0o644)
+        except LinkRefused as exc:
+            raise StudyError(exc.strerror) from None
         except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                raise StudyError(link_message(out / LOCK_FILE, out)) from None
             raise StudyError(
                 f"{out}: cannot write into the output folder: {exc.strerror} "
                 "(expected a folder you can write to; choose another --out)"
@@ -127,7 +138,7 @@ def held_elsewhere(folder: Path) -> str | None:
     try:
         import fcntl
 
-        fd = os.open(folder / LOCK_FILE, os.O_RDONLY)
+        fd = os.open(folder / LOCK_FILE, os.O_RDONLY | _NOFOLLOW)
     except (ImportError, OSError):
         return None
     try:
