@@ -97,6 +97,38 @@ def test_a_file_size_limit_while_joining_keeps_the_parts(reference, tmp_path):
     assert filecmp.cmp(out / "ledger.csv", expected, shallow=False)
 
 
+def test_nothing_is_published_before_the_ledger(reference, tmp_path):
+    # the analysis from the kept columns runs while the ledger is joined: when the join
+    # fails, no table, summary, statistics file, figure or report may appear beside
+    # the missing ledger, and the notice says what is missing and how to resume
+    from analysis.contract import ANOVA_FILE, PAIRED_FILE, REPORT_FILE, SUMMARY_FILE
+
+    scenario, expected = reference
+    out = tmp_path / "out"
+    command = [c for c in _cli(scenario, out) if c != "--no-figures"]
+    done = subprocess.run(
+        command,
+        capture_output=True,
+        text=True,
+        timeout=180,
+        preexec_fn=_limited(expected.stat().st_size // 2),
+    )
+    assert done.returncode == 1, done.stderr
+    assert "Traceback" not in done.stderr
+    notice = done.stderr.strip().splitlines()
+    assert len(notice) == 1 and "the study is incomplete: ledger.csv could not be" in notice[0]
+    assert f"continue with: mission-sim --resume --out {out}" in notice[0]
+    for name in (SUMMARY_FILE, PAIRED_FILE, ANOVA_FILE, REPORT_FILE, "figures"):
+        assert not (out / name).exists(), name
+    assert "regret" not in done.stdout.lower(), done.stdout  # no table was printed
+
+    again = subprocess.run(
+        _cli(scenario, out, "--resume"), capture_output=True, text=True, timeout=180
+    )
+    assert again.returncode == 0, again.stderr
+    assert (out / SUMMARY_FILE).is_file() and (out / REPORT_FILE).is_file()
+
+
 def test_a_file_size_limit_while_writing_parts_stops_the_study(reference, tmp_path):
     scenario, expected = reference
     out = tmp_path / "out"

@@ -42,6 +42,7 @@ def analyze_folder(
     own: bool = True,
     report_page: bool = True,
     drawer: Drawer | None = None,
+    ready: Callable[[], None] | None = None,
 ) -> None:
     """Report, summary.csv, figures and report.html; ``kept``: the study's columns in memory, if any.
 
@@ -51,7 +52,10 @@ def analyze_folder(
     summary is the study's own (a run writing it, or ``analyze --overwrite``);
     otherwise a summary.csv with other contents is left as it is and the summary
     goes beside it, into ``SUMMARY_BESIDE_FILE``. ``drawer``: where the figures are
-    drawn (default: worker processes started now, one per core).
+    drawn (default: worker processes started now, one per core). ``ready``: called
+    once the statistics are computed and before anything is printed, drawn or
+    written; it raises when the results must not be published (a study whose ledger
+    is still being joined: the ledger first, then its results).
     """
     from analysis.figure_files import Drawer, parallel_drawer
 
@@ -59,7 +63,7 @@ def analyze_folder(
     if drawer is None:
         drawer = parallel_drawer() if figures else Drawer()
     try:
-        report, paths = _analyze_and_draw(folder, out, figures, kept, own, drawer)
+        report, paths = _analyze_and_draw(folder, out, figures, kept, own, drawer, ready)
     finally:
         if mine:
             drawer.close()
@@ -73,7 +77,13 @@ def analyze_folder(
 
 
 def _analyze_and_draw(
-    folder: Path, out: Console, figures: bool, kept: dict | None, own: bool, drawer: Drawer
+    folder: Path,
+    out: Console,
+    figures: bool,
+    kept: dict | None,
+    own: bool,
+    drawer: Drawer,
+    ready: Callable[[], None] | None = None,
 ):
     import analysis
     from analysis.digest import digest_frame, read_digest
@@ -84,17 +94,25 @@ def _analyze_and_draw(
     # the study's own columns are not checked like a ledger file (which may be refused
     # before anything is written): the trace figure, from trace.csv alone, is drawn
     # while they are digested
-    early_trace = figures and kept is not None
+    early_trace = figures and kept is not None and ready is None
     if early_trace:
         draw_trace_figure(drawer, folder)
     if kept is not None:
         digest = digest_frame(frame_from_columns(kept))
     else:
         digest = None if is_sweep(folder) else read_digest(folder)
-    if figures and digest is not None:
-        # drawn by the workers while the statistics are computed and printed
-        draw_study_figures(drawer, folder, digest, trace=not early_trace, **settings)
-    report = _report(folder, out, digest, own, settings)
+    if ready is not None:
+        # computed while the ledger is joined; published only once it is whole
+        report = analysis.analyze(folder, digest=digest, **settings)
+        ready()
+        if figures and digest is not None:
+            draw_study_figures(drawer, folder, digest, trace=True, **settings)
+        _publish(folder, out, report, own)
+    else:
+        if figures and digest is not None:
+            # drawn by the workers while the statistics are computed and printed
+            draw_study_figures(drawer, folder, digest, trace=not early_trace, **settings)
+        report = _report(folder, out, digest, own, settings)
     if not figures:
         return report, []
     if digest is None:  # a sweep: its figures need every cell's digest, read in turn
@@ -106,11 +124,17 @@ def _analyze_and_draw(
 def _report(folder: Path, out: Console, digest, own: bool, settings: dict):
     """The analysis printed, and summary.csv, paired.csv and anova.csv written."""
     import analysis
+
+    report = analysis.analyze(folder, digest=digest, **settings)
+    return _publish(folder, out, report, own)
+
+
+def _publish(folder: Path, out: Console, report, own: bool):
+    """``report`` printed, and its summary.csv, paired.csv and anova.csv written."""
     from analysis.contract import SUMMARY_BESIDE_FILE, SUMMARY_FILE
     from analysis.report import render, summary_matches
     from mission.ledger import atomic_write
 
-    report = analysis.analyze(folder, digest=digest, **settings)
     render(report, out)
     summary = getattr(report, "summary", None)
     if summary is not None:

@@ -286,10 +286,16 @@ def _analyze_study(
             report.check()  # the analysis reads the ledger: it must be whole
         except StudyIncomplete as exc:
             return incomplete(exc, hint)
+    # with the kept columns the statistics are computed while the ledger is joined, but
+    # nothing is printed or written before the ledger is whole: results are published
+    # only beside the ledger they come from (report.check raises StudyIncomplete)
+    ready = report.check if kept is not None else None
     try:
         analyze_command.analyze_folder(
-            folder, out, figures=not args.no_figures, kept=kept, drawer=drawer
+            folder, out, figures=not args.no_figures, kept=kept, drawer=drawer, ready=ready
         )
+    except StudyIncomplete as exc:
+        return incomplete(exc, hint)
     except LedgerError as exc:
         # a ledger the study wrote but its own checks refuse (a sweep's cells are read
         # back from disk): report no numbers from it
