@@ -13,6 +13,7 @@ from rich.table import Table
 
 from mission.cli.common import EXIT_BAD_INPUT, say
 from mission.config import ScenarioError, expand_sweep, json_schema, load_scenario
+from mission.memory import available_memory, estimate_memory, memory_problem
 
 
 def add_commands(sub) -> dict[str, Callable]:
@@ -41,6 +42,11 @@ def _validate(args: argparse.Namespace, out: Console, err: Console) -> int:
             f"{len(scenario.policies)} policies, {scenario.runs} runs{extra})",
             flush=True,
         )
+        estimate = estimate_memory(scenario)
+        print(f"  {estimate.text()}", flush=True)
+        problem = memory_problem(estimate, available_memory())
+        if problem is not None:
+            print(f"  warning: {problem.split(' (', 1)[0]}: mission-sim run would refuse it")
     return status
 
 

@@ -51,6 +51,11 @@ def add_commands(sub) -> dict[str, Callable]:
     run.add_argument("--force", action="store_true", help="overwrite another study's results")
     run.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
     run.add_argument("--no-figures", action="store_true", help="skip writing figures")
+    run.add_argument(
+        "--ignore-memory",
+        action="store_true",
+        help="run even when the study's estimated memory exceeds what is available",
+    )
     res = sub.add_parser(
         "resume", help="continue the study in a results folder, with its own scenario and settings"
     )
@@ -58,6 +63,11 @@ def add_commands(sub) -> dict[str, Callable]:
     res.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
     res.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
     res.add_argument("--no-figures", action="store_true", help="skip writing figures")
+    res.add_argument(
+        "--ignore-memory",
+        action="store_true",
+        help="run even when the study's estimated memory exceeds what is available",
+    )
     return {"run": run_command, "resume": resume_command}
 
 
@@ -116,6 +126,13 @@ def run_command(args: argparse.Namespace, out: Console, err: Console) -> int:
                 "remove the link, or choose the folder with --out)"
             )
             return EXIT_BAD_INPUT
+    if not (args.ignore_memory or args.scheduler):
+        # said before anything is written: a study that cannot fit would run for hours
+        # and then be killed by the OS (a Dask cluster's memory is its own)
+        problem = _memory_problem(scenario, args.jobs)
+        if problem is not None:
+            say(f"{source}: {problem}")
+            return EXIT_BAD_INPUT
     # held across the study and its analysis (which writes summary.csv and figures)
     try:
         lock = lock_folder(folder)
@@ -129,6 +146,14 @@ def run_command(args: argparse.Namespace, out: Console, err: Console) -> int:
             return _run_locked(args, scenario, folder, out, drawer)
     finally:
         lock.release()
+
+
+def _memory_problem(scenario, jobs: int | None) -> str | None:
+    from analysis.load import DIGEST_COLUMNS
+    from mission.memory import available_memory, estimate_memory, memory_problem
+
+    keep = () if scenario.sweep is not None else DIGEST_COLUMNS
+    return memory_problem(estimate_memory(scenario, jobs, keep), available_memory())
 
 
 def _run_locked(

@@ -13,18 +13,17 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from analysis.contract import COLUMN_TYPES, TASK_COLUMNS
-from mission.config import Scenario
+from mission.memory import (  # the sizes of blocks and of kept columns: one home
+    BLOCK_BYTES,
+    MAX_BLOCK,
+    TAPE_BYTES_PER_EVENT_ACTOR,
+    _block_size,
+    kept_bytes_estimate,
+    requests_per_run,
+    rows_estimate,
+)
 from mission.study.folder import CellOutput
 from policies import registry
-
-#: most runs one item steps in lockstep (study mode, ``mission.engine.lockstep``): wider blocks
-#: amortise numpy's per-call cost over more runs (measured here: 0.23 s per run of the
-#: baseline with 8 lanes, 0.08 s with 32, 0.05 s with 96)
-MAX_BLOCK = 128
-#: bytes a block's stacked tapes may take per worker (about 90 bytes per request and actor)
-BLOCK_BYTES = 150 * 2**20
-TAPE_BYTES_PER_EVENT_ACTOR = 90
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,13 +79,6 @@ class WorkResult:
     #: committed as a second part; once committed, that part's file name
     completions: str | None = None
     completions_part: str | None = None
-
-
-def _block_size(count: int, jobs: int, lockstep: bool, events_x_actors: int) -> int:
-    if not lockstep:
-        return 1
-    by_memory = BLOCK_BYTES // max(events_x_actors * TAPE_BYTES_PER_EVENT_ACTOR, 1)
-    return max(1, min(MAX_BLOCK, by_memory, -(-count // (2 * max(jobs, 1)))))
 
 
 def blocks(
@@ -160,41 +152,17 @@ def plan_cell(plan: WorkPlan, c: CellOutput, jobs: int, keep: tuple[str, ...], l
     plan.add(items, count_blocks(count, jobs, lockstep, per_run))
 
 
-def requests_per_run(scenario: Scenario) -> int:
-    """Failure requests of one run in study mode (every robot every ``every_ticks``)."""
-    return (
-        scenario.clock.duration_ticks
-        // scenario.failures.every_ticks
-        * len(scenario.failures.robots)
-    )
-
-
-def rows_estimate(scenario: Scenario) -> int:
-    """Ledger rows of a cell in study mode (0 where it depends on the run: task mode)."""
-    if scenario.failures.mode != "periodic":
-        return 0
-    return requests_per_run(scenario) * len(scenario.policies) * scenario.runs
-
-
-#: bytes a kept value takes, by its column's type (``analysis.contract.COLUMN_TYPES``)
-_KEPT_BYTES = {"float": 8, "int": 2, "str": 1, "bool": 1}
-
-
-def kept_bytes_estimate(scenario: Scenario, keep: tuple[str, ...]) -> int:
-    """About the bytes the kept columns of a cell take, by each column's stored type:
-    floats 8; run and event counters 2 (the smallest unsigned type that fits: uint8 or
-    uint16 up to 65,535 runs and events); category codes and booleans 1. Task-mode
-    columns exist only in task mode (a study-mode ledger has none to keep).
-
-    Used to skip keeping up front when it cannot fit; ``ColumnStore`` holds the exact
-    cap. (Counting 6 bytes for every kept column, as before, put the 500-run baseline
-    over the cap once the digest kept cost and actor: its analysis then parsed the
-    1.2 GB ledger again instead of using the 243 MB it could have kept.)
-    """
-    task_mode = scenario.failures.mode == "tasks"
-    per_row = sum(
-        _KEPT_BYTES[COLUMN_TYPES.get(c, "float")]
-        for c in keep
-        if task_mode or c not in TASK_COLUMNS
-    )
-    return rows_estimate(scenario) * per_row
+__all__ = [
+    "BLOCK_BYTES",
+    "MAX_BLOCK",
+    "TAPE_BYTES_PER_EVENT_ACTOR",
+    "WorkItem",
+    "WorkPlan",
+    "WorkResult",
+    "blocks",
+    "count_blocks",
+    "kept_bytes_estimate",
+    "plan_cell",
+    "requests_per_run",
+    "rows_estimate",
+]

@@ -18,6 +18,7 @@ from pathlib import Path
 from analysis.contract import FAILED_RUNS_FILE, MANIFEST_FILE, RESOLVED_SCENARIO_FILE
 from mission import ledger, provenance
 from mission.config import Scenario, expand_sweep
+from mission.memory import KEEP_BYTES
 from mission.study.errors import StudyIncomplete, os_error_text
 from mission.study.folder import (
     CellOutput,
@@ -31,11 +32,6 @@ from mission.study.plan import WorkPlan, WorkResult, kept_bytes_estimate, plan_c
 from mission.study.report import StudyReport, disk_refused, finish_ledgers
 from mission.study.supervisor import DeferredInterrupt, quiet_signals, run_work_items
 from mission.study.worker import commit_part
-
-#: most bytes of ledger columns a study hands back in memory (``run_study(keep=...)``);
-#: the 500-run baseline's eight digest columns take about 210 MiB, and the analysis
-#: peaks near 750 MiB with them (the 1 GiB budget leaves room for about 550 runs)
-KEEP_BYTES = 256 * 2**20
 
 
 def run_study(
