@@ -30,14 +30,16 @@ TAPE_BYTES_PER_EVENT_ACTOR = 90
 KEEP_BYTES = 256 * 2**20
 
 # A worker's peak, measured with ru_maxrss on one core of the development machine
-# (2 crew + 2 ground, 1 to 3 policies, 1 to 8 runs, 7,400 to 340,000 requests per
-# run): the process with numpy, pandas, the engine and the formatter imported; each
-# request of the block's runs per actor (the tape, the kernel's request-major copy of
-# it, the world's histories); each ledger row of the run being written (the
-# policy's records, the run's columns, the formatter's working text and the part).
-WORKER_BASE_BYTES = 270 * 2**20
-REQUEST_ACTOR_BYTES = 300
-ROW_BYTES = 1_700
+# (2 to 16 actors, 1 to 3 policies, 1 to 8 runs, 7,400 to 340,000 requests per run):
+# the process with numpy, pandas, the engine and the formatter imported; each request
+# of the block's runs, per actor (the tape, the kernel's request-major copy of it,
+# the world's histories) and per policy (the policy's records, held for the block);
+# each ledger row of the run being written (its columns, its text, a slice of the
+# formatter's working text, the kept columns).
+WORKER_BASE_BYTES = 262 * 2**20
+REQUEST_ACTOR_BYTES = 250
+REQUEST_POLICY_BYTES = 500
+ROW_BYTES = 400
 
 
 def _block_size(count: int, jobs: int, lockstep: bool, events_x_actors: int) -> int:
@@ -149,8 +151,8 @@ def estimate_memory(
         requests = per_run // max(len(s.policies), 1)
         actors = len(s.actors)
         block = _block_size(s.runs, jobs, lockstep, requests * actors)
-        peak = WORKER_BASE_BYTES + block * requests * actors * REQUEST_ACTOR_BYTES
-        peak += per_run * ROW_BYTES
+        per_request = actors * REQUEST_ACTOR_BYTES + len(s.policies) * REQUEST_POLICY_BYTES
+        peak = WORKER_BASE_BYTES + block * requests * per_request + per_run * ROW_BYTES
         worker = max(worker, peak)
         rows += per_run * s.runs
         kept += kept_bytes_estimate(s, keep)

@@ -115,3 +115,52 @@ def test_the_estimate_is_within_a_quarter_of_the_measured_peak(tmp_path, data):
     ratio = estimate.total_bytes / measured
     print(json.dumps({"estimate": estimate.total_bytes, "measured": measured, "ratio": ratio}))
     assert 0.75 <= ratio <= 1.25, (estimate.total_bytes, measured)
+
+
+@pytest.mark.parametrize("keep", [(), "digest"])
+def test_a_long_run_formatted_in_slices_gives_the_same_bytes_and_kept_columns(keep):
+    import numpy as np
+
+    from analysis.load import DIGEST_COLUMNS
+    from mission import ledger
+    from mission.config import Scenario
+    from mission.engine.runner import run_engine
+    from mission.study.worker import _format_in_slices
+
+    scenario = Scenario.from_dict({**BLOCK, "clock": {"duration_days": 0.5}, "runs": 1})
+    result = run_engine(scenario, 0)
+    wanted = DIGEST_COLUMNS if keep else ()
+    whole = _format_in_slices(ledger.LedgerFormatter(), result.columns, result.n_rows, wanted)
+    sliced = _format_in_slices(
+        ledger.LedgerFormatter(), result.columns, result.n_rows, wanted, slice_rows=97
+    )
+    assert result.n_rows > 3 * 97
+    assert sliced[0] == whole[0]
+    if not keep:
+        assert whole[1] is None and sliced[1] is None
+        return
+    assert set(sliced[1]) == set(whole[1]) and len(whole[1]) >= 6
+    for name, value in whole[1].items():
+        got = sliced[1][name]
+        if isinstance(value, tuple):
+            assert got[1] == value[1], name
+            value, got = value[0], got[0]
+        assert got.dtype == value.dtype and np.array_equal(got, value, equal_nan=True), name
+
+
+def test_the_trace_formatted_in_slices_is_the_file_pandas_writes():
+    from analysis.contract import FLOAT_FORMAT
+    from mission import ledger
+    from mission.actors import LOCATIONS
+    from mission.config import Scenario
+    from mission.engine.runner import run_engine
+    from mission.study.worker import _trace_text
+
+    scenario = Scenario.from_dict({**BLOCK, "clock": {"duration_days": 0.5}, "runs": 1})
+    trace = run_engine(scenario, 0).trace
+    kinds = tuple(a.kind for a in scenario.actors)
+    frame = ledger.trace_frame(trace, scenario.actor_names, kinds, LOCATIONS)
+    whole = frame.to_csv(index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
+    assert len(frame) > 3 * 97
+    assert _trace_text(scenario, trace, slice_rows=97) == whole.encode()
+    assert _trace_text(scenario, trace) == whole.encode()

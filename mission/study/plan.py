@@ -64,7 +64,7 @@ class WorkResult:
     #: the run's part: CSV text, or a Parquet file's bytes (``format``)
     csv: str | bytes | None
     header: str | None
-    trace_csv: str | None
+    trace_csv: str | bytes | None
     error: str | None = None
     written: bool = False  # the worker committed the part itself (WorkItem.folder)
     #: the WorkItem's ``keep`` columns, as read back from this run's ledger text

@@ -11,6 +11,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from analysis.contract import (
     FLOAT_FORMAT,
     PARTS_DIR,
@@ -127,25 +129,15 @@ def _formatted(
     cell: str, prepared: _PreparedScenario, result, keep: tuple[str, ...] = ()
 ) -> WorkResult:
     scenario = prepared.scenario
-    trace_csv = None
-    if result.trace is not None:
-        trace = ledger.trace_frame(
-            result.trace,
-            scenario.actor_names,
-            tuple(a.kind for a in scenario.actors),
-            LOCATIONS,
-        )
-        trace_csv = trace.to_csv(index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
+    trace_csv = None if result.trace is None else _trace_text(scenario, result.trace)
     kept = None
     format = scenario.output.format
     if format == "parquet":
         # no text at all: the part is the run's columns as a Parquet file
         csv: str | bytes = ledger_parquet.part_bytes(result.columns)
         kept = ledger_parquet.kept(result.columns, keep) if keep else None
-    elif keep:
-        csv, kept = prepared.formatter.rows_and_read_back(result.columns, keep)
     else:
-        csv = prepared.formatter.rows_bytes(result.columns)
+        csv, kept = _format_in_slices(prepared.formatter, result.columns, result.n_rows, keep)
     return WorkResult(
         cell,
         result.run,
@@ -158,6 +150,65 @@ def _formatted(
         format=format,
         completions=completion_rows(result.run, result.completions),
     )
+
+
+#: rows of a run formatted at a time: the formatter's working text takes about 1.7 KB
+#: a row, the finished text 0.24 KB; a long run (a million rows) is formatted a slice
+#: at a time, so its peak is the slice's, not the run's (a run of the usual size is
+#: one slice, so the formatter's reuse of the previous run's columns is kept)
+FORMAT_SLICE_ROWS = 1 << 15
+
+
+def _format_in_slices(
+    formatter: ledger.LedgerFormatter,
+    columns: dict,
+    rows: int,
+    keep: tuple[str, ...],
+    slice_rows: int | None = None,
+) -> tuple[bytes, dict | None]:
+    """The run's CSV rows (and its ``keep`` columns as read back), formatted a slice of
+    rows at a time: CSV rows are independent, so the bytes are those of one call."""
+    step = slice_rows or FORMAT_SLICE_ROWS
+    if rows <= step:
+        if keep:
+            return formatter.rows_and_read_back(columns, keep)
+        return formatter.rows_bytes(columns), None
+    texts: list[bytes] = []
+    kept: dict[str, list] = {}
+    for start in range(0, rows, step):
+        part = {k: v if k.startswith("_") else v[start : start + step] for k, v in columns.items()}
+        if keep:
+            text, values = formatter.rows_and_read_back(part, keep)
+            for name, value in values.items():
+                kept.setdefault(name, []).append(value)
+        else:
+            text = formatter.rows_bytes(part)
+        texts.append(text)
+    return b"".join(texts), ({k: _joined(v) for k, v in kept.items()} if keep else None)
+
+
+def _trace_text(scenario: Scenario, trace: dict, slice_rows: int | None = None) -> bytes:
+    """``trace.csv`` of the traced run, a slice of rows at a time (as the ledger's
+    rows): pandas' text of a million-row frame took about 1 KB per ledger row."""
+    step = slice_rows or FORMAT_SLICE_ROWS
+    rows = len(next(iter(trace.values())))
+    kinds = tuple(a.kind for a in scenario.actors)
+    texts = []
+    for start in range(0, max(rows, 1), step):
+        part = {k: v[start : start + step] for k, v in trace.items()}
+        frame = ledger.trace_frame(part, scenario.actor_names, kinds, LOCATIONS)
+        text = frame.to_csv(
+            index=False, header=start == 0, float_format=FLOAT_FORMAT, lineterminator="\n"
+        )
+        texts.append(text.encode())
+    return b"".join(texts)
+
+
+def _joined(values: list):
+    """One kept column from its slices: arrays, or (codes, labels) of one labelling."""
+    if isinstance(values[0], tuple):
+        return (np.concatenate([v[0] for v in values]), values[0][1])
+    return np.concatenate(values)
 
 
 def completion_rows(run: int, completions: tuple | None) -> str | None:
