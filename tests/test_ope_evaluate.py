@@ -215,3 +215,15 @@ def test_refuses_weights_that_overflow_naming_run_and_event(folders, tmp_path, c
         f"run {run}, event {event} of policy 'epsilon_greedy': the importance weight",
         "logged probability 1e-300",
     )
+
+
+def test_param_values_are_read_as_a_scenario_file_reads_them() -> None:
+    from mission.cli.evaluate import parse_params
+
+    assert parse_params(["alpha=1e-1", "bins=7", "intercept=true"]) == {
+        "alpha": 0.1,
+        "bins": 7,
+        "intercept": True,
+    }
+    with pytest.raises(ValueError, match="--param bins=010: got 010: a leading zero"):
+        parse_params(["bins=010"])

@@ -51,13 +51,18 @@ def parse_params(items: list[str]) -> dict[str, Any]:
     """``["k=v", ...]`` -> ``{k: v}``, each value read as a YAML scalar; ValueError."""
     import yaml
 
+    from mission.config import read_scalar
+
     params: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key.strip():
             raise ValueError(f"--param {item}: expected KEY=VALUE, such as alpha=0.5")
         try:
-            value = yaml.safe_load(text) if text.strip() else None
+            # a value as a scenario file reads it: 1e-1 is a number, 010 is refused
+            value = read_scalar(text) if text.strip() else None
+        except ValueError as exc:
+            raise ValueError(f"--param {item}: {exc}") from None
         except yaml.YAMLError:
             raise ValueError(
                 f"--param {item}: {text!r} is not a value (a number, true, a word)"

@@ -123,6 +123,7 @@ from mission.config.yaml_reader import (
     MAX_NODES,
     dump_yaml,
     number_form_problem,
+    read_scalar,
     read_yaml,
 )
 
@@ -231,6 +232,7 @@ __all__ = [
     "prior_problem",
     "dump_yaml",
     "number_form_problem",
+    "read_scalar",
     "read_yaml",
     "refuse_repeats",
     "set_path",

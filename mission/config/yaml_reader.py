@@ -79,6 +79,15 @@ def _decimal(value: float) -> str:
     return str(int(value)) if float(value).is_integer() else repr(value)
 
 
+def read_scalar(text: str) -> Any:
+    """One value as a scenario file reads it (``--param alpha=1e-1``): the same
+    numbers, the same refusals (ValueError) of numbers not written in decimal."""
+    why = number_form_problem(text.strip())
+    if why is not None:
+        raise ValueError(why)
+    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a safe loader
+
+
 def number_form_problem(text: str) -> str | None:
     """Why a plain (unquoted) scalar is a number written other than in decimal, or None.
 
