@@ -18,7 +18,6 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
@@ -30,6 +29,7 @@ from mission.config import (
     SHARED_FEATURES,
     ScenarioError,
     check_name,
+    dump_yaml,
     load_scenario,
 )
 from mission.study import run_study
@@ -71,7 +71,7 @@ def _accepted(name: str) -> bool:
 
 def _write(folder: Path, data: dict) -> Path:
     path = folder / "fuzz.yaml"
-    path.write_text(yaml.safe_dump(data, sort_keys=False, allow_unicode=True), encoding="utf-8")
+    path.write_text(dump_yaml(data, default_flow_style=False, allow_unicode=True), encoding="utf-8")
     return path
 
 
@@ -237,3 +237,132 @@ def test_hostile_scenarios_refused_with_file_line_or_run_to_a_readable_ledger(da
     assert all(e == first for e in events) or scenario.failures.mode == "tasks"
     assert len(ledger) == len(first) * len(labels) * scenario.runs
     assert ledger[["reward", "regret", "cum_regret", "probability"]].notna().all().all()
+
+
+# Number forms as a user types them: every non-decimal form (leading zero, 0x, 0o,
+# 0b, colon), quoted numbers and whole numbers with a point are refused at their
+# line with the decimal number to write; decimal forms are read as the number written.
+_DIGITS = st.integers(0, 400)
+number_texts = st.one_of(
+    _DIGITS.map(lambda n: f"0{n}"),
+    _DIGITS.map(lambda n: f"0x{n:x}"),
+    _DIGITS.map(lambda n: f"0o{n:o}"),
+    _DIGITS.map(lambda n: f"0b{n:b}"),
+    st.tuples(st.integers(1, 9), st.integers(0, 59)).map(lambda t: f"{t[0]}:{t[1]:02d}"),
+    _DIGITS.map(lambda n: f'"{n + 1}"'),
+    _DIGITS.map(lambda n: f"{n + 1}.0"),
+    _DIGITS.map(lambda n: f"{n + 1}e0"),
+    _DIGITS.map(lambda n: str(n + 1)),
+)
+NUMBER_FIELDS = [(None, "seed"), (None, "runs"), ("failures", "every_ticks")]
+
+
+def _meant(text: str) -> int | None:
+    """The whole number a text means when written in decimal, or None if refused."""
+    if text.startswith(('"', "0")) and text != "0" or ":" in text or "." in text or "e" in text:
+        return None
+    return int(text)
+
+
+@_FUZZ
+@given(text=number_texts, field=st.sampled_from(NUMBER_FIELDS))
+def test_number_forms_are_read_as_written_or_refused_with_the_number_meant(text, field):
+    block, key = field
+    line = f"{block}:\n  {key}: {text}\n" if block else f"{key}: {text}\n"
+    body = "name: numbers\nactors: {crew: 1, ground: 1}\nclock: {duration_days: 0.02}\n"
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "numbers.yaml"
+        path.write_text(body + line)
+        meant = _meant(text)
+        try:
+            scenario = load_scenario(path)
+        except ScenarioError as exc:
+            _assert_file_line(path, exc)
+            assert meant is None or meant > 10**6, (text, str(exc))
+            (problem,) = exc.problems
+            assert problem.line == (5 if block else 4), str(exc)
+            assert "write " in problem.message or meant is not None, str(exc)
+            event("refused")
+            return
+    assert meant is not None, f"{text} accepted"
+    value = getattr(getattr(scenario, block), key) if block else getattr(scenario, key)
+    assert value == meant
+    event("read")
+
+
+# Symbolic links planted in a result folder: whichever entry (or a new folder the
+# tool would create) is a link, and whether to a file or a folder, every command that
+# writes the folder refuses it with a message naming the link, and the link's
+# target is left exactly as it was.
+_LINKED_RESULT: dict[str, Path] = {}
+
+
+def _linked_result() -> Path:
+    if "folder" not in _LINKED_RESULT:
+        root = Path(tempfile.mkdtemp(prefix="links-"))
+        path = _write(root, _tiny(runs=2))
+        from mission.cli import main
+
+        assert main([str(path), "--out", str(root / "out"), "--jobs", "1", "--no-figures"]) == 0
+        _LINKED_RESULT["folder"] = root / "out"
+        _LINKED_RESULT["scenario"] = path
+    return _LINKED_RESULT["folder"]
+
+
+def _entries(folder: Path) -> list[str]:
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+@pytest.mark.slow
+@settings(max_examples=12, deadline=None, derandomize=True)
+@given(
+    pick=st.integers(0, 10**6),
+    extra=st.sampled_from([None, "figures", "parts", "figures/sub"]),
+    to_folder=st.booleans(),
+    command=st.sampled_from(["analyze", "run", "evaluate"]),
+)
+def test_a_link_anywhere_in_a_result_folder_is_refused_and_its_target_kept(
+    pick, extra, to_folder, command
+):
+    import shutil
+
+    from mission.cli import main
+
+    source = _linked_result()
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp) / "copy"
+        shutil.copytree(source, folder, symlinks=True)
+        entries = _entries(folder)
+        name = extra or entries[pick % len(entries)]
+        link = folder / name
+        if link.is_dir() and not link.is_symlink():
+            shutil.rmtree(link)
+        elif link.exists():
+            link.unlink()
+        link.parent.mkdir(parents=True, exist_ok=True)
+        bait = Path(tmp) / "bait"
+        if to_folder:
+            bait.mkdir()
+        else:
+            bait.write_text("precious\n")
+        link.symlink_to(bait, target_is_directory=to_folder)
+        argv = {
+            "analyze": ["analyze", str(folder)],
+            "run": [str(_LINKED_RESULT["scenario"]), "--out", str(folder), "--force"],
+            "evaluate": ["evaluate", str(folder), "--policy", "random"],
+        }[command]
+        import contextlib
+        import io
+
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err):
+            code = main(argv)
+        assert code == 2, err.getvalue()
+        assert f"{link}: is a symbolic link (to {bait})" in err.getvalue()
+        assert "Traceback" not in err.getvalue()
+        assert link.is_symlink()
+        if to_folder:
+            assert list(bait.iterdir()) == []
+        else:
+            assert bait.read_text() == "precious\n"
+    event(f"{command}: {name.split('/')[0]}")

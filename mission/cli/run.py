@@ -51,6 +51,11 @@ def add_commands(sub) -> dict[str, Callable]:
     run.add_argument("--force", action="store_true", help="overwrite another study's results")
     run.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
     run.add_argument("--no-figures", action="store_true", help="skip writing figures")
+    run.add_argument(
+        "--ignore-memory",
+        action="store_true",
+        help="run even when the study's estimated memory exceeds what is available",
+    )
     res = sub.add_parser(
         "resume", help="continue the study in a results folder, with its own scenario and settings"
     )
@@ -58,6 +63,11 @@ def add_commands(sub) -> dict[str, Callable]:
     res.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
     res.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
     res.add_argument("--no-figures", action="store_true", help="skip writing figures")
+    res.add_argument(
+        "--ignore-memory",
+        action="store_true",
+        help="run even when the study's estimated memory exceeds what is available",
+    )
     return {"run": run_command, "resume": resume_command}
 
 
@@ -104,6 +114,25 @@ def run_command(args: argparse.Namespace, out: Console, err: Console) -> int:
             return EXIT_BAD_INPUT
     scenario = load_scenario(source, _overrides(args))
     folder = args.out or Path(scenario.output.dir or Path("results") / scenario.name)
+    if args.out is None:
+        # the file chose the folder: it must stay below the current one, links included
+        from analysis.links import leaves_folder
+
+        why = leaves_folder(folder, Path.cwd())
+        if why is not None:
+            field = "output.dir" if scenario.output.dir else "the default folder"
+            say(
+                f"{source}: {field} {why} (expected a folder below the current one; "
+                "remove the link, or choose the folder with --out)"
+            )
+            return EXIT_BAD_INPUT
+    if not (args.ignore_memory or args.scheduler):
+        # said before anything is written: a study that cannot fit would run for hours
+        # and then be killed by the OS (a Dask cluster's memory is its own)
+        problem = _memory_problem(scenario, args.jobs)
+        if problem is not None:
+            say(f"{source}: {problem}")
+            return EXIT_BAD_INPUT
     # held across the study and its analysis (which writes summary.csv and figures)
     try:
         lock = lock_folder(folder)
@@ -117,6 +146,14 @@ def run_command(args: argparse.Namespace, out: Console, err: Console) -> int:
             return _run_locked(args, scenario, folder, out, drawer)
     finally:
         lock.release()
+
+
+def _memory_problem(scenario, jobs: int | None) -> str | None:
+    from analysis.load import DIGEST_COLUMNS
+    from mission.memory import available_memory, estimate_memory, memory_problem
+
+    keep = () if scenario.sweep is not None else DIGEST_COLUMNS
+    return memory_problem(estimate_memory(scenario, jobs, keep), available_memory())
 
 
 def _run_locked(
@@ -274,10 +311,16 @@ def _analyze_study(
             report.check()  # the analysis reads the ledger: it must be whole
         except StudyIncomplete as exc:
             return incomplete(exc, hint)
+    # with the kept columns the statistics are computed while the ledger is joined, but
+    # nothing is printed or written before the ledger is whole: results are published
+    # only beside the ledger they come from (report.check raises StudyIncomplete)
+    ready = report.check if kept is not None else None
     try:
         analyze_command.analyze_folder(
-            folder, out, figures=not args.no_figures, kept=kept, drawer=drawer
+            folder, out, figures=not args.no_figures, kept=kept, drawer=drawer, ready=ready
         )
+    except StudyIncomplete as exc:
+        return incomplete(exc, hint)
     except LedgerError as exc:
         # a ledger the study wrote but its own checks refuse (a sweep's cells are read
         # back from disk): report no numbers from it
