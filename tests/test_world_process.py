@@ -181,3 +181,13 @@ def test_the_example_runs_from_the_cli_and_changes_the_results(name, tmp_path):
     calm_file.write_text(text[: text.index("world_processes:")] + text[text.index("runs:") :])
     calm = run(calm_file, tmp_path / "calm")
     assert not stormy[["actor", "regret"]].equals(calm[["actor", "regret"]])
+
+
+def test_a_negative_extra_cost_is_refused():
+    @world_process("test_negative_cost")
+    def negative_cost(world, rng):
+        yield world.after_hours(1.0)
+        world.ground[0].set_condition(extra_cost=-1.0)
+
+    with pytest.raises(ValueError, match="extra_cost must be finite and >= 0"):
+        run_engine(small_scenario(world_processes=["test_negative_cost"]), 0)
