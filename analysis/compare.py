@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import yaml
-from scipy import stats as sps
 
 from analysis.contract import (
     LEDGER_NAMES,
@@ -264,23 +263,29 @@ def compare(paths: Sequence[Path], reference: str | None = None, level: float = 
 
 
 def welch(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> dict:
-    """mean(a) - mean(b), its Welch-Satterthwaite t interval and Welch's p."""
+    """mean(a) - mean(b), its Welch-Satterthwaite t interval and Welch's p
+    (``scipy.stats.ttest_ind(equal_var=False)``)."""
     nan = math.nan
     if len(a) < 2 or len(b) < 2:
         diff = float(a.mean() - b.mean()) if len(a) and len(b) else nan
         return {"mean_diff": diff, "ci_low": nan, "ci_high": nan, "p": nan, "note": "too few runs"}
-    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
     diff = float(a.mean() - b.mean())
-    se = math.sqrt(va + vb)
-    if se == 0:
+    if a.var() == 0 and b.var() == 0:
         note = "identical" if diff == 0 else "no spread"
         return {"mean_diff": diff, "ci_low": diff, "ci_high": diff, "p": nan, "note": note}
-    df = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
-    half = float(sps.t.ppf(0.5 + level / 2, df)) * se
+    from scipy import stats  # here, where a test is made: a second of CPU to import
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        p = float(sps.ttest_ind(a, b, equal_var=False).pvalue)
-    return {"mean_diff": diff, "ci_low": diff - half, "ci_high": diff + half, "p": p, "note": ""}
+        result = stats.ttest_ind(a, b, equal_var=False)
+    low, high = result.confidence_interval(level)
+    return {
+        "mean_diff": diff,
+        "ci_low": float(low),
+        "ci_high": float(high),
+        "p": float(result.pvalue),
+        "note": "",
+    }
 
 
 def write_compare_figure(out_dir: str | Path, result: Comparison) -> list[Path]:

@@ -3,19 +3,20 @@
 Split from ``analysis.stats`` (which re-exports these names). One observation per run
 is the independent unit of a Monte Carlo study; one per event index is the study's
 unit (its F(4, 10074)), reported beside it and labelled, never instead of it.
+
+The tests are ``scipy.stats``', imported where they are computed, not with this module:
+the figure workers import it, and scipy.stats costs a process about a second of CPU.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
-from itertools import combinations
 
 import numpy as np
 import pandas as pd
-from scipy import special
 
-from analysis import tukey_range
 from analysis.contract import EVENT, POLICY
 from analysis.runs import per_run
 
@@ -53,10 +54,11 @@ def p_relation(p: float) -> str:
     return text if text.startswith("<") else f"= {text}"
 
 
-def format_p(p: float) -> str:
+def format_p(p: float, floor: float = 1e-16) -> str:
+    """``p`` to 3 digits, or ``< floor`` below the digits the test keeps."""
     if not np.isfinite(p):
         return "n/a"
-    return "< 1e-16" if p < 1e-16 else f"{p:.3g}"
+    return f"< {floor:.0e}" if p < floor else f"{p:.3g}"
 
 
 def _groups(
@@ -71,7 +73,8 @@ def _groups(
 
 
 def anova(ledger: pd.DataFrame | None, runs: pd.DataFrame | None = None) -> AnovaResult:
-    """One-way ANOVA, one observation per (policy, run): that run's mean regret per event.
+    """One-way ANOVA (``scipy.stats.f_oneway``), one observation per (policy, run): that
+    run's mean regret per event.
 
     eta squared = SS_between / SS_total. Undefined results (fewer than two policies,
     or no variance at all) are NaN rather than an exception.
@@ -121,55 +124,23 @@ def _one_way(groups: list[np.ndarray], unit: str) -> AnovaResult:
     df_between, df_within = k - 1, n - k
     if k < 2 or df_within < 1:
         return AnovaResult(math.nan, df_between, df_within, math.nan, math.nan, k, n, unit)
-    values = np.concatenate(groups)
-    grand = values.mean()
-    ss_total = float(((values - grand) ** 2).sum())
-    ss_between = float(sum(len(g) * (g.mean() - grand) ** 2 for g in groups))
-    eta = ss_between / ss_total if ss_total > 0 else math.nan
-    if ss_total - ss_between <= 0:
-        # Zero within-group variance: F is infinite or undefined; scipy would warn.
-        f = math.inf if ss_between > 0 else math.nan
-        p = 0.0 if ss_between > 0 else math.nan
-    else:
-        f, p = _f_oneway(groups)
+    from scipy import stats  # here: the figure workers import this module too
+
+    with warnings.catch_warnings():
+        # every group constant: scipy answers F = inf (or NaN for one value throughout)
+        # and warns; the answer is the table's
+        warnings.simplefilter("ignore", stats.ConstantInputWarning)
+        result = stats.f_oneway(*groups)
+    f, p = float(result.statistic), float(result.pvalue)
+    # SS_between / SS_total, from F = (SS_between / df_between) / (SS_within / df_within)
+    eta = 1.0 if f == math.inf else f * df_between / (f * df_between + df_within)
     return AnovaResult(f, df_between, df_within, p, eta, k, n, unit)
 
 
-def _f_oneway(groups: list[np.ndarray]) -> tuple[float, float]:
-    """``scipy.stats.f_oneway(*groups)`` (1-D groups), term by term in scipy's own
-    arithmetic (scipy 1.17: the same offset, sums, order and ``special.fdtrc``), so the
-    same bits, without importing scipy.stats: about 0.75 s of CPU in the main process
-    while the study's workers want both cores.
-    """
-    if any(len(g) == 0 for g in groups):
-        return math.nan, math.nan  # scipy: too small, NaN
-    alldata = np.concatenate(groups)
-    bign = alldata.shape[-1]
-    # scipy's own guards, before the sums: every group constant gives F = inf, and one
-    # value throughout gives NaN, whatever the rounding left in the sums of squares
-    all_const = all(bool(np.all(np.diff(g) == 0)) for g in groups)
-    all_same_const = bool(np.all(np.diff(alldata) == 0))
-    # centred on the grand mean, as scipy does: 1e6 + noise keeps its digits
-    offset = np.mean(alldata, axis=-1, keepdims=True)
-    alldata = alldata - offset
-    normalized_ss = np.sum(alldata, axis=-1) ** 2.0 / bign
-    sstot = np.vecdot(alldata, alldata, axis=-1) - normalized_ss
-    ssbn = 0
-    for g in groups:
-        ssbn = ssbn + np.sum(g - offset, axis=-1) ** 2.0 / g.shape[-1]
-    ssbn = ssbn - normalized_ss
-    sswn = sstot - ssbn
-    msb = ssbn / (len(groups) - 1)
-    msw = sswn / (bign - len(groups))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        f = msb / msw
-    if all_same_const:
-        f = np.float64(math.nan)
-    elif all_const:
-        f = np.float64(math.inf)
-    p = special.fdtrc(len(groups) - 1, bign - len(groups), f)
-    return float(f), float(p)
-
+#: the absolute error scipy allows its studentized range's cdf (``epsabs`` of its
+#: integral): Tukey's p is 1 - cdf there, so a smaller p is rounding (1e-14 where the
+#: true p is 1e-200) and is printed as "< 1e-11"
+TUKEY_P_FLOOR = 1e-11
 
 TUKEY_COLUMNS = ("policy_a", "policy_b", "mean_diff", "ci_low", "ci_high", "p", "significant")
 
@@ -177,55 +148,38 @@ TUKEY_COLUMNS = ("policy_a", "policy_b", "mean_diff", "ci_low", "ci_high", "p", 
 def tukey(
     ledger: pd.DataFrame | None, level: float = 0.95, runs: pd.DataFrame | None = None
 ) -> pd.DataFrame:
-    """Tukey HSD on the runs' mean regret per event, one row per unordered pair.
+    """Tukey HSD (``scipy.stats.tukey_hsd``, Tukey-Kramer for unequal sizes) on the runs'
+    mean regret per event, one row per unordered pair.
 
     mean_diff = mean(policy_a) - mean(policy_b); significant when p < 1 - level.
     """
+    if not 0 < level < 1:
+        raise ValueError(f"Tukey HSD: the confidence level must be in (0, 1), not {level}")
     names, groups = _groups(ledger, runs)
     if len(groups) < 2 or any(len(g) < 2 for g in groups):
         return pd.DataFrame(columns=list(TUKEY_COLUMNS))
-    diff, low, high, p = _tukey_hsd(groups, level)
-    rows = [
-        {
-            "policy_a": names[i],
-            "policy_b": names[j],
-            "mean_diff": float(diff[n]),
-            "ci_low": float(low[n]),
-            "ci_high": float(high[n]),
-            "p": float(p[n]),
-            "significant": bool(p[n] < 1 - level),
-        }
-        for n, (i, j) in enumerate(combinations(range(len(names)), 2))
-    ]
-    return pd.DataFrame(rows, columns=list(TUKEY_COLUMNS))
-
-
-def _tukey_hsd(
-    groups: list[np.ndarray], level: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``scipy.stats.tukey_hsd(*groups)`` and its ``confidence_interval(level)``, term
-    by term in scipy's own arithmetic (Tukey-Kramer standard errors for unequal sizes),
-    for the pairs i < j in ``combinations`` order, with the studentized range from
-    ``analysis.tukey_range`` instead of scipy's adaptive integration (0.3 s of CPU per table for
-    4 policies x 500 runs, 1.6 s for 11).
-    """
-    if not 0 < level < 1:
-        raise ValueError(f"Tukey HSD: the confidence level must be in (0, 1), not {level}")
     if any(np.isinf(g).any() for g in groups):
         raise ValueError("Tukey HSD: a policy's mean regret per run is infinite")
-    k = len(groups)
-    means = np.asarray([np.mean(g) for g in groups])
-    sizes = np.asarray([g.size for g in groups])
-    df = int(np.sum(sizes)) - k
-    mse = np.sum(np.asarray([np.var(g, ddof=1) for g in groups]) * (sizes - 1)) / df
-    i, j = np.triu_indices(k, 1)
-    stand_err = np.sqrt((1 / sizes[i] + 1 / sizes[j]) * mse / 2)
-    diff = means[i] - means[j]
-    # zero variance within every group: |d| / 0 = inf gives p = 0, 0 / 0 a NaN p, as scipy
+    from scipy import stats  # here: the figure workers import this module too
+
+    # zero variance within every group: |d| / 0 = inf gives p = 0, 0 / 0 a NaN p
     with np.errstate(divide="ignore", invalid="ignore"):
-        p = tukey_range.sf(np.abs(diff) / stand_err, k, df)
-    radius = tukey_range.quantile(level, k, df) * stand_err
-    return diff, diff - radius, diff + radius, p
+        result = stats.tukey_hsd(*groups)
+        interval = result.confidence_interval(level)
+    i, j = np.triu_indices(len(groups), 1)  # the pairs in ``combinations`` order
+    p = result.pvalue[i, j]
+    return pd.DataFrame(
+        {
+            "policy_a": [names[a] for a in i],
+            "policy_b": [names[b] for b in j],
+            "mean_diff": result.statistic[i, j],
+            "ci_low": interval.low[i, j],
+            "ci_high": interval.high[i, j],
+            "p": p,
+            "significant": p < 1 - level,
+        },
+        columns=list(TUKEY_COLUMNS),
+    )
 
 
 def compact_letters(means: dict[str, float], pairs: pd.DataFrame) -> dict[str, str]:

@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy import special
 
 import analysis.labels as labels_module
 from analysis.contract import PAIRED_COLUMNS, PAIRED_FILE, POLICY, RUN
@@ -109,41 +108,14 @@ def difference_stats(diff: np.ndarray, level: float = 0.95) -> dict:
 
 
 def _wilcoxon_p(diff: np.ndarray) -> float:
-    """``scipy.stats.wilcoxon(diff, zero_method="wilcox").pvalue`` (two-sided, no
-    continuity correction: scipy's defaults), the same bits.
+    """``scipy.stats.wilcoxon(diff, zero_method="wilcox").pvalue``: two-sided, scipy's
+    choice of exact or normal-approximation p (``method="auto"``)."""
+    from scipy import stats  # here: the figure workers import this module too
 
-    Where scipy's ``method="auto"`` takes the normal approximation (more than 50
-    differences, zeros counted; or more than 13 with ties or zeros) it is computed here,
-    in scipy 1.17's arithmetic, without importing scipy.stats (about 0.75 s of CPU in the
-    main process while a study's workers want both cores): the ranks, their sums and
-    the tie counts are whole or half numbers, exact in any order (below some 200,000
-    differences, where a tie's count cubed stays under 2**53), and the rest is the
-    same few operations. Elsewhere (scipy's exact distribution or its permutation
-    test, both for small samples) scipy.stats itself answers.
-    """
-    diff = np.asarray(diff, dtype=float)
-    n = len(diff)
-    nonzero = diff[diff != 0]
-    # |d| of the non-zero differences: its distinct values and how often each occurs
-    _, inverse, ties = np.unique(np.abs(nonzero), return_inverse=True, return_counts=True)
-    has_ties_or_zeros = bool(np.any(ties > 1)) or len(nonzero) < n
-    if not np.all(np.isfinite(diff)) or (n <= 50 and (n <= 13 or not has_ties_or_zeros)):
-        with warnings.catch_warnings():
-            # small samples with zeros: some scipy versions warn that the p is rough
-            warnings.simplefilter("ignore", UserWarning)
-            from scipy import stats  # here: the figure workers import this module too
-
-            return float(stats.wilcoxon(diff, zero_method="wilcox").pvalue)
-    # average ranks: a tie of c values starting after s smaller ones ranks s + (c + 1) / 2
-    rank = (np.cumsum(ties) - ties + (ties + 1) / 2.0)[inverse]
-    count = float(len(nonzero))
-    r_plus = float(np.sum(rank[nonzero > 0]))
-    mn = count * (count + 1.0) * 0.25
-    se = count * (count + 1.0) * (2.0 * count + 1.0)
-    tie_correct = float(np.sum(ties.astype(float) ** 3 - ties))
-    se = np.sqrt((se - tie_correct / 2) / 24)
-    z = (r_plus - mn) / se
-    return float(2 * special.ndtr(-np.abs(z)))
+    with warnings.catch_warnings():
+        # small samples with zeros: some scipy versions warn that the p is rough
+        warnings.simplefilter("ignore", UserWarning)
+        return float(stats.wilcoxon(diff, zero_method="wilcox").pvalue)
 
 
 def paired_table(

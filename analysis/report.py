@@ -29,7 +29,7 @@ from analysis.labels import (
     value_labels,
 )
 from analysis.load import is_sweep, ledger_file
-from analysis.oneway import anova_per_event, lag1_autocorrelation
+from analysis.oneway import TUKEY_P_FLOOR, anova_per_event, lag1_autocorrelation
 from analysis.outcomes import (
     HORIZON_NOTE,
     completion_outcomes,
@@ -287,7 +287,7 @@ def _tukey_table(pairs: pd.DataFrame) -> Table:
             str(row.policy_b),
             _num(row.mean_diff, 3),
             f"{_num(row.ci_low, 3)}..{_num(row.ci_high, 3)}",
-            format_p(row.p),
+            format_p(row.p, TUKEY_P_FLOOR),
             "yes" if row.significant else "no",
         )
     return table

@@ -319,9 +319,9 @@ def _dask_logs_without_tracebacks() -> None:
             handler.addFilter(_NoTraceback())
 
 
-#: what the analysis after a study imports first: the digest. Not scipy.stats: the
-#: default analysis gets scipy's ANOVA and Wilcoxon p through scipy.special (only a
-#: Wilcoxon test of 50 runs or fewer imports it, where it is quick beside the runs)
+#: what the analysis after a study imports first: the digest. Not scipy.stats (the
+#: ANOVA, Tukey and Wilcoxon): its second of CPU here would be taken from the runs'
+#: workers; it is imported after the runs, by the tests that need it
 _STATISTICS = ("analysis.digest",)
 
 
