@@ -17,7 +17,6 @@ every worker. Nothing here imports matplotlib: the statistics import this module
 
 from __future__ import annotations
 
-import importlib
 import multiprocessing
 import os
 import signal
@@ -36,8 +35,6 @@ if TYPE_CHECKING:
 #: what the forkserver imports before forking workers: the drawing modules, and the
 #: main script (as multiprocessing does by default), which every worker would
 #: otherwise import again to unpickle what it may define
-#: where ``Drawer`` finds a figure's drawing function by its name
-FIGURES = "analysis.figures"
 _PRELOAD = [
     "__main__",
     "analysis.figures.outcomes",
@@ -46,17 +43,16 @@ _PRELOAD = [
     "analysis.figures.sweep",
     "analysis.figures.trace",
 ]
+#: the PNG's resolution
+DPI = 150
 #: at most this many workers: a study has about ten figures, and a worker holds
 #: matplotlib and a figure's tables (about 150 MB)
 MAX_WORKERS = 4
 
 
 def save(fig: Figure, out_dir: Path, name: str) -> list[Path]:
-    """The figure as ``name``.png and ``name``.svg in ``out_dir``; closes it.
-
-    Both show the same box: the figure's ink and a pad around it, found in the PNG's
-    draw (``analysis.figure_render``), not in a layout pass of its own.
-    """
+    """The figure as ``name``.png and ``name``.svg in ``out_dir``, both cropped to its
+    tight box (``analysis.figure_render.tight_box``); closes it."""
     # imported here, not above (see the module's docstring); whoever made ``fig`` has
     # imported matplotlib already
     import matplotlib
@@ -70,9 +66,8 @@ def save(fig: Figure, out_dir: Path, name: str) -> list[Path]:
     paths = [out_dir / f"{name}.png", out_dir / f"{name}.svg"]
     try:
         render.plain_log_labels(fig)
-        render.drop_finished_layout(fig)
-        pixels, box = render.png_and_box(fig, plt.rcParams["savefig.pad_inches"])
-        _replace(paths[0], lambda tmp: Path(tmp).write_bytes(render.png_bytes(pixels)))
+        box = render.tight_box(fig, plt.rcParams["savefig.pad_inches"])
+        _write(fig, paths[0], dpi=DPI, bbox_inches=box)
         # no date and fixed element ids: the same ledger gives the same bytes, so
         # figures can be compared (and kept under version control) like the ledger
         with plt.rc_context({"svg.hashsalt": name}):
@@ -119,10 +114,9 @@ def start_server() -> None:
 class Drawer:
     """Draws figures now (``workers=0``) or in ``workers`` processes; ``paths`` collects them.
 
-    A figure is a drawing function of ``analysis.figures``, named, and its keyword
-    arguments (which must pickle: frames, dataclasses, paths). The name, not the
-    function, is what a worker gets: the caller need not import matplotlib for it.
-    The workers' forkserver imports the caller's main script, as ``multiprocessing``
+    A figure is a drawing function (defined at a module's top level, so that a worker
+    gets it by reference) and its keyword arguments (which must pickle: frames,
+    dataclasses, paths); it returns the paths it wrote. The workers' forkserver imports the caller's main script, as ``multiprocessing``
     does: a script that draws in workers needs an ``if __name__ == "__main__":`` guard.
     """
 
@@ -137,10 +131,10 @@ class Drawer:
         if self._workers and not _started():
             self._workers = 0
 
-    def draw(self, figure: str, **kwargs) -> None:
+    def draw(self, figure: Callable[..., list[Path]], **kwargs) -> None:
         """Draw one figure: now, or queued for a worker (its errors raise in ``paths``)."""
         if not self._workers:
-            self._done.append(_draw(figure, kwargs))
+            self._done.append(figure(**kwargs))
             return
         if self._pool is None:
             self._pool = ProcessPoolExecutor(
@@ -148,7 +142,7 @@ class Drawer:
                 mp_context=multiprocessing.get_context("forkserver"),
                 initializer=_ignore_sigint,
             )
-        self._done.append(self._pool.submit(_draw, figure, kwargs))
+        self._done.append(self._pool.submit(figure, **kwargs))
 
     def paths(self) -> list[Path]:
         """The files of every figure drawn so far, in the order they were asked for."""
@@ -216,15 +210,6 @@ def _start_forkserver() -> None:
     finally:
         if ignoring:
             signal.signal(signal.SIGINT, handler)
-
-
-def _draw(figure: str, kwargs: dict) -> list[Path]:
-    """``analysis.figures.<figure>(**kwargs)``: the files it wrote.
-
-    The module is named, as in ``_PRELOAD``, not imported here: the figures import this
-    module to save, so a static import back would make the two a cycle.
-    """
-    return getattr(importlib.import_module(FIGURES), figure)(**kwargs)
 
 
 def _ignore_sigint() -> None:

@@ -13,7 +13,9 @@ import pytest
 
 from analysis import write_figures
 from analysis.figure_files import Drawer
+from analysis.figures.trace import trace_figure
 from analysis.load import _in_appearance_order, _used_in_appearance_order
+from analysis.paired import write_paired_figure
 
 try:
     from analysis_fixtures import make_ledger, make_trace, write_study, write_sweep
@@ -45,12 +47,12 @@ def test_workers_write_the_bytes_and_the_list_drawn_here(tmp_path):
 @pytest.mark.slow
 def test_a_figure_that_fails_in_a_worker_raises_its_error_here(tmp_path):
     with Drawer(2) as drawer:
-        drawer.draw("write_paired_figure", folder=tmp_path, runs=pd.DataFrame(), name="x")
+        drawer.draw(write_paired_figure, folder=tmp_path, runs=pd.DataFrame(), name="x")
         with pytest.raises(KeyError):
             drawer.paths()
         # the pool still draws after one figure failed
         drawer.draw(
-            "trace_figure",
+            trace_figure,
             folder=write_study(tmp_path / "s", make_ledger(), make_trace()),
             out_dir=tmp_path / "f",
         )
@@ -61,7 +63,7 @@ def test_a_figure_that_fails_in_a_worker_raises_its_error_here(tmp_path):
 def test_a_drawer_without_workers_draws_at_once(tmp_path):
     study = write_study(tmp_path / "study", make_ledger(runs=2, events=30), make_trace())
     drawer = Drawer()
-    drawer.draw("trace_figure", folder=study, out_dir=tmp_path / "f")
+    drawer.draw(trace_figure, folder=study, out_dir=tmp_path / "f")
     # written before paths() is asked for: nothing is left waiting
     assert sorted(p.name for p in (tmp_path / "f").iterdir()) == [
         "actor_trace.png",
@@ -85,7 +87,7 @@ def test_a_figure_server_that_cannot_start_leaves_the_figures_drawn_here(tmp_pat
     figure_files.start_server()  # the CLI's early start: quietly nothing
     study = write_study(tmp_path / "study", make_ledger(runs=2, events=30), make_trace())
     with Drawer(2) as drawer:
-        drawer.draw("trace_figure", folder=study, out_dir=tmp_path / "f")
+        drawer.draw(trace_figure, folder=study, out_dir=tmp_path / "f")
         assert drawer._pool is None  # drawn at once, in this process
         assert [p.name for p in drawer.paths()] == ["actor_trace.png", "actor_trace.svg"]
 

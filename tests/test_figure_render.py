@@ -1,10 +1,10 @@
-"""How ``save`` writes a figure (analysis.figure_render): one draw gives the PNG and the
-box of both files, which hold everything drawn (legends and texts far outside the axes
-too) and a pad around it; log tick labels without mathtext; a PNG any reader decodes."""
+"""How ``save`` writes a figure (matplotlib's ``savefig``, with analysis.figure_render):
+both files hold the same box, everything drawn (legends and texts far outside the axes
+too) and a pad around it, measured in one layout pass; log tick labels without
+mathtext; the same bytes for the same figure."""
 
 from __future__ import annotations
 
-import io
 import re
 from pathlib import Path
 
@@ -16,9 +16,9 @@ from matplotlib.figure import Figure
 from PIL import Image
 
 from analysis import figure_render as render
-from analysis.figure_files import save
+from analysis.figure_files import DPI, save
 
-PAD = round(plt.rcParams["savefig.pad_inches"] * render.DPI)
+PAD = round(plt.rcParams["savefig.pad_inches"] * DPI)
 
 
 def _svg_pixels(path: Path) -> tuple[int, int]:
@@ -27,7 +27,7 @@ def _svg_pixels(path: Path) -> tuple[int, int]:
     width, height = (
         float(re.search(rf'{key}="([\d.]+)pt"', head)[1]) for key in ("width", "height")
     )
-    return round(width * render.DPI / 72), round(height * render.DPI / 72)
+    return round(width * DPI / 72), round(height * DPI / 72)
 
 
 def _ink_margins(png: Path) -> tuple[int, int, int, int]:
@@ -80,11 +80,15 @@ def test_both_files_hold_a_legend_outside_the_axes_with_the_pad_around(tmp_path)
     tight = fig.get_tightbbox()
     png, svg = save(fig, tmp_path, "outside")
     width, height = Image.open(png).size
-    assert _svg_pixels(svg) == (width, height)
-    assert _ink_margins(png) == (PAD, PAD, PAD, PAD)
+    # the box is not whole pixels: the PNG rounds it down
+    assert all(0 <= s - p <= 1 for s, p in zip(_svg_pixels(svg), (width, height), strict=True))
+    # nothing cut at an edge, and about the pad around the ink (matplotlib's tight box
+    # leaves out the half of a frame's line width that lies outside it, and includes
+    # the blank below a text's baseline)
+    assert all(0.5 * PAD <= m <= 1.5 * PAD for m in _ink_margins(png)), _ink_margins(png)
     # the ink box is the tight box, but for the blank of some text boxes
-    assert abs(width - 2 * PAD - tight.width * render.DPI) < 0.1 * render.DPI
-    assert width > 4.5 * render.DPI  # the legend, not just the 4-inch figure
+    assert abs(width - 2 * PAD - tight.width * DPI) < 0.1 * DPI
+    assert width > 4.5 * DPI  # the legend, not just the 4-inch figure
 
 
 @pytest.mark.parametrize("where", ["text", "legend", "tick labels"])
@@ -104,13 +108,13 @@ def test_what_lies_far_outside_the_figure_is_in_the_files(tmp_path, where):
     width, height = Image.open(png).size
     # measured (tick labels), the box is not whole pixels: the PNG rounds it down
     assert all(0 <= s - p <= 1 for s, p in zip(_svg_pixels(svg), (width, height), strict=True))
-    assert abs(width - tight.width * render.DPI) < 0.1 * render.DPI
-    assert abs(height - tight.height * render.DPI) < 0.1 * render.DPI
+    assert abs(width - tight.width * DPI) < 0.1 * DPI
+    assert abs(height - tight.height * DPI) < 0.1 * DPI
 
 
 def test_a_blank_figure_is_its_own_area_and_the_pad(tmp_path):
     png, svg = save(plt.figure(figsize=(2, 1)), tmp_path, "blank")
-    assert Image.open(png).size == (2 * render.DPI + 2 * PAD, render.DPI + 2 * PAD)
+    assert Image.open(png).size == (2 * DPI + 2 * PAD, DPI + 2 * PAD)
     assert _svg_pixels(svg) == Image.open(png).size
 
 
@@ -124,24 +128,7 @@ def test_a_transparent_figure_keeps_its_alpha(tmp_path):
     assert image.getpixel((0, 0))[3] == 0
 
 
-def test_an_opaque_figure_is_rgb(tmp_path):
-    fig, ax = plt.subplots(figsize=(3, 2))
-    ax.plot([0, 1])
-    png, _ = save(fig, tmp_path, "opaque")
-    assert Image.open(png).mode == "RGB"
-
-
-@pytest.mark.parametrize("channels", [3, 4])
-def test_the_png_decodes_to_the_pixels_it_was_given(channels):
-    pixels = np.random.default_rng(7).integers(0, 256, (37, 53, channels), dtype=np.uint8)
-    image = Image.open(io.BytesIO(render.png_bytes(pixels)))
-    assert image.mode == ("RGB" if channels == 3 else "RGBA")
-    assert np.array_equal(np.asarray(image), pixels)
-    assert round(image.info["dpi"][0]) == render.DPI
-    assert image.info["Software"].startswith("Matplotlib version")
-
-
-def test_a_figure_laid_out_already_is_drawn_once_a_file(tmp_path, monkeypatch):
+def test_a_figure_laid_out_already_is_measured_once_for_both_files(tmp_path, monkeypatch):
     draws = []
     draw = Figure.draw
 
@@ -154,8 +141,10 @@ def test_a_figure_laid_out_already_is_drawn_once_a_file(tmp_path, monkeypatch):
     for ax in axes:
         ax.set_ylabel("a label tight_layout makes room for")
     fig.tight_layout()
-    save(fig, tmp_path, "laid_out")
-    assert len(draws) == 2  # the PNG's and the SVG's, no layout pass before either
+    png, _ = save(fig, tmp_path, "laid_out")
+    # one layout pass for both files (not one before each), then the PNG's and the SVG's
+    assert len(draws) == 3
+    assert round(Image.open(png).info["dpi"][0]) == DPI
 
 
 def test_the_same_figure_gives_the_same_bytes(tmp_path):

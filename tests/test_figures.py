@@ -176,7 +176,6 @@ def _tick_texts(ax):
 def test_relative_regret_ticks_are_short_and_never_overlap(tmp_path, monkeypatch):
     import matplotlib.pyplot as plt
 
-    from analysis import figures
     from analysis.stats import cell_crossover_row, relative_row, summary_table
 
     folder, index = write_value_sweep(tmp_path / "sweep", runs=2, events=120)
@@ -196,7 +195,7 @@ def test_relative_regret_ticks_are_short_and_never_overlap(tmp_path, monkeypatch
     from analysis.figures import sweep
 
     monkeypatch.setattr(sweep, "save", keep)
-    figures.relative_regret(cells, tmp_path)
+    sweep.relative_regret(cells, tmp_path)
     fig = seen["fig"]
     ax = fig.axes[0]
     texts = _tick_texts(ax)
@@ -206,7 +205,7 @@ def test_relative_regret_ticks_are_short_and_never_overlap(tmp_path, monkeypatch
     assert "default | base" in texts and "proficiency_cap=2 | +proficiency" in texts
     angle = ax.get_xticklabels()[0].get_rotation()
     assert angle > 0, "twelve long labels need rotating"
-    assert not figures.tick_labels_overlap(fig, ax, angle)
+    assert not sweep.tick_labels_overlap(fig, ax, angle)
     plt.close(fig)
 
 
@@ -214,7 +213,7 @@ def test_relative_regret_ticks_are_short_and_never_overlap(tmp_path, monkeypatch
 def test_fit_tick_labels_keeps_short_labels_horizontal():
     import matplotlib.pyplot as plt
 
-    from analysis.figures import fit_tick_labels, tick_labels_overlap
+    from analysis.figures.sweep import fit_tick_labels, tick_labels_overlap
 
     fig, ax = plt.subplots(figsize=(6, 3))
     ax.bar(range(3), [1, 2, 3])

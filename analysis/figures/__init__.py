@@ -1,11 +1,12 @@
 """The study's figures (6a-d, 5, 7, 8), outcomes over time, task-mode and drift figures,
 and the sweep figures, from CSV results only.
 
-Every figure is written as PNG and SVG; functions return the paths they wrote.
-``write_figures`` writes every figure that applies to a result folder. It, and
-everything ``analysis.figures.inputs`` computes, runs without matplotlib: the drawing
-functions are imported on first use, so a process that hands its figures to workers
-(``analysis.figure_files.Drawer``) never imports it.
+Every figure is written as PNG and SVG by a drawing function of ``outcomes``,
+``regret``, ``sweep`` or ``trace`` (or ``analysis.paired``), which returns the paths it
+wrote. ``write_figures`` writes every figure that applies to a result folder, handing
+each drawing function to a ``analysis.figure_files.Drawer``. This package imports the
+drawing modules (and matplotlib) only where it plans figures: ``report.html`` and the
+statistics use ``analysis.figures.inputs`` without them.
 """
 
 from __future__ import annotations
@@ -31,10 +32,9 @@ from analysis.figures.inputs import (
     with_completions,
 )
 from analysis.labels import cell_labels, label_styles
-from analysis.lazy import lazy_exports
 from analysis.load import is_sweep, trace_file
 from analysis.outcomes import read_completions
-from analysis.paired import choose_reference
+from analysis.paired import choose_reference, write_paired_figure
 from analysis.stats import (
     DEFAULT_POLICY,
     DEFAULT_REFERENCE,
@@ -49,65 +49,24 @@ from analysis.stats import (
 if TYPE_CHECKING:
     from analysis.report import Report
 
-# the drawing functions, by the module that draws them (imported on first use)
-_HOMES = {
-    "actor_share": "analysis.figures.outcomes",
-    "drift_regret": "analysis.figures.outcomes",
-    "outcomes_over_time": "analysis.figures.outcomes",
-    "task_outcomes": "analysis.figures.outcomes",
-    "crossover_figure": "analysis.figures.regret",
-    "cumulative_regret": "analysis.figures.regret",
-    "regret_per_event": "analysis.figures.regret",
-    "single_run": "analysis.figures.regret",
-    "symlog_threshold": "analysis.figures.regret",
-    "fit_tick_labels": "analysis.figures.sweep",
-    "overlaid_regret": "analysis.figures.sweep",
-    "relative_regret": "analysis.figures.sweep",
-    "scaling": "analysis.figures.sweep",
-    "swept_quantity": "analysis.figures.sweep",
-    "tick_labels_overlap": "analysis.figures.sweep",
-    "actor_trace": "analysis.figures.trace",
-    "trace_figure": "analysis.figures.trace",
-    "write_paired_figure": "analysis.paired",
-}
-
 __all__ = [
     "LEVEL",
     "Change",
     "Styles",
-    "actor_share",
-    "actor_trace",
     "change_rates",
-    "crossover_figure",
-    "cumulative_regret",
     "draw_study_figures",
     "draw_test_figure",
     "draw_trace_figure",
     "drift_changes",
-    "drift_regret",
     "earth_actors",
-    "fit_tick_labels",
-    "outcomes_over_time",
-    "overlaid_regret",
     "policy_colour",
     "ratio_interval",
     "read_scenario",
-    "regret_per_event",
-    "relative_regret",
     "save",
-    "scaling",
-    "single_run",
-    "swept_quantity",
-    "symlog_threshold",
-    "task_outcomes",
     "task_table",
-    "tick_labels_overlap",
     "with_completions",
     "write_figures",
 ]
-
-
-__getattr__, __dir__ = lazy_exports(__name__, globals(), _HOMES)
 
 
 def policy_colour(policy: str, labels: list[str] | None = None) -> str:
@@ -125,18 +84,27 @@ def _digest_figures(
 ) -> None:
     """Every figure of one study that its digest gives (all but ``draw_test_figure``'s;
     ``completions``: its checked tasks.csv, task mode only)."""
+    from analysis.figures import outcomes, regret
+
     styles = Styles([str(p) for p in digest.runs["policy"].cat.categories])
     changes = drift_changes(scenario)
     curves, width = digest.curves, digest.bin_hours
     drawer.draw(
-        "cumulative_regret", curves=curves, out_dir=out, cross=cross, styles=styles, changes=changes
+        regret.cumulative_regret,
+        curves=curves,
+        out_dir=out,
+        cross=cross,
+        styles=styles,
+        changes=changes,
     )
     if cross is not None:
-        drawer.draw("crossover_figure", curves=curves, out_dir=out, cross=cross, styles=styles)
-    drawer.draw("single_run", ledger=digest.first_run, out_dir=out, styles=styles, changes=changes)
+        drawer.draw(regret.crossover_figure, curves=curves, out_dir=out, cross=cross, styles=styles)
+    drawer.draw(
+        regret.single_run, ledger=digest.first_run, out_dir=out, styles=styles, changes=changes
+    )
     if digest.bins is not None and len(digest.bins):
         drawer.draw(
-            "outcomes_over_time",
+            outcomes.outcomes_over_time,
             bins=digest.bins,
             width=width,
             out_dir=out,
@@ -144,14 +112,16 @@ def _digest_figures(
             changes=changes,
         )
     if digest.actors is not None and len(digest.actors):
-        drawer.draw("actor_share", actors=digest.actors, width=width, out_dir=out, changes=changes)
+        drawer.draw(
+            outcomes.actor_share, actors=digest.actors, width=width, out_dir=out, changes=changes
+        )
     if digest.tasks is not None and len(digest.tasks):
         table = task_table(digest.tasks, digest.actor_runs, earth_actors(scenario))
         table = with_completions(table, completions)
-        drawer.draw("task_outcomes", table=table, out_dir=out, styles=styles)
+        drawer.draw(outcomes.task_outcomes, table=table, out_dir=out, styles=styles)
     if changes and digest.bins is not None and len(digest.bins):
         drawer.draw(
-            "drift_regret",
+            outcomes.drift_regret,
             bins=digest.bins,
             width=width,
             changes=changes,
@@ -164,9 +134,11 @@ def draw_test_figure(
     drawer: Drawer, digest: StudyDigest, out: Path, result=None, pairs=None
 ) -> None:
     """Regret per event with the ANOVA and Tukey letters (computed when not given)."""
+    from analysis.figures.regret import regret_per_event
+
     styles = Styles([str(p) for p in digest.runs["policy"].cat.categories])
     drawer.draw(
-        "regret_per_event",
+        regret_per_event,
         ledger=None,
         out_dir=out,
         result=result,
@@ -204,7 +176,7 @@ def draw_study_figures(
     # call's reference (a report made for another pair is not reused for this one)
     paired_reference = choose_reference(digest.runs, reference)[0]
     drawer.draw(
-        "write_paired_figure",
+        write_paired_figure,
         folder=result_dir,
         runs=digest.runs,
         reference=paired_reference,
@@ -220,7 +192,9 @@ def draw_trace_figure(drawer: Drawer, result_dir: str | Path, out: Path | None =
     result_dir = Path(result_dir)
     if result_dir.is_dir() and trace_file(result_dir) is not None:
         out = out if out is not None else result_dir / "figures"
-        drawer.draw("trace_figure", folder=result_dir, out_dir=out)
+        from analysis.figures.trace import trace_figure
+
+        drawer.draw(trace_figure, folder=result_dir, out_dir=out)
 
 
 def write_figures(
@@ -274,6 +248,8 @@ def study_completions(folder: Path, digest: StudyDigest) -> pd.DataFrame | None:
 def _sweep_figures(
     drawer: Drawer, result_dir: Path, out: Path, policy: str, reference: str, z: float, cells: bool
 ) -> None:
+    from analysis.figures import sweep
+
     rows, curves = [], []
     for cell, digest in cell_digests(result_dir):
         cross = crossover(digest.curves, policy, reference, z)
@@ -295,17 +271,17 @@ def _sweep_figures(
     # A sweep over anything but the counts has nothing to plot against them.
     factors = varying_factors(table)
     if factors:
-        drawer.draw("scaling", cells=table, out_dir=out, factors=factors)
-    drawer.draw("relative_regret", cells=table, out_dir=out, policy=policy, reference=reference)
+        drawer.draw(sweep.scaling, cells=table, out_dir=out, factors=factors)
+    drawer.draw(sweep.relative_regret, cells=table, out_dir=out, policy=policy, reference=reference)
     labels = cell_labels(table, sep=", ")
     present = {str(p) for c in curves for p in c["policy"].unique()}
     pair = [p for p in (policy, reference) if p in present]
     if pair:
         drawer.draw(
-            "overlaid_regret",
+            sweep.overlaid_regret,
             curves=list(zip(labels, curves, strict=True)),
             out_dir=out,
             policies=pair,
             cells=table,
         )
-    drawer.draw("swept_quantity", cells=table, out_dir=out, policy=policy, reference=reference)
+    drawer.draw(sweep.swept_quantity, cells=table, out_dir=out, policy=policy, reference=reference)
