@@ -1,7 +1,6 @@
-"""How ``save`` writes a figure (matplotlib's ``savefig``, with analysis.figure_render):
-both files hold the same box, everything drawn (legends and texts far outside the axes
-too) and a pad around it, measured in one layout pass; log tick labels without
-mathtext; the same bytes for the same figure."""
+"""How ``analysis.figure_files.save`` writes a figure (matplotlib's ``savefig``): both
+files hold the same box, everything drawn (legends and texts far outside the axes too)
+and a pad around it, measured in one layout pass; the same bytes for the same figure."""
 
 from __future__ import annotations
 
@@ -11,11 +10,9 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
-from matplotlib import mathtext
 from matplotlib.figure import Figure
 from PIL import Image
 
-from analysis import figure_render as render
 from analysis.figure_files import DPI, save
 
 PAD = round(plt.rcParams["savefig.pad_inches"] * DPI)
@@ -41,35 +38,6 @@ def _ink_margins(png: Path) -> tuple[int, int, int, int]:
         ink.shape[0] - 1 - int(rows[-1]),
         ink.shape[1] - 1 - int(columns[-1]),
     )
-
-
-@pytest.mark.parametrize(
-    ("label", "plain"),
-    [
-        (r"$\mathdefault{10^{2}}$", "10\u00b2"),
-        (r"$\mathdefault{-10^{3}}$", "\u221210\u00b3"),
-        (r"$\mathdefault{10^{-2}}$", "10\u207b\u00b2"),
-        (r"$\mathdefault{2\times10^{-3}}$", "2\u00d710\u207b\u00b3"),
-        (r"$\mathdefault{0}$", "0"),
-        ("", ""),
-        ("a $x$ label", "a $x$ label"),
-    ],
-)
-def test_log_tick_labels_in_unicode(label, plain):
-    assert render.plain_label(label) == plain
-
-
-def test_a_symlog_axis_is_written_without_mathtext(tmp_path, monkeypatch):
-    def refuse(*args, **kwargs):
-        raise AssertionError("mathtext parsed")
-
-    monkeypatch.setattr(mathtext.MathTextParser, "parse", refuse)
-    fig, ax = plt.subplots()
-    ax.plot([0, 1, 2], [-500, 0, 20000])
-    ax.set_yscale("symlog", linthresh=1)
-    save(fig, tmp_path, "symlog")
-    labels = {t.get_text() for t in ax.get_yticklabels()}
-    assert {"\u221210\u00b2", "0", "10\u2074"} <= labels
 
 
 @pytest.mark.slow
