@@ -32,7 +32,7 @@ REL = 1e-12
 #: of 1e-11 (its ``epsabs``), where the old rules kept every digit (found: 2.5e-14)
 TUKEY_P_ABS = TUKEY_P_FLOOR
 #: Tukey's interval: scipy's critical value against the old root of the old integral,
-#: relative to the interval's half-width (found: 2e-13)
+#: relative to the interval's half-width (found: 4e-13)
 TUKEY_CI_REL = 1e-10
 
 
