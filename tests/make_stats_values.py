@@ -80,7 +80,7 @@ def study_values(kwargs: dict, dropped: int) -> dict:
         last = ledger["policy"].unique()[-1]
         gone = (ledger["policy"] == last) & (ledger["run"] < dropped)
         ledger = ledger[~gone].reset_index(drop=True)
-    runs = per_run(ledger, use_kernel=False)
+    runs = per_run(ledger)
     out = {
         "anova_run": _anova(anova(None, runs)),
         "anova_event": _anova(anova_per_event(regret_curves(ledger))),
