@@ -22,7 +22,15 @@ import numpy as np
 import pandas as pd
 
 from analysis.checked_parquet import read_checked_parquet
-from analysis.contract import (
+from analysis.ledger_rules import (
+    Expected,
+    LedgerError,
+    Structure,
+    check_chunk,
+    expected_of,
+)
+from analysis.load import DIGEST_COLUMNS, MISSING_NUMBER, ledger_file, parse_options, tidy
+from ledger.contract import (
     ASLEEP,
     BASE_COLUMNS,
     CATEGORY_COLUMNS,
@@ -34,14 +42,6 @@ from analysis.contract import (
     is_context_column,
     is_parquet,
 )
-from analysis.ledger_rules import (
-    Expected,
-    LedgerError,
-    Structure,
-    check_chunk,
-    expected_of,
-)
-from analysis.load import DIGEST_COLUMNS, MISSING_NUMBER, ledger_file, parse_options, tidy
 
 _LONGEST_LINE = 1 << 20  # a ledger line is a few hundred bytes; more is not a ledger
 _BLOCK = 16 << 20  # bytes per block when a bad line is searched for
@@ -87,6 +87,18 @@ def _byte_problem(
         except UnicodeDecodeError as exc:
             found.append((min(max(exc.start, 0), len(data) - 1), "bytes that are not UTF-8 text"))
     return min(found) if found else None
+
+
+def verify_record(path: Path) -> None:
+    """Refuse the ledger at ``path`` unless it matches its folder's record
+    (``ledger.record``): ``LedgerError`` naming the file that differs. A bare ledger,
+    outside any mission-sim folder, is read with one line saying it is unverified."""
+    from ledger.record import RecordError, verify_once
+
+    try:
+        verify_once(path)
+    except RecordError as exc:
+        raise LedgerError(exc.path, None, exc.why) from None
 
 
 _NO_END_OF_LINE = "the last line has no end of line: the ledger looks cut short"
@@ -287,6 +299,7 @@ def read_checked_chunks(
     (fields - 1) per row, no line has more either.
     """
     path = ledger_file(path)
+    verify_record(path)
     expected = expected if expected is not None else expected_of(path.parent)
     if is_parquet(path):
         yield from read_checked_parquet(path, columns, rows, expected)

@@ -14,7 +14,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis.contract import (
+from analysis.ledger_rules import Expected, LedgerError, Structure, check_chunk
+from analysis.load import parquet_frame, tidy
+from ledger.contract import (
     ASLEEP,
     BASE_COLUMNS,
     CATEGORY_COLUMNS,
@@ -24,8 +26,6 @@ from analysis.contract import (
     RUN,
     TASK_COLUMNS,
 )
-from analysis.ledger_rules import Expected, LedgerError, Structure, check_chunk
-from analysis.load import parquet_frame, tidy
 
 
 def _kind(arrow_type) -> str:
@@ -81,45 +81,42 @@ def read_checked_parquet(
     Raises ``LedgerError`` as ``FILE: row N: what is wrong`` (or ``FILE: what is wrong``
     for the file as a whole: unreadable, a schema without the documented columns).
     """
-    import pyarrow.parquet as pq
+    from ledger import parquet
 
     try:
-        file = pq.ParquetFile(path)
+        schema = parquet.read_schema(path)
     except Exception as exc:  # pyarrow's own errors: not Parquet, a cut-short footer
         raise LedgerError(path, None, f"not a readable Parquet ledger ({exc})") from None
-    with file:
-        schema = file.schema_arrow
-        tasks = expected.tasks if expected.tasks is not None else TASK_COLUMNS[0] in schema.names
-        problem = _schema_problem(schema, tasks)
-        if problem is not None:
-            raise LedgerError(path, None, problem)
-        last = schema.names[-1]
-        wanted = set(columns) | {RUN, POLICY, EVENT, last}
-        usecols = [c for c in schema.names if c in wanted]
-        structure = Structure(path, expected, tasks)
-        done = 0
+    tasks = expected.tasks if expected.tasks is not None else TASK_COLUMNS[0] in schema.names
+    problem = _schema_problem(schema, tasks)
+    if problem is not None:
+        raise LedgerError(path, None, problem)
+    last = schema.names[-1]
+    wanted = set(columns) | {RUN, POLICY, EVENT, last}
+    usecols = [c for c in schema.names if c in wanted]
+    structure = Structure(path, expected, tasks)
+    done = 0
 
-        def at_row(line: int, message: str) -> LedgerError:
-            # the rules number lines as a CSV would (header = line 1): row = line - 1
-            return LedgerError(path, None, f"row {line - 1}: {message}")
+    def at_row(line: int, message: str) -> LedgerError:
+        # the rules number lines as a CSV would (header = line 1): row = line - 1
+        return LedgerError(path, None, f"row {line - 1}: {message}")
 
-        try:
-            batches = file.iter_batches(batch_size=rows, columns=usecols)
-            for batch in batches:
-                if not batch.num_rows:
-                    continue
-                chunk = parquet_frame(batch)
-                check_chunk(chunk, structure, last, done, at_row)
-                done += len(chunk)
-                if last not in set(columns):
-                    del chunk[last]
-                yield tidy(chunk)
-        except LedgerError:
-            raise
-        except (OSError, ValueError) as exc:
-            # pyarrow raises ArrowInvalid / OSError for a damaged page
-            raise LedgerError(path, None, f"row {done + 1}: could not be read ({exc})") from None
-        try:
-            structure.finish(done + 2)
-        except LedgerError as exc:
-            raise at_row(exc.line or done + 2, exc.message) from None
+    try:
+        for batch in parquet.iter_batches(path, usecols, rows):
+            if not batch.num_rows:
+                continue
+            chunk = parquet_frame(batch)
+            check_chunk(chunk, structure, last, done, at_row)
+            done += len(chunk)
+            if last not in set(columns):
+                del chunk[last]
+            yield tidy(chunk)
+    except LedgerError:
+        raise
+    except (OSError, ValueError) as exc:
+        # pyarrow raises ArrowInvalid / OSError for a damaged page
+        raise LedgerError(path, None, f"row {done + 1}: could not be read ({exc})") from None
+    try:
+        structure.finish(done + 2)
+    except LedgerError as exc:
+        raise at_row(exc.line or done + 2, exc.message) from None

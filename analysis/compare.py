@@ -27,14 +27,6 @@ import pandas as pd
 import yaml
 from scipy import stats as sps
 
-from analysis.contract import (
-    LEDGER_NAMES,
-    MANIFEST_FILE,
-    POLICY,
-    RESOLVED_SCENARIO_FILE,
-    RUN,
-    SWEEP_FILE,
-)
 from analysis.digest import read_digest
 from analysis.figure_files import save
 from analysis.paired import (
@@ -47,6 +39,15 @@ from analysis.paired import (
     write_paired_figure,
 )
 from analysis.runs import t_interval
+from ledger.contract import (
+    LEDGER_NAMES,
+    MANIFEST_FILE,
+    POLICY,
+    RESOLVED_SCENARIO_FILE,
+    RUN,
+    SWEEP_FILE,
+    ledger_in,
+)
 
 #: resolved-scenario fields that do not change the worlds a run sees
 NOT_THE_WORLD = ("name", "description", "policies", "runs", "output", "analysis", "executor")
@@ -105,7 +106,7 @@ def check_folder(path: Path) -> None:
             f"{path}: a sweep ({SWEEP_FILE}); compare takes study folders: give its cells, "
             f"e.g. {path}/<cell> {path}/<other cell>"
         )
-    if not any((path / name).is_file() for name in LEDGER_NAMES):
+    if ledger_in(path) is None:
         raise CompareError(f"{path}: no {' or '.join(LEDGER_NAMES)}: not a result folder")
 
 

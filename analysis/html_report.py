@@ -19,8 +19,8 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from analysis.contract import CELL, PAIRED_FILE, POLICY, REPORT_FILE, RESOLVED_SCENARIO_FILE
 from analysis.report import anova_lines
+from ledger.contract import CELL, PAIRED_FILE, POLICY, REPORT_FILE, RESOLVED_SCENARIO_FILE
 
 if TYPE_CHECKING:
     from analysis.report import Report

@@ -16,7 +16,7 @@ from typing import Any, Literal
 
 import pandas as pd
 
-from analysis.contract import CELL, N_ACTORS, N_CREW, N_GROUND, N_SUBTASKS, SWEEP_COUNT_COLUMNS
+from ledger.contract import CELL, N_ACTORS, N_CREW, N_GROUND, N_SUBTASKS, SWEEP_COUNT_COLUMNS
 
 # Columns of sweep.csv (and of the per-cell crossover table) that are not swept fields.
 DERIVED_COLUMNS = SWEEP_COUNT_COLUMNS

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.contract import (
+from ledger.contract import (
     ASLEEP,
     CUM_REGRET,
     EVENT,

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from analysis.contract import (
+from ledger.contract import (
     ACTOR,
     ASLEEP,
     CATEGORY_COLUMNS,
@@ -34,6 +34,7 @@ from analysis.contract import (
     TRACE_CATEGORY_COLUMNS,
     TRACE_NAMES,
     is_parquet,
+    ledger_in,
 )
 
 #: what a writer may have put for a missing number (ours writes "nan")
@@ -49,13 +50,14 @@ DIGEST_COLUMNS = (*STATS_COLUMNS, HOURS, COST, ACTOR, *TASK_COLUMNS)
 
 
 def ledger_file(path: str | Path) -> Path:
-    """The ledger file inside a study folder (or the path itself if it is a file)."""
+    """The ledger inside a study folder (or the path itself if it is a ledger file or a
+    Parquet dataset folder)."""
     path = Path(path)
-    if path.is_file():
+    if path.is_file() or (path.is_dir() and is_parquet(path)):
         return path
-    for name in LEDGER_NAMES:
-        if (path / name).is_file():
-            return path / name
+    found = ledger_in(path)
+    if found is not None:
+        return found
     raise FileNotFoundError(f"no {' or '.join(LEDGER_NAMES)} in {path}")
 
 
@@ -111,10 +113,10 @@ def read_ledger(path: str | Path, columns: Iterable[str] | None = None) -> pd.Da
     parsed."""
     path = ledger_file(path)
     if is_parquet(path):
-        import pyarrow.parquet as pq
+        from ledger import parquet
 
-        wanted = _wanted(path, pq.read_schema(path).names, columns)
-        return tidy(parquet_frame(pq.read_table(path, columns=wanted)))
+        wanted = _wanted(path, parquet.read_schema(path).names, columns)
+        return tidy(parquet_frame(parquet.read_table(path, columns=wanted)))
     return tidy(pd.read_csv(path, **_csv_options(path, columns)))
 
 
@@ -124,12 +126,11 @@ def read_ledger_chunks(
     """``read_ledger`` a chunk of ``rows`` rows at a time (categories per chunk)."""
     path = ledger_file(path)
     if is_parquet(path):
-        import pyarrow.parquet as pq
+        from ledger import parquet
 
-        with pq.ParquetFile(path) as file:
-            wanted = _wanted(path, file.schema_arrow.names, columns)
-            for batch in file.iter_batches(batch_size=rows, columns=wanted):
-                yield tidy(parquet_frame(batch))
+        wanted = _wanted(path, parquet.read_schema(path).names, columns)
+        for batch in parquet.iter_batches(path, wanted, rows):
+            yield tidy(parquet_frame(batch))
         return
     with pd.read_csv(path, chunksize=rows, **_csv_options(path, columns)) as reader:
         for chunk in reader:

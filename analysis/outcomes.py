@@ -24,7 +24,9 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from analysis.contract import (
+from analysis.load import ledger_file, read_ledger_chunks
+from analysis.runs import t_interval
+from ledger.contract import (
     ACTOR,
     COMPLETION_COLUMNS,
     COMPLETIONS_FILE,
@@ -43,9 +45,8 @@ from analysis.contract import (
     TASK_COLUMNS,
     TASKS_DONE,
     WAIT_HOURS,
+    is_parquet,
 )
-from analysis.load import ledger_file, read_ledger_chunks
-from analysis.runs import t_interval
 
 #: the columns task outcomes read
 OUTCOME_COLUMNS = (RUN, POLICY, EVENT, ACTOR, REGRET, REQUEST_HOURS, END_HOURS) + (
@@ -87,6 +88,11 @@ HORIZON_NOTE = (
 
 def is_task_ledger(path: str | Path) -> bool:
     """Whether the ledger in ``path`` (a folder or file) has the task-mode columns."""
+    if is_parquet(ledger_file(path)):
+        from ledger import parquet
+
+        header = parquet.read_schema(ledger_file(path)).names
+        return all(c in header for c in TASK_COLUMNS)
     with open(ledger_file(path), "rb") as handle:
         first = handle.readline()
     if first[:2] == b"\x1f\x8b":  # gzip: read the header through pandas

@@ -23,9 +23,9 @@ import pandas as pd
 from scipy import special
 
 import analysis.labels as labels_module
-from analysis.contract import PAIRED_COLUMNS, PAIRED_FILE, POLICY, RUN
 from analysis.figure_files import save
 from analysis.runs import t_interval
+from ledger.contract import PAIRED_COLUMNS, PAIRED_FILE, POLICY, RUN
 
 #: per-run metrics compared, as (name in paired.csv, column of the per-run table)
 METRICS = (("final_cum_regret", "final_cum_regret"), ("total_reward", "reward_sum"))

@@ -11,15 +11,6 @@ import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
-from analysis.contract import (
-    ANOVA_COLUMNS,
-    ANOVA_FILE,
-    CELL,
-    PAIRED_FILE,
-    POLICY,
-    RUN,
-    SUMMARY_FILE,
-)
 from analysis.digest import StudyDigest, cell_digests, digest_frame, read_digest
 from analysis.labels import (
     DERIVED_COLUMNS,
@@ -57,6 +48,15 @@ from analysis.stats import (
     summary_table,
     tukey,
     varying_factors,
+)
+from ledger.contract import (
+    ANOVA_COLUMNS,
+    ANOVA_FILE,
+    CELL,
+    PAIRED_FILE,
+    POLICY,
+    RUN,
+    SUMMARY_FILE,
 )
 
 

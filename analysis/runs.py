@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 from scipy import special
 
-from analysis.contract import ASLEEP, CUM_REGRET, EVENT, POLICY, REGRET, REWARD, RUN
+from ledger.contract import ASLEEP, CUM_REGRET, EVENT, POLICY, REGRET, REWARD, RUN
 from policies import compiled
 
 #: the integer dtypes a group-by key may have for the compiled sums (digest_kernel's types)

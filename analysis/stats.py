@@ -16,22 +16,6 @@ from types import ModuleType
 import numpy as np
 import pandas as pd
 
-from analysis.contract import (
-    ACTOR,
-    ASLEEP,
-    CELL,
-    CUM_REGRET,
-    EVENT,
-    HOURS,
-    LOCATION,
-    N_ACTORS,
-    N_SUBTASKS,
-    ORACLE_ACTOR,
-    POLICY,
-    REGRET,
-    RUN,
-    SUBTASK,
-)
 from analysis.oneway import TUKEY_COLUMNS as TUKEY_COLUMNS
 from analysis.oneway import AnovaResult as AnovaResult
 from analysis.oneway import anova as anova
@@ -50,6 +34,22 @@ from analysis.runs import (
 )
 from analysis.runs import per_run as per_run
 from analysis.runs import run_mean_ci as run_mean_ci
+from ledger.contract import (
+    ACTOR,
+    ASLEEP,
+    CELL,
+    CUM_REGRET,
+    EVENT,
+    HOURS,
+    LOCATION,
+    N_ACTORS,
+    N_SUBTASKS,
+    ORACLE_ACTOR,
+    POLICY,
+    REGRET,
+    RUN,
+    SUBTASK,
+)
 
 DEFAULT_POLICY = "linucb_hybrid"
 DEFAULT_REFERENCE = "informed_static"

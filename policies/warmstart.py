@@ -7,7 +7,7 @@ policy never opens the file: the simulator reads it and hands the rows over
 in file order, through the policy's own ``update`` before the first request of the
 run, so a primed policy is in exactly the state it would have reached had it
 observed those rows online. (Reading stays on the simulator's side so that the
-column names live in one place, ``analysis.contract``, which policies may not import.)
+column names live in one place, ``ledger.contract``, which policies may not import.)
 
 The ledger columns used (docs/ledger.md) are ``subtask`` and ``actor`` (names,
 mapped to indices through the ``Setting``), ``observed_reward`` (the reward the

@@ -7,7 +7,7 @@ import subprocess
 import time
 from pathlib import Path
 
-from analysis.contract import PART_GLOB, PARTS_DIR
+from ledger.contract import PART_GLOB, PARTS_DIR
 
 
 def wait_for_parts(out: Path, proc: subprocess.Popen, at_least: int) -> int:

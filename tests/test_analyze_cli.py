@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from analysis.contract import SUMMARY_BESIDE_FILE as SUMMARY_BESIDE
+from ledger.contract import SUMMARY_BESIDE_FILE as SUMMARY_BESIDE
 from mission.cli import main
 
 try:

@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from analysis.contract import PARTS_DIR as PARTS
-from analysis.contract import parse_part_name
+from ledger.contract import PARTS_DIR as PARTS
+from ledger.contract import parse_part_name
 from mission.config import load_scenario
 from mission.study import run_study
 

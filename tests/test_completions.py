@@ -7,6 +7,7 @@ travels through the study's parts, is verified on resume and joined beside the l
 from __future__ import annotations
 
 import filecmp
+import json
 import shutil
 from pathlib import Path
 from typing import Any
@@ -16,9 +17,10 @@ import pytest
 from conftest import small_scenario
 
 import analysis
-from analysis.contract import COMPLETION_COLUMNS, COMPLETIONS_FILE, PARTS_DIR
 from analysis.figures import with_completions
 from analysis.outcomes import COMPLETION_SUMMARY_COLUMNS, NOT_RECORDED, completion_outcomes
+from ledger.contract import COMPLETION_COLUMNS, COMPLETIONS_FILE, PARTS_DIR
+from ledger.record import file_entry
 from mission.cli import main
 from mission.config import Scenario, load_scenario
 from mission.engine.kernel import OnlineDecisions
@@ -337,6 +339,17 @@ def test_a_folder_without_tasks_csv_still_analyses_and_says_so(analysed, tmp_pat
     assert "tasks completed per run" not in (folder / "figures" / "task_outcomes.svg").read_text()
 
 
+def _rerecorded(folder: Path) -> None:
+    """The record made to vouch for ``tasks.csv`` as it is now (what a writer with a bug
+    would have recorded), so that the rules on its contents, not the record, see it."""
+    path = folder / "ledger.record.json"
+    rec = json.loads(path.read_text())
+    for entry in rec["files"]:
+        if entry["path"] == COMPLETIONS_FILE:
+            entry.update(file_entry(folder, folder / COMPLETIONS_FILE, entry["rows"]))
+    path.write_text(json.dumps(rec))
+
+
 def _edit(old: bytes, new: bytes):
     return lambda data: data.replace(old, new, 1)
 
@@ -364,6 +377,7 @@ def test_a_damaged_tasks_csv_is_named_and_left_out(analysed, tmp_path, damage, w
     folder = _copy(analysed, tmp_path / "bad")
     path = folder / COMPLETIONS_FILE
     path.write_bytes(damage(path.read_bytes()))
+    _rerecorded(folder)
     report = analysis.analyze(folder)
     assert report.completions is None and "tasks_per_run" not in report.summary
     assert why in report.completions_note and str(path) in report.completions_note
@@ -376,6 +390,7 @@ def test_goals_above_tasks_are_refused_at_their_line(analysed, tmp_path):
     run, policy, robot, subtasks, tasks, _ = lines[3].strip().split(",")
     lines[3] = f"{run},{policy},{robot},{subtasks},{tasks},{int(tasks) + 1}\n"
     path.write_text("".join(lines))
+    _rerecorded(folder)
     note = analysis.analyze(folder).completions_note
     assert f"line 4: {int(tasks) + 1} goals, {tasks} tasks" in note
 

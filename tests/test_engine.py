@@ -89,11 +89,6 @@ def test_fast_and_live_engines_write_identical_ledgers():
         assert fast == live
 
 
-def test_fast_formatter_matches_pandas():
-    columns = run_engine(small_scenario(rewards={"noise_sd": 0.05}), 0).columns
-    assert ledger.LedgerFormatter().rows(columns) == ledger.to_csv_text(columns, header=False)
-
-
 @pytest.mark.slow
 def test_same_seed_same_ledger_with_one_and_two_workers(tmp_path):
     scenario = small_scenario(runs=4)

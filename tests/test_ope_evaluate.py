@@ -146,7 +146,14 @@ def test_refuses_a_ledger_without_probability(folders, tmp_path, capsys) -> None
     shutil.copytree(folders["logged"], copy)
     ledger = pd.read_csv(copy / "ledger.csv").drop(columns=["probability"])
     ledger.to_csv(copy / "ledger.csv", index=False)
+    _refused(capsys, [str(copy), "--policy", "random"], "its record")
+    _unrecorded(copy)  # another tool's copy: read unverified, then checked
     _refused(capsys, [str(copy), "--policy", "random"], "probability", "propensity")
+
+
+def _unrecorded(folder) -> None:
+    (folder / "ledger.record.json").unlink()
+    (folder / "study.json").unlink()
 
 
 def test_refuses_an_edited_ledger(folders, tmp_path, capsys) -> None:
@@ -155,6 +162,8 @@ def test_refuses_an_edited_ledger(folders, tmp_path, capsys) -> None:
     ledger = pd.read_csv(copy / "ledger.csv")
     ledger.loc[3, "x_stress"] += 1.0
     ledger.to_csv(copy / "ledger.csv", index=False, float_format="%.10g")
+    _refused(capsys, [str(copy), "--policy", "random"], "its record")
+    _unrecorded(copy)  # without the record, the rebuilt worlds still catch the edit
     _refused(capsys, [str(copy), "--policy", "random"], "differ from the world")
 
 

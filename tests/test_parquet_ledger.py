@@ -1,5 +1,5 @@
-"""The Parquet ledger (``output.format: parquet``): the same frame as the CSV ledger,
-checked like it, resumed like it.
+"""The Parquet ledger (``output.format: parquet``): a dataset folder of one file per run,
+the same frame as the CSV ledger, checked like it, resumed like it.
 
 The CSV holds each float as ten significant digits (``%.10g``) and the Parquet file the
 full double, so the two frames agree to a relative 5e-10 (half a unit in the tenth
@@ -12,6 +12,7 @@ import hashlib
 import importlib.util
 import json
 import re
+import shutil
 
 import numpy as np
 import pandas as pd
@@ -21,8 +22,10 @@ pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
 
 from analysis.checked import LedgerError, read_checked_chunks  # noqa: E402
-from analysis.contract import LEDGER_FILE_PARQUET, PARTS_DIR, parse_part_name, part_name  # noqa: E402
 from analysis.load import DIGEST_COLUMNS, FIGURE_COLUMNS, frame_from_columns, load  # noqa: E402
+from ledger import parquet as ledger_parquet  # noqa: E402
+from ledger.contract import LEDGER_FILE_PARQUET, PARTS_DIR, parse_part_name, part_name  # noqa: E402
+from ledger.parquet import dataset_files  # noqa: E402
 from mission import ledger  # noqa: E402
 from mission.cli import main  # noqa: E402
 from mission.config import ScenarioError  # noqa: E402
@@ -59,18 +62,22 @@ def test_parquet_ledger_reads_back_equal_to_the_csv_ledger(tmp_path, make):
         assert list(from_parquet[name].cat.categories) == list(from_csv[name].cat.categories)
 
 
-def test_parquet_ledger_is_dictionary_encoded_in_row_groups(tmp_path):
+def test_parquet_ledger_is_a_dataset_folder_of_dictionary_encoded_runs(tmp_path):
     out = tmp_path / "pq"
     run_study(small_scenario(policies=POLICIES, runs=4, output={"format": "parquet"}), out, jobs=1)
-    file = pq.ParquetFile(out / LEDGER_FILE_PARQUET)
-    schema = file.schema_arrow
-    for name in ("policy", "actor", "location", "subtask", "robot", "oracle_actor"):
-        assert pa.types.is_dictionary(schema.field(name).type), name
-    assert schema.field("run").type == pa.int32() and schema.field("seed").type == pa.int64()
-    assert not (out / PARTS_DIR).exists()  # joined, then the parts removed
+    files = dataset_files(out / LEDGER_FILE_PARQUET)
+    assert [parse_part_name(f.name)[0] for f in files] == [0, 1, 2, 3]
+    for path in files:
+        file = pq.ParquetFile(path)
+        schema = file.schema_arrow
+        for name in ("policy", "actor", "location", "subtask", "robot", "oracle_actor"):
+            assert pa.types.is_dictionary(schema.field(name).type), name
+        assert schema.field("run").type == pa.int32() and schema.field("seed").type == pa.int64()
+        assert file.metadata.num_row_groups == 1  # the whole run
+    assert not (out / PARTS_DIR).exists()  # nothing to join: the header went with the study
     record = json.loads((out / "ledger.record.json").read_text())
-    assert record["rows"] == file.metadata.num_rows
-    assert record["bytes"] == (out / LEDGER_FILE_PARQUET).stat().st_size
+    assert record["rows"] == sum(pq.ParquetFile(f).metadata.num_rows for f in files)
+    assert record["bytes"] == sum(f.stat().st_size for f in files)
 
 
 def test_kept_columns_equal_the_parquet_ledger_exactly(tmp_path):
@@ -90,9 +97,10 @@ def test_parquet_parts_follow_the_csv_parts_naming_and_resume(tmp_path):
     scenario = small_scenario(policies=POLICIES, runs=3, output={"format": "parquet"})
     out = tmp_path / "pq"
     run_study(scenario, out, jobs=1)
-    whole = pq.read_table(out / LEDGER_FILE_PARQUET)
-    # a study killed after runs 0 and 1: their parts kept, the ledger not yet joined
-    (out / LEDGER_FILE_PARQUET).unlink()
+    whole = ledger_parquet.read_table(out / LEDGER_FILE_PARQUET)
+    # a study killed after runs 0 and 1: their files in the dataset folder, no record
+    dataset = out / LEDGER_FILE_PARQUET
+    shutil.rmtree(dataset)
     (out / "ledger.record.json").unlink()
     parts = out / PARTS_DIR
     parts.mkdir()
@@ -100,19 +108,20 @@ def test_parquet_parts_follow_the_csv_parts_naming_and_resume(tmp_path):
     (parts / "header.csv").write_bytes(header)
     from mission.study.folder import part_digest
 
+    dataset.mkdir()
     for run in (0, 1):
         data = _part(scenario, run)
         digest = part_digest(scenario.fingerprint(), "", run, header, data)
         name = part_name(run, len(pq.read_table(pa.BufferReader(data))), digest, "parquet")
         assert name.endswith(".parquet") and parse_part_name(name)[0] == run
-        (parts / name).write_bytes(data)
-    # a damaged part is rejected and rerun, not joined
-    victim = sorted(parts.glob("run-000001-*.parquet"))[0]
+        (dataset / name).write_bytes(data)
+    # a damaged part is rejected and rerun, not kept
+    victim = sorted(dataset.glob("run-000001-*.parquet"))[0]
     victim.write_bytes(victim.read_bytes()[:-10] + b"0123456789")
     report = run_study(scenario, out, jobs=1, resume=True)
     assert report.runs_resumed == 1
     assert [run for _, run, _ in report.rejected] == [1]
-    assert pq.read_table(out / LEDGER_FILE_PARQUET).equals(whole)
+    assert ledger_parquet.read_table(dataset).equals(whole)
 
 
 def _columns(scenario, run):
@@ -122,7 +131,7 @@ def _columns(scenario, run):
 
 
 def _part(scenario, run) -> bytes:
-    from mission import ledger_parquet
+    from ledger import parquet as ledger_parquet
 
     return ledger_parquet.part_bytes(_columns(scenario, run))
 
@@ -134,8 +143,17 @@ def _parquet_study(tmp_path, runs: int = 3):
 
 
 def _rewrite(out, change) -> None:
-    table = pq.read_table(out / LEDGER_FILE_PARQUET)
+    """The ledger rewritten by another tool, as one file: no record vouches for it (and
+    no manifest: the folder is not a mission-sim study's), so the rules see it."""
+    table = ledger_parquet.read_table(out / LEDGER_FILE_PARQUET)
+    _unrecorded(out)
     pq.write_table(change(table), out / LEDGER_FILE_PARQUET)
+
+
+def _unrecorded(out) -> None:
+    shutil.rmtree(out / LEDGER_FILE_PARQUET)
+    (out / "ledger.record.json").unlink()
+    (out / "study.json").unlink()
 
 
 def _set(table, name: str, values) -> object:
@@ -146,7 +164,7 @@ def _set(table, name: str, values) -> object:
 def test_a_good_parquet_ledger_passes_the_checks(tmp_path):
     out = _parquet_study(tmp_path)
     rows = sum(len(c) for c in read_checked_chunks(out, DIGEST_COLUMNS, rows=100))
-    assert rows == pq.ParquetFile(out / LEDGER_FILE_PARQUET).metadata.num_rows
+    assert rows == ledger_parquet.read_table(out / LEDGER_FILE_PARQUET).num_rows
 
 
 @pytest.mark.parametrize(
@@ -190,6 +208,7 @@ def test_analyze_refuses_a_damaged_parquet_ledger_with_exit_2(tmp_path, capsys):
 
 def test_a_file_that_is_not_parquet_is_refused(tmp_path):
     out = _parquet_study(tmp_path, runs=1)
+    _unrecorded(out)
     (out / LEDGER_FILE_PARQUET).write_bytes(b"run,seed\n0,1\n")
     with pytest.raises(LedgerError, match="not a readable Parquet ledger"):
         list(read_checked_chunks(out))
@@ -266,7 +285,7 @@ def test_the_csv_default_of_output_format_leaves_the_fingerprint_as_before(tmp_p
 
 def _parts(tmp_path, runs: int, write=None):
     """Parts of ``runs`` runs as files, written by ``part_bytes`` or by ``write``."""
-    from mission import ledger_parquet
+    from ledger import parquet as ledger_parquet
     from mission.engine.runner import run_runs
 
     scenario = small_scenario(policies=POLICIES, runs=runs)
@@ -281,118 +300,9 @@ def _parts(tmp_path, runs: int, write=None):
     return paths
 
 
-def test_the_join_copies_the_parts_pages_into_row_groups(tmp_path, monkeypatch):
-    from mission import ledger_parquet
-
-    paths = _parts(tmp_path, 5)
-    rows = pq.ParquetFile(paths[0]).metadata.num_rows
-    monkeypatch.setattr(ledger_parquet, "GROUP_ROWS", 2 * rows)  # two runs a row group
-
-    def refuse(*_):
-        raise AssertionError("re-encoded")
-
-    monkeypatch.setattr(ledger_parquet, "_encode_joined", refuse)
-    target = tmp_path / LEDGER_FILE_PARQUET
-    ledger.concatenate_parquet(target, paths)
-    joined = pq.read_table(target)
-    assert joined.equals(pa.concat_tables([pq.read_table(p) for p in paths]))
-    file = pq.ParquetFile(target)
-    assert [file.metadata.row_group(g).num_rows for g in range(3)] == [2 * rows, 2 * rows, rows]
-    run = file.schema_arrow.get_field_index("run")
-    stats = [file.metadata.row_group(g).column(run).statistics for g in range(3)]
-    assert [(s.min, s.max, s.null_count) for s in stats] == [(0, 1, 0), (2, 3, 0), (4, 4, 0)]
-    frame = pd.read_parquet(target, filters=[("run", "=", 3)])  # row groups skipped by stats
-    assert set(frame["run"]) == {3} and len(frame) == rows
-    assert list(frame["policy"].cat.categories) == [p["name"] for p in POLICIES]
-
-
-def test_parts_the_join_cannot_copy_are_read_and_written_again(tmp_path):
-    # parquet-cpp's defaults: every column dictionary-encoded, each run its own floats'
-    # dictionary, so their pages cannot share a column chunk
-    paths = _parts(tmp_path, 3, write=lambda table, path: pq.write_table(table, path))
-    from mission import parquet_footer
-
-    with pytest.raises(parquet_footer.Unjoinable, match="dictionary page differs"):
-        parquet_footer.plan(paths)
-    target = tmp_path / LEDGER_FILE_PARQUET
-    ledger.concatenate_parquet(target, paths)
-    assert pq.read_table(target).equals(pa.concat_tables([pq.read_table(p) for p in paths]))
-
-
-def test_a_footer_is_read_and_written_back_byte_for_byte(tmp_path):
-    from mission import parquet_footer
-
-    data = _parts(tmp_path, 1)[0].read_bytes()
-    length = int.from_bytes(data[-8:-4], "little")
-    footer = data[-8 - length : -8]
-    again = bytearray()
-    parquet_footer.write_struct(parquet_footer.read_struct(footer)[0], again)
-    assert bytes(again) == footer
-
-
-def test_a_footer_cut_short_cannot_be_joined_and_says_so(tmp_path):
-    from mission import parquet_footer
-
-    data = _parts(tmp_path, 1)[0].read_bytes()
-    length = int.from_bytes(data[-8:-4], "little")
-    footer = data[-8 - length : -8]
-    with pytest.raises(parquet_footer.Unjoinable, match="cut short"):
-        parquet_footer.read_struct(footer[: length // 2])
-
-
-def test_footers_are_read_once_and_hold_what_parts_share_once(tmp_path):
-    from mission import parquet_footer
-
-    first, second = _parts(tmp_path, 2)
-    footers = parquet_footer.Footers()
-    a, b = footers.read(first), footers.read(second)
-    assert footers.read(first) is a
-    assert (a.rows, b.rows) == (pq.ParquetFile(first).metadata.num_rows,) * 2
-    schema = [next(f for f in part.footer if f[0] == 2) for part in (a, b)]
-    assert schema[0] is schema[1]
-    # a column's path and codec are the same in every part; its statistics are its own
-    assert a.chunks[0].meta[3] is b.chunks[0].meta[3]
-    assert a.chunks[0].meta[12] != b.chunks[0].meta[12]  # the run column: 0 and 1
-
-
-def test_a_parquet_study_reads_each_footer_once_before_the_join(tmp_path, monkeypatch):
-    from mission import parquet_footer
-
-    reads, read_part = [], parquet_footer._read_part
-    monkeypatch.setattr(
-        parquet_footer,
-        "_read_part",
-        lambda path, *a: reads.append(path.name) or read_part(path, *a),
-    )
-    planned, plan = [], parquet_footer.plan
-    monkeypatch.setattr(
-        parquet_footer,
-        "plan",
-        lambda paths, footers: planned.append(len(reads)) or plan(paths, footers),
-    )
-    scenario = small_scenario(policies=POLICIES, runs=3, output={"format": "parquet"})
-    run_study(scenario, tmp_path / "pq", jobs=1)
-    assert planned == [3] and len(set(reads)) == len(reads) == 3
-    assert sorted(load(tmp_path / "pq")["run"].unique()) == [0, 1, 2]
-
-
 def test_a_part_has_required_fields_and_statistics_by_run_and_seed_only(tmp_path):
     file = pq.ParquetFile(_parts(tmp_path, 1)[0])
     assert not any(field.nullable for field in file.schema_arrow)
     group = file.metadata.row_group(0)
     with_stats = {n for j, n in enumerate(file.schema_arrow.names) if group.column(j).is_stats_set}
     assert with_stats == {"run", "seed"}
-
-
-def test_parts_of_an_earlier_version_beside_ours_are_joined_by_re_encoding(tmp_path):
-    paths = _parts(tmp_path, 2)
-    # run 0's part as an earlier version wrote it: nullable fields, every statistic
-    table = pq.read_table(paths[0])
-    labels = [f.name for f in table.schema if pa.types.is_dictionary(f.type)]
-    pq.write_table(
-        pa.table(table.columns, names=table.column_names), paths[0], use_dictionary=labels
-    )
-    target = tmp_path / LEDGER_FILE_PARQUET
-    ledger.concatenate_parquet(target, paths)
-    joined = pq.read_table(target)
-    assert joined.equals(pa.concat_tables([pq.read_table(p).cast(joined.schema) for p in paths]))

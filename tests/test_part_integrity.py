@@ -12,6 +12,8 @@ from __future__ import annotations
 import concurrent.futures as cf
 import errno
 import filecmp
+import os
+import re
 import tracemalloc
 from pathlib import Path
 
@@ -20,12 +22,13 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from analysis.contract import LEDGER_RECORD_FILE, parse_part_name
-from analysis.contract import PARTS_DIR as PARTS
+from ledger.contract import LEDGER_RECORD_FILE, parse_part_name
+from ledger.contract import PARTS_DIR as PARTS
 from mission import ledger, study
 from mission.cli import main
 from mission.config import Cell
 from mission.study import (
+    StudyError,
     StudyIncomplete,
     blocks,
     commit_part,
@@ -129,13 +132,13 @@ def test_a_runs_part_is_left_to_writeback_and_the_ledger_is_fsynced(tmp_path, mo
     # a power loss emptied or cut short is rerun, as above); what is trusted without a
     # check (the joined ledger, its record, the header of the parts) is fsynced
     synced: list[str] = []
-    real = ledger.os.fsync
+    real = os.fsync
 
     def fsync(fd: int) -> None:
-        synced.append(Path(ledger.os.readlink(f"/proc/self/fd/{fd}")).name)
+        synced.append(Path(os.readlink(f"/proc/self/fd/{fd}")).name)
         real(fd)
 
-    monkeypatch.setattr(ledger.os, "fsync", fsync)
+    monkeypatch.setattr(os, "fsync", fsync)
     out = tmp_path / "out"
     assert run_study(small_scenario(runs=3), out, jobs=1).ok
     assert not [name for name in synced if name.startswith(".run-")], synced
@@ -242,12 +245,18 @@ def test_a_ledger_is_complete_only_when_it_matches_its_record(reference, tmp_pat
         match=rf"ledger.csv is {len(data) - 100} bytes, its record says {len(data)}",
     ):
         report.check()
-    # resume finds the ledger does not match, says so, and writes it again
+    # resume finds the ledger does not match and says which runs that touches (a single
+    # CSV: all), changing nothing; with force it runs them again
+    changed = f"{out / 'ledger.csv'}: is {len(data) - 100} bytes, its record says {len(data)}"
+    with pytest.raises(StudyError, match=re.escape(f"{changed}: the finished ledger")) as caught:
+        run_study(small_scenario(runs=RUNS), out, jobs=1, resume=True)
+    assert f"all {RUNS} run(s) would have to be run again" in str(caught.value)
+    assert (out / "ledger.csv").stat().st_size == len(data) - 100
     notices: list[str] = []
-    again = run_study(small_scenario(runs=RUNS), out, jobs=1, resume=True, on_notice=notices.append)
-    assert notices == [
-        f"ledger.csv is {len(data) - 100} bytes, its record says {len(data)}; writing it again"
-    ]
+    again = run_study(
+        small_scenario(runs=RUNS), out, jobs=1, resume=True, force=True, on_notice=notices.append
+    )
+    assert notices == [f"{changed}; rerunning all {RUNS} run(s) (--force)"]
     again.check()
     assert again.runs_resumed == 0 and filecmp.cmp(out / "ledger.csv", reference, shallow=False)
     (out / LEDGER_RECORD_FILE).unlink()

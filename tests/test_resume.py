@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from analysis.contract import PARTS_DIR as PARTS
+from ledger.contract import PARTS_DIR as PARTS
 from mission import ledger
 from mission.cli import main
 from mission.config import load_scenario
@@ -242,12 +242,12 @@ def test_concatenate_joins_header_and_parts_in_order(tmp_path, monkeypatch, kern
     # including parts that are empty and a part larger than one copy buffer.
     calls = []
     if kernel_copy:
-        real = ledger.os.copy_file_range
+        real = os.copy_file_range
         monkeypatch.setattr(
-            ledger.os, "copy_file_range", lambda *a: calls.append(a) or real(*a), raising=True
+            os, "copy_file_range", lambda *a: calls.append(a) or real(*a), raising=True
         )
     else:
-        monkeypatch.delattr(ledger.os, "copy_file_range", raising=False)
+        monkeypatch.delattr(os, "copy_file_range", raising=False)
     texts = ["0,a\n", "", "2,c\n" * 300_000, "3,d\n"]
     parts = []
     for i, text in enumerate(texts):

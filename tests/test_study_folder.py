@@ -18,8 +18,8 @@ import pandas as pd
 import pytest
 import yaml
 
-from analysis.contract import LOCK_FILE as LOCK
-from analysis.contract import PARTS_DIR as PARTS
+from ledger.contract import LOCK_FILE as LOCK
+from ledger.contract import PARTS_DIR as PARTS
 from mission.cli import main
 from mission.config import load_scenario
 from mission.study import StudyError, finished_runs, lock_folder, run_study

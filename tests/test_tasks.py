@@ -2,19 +2,19 @@
 
 from __future__ import annotations
 
-import hashlib
+import io
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import pytest
 from conftest import small_scenario
-from golden import BASELINE_POLICY_SHA256, BASELINE_SHA256
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from analysis.contract import TASK_COLUMNS
+from ledger.contract import TASK_COLUMNS
 from mission import ledger
 from mission.config import Scenario, ScenarioError
 from mission.engine.kernel import OnlineDecisions
@@ -24,6 +24,8 @@ from mission.engine.tasks import help_minutes, run_tasks, simulate_policy
 from mission.lighttime import one_way_minutes
 from mission.study import run_study
 from mission.world import run_seed
+
+GOLDEN = Path(__file__).parent / "data" / "golden_ledgers"
 
 SUBTASKS = [
     {"name": "navigate", "duration_minutes": 10.0, "failure_probability": 1.0},
@@ -295,7 +297,10 @@ def _mixed(**over: Any) -> Scenario:
 
 
 @pytest.mark.parametrize("explicit", [False, True])
-def test_baseline_ledger_is_byte_identical_with_the_features_absent(explicit):
+def test_baseline_ledger_is_unchanged_with_the_features_absent(explicit):
+    # the ledgers of these three cases as 74641ee wrote them (tests/make_ledger_values.py;
+    # until then held as SHA-256 hashes of that text, which matched it): read back,
+    # today's equal them to 10 significant digits, whatever bytes the CSV writer chooses
     absent = (
         {"tasks": None, "assistance": None, "light_time": None, "drift": None, "schedule": None}
         if explicit
@@ -304,15 +309,17 @@ def test_baseline_ledger_is_byte_identical_with_the_features_absent(explicit):
     cases = {("small", 0): small_scenario(**absent), ("small", 1): small_scenario(**absent)}
     cases[("mixed", 0)] = _mixed(**absent)
     for (name, run), scenario in cases.items():
-        text = ledger.LedgerFormatter().rows(run_engine(scenario, run).columns)
-        assert hashlib.sha256(text.encode()).hexdigest() == BASELINE_SHA256[(name, run)], name
-        rows: dict[str, str] = {}
-        for line in text.splitlines(keepends=True):
-            label = line.split(",")[2]  # the policy column (plain names here)
-            rows[label] = rows.get(label, "") + line
-        for (case, case_run, label), digest in BASELINE_POLICY_SHA256.items():
-            if (case, case_run) == (name, run):
-                assert hashlib.sha256(rows[label].encode()).hexdigest() == digest, label
+        columns = run_engine(scenario, run).columns
+        text = ledger.header_line(columns) + ledger.LedgerFormatter().rows(columns)
+        now = pd.read_csv(io.StringIO(text), keep_default_na=False)
+        stored = pd.read_csv(GOLDEN / f"{name}-{run}.csv.gz", keep_default_na=False)
+        assert list(now.columns) == list(stored.columns), name
+        assert now.dtypes.equals(stored.dtypes), name
+        for column in now.columns:
+            if now[column].dtype.kind == "f":
+                assert np.allclose(now[column], stored[column], rtol=1e-9, atol=1e-300), column
+            else:
+                assert now[column].tolist() == stored[column].tolist(), (name, column)
 
 
 def test_resolved_task_scenario_round_trips(tmp_path: Path):

@@ -22,7 +22,7 @@ import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from analysis.contract import BASE_COLUMNS
+from ledger.contract import BASE_COLUMNS
 from mission.config import (
     NAME_MAX,
     NAME_PATTERN,

@@ -15,7 +15,6 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from analysis.contract import CELL, POLICY, RUN
 from analysis.digest import StudyDigest, cell_digests, digest_frame, read_digest
 from analysis.figure_files import Drawer, save
 from analysis.figures.inputs import (
@@ -45,6 +44,7 @@ from analysis.stats import (
     summary_table,
     varying_factors,
 )
+from ledger.contract import CELL, POLICY, RUN
 
 if TYPE_CHECKING:
     from analysis.report import Report

@@ -17,7 +17,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.contract import (
+from analysis.labels import label_styles
+from analysis.runs import t_quantile
+from ledger.contract import (
     ACTOR,
     DELAY_HOURS,
     GOALS_DONE,
@@ -29,8 +31,6 @@ from analysis.contract import (
     TASKS_DONE,
     WAIT_HOURS,
 )
-from analysis.labels import label_styles
-from analysis.runs import t_quantile
 
 #: the confidence level of every band and error bar but the crossover figure's
 LEVEL = 0.95

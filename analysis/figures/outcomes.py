@@ -14,20 +14,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.contract import (
-    ACTOR,
-    ASLEEP,
-    COST,
-    DELAY_HOURS,
-    GOALS_DONE,
-    HELP_HOURS,
-    POLICY,
-    REGRET,
-    REWARD,
-    RUN,
-    TASKS_DONE,
-    WAIT_HOURS,
-)
 from analysis.figures.common import (
     LEVEL,
     PALETTE_ACTORS,
@@ -48,6 +34,20 @@ from analysis.figures.inputs import (
     earth_actors,
     task_table,
     with_completions,
+)
+from ledger.contract import (
+    ACTOR,
+    ASLEEP,
+    COST,
+    DELAY_HOURS,
+    GOALS_DONE,
+    HELP_HOURS,
+    POLICY,
+    REGRET,
+    REWARD,
+    RUN,
+    TASKS_DONE,
+    WAIT_HOURS,
 )
 
 _PANELS = (

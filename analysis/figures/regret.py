@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.contract import ASLEEP, CUM_REGRET, EVENT, HOURS, POLICY, RUN
 from analysis.figures.common import (
     LEVEL,
     MAX_MARKERS,
@@ -34,6 +33,7 @@ from analysis.stats import (
     run_mean_ci,
     tukey,
 )
+from ledger.contract import ASLEEP, CUM_REGRET, EVENT, HOURS, POLICY, RUN
 
 
 def _frame(fig: plt.Figure, ax: plt.Axes, xlabel: str, ylabel: str, title: str) -> None:

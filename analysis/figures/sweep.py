@@ -11,7 +11,6 @@ import numpy as np
 import pandas as pd
 from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullFormatter
 
-from analysis.contract import CELL, EVENT, N_ACTORS, N_SUBTASKS, POLICY
 from analysis.figures.common import LEVEL, Styles, legend_outside, plt, save, thin
 from analysis.labels import (
     LINE_STYLES,
@@ -30,6 +29,7 @@ from analysis.stats import (
     scaling_fit,
     varying_factors,
 )
+from ledger.contract import CELL, EVENT, N_ACTORS, N_SUBTASKS, POLICY
 
 _FACTOR_LABELS = {N_ACTORS: "number of actors", N_SUBTASKS: "number of subtask types"}
 

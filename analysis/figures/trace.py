@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 from matplotlib.collections import PolyCollection
 
-from analysis.contract import ACTOR, HOURS, LOCATION, RUN
 from analysis.figures.common import LOCATION_COLOURS, plt, save
 from analysis.load import load_trace
+from ledger.contract import ACTOR, HOURS, LOCATION, RUN
 
 _TRACE_PANELS = (
     ("time_awake", "time awake (h)"),

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from analysis.contract import (
+from ledger.contract import (
     ACTOR,
     EVENT,
     POLICY,

@@ -106,8 +106,8 @@ def _analyze_and_draw(
 def _report(folder: Path, out: Console, digest, own: bool, settings: dict):
     """The analysis printed, and summary.csv, paired.csv and anova.csv written."""
     import analysis
-    from analysis.contract import SUMMARY_BESIDE_FILE, SUMMARY_FILE
     from analysis.report import render, summary_matches
+    from ledger.contract import SUMMARY_BESIDE_FILE, SUMMARY_FILE
     from mission.ledger import atomic_write
 
     report = analysis.analyze(folder, digest=digest, **settings)
@@ -143,7 +143,7 @@ def analysis_settings(folder: Path) -> dict:
     """
     import yaml
 
-    from analysis.contract import RESOLVED_SCENARIO_FILE
+    from ledger.contract import RESOLVED_SCENARIO_FILE
 
     resolved = folder / RESOLVED_SCENARIO_FILE
     try:
@@ -155,7 +155,7 @@ def analysis_settings(folder: Path) -> dict:
 
 
 def analyze_command(args: argparse.Namespace, out: Console, err: Console) -> int:
-    from analysis.contract import LEDGER_FILE
+    from ledger.contract import LEDGER_FILE
     from mission.study import StudyError, lock_folder
 
     result = args.result
@@ -182,10 +182,10 @@ def analyze_command(args: argparse.Namespace, out: Console, err: Console) -> int
 
 def _analyze_locked(args: argparse.Namespace, result: Path, out: Console) -> int:
     from analysis.checked import LedgerError
-    from analysis.contract import LEDGER_NAMES, PARTS_DIR, SWEEP_FILE
     from analysis.load import is_sweep
+    from ledger.contract import LEDGER_NAMES, PARTS_DIR, SWEEP_FILE, ledger_in
 
-    if not is_sweep(result) and not any((result / name).is_file() for name in LEDGER_NAMES):
+    if not is_sweep(result) and ledger_in(result) is None:
         hint = (
             f"; its finished runs are under {PARTS_DIR}/ (the study did not finish: continue "
             f"it with --resume: mission-sim resume {shlex.quote(str(result))})"

@@ -97,7 +97,7 @@ def _render(result, out: Console) -> None:
 
 def _write(result, folder: Path, out: Console) -> int:
     from analysis.compare import write_compare_figure
-    from analysis.contract import COMPARE_FILE
+    from ledger.contract import COMPARE_FILE
     from mission.ledger import atomic_write
 
     try:

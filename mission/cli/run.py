@@ -14,8 +14,8 @@ from pathlib import Path
 
 from rich.console import Console
 
-from analysis.contract import LEDGER_FORMATS
 from analysis.figure_files import Drawer, parallel_drawer
+from ledger.contract import LEDGER_FORMATS
 from mission.cli import analyze as analyze_command
 from mission.cli.common import (
     EXIT_BAD_INPUT,
@@ -58,14 +58,17 @@ def add_commands(sub) -> dict[str, Callable]:
     res.add_argument("--jobs", type=int, help="worker processes (default: all cores)")
     res.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786")
     res.add_argument("--no-figures", action="store_true", help="skip writing figures")
+    res.add_argument(
+        "--force",
+        action="store_true",
+        help="rerun the runs of a finished ledger whose files no longer match its record",
+    )
     return {"run": run_command, "resume": resume_command}
 
 
 def resume_command(args: argparse.Namespace, out: Console, err: Console) -> int:
     """``resume DIR`` is ``run --resume --out DIR`` with the folder's own scenario."""
-    args = argparse.Namespace(
-        **vars(args), scenario=None, out=args.folder, resume=True, force=False
-    )
+    args = argparse.Namespace(**vars(args), scenario=None, out=args.folder, resume=True)
     args.runs = args.seed = args.format = None
     return run_command(args, out, err)
 
@@ -251,7 +254,7 @@ def _say_failures(report, folder: Path, hint: str) -> int | None:
             )
         return EXIT_FAILED_RUNS
     if report.failures:
-        from analysis.contract import FAILED_RUNS_FILE
+        from ledger.contract import FAILED_RUNS_FILE
 
         say(
             f"{len(report.failures)} run(s) failed (listed in {FAILED_RUNS_FILE}); the other runs' "

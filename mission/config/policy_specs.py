@@ -110,10 +110,21 @@ _PRIOR_CACHE: dict[tuple, tuple[tuple[str, ...], frozenset, frozenset]] = {}
 def _prior_contents(path: Path) -> tuple[tuple[str, ...], frozenset, frozenset]:
     import pandas as pd
 
-    from analysis.contract import ACTOR, SUBTASK
+    from ledger.contract import ACTOR, SUBTASK, is_parquet
 
     stat = path.stat()
     key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    if key not in _PRIOR_CACHE and is_parquet(path):
+        from ledger import parquet
+
+        columns = tuple(parquet.read_schema(path).names)
+        names = [c for c in (ACTOR, SUBTASK) if c in columns]
+        table = parquet.read_table(path, columns=names).to_pandas() if names else {}
+        _PRIOR_CACHE[key] = (
+            columns,
+            frozenset(table[ACTOR].astype(str).unique()) if ACTOR in names else frozenset(),
+            frozenset(table[SUBTASK].astype(str).unique()) if SUBTASK in names else frozenset(),
+        )
     if key not in _PRIOR_CACHE:
         header = pd.read_csv(path, nrows=0)
         columns = tuple(header.columns)
@@ -143,18 +154,22 @@ def prior_problem(prior: str, s: Scenario) -> str | None:
     """
     # here, not at the top: the contract's package brings in pandas, which validating
     # a scenario without a prior does not need
-    from analysis.contract import PRIOR_COLUMNS, actor_column, shared_column
+    from ledger.contract import PRIOR_COLUMNS, actor_column, is_parquet, shared_column
 
     path = Path(prior)
-    expected = "expected a mission-sim ledger such as results/NAME/ledger.csv or ledger.csv.gz"
-    if not path.is_file():
+    expected = (
+        "expected a mission-sim ledger such as results/NAME/ledger.csv, ledger.csv.gz "
+        "or ledger.parquet"
+    )
+    if not path.is_file() and not (is_parquet(path) and path.is_dir()):
         what = "is a folder" if path.is_dir() else "no such file"
         return f"{what} ({expected}; a relative path is read from the current folder)"
     try:
         columns, actors, subtasks = _prior_contents(path)
     except (OSError, ValueError, UnicodeDecodeError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        return f"cannot be read as CSV: {reason} ({expected})"
+        kind = "Parquet" if is_parquet(path) else "CSV"
+        return f"cannot be read as {kind}: {reason} ({expected})"
     needed = [
         *PRIOR_COLUMNS,
         *(shared_column(f) for f in s.context.shared),

@@ -10,7 +10,7 @@ from typing import Any, Literal
 
 from pydantic import field_validator
 
-from analysis.contract import PARQUET_EXTRA_HINT
+from ledger.contract import PARQUET_EXTRA_HINT
 from mission.config.base import (
     CELL_NAME,
     MAX_CELLS,

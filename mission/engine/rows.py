@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from analysis.contract import (
+from ledger.contract import (
     ACTOR,
     ASLEEP,
     BENEFIT,

@@ -38,7 +38,7 @@ import numpy as np
 import simpy
 from scipy.special import ndtri
 
-from analysis.contract import (
+from ledger.contract import (
     DELAY_HOURS,
     END_HOURS,
     HELP_HOURS,

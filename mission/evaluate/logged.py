@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.contract import (
+from ledger.contract import (
     ACTOR,
     EVENT,
     LEDGER_NAMES,
@@ -30,6 +30,7 @@ from analysis.contract import (
     RUN,
     SUBTASK,
     actor_column,
+    ledger_in,
     shared_column,
 )
 from mission.config import Scenario, ScenarioError, load_scenario
@@ -89,9 +90,9 @@ class LoggedStudy:
 
 
 def _ledger_path(folder: Path) -> Path:
-    for name in LEDGER_NAMES:
-        if (folder / name).is_file():
-            return folder / name
+    found = ledger_in(folder)
+    if found is not None:
+        return found
     raise EvaluationError(
         f"{folder}: no {' or '.join(LEDGER_NAMES)}: not a finished result folder "
         f"(evaluate reads the ledger of a study: mission-sim SCENARIO --out {folder})"
@@ -126,6 +127,12 @@ def load_logged(folder: Path, logging: str | None = None) -> LoggedStudy:
         raise EvaluationError(f"{folder}: no such result folder")
     scenario = read_scenario(folder)
     path = _ledger_path(folder)
+    from ledger.record import RecordError, verify_once
+
+    try:
+        verify_once(path)  # a ledger edited since its study wrote it is not evaluated
+    except RecordError as exc:
+        raise EvaluationError(str(exc)) from None
     header = pd.read_csv(path, nrows=0).columns.tolist()
     needed = [RUN, POLICY, EVENT, SUBTASK, ACTOR, PROBABILITY, REWARD, REGRET, ORACLE_REWARD]
     missing = [c for c in needed if c not in header]

@@ -25,7 +25,7 @@ FIXED, LEARNING = "fixed", "learning"
 
 def target_scenario(study: LoggedStudy, name: str, params: dict[str, Any]) -> Scenario:
     """The folder's scenario with ``name(**params)`` as its only policy; or EvaluationError."""
-    from analysis.contract import RESOLVED_SCENARIO_FILE
+    from ledger.contract import RESOLVED_SCENARIO_FILE
 
     known = registry.names()
     if name not in known:
@@ -127,7 +127,7 @@ def truth(study: LoggedStudy, scenario: Scenario) -> dict[str, np.ndarray]:
     The same seeds give the same humans, failures and noise (common random numbers);
     only the target's choices, and the proficiencies they raise, differ.
     """
-    from analysis.contract import REGRET, REWARD
+    from ledger.contract import REGRET, REWARD
 
     results = run_runs(scenario, study.runs)
     reward = np.array([r.columns[REWARD].mean() for r in results])

@@ -1,7 +1,7 @@
 """The results folder: manifest, parts and their checksums, verification, study files.
 
 Each finished run is committed as one part, ``<out>/<cell>/.parts/run-NNNNNN-ROWS-
-CHECKSUM.csv`` (``.parquet`` for a Parquet ledger; ``analysis.contract.part_name``):
+CHECKSUM.csv`` (``.parquet`` for a Parquet ledger; ``ledger.contract.part_name``):
 its name is its record. On resume
 every kept part is checked against its record before it counts; a cell's ledger
 counts as complete only when it matches its own record (``LEDGER_RECORD_FILE``).
@@ -18,7 +18,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from analysis.contract import (
+from ledger import parquet as ledger_parquet
+from ledger import record as ledger_record
+from ledger.contract import (
     CELL,
     COMPLETION_COLUMNS,
     COMPLETION_PART_GLOB,
@@ -43,7 +45,7 @@ from analysis.contract import (
     parse_part_name,
     part_glob,
 )
-from mission import ledger, ledger_parquet, parquet_footer
+from mission import ledger
 from mission.config import Cell, Scenario, expand_sweep
 from mission.study.errors import StudyError
 from mission.study.lock import NOT_A_STUDY, check_output_folder, held_elsewhere
@@ -85,23 +87,21 @@ class CellOutput:
     verified: dict[int, str] = field(default_factory=dict, repr=False)
     #: task mode: run -> file name of its verified completions part (``tasks.csv`` rows)
     completions: dict[int, str] = field(default_factory=dict, repr=False)
-    #: Parquet: the footers of the parts committed so far, read while the other runs
-    #: go on (``note_committed``), so that the join after the last run only copies pages
-    footers: parquet_footer.Footers | None = field(default=None, repr=False)
-
-    def __post_init__(self) -> None:
-        if self.format == "parquet" and self.footers is None:
-            self.footers = parquet_footer.Footers()
 
     def note_committed(self, run: int, part: str) -> None:
-        """Count ``part`` as run ``run``'s verified part (and read its footer, Parquet)."""
+        """Count ``part`` as run ``run``'s verified part."""
         self.verified[run] = part
-        if self.footers is not None:
-            self.footers.note(self.parts / part)
 
     @property
     def parts(self) -> Path:
+        """The folder of the header and, for a CSV ledger, the runs' parts."""
         return self.folder / PARTS_DIR
+
+    @property
+    def run_parts(self) -> Path:
+        """Where the runs' parts are committed: ``parts``, or for a Parquet ledger the
+        dataset folder itself (each part is one of its files: nothing is joined)."""
+        return self.ledger_path if self.format == "parquet" else self.parts
 
     @property
     def ledger_path(self) -> Path:
@@ -123,8 +123,8 @@ class CellOutput:
         return self.cell.scenario.fingerprint()
 
     def _part_files(self) -> Iterator[Path]:
-        if self.parts.exists():
-            yield from self.parts.glob(part_glob(self.format))
+        if self.run_parts.is_dir():
+            yield from self.run_parts.glob(part_glob(self.format))
 
     def done_runs(self) -> set[int]:
         """Runs with a part on disk (not yet verified: see ``verify_kept``)."""
@@ -184,7 +184,7 @@ class CellOutput:
             if why is None:
                 self.completions[run] = paths[0].name
                 continue
-            (self.parts / self.verified.pop(run)).unlink(missing_ok=True)
+            (self.run_parts / self.verified.pop(run)).unlink(missing_ok=True)
             for path in paths:
                 path.unlink(missing_ok=True)
             rejected.append((run, why))
@@ -248,20 +248,27 @@ class CellOutput:
 
     def ledger_problem(self, failed: frozenset[int] = frozenset()) -> str | None:
         """Why this cell's ledger does not match its manifest (every run but ``failed``,
-        joined in run order, as its record says), or None when it does."""
+        joined in run order, as its record says), or None when it does.
+
+        Sizes and names only, no hashing: is the cell finished? ``record_problems``
+        reads every byte (before a finished ledger is used again).
+        """
         name = self.ledger_path.name
         where = f"{self.cell.name}/{name}" if self.cell.name else name
         if not self.ledger_path.exists():
             return f"{where} is missing"
         try:
             record = json.loads(self.record_path.read_text())
-            joined, missing, size = record["joined"], record["missing"], record["bytes"]
+            joined, missing = record["joined"], record["missing"]
         except (OSError, ValueError, KeyError, TypeError):
             return f"{where} has no valid record ({LEDGER_RECORD_FILE}) of the runs it holds"
+        try:
+            found = ledger_record.problems(self.folder, quick=True)
+        except ledger_record.RecordError as exc:
+            found = [exc]
+        if found:
+            return f"{self.cell.name + '/' if self.cell.name else ''}{found[0].path.relative_to(self.folder)} {found[0].why}"
         runs = self.cell.scenario.runs
-        actual = self.ledger_path.stat().st_size
-        if actual != size:
-            return f"{where} is {actual} bytes, its record says {size}"
         if record.get("runs") != runs or joined + len(missing) != runs:
             return f"{where} holds {joined} run(s) of {record.get('runs')}, expected {runs}"
         if set(missing) != set(failed):
@@ -273,20 +280,17 @@ class CellOutput:
             )
         if not missing and (self.folder / FAILED_RUNS_FILE).exists():
             return f"{where} is whole but {FAILED_RUNS_FILE} is still beside it"
-        if self.task_mode and joined:
-            return self._completions_problem(record)
+        if self.task_mode and joined and not (self.folder / COMPLETIONS_FILE).exists():
+            return f"{self.cell.name + '/' if self.cell.name else ''}{COMPLETIONS_FILE} is missing"
         return None
 
-    def _completions_problem(self, record: dict) -> str | None:
-        """Why the cell's ``COMPLETIONS_FILE`` does not match the ledger's record."""
-        path = self.folder / COMPLETIONS_FILE
-        where = f"{self.cell.name}/{COMPLETIONS_FILE}" if self.cell.name else COMPLETIONS_FILE
-        if not path.exists():
-            return f"{where} is missing"
-        actual, size = path.stat().st_size, record.get("completions_bytes")
-        if actual != size:
-            return f"{where} is {actual} bytes, its record says {size}"
-        return None
+    def record_problems(self) -> list[ledger_record.RecordError]:
+        """Every file of the finished ledger (and side table) that differs from its
+        record, each byte read (``ledger.record.problems``)."""
+        try:
+            return ledger_record.problems(self.folder)
+        except ledger_record.RecordError as exc:
+            return [exc]
 
     @property
     def complete(self) -> bool:

@@ -11,7 +11,7 @@ import os
 import threading
 from pathlib import Path
 
-from analysis.contract import LOCK_FILE, MANIFEST_FILE
+from ledger.contract import LOCK_FILE, MANIFEST_FILE
 from mission.study.errors import StudyError
 
 

@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from analysis.contract import COLUMN_TYPES, TASK_COLUMNS
+from ledger.contract import COLUMN_TYPES, TASK_COLUMNS
 from mission.config import Scenario
 from mission.study.folder import CellOutput
 from policies import registry
@@ -35,15 +35,21 @@ class WorkItem:
     runs: tuple[int, ...]
     scenario: dict[str, Any]
     fingerprint: str
-    #: the cell's output folder when the worker shares the study's disk (local
-    #: processes): the worker then commits each run's part itself, so a block's
-    #: text never crosses processes nor sits in memory all at once
+    #: the cell's output folder: a worker that sees it (local processes, or a Dask
+    #: worker on a machine sharing the disk: ``disk_token``) commits each run's part
+    #: itself, so a block's rows never cross processes nor sit in memory all at once
     folder: str | None = None
     #: ledger columns the worker also returns as values (``ledger.read_back``)
     keep: tuple[str, ...] = ()
     #: plugin modules the worker imports before it reads the scenario (their policies
     #: register themselves): ``policies.registry.plugin_modules()`` of the submitter
     plugins: tuple[str, ...] = ()
+    #: a remote executor's items: the text of ``folder``'s ``DISK_TOKEN_FILE``, written
+    #: by the study. A worker that reads the same text there shares the study's disk
+    #: and commits its parts itself; any other (another machine, or one with a folder
+    #: of the same name that is not the study's) sends the part back. None: local
+    #: processes, which always share it.
+    disk_token: str | None = None
 
     @property
     def run(self) -> int:
@@ -140,14 +146,25 @@ class WorkPlan:
         return itertools.chain.from_iterable(make() for make in self._cells)
 
 
-def plan_cell(plan: WorkPlan, c: CellOutput, jobs: int, keep: tuple[str, ...], local: bool) -> None:
-    """Add the items of a cell's runs not yet verified, made lazily as they are asked for."""
+def plan_cell(
+    plan: WorkPlan,
+    c: CellOutput,
+    jobs: int,
+    keep: tuple[str, ...],
+    local: bool,
+    disk_token: str | None = None,
+) -> None:
+    """Add the items of a cell's runs not yet verified, made lazily as they are asked for.
+
+    ``local``: the executor's workers are this machine's processes; otherwise parts are
+    committed by the workers that find ``disk_token`` in the cell's folder."""
     cell = c.cell.scenario
     done = frozenset(c.verified)
     count = cell.runs - len(done)
     lockstep = cell.failures.mode == "periodic"
     per_run = requests_per_run(cell) * len(cell.actors)
-    folder = str(c.folder) if local else None
+    folder = str(c.folder) if local or disk_token is not None else None
+    token = None if local else disk_token
 
     plugins = registry.plugin_modules()
 
@@ -155,7 +172,7 @@ def plan_cell(plan: WorkPlan, c: CellOutput, jobs: int, keep: tuple[str, ...], l
         data = cell.model_dump(mode="json")  # shared by the cell's items, not copied
         todo = (r for r in range(cell.runs) if r not in done)
         for b in blocks(todo, jobs, lockstep, per_run, count=count):
-            yield WorkItem(c.cell.name, b, data, c.fingerprint, folder, keep, plugins)
+            yield WorkItem(c.cell.name, b, data, c.fingerprint, folder, keep, plugins, token)
 
     plan.add(items, count_blocks(count, jobs, lockstep, per_run))
 
@@ -176,7 +193,7 @@ def rows_estimate(scenario: Scenario) -> int:
     return requests_per_run(scenario) * len(scenario.policies) * scenario.runs
 
 
-#: bytes a kept value takes, by its column's type (``analysis.contract.COLUMN_TYPES``)
+#: bytes a kept value takes, by its column's type (``ledger.contract.COLUMN_TYPES``)
 _KEPT_BYTES = {"float": 8, "int": 2, "str": 1, "bool": 1}
 
 

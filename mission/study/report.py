@@ -3,21 +3,22 @@
 from __future__ import annotations
 
 import errno
-import hashlib
 import json
+import os
 import shutil
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from analysis.contract import (
+from ledger.contract import (
     COMPLETIONS_FILE,
     FAILED_RUNS_COLUMNS,
     FAILED_RUNS_FILE,
     PARTS_HEADER_FILE,
     parse_part_name,
 )
+from ledger.record import SIDE_TABLES, file_entry, write_record
 from mission import ledger
 from mission.study.errors import StudyIncomplete, os_error_text
 from mission.study.folder import COMPLETIONS_HEADER, CellOutput
@@ -159,45 +160,58 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
         _write_failures(c, report)
     if not c.verified:
         return  # every run failed: nothing to join
-    if not header_path.exists():
-        raise FileNotFoundError(errno.ENOENT, "the parts' header is missing", str(header_path))
-    header = header_path.read_bytes()
     runs = sorted(c.verified)
-    combined = hashlib.sha256(b"mission-sim ledger\0" + header)
-    rows = 0
-    for run in runs:
-        _, part_rows, digest = parse_part_name(c.verified[run])
-        combined.update(digest.encode())
-        rows += part_rows
+    rows = sum(parse_part_name(c.verified[r])[1] for r in runs)
     c.record_path.unlink(missing_ok=True)  # a ledger being replaced has no record
-    parts = [c.parts / c.verified[r] for r in runs]
     if c.format == "parquet":
-        ledger.concatenate_parquet(c.ledger_path, parts, c.footers)
-        if c.footers is not None:
-            c.footers.clear()
+        files = _dataset_entries(c, runs)
     else:
-        ledger.concatenate(c.ledger_path, header.decode(), parts, c.compress)
-    if not c.ledger_path.exists():
-        return  # no record, parts kept: ``check`` says the ledger is missing
-    record = {
-        "ledger": c.ledger_path.name,
-        "runs": c.cell.scenario.runs,
-        "joined": len(runs),
-        "missing": missing,
-        "rows": rows,
-        "bytes": c.ledger_path.stat().st_size,
-        "digest": combined.hexdigest()[:32],
-    }
+        if not header_path.exists():
+            raise FileNotFoundError(errno.ENOENT, "the parts' header is missing", str(header_path))
+        parts = [c.parts / c.verified[r] for r in runs]
+        digest = ledger.concatenate(c.ledger_path, header_path.read_text(), parts, c.compress)
+        if not c.ledger_path.exists():
+            return  # no record, parts kept: ``check`` says the ledger is missing
+        files = [
+            {
+                "path": c.ledger_path.name,
+                "sha256": digest,
+                "bytes": c.ledger_path.stat().st_size,
+                "rows": rows,
+            }
+        ]
     if c.task_mode:
-        record["completions_bytes"] = _join_completions(c, runs)
-    ledger.atomic_write(c.record_path, json.dumps(record, indent=1) + "\n")
+        _join_completions(c, runs)
+    # the failure list goes once a whole ledger is recorded: it is not one of its files
+    side = SIDE_TABLES if missing else tuple(t for t in SIDE_TABLES if t != FAILED_RUNS_FILE)
+    write_record(
+        c.folder, c.ledger_path, c.cell.scenario.runs, len(runs), missing, rows, files, side
+    )
     if not missing:
         (c.folder / FAILED_RUNS_FILE).unlink(missing_ok=True)
         shutil.rmtree(c.parts, ignore_errors=True)
 
 
+def _dataset_entries(c: CellOutput, runs: list[int]) -> list[dict]:
+    """The record's entries of a Parquet dataset folder's files, the verified runs'
+    parts; any other file in it (vouched for by no record) is removed first, so the
+    folder a reader sees holds exactly the recorded runs."""
+    keep = {c.verified[r] for r in runs}
+    for path in c.ledger_path.iterdir():
+        if path.name not in keep:
+            path.unlink()
+    entries = []
+    for r in runs:
+        path = c.ledger_path / c.verified[r]
+        with open(path, "rb") as fh:
+            os.fsync(fh.fileno())  # parts were written without: the finished ledger is durable
+        entries.append(file_entry(c.folder, path, parse_part_name(path.name)[1]))
+    return entries
+
+
 def _join_completions(c: CellOutput, runs: list[int]) -> int:
-    """Join the runs' completions parts into ``COMPLETIONS_FILE``; its size in bytes."""
+    """Join the runs' completions parts into ``COMPLETIONS_FILE``; its size in bytes
+    (the record lists it with its checksum, as a side table)."""
     lacking = [r for r in runs if r not in c.completions]
     if lacking:
         # commit_part writes both parts of a run and verify_kept keeps none alone

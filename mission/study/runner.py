@@ -11,14 +11,23 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import os
+import secrets
 import shutil
 from collections.abc import Callable
 from pathlib import Path
 
-from analysis.contract import FAILED_RUNS_FILE, MANIFEST_FILE, RESOLVED_SCENARIO_FILE
+from ledger import record as ledger_record
+from ledger.contract import (
+    DISK_TOKEN_FILE,
+    FAILED_RUNS_FILE,
+    MANIFEST_FILE,
+    RESOLVED_SCENARIO_FILE,
+    parse_part_name,
+    part_glob,
+)
 from mission import ledger, provenance
 from mission.config import Scenario, expand_sweep
-from mission.study.errors import StudyIncomplete, os_error_text
+from mission.study.errors import StudyError, StudyIncomplete, os_error_text
 from mission.study.folder import (
     CellOutput,
     prepare_output,
@@ -134,16 +143,22 @@ def _run_study(
             for c in outputs
         }
     for c in outputs:
-        if resume and c.complete:
+        trusted = False
+        bad = _finished_problems(c) if resume else None
+        if bad is not None and not bad and c.complete:
             report.runs_resumed += c.cell.scenario.runs
             shutil.rmtree(c.parts, ignore_errors=True)  # left if killed just after the join
             continue
+        if bad:
+            trusted = _rerun_changed(c, bad, force, on_notice)
         if not resume and c.parts.exists():
             shutil.rmtree(c.parts)
-        if resume:
+        if not resume and c.format == "parquet" and c.ledger_path.is_dir():
+            shutil.rmtree(c.ledger_path)  # the dataset folder holds the parts: start afresh
+        if resume and not trusted:
             _verify_cell(c, report, on_notice)
         report.runs_resumed += len(c.verified)
-        plan_cell(pending, c, jobs, keep, local=executor is None)
+        plan_cell(pending, c, jobs, keep, executor is None, _disk_token(c, executor))
     report.runs_done = report.runs_resumed
     if on_progress:
         on_progress(report.runs_done, report.runs_total)
@@ -194,6 +209,78 @@ def _run_study(
     else:
         lock.release()
     return report
+
+
+def _disk_token(c: CellOutput, executor: cf.Executor | None) -> str | None:
+    """For a remote executor, a fresh token in the cell's parts folder: workers that read
+    it there write their parts themselves (``worker.shares_disk``); None for local ones."""
+    if executor is None:
+        return None
+    token = secrets.token_hex(16)
+    try:
+        ledger.atomic_write(c.parts / DISK_TOKEN_FILE, token, durable=False)
+    except OSError:
+        return None  # every part then comes back to this process, as before
+    return token
+
+
+def _finished_problems(c: CellOutput) -> list[ledger_record.RecordError] | None:
+    """Resume: how a finished cell's files differ from its record (empty: they match),
+    or None when the cell did not finish (it resumes from its parts as usual).
+
+    Finished: a record, or a ledger whose parts are gone (joined, then its record
+    removed), and no failure list (a partial ledger, whose failed runs resume reruns).
+    """
+    finished = c.record_path.exists() or (c.ledger_path.exists() and not c.parts.exists())
+    if not finished or (c.folder / FAILED_RUNS_FILE).exists():
+        return None
+    return c.record_problems()
+
+
+def _rerun_changed(
+    c: CellOutput,
+    bad: list[ledger_record.RecordError],
+    force: bool,
+    on_notice: Callable[[str], None] | None,
+) -> bool:
+    """Resume of a finished cell whose files differ from its record: refused unless
+    ``force``; then the runs the changed files hold are run again (a single CSV, a side
+    table or a task-mode cell: all of them), the others kept. True when the kept runs
+    were vouched for by the record (a Parquet dataset's unchanged files)."""
+    runs = c.cell.scenario.runs
+    partial = c.format == "parquet" and not c.task_mode and all(e.runs for e in bad)
+    affected = sorted({r for e in bad for r in e.runs}) if partial else list(range(runs))
+    where = "; ".join(f"{e.path}: {e.why}" for e in bad[:5]) + (
+        f"; and {len(bad) - 5} more" if len(bad) > 5 else ""
+    )
+    what = f"run(s) {_runs_text(affected)}" if partial else f"all {runs} run(s)"
+    if not force:
+        raise StudyError(
+            f"{where}: the finished ledger does not match its record; {what} would have to "
+            "be run again: nothing was changed (--force reruns them)"
+        )
+    if on_notice:
+        on_notice(f"{where}; rerunning {what} (--force)")
+    c.record_path.unlink(missing_ok=True)
+    if not partial:
+        if c.ledger_path.is_dir():
+            shutil.rmtree(c.ledger_path)
+        else:
+            c.ledger_path.unlink(missing_ok=True)
+        shutil.rmtree(c.parts, ignore_errors=True)
+        return False
+    for e in bad:
+        e.path.unlink(missing_ok=True)
+    for path in sorted(c.ledger_path.glob(part_glob(c.format))):
+        parsed = parse_part_name(path.name)
+        if parsed is not None and parsed[0] not in affected:
+            c.verified[parsed[0]] = path.name  # unchanged: its sha256 matched the record
+    return True
+
+
+def _runs_text(runs: list[int], most: int = 10) -> str:
+    shown = ", ".join(map(str, runs[:most]))
+    return shown + (f" and {len(runs) - most} more" if len(runs) > most else "")
 
 
 def _verify_cell(

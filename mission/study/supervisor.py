@@ -19,7 +19,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
-from analysis.contract import IN_PROGRESS_DIR
+from ledger.contract import IN_PROGRESS_DIR
 from mission.study import pool_internals
 from mission.study.errors import Terminated, WorkersGone
 from mission.study.lock import drop_inherited_locks

@@ -11,15 +11,18 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from analysis.contract import (
+from ledger import parquet as ledger_parquet
+from ledger.contract import (
+    DISK_TOKEN_FILE,
     FLOAT_FORMAT,
+    LEDGER_FILE_PARQUET,
     PARTS_DIR,
     PARTS_HEADER_FILE,
     TRACE_FILE,
     completion_part_name,
     part_name,
 )
-from mission import ledger, ledger_parquet
+from mission import ledger
 from mission.actors import LOCATIONS
 from mission.config import Scenario
 from mission.engine.kernel import compiled_kernels
@@ -80,7 +83,7 @@ def execute(item: WorkItem) -> list[WorkResult]:
         prepared = _prepared(item)
         # one run's columns at a time: each is formatted, committed and dropped
         results = iter_runs(prepared.scenario, list(item.runs), prepared.model)
-        if item.folder is None:
+        if not shares_disk(item):
             return [_formatted(item.cell, prepared, r, item.keep) for r in results]
         return _format_and_commit(item, prepared, results)
     except Exception as exc:  # a failed run is recorded, not fatal to the batch
@@ -90,6 +93,19 @@ def execute(item: WorkItem) -> list[WorkResult]:
             WorkResult(item.cell, r, None, 0, None, None, None, error=detail, storage=storage)
             for r in item.runs
         ]
+
+
+def shares_disk(item: WorkItem) -> bool:
+    """Whether this process writes into the study's folder itself: a local worker, or
+    a remote one that reads the study's token in the folder (the same disk)."""
+    if item.folder is None:
+        return False
+    if item.disk_token is None:
+        return True
+    try:
+        return (Path(item.folder) / PARTS_DIR / DISK_TOKEN_FILE).read_text() == item.disk_token
+    except OSError:
+        return False
 
 
 def execute_marked(item: WorkItem, marker: str | None) -> list[WorkResult]:
@@ -191,10 +207,13 @@ def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResul
     data = result.csv if isinstance(result.csv, bytes) else (result.csv or "").encode()
     digest = part_digest(fingerprint, result.cell, result.run, header, data)
     name = part_name(result.run, result.rows, digest, result.format)
+    # a Parquet run's part is a file of the dataset folder, where it stays: no join
+    where = folder / LEDGER_FILE_PARQUET if result.format == "parquet" else parts
     # no fsync: resume trusts a part only once its checksum verifies, so a part the
-    # disk lost or cut short in a power loss is run again; the joined ledger is fsynced.
+    # disk lost or cut short in a power loss is run again; the joined CSV ledger is
+    # fsynced, a Parquet dataset's files before its record is written.
     # Two workers waiting on each part's fsync spent more time there than formatting.
-    ledger.atomic_write(parts / name, data, durable=False)
+    ledger.atomic_write(where / name, data, durable=False)
     return dataclasses.replace(
         result,
         csv=None,

@@ -1,0 +1,182 @@
+"""The Parquet ledger (``output.format: parquet``): a run's part, the joined file, warm start.
+
+The same columns, in the same order, as the CSV ledger (``ledger.contract``), with
+the dtypes ``analysis.load`` gives a CSV ledger: ``run`` and ``event`` int32, ``seed``
+int64, the name columns dictionary-encoded (pandas categories), ``asleep`` a boolean,
+every other column a float64. Floats are the full doubles, not the CSV's ten digits.
+
+pyarrow is imported only when a Parquet ledger is written or read, so a CSV study
+never needs it (the ``parquet`` extra).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ledger.contract import INT_DTYPES, RUN, SEED, column_order
+from ledger.csvtext import compact
+
+#: rows a reader gathers from consecutive files before it hands them on as one batch
+#: (``iter_batches``): about 25 runs of the baseline, whose files hold 10,355 rows each
+GROUP_ROWS = 256_000
+#: zstd: a third smaller than snappy here, and still far faster than the CSV text
+#: (lz4 would take a part 1.6 of its 4.5 ms less to write, for a ledger a fifth larger)
+COMPRESSION = "zstd"
+#: the columns with min/max statistics: those by which a reader can skip row groups,
+#: which hold whole runs; every other column spans about its whole range in each one,
+#: and computing their statistics took a fifth of a part's encoding
+STATISTICS = (RUN, SEED)
+
+
+def _arrow() -> tuple[Any, Any]:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    return pa, pq
+
+
+def arrow_table(columns: dict) -> Any:
+    """One run's columns (``RunResult.columns``) as a ``pyarrow.Table`` in ledger order.
+
+    Every field is required (not nullable): a ledger has no missing values, and a
+    Parquet writer then stores no definition levels (a tenth of a part's encoding).
+    """
+    pa, _ = _arrow()
+    labels = columns.get("_labels", {})
+    arrays, names = [], []
+    for name in column_order(columns):
+        values = np.asarray(columns[name])
+        if name in labels:
+            array = pa.DictionaryArray.from_arrays(
+                pa.array(values.astype(np.int32, copy=False)),
+                pa.array(list(labels[name]), type=pa.string()),
+            )
+        elif name in INT_DTYPES:
+            array = pa.array(values.astype(INT_DTYPES[name], copy=False))
+        elif values.dtype == bool:
+            array = pa.array(values)
+        else:
+            array = pa.array(values.astype(np.float64, copy=False))
+        arrays.append(array)
+        names.append(name)
+    schema = pa.schema(
+        [pa.field(n, a.type, nullable=False) for n, a in zip(names, arrays, strict=True)]
+    )
+    return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def part_bytes(columns: dict) -> bytes:
+    """One run's file of the dataset, in memory (its checksum is of these bytes): one
+    row group, the whole run.
+
+    Only the label columns are dictionary-encoded (their dictionary is the labels); a
+    float's dictionary would be the run's own values, costing more than it saves.
+    """
+    pa, pq = _arrow()
+    sink = pa.BufferOutputStream()
+    order = column_order(columns)
+    labels = [k for k in order if k in columns.get("_labels", {})]
+    pq.write_table(
+        arrow_table(columns),
+        sink,
+        compression=COMPRESSION,
+        use_dictionary=labels,
+        write_statistics=[k for k in STATISTICS if k in order],
+    )
+    return sink.getvalue().to_pybytes()
+
+
+def kept(columns: dict, keep: Iterable[str]) -> dict:
+    """The ``keep`` columns as a reader of the Parquet ledger gets them (exact values,
+    in ``ledger.read_back``'s shape: labelled columns as ``(codes, labels)``)."""
+    labels = columns.get("_labels", {})
+    out: dict = {}
+    wanted = set(keep)
+    for name in column_order(columns):  # in ledger order, as ``read_back`` gives them
+        if name not in wanted:
+            continue
+        values = np.asarray(columns[name])
+        if name in labels:
+            out[name] = (compact(values), tuple(labels[name]))
+        elif values.dtype.kind in "iu":
+            out[name] = compact(values)
+        else:
+            out[name] = values
+    return out
+
+
+def part_rows(path: Path) -> int | None:
+    """The rows a part's own footer says it holds; None when it is not a Parquet file."""
+    _, pq = _arrow()
+    try:
+        return pq.ParquetFile(path).metadata.num_rows
+    except Exception:  # pyarrow raises its own errors for a damaged footer
+        return None
+
+
+def first_run_of(path: Path) -> int | None:
+    """The run of a part's first row (to say whose rows a misplaced part holds)."""
+    _, pq = _arrow()
+    try:
+        column = pq.ParquetFile(path).read_row_group(0, columns=[RUN]).column(0)
+        return int(column[0].as_py()) if len(column) else None
+    except Exception:
+        return None
+
+
+def dataset_files(path: Path) -> list[Path]:
+    """The files of the Parquet ledger at ``path``, in run order: a dataset folder's
+    ``*.parquet`` files by name (hidden ``.`` and ``_`` names skipped, as pyarrow's
+    dataset discovery does: a temporary file being written is one), or the file itself
+    (format version 1)."""
+    path = Path(path)
+    if not path.is_dir():
+        return [path]
+    return sorted(
+        p for p in path.iterdir() if p.suffix == ".parquet" and not p.name.startswith((".", "_"))
+    )
+
+
+def read_schema(path: Path) -> Any:
+    """The ledger's schema (its first file's: every file of a dataset has the same)."""
+    _, pq = _arrow()
+    files = dataset_files(path)
+    if not files:
+        raise ValueError(f"{path}: the Parquet dataset folder holds no file")
+    return pq.read_schema(files[0])
+
+
+def read_table(path: Path, columns: Iterable[str] | None = None) -> Any:
+    """The whole ledger (``columns`` only) as one ``pyarrow.Table``, rows in run order."""
+    pa, pq = _arrow()
+    wanted = None if columns is None else list(columns)
+    tables = [pq.read_table(f, columns=wanted) for f in dataset_files(path)]
+    return pa.concat_tables(tables) if tables else read_schema(path).empty_table()
+
+
+def iter_batches(
+    path: Path, columns: Iterable[str] | None = None, rows: int = GROUP_ROWS
+) -> Iterator[Any]:
+    """The ledger as ``pyarrow.Table`` batches of about ``rows`` rows, in run order.
+
+    A dataset's files hold one run each, so consecutive files are gathered to ``rows``
+    rows (a reader's cost per batch is paid per a few dozen runs, not per run).
+    """
+    pa, pq = _arrow()
+    wanted = None if columns is None else list(columns)
+    held: list[Any] = []
+    count = 0
+    for f in dataset_files(path):
+        with pq.ParquetFile(f) as file:
+            for batch in file.iter_batches(batch_size=rows, columns=wanted):
+                held.append(batch)
+                count += batch.num_rows
+                if count >= rows:
+                    yield pa.Table.from_batches(held)
+                    held, count = [], 0
+    if held:
+        yield pa.Table.from_batches(held)
