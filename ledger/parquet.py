@@ -152,10 +152,10 @@ def read_schema(path: Path) -> Any:
 
 def read_table(path: Path, columns: Iterable[str] | None = None) -> Any:
     """The whole ledger (``columns`` only) as one ``pyarrow.Table``, rows in run order."""
-    pa, pq = _arrow()
-    wanted = None if columns is None else list(columns)
-    tables = [pq.read_table(f, columns=wanted) for f in dataset_files(path)]
-    return pa.concat_tables(tables) if tables else read_schema(path).empty_table()
+    files = dataset_files(path)
+    if not files:
+        return read_schema(path).empty_table()
+    return _dataset(files).to_table(columns=None if columns is None else list(columns))
 
 
 def iter_batches(
@@ -163,20 +163,35 @@ def iter_batches(
 ) -> Iterator[Any]:
     """The ledger as ``pyarrow.Table`` batches of about ``rows`` rows, in run order.
 
-    A dataset's files hold one run each, so consecutive files are gathered to ``rows``
-    rows (a reader's cost per batch is paid per a few dozen runs, not per run).
+    A dataset's files hold one run each: the folder is read as one ``pyarrow.dataset``
+    scan (its threads decode files ahead) and consecutive files' batches are handed on
+    together, so a reader's cost per batch is paid per a few dozen runs, not per run. A
+    single file (format version 1) is read a batch of row groups at a time.
     """
-    pa, pq = _arrow()
+    _, pq = _arrow()
     wanted = None if columns is None else list(columns)
+    files = dataset_files(path)
+    if len(files) == 1 and not Path(path).is_dir():
+        with pq.ParquetFile(files[0]) as file:
+            yield from file.iter_batches(batch_size=rows, columns=wanted)
+        return
+    pa, _ = _arrow()
     held: list[Any] = []
     count = 0
-    for f in dataset_files(path):
-        with pq.ParquetFile(f) as file:
-            for batch in file.iter_batches(batch_size=rows, columns=wanted):
-                held.append(batch)
-                count += batch.num_rows
-                if count >= rows:
-                    yield pa.Table.from_batches(held)
-                    held, count = [], 0
+    # one scan of the whole folder (ordered: file by file, each in its rows' order)
+    for batch in _dataset(files).to_batches(columns=wanted, batch_size=rows):
+        held.append(batch)
+        count += batch.num_rows
+        if count >= rows:
+            yield pa.Table.from_batches(held)
+            held, count = [], 0
     if held:
         yield pa.Table.from_batches(held)
+
+
+def _dataset(files: list[Path]) -> Any:
+    """``files`` as one ``pyarrow.dataset`` whose scan keeps their order (and, within
+    each, the order of its rows)."""
+    import pyarrow.dataset as ds
+
+    return ds.dataset([str(f) for f in files], format="parquet")

@@ -254,7 +254,7 @@ def verify_once(path: Path) -> Verified:
     path = Path(path)
     folder = path.parent if (path.name in LEDGER_NAMES or is_parquet(path)) else path
     key_files = [folder / LEDGER_RECORD_FILE, *(folder / n for n in LEDGER_NAMES)]
-    key = (str(folder.resolve()), str(path), *(_stamp(p) for p in key_files))
+    key = (str(folder.resolve()), *(_stamp(p) for p in key_files))
     if key not in _CHECKED:
         verified = verify(path)
         if verified.note is not None:

@@ -63,7 +63,16 @@ def test_a_shared_fingerprint_is_paired(tmp_path):
     b = study(tmp_path / "b", data_seed=3)
     for f in (a, b):
         (f / "study.json").write_text(json.dumps({"fingerprint": "abc", "seed": 2018}))
+        _record(f)  # a mission-sim folder (it has study.json) is read only with its record
     assert "fingerprint" in compare([a, b]).why
+
+
+def _record(folder) -> None:
+    from ledger.record import file_entry, write_record
+
+    path = folder / "ledger.csv"
+    rows = path.read_bytes().count(b"\n") - 1
+    write_record(folder, path, 0, 0, [], rows, [file_entry(folder, path, rows)])
 
 
 @pytest.mark.slow

@@ -81,26 +81,13 @@ KERNELS = [
         id="decide",
     ),
     pytest.param(
-        "ledger_text_kernel",
-        """
-        import numpy as np
-        from mission import ledger_text
-        kernels = ledger_text.compiled_kernels()
-        assert kernels is not None
-        fields = ledger_text.float_fields({"x": np.array([0.1, 2.5e-7, -3.0, 0.1])}, ["x"], kernels)
-        print(ledger_text.rows_text(list(fields.values()), kernels))
-        """,
-        repr(b"0.1\n2.5e-07\n-3\n0.1\n"),
-        id="ledger_text",
-    ),
-    pytest.param(
         "digest_kernel",
         """
         import sys
         sys.path.insert(0, "tests")
-        from mission import ledger_text
+        from mission.engine.kernel import compiled_kernels
         from analysis import runs
-        ledger_text.compiled_kernels()  # Numba running, as in a study's main process
+        compiled_kernels()  # Numba running, as in a study's main process
         from test_compiled import digest_ledger
         assert runs.compiled_kernels() is not None
         print(repr(runs.per_run(digest_ledger())["regret_sum"].tolist()))

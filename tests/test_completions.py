@@ -27,7 +27,7 @@ from mission.engine.kernel import OnlineDecisions
 from mission.engine.model import RequestModel, knowledge, make_selector
 from mission.engine.tasks import ENDS_GOAL, ENDS_NOTHING, ENDS_TASK, plan_ends, run_tasks
 from mission.engine.tasks import simulate_policy as simulate
-from mission.study import run_study
+from mission.study import StudyError, run_study
 from mission.world import run_seed
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -261,13 +261,20 @@ def test_a_missing_or_changed_tasks_csv_is_not_a_finished_study(tmp_path):
     table = tmp_path / COMPLETIONS_FILE
     before = table.read_bytes()
     table.write_bytes(before[:-10])
-    report = run_study(scenario, tmp_path, jobs=1, resume=True)
-    assert report.runs_resumed == 0 and report.runs_done == 2  # rerun: parts were joined
+    assert main(["analyze", str(tmp_path), "--no-figures"]) == 2
+    # resume names it and the runs it touches (all: their parts were joined) ...
+    with pytest.raises(StudyError, match=r"tasks.csv: is \d+ bytes, its record says \d+: "):
+        run_study(scenario, tmp_path, jobs=1, resume=True)
+    assert table.read_bytes() == before[:-10]  # ... changing nothing
+    report = run_study(scenario, tmp_path, jobs=1, resume=True, force=True)
+    assert report.runs_resumed == 0 and report.runs_done == 2
     assert table.read_bytes() == before
     table.unlink()
     notices: list[str] = []
-    run_study(scenario, tmp_path, jobs=1, resume=True, on_notice=notices.append)
-    assert notices == ["tasks.csv is missing; writing it again"]
+    run_study(scenario, tmp_path, jobs=1, resume=True, force=True, on_notice=notices.append)
+    assert notices == [
+        f"{table}: is missing (the record lists it); rerunning all 2 run(s) (--force)"
+    ]
     assert table.read_bytes() == before
 
 
@@ -329,6 +336,11 @@ def test_analyze_reports_tasks_and_goals_per_run(analysed, tmp_path, capsys):
 def test_a_folder_without_tasks_csv_still_analyses_and_says_so(analysed, tmp_path, capsys):
     folder = _copy(analysed, tmp_path / "old")
     (folder / COMPLETIONS_FILE).unlink()
+    # as a version from before tasks.csv wrote it: a record of the ledger's size alone
+    rec = json.loads((folder / "ledger.record.json").read_text())
+    ledger_bytes = (folder / "ledger.csv").stat().st_size
+    old = {k: rec[k] for k in ("ledger", "runs", "joined", "missing", "rows")}
+    (folder / "ledger.record.json").write_text(json.dumps({**old, "bytes": ledger_bytes}))
     report = analysis.analyze(folder)
     assert report.completions_note == NOT_RECORDED and report.completions is None
     assert "tasks_per_run" not in report.summary and "idle_hours" in report.summary

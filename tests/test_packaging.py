@@ -18,9 +18,9 @@ def test_every_subpackage_is_installed():
     shipped = set(find_packages(str(ROOT), include=config["packages"]["find"]["include"]))
     in_tree = {
         ".".join(init.parent.relative_to(ROOT).parts)
-        for top in ("mission", "policies", "analysis")
+        for top in ("mission", "policies", "analysis", "ledger")
         for init in (ROOT / top).rglob("__init__.py")
     }
     assert in_tree <= shipped
-    assert {"mission.config", "mission.engine"} <= shipped
+    assert {"mission.config", "mission.engine", "ledger"} <= shipped
     assert not {p for p in shipped if p.split(".")[0] in {"tests", "benchmarks", "scripts"}}

@@ -246,7 +246,7 @@ def test_run_format_flag_overrides_the_file(tmp_path, capsys):
         main([str(scenario), "--out", str(tmp_path / "o"), "--no-figures", "--format", "parquet"])
         == 0
     )
-    assert (tmp_path / "o" / LEDGER_FILE_PARQUET).is_file()
+    assert (tmp_path / "o" / LEDGER_FILE_PARQUET).is_dir()
     assert not (tmp_path / "o" / "ledger.csv").exists()
 
 

@@ -144,3 +144,41 @@ def test_the_dataset_folder_reads_as_one_table_in_run_order(tmp_path):
         assert frame["run"].tolist() == ours["run"].tolist()
         assert (frame["regret"].to_numpy() == ours["regret"].to_numpy()).all()
     assert not (out / ".parts").exists()  # nothing left to join
+
+
+def test_a_remote_worker_writes_its_parts_only_where_it_finds_the_study_token(
+    tmp_path, monkeypatch
+):
+    import concurrent.futures as cf
+
+    from mission.study import runner, worker
+    from mission.study.plan import WorkItem
+
+    item = WorkItem("", (0,), {}, "f", str(tmp_path), disk_token="abc")
+    assert not worker.shares_disk(item)  # no token there: another machine's folder
+    (tmp_path / ".parts").mkdir()
+    (tmp_path / ".parts" / ".disk-token").write_text("abd")
+    assert not worker.shares_disk(item)  # another study's token
+    (tmp_path / ".parts" / ".disk-token").write_text("abc")
+    assert worker.shares_disk(item)
+    assert worker.shares_disk(WorkItem("", (0,), {}, "f", str(tmp_path)))  # local processes
+    assert not worker.shares_disk(WorkItem("", (0,), {}, "f", None))
+
+    # a study on an executor that is not a local pool: its workers (threads here, on this
+    # disk) commit their runs themselves; the study's process writes no part
+    committed_by_study = []
+    real = runner.commit_part
+    monkeypatch.setattr(
+        runner, "commit_part", lambda *a: committed_by_study.append(a[1].run) or real(*a)
+    )
+    scenario = small_scenario(runs=3)
+    with cf.ThreadPoolExecutor(2) as pool:
+        run_study(scenario, tmp_path / "shared", executor=pool).check()
+    assert committed_by_study == []
+    # one that does not find the token sends each part back, and the study writes it
+    monkeypatch.setattr(worker, "shares_disk", lambda item: False)
+    with cf.ThreadPoolExecutor(2) as pool:
+        run_study(scenario, tmp_path / "apart", executor=pool).check()
+    assert sorted(committed_by_study) == [0, 1, 2]
+    a = (tmp_path / "shared" / "ledger.csv").read_bytes()
+    assert a == (tmp_path / "apart" / "ledger.csv").read_bytes()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import errno
 import json
-import os
 import shutil
 import threading
 from dataclasses import dataclass, field
@@ -200,13 +199,13 @@ def _dataset_entries(c: CellOutput, runs: list[int]) -> list[dict]:
     for path in c.ledger_path.iterdir():
         if path.name not in keep:
             path.unlink()
-    entries = []
-    for r in runs:
-        path = c.ledger_path / c.verified[r]
-        with open(path, "rb") as fh:
-            os.fsync(fh.fileno())  # parts were written without: the finished ledger is durable
-        entries.append(file_entry(c.folder, path, parse_part_name(path.name)[1]))
-    return entries
+    # not fsynced, as the parts were not: the record holds each file's sha256, so a file
+    # a power loss emptied or cut short is refused when read and rerun by resume --force,
+    # never read as the study's (500 fsyncs cost more than the study's analysis)
+    return [
+        file_entry(c.folder, c.ledger_path / c.verified[r], parse_part_name(c.verified[r])[1])
+        for r in runs
+    ]
 
 
 def _join_completions(c: CellOutput, runs: list[int]) -> int:

@@ -211,7 +211,7 @@ def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResul
     where = folder / LEDGER_FILE_PARQUET if result.format == "parquet" else parts
     # no fsync: resume trusts a part only once its checksum verifies, so a part the
     # disk lost or cut short in a power loss is run again; the joined CSV ledger is
-    # fsynced, a Parquet dataset's files before its record is written.
+    # fsynced, a Parquet dataset's files are not (the record's sha256 vouches for them).
     # Two workers waiting on each part's fsync spent more time there than formatting.
     ledger.atomic_write(where / name, data, durable=False)
     return dataclasses.replace(
