@@ -1,12 +1,17 @@
-"""The Parquet ledger (``output.format: parquet``): a run's part, the joined file, warm start.
+"""The Parquet ledger (``output.format: parquet``): a dataset folder, nothing joined.
+
+``ledger.parquet/`` holds one Parquet file per work item (``BlockFile``:
+``run-NNNNNN-ROWS-CHECKSUM.parquet``, ``NNNNNN`` its first run), or per run where a remote
+worker sent the run back (``part_bytes``), each written and committed by the worker that
+ran it, where it runs: there is no join step. ``pandas.read_parquet``, ``pyarrow.dataset``,
+DuckDB and polars read the folder as one table; ``dataset_files`` gives its files in run
+order (their names sort so). Ledgers of format version 1 are a single ``ledger.parquet``
+file, read by the same functions.
 
 The same columns, in the same order, as the CSV ledger (``ledger.contract``), with
 the dtypes ``analysis.load`` gives a CSV ledger: ``run`` and ``event`` int32, ``seed``
 int64, the name columns dictionary-encoded (pandas categories), ``asleep`` a boolean,
 every other column a float64. Floats are the full doubles, not the CSV's ten digits.
-
-pyarrow is imported only when a Parquet ledger is written or read, so a CSV study
-never needs it (the ``parquet`` extra).
 """
 
 from __future__ import annotations
@@ -88,6 +93,67 @@ def part_bytes(columns: dict) -> bytes:
         write_statistics=[k for k in STATISTICS if k in order],
     )
     return sink.getvalue().to_pybytes()
+
+
+class BlockFile:
+    """A work item's runs as one file of the dataset, in memory: its runs in the order
+    added, row groups of about ``GROUP_ROWS`` rows (a few dozen runs each), so that the
+    folder holds a file per work item, not per run, and a reader opens few files.
+
+    A block's runs finish together (they step in lockstep), so committing them as one
+    file loses no finished run to a kill that a file per run would have kept.
+    """
+
+    def __init__(self) -> None:
+        self._writer: Any = None
+        self._sink: Any = None
+        self._waiting: list[Any] = []
+        self._held = 0
+        self.rows = 0
+
+    def add(self, columns: dict) -> None:
+        """One run's columns (``RunResult.columns``), after those added before."""
+        table = arrow_table(columns)
+        self._waiting.append(table)
+        self._held += table.num_rows
+        self.rows += table.num_rows
+        if self._held >= GROUP_ROWS:
+            self._flush(columns)
+
+    def _flush(self, columns: dict) -> None:
+        pa, pq = _arrow()
+        if not self._waiting:
+            return
+        table = pa.concat_tables(self._waiting)
+        if self._writer is None:
+            order = column_order(columns)
+            self._sink = pa.BufferOutputStream()
+            self._writer = pq.ParquetWriter(
+                self._sink,
+                table.schema,
+                compression=COMPRESSION,
+                use_dictionary=[k for k in order if k in columns.get("_labels", {})],
+                write_statistics=[k for k in STATISTICS if k in order],
+            )
+        self._writer.write_table(table, row_group_size=max(GROUP_ROWS, table.num_rows))
+        self._waiting, self._held = [], 0
+
+    def finish(self, columns: dict) -> bytes:
+        """The file's bytes (``columns``: any of its runs', for the encoding)."""
+        self._flush(columns)
+        self._writer.close()
+        return self._sink.getvalue().to_pybytes()
+
+
+def runs_of(path: Path) -> tuple[int, ...] | None:
+    """The runs whose rows a file of the dataset holds (its ``run`` column's values), in
+    order; None when it is not a readable Parquet file."""
+    _, pq = _arrow()
+    try:
+        column = pq.read_table(path, columns=[RUN]).column(0).to_numpy()
+    except Exception:  # pyarrow raises its own errors for a damaged file
+        return None
+    return tuple(int(r) for r in dict.fromkeys(column.tolist()))
 
 
 def kept(columns: dict, keep: Iterable[str]) -> dict:

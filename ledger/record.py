@@ -167,7 +167,11 @@ def problems(folder: Path, quick: bool = False) -> list[RecordError]:
                 )
             ]
         listed.add(path.name if path.parent != folder else entry["path"])
-        runs = _runs_of(path.name) if path.parent != folder else None
+        runs = None
+        if path.parent != folder:  # a dataset file: the runs it holds
+            runs = (
+                tuple(entry["runs"]) if isinstance(entry.get("runs"), list) else _runs_of(path.name)
+            )
         if not path.is_file():
             found.append(RecordError(path, "is missing (the record lists it)", runs))
             continue

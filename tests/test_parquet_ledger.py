@@ -62,18 +62,24 @@ def test_parquet_ledger_reads_back_equal_to_the_csv_ledger(tmp_path, make):
         assert list(from_parquet[name].cat.categories) == list(from_csv[name].cat.categories)
 
 
-def test_parquet_ledger_is_a_dataset_folder_of_dictionary_encoded_runs(tmp_path):
+def test_parquet_ledger_is_a_dataset_folder_of_dictionary_encoded_work_items(tmp_path, monkeypatch):
+    from ledger import parquet as ledger_parquet
+
     out = tmp_path / "pq"
+    rows = 10  # per row group, for this test: each file's row groups hold about that many
+    monkeypatch.setattr(ledger_parquet, "GROUP_ROWS", rows)
     run_study(small_scenario(policies=POLICIES, runs=4, output={"format": "parquet"}), out, jobs=1)
     files = dataset_files(out / LEDGER_FILE_PARQUET)
-    assert [parse_part_name(f.name)[0] for f in files] == [0, 1, 2, 3]
+    # one file per work item (two blocks of two runs), named by its first run
+    assert [parse_part_name(f.name)[0] for f in files] == [0, 2]
+    assert [ledger_parquet.runs_of(f) for f in files] == [(0, 1), (2, 3)]
     for path in files:
         file = pq.ParquetFile(path)
         schema = file.schema_arrow
         for name in ("policy", "actor", "location", "subtask", "robot", "oracle_actor"):
             assert pa.types.is_dictionary(schema.field(name).type), name
         assert schema.field("run").type == pa.int32() and schema.field("seed").type == pa.int64()
-        assert file.metadata.num_row_groups == 1  # the whole run
+        assert file.metadata.num_row_groups == 2  # a run's rows passed GROUP_ROWS
     assert not (out / PARTS_DIR).exists()  # nothing to join: the header went with the study
     record = json.loads((out / "ledger.record.json").read_text())
     assert record["rows"] == sum(pq.ParquetFile(f).metadata.num_rows for f in files)

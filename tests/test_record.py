@@ -84,8 +84,13 @@ def test_one_digit_changed_in_a_finished_ledger_is_refused_with_exit_2(tmp_path,
     assert f"{changed}: does not match its record" in text
     code, text = _cli(capsys, "resume", out, "--no-figures")
     assert code == EXIT_BAD_INPUT
-    # a single CSV holds every run; a dataset file one run
-    assert ("all 3 run(s)" if format == "csv" else "run(s) 1 would") in text
+    # a single CSV holds every run; a dataset file its work item's runs (here one block
+    # of runs 0 and 1, then run 2 alone: the changed file)
+    rec = json.loads((out / LEDGER_RECORD_FILE).read_text())
+    if format == "parquet":
+        held = [f["runs"] for f in rec["files"] if f["path"].startswith("ledger.parquet/")]
+        assert held == [[0, 1], [2]]
+    assert ("all 3 run(s)" if format == "csv" else "run(s) 2 would") in text
     assert "--force" in text
     assert record.problems(out)  # nothing was changed
     kept = (

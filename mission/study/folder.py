@@ -128,11 +128,18 @@ class CellOutput:
 
     def done_runs(self) -> set[int]:
         """Runs with a part on disk (not yet verified: see ``verify_kept``)."""
-        return {
-            parsed[0]
-            for parsed in (parse_part_name(p.name) for p in self._part_files())
-            if parsed is not None
-        }
+        done: set[int] = set()
+        for path in self._part_files():
+            parsed = parse_part_name(path.name)
+            if parsed is not None:
+                done.update(self._runs_in(path, parsed[0]))
+        return done
+
+    def _runs_in(self, path: Path, first: int) -> tuple[int, ...]:
+        """The runs a part holds: one CSV part, one run; a Parquet file, a work item's."""
+        if self.format != "parquet":
+            return (first,)
+        return ledger_parquet.runs_of(path) or (first,)
 
     def verify_kept(self) -> list[tuple[int, str]]:
         """Check every kept part against its record; remove those that fail.
@@ -157,11 +164,17 @@ class CellOutput:
                     why = "a second part for this run"
                 if why is None and run >= runs:
                     why = f"not a run of this study (it has {runs})"
+            held = self._runs_in(path, run) if parsed is not None else (run,)
+            if why is None and any(r in self.verified for r in held[1:]):
+                why = "a second part for one of its runs"
+            if why is None and max(held) >= runs:
+                why = f"not a run of this study (it has {runs})"
             if why is None:
-                self.verified[run] = path.name
+                for r in held:
+                    self.verified[r] = path.name
                 continue
             path.unlink(missing_ok=True)
-            rejected.append((run, why))
+            rejected.extend((r, why) for r in held)
         if self.task_mode:
             rejected += self._verify_completions()
         if header is not None and not self.verified:

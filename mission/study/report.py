@@ -160,7 +160,8 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
     if not c.verified:
         return  # every run failed: nothing to join
     runs = sorted(c.verified)
-    rows = sum(parse_part_name(c.verified[r])[1] for r in runs)
+    # a Parquet work item's file holds several runs: each file counts once
+    rows = sum(parse_part_name(name)[1] for name in dict.fromkeys(c.verified[r] for r in runs))
     c.record_path.unlink(missing_ok=True)  # a ledger being replaced has no record
     if c.format == "parquet":
         files = _dataset_entries(c, runs)
@@ -201,11 +202,15 @@ def _dataset_entries(c: CellOutput, runs: list[int]) -> list[dict]:
             path.unlink()
     # not fsynced, as the parts were not: the record holds each file's sha256, so a file
     # a power loss emptied or cut short is refused when read and rerun by resume --force,
-    # never read as the study's (500 fsyncs cost more than the study's analysis)
-    return [
-        file_entry(c.folder, c.ledger_path / c.verified[r], parse_part_name(c.verified[r])[1])
-        for r in runs
-    ]
+    # never read as the study's
+    held: dict[str, list[int]] = {}
+    for r in runs:
+        held.setdefault(c.verified[r], []).append(r)
+    entries = []
+    for name, its_runs in held.items():
+        entry = file_entry(c.folder, c.ledger_path / name, parse_part_name(name)[1])
+        entries.append({**entry, "runs": its_runs})
+    return entries
 
 
 def _join_completions(c: CellOutput, runs: list[int]) -> int:

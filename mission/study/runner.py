@@ -23,7 +23,6 @@ from ledger.contract import (
     MANIFEST_FILE,
     RESOLVED_SCENARIO_FILE,
     parse_part_name,
-    part_glob,
 )
 from mission import ledger, provenance
 from mission.config import Scenario, expand_sweep
@@ -261,8 +260,8 @@ def _rerun_changed(
         )
     if on_notice:
         on_notice(f"{where}; rerunning {what} (--force)")
-    c.record_path.unlink(missing_ok=True)
     if not partial:
+        c.record_path.unlink(missing_ok=True)
         if c.ledger_path.is_dir():
             shutil.rmtree(c.ledger_path)
         else:
@@ -271,10 +270,13 @@ def _rerun_changed(
         return False
     for e in bad:
         e.path.unlink(missing_ok=True)
-    for path in sorted(c.ledger_path.glob(part_glob(c.format))):
-        parsed = parse_part_name(path.name)
-        if parsed is not None and parsed[0] not in affected:
-            c.verified[parsed[0]] = path.name  # unchanged: its sha256 matched the record
+    changed = {e.path.name for e in bad}
+    for entry in (ledger_record.read_record(c.folder) or {}).get("files", []):
+        path = c.folder / entry["path"]
+        if path.parent == c.ledger_path and path.name not in changed:
+            for r in entry.get("runs") or [parse_part_name(path.name)[0]]:
+                c.verified[r] = path.name  # unchanged: its sha256 matched the record
+    c.record_path.unlink(missing_ok=True)  # read above: the kept files' runs
     return True
 
 

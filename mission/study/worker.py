@@ -127,6 +127,9 @@ def _format_and_commit(
     writer thread commits a run while the next is formatted (at most two parts wait).
     """
     folder = Path(item.folder)
+    scenario = prepared.scenario
+    if scenario.output.format == "parquet" and scenario.failures.mode == "periodic":
+        return _commit_block(item, prepared, results)
     out: list[WorkResult] = []
     with cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="mission-sim-commit") as writer:
         waiting: collections.deque[cf.Future] = collections.deque()
@@ -139,19 +142,62 @@ def _format_and_commit(
     return out
 
 
+def _commit_block(
+    item: WorkItem, prepared: _PreparedScenario, results: Iterable
+) -> list[WorkResult]:
+    """A Parquet study's work item as one file of the dataset folder (``BlockFile``),
+    committed once its last run is in (a block's runs finish together)."""
+    folder = Path(item.folder)
+    block = ledger_parquet.BlockFile()
+    done: list[WorkResult] = []
+    columns = None
+    for result in results:
+        block.add(result.columns)
+        columns = result.columns
+        if result.trace is not None:
+            ledger.atomic_write(folder / TRACE_FILE, _trace_csv(prepared.scenario, result.trace))
+        kept = ledger_parquet.kept(result.columns, item.keep) if item.keep else None
+        done.append(
+            WorkResult(
+                item.cell,
+                result.run,
+                result.seed,
+                result.n_rows,
+                None,
+                None,
+                None,
+                kept=kept,
+                format="parquet",
+            )
+        )
+    if columns is None:
+        return done
+    data = block.finish(columns)
+    header = ledger.header_line(columns).encode()
+    parts = folder / PARTS_DIR
+    parts.mkdir(parents=True, exist_ok=True)
+    if not (parts / PARTS_HEADER_FILE).exists():
+        ledger.atomic_write(parts / PARTS_HEADER_FILE, header)
+    first = done[0].run
+    digest = part_digest(item.fingerprint, item.cell, first, header, data)
+    name = part_name(first, block.rows, digest, "parquet")
+    # no fsync, as for a run's part: the digest in its name, then the record, vouch for it
+    ledger.atomic_write(folder / LEDGER_FILE_PARQUET / name, data, durable=False)
+    return [dataclasses.replace(r, written=True, part=name) for r in done]
+
+
+def _trace_csv(scenario: Scenario, trace: dict) -> str:
+    frame = ledger.trace_frame(
+        trace, scenario.actor_names, tuple(a.kind for a in scenario.actors), LOCATIONS
+    )
+    return frame.to_csv(index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
+
+
 def _formatted(
     cell: str, prepared: _PreparedScenario, result, keep: tuple[str, ...] = ()
 ) -> WorkResult:
     scenario = prepared.scenario
-    trace_csv = None
-    if result.trace is not None:
-        trace = ledger.trace_frame(
-            result.trace,
-            scenario.actor_names,
-            tuple(a.kind for a in scenario.actors),
-            LOCATIONS,
-        )
-        trace_csv = trace.to_csv(index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
+    trace_csv = None if result.trace is None else _trace_csv(scenario, result.trace)
     kept = None
     format = scenario.output.format
     if format == "parquet":
