@@ -258,6 +258,9 @@ def verify_once(path: Path) -> Verified:
     path = Path(path)
     folder = path.parent if (path.name in LEDGER_NAMES or is_parquet(path)) else path
     key_files = [folder / LEDGER_RECORD_FILE, *(folder / n for n in LEDGER_NAMES)]
+    for dataset in [f for f in key_files if f.is_dir()]:
+        key_files += sorted(dataset.iterdir())  # a file edited in place leaves the folder's
+    key_files += [folder / n for n in SIDE_TABLES]
     key = (str(folder.resolve()), *(_stamp(p) for p in key_files))
     if key not in _CHECKED:
         verified = verify(path)

@@ -187,3 +187,22 @@ def test_a_remote_worker_writes_its_parts_only_where_it_finds_the_study_token(
     assert sorted(committed_by_study) == [0, 1, 2]
     a = (tmp_path / "shared" / "ledger.csv").read_bytes()
     assert a == (tmp_path / "apart" / "ledger.csv").read_bytes()
+
+
+def test_evaluate_reads_a_parquet_study_as_the_csv_one_after_its_record(tmp_path, capsys):
+    policies = [{"name": "epsilon_greedy"}, {"name": "informed_static"}]
+    outs = {}
+    for format in ("csv", "parquet"):
+        outs[format] = tmp_path / format
+        scenario = small_scenario(runs=2, policies=policies, output={"format": format})
+        run_study(scenario, outs[format], jobs=1).check()
+    args = ["--policy", "random", "--logging", "epsilon_greedy", "--no-figures"]
+    texts = {}
+    for format, out in outs.items():
+        code, text = _cli(capsys, "evaluate", out, *args)
+        assert code == 0, text
+        texts[format] = text.split("time:")[0].replace(str(out), "DIR")
+    assert texts["csv"] == texts["parquet"]
+    _change_one_digit(dataset_files(outs["parquet"] / "ledger.parquet")[0])
+    code, text = _cli(capsys, "evaluate", outs["parquet"], *args)
+    assert code == EXIT_BAD_INPUT and "does not match its record" in text

@@ -30,6 +30,7 @@ from ledger.contract import (
     RUN,
     SUBTASK,
     actor_column,
+    is_parquet,
     ledger_in,
     shared_column,
 )
@@ -133,7 +134,12 @@ def load_logged(folder: Path, logging: str | None = None) -> LoggedStudy:
         verify_once(path)  # a ledger edited since its study wrote it is not evaluated
     except RecordError as exc:
         raise EvaluationError(str(exc)) from None
-    header = pd.read_csv(path, nrows=0).columns.tolist()
+    if is_parquet(path):
+        from ledger import parquet
+
+        header = list(parquet.read_schema(path).names)
+    else:
+        header = pd.read_csv(path, nrows=0).columns.tolist()
     needed = [RUN, POLICY, EVENT, SUBTASK, ACTOR, PROBABILITY, REWARD, REGRET, ORACLE_REWARD]
     missing = [c for c in needed if c not in header]
     if missing:
@@ -150,12 +156,17 @@ def load_logged(folder: Path, logging: str | None = None) -> LoggedStudy:
     absent = [c for c in z_cols + x_cols if c not in header]
     if absent:
         raise EvaluationError(f"{path}: the ledger lacks the context column(s) {', '.join(absent)}")
-    frame = pd.read_csv(
-        path,
-        usecols=needed + z_cols + x_cols,
-        dtype={POLICY: str, SUBTASK: str, ACTOR: str},
-        keep_default_na=False,
-    )
+    if is_parquet(path):
+        frame = parquet.read_table(path, columns=needed + z_cols + x_cols).to_pandas()
+        for name in (POLICY, SUBTASK, ACTOR):
+            frame[name] = frame[name].astype(str)
+    else:
+        frame = pd.read_csv(
+            path,
+            usecols=needed + z_cols + x_cols,
+            dtype={POLICY: str, SUBTASK: str, ACTOR: str},
+            keep_default_na=False,
+        )
     label = _logging_label(frame, path, logging)
     rows = frame[frame[POLICY] == label].sort_values([RUN, EVENT], kind="stable")
     name = next(p.name for p in scenario.policies if p.display == label)
