@@ -80,6 +80,8 @@ class LedgerFormatter:
     def __init__(self) -> None:
         #: column -> (its values, their rounded doubles, their text as a pyarrow array)
         self._last: dict[str, tuple[np.ndarray, np.ndarray, pa.Array]] = {}
+        #: column -> whether its values repeated enough last time to be written once each
+        self._distinct: dict[str, bool] = {}
 
     def rows(self, columns: dict) -> str:
         """The rows of one run as CSV text, without header."""
@@ -151,7 +153,7 @@ class LedgerFormatter:
         reward = self._last.get(REWARD)
         if name == OBSERVED_REWARD and REWARD in done and _same(values, columns.get(REWARD)):
             rounded, text = done[REWARD], reward[2]  # no observation noise: the same text
-        else:
+        elif self._distinct.get(name, True):
             rounded = round_significant(values)
             # each distinct value written once (pyarrow's cast, the CSV writer's own
             # formatting); costs, contexts and times repeat across rows and policies
@@ -160,6 +162,11 @@ class LedgerFormatter:
             text = pa.DictionaryArray.from_arrays(
                 pa.array(inverse.astype(np.int32, copy=False)), dictionary
             )
+            # a column whose values mostly differ (rewards) is written straight next time
+            self._distinct[name] = 2 * len(unique) <= len(values)
+        else:
+            rounded = round_significant(values)
+            text = pc.cast(pa.array(rounded), pa.string())
         self._last[name] = (values.copy(), rounded, text)
         return rounded, text
 
