@@ -27,7 +27,9 @@ import numpy as np
 import pandas as pd
 
 from analysis.checked import read_checked_chunks
-from analysis.contract import (
+from analysis.load import DIGEST_COLUMNS, read_sweep_index, tidy, unify_categories
+from analysis.stats import event_moments, per_run, regret_curves
+from ledger.contract import (
     ACTOR,
     ASLEEP,
     CELL,
@@ -45,8 +47,6 @@ from analysis.contract import (
     RUN,
     WAIT_HOURS,
 )
-from analysis.load import DIGEST_COLUMNS, read_sweep_index, tidy, unify_categories
-from analysis.stats import event_moments, per_run, regret_curves
 
 #: rows of whole runs analysed at a time (about 90 MB of analysis columns)
 GROUP_ROWS = 2_000_000

@@ -29,7 +29,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING
 
-from analysis.links import refuse_link_write
+from ledger.links import refuse_link_write
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

@@ -19,9 +19,9 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from analysis.contract import CELL, PAIRED_FILE, POLICY, REPORT_FILE, RESOLVED_SCENARIO_FILE
-from analysis.links import refuse_link_write
 from analysis.report import anova_lines
+from ledger.contract import CELL, PAIRED_FILE, POLICY, REPORT_FILE, RESOLVED_SCENARIO_FILE
+from ledger.links import refuse_link_write
 
 if TYPE_CHECKING:
     from analysis.report import Report

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from analysis.contract import EVENT, POLICY
 from analysis.runs import per_run
+from ledger.contract import EVENT, POLICY
 
 
 @dataclass(frozen=True, slots=True)

@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 from scipy import special
 
-from analysis.contract import ASLEEP, CUM_REGRET, EVENT, POLICY, REGRET, REWARD, RUN
+from ledger.contract import ASLEEP, CUM_REGRET, EVENT, POLICY, REGRET, REWARD, RUN
 
 
 def policy_order(ledger: pd.DataFrame) -> list[str]:

@@ -15,7 +15,17 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from analysis.contract import (
+from analysis.oneway import TUKEY_COLUMNS as TUKEY_COLUMNS
+from analysis.oneway import AnovaResult as AnovaResult
+from analysis.oneway import anova as anova
+from analysis.oneway import compact_letters as compact_letters
+from analysis.oneway import format_p as format_p
+from analysis.oneway import p_relation as p_relation
+from analysis.oneway import tukey as tukey
+from analysis.runs import _with_ordered_policy, policy_order, t_interval
+from analysis.runs import per_run as per_run
+from analysis.runs import run_mean_ci as run_mean_ci
+from ledger.contract import (
     ACTOR,
     ASLEEP,
     CELL,
@@ -31,16 +41,6 @@ from analysis.contract import (
     RUN,
     SUBTASK,
 )
-from analysis.oneway import TUKEY_COLUMNS as TUKEY_COLUMNS
-from analysis.oneway import AnovaResult as AnovaResult
-from analysis.oneway import anova as anova
-from analysis.oneway import compact_letters as compact_letters
-from analysis.oneway import format_p as format_p
-from analysis.oneway import p_relation as p_relation
-from analysis.oneway import tukey as tukey
-from analysis.runs import _with_ordered_policy, policy_order, t_interval
-from analysis.runs import per_run as per_run
-from analysis.runs import run_mean_ci as run_mean_ci
 
 DEFAULT_POLICY = "linucb_hybrid"
 DEFAULT_REFERENCE = "informed_static"

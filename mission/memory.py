@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-from analysis.contract import COLUMN_TYPES, TASK_COLUMNS
+from ledger.contract import COLUMN_TYPES, TASK_COLUMNS
 from mission.config import LEDGER_ROW_BYTES, Scenario, events_per_run_bound, expand_sweep
 
 #: most runs one item steps in lockstep (study mode, ``mission.engine.lockstep``): wider blocks
@@ -65,7 +65,7 @@ def rows_estimate(scenario: Scenario) -> int:
     return requests_per_run(scenario) * len(scenario.policies) * scenario.runs
 
 
-#: bytes a kept value takes, by its column's type (``analysis.contract.COLUMN_TYPES``)
+#: bytes a kept value takes, by its column's type (``ledger.contract.COLUMN_TYPES``)
 _KEPT_BYTES = {"float": 8, "int": 2, "str": 1, "bool": 1}
 
 

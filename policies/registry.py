@@ -331,15 +331,33 @@ class Parameter:
             )
         if ok:
             return None
-        # the scenario's rule for numbers (mission.config.base), imported here because
-        # mission.config reads this registry
-        from mission.config.base import number_hint
-
         hint = number_hint(value, self.kind == "whole number") if self.kind in _NUMBERS else ""
         return f"got {value!r} (expected {self.expected}{hint})"
 
 
 _NUMBERS = ("number", "whole number")
+
+
+def number_hint(value: Any, whole: bool) -> str:
+    """How to write ``value`` as the number a number field takes, or "" if no hint helps.
+
+    The one rule for every number, scenario fields (mission.config) and policy
+    parameters alike: a
+    quoted number is text (``"7"``: write 7 without quotes), and a whole-number
+    field takes digits only (``6.0`` or ``7e0``: write 6, 7).
+    """
+    if isinstance(value, str):
+        text = value.strip()
+        try:
+            number = float(text)
+        except ValueError:
+            return ""
+        if math.isfinite(number):
+            return f"; write {text} without quotes: a quoted value is text"
+        return ""
+    if whole and isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        return f"; write {int(value)}: a whole number is written without a decimal point"
+    return ""
 
 
 def _kind(annotation: Any, default: Any) -> str:

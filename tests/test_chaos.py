@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from analysis.contract import PARTS_DIR as PARTS
-from analysis.contract import parse_part_name
+from ledger.contract import PARTS_DIR as PARTS
+from ledger.contract import parse_part_name
 from mission.config import load_scenario
 from mission.study import run_study
 
@@ -101,7 +101,7 @@ def test_nothing_is_published_before_the_ledger(reference, tmp_path):
     # the analysis from the kept columns runs while the ledger is joined: when the join
     # fails, no table, summary, statistics file, figure or report may appear beside
     # the missing ledger, and the notice says what is missing and how to resume
-    from analysis.contract import ANOVA_FILE, PAIRED_FILE, REPORT_FILE, SUMMARY_FILE
+    from ledger.contract import ANOVA_FILE, PAIRED_FILE, REPORT_FILE, SUMMARY_FILE
 
     scenario, expected = reference
     out = tmp_path / "out"

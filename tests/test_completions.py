@@ -7,6 +7,7 @@ travels through the study's parts, is verified on resume and joined beside the l
 from __future__ import annotations
 
 import filecmp
+import json
 import shutil
 from pathlib import Path
 from typing import Any
@@ -16,16 +17,17 @@ import pytest
 from conftest import small_scenario
 
 import analysis
-from analysis.contract import COMPLETION_COLUMNS, COMPLETIONS_FILE, PARTS_DIR
 from analysis.figures import with_completions
 from analysis.outcomes import COMPLETION_SUMMARY_COLUMNS, NOT_RECORDED, completion_outcomes
+from ledger.contract import COMPLETION_COLUMNS, COMPLETIONS_FILE, PARTS_DIR
+from ledger.record import file_entry
 from mission.cli import main
 from mission.config import Scenario, load_scenario
 from mission.engine.kernel import OnlineDecisions
 from mission.engine.model import RequestModel, knowledge, make_selector
 from mission.engine.tasks import ENDS_GOAL, ENDS_NOTHING, ENDS_TASK, plan_ends, run_tasks
 from mission.engine.tasks import simulate_policy as simulate
-from mission.study import run_study
+from mission.study import StudyError, run_study
 from mission.world import run_seed
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -259,13 +261,20 @@ def test_a_missing_or_changed_tasks_csv_is_not_a_finished_study(tmp_path):
     table = tmp_path / COMPLETIONS_FILE
     before = table.read_bytes()
     table.write_bytes(before[:-10])
-    report = run_study(scenario, tmp_path, jobs=1, resume=True)
-    assert report.runs_resumed == 0 and report.runs_done == 2  # rerun: parts were joined
+    assert main(["analyze", str(tmp_path), "--no-figures"]) == 2
+    # resume names it and the runs it touches (all: their parts were joined) ...
+    with pytest.raises(StudyError, match=r"tasks.csv: is \d+ bytes, its record says \d+: "):
+        run_study(scenario, tmp_path, jobs=1, resume=True)
+    assert table.read_bytes() == before[:-10]  # ... changing nothing
+    report = run_study(scenario, tmp_path, jobs=1, resume=True, force=True)
+    assert report.runs_resumed == 0 and report.runs_done == 2
     assert table.read_bytes() == before
     table.unlink()
     notices: list[str] = []
-    run_study(scenario, tmp_path, jobs=1, resume=True, on_notice=notices.append)
-    assert notices == ["tasks.csv is missing; writing it again"]
+    run_study(scenario, tmp_path, jobs=1, resume=True, force=True, on_notice=notices.append)
+    assert notices == [
+        f"{table}: is missing (the record lists it); rerunning all 2 run(s) (--force)"
+    ]
     assert table.read_bytes() == before
 
 
@@ -327,6 +336,11 @@ def test_analyze_reports_tasks_and_goals_per_run(analysed, tmp_path, capsys):
 def test_a_folder_without_tasks_csv_still_analyses_and_says_so(analysed, tmp_path, capsys):
     folder = _copy(analysed, tmp_path / "old")
     (folder / COMPLETIONS_FILE).unlink()
+    # as a version from before tasks.csv wrote it: a record of the ledger's size alone
+    rec = json.loads((folder / "ledger.record.json").read_text())
+    ledger_bytes = (folder / "ledger.csv").stat().st_size
+    old = {k: rec[k] for k in ("ledger", "runs", "joined", "missing", "rows")}
+    (folder / "ledger.record.json").write_text(json.dumps({**old, "bytes": ledger_bytes}))
     report = analysis.analyze(folder)
     assert report.completions_note == NOT_RECORDED and report.completions is None
     assert "tasks_per_run" not in report.summary and "idle_hours" in report.summary
@@ -335,6 +349,17 @@ def test_a_folder_without_tasks_csv_still_analyses_and_says_so(analysed, tmp_pat
     assert "tasks.csv is absent" in " ".join(out.split())
     assert "not recorded" in (folder / "report.html").read_text()
     assert "tasks completed per run" not in (folder / "figures" / "task_outcomes.svg").read_text()
+
+
+def _rerecorded(folder: Path) -> None:
+    """The record made to vouch for ``tasks.csv`` as it is now (what a writer with a bug
+    would have recorded), so that the rules on its contents, not the record, see it."""
+    path = folder / "ledger.record.json"
+    rec = json.loads(path.read_text())
+    for entry in rec["files"]:
+        if entry["path"] == COMPLETIONS_FILE:
+            entry.update(file_entry(folder, folder / COMPLETIONS_FILE, entry["rows"]))
+    path.write_text(json.dumps(rec))
 
 
 def _edit(old: bytes, new: bytes):
@@ -364,6 +389,7 @@ def test_a_damaged_tasks_csv_is_named_and_left_out(analysed, tmp_path, damage, w
     folder = _copy(analysed, tmp_path / "bad")
     path = folder / COMPLETIONS_FILE
     path.write_bytes(damage(path.read_bytes()))
+    _rerecorded(folder)
     report = analysis.analyze(folder)
     assert report.completions is None and "tasks_per_run" not in report.summary
     assert why in report.completions_note and str(path) in report.completions_note
@@ -376,6 +402,7 @@ def test_goals_above_tasks_are_refused_at_their_line(analysed, tmp_path):
     run, policy, robot, subtasks, tasks, _ = lines[3].strip().split(",")
     lines[3] = f"{run},{policy},{robot},{subtasks},{tasks},{int(tasks) + 1}\n"
     path.write_text("".join(lines))
+    _rerecorded(folder)
     note = analysis.analyze(folder).completions_note
     assert f"line 4: {int(tasks) + 1} goals, {tasks} tasks" in note
 

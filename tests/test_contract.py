@@ -1,11 +1,11 @@
-"""The results contract (analysis.contract) and docs/ledger.md say the same."""
+"""The results contract (ledger.contract) and docs/ledger.md say the same."""
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
 
-from analysis import contract
+from ledger import contract
 
 LEDGER_DOC = Path(__file__).resolve().parents[1] / "docs" / "ledger.md"
 ROW = re.compile(r"^\| `([^`]+)` \| (\w+) \|")

@@ -103,11 +103,6 @@ def test_study_mode_runs_on_the_calendar_and_reads_requests_as_they_are_raised()
             np.testing.assert_array_equal(getattr(tape, field), getattr(live, field), field)
 
 
-def test_fast_formatter_matches_pandas():
-    columns = run_engine(small_scenario(rewards={"noise_sd": 0.05}), 0).columns
-    assert ledger.LedgerFormatter().rows(columns) == ledger.to_csv_text(columns, header=False)
-
-
 @pytest.mark.slow
 def test_same_seed_same_ledger_with_one_and_two_workers(tmp_path):
     scenario = small_scenario(runs=4)

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from analysis.contract import LOCK_FILE, PARTS_DIR, REPORT_FILE
-from analysis.links import LinkRefused, leaves_folder, refuse_link_write
+from ledger.contract import LOCK_FILE, PARTS_DIR, REPORT_FILE
+from ledger.links import LinkRefused, leaves_folder, refuse_link_write
 from mission import ledger
 from mission.cli import main
 from mission.study import StudyError, lock_folder

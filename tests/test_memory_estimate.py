@@ -149,7 +149,7 @@ def test_a_long_run_formatted_in_slices_gives_the_same_bytes_and_kept_columns(ke
 
 
 def test_the_trace_formatted_in_slices_is_the_file_pandas_writes():
-    from analysis.contract import FLOAT_FORMAT
+    from ledger.contract import FLOAT_FORMAT
     from mission import ledger
     from mission.actors import LOCATIONS
     from mission.config import Scenario

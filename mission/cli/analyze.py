@@ -27,7 +27,7 @@ def add_commands(sub) -> dict[str, Callable]:
     ana.add_argument(
         "--overwrite",
         action="store_true",
-        # no file names from analysis.contract here: importing it brings in pandas,
+        # no file names from ledger.contract here: importing it brings in pandas,
         # which validate, schema and policies do not need
         help="replace a summary.csv that differs (default: write summary.analyze.csv beside it)",
     )
@@ -131,8 +131,8 @@ def _report(folder: Path, out: Console, digest, own: bool, settings: dict):
 
 def _publish(folder: Path, out: Console, report, own: bool):
     """``report`` printed, and its summary.csv, paired.csv and anova.csv written."""
-    from analysis.contract import SUMMARY_BESIDE_FILE, SUMMARY_FILE
     from analysis.report import render, summary_matches
+    from ledger.contract import SUMMARY_BESIDE_FILE, SUMMARY_FILE
     from mission.ledger import atomic_write
 
     render(report, out)
@@ -167,7 +167,7 @@ def analysis_settings(folder: Path) -> dict:
     """
     import yaml
 
-    from analysis.contract import RESOLVED_SCENARIO_FILE
+    from ledger.contract import RESOLVED_SCENARIO_FILE
 
     resolved = folder / RESOLVED_SCENARIO_FILE
     try:
@@ -179,7 +179,7 @@ def analysis_settings(folder: Path) -> dict:
 
 
 def analyze_command(args: argparse.Namespace, out: Console, err: Console) -> int:
-    from analysis.contract import LEDGER_FILE
+    from ledger.contract import LEDGER_FILE
     from mission.study import StudyError, lock_folder
 
     result = args.result
@@ -206,10 +206,10 @@ def analyze_command(args: argparse.Namespace, out: Console, err: Console) -> int
 
 def _analyze_locked(args: argparse.Namespace, result: Path, out: Console) -> int:
     from analysis.checked import LedgerError
-    from analysis.contract import LEDGER_NAMES, PARTS_DIR, SWEEP_FILE
     from analysis.load import is_sweep
+    from ledger.contract import LEDGER_NAMES, PARTS_DIR, SWEEP_FILE, ledger_in
 
-    if not is_sweep(result) and not any((result / name).is_file() for name in LEDGER_NAMES):
+    if not is_sweep(result) and ledger_in(result) is None:
         hint = (
             f"; its finished runs are under {PARTS_DIR}/ (the study did not finish: continue "
             f"it with --resume: mission-sim resume {shlex.quote(str(result))})"

@@ -14,8 +14,8 @@ from pathlib import Path
 
 from rich.console import Console
 
-from analysis.contract import LEDGER_FORMATS
 from analysis.figure_files import Drawer, parallel_drawer
+from ledger.contract import LEDGER_FORMATS
 from mission.cli import analyze as analyze_command
 from mission.cli.common import (
     EXIT_BAD_INPUT,
@@ -68,14 +68,17 @@ def add_commands(sub) -> dict[str, Callable]:
         action="store_true",
         help="run even when the study's estimated memory exceeds what is available",
     )
+    res.add_argument(
+        "--force",
+        action="store_true",
+        help="rerun the runs of a finished ledger whose files no longer match its record",
+    )
     return {"run": run_command, "resume": resume_command}
 
 
 def resume_command(args: argparse.Namespace, out: Console, err: Console) -> int:
     """``resume DIR`` is ``run --resume --out DIR`` with the folder's own scenario."""
-    args = argparse.Namespace(
-        **vars(args), scenario=None, out=args.folder, resume=True, force=False
-    )
+    args = argparse.Namespace(**vars(args), scenario=None, out=args.folder, resume=True)
     args.runs = args.seed = args.format = None
     return run_command(args, out, err)
 
@@ -116,7 +119,7 @@ def run_command(args: argparse.Namespace, out: Console, err: Console) -> int:
     folder = args.out or Path(scenario.output.dir or Path("results") / scenario.name)
     if args.out is None:
         # the file chose the folder: it must stay below the current one, links included
-        from analysis.links import leaves_folder
+        from ledger.links import leaves_folder
 
         why = leaves_folder(folder, Path.cwd())
         if why is not None:
@@ -288,7 +291,7 @@ def _say_failures(report, folder: Path, hint: str) -> int | None:
             )
         return EXIT_FAILED_RUNS
     if report.failures:
-        from analysis.contract import FAILED_RUNS_FILE
+        from ledger.contract import FAILED_RUNS_FILE
 
         say(
             f"{len(report.failures)} run(s) failed (listed in {FAILED_RUNS_FILE}); the other runs' "

@@ -7,11 +7,12 @@ it imports none of them.
 
 from __future__ import annotations
 
-import math
 import re
 from typing import Annotated, Any
 
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
+
+from policies.registry import number_hint  # the one rule, for policy parameters too
 
 
 class Strict(BaseModel):
@@ -122,27 +123,6 @@ def bound_text(bound: Any) -> str:
 
 def _range_text(lo: float, hi: float, lo_open: bool, kind: str) -> str:
     return f"{kind} {'>' if lo_open else '>='} {bound_text(lo)} and <= {bound_text(hi)}"
-
-
-def number_hint(value: Any, whole: bool) -> str:
-    """How to write ``value`` as the number a number field takes, or "" if no hint helps.
-
-    The one rule for every number, scenario fields and policy parameters alike: a
-    quoted number is text (``"7"``: write 7 without quotes), and a whole-number
-    field takes digits only (``6.0`` or ``7e0``: write 6, 7).
-    """
-    if isinstance(value, str):
-        text = value.strip()
-        try:
-            number = float(text)
-        except ValueError:
-            return ""
-        if math.isfinite(number):
-            return f"; write {text} without quotes: a quoted value is text"
-        return ""
-    if whole and isinstance(value, float) and math.isfinite(value) and value.is_integer():
-        return f"; write {int(value)}: a whole number is written without a decimal point"
-    return ""
 
 
 def _plain_number(expected: str, whole: bool):

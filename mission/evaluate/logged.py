@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.contract import (
+from ledger.contract import (
     ACTOR,
     EVENT,
     LEDGER_NAMES,
@@ -30,6 +30,8 @@ from analysis.contract import (
     RUN,
     SUBTASK,
     actor_column,
+    is_parquet,
+    ledger_in,
     shared_column,
 )
 from mission.config import Scenario, ScenarioError, load_scenario
@@ -84,9 +86,9 @@ class LoggedStudy:
 
 
 def _ledger_path(folder: Path) -> Path:
-    for name in LEDGER_NAMES:
-        if (folder / name).is_file():
-            return folder / name
+    found = ledger_in(folder)
+    if found is not None:
+        return found
     raise EvaluationError(
         f"{folder}: no {' or '.join(LEDGER_NAMES)}: not a finished result folder "
         f"(evaluate reads the ledger of a study: mission-sim SCENARIO --out {folder})"
@@ -121,7 +123,18 @@ def load_logged(folder: Path, logging: str | None = None) -> LoggedStudy:
         raise EvaluationError(f"{folder}: no such result folder")
     scenario = read_scenario(folder)
     path = _ledger_path(folder)
-    header = pd.read_csv(path, nrows=0).columns.tolist()
+    from ledger.record import RecordError, verify_once
+
+    try:
+        verify_once(path)  # a ledger edited since its study wrote it is not evaluated
+    except RecordError as exc:
+        raise EvaluationError(str(exc)) from None
+    if is_parquet(path):
+        from ledger import parquet
+
+        header = list(parquet.read_schema(path).names)
+    else:
+        header = pd.read_csv(path, nrows=0).columns.tolist()
     needed = [RUN, POLICY, EVENT, SUBTASK, ACTOR, PROBABILITY, REWARD, REGRET, ORACLE_REWARD]
     missing = [c for c in needed if c not in header]
     if missing:
@@ -138,12 +151,17 @@ def load_logged(folder: Path, logging: str | None = None) -> LoggedStudy:
     absent = [c for c in z_cols + x_cols if c not in header]
     if absent:
         raise EvaluationError(f"{path}: the ledger lacks the context column(s) {', '.join(absent)}")
-    frame = pd.read_csv(
-        path,
-        usecols=needed + z_cols + x_cols,
-        dtype={POLICY: str, SUBTASK: str, ACTOR: str},
-        keep_default_na=False,
-    )
+    if is_parquet(path):
+        frame = parquet.read_table(path, columns=needed + z_cols + x_cols).to_pandas()
+        for name in (POLICY, SUBTASK, ACTOR):
+            frame[name] = frame[name].astype(str)
+    else:
+        frame = pd.read_csv(
+            path,
+            usecols=needed + z_cols + x_cols,
+            dtype={POLICY: str, SUBTASK: str, ACTOR: str},
+            keep_default_na=False,
+        )
     frame[PROBABILITY] = checked_probabilities(frame, path, scenario)
     label = _logging_label(frame, path, logging)
     rows = frame[frame[POLICY] == label].sort_values([RUN, EVENT], kind="stable")

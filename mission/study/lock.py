@@ -12,8 +12,8 @@ import os
 import threading
 from pathlib import Path
 
-from analysis.contract import LOCK_FILE, MANIFEST_FILE
-from analysis.links import LinkRefused, link_message, refuse_links_below
+from ledger.contract import LOCK_FILE, MANIFEST_FILE
+from ledger.links import LinkRefused, link_message, refuse_links_below
 from mission.study.errors import StudyError
 
 

@@ -13,15 +13,18 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.contract import (
+from ledger import parquet as ledger_parquet
+from ledger.contract import (
+    DISK_TOKEN_FILE,
     FLOAT_FORMAT,
+    LEDGER_FILE_PARQUET,
     PARTS_DIR,
     PARTS_HEADER_FILE,
     TRACE_FILE,
     completion_part_name,
     part_name,
 )
-from mission import ledger, ledger_parquet
+from mission import ledger
 from mission.actors import LOCATIONS
 from mission.config import Scenario
 from mission.engine.model import RequestModel
@@ -66,7 +69,7 @@ def execute(item: WorkItem) -> list[WorkResult]:
         prepared = _prepared(item)
         # one run's columns at a time: each is formatted, committed and dropped
         results = iter_runs(prepared.scenario, list(item.runs), prepared.model)
-        if item.folder is None:
+        if not shares_disk(item):
             return [_formatted(item.cell, prepared, r, item.keep) for r in results]
         return _format_and_commit(item, prepared, results)
     except Exception as exc:  # a failed run is recorded, not fatal to the batch
@@ -76,6 +79,19 @@ def execute(item: WorkItem) -> list[WorkResult]:
             WorkResult(item.cell, r, None, 0, None, None, None, error=detail, storage=storage)
             for r in item.runs
         ]
+
+
+def shares_disk(item: WorkItem) -> bool:
+    """Whether this process writes into the study's folder itself: a local worker, or
+    a remote one that reads the study's token in the folder (the same disk)."""
+    if item.folder is None:
+        return False
+    if item.disk_token is None:
+        return True
+    try:
+        return (Path(item.folder) / PARTS_DIR / DISK_TOKEN_FILE).read_text() == item.disk_token
+    except OSError:
+        return False
 
 
 def execute_marked(item: WorkItem, marker: str | None) -> list[WorkResult]:
@@ -97,6 +113,9 @@ def _format_and_commit(
     writer thread commits a run while the next is formatted (at most two parts wait).
     """
     folder = Path(item.folder)
+    scenario = prepared.scenario
+    if scenario.output.format == "parquet" and scenario.failures.mode == "periodic":
+        return _commit_block(item, prepared, results)
     out: list[WorkResult] = []
     with cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="mission-sim-commit") as writer:
         waiting: collections.deque[cf.Future] = collections.deque()
@@ -107,6 +126,50 @@ def _format_and_commit(
                 out.append(waiting.popleft().result())
         out.extend(future.result() for future in waiting)
     return out
+
+
+def _commit_block(
+    item: WorkItem, prepared: _PreparedScenario, results: Iterable
+) -> list[WorkResult]:
+    """A Parquet study's work item as one file of the dataset folder (``BlockFile``),
+    committed once its last run is in (a block's runs finish together)."""
+    folder = Path(item.folder)
+    block = ledger_parquet.BlockFile()
+    done: list[WorkResult] = []
+    columns = None
+    for result in results:
+        block.add(result.columns)
+        columns = result.columns
+        if result.trace is not None:
+            ledger.atomic_write(folder / TRACE_FILE, _trace_text(prepared.scenario, result.trace))
+        kept = ledger_parquet.kept(result.columns, item.keep) if item.keep else None
+        done.append(
+            WorkResult(
+                item.cell,
+                result.run,
+                result.seed,
+                result.n_rows,
+                None,
+                None,
+                None,
+                kept=kept,
+                format="parquet",
+            )
+        )
+    if columns is None:
+        return done
+    data = block.finish(columns)
+    header = ledger.header_line(columns).encode()
+    parts = folder / PARTS_DIR
+    parts.mkdir(parents=True, exist_ok=True)
+    if not (parts / PARTS_HEADER_FILE).exists():
+        ledger.atomic_write(parts / PARTS_HEADER_FILE, header)
+    first = done[0].run
+    digest = part_digest(item.fingerprint, item.cell, first, header, data)
+    name = part_name(first, block.rows, digest, "parquet")
+    # no fsync, as for a run's part: the digest in its name, then the record, vouch for it
+    ledger.atomic_write(folder / LEDGER_FILE_PARQUET / name, data, durable=False)
+    return [dataclasses.replace(r, written=True, part=name) for r in done]
 
 
 def _formatted(
@@ -226,10 +289,13 @@ def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResul
     data = result.csv if isinstance(result.csv, bytes) else (result.csv or "").encode()
     digest = part_digest(fingerprint, result.cell, result.run, header, data)
     name = part_name(result.run, result.rows, digest, result.format)
+    # a Parquet run's part is a file of the dataset folder, where it stays: no join
+    where = folder / LEDGER_FILE_PARQUET if result.format == "parquet" else parts
     # no fsync: resume trusts a part only once its checksum verifies, so a part the
-    # disk lost or cut short in a power loss is run again; the joined ledger is fsynced.
+    # disk lost or cut short in a power loss is run again; the joined CSV ledger is
+    # fsynced, a Parquet dataset's files are not (the record's sha256 vouches for them).
     # Two workers waiting on each part's fsync spent more time there than formatting.
-    ledger.atomic_write(parts / name, data, durable=False)
+    ledger.atomic_write(where / name, data, durable=False)
     return dataclasses.replace(
         result,
         csv=None,

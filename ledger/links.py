@@ -18,7 +18,7 @@ import os
 import stat
 from pathlib import Path
 
-from analysis.contract import MANIFEST_FILE
+from ledger.contract import MANIFEST_FILE
 
 
 class LinkRefused(OSError):

@@ -2,18 +2,19 @@
 
 This module is the single source of truth for what the simulator writes and what
 readers may rely on; ``docs/ledger.md`` describes the same columns for people (a test
-checks the two agree). The writer (``mission.ledger``, ``mission.study``,
-``mission.cli``) and the readers (``analysis``) import their names from here.
+checks the two agree). The writers (``ledger``, ``mission.study``, ``mission.cli``) and
+the readers (``analysis``) import their names from here.
 
-It lives in ``analysis`` because ``mission`` may import ``analysis`` but not the other
-way round, and it imports only the standard library (not even pandas), so it costs nothing to import in a
-worker. ``policies`` imports neither package; a policy is handed its warm-start rows
+It lives in ``ledger``, a package neither ``mission`` nor ``analysis`` (both import it),
+and imports only the standard library (not even pandas), so it costs nothing to import
+in a worker. ``policies`` imports neither package; a policy is handed its warm-start rows
 (``policies.warmstart.LoggedRows``) by the simulator instead of reading a ledger.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
+from pathlib import Path
 
 # --------------------------------------------------------------------------- files
 
@@ -36,6 +37,16 @@ def is_parquet(path: object) -> bool:
     return str(path).endswith(".parquet")
 
 
+def ledger_in(folder: Path) -> Path | None:
+    """The ledger of a result folder (a CSV file, a Parquet dataset folder, or a single
+    Parquet file of format version 1), or None when it has none."""
+    for name in LEDGER_NAMES:
+        path = Path(folder) / name
+        if path.is_file() or (is_parquet(name) and path.is_dir()):
+            return path
+    return None
+
+
 TRACE_FILE = "trace.csv"
 TRACE_NAMES = (TRACE_FILE, "trace.csv.gz")
 #: a sweep's index of cells, one row per cell (column ``cell`` names its folder)
@@ -48,6 +59,9 @@ MANIFEST_FILE = "study.json"
 PARTS_DIR = ".parts"
 #: the ledger header, written once into ``PARTS_DIR``
 PARTS_HEADER_FILE = "header.csv"
+#: a study on a remote executor (Dask) writes a random token here, in ``PARTS_DIR``: a
+#: worker that reads it shares the study's disk and commits its runs' parts itself
+DISK_TOKEN_FILE = ".disk-token"
 SUMMARY_FILE = "summary.csv"
 #: where ``analyze`` puts a summary that differs from the study's own ``SUMMARY_FILE``
 SUMMARY_BESIDE_FILE = "summary.analyze.csv"
@@ -222,8 +236,15 @@ COLUMN_TYPES: dict[str, str] = {
 CATEGORY_COLUMNS = tuple(c for c, t in COLUMN_TYPES.items() if t == "str")
 #: the integer columns and the dtype a reader holds each in
 INT_DTYPES = {RUN: "int32", EVENT: "int32", SEED: "int64"}
-#: floats are written with 10 significant digits (``DataFrame.to_csv(float_format=...)``)
+#: a CSV ledger's floats are rounded to this many significant digits (``ledger.csvtext``)
+SIGNIFICANT_DIGITS = 10
+#: the trace's floats, written by pandas (``DataFrame.to_csv(float_format=...)``)
 FLOAT_FORMAT = "%.10g"
+#: the ledger's format, in ``LEDGER_RECORD_FILE`` (``format_version``): 1 (no field) the
+#: ``%.10g`` text and single-file Parquet of 74641ee and before, whose record holds sizes;
+#: 2 pyarrow's CSV text and the Parquet dataset folder, whose record holds every file's
+#: sha256, size and rows
+LEDGER_FORMAT_VERSION = 2
 
 # --------------------------------------------------------------------------- other files
 
