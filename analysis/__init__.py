@@ -17,9 +17,9 @@ from analysis.lazy import lazy_exports
 from analysis.load import load, load_trace
 
 _HOMES = {
-    "Report": "analysis.report",
-    "analyze": "analysis.report",
-    "render": "analysis.report",
+    "Report": "analysis.tables",
+    "analyze": "analysis.tables",
+    "render": "analysis.tables",
     "write_figures": "analysis.figures",
     "anova": "analysis.stats",
     "crossover": "analysis.stats",

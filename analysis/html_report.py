@@ -19,12 +19,12 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from analysis.report import anova_lines
+from analysis.tables import anova_lines
 from ledger.contract import CELL, PAIRED_FILE, POLICY, REPORT_FILE, RESOLVED_SCENARIO_FILE
 from ledger.links import refuse_link_write
 
 if TYPE_CHECKING:
-    from analysis.report import Report
+    from analysis.tables import Report
 
 #: figures in reading order, with a caption; others found in the folder follow
 FIGURE_CAPTIONS = {
@@ -266,7 +266,7 @@ def outcome_tables(report: Report, scenario: dict | None) -> list[str]:
 
 def completions_html(report: Report) -> str:
     """Task mode: tasks and goals completed per run per policy, or why they are not shown."""
-    from analysis.outcomes import COMPLETION_SUMMARY_COLUMNS
+    from analysis.task_outcomes import COMPLETION_SUMMARY_COLUMNS
 
     head = "<h2>Work completed</h2>"
     if report.completions_note is not None:

@@ -72,7 +72,7 @@ def run(scenario: Scenario, runs: int | None = None) -> Results:
     import pandas as pd
 
     from mission import ledger
-    from mission.engine.runner import run_runs
+    from mission.engine.choose import run_runs
 
     if scenario.sweep is not None:
         raise ValueError("mission.run takes a single scenario; expand_sweep() gives its cells")

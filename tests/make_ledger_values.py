@@ -21,8 +21,8 @@ import numpy as np
 import pandas as pd
 
 from mission.config import load_scenario
-from mission.config.sweep import expand_sweep
-from mission.engine.runner import iter_runs
+from mission.config.grid import expand_sweep
+from mission.engine.choose import iter_runs
 
 SCENARIOS = sorted(Path("scenarios").glob("*.yaml"))
 #: rows sampled per cell, evenly spaced (the first and last included)
@@ -67,7 +67,7 @@ if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).parent))
     from test_tasks import _mixed, small_scenario  # noqa: E402 - the cases golden.py hashed
 
-    from mission.engine.runner import run_engine
+    from mission.engine.choose import run_engine
 
     stored = {p.name: values(p) for p in SCENARIOS}
     (DATA / "ledger_values.json").write_text(json.dumps(stored, indent=0, sort_keys=True) + "\n")

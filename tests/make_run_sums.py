@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from mission.config import load_scenario
-from mission.config.sweep import expand_sweep
-from mission.engine.runner import iter_runs
+from mission.config.grid import expand_sweep
+from mission.engine.choose import iter_runs
 
 RUNS = 3
 SCENARIOS = sorted(Path("scenarios").glob("*.yaml"))

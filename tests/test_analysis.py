@@ -10,7 +10,6 @@ import pandas as pd
 import pytest
 
 from analysis import anova, crossover, load, load_trace, regret_curves, summary_table, tukey
-from analysis.report import analyze, render
 from analysis.stats import (
     compact_letters,
     compare_crossover,
@@ -18,6 +17,7 @@ from analysis.stats import (
     poor_choices,
     scaling_fit,
 )
+from analysis.tables import analyze, render
 
 try:
     from analysis_fixtures import (

@@ -9,7 +9,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from analysis.compare import compare, welch
+from analysis.comparison import compare, welch
 from mission.cli import main
 
 try:

@@ -18,7 +18,7 @@ from conftest import small_scenario
 
 import analysis
 from analysis.figures import with_completions
-from analysis.outcomes import COMPLETION_SUMMARY_COLUMNS, NOT_RECORDED, completion_outcomes
+from analysis.task_outcomes import COMPLETION_SUMMARY_COLUMNS, NOT_RECORDED, completion_outcomes
 from ledger.contract import COMPLETION_COLUMNS, COMPLETIONS_FILE, PARTS_DIR
 from ledger.record import file_entry
 from mission.cli import main

@@ -11,9 +11,9 @@ from live_reads import live_tape
 
 from mission import ledger
 from mission.drift import DriftPath
+from mission.engine.choose import run_engine
 from mission.engine.lockstep import simulate_block
 from mission.engine.model import RequestModel
-from mission.engine.runner import run_engine
 from mission.rewards import draw_population
 
 

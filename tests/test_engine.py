@@ -11,9 +11,9 @@ from conftest import small_scenario
 from live_reads import live_tape
 
 from mission import ledger
+from mission.engine.choose import run_engine
 from mission.engine.lockstep import simulate_block
 from mission.engine.model import EventArrays, RequestModel, build_tape
-from mission.engine.runner import run_engine
 from mission.study import run_study
 from mission.world import World, run_seed, simulate_world, study_mode_failures
 from policies.base import BaseSelector, Decision

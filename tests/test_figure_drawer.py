@@ -97,7 +97,7 @@ def test_planning_and_reporting_import_no_matplotlib():
     # the process handing its figures to workers: statistics, figure plans, report.html
     code = (
         "import sys\n"
-        "import analysis.digest, analysis.report, analysis.html_report\n"
+        "import analysis.digest, analysis.tables, analysis.html_report\n"
         "import analysis.figures, analysis.figure_files\n"
         "from analysis.figures import draw_study_figures, Styles, change_rates\n"
         "import mission.cli.analyze, mission.cli.run\n"

@@ -251,7 +251,7 @@ def test_the_trace_shades_each_location_span_in_its_colour_on_every_panel(monkey
     from matplotlib.colors import to_rgba
 
     from analysis.figures import trace
-    from analysis.figures.common import LOCATION_COLOURS
+    from analysis.figures.style import LOCATION_COLOURS
 
     kept = {}
     monkeypatch.setattr(trace, "save", lambda fig, out_dir, name: kept.setdefault(name, fig))

@@ -13,8 +13,8 @@ import pytest
 from make_ledger_values import SCENARIOS, ledger_text, read_back
 
 from mission.config import load_scenario
-from mission.config.sweep import expand_sweep
-from mission.engine.runner import iter_runs
+from mission.config.grid import expand_sweep
+from mission.engine.choose import iter_runs
 
 STORED = json.loads((Path(__file__).parent / "data" / "ledger_values.json").read_text())
 #: ten significant digits: two texts of one double differ by at most one unit of the

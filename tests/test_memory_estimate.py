@@ -124,7 +124,7 @@ def test_a_long_run_formatted_in_slices_gives_the_same_bytes_and_kept_columns(ke
     from analysis.load import DIGEST_COLUMNS
     from mission import ledger
     from mission.config import Scenario
-    from mission.engine.runner import run_engine
+    from mission.engine.choose import run_engine
     from mission.study.worker import _format_in_slices
 
     scenario = Scenario.from_dict({**BLOCK, "clock": {"duration_days": 0.5}, "runs": 1})
@@ -153,7 +153,7 @@ def test_the_trace_formatted_in_slices_is_the_file_pandas_writes():
     from mission import ledger
     from mission.actors import LOCATIONS
     from mission.config import Scenario
-    from mission.engine.runner import run_engine
+    from mission.engine.choose import run_engine
     from mission.study.worker import _trace_text
 
     scenario = Scenario.from_dict({**BLOCK, "clock": {"duration_days": 0.5}, "runs": 1})

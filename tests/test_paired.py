@@ -1,5 +1,5 @@
 """Paired statistics, the two ANOVAs and task-mode outcomes, against answers worked
-out by hand (analysis.paired, analysis.oneway, analysis.outcomes)."""
+out by hand (analysis.paired, analysis.oneway, analysis.task_outcomes)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,6 @@ import yaml
 from scipy import stats as sps
 
 from analysis.oneway import anova_per_event, lag1_autocorrelation
-from analysis.outcomes import per_run_outcomes, task_outcomes, with_task_outcomes
 from analysis.paired import (
     IDENTICAL,
     choose_reference,
@@ -23,9 +22,10 @@ from analysis.paired import (
     per_run_differences,
     write_paired_figure,
 )
-from analysis.report import analyze
 from analysis.runs import per_run
 from analysis.stats import crossover
+from analysis.tables import analyze
+from analysis.task_outcomes import per_run_outcomes, task_outcomes, with_task_outcomes
 
 try:
     from analysis_fixtures import make_ledger, write_study

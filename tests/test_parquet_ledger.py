@@ -131,7 +131,7 @@ def test_parquet_parts_follow_the_csv_parts_naming_and_resume(tmp_path):
 
 
 def _columns(scenario, run):
-    from mission.engine.runner import run_runs
+    from mission.engine.choose import run_runs
 
     return run_runs(scenario, [run])[0].columns
 
@@ -292,7 +292,7 @@ def test_the_csv_default_of_output_format_leaves_the_fingerprint_as_before(tmp_p
 def _parts(tmp_path, runs: int, write=None):
     """Parts of ``runs`` runs as files, written by ``part_bytes`` or by ``write``."""
     from ledger import parquet as ledger_parquet
-    from mission.engine.runner import run_runs
+    from mission.engine.choose import run_runs
 
     scenario = small_scenario(policies=POLICIES, runs=runs)
     paths = []

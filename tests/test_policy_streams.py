@@ -13,7 +13,7 @@ import pytest
 from conftest import small_scenario
 
 from mission import ledger
-from mission.engine.runner import run_engine
+from mission.engine.choose import run_engine
 from mission.world import policy_stream, run_seed
 from policies import registry
 

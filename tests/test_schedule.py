@@ -9,7 +9,7 @@ from conftest import small_scenario
 
 from mission import ledger
 from mission.actors import EVA, HABITAT, SLEEPING
-from mission.engine.runner import run_engine
+from mission.engine.choose import run_engine
 from mission.schedule import ScheduledCrew, location_at
 from mission.world import World, simulate_world
 

@@ -170,7 +170,7 @@ def test_scipy_stats_is_imported_by_the_tests_not_by_the_modules(tmp_path):
     # for a test to be computed
     code = (
         "import sys\n"
-        "import analysis.report, analysis.html_report, analysis.compare, analysis.paired\n"
+        "import analysis.tables, analysis.html_report, analysis.comparison, analysis.paired\n"
         "import analysis.figures.regret, analysis.figures.sweep, mission.cli.run\n"
         "assert 'scipy.stats' not in sys.modules, 'scipy.stats imported'\n"
         "import numpy as np, pandas as pd\n"

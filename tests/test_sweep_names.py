@@ -1,4 +1,4 @@
-"""Folder names of sweep cells (mission.config.sweep.value_slug and expand_sweep).
+"""Folder names of sweep cells (mission.config.grid.value_slug and expand_sweep).
 
 Names must be informative for list and mapping values, safe on every file
 system, short, and distinct across cells.
@@ -13,7 +13,7 @@ import pytest
 from conftest import small_scenario
 
 from mission.config import expand_sweep, load_scenario
-from mission.config.sweep import grid_slugs, value_slug
+from mission.config.grid import grid_slugs, value_slug
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 SAFE = re.compile(r"^[A-Za-z0-9._+=-]+$")

@@ -17,9 +17,9 @@ from hypothesis import strategies as st
 from ledger.contract import TASK_COLUMNS
 from mission import ledger
 from mission.config import Scenario, ScenarioError
+from mission.engine.choose import run_engine
 from mission.engine.kernel import OnlineDecisions
 from mission.engine.model import RequestModel, make_selector
-from mission.engine.runner import run_engine
 from mission.engine.tasks import help_minutes, run_tasks, simulate_policy
 from mission.lighttime import one_way_minutes
 from mission.study import run_study

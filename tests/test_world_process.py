@@ -14,7 +14,7 @@ from conftest import small_scenario
 
 from mission import ledger
 from mission.config import ScenarioError
-from mission.engine.runner import run_engine
+from mission.engine.choose import run_engine
 from mission.processes import world_process
 
 ROOT = Path(__file__).parents[1]

@@ -32,7 +32,6 @@ from analysis.figures.inputs import (
 )
 from analysis.labels import cell_labels, label_styles
 from analysis.load import is_sweep, trace_file
-from analysis.outcomes import read_completions
 from analysis.paired import choose_reference, write_paired_figure
 from analysis.stats import (
     DEFAULT_POLICY,
@@ -44,10 +43,11 @@ from analysis.stats import (
     summary_table,
     varying_factors,
 )
+from analysis.task_outcomes import read_completions
 from ledger.contract import CELL, POLICY, RUN
 
 if TYPE_CHECKING:
-    from analysis.report import Report
+    from analysis.tables import Report
 
 __all__ = [
     "LEVEL",

@@ -111,7 +111,7 @@ def task_table(
 
 def with_completions(table: pd.DataFrame, completions: pd.DataFrame | None) -> pd.DataFrame:
     """``task_table`` with each (policy, run)'s tasks and goals completed, summed over
-    robots, from a checked ``tasks.csv`` (``analysis.outcomes.read_completions``)."""
+    robots, from a checked ``tasks.csv`` (``analysis.task_outcomes.read_completions``)."""
     if completions is None:
         return table
     sums = completions.groupby([POLICY, RUN])[[TASKS_DONE, GOALS_DONE]].sum()

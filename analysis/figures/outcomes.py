@@ -14,7 +14,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.figures.common import (
+# computed without matplotlib (report.html uses them too); re-exported from here
+from analysis.figures.inputs import (
+    _policies,
+    change_rates,
+    drift_changes,
+    earth_actors,
+    task_table,
+    with_completions,
+)
+from analysis.figures.style import (
     LEVEL,
     PALETTE_ACTORS,
     Change,
@@ -24,16 +33,6 @@ from analysis.figures.common import (
     over_runs,
     plt,
     save,
-)
-
-# computed without matplotlib (report.html uses them too); re-exported from here
-from analysis.figures.inputs import (
-    _policies,
-    change_rates,
-    drift_changes,
-    earth_actors,
-    task_table,
-    with_completions,
 )
 from ledger.contract import (
     ACTOR,

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.figures.common import (
+from analysis.figures.style import (
     LEVEL,
     MAX_MARKERS,
     Change,

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullFormatter
 
-from analysis.figures.common import LEVEL, Styles, legend_outside, plt, save, thin
+from analysis.figures.style import LEVEL, Styles, legend_outside, plt, save, thin
 from analysis.labels import (
     LINE_STYLES,
     cell_labels,

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.collections import PolyCollection
 
-from analysis.figures.common import LOCATION_COLOURS, plt, save
+from analysis.figures.style import LOCATION_COLOURS, plt, save
 from analysis.load import load_trace
 from ledger.contract import ACTOR, HOURS, LOCATION, RUN
 

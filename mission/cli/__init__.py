@@ -32,7 +32,7 @@ import argparse
 import sys
 from collections.abc import Callable
 
-from mission.cli.common import (
+from mission.cli.shared import (
     EXIT_BAD_INPUT,
     EXIT_FAILED_RUNS,
     EXIT_INTERRUPTED,

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 from rich.console import Console
 
-from mission.cli.common import EXIT_BAD_INPUT, file_error, interrupt_code, say, stopped
+from mission.cli.shared import EXIT_BAD_INPUT, file_error, interrupt_code, say, stopped
 
 if TYPE_CHECKING:
     from analysis.figure_files import Drawer
@@ -131,7 +131,7 @@ def _report(folder: Path, out: Console, digest, own: bool, settings: dict):
 
 def _publish(folder: Path, out: Console, report, own: bool):
     """``report`` printed, and its summary.csv, paired.csv and anova.csv written."""
-    from analysis.report import render, summary_matches
+    from analysis.tables import render, summary_matches
     from ledger.contract import SUMMARY_BESIDE_FILE, SUMMARY_FILE
     from mission.ledger import atomic_write
 

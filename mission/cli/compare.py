@@ -15,7 +15,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-from mission.cli.common import EXIT_BAD_INPUT, file_error, interrupt_code, say, stopped
+from mission.cli.shared import EXIT_BAD_INPUT, file_error, interrupt_code, say, stopped
 
 
 def add_commands(sub) -> dict[str, Callable]:
@@ -43,7 +43,7 @@ def add_commands(sub) -> dict[str, Callable]:
 
 def compare_command(args: argparse.Namespace, out: Console, err: Console) -> int:
     from analysis.checked import LedgerError
-    from analysis.compare import CompareError, compare
+    from analysis.comparison import CompareError, compare
 
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         say(f"{args.out}: --out must be a folder (it is a file)")
@@ -72,8 +72,8 @@ def compare_command(args: argparse.Namespace, out: Console, err: Console) -> int
 
 
 def _render(result, out: Console) -> None:
-    from analysis.compare import runs_per_folder
-    from analysis.report import paired_rich_table
+    from analysis.comparison import runs_per_folder
+    from analysis.tables import paired_rich_table
 
     runs = ", ".join(f"{name} ({n} runs)" for name, n in runs_per_folder(result).items())
     out.print(f"[bold]Compare[/bold] {runs}", highlight=False)
@@ -96,7 +96,7 @@ def _render(result, out: Console) -> None:
 
 
 def _write(result, folder: Path, out: Console) -> int:
-    from analysis.compare import write_compare_figure
+    from analysis.comparison import write_compare_figure
     from ledger.contract import COMPARE_FILE
     from mission.ledger import atomic_write
 

@@ -12,7 +12,7 @@ from typing import Any
 
 from rich.console import Console
 
-from mission.cli.common import EXIT_BAD_INPUT, interrupt_code, say, stopped
+from mission.cli.shared import EXIT_BAD_INPUT, interrupt_code, say, stopped
 
 
 def add_commands(sub) -> dict[str, Callable]:

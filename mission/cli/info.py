@@ -11,7 +11,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from mission.cli.common import EXIT_BAD_INPUT, say
+from mission.cli.shared import EXIT_BAD_INPUT, say
 from mission.config import ScenarioError, expand_sweep, json_schema, load_scenario
 from mission.memory import available_memory, estimate_memory, memory_problem
 

@@ -17,7 +17,7 @@ from rich.console import Console
 from analysis.figure_files import Drawer, parallel_drawer
 from ledger.contract import LEDGER_FORMATS
 from mission.cli import analyze as analyze_command
-from mission.cli.common import (
+from mission.cli.shared import (
     EXIT_BAD_INPUT,
     EXIT_FAILED_RUNS,
     ignoring_sigint,

@@ -11,7 +11,7 @@ from typing import Any, Literal
 
 from pydantic import field_validator, model_validator
 
-from mission.config.base import (
+from mission.config.strict import (
     HOURS_MAX,
     MAX_ACTORS,
     FieldIssues,

@@ -9,10 +9,10 @@ import copy
 from pathlib import Path
 from typing import Any
 
+from mission.config.grid import expand_sweep
 from mission.config.paths import set_path
 from mission.config.problems import Problem, ScenarioError
 from mission.config.scenario import Scenario, validate_data
-from mission.config.sweep import expand_sweep
 from mission.config.yaml_reader import read_yaml
 
 

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 
-from mission.config.base import (
+from mission.config.strict import (
     AU_MAX,
     DAYS_MAX,
     HOURS_MAX,

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel, ConfigDict, model_validator
 
-from mission.config.base import FieldIssues, Name, check_name, described
+from mission.config.strict import FieldIssues, Name, check_name, described
 
 if TYPE_CHECKING:
     from mission.config.scenario import Scenario

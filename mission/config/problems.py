@@ -12,8 +12,8 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from mission.config.base import FieldIssues, bound_text, describe
 from mission.config.paths import dotted, model_at
+from mission.config.strict import FieldIssues, bound_text, describe
 
 
 @dataclass(frozen=True, slots=True)

@@ -13,22 +13,7 @@ from typing import Annotated, Any
 
 from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
 
-from mission.config.base import (
-    LEDGER_ROW_BYTES,
-    MAX_ACTORS,
-    MAX_LEDGER_BYTES,
-    MAX_POLICIES,
-    MAX_RUNS,
-    MAX_SUBTASKS,
-    FieldIssues,
-    Name,
-    Seed,
-    Strict,
-    bounded_int,
-    described,
-    number_hint,
-    refuse_repeats,
-)
+from mission.config.core import Clock, Context, Failures, Rewards, SubtaskType
 from mission.config.humans import (
     ActorSpec,
     Crew,
@@ -50,7 +35,22 @@ from mission.config.paths import first_model, set_path
 from mission.config.policy_specs import PolicySpec, default_policies, prior_problem
 from mission.config.problems import Problem, ScenarioError, dedupe, problems_from_error
 from mission.config.settings import Analysis, Executor, Output, Sweep
-from mission.config.world import Clock, Context, Failures, Rewards, SubtaskType
+from mission.config.strict import (
+    LEDGER_ROW_BYTES,
+    MAX_ACTORS,
+    MAX_LEDGER_BYTES,
+    MAX_POLICIES,
+    MAX_RUNS,
+    MAX_SUBTASKS,
+    FieldIssues,
+    Name,
+    Seed,
+    Strict,
+    bounded_int,
+    described,
+    number_hint,
+    refuse_repeats,
+)
 from mission.config.yaml_reader import dump_yaml
 
 

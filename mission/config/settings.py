@@ -11,7 +11,7 @@ from typing import Any, Literal
 from pydantic import field_validator
 
 from ledger.contract import PARQUET_EXTRA_HINT
-from mission.config.base import (
+from mission.config.strict import (
     CELL_NAME,
     MAX_CELLS,
     MAX_RUNS,

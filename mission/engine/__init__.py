@@ -7,5 +7,5 @@
 * ``rows``: one run's ledger and trace columns from the kernel's records.
 * ``lockstep``: study mode, a block of runs stepped together, one lane per run.
 * ``tasks``: task mode, an event-driven world per policy driving one lane.
-* ``runner``: which engine runs a scenario (the only place that chooses).
+* ``choose``: which engine runs a scenario (the only place that chooses).
 """

@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 
 from mission.config import Scenario, ScenarioError, load_scenario
+from mission.engine.choose import run_runs
 from mission.engine.model import make_selector
-from mission.engine.runner import run_runs
 from mission.evaluate.logged import EvaluationError, LoggedStudy
 from mission.world import policy_stream
 from policies import registry

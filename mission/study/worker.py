@@ -27,8 +27,8 @@ from ledger.contract import (
 from mission import ledger
 from mission.actors import LOCATIONS
 from mission.config import Scenario
+from mission.engine.choose import iter_runs
 from mission.engine.model import RequestModel
-from mission.engine.runner import iter_runs
 from mission.study.folder import COMPLETIONS_HEADER, part_digest
 from mission.study.plan import WorkItem, WorkResult
 from policies import registry

@@ -12,9 +12,9 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
-from mission.config.base import CELL_NAME, CELL_NAME_MAX
 from mission.config.paths import set_path
 from mission.config.scenario import Scenario, validate_data
+from mission.config.strict import CELL_NAME, CELL_NAME_MAX
 
 
 @dataclass(frozen=True, slots=True)

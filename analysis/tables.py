@@ -21,13 +21,6 @@ from analysis.labels import (
 )
 from analysis.load import is_sweep, ledger_file
 from analysis.oneway import TUKEY_P_FLOOR, anova_per_event, lag1_autocorrelation
-from analysis.outcomes import (
-    HORIZON_NOTE,
-    completion_outcomes,
-    read_completions,
-    read_task_outcomes,
-    with_task_outcomes,
-)
 from analysis.paired import IDENTICAL, choose_reference, paired_csv, paired_table
 from analysis.stats import (
     ABSENT,
@@ -48,6 +41,13 @@ from analysis.stats import (
     summary_table,
     tukey,
     varying_factors,
+)
+from analysis.task_outcomes import (
+    HORIZON_NOTE,
+    completion_outcomes,
+    read_completions,
+    read_task_outcomes,
+    with_task_outcomes,
 )
 from ledger.contract import (
     ANOVA_COLUMNS,
@@ -87,7 +87,7 @@ class Report:
     paired: pd.DataFrame | None = None
     paired_reference: str | None = None
     paired_reference_why: str = ""
-    # Task mode only: the summary's task columns (analysis.outcomes) are in `summary`.
+    # Task mode only: the summary's task columns (analysis.task_outcomes) are in `summary`.
     task_mode: bool = False
     # Task mode: the folder's checked tasks.csv (its means are in `summary`), or None
     # and why (absent from an older study, damaged) in `completions_note`.

@@ -9,7 +9,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from mission.config.base import (
+from mission.config.strict import (
     FACTOR_MAX,
     HOURS_MAX,
     MAX_ROBOTS,
