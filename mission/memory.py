@@ -31,12 +31,12 @@ KEEP_BYTES = 256 * 2**20
 
 # A worker's peak, measured with ru_maxrss on one core of the development machine
 # (2 to 16 actors, 1 to 3 policies, 1 to 8 runs, 7,400 to 340,000 requests per run):
-# the process with numpy, pandas, the engine and the formatter imported; each request
-# of the block's runs, per actor (the tape, the kernel's request-major copy of it,
-# the world's histories) and per policy (the policy's records, held for the block);
+# the process with numpy, pandas, the engine and the formatter imported (no Numba
+# since issue 26: 190 MiB, not 262); each request of the block's runs, per actor (the
+# tape, the world's histories) and per policy (the policy's records, held for the block);
 # each ledger row of the run being written (its columns, its text, a slice of the
 # formatter's working text, the kept columns).
-WORKER_BASE_BYTES = 262 * 2**20
+WORKER_BASE_BYTES = 190 * 2**20
 REQUEST_ACTOR_BYTES = 250
 REQUEST_POLICY_BYTES = 500
 ROW_BYTES = 400
