@@ -14,11 +14,27 @@ from pathlib import Path
 import pytest
 from make_run_sums import SCENARIOS, run_sums
 
+from mission.config import load_scenario
+
 STORED = json.loads((Path(__file__).parent / "data" / "run_sums.json").read_text())
 
 
+#: a sweep's run 0 of every cell is held to ten digits, row by row, by
+#: tests/test_ledger_values.py; here its cells' runs 1 and 2 are left out, so the suite
+#: does not simulate every sweep twice (about 40 s)
+SWEEPS = {
+    "beat_static.yaml",
+    "robustness.yaml",
+    "scaling.yaml",
+    "scaling_no_learning.yaml",
+    "sensitivity.yaml",
+}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+@pytest.mark.parametrize(
+    "path", [p for p in SCENARIOS if p.name not in SWEEPS], ids=lambda p: p.stem
+)
 def test_per_run_sums_match_74641ee(path: Path) -> None:
     assert path.name in STORED, f"{path.name} has no stored sums: run tests/make_run_sums.py"
     now = run_sums(path)
@@ -30,3 +46,7 @@ def test_per_run_sums_match_74641ee(path: Path) -> None:
             flat_now = [x for run in now[cell][policy] for x in run]
             flat_stored = [x for run in runs for x in run]
             assert flat_now == pytest.approx(flat_stored, rel=1e-8, abs=1e-9), (cell, policy)
+
+
+def test_the_left_out_scenarios_are_the_sweeps() -> None:
+    assert {p.name for p in SCENARIOS if load_scenario(p).sweep is not None} == SWEEPS
