@@ -127,10 +127,8 @@ class Human:
         env.process(self._stress_events())
 
     # -- what a world process may do ----------------------------------------------------
-    @staticmethod
-    def location_code(location: int | str) -> int:
-        """A location's code from its name (``"eva"``), as ``self.location`` holds it."""
-        return location_code(location)
+    #: a location's code from its name (``"eva"``), as ``self.location`` holds it
+    location_code = staticmethod(location_code)
 
     def move_to(self, location: int | str) -> None:
         """Move now (a stress event, as every move), unless already there."""

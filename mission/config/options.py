@@ -10,9 +10,9 @@ by ``check_options`` once the whole scenario is known.
 from __future__ import annotations
 
 import difflib
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Literal
 
-from pydantic import BaseModel, ConfigDict, field_validator, model_validator
+from pydantic import field_validator, model_validator
 
 from mission.config.strict import (
     AU_MAX,
@@ -21,6 +21,7 @@ from mission.config.strict import (
     MINUTES_MAX,
     FieldIssues,
     Name,
+    NamedSpec,
     NonNegativeFloat,
     Strict,
     bounded,
@@ -315,10 +316,8 @@ def check_options(s: Scenario) -> None:
 # 6. world processes of the user's own (mission.processes)
 
 
-class ProcessSpec(BaseModel):
+class ProcessSpec(NamedSpec):
     """A world process by registered name, an optional label, and its parameters."""
-
-    model_config = ConfigDict(extra="allow", frozen=True)
 
     name: str = described("a registered world process (mission.processes.world_process)")
     label: Name | None = described(
@@ -326,14 +325,6 @@ class ProcessSpec(BaseModel):
         "to list a process twice",
         default=None,
     )
-
-    @property
-    def params(self) -> dict[str, Any]:
-        return dict(self.model_extra or {})
-
-    @property
-    def display(self) -> str:
-        return self.label or self.name
 
     @model_validator(mode="after")
     def _known(self) -> ProcessSpec:

@@ -9,20 +9,18 @@ import difflib
 import inspect
 import stat
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
-from pydantic import BaseModel, ConfigDict, model_validator
+from pydantic import model_validator
 
-from mission.config.strict import FieldIssues, Name, check_name, described
+from mission.config.strict import FieldIssues, Name, NamedSpec, check_name, described
 
 if TYPE_CHECKING:
     from mission.config.scenario import Scenario
 
 
-class PolicySpec(BaseModel):
+class PolicySpec(NamedSpec):
     """A policy by registry name, an optional label, and constructor parameters."""
-
-    model_config = ConfigDict(extra="allow", frozen=True)
 
     name: str = described("the policy's registry name ('mission-sim policies' lists them)")
     label: Name | None = described(
@@ -30,14 +28,6 @@ class PolicySpec(BaseModel):
         "policy run twice with different parameters",
         default=None,
     )
-
-    @property
-    def params(self) -> dict[str, Any]:
-        return dict(self.model_extra or {})
-
-    @property
-    def display(self) -> str:
-        return self.label or self.name
 
     @model_validator(mode="after")
     def _known(self) -> PolicySpec:

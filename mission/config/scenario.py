@@ -151,18 +151,10 @@ class Scenario(Strict):
             )
         return v
 
-    @field_validator("policies", mode="before")
+    @field_validator("policies", "world_processes", mode="before")
     @classmethod
-    def _policy_names(cls, v: Any) -> Any:
+    def _names_alone(cls, v: Any) -> Any:
         # `policies: [random, informed_static]` is shorthand for `- name: random`, ...
-        if isinstance(v, list):
-            return [{"name": p} if isinstance(p, str) else p for p in v]
-        return v
-
-    @field_validator("world_processes", mode="before")
-    @classmethod
-    def _process_names(cls, v: Any) -> Any:
-        # `world_processes: [dust_storm]` is shorthand for `- name: dust_storm`
         if isinstance(v, list):
             return [{"name": p} if isinstance(p, str) else p for p in v]
         return v

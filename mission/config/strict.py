@@ -21,6 +21,28 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
+class NamedSpec(BaseModel):
+    """Something registered by name (a policy, a world process), with an optional
+    ``label`` and its parameters as the mapping's other keys. Subclasses declare
+    ``name`` and ``label`` with their own descriptions and check them against their
+    registry."""
+
+    # the other keys are the parameters, checked against the registered signature
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    name: str
+    label: str | None = None
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+    @property
+    def display(self) -> str:
+        """The label, else the name: what the ledger or the random stream is keyed by."""
+        return self.label or self.name
+
+
 class FieldIssues(ValueError):
     """A validator's problems, each at a sub-path of the field it checks.
 
