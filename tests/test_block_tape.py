@@ -6,8 +6,13 @@ import numpy as np
 from conftest import small_scenario
 
 from mission.engine.kernel import DecisionKernel
-from mission.engine.model import EventArrays, RequestModel, block_tape, build_tape, stack_arrays
+from mission.engine.model import EventArrays, RequestModel, block_tape, build_tape
 from mission.world import run_seed, simulate_world
+
+
+def stack_arrays(parts: list[EventArrays]) -> EventArrays:
+    """The oracle: each run's tape stacked on a new leading axis."""
+    return EventArrays(*(np.stack([getattr(p, f) for p in parts]) for f in EventArrays.__slots__))
 
 
 def test_block_tape_is_the_stack_of_run_tapes() -> None:

@@ -55,11 +55,6 @@ class EventArrays:
     context: np.ndarray  # (n, A, d)
 
 
-def stack_arrays(parts: list[EventArrays]) -> EventArrays:
-    """Arrays of equal shape stacked on a new leading axis (one per run of a block)."""
-    return EventArrays(*(np.stack([getattr(p, f) for p in parts]) for f in EventArrays.__slots__))
-
-
 def concat_arrays(parts: list[EventArrays]) -> EventArrays:
     """Batches of requests joined along their request axis."""
     return EventArrays(
