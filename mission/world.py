@@ -61,14 +61,20 @@ def label_key(label: str) -> tuple[int, ...]:
     return tuple(int.from_bytes(digest[i : i + 4], "little") for i in range(0, 16, 4))
 
 
-def policy_stream(seed: int, label: str) -> np.random.Generator:
-    """The random stream of the policy labelled ``label`` in the run with seed ``seed``.
+def labelled_stream(seed: int, source: int, label: str) -> np.random.Generator:
+    """The stream of source ``source`` (``POLICY_LABEL``, ``WORLD_PROCESS``) labelled
+    ``label`` in the run with seed ``seed``.
 
-    Keyed by the label (unique within a scenario), never by the policy's position,
-    so that adding, removing or reordering other policies leaves its draws alone.
+    Keyed by the label (unique within a scenario), never by a position in the
+    scenario's list, so that adding, removing or reordering others leaves its draws alone.
     """
-    key = (POLICY_LABEL, *label_key(label))
+    key = (source, *label_key(label))
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
+
+
+def policy_stream(seed: int, label: str) -> np.random.Generator:
+    """The random stream of the policy labelled ``label`` in the run with seed ``seed``."""
+    return labelled_stream(seed, POLICY_LABEL, label)
 
 
 def transition_matrix(table: dict[str, dict[str, float]]) -> np.ndarray:
@@ -172,9 +178,7 @@ class World:
                 mine = robots == r
                 PeriodicRobot(self, r, ticks[mine].tolist(), types[mine].tolist())
         for spec in scenario.world_processes:
-            rng = np.random.default_rng(
-                np.random.SeedSequence(seed, spawn_key=(WORLD_PROCESS, *label_key(spec.display)))
-            )
+            rng = labelled_stream(seed, WORLD_PROCESS, spec.display)
             self.env.process(processes.get(spec.name)(self, rng, **spec.params))
 
     # -- for world processes ------------------------------------------------------------
