@@ -108,6 +108,40 @@ def _replace(final: Path, write: Callable[[str], None]) -> None:
         raise
 
 
+#: where a study's figures are drawn while its ledger is still being joined: a hidden
+#: folder beside ``figures/``, whose files move into ``figures/`` once the ledger is
+#: whole (``publish_staged``), so that no figure is ever published before its ledger
+STAGING_DIR = ".figures.staged"
+
+
+def clear_staging(folder: Path) -> Path:
+    """``folder``'s staging folder, emptied (what a stopped study left there is dropped)."""
+    staging = Path(folder) / STAGING_DIR
+    refuse_link_write(staging)  # never empty a folder a link points to
+    if staging.is_dir():
+        for leftover in staging.iterdir():
+            refuse_link_write(leftover)
+            leftover.unlink()
+        staging.rmdir()
+    return staging
+
+
+def publish_staged(staged: list[Path], staging: Path, out_dir: Path) -> list[Path]:
+    """Move the ``staged`` files from ``staging`` into ``out_dir`` (each renamed whole,
+    so a reader sees the old file or the new one) and drop ``staging``; the files'
+    new paths, in the same order."""
+    refuse_link_write(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    published = []
+    for path in staged:
+        final = out_dir / Path(path).relative_to(staging)
+        refuse_link_write(final)
+        os.replace(path, final)
+        published.append(final)
+    clear_staging(staging.parent)
+    return published
+
+
 def usable_cores() -> int:
     """Cores this process may run on (a container's or taskset's limit, not the machine's)."""
     try:

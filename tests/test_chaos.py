@@ -118,7 +118,10 @@ def test_nothing_is_published_before_the_ledger(reference, tmp_path):
     notice = done.stderr.strip().splitlines()
     assert len(notice) == 1 and "the study is incomplete: ledger.csv could not be" in notice[0]
     assert f"continue with: mission-sim --resume --out {out}" in notice[0]
-    for name in (SUMMARY_FILE, PAIRED_FILE, ANOVA_FILE, REPORT_FILE, "figures"):
+    from analysis.figure_files import STAGING_DIR
+
+    # the figures drawn meanwhile were staged, and the staging folder is gone too
+    for name in (SUMMARY_FILE, PAIRED_FILE, ANOVA_FILE, REPORT_FILE, "figures", STAGING_DIR):
         assert not (out / name).exists(), name
     assert "regret" not in done.stdout.lower(), done.stdout  # no table was printed
 

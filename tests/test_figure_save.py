@@ -124,3 +124,38 @@ def test_the_same_figure_gives_the_same_bytes(tmp_path):
         return [p.read_bytes() for p in save(fig, folder, "same")]
 
     assert draw(tmp_path / "a") == draw(tmp_path / "b")
+
+
+def test_staged_figures_move_into_figures_whole_and_the_staging_folder_goes(tmp_path):
+    from analysis.figure_files import STAGING_DIR, clear_staging, publish_staged
+
+    (tmp_path / STAGING_DIR).mkdir()
+    (tmp_path / STAGING_DIR / "left_by_a_stopped_study.png").write_bytes(b"old")
+    staging = clear_staging(tmp_path)  # what a stopped study left is dropped
+    assert not staging.exists()
+    fig = Figure(figsize=(2, 1))
+    fig.add_subplot().plot([0, 1], [1, 0])
+    staged = save(fig, staging, "line")
+    (tmp_path / "figures").mkdir()
+    (tmp_path / "figures" / "line.png").write_bytes(b"a previous study's")
+    published = publish_staged(staged, staging, tmp_path / "figures")
+    assert published == [tmp_path / "figures" / "line.png", tmp_path / "figures" / "line.svg"]
+    assert published[0].read_bytes().startswith(b"\x89PNG")  # replaced by the new one
+    assert not staging.exists()
+
+
+def test_a_staging_folder_that_is_a_link_is_refused_not_emptied(tmp_path):
+    from analysis.figure_files import STAGING_DIR, clear_staging
+    from ledger.contract import MANIFEST_FILE
+    from ledger.links import LinkRefused
+
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "precious.txt").write_text("keep me")
+    folder = tmp_path / "study"
+    folder.mkdir()
+    (folder / MANIFEST_FILE).write_text("{}")  # a result folder: links below it refused
+    (folder / STAGING_DIR).symlink_to(elsewhere, target_is_directory=True)
+    with pytest.raises(LinkRefused, match=STAGING_DIR):
+        clear_staging(folder)
+    assert (elsewhere / "precious.txt").read_text() == "keep me"

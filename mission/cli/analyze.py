@@ -87,6 +87,7 @@ def _analyze_and_draw(
 ):
     import analysis
     from analysis.digest import digest_frame, read_digest
+    from analysis.figure_files import clear_staging, publish_staged
     from analysis.figures import draw_study_figures, draw_test_figure, draw_trace_figure
     from analysis.load import frame_from_columns, is_sweep
 
@@ -102,17 +103,29 @@ def _analyze_and_draw(
     else:
         digest = None if is_sweep(folder) else read_digest(folder)
     if ready is not None:
-        # computed while the ledger is joined; published only once it is whole
+        # computed and drawn while the ledger is joined, published only once it is
+        # whole: the figures go to a hidden staging folder first
+        staging = clear_staging(folder) if figures else folder / "figures"
+        if figures and digest is not None:
+            draw_study_figures(drawer, folder, digest, out=staging, trace=True, **settings)
         report = analysis.analyze(folder, digest=digest, **settings)
-        ready()
         if figures and digest is not None:
-            draw_study_figures(drawer, folder, digest, trace=True, **settings)
+            draw_test_figure(drawer, digest, staging, report.anova, report.tukey)
+        try:
+            ready()
+        except BaseException:
+            drawer.close()
+            if figures:
+                clear_staging(folder)
+            raise
         _publish(folder, out, report, own)
-    else:
-        if figures and digest is not None:
-            # drawn by the workers while the statistics are computed and printed
-            draw_study_figures(drawer, folder, digest, trace=not early_trace, **settings)
-        report = _report(folder, out, digest, own, settings)
+        if not figures or digest is None:
+            return report, []
+        return report, publish_staged(drawer.paths(), staging, folder / "figures")
+    if figures and digest is not None:
+        # drawn by the workers while the statistics are computed and printed
+        draw_study_figures(drawer, folder, digest, trace=not early_trace, **settings)
+    report = _report(folder, out, digest, own, settings)
     if not figures:
         return report, []
     if digest is None:  # a sweep: its figures need every cell's digest, read in turn
