@@ -122,16 +122,50 @@ def plugin_modules() -> tuple[str, ...]:
 
 
 def register(name: str):
-    """Class decorator: make a selector available under ``name``."""
+    """Class decorator: make a selector available under ``name``.
+
+    The same class registered again under the same name is a no-op, even as another
+    class object: a module that is both an entry point and ``--import``-ed (or imported
+    under two names) runs twice, and its two copies of one class are one policy
+    (:func:`same_policy`). Another class under a taken name is an error.
+    """
 
     def decorator(cls: type) -> type:
-        if name in _BUILTIN and _BUILTIN[name] is not cls:
-            raise ValueError(f"policy name {name!r} is registered twice")
-        _BUILTIN[name] = cls
+        taken = _BUILTIN.get(name)
+        if taken is not None and not same_policy(taken, cls):
+            raise ValueError(
+                f"policy name {name!r} is registered twice: by {_where(taken)} and by "
+                f"{_where(cls)} (rename one of them)"
+            )
+        if taken is None:
+            _BUILTIN[name] = cls
         cls.registry_name = name
         return cls
 
     return decorator
+
+
+def same_policy(a: type, b: type) -> bool:
+    """Whether ``a`` and ``b`` are one policy: the same class object, or two copies of
+    one class (the same qualified name defined in the same source file), as a module
+    loaded twice gives."""
+    if a is b:
+        return True
+    if a.__qualname__ != b.__qualname__:
+        return False
+    source_a, source_b = _source_file(a), _source_file(b)
+    return source_a is not None and source_a == source_b
+
+
+def _source_file(cls: type) -> Path | None:
+    module = sys.modules.get(cls.__module__)
+    file = getattr(module, "__file__", None)
+    return Path(file).resolve() if file else None
+
+
+def _where(cls: type) -> str:
+    source = _source_file(cls)
+    return f"{cls.__module__}.{cls.__qualname__}" + (f" ({source})" if source else "")
 
 
 def _load() -> dict[str, type]:
@@ -142,7 +176,7 @@ def _load() -> dict[str, type]:
         _loaded = True
     found = dict(_BUILTIN)
     for name, cls in _entry_point_classes().items():
-        if name in found and found[name] is not cls:
+        if name in found and not same_policy(found[name], cls):
             # silently keeping either one would run another policy than the user meant
             raise PluginError(
                 f"entry point {name!r} of group {ENTRY_POINT_GROUP} "
@@ -150,7 +184,7 @@ def _load() -> dict[str, type]:
                 f"({found[name].__module__}.{found[name].__qualname__}); rename the entry "
                 "point in its package's pyproject.toml"
             )
-        found[name] = cls
+        found.setdefault(name, cls)
     return found
 
 

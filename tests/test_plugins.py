@@ -3,6 +3,7 @@ and the provenance a study records in study.json."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import platform
@@ -268,3 +269,38 @@ def test_the_resume_hint_repeats_the_imports(tmp_path: Path, monkeypatch) -> Non
     assert resume_hint(Path("out")) == "mission-sim --resume --out out"
     registry.import_plugins([str(path)])
     assert resume_hint(Path("out")) == f"mission-sim --import {path.resolve()} --resume --out out"
+
+
+def test_a_module_both_imported_and_an_entry_point_is_one_policy(tmp_path, monkeypatch) -> None:
+    # before: the module ran twice (once per name), its two class objects met under one
+    # policy name, and every study with that policy failed with "registered twice"
+    path = write_plugin(tmp_path, "plug_twice", "test_twice_policy")
+    registry.import_plugins([str(path)])  # --import plug_twice.py: module "plug_twice"
+    spec = importlib.util.spec_from_file_location("pkg_of_plug.plug_twice", path)
+    again = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "pkg_of_plug.plug_twice", again)
+    spec.loader.exec_module(again)  # the entry point's import of the same file
+
+    class EntryPoint:
+        name, value = "test_twice_policy", "pkg_of_plug.plug_twice:LastFree"
+        dist = type("D", (), {"name": "pkg-of-plug"})()
+
+        def load(self):
+            return again.LastFree
+
+    monkeypatch.setattr(registry, "_ENTRY_POINTS", None)
+    monkeypatch.setattr(registry.metadata, "entry_points", lambda group: [EntryPoint()])
+    first = sys.modules["plug_twice"].LastFree
+    assert again.LastFree is not first and registry.same_policy(first, again.LastFree)
+    assert registry.get("test_twice_policy") is first  # the first registration stays
+
+
+def test_another_class_under_a_taken_name_is_still_refused(tmp_path) -> None:
+    registry.import_plugins([str(write_plugin(tmp_path, "plug_first", "test_taken_name"))])
+    other = tmp_path / "plug_other.py"
+    other.write_text(PLUGIN.format(name="test_taken_name").replace("LastFree", "Another"))
+    with pytest.raises(registry.PluginError) as info:
+        registry.import_plugins([str(other)])
+    message = str(info.value)
+    assert "registered twice" in message
+    assert "plug_first.LastFree" in message and "plug_other.Another" in message
