@@ -9,7 +9,8 @@ scenario, another seed, a changed parameter) are compared *unpaired*, with Welch
 t-test, and the output says which design was used and why.
 
 The world is the resolved scenario without the fields that do not change it: the
-policies, the number of runs, the name, the description, the output and analysis
+policies, what they see (``context``: the reward model always uses the model's own
+features), the number of runs, the name, the description, the output and analysis
 blocks and the executor.
 """
 
@@ -49,7 +50,16 @@ from ledger.contract import (
 )
 
 #: resolved-scenario fields that do not change the worlds a run sees
-NOT_THE_WORLD = ("name", "description", "policies", "runs", "output", "analysis", "executor")
+NOT_THE_WORLD = (
+    "name",
+    "description",
+    "policies",
+    "context",
+    "runs",
+    "output",
+    "analysis",
+    "executor",
+)
 COMPARE_COLUMNS = (
     "policy",  # the label in the comparison (a label in several folders gets "@folder")
     "folder",
@@ -154,8 +164,8 @@ def design(folders: Sequence[Folder]) -> tuple[str, str]:
                 f"{', '.join(keys)}), so run r is not the same world"
             )
     return "paired", (
-        "same world and seed (the scenarios differ at most in policies, runs, name or "
-        "analysis): run r is the same world in every folder"
+        "same world and seed (the scenarios differ at most in policies, what they see "
+        "(context), runs, name or analysis): run r is the same world in every folder"
     )
 
 

@@ -183,3 +183,34 @@ def test_out_that_is_a_file(tmp_path, capsys):
     (tmp_path / "f").write_text("x")
     code, _, err = run_compare(capsys, a, b, "--out", tmp_path / "f")
     assert code == 2 and "--out must be a folder" in err
+
+
+@pytest.mark.slow
+def test_folders_that_differ_in_what_the_policies_see_are_paired(tmp_path):
+    # before: a changed `context` made compare fall back to Welch, although the worlds
+    # and seeds are the same. Shown here on real studies: the random policy (whose draws
+    # depend on its label alone) gets the same rewards and regrets, run by run, in both
+    from mission.config import load_scenario
+    from mission.study import run_study
+
+    folders = []
+    for name, actor in (("all_features", None), ("awake_only", ["time_awake"])):
+        overrides = {
+            "name": name,
+            "clock.duration_days": 0.3,
+            "policies": [{"name": "random"}, {"name": "linucb_hybrid"}],
+            "runs": 3,
+            "output.trace_run": None,
+        }
+        if actor is not None:
+            overrides["context.actor"] = actor
+        scenario = load_scenario(Path("scenarios/mars_sol.yaml"), overrides)
+        assert run_study(scenario, tmp_path / name, jobs=1).ok
+        folders.append(tmp_path / name)
+    result = compare(folders)
+    assert result.design == "paired", result.why
+    a, b = (pd.read_csv(f / "ledger.csv") for f in folders)
+    same = ["run", "event", "actor", "reward", "regret", "cost"]
+    rows_a, rows_b = (x[x["policy"] == "random"][same].reset_index(drop=True) for x in (a, b))
+    pd.testing.assert_frame_equal(rows_a, rows_b)
+    assert "x_stress" in a.columns and "x_stress" not in b.columns  # they saw differently
