@@ -72,6 +72,26 @@ def test_without_proficiency_growth_a_fixed_target_truth_is_its_value_on_the_log
         assert np.isfinite(est.value) and est.lo <= est.value <= est.hi and est.ess > 0
 
 
+def test_a_world_whose_rewards_depend_on_the_path_is_said_and_the_bias_has_its_sign(
+    folders, capsys
+) -> None:
+    """Before: with proficiency growth and no --truth, DM, IPS and DR near 17.5 against a
+    true 45.5, and no word of it. Growth makes a target's own rewards ones never logged:
+    a target that spreads its requests more than the logger (uniform random) is
+    estimated too high, one that specialises (the informed table) too low."""
+    spread = evaluate(folders["logged"], "random", with_truth=True, group=2)
+    special = evaluate(folders["logged"], "informed_static", with_truth=True, group=2)
+    for ev in (spread, special):
+        assert len(ev.warnings) == 1 and "rewards depend on the path" in ev.warnings[0]
+        assert "proficiency_step 0.1, no cap" in ev.warnings[0]
+    for name in ("IPS", "SNIPS", "DR"):
+        assert spread.estimates["reward"][name].value > spread.truth["reward"]
+        assert special.estimates["reward"][name].value < special.truth["reward"]
+    assert evaluate(folders["iid"], "random").warnings == []  # no growth: nothing to say
+    assert main(["evaluate", str(folders["logged"]), "--policy", "random"]) == 0
+    assert "warning: rewards depend on the path" in capsys.readouterr().err
+
+
 def test_softmax_table_target_probabilities_are_a_distribution(folders) -> None:
     from mission.evaluate.targets import fixed_probabilities, target_scenario
 

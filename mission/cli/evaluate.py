@@ -135,6 +135,8 @@ def render(evaluation, out: Console) -> None:
         f"{ev.runs} runs x {ev.events} events; replay kept {100 * ev.accepted:.1f}% of events",
         highlight=False,
     )
+    for warning in ev.warnings:
+        say(f"warning: {warning}")
     if ev.kind == "learning":
         out.print(
             "a learning target changes with what it sees: only replay applies "

@@ -73,11 +73,38 @@ class Evaluation:
     group_size: int = 0
     seconds: dict[str, float] = field(default_factory=dict)
     accepted: float = 0.0  # share of logged events replay accepted
+    #: why the estimates may not be the target's own value (``path_dependence``)
+    warnings: list[str] = field(default_factory=list)
 
     def errors(self, outcome: str = "reward") -> dict[str, float]:
         if self.truth is None:
             return {}
         return {k: e.value - self.truth[outcome] for k, e in self.estimates[outcome].items()}
+
+
+def path_dependence(scenario) -> str | None:
+    """Why a log of this scenario's world cannot give a target's own value, or None.
+
+    Off-policy estimators reweight the rewards that were logged. Where the model makes
+    a reward depend on the choices before it, the target would have met other rewards
+    than any logged: proficiency that grows with each assignment, and in task mode
+    actors kept busy (and delays) by earlier help. The estimates are then the target's
+    value on the logger's path, not on its own. (Task mode, where earlier help also
+    keeps actors busy, is refused by ``evaluate`` before this is asked.)
+    """
+    h = scenario.humans
+    grows = h.proficiency_cap is None or h.proficiency_cap > h.proficiency_start
+    if not (h.proficiency_step > 0 and grows):
+        return None
+    cap = "no cap" if h.proficiency_cap is None else f"cap {h.proficiency_cap:g}"
+    return (
+        f"rewards depend on the path: proficiency grows with each assignment "
+        f"(humans.proficiency_step {h.proficiency_step:g}, {cap}). The estimates below "
+        "are the target's value at the logger's proficiencies, not its value on its "
+        "own path: too high for a target that spreads "
+        "its requests more than the logger, too low for one that specialises (docs/ope.md, "
+        "the non-i.i.d. finding); --truth replays the target in the same worlds"
+    )
 
 
 def _outcomes(study: LoggedStudy, q: np.ndarray, runs: slice) -> dict[str, tuple]:
@@ -197,6 +224,9 @@ def evaluate(
         seconds=seconds,
         accepted=float(result.accepted.mean()),
     )
+    why = path_dependence(study.scenario)
+    if why is not None:
+        evaluation.warnings.append(why)
     if with_truth:
         clock = time.perf_counter()
         true_runs = truth(study, scenario)
