@@ -3,18 +3,16 @@
 Depends only on pandas, numpy, scipy, matplotlib and rich, never on the simulator,
 so anyone holding the CSV result folders can run it.
 
-The names below are imported on first use: ``analysis.load`` alone needs only
-pandas, while statistics and figures bring in scipy and matplotlib (about a
-second, and memory that the simulator's worker processes, forked before the
-analysis, do not need).
+``load`` and ``load_trace`` are the ledger package's readers (``ledger.read``), which
+need only pandas; the other names are imported on first use, since statistics and
+figures bring in scipy and matplotlib (about a second, and memory that the simulator's
+worker processes, forked before the analysis, do not need).
 """
 
 from __future__ import annotations
 
-# Imported now, not on first use: the submodule analysis.load shares the function's
-# name, and importing it would otherwise leave ``analysis.load`` the module.
 from analysis.lazy import lazy_exports
-from analysis.load import load, load_trace
+from ledger.read import load, load_trace
 
 _HOMES = {
     "Report": "analysis.tables",

@@ -163,7 +163,7 @@ def load_folders(paths: Sequence[Path]) -> list[Folder]:
     """Each folder's per-run table, its policies relabelled where labels repeat.
 
     Raises CompareError for a folder that is not a study folder; a damaged ledger
-    raises ``analysis.checked.LedgerError`` (nothing is compared)."""
+    raises ``ledger.checked.LedgerError`` (nothing is compared)."""
     if len(paths) < 2:
         given = ", ".join(map(str, paths)) or "none"
         raise CompareError(f"compare needs at least two result folders (got {len(paths)}: {given})")

@@ -26,9 +26,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.checked import read_checked_chunks
-from analysis.load import DIGEST_COLUMNS, read_sweep_index, tidy, unify_categories
 from analysis.stats import event_moments, per_run, regret_curves
+from ledger.checked import read_checked_chunks
 from ledger.contract import (
     ACTOR,
     ASLEEP,
@@ -47,6 +46,7 @@ from ledger.contract import (
     RUN,
     WAIT_HOURS,
 )
+from ledger.read import DIGEST_COLUMNS, read_sweep_index, tidy, unify_categories
 
 #: rows of whole runs analysed at a time (about 90 MB of analysis columns)
 GROUP_ROWS = 2_000_000
@@ -331,7 +331,7 @@ def file_groups(
 ) -> Iterator[pd.DataFrame]:
     """A ledger file as consecutive groups of whole runs, parsed a chunk at a time.
 
-    The ledger is checked on the way (``analysis.checked.read_checked_chunks``): a
+    The ledger is checked on the way (``ledger.checked.read_checked_chunks``): a
     ledger that is not what docs/ledger.md says raises ``LedgerError`` instead of
     giving numbers.
     """

@@ -19,7 +19,6 @@ from analysis.labels import (
     label_columns,
     value_labels,
 )
-from analysis.load import is_sweep, ledger_file
 from analysis.oneway import TUKEY_P_FLOOR, anova_per_event, lag1_autocorrelation
 from analysis.paired import IDENTICAL, choose_reference, paired_csv, paired_table
 from analysis.stats import (
@@ -58,6 +57,7 @@ from ledger.contract import (
     RUN,
     SUMMARY_FILE,
 )
+from ledger.read import is_sweep, ledger_file
 
 
 @dataclass(frozen=True)

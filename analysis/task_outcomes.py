@@ -24,7 +24,6 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from analysis.load import ledger_file, read_ledger_chunks
 from analysis.runs import t_interval
 from ledger.contract import (
     ACTOR,
@@ -47,6 +46,7 @@ from ledger.contract import (
     WAIT_HOURS,
     is_parquet,
 )
+from ledger.read import ledger_file, read_ledger_chunks
 
 #: the columns task outcomes read
 OUTCOME_COLUMNS = (RUN, POLICY, EVENT, ACTOR, REGRET, REQUEST_HOURS, END_HOURS) + (

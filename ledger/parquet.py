@@ -9,7 +9,7 @@ order (their names sort so). Ledgers of format version 1 are a single ``ledger.p
 file, read by the same functions.
 
 The same columns, in the same order, as the CSV ledger (``ledger.contract``), with
-the dtypes ``analysis.load`` gives a CSV ledger: ``run`` and ``event`` int32, ``seed``
+the dtypes ``ledger.read`` gives a CSV ledger: ``run`` and ``event`` int32, ``seed``
 int64, the name columns dictionary-encoded (pandas categories), ``asleep`` a boolean,
 every other column a float64. Floats are the full doubles, not the CSV's ten digits.
 """

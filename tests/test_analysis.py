@@ -472,9 +472,9 @@ def test_package_names_are_the_functions_whatever_was_imported_first():
     import subprocess
     import sys
 
-    # a fresh interpreter: the submodule analysis.load imported before the name
+    # a fresh interpreter: submodules imported before the names
     code = (
-        "import analysis.load, analysis.digest\n"
+        "import analysis.digest, analysis.tables\n"
         "from analysis import load, analyze, write_figures\n"
         "assert callable(load) and callable(analyze) and callable(write_figures), load\n"
     )

@@ -106,7 +106,7 @@ def test_a_ledger_its_own_analysis_refuses_ends_the_run_with_a_message(
 ):
     # a sweep's cells are read back from disk and checked; a refusal there used to
     # end `mission-sim run` in a traceback
-    from analysis.checked import LedgerError
+    from ledger.checked import LedgerError
     from mission import cli
 
     def refused(folder, *args, **kwargs):

@@ -13,7 +13,7 @@ import pytest
 from conftest import small_scenario
 
 from analysis.digest import DIGEST_COLUMNS
-from analysis.load import frame_from_columns, read_ledger
+from ledger.read import frame_from_columns, read_ledger
 from mission.study import run_study
 
 

@@ -8,8 +8,8 @@ import pytest
 
 from analysis import digest as digest_module
 from analysis.digest import DIGEST_COLUMNS, digest_frame, read_digest
-from analysis.load import read_ledger
 from analysis.stats import per_run, regret_curves
+from ledger.read import read_ledger
 
 try:
     from analysis_fixtures import make_ledger, write_study

@@ -14,8 +14,8 @@ import pytest
 from analysis import write_figures
 from analysis.figure_files import Drawer
 from analysis.figures.trace import trace_figure
-from analysis.load import _in_appearance_order, _used_in_appearance_order
 from analysis.paired import write_paired_figure
+from ledger.read import _in_appearance_order, _used_in_appearance_order
 
 try:
     from analysis_fixtures import make_ledger, make_trace, write_study, write_sweep

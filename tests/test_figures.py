@@ -230,7 +230,7 @@ def test_figures_from_a_report_equal_figures_computed_afresh(tmp_path):
     # the CLI hands write_figures the ledger and analyze()'s report; the files must
     # be the bytes write_figures makes on its own from the folder
     from analysis import analyze
-    from analysis.load import DIGEST_COLUMNS, load
+    from ledger.read import DIGEST_COLUMNS, load
 
     study = write_study(tmp_path / "study", make_ledger(runs=4, events=30))
     alone = {p.name: p.read_bytes() for p in write_figures(study, tmp_path / "alone")}

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from analysis.load import DIGEST_COLUMNS
+from ledger.read import DIGEST_COLUMNS
 from mission.config import load_scenario
 from mission.study import KEEP_BYTES, run_study
 from mission.study.plan import kept_bytes_estimate

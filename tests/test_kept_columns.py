@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from analysis.digest import DIGEST_COLUMNS as DIGEST
-from analysis.load import FIGURE_COLUMNS, frame_from_columns, read_ledger
+from ledger.read import FIGURE_COLUMNS, frame_from_columns, read_ledger
 from mission import ledger, study
 from mission.cli import main
 from mission.study import run_study

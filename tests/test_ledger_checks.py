@@ -15,8 +15,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from analysis import digest as digest_module
-from analysis.checked import LedgerError, read_checked_chunks
 from analysis.digest import read_digest
+from ledger.checked import LedgerError, read_checked_chunks
 
 try:
     from analysis_fixtures import make_ledger, write_ledger

@@ -109,7 +109,7 @@ def test_the_estimate_is_within_a_quarter_of_the_measured_peak(tmp_path, data):
     )
     assert done.returncode == 0, done.stderr
     measured = int(done.stdout.split()[-1])
-    from analysis.load import DIGEST_COLUMNS
+    from ledger.read import DIGEST_COLUMNS
 
     estimate = memory.estimate_memory(load_scenario(path), 1, DIGEST_COLUMNS)
     ratio = estimate.total_bytes / measured
@@ -121,7 +121,7 @@ def test_the_estimate_is_within_a_quarter_of_the_measured_peak(tmp_path, data):
 def test_a_long_run_formatted_in_slices_gives_the_same_bytes_and_kept_columns(keep):
     import numpy as np
 
-    from analysis.load import DIGEST_COLUMNS
+    from ledger.read import DIGEST_COLUMNS
     from mission import ledger
     from mission.config import Scenario
     from mission.engine.choose import run_engine

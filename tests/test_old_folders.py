@@ -13,10 +13,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.load import load
 from ledger import record
 from ledger.contract import LEDGER_RECORD_FILE
 from ledger.prior import read_prior
+from ledger.read import load
 from mission.cli import main
 from mission.config import Scenario, load_scenario, prior_problem
 from mission.engine.model import RequestModel

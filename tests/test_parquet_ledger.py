@@ -21,11 +21,11 @@ import pytest
 pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
 
-from analysis.checked import LedgerError, read_checked_chunks  # noqa: E402
-from analysis.load import DIGEST_COLUMNS, FIGURE_COLUMNS, frame_from_columns, load  # noqa: E402
 from ledger import parquet as ledger_parquet  # noqa: E402
+from ledger.checked import LedgerError, read_checked_chunks  # noqa: E402
 from ledger.contract import LEDGER_FILE_PARQUET, PARTS_DIR, parse_part_name, part_name  # noqa: E402
 from ledger.parquet import dataset_files  # noqa: E402
+from ledger.read import DIGEST_COLUMNS, FIGURE_COLUMNS, frame_from_columns, load  # noqa: E402
 from mission import ledger  # noqa: E402
 from mission.cli import main  # noqa: E402
 from mission.config import ScenarioError  # noqa: E402

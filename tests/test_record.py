@@ -16,10 +16,10 @@ import pandas as pd
 import pyarrow.dataset as ds
 import pytest
 
-from analysis.load import load
 from ledger import record
 from ledger.contract import LEDGER_FORMAT_VERSION, LEDGER_RECORD_FILE
 from ledger.parquet import dataset_files
+from ledger.read import load
 from mission.cli import main
 from mission.study import run_study
 from tests.conftest import small_scenario

@@ -31,7 +31,6 @@ from analysis.figures.inputs import (
     with_completions,
 )
 from analysis.labels import cell_labels, label_styles
-from analysis.load import is_sweep, trace_file
 from analysis.paired import choose_reference, write_paired_figure
 from analysis.stats import (
     DEFAULT_POLICY,
@@ -45,6 +44,7 @@ from analysis.stats import (
 )
 from analysis.task_outcomes import read_completions
 from ledger.contract import CELL, POLICY, RUN
+from ledger.read import is_sweep, trace_file
 
 if TYPE_CHECKING:
     from analysis.tables import Report

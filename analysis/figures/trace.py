@@ -9,8 +9,8 @@ import pandas as pd
 from matplotlib.collections import PolyCollection
 
 from analysis.figures.style import LOCATION_COLOURS, plt, save
-from analysis.load import load_trace
 from ledger.contract import ACTOR, HOURS, LOCATION, RUN
+from ledger.read import load_trace
 
 _TRACE_PANELS = (
     ("time_awake", "time awake (h)"),

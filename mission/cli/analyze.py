@@ -47,7 +47,7 @@ def analyze_folder(
     """Report, summary.csv, figures and report.html; ``kept``: the study's columns in memory, if any.
 
     Without them, a study's ledger is read once, a group of runs at a time, for both
-    the report and the figures, and checked on the way (``analysis.checked.LedgerError``
+    the report and the figures, and checked on the way (``ledger.checked.LedgerError``
     if it cannot be trusted, before anything is printed or written). ``own``: the
     summary is the study's own (a run writing it, or ``analyze --overwrite``);
     otherwise a summary.csv with other contents is left as it is and the summary
@@ -88,7 +88,7 @@ def _analyze_and_draw(
     import analysis
     from analysis.digest import digest_frame, read_digest
     from analysis.figures import draw_study_figures, draw_test_figure, draw_trace_figure
-    from analysis.load import frame_from_columns, is_sweep
+    from ledger.read import frame_from_columns, is_sweep
 
     settings = analysis_settings(folder)
     # the study's own columns are not checked like a ledger file (which may be refused
@@ -205,9 +205,9 @@ def analyze_command(args: argparse.Namespace, out: Console, err: Console) -> int
 
 
 def _analyze_locked(args: argparse.Namespace, result: Path, out: Console) -> int:
-    from analysis.checked import LedgerError
-    from analysis.load import is_sweep
+    from ledger.checked import LedgerError
     from ledger.contract import LEDGER_NAMES, PARTS_DIR, SWEEP_FILE, ledger_in
+    from ledger.read import is_sweep
 
     if not is_sweep(result) and ledger_in(result) is None:
         hint = (

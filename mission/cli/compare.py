@@ -42,8 +42,8 @@ def add_commands(sub) -> dict[str, Callable]:
 
 
 def compare_command(args: argparse.Namespace, out: Console, err: Console) -> int:
-    from analysis.checked import LedgerError
     from analysis.comparison import CompareError, compare
+    from ledger.checked import LedgerError
 
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         say(f"{args.out}: --out must be a folder (it is a file)")

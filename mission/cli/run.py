@@ -152,7 +152,7 @@ def run_command(args: argparse.Namespace, out: Console, err: Console) -> int:
 
 
 def _memory_problem(scenario, jobs: int | None) -> str | None:
-    from analysis.load import DIGEST_COLUMNS
+    from ledger.read import DIGEST_COLUMNS
     from mission.memory import available_memory, estimate_memory, memory_problem
 
     keep = () if scenario.sweep is not None else DIGEST_COLUMNS
@@ -175,7 +175,7 @@ def _run_locked(
         on_progress = _statistics_imported_meanwhile(on_progress)
     # the analysis columns come back from the workers too: the analysis then need
     # not parse the ledger just written (a 500-run ledger is 1.2 GB of text)
-    from analysis.load import DIGEST_COLUMNS
+    from ledger.read import DIGEST_COLUMNS
 
     keep = () if scenario.sweep is not None else DIGEST_COLUMNS
     total = sum(c.scenario.runs for c in expand_sweep(scenario))
@@ -305,7 +305,7 @@ def _analyze_study(
 ) -> int:
     """The study's own analysis (from the columns kept in memory when it has them),
     then success only if every ledger matches its manifest."""
-    from analysis.checked import LedgerError
+    from ledger.checked import LedgerError
     from mission.study import StudyIncomplete
 
     kept = report.take_kept()

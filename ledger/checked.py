@@ -21,15 +21,7 @@ from typing import IO
 import numpy as np
 import pandas as pd
 
-from analysis.checked_parquet import read_checked_parquet
-from analysis.ledger_rules import (
-    Expected,
-    LedgerError,
-    Structure,
-    check_chunk,
-    expected_of,
-)
-from analysis.load import DIGEST_COLUMNS, MISSING_NUMBER, ledger_file, parse_options, tidy
+from ledger.checked_parquet import read_checked_parquet
 from ledger.contract import (
     ASLEEP,
     BASE_COLUMNS,
@@ -41,6 +33,14 @@ from ledger.contract import (
     TASK_COLUMNS,
     is_context_column,
     is_parquet,
+)
+from ledger.read import DIGEST_COLUMNS, MISSING_NUMBER, ledger_file, parse_options, tidy
+from ledger.rules import (
+    Expected,
+    LedgerError,
+    Structure,
+    check_chunk,
+    expected_of,
 )
 
 _LONGEST_LINE = 1 << 20  # a ledger line is a few hundred bytes; more is not a ledger

@@ -1,4 +1,4 @@
-"""Checked reading of a Parquet ledger: the rules of ``analysis.ledger_rules``, a batch
+"""Checked reading of a Parquet ledger: the rules of ``ledger.rules``, a batch
 of rows at a time, with row numbers (1-based, the first data row being row 1) where
 the CSV checks give line numbers.
 
@@ -14,8 +14,6 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis.ledger_rules import Expected, LedgerError, Structure, check_chunk
-from analysis.load import parquet_frame, tidy
 from ledger.contract import (
     ASLEEP,
     BASE_COLUMNS,
@@ -26,6 +24,8 @@ from ledger.contract import (
     RUN,
     TASK_COLUMNS,
 )
+from ledger.read import parquet_frame, tidy
+from ledger.rules import Expected, LedgerError, Structure, check_chunk
 
 
 def _kind(arrow_type) -> str:
@@ -76,7 +76,7 @@ def _schema_problem(schema, tasks: bool) -> str | None:
 def read_checked_parquet(
     path: Path, columns: Iterable[str], rows: int, expected: Expected
 ) -> Iterator[pd.DataFrame]:
-    """``analysis.checked.read_checked_chunks`` for a ``.parquet`` ledger.
+    """``ledger.checked.read_checked_chunks`` for a ``.parquet`` ledger.
 
     Raises ``LedgerError`` as ``FILE: row N: what is wrong`` (or ``FILE: what is wrong``
     for the file as a whole: unreadable, a schema without the documented columns).

@@ -1,8 +1,8 @@
 """The rules a ledger's rows keep, whatever its format (docs/ledger.md "What analyze
 checks"): the order of runs, policies and events, and the values no ledger holds.
 
-``analysis.checked`` applies them to a CSV ledger a chunk of lines at a time,
-``analysis.checked_parquet`` to a Parquet ledger a row group at a time.
+``ledger.checked`` applies them to a CSV ledger a chunk of lines at a time,
+``ledger.checked_parquet`` to a Parquet ledger a row group at a time.
 """
 
 from __future__ import annotations
