@@ -52,6 +52,17 @@ def read_prior(prior: PriorSpec, setting: Setting) -> list[LoggedRows]:
     return out
 
 
+def hand_prior(selector: object, setting: Setting) -> None:
+    """Read the ledger(s) of ``selector.prior``, if any, and hand their rows to it.
+
+    Policies do not read files (the column names are stated in ``ledger.contract``,
+    which ``policies`` may not import), so the engine calls this before ``bind``.
+    """
+    prior = getattr(selector, "prior", None)
+    if prior is not None:
+        selector.hand_prior(read_prior(prior, setting))
+
+
 def _ledger_in(path: Path) -> Path:
     """A study folder's ledger, or ``path`` itself (a ledger file or dataset folder)."""
     if path.is_dir() and not is_parquet(path):
@@ -123,7 +134,7 @@ def _read_logged(path: Path, setting: Setting) -> LoggedRows:
 
 
 def _read_parquet(path: Path, setting: Setting) -> LoggedRows:
-    """A Parquet ledger's rows for warm start (``ledger.read_prior`` for ``.parquet``).
+    """A Parquet ledger's rows for warm start (``read_prior`` for ``.parquet``).
 
     Raises:
         ValueError: a required column is missing or not numeric (names the file).

@@ -196,7 +196,7 @@ def frame_from_columns(columns: dict[str, Any]) -> pd.DataFrame:
     """A ledger DataFrame from columns a study kept in memory.
 
     ``columns`` maps each column, in ledger order, to its values, labelled ones as
-    ``(codes, labels)`` (``mission.ledger.ColumnStore``). The result equals what
+    ``(codes, labels)`` (``mission.run_frames.ColumnStore``). The result equals what
     ``read_ledger`` gives for the same columns of the written ledger, dtypes and
     category order included (tested), so analysing a study that just finished
     need not parse its ledger. The arrays are used, not copied.

@@ -71,11 +71,11 @@ def run(scenario: Scenario, runs: int | None = None) -> Results:
     """
     import pandas as pd
 
-    from mission import ledger
     from mission.engine.choose import run_runs
+    from mission.run_frames import frame
 
     if scenario.sweep is not None:
         raise ValueError("mission.run takes a single scenario; expand_sweep() gives its cells")
     results = run_runs(scenario, list(range(runs or scenario.runs)))
-    frames = [ledger.frame(r.columns) for r in results]
+    frames = [frame(r.columns) for r in results]
     return Results(scenario, pd.concat(frames, ignore_index=True))

@@ -109,7 +109,7 @@ def record_invocation(manifest: Path, entry: dict[str, Any]) -> None:
     Best effort: the study's manifest is checked by its scenario fingerprint only,
     and a provenance that cannot be written must not stop a study.
     """
-    from mission.ledger import atomic_write
+    from ledger.files import atomic_write
 
     try:
         data = json.loads(manifest.read_text())

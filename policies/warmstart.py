@@ -146,7 +146,7 @@ class LearningSelector(BaseSelector):
         if self.prior is not None and self.logged is None:
             raise ValueError(
                 f"{type(self).__name__}: prior {self.prior!r} was given but its rows were "
-                "not handed in (the simulator reads the ledger: mission.ledger.read_prior)"
+                "not handed in (the simulator reads the ledger: ledger.prior.read_prior)"
             )
         return self.logged
 

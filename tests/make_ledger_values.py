@@ -49,10 +49,10 @@ def read_back(text: str) -> pd.DataFrame:
 
 
 def ledger_text(columns: dict) -> str:
-    """The run's CSV ledger with its header, as ``mission.ledger`` writes it."""
-    from mission import ledger
+    """The run's CSV ledger with its header, as ``ledger.csvtext`` writes it."""
+    from ledger.csvtext import LedgerFormatter, header_line
 
-    return ledger.header_line(columns) + ledger.LedgerFormatter().rows(columns)
+    return header_line(columns) + LedgerFormatter().rows(columns)
 
 
 def values(path: Path) -> dict:

@@ -9,7 +9,8 @@ import pytest
 from conftest import small_scenario
 from live_reads import live_tape
 
-from mission import ledger
+from ledger.csvtext import LedgerFormatter
+from mission import run_frames
 from mission.drift import DriftPath
 from mission.engine.choose import run_engine
 from mission.engine.lockstep import simulate_block
@@ -22,8 +23,8 @@ def test_zero_drift_gives_the_baseline_ledger_through_the_drift_path():
     plain = small_scenario()
     still = small_scenario(drift={"sd_per_sol": 0.0})
     for run in (0, 1):
-        a = ledger.LedgerFormatter().rows(run_engine(plain, run).columns)
-        assert a == ledger.LedgerFormatter().rows(run_engine(still, run).columns)
+        a = LedgerFormatter().rows(run_engine(plain, run).columns)
+        assert a == LedgerFormatter().rows(run_engine(still, run).columns)
 
 
 def test_step_scales_one_actor_from_its_sol():
@@ -49,7 +50,7 @@ def test_injured_actor_earns_nothing_after_the_step():
         drift={"steps": [{"sol": 0.5, "actor": "Crew-1", "scale": 0.0}]},
         policies=["random"],
     )
-    f = ledger.frame(run_engine(scenario, 0).columns)
+    f = run_frames.frame(run_engine(scenario, 0).columns)
     mine = f[f["actor"].astype(str) == "Crew-1"]
     half = 0.5 * scenario.clock.hours_per_day
     assert (mine.loc[mine["hours"] >= half, "benefit"] == 0).all()
@@ -95,8 +96,8 @@ def test_drift_is_read_alike_from_histories_and_live():
     block = simulate_block(scenario, model, [0])
     live = live_tape(scenario, model, block.seeds[0])
     np.testing.assert_array_equal(block.run_tape(0).base, live.base)
-    a = ledger.LedgerFormatter().rows(run_engine(scenario, 0).columns)
-    assert a != ledger.LedgerFormatter().rows(run_engine(small_scenario(), 0).columns)
+    a = LedgerFormatter().rows(run_engine(scenario, 0).columns)
+    assert a != LedgerFormatter().rows(run_engine(small_scenario(), 0).columns)
 
 
 def test_drift_reaches_task_mode():
@@ -111,7 +112,7 @@ def test_drift_reaches_task_mode():
             for a in ("Crew-1", "Crew-2", "Ground-1", "Ground-2")
         ]
     }
-    f = ledger.frame(run_engine(small_scenario(**task, drift=scale0), 0).columns)
+    f = run_frames.frame(run_engine(small_scenario(**task, drift=scale0), 0).columns)
     assert len(f) > 0 and (f["benefit"] == 0).all()
 
 

@@ -10,7 +10,7 @@ import pytest
 from conftest import small_scenario
 from live_reads import live_tape
 
-from mission import ledger
+from mission import run_frames
 from mission.engine.choose import run_engine
 from mission.engine.lockstep import simulate_block
 from mission.engine.model import EventArrays, RequestModel, build_tape
@@ -151,7 +151,7 @@ def test_informed_static_uses_the_most_often_best_actor_of_the_omniscient_pass()
     scenario = small_scenario(policies=[{"name": "informed_static"}], clock={"duration_days": 1.0})
     for run in range(2):
         counts = _omniscient_counts(scenario, run)
-        df = ledger.frame(run_engine(scenario, run).columns)
+        df = run_frames.frame(run_engine(scenario, run).columns)
         chosen = df.groupby("subtask", observed=True)["actor"].agg(lambda s: set(s))
         for j, name in enumerate(scenario.subtask_names):
             if name in chosen.index:
@@ -162,7 +162,7 @@ def test_uninformed_static_uses_the_best_success_failure_ratio():
     scenario = small_scenario(policies=[{"name": "uninformed_static"}])
     model = RequestModel(scenario)
     ratio = model.population.success_failure_ratio
-    df = ledger.frame(run_engine(scenario, 0, model).columns)
+    df = run_frames.frame(run_engine(scenario, 0, model).columns)
     for j, name in enumerate(scenario.subtask_names):
         picked = set(df.loc[df["subtask"] == name, "actor"])
         assert picked <= {scenario.actor_names[int(np.argmax(ratio[:, j]))]}

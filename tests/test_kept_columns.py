@@ -13,7 +13,7 @@ import yaml
 
 from analysis.digest import DIGEST_COLUMNS as DIGEST
 from ledger.read import FIGURE_COLUMNS, frame_from_columns, read_ledger
-from mission import ledger, study
+from mission import run_frames, study
 from mission.cli import main
 from mission.study import run_study
 from tests.conftest import small_scenario
@@ -119,7 +119,7 @@ def _run_columns(run: int, rows: int) -> dict:
 
 
 def test_column_store_puts_runs_in_order_whatever_their_arrival():
-    store = ledger.ColumnStore(budget=10**6, rows_hint=2)  # a small hint: it must grow
+    store = run_frames.ColumnStore(budget=10**6, rows_hint=2)  # a small hint: it must grow
     arrival = [3, 0, 257, 2, 1] + list(range(4, 257)) + [258]
     rows = {r: 1 + r % 3 for r in arrival}
     for r in arrival:
@@ -136,10 +136,10 @@ def test_column_store_puts_runs_in_order_whatever_their_arrival():
 
 
 def test_column_store_gives_nothing_when_a_run_is_missing_or_labels_disagree():
-    store = ledger.ColumnStore(budget=10**6)
+    store = run_frames.ColumnStore(budget=10**6)
     store.add(0, _run_columns(0, 3))
     assert store.columns(2) is None
-    store = ledger.ColumnStore(budget=10**6)
+    store = run_frames.ColumnStore(budget=10**6)
     store.add(0, _run_columns(0, 3))
     other = _run_columns(1, 3)
     other["actor"] = (other["actor"][0], ("Hab-1", "Hab-2"))
@@ -148,7 +148,7 @@ def test_column_store_gives_nothing_when_a_run_is_missing_or_labels_disagree():
 
 
 def test_column_store_gives_up_past_its_budget():
-    store = ledger.ColumnStore(budget=200)
+    store = run_frames.ColumnStore(budget=200)
     store.add(0, _run_columns(0, 5))
     assert store.nbytes <= 200
     store.add(1, _run_columns(1, 50))
@@ -172,7 +172,7 @@ def test_an_error_joining_in_the_background_reaches_check(tmp_path, monkeypatch)
     def broken(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(ledger, "concatenate", broken)
+    monkeypatch.setattr("mission.study.report.concatenate", broken)
     report = run_study(small_scenario(runs=2), tmp_path, jobs=1, background=True)
     report.wait()  # a disk error is the study's outcome, not an exception of the join
     with pytest.raises(

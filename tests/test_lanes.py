@@ -7,7 +7,7 @@ import pytest
 from conftest import small_scenario
 
 import policies
-from mission import ledger
+from ledger.csvtext import LedgerFormatter
 from mission.engine.lockstep import run_block
 from mission.engine.model import RequestModel
 from policies.klucb import kl_upper_bounds
@@ -45,9 +45,7 @@ def test_block_of_runs_equals_each_run_alone():
     block = run_block(scenario, [0, 1, 2], model)
     for i, run in enumerate([0, 1, 2]):
         alone = run_block(scenario, [run], model)[0]
-        assert ledger.LedgerFormatter().rows(block[i].columns) == ledger.LedgerFormatter().rows(
-            alone.columns
-        )
+        assert LedgerFormatter().rows(block[i].columns) == LedgerFormatter().rows(alone.columns)
 
 
 def test_block_order_does_not_matter():
@@ -56,7 +54,7 @@ def test_block_order_does_not_matter():
     forward = run_block(scenario, [0, 1, 2, 3], model)
     backward = run_block(scenario, [3, 2, 1, 0], model)
     for a, b in zip(forward, reversed(backward), strict=True):
-        assert ledger.LedgerFormatter().rows(a.columns) == ledger.LedgerFormatter().rows(b.columns)
+        assert LedgerFormatter().rows(a.columns) == LedgerFormatter().rows(b.columns)
 
 
 @pytest.mark.slow
@@ -137,6 +135,6 @@ def test_iter_block_assembles_each_run_only_when_asked(monkeypatch):
     assert assembled == [0]
     rest = list(results)
     assert assembled == [0, 1, 2]
-    formatter = ledger.LedgerFormatter()
+    formatter = LedgerFormatter()
     for got, want in zip([first, *rest], whole, strict=True):
         assert formatter.rows(got.columns) == formatter.rows(want.columns)

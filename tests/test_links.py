@@ -15,8 +15,8 @@ import pytest
 import yaml
 
 from ledger.contract import LOCK_FILE, PARTS_DIR, REPORT_FILE
+from ledger.files import atomic_write
 from ledger.links import LinkRefused, leaves_folder, refuse_link_write
-from mission import ledger
 from mission.cli import main
 from mission.study import StudyError, lock_folder
 
@@ -96,14 +96,14 @@ def test_a_report_link_is_refused_by_the_writer_itself(result, tmp_path):
 
 
 def test_a_part_through_a_parts_link_is_refused_where_workers_write(result, tmp_path):
-    # Dask workers commit their parts with ledger.atomic_write, in processes that never
+    # Dask workers commit their parts with atomic_write, in processes that never
     # ran the folder's start-up check
     copy = _copy(result, tmp_path)
     elsewhere = tmp_path / "parts_elsewhere"
     elsewhere.mkdir()
     (copy / PARTS_DIR).symlink_to(elsewhere, target_is_directory=True)
     with pytest.raises(LinkRefused) as info:
-        ledger.atomic_write(copy / PARTS_DIR / "sub" / "run-0.csv", "x\n")
+        atomic_write(copy / PARTS_DIR / "sub" / "run-0.csv", "x\n")
     assert str(copy / PARTS_DIR) in info.value.strerror
     assert list(elsewhere.iterdir()) == []
 

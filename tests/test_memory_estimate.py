@@ -121,8 +121,8 @@ def test_the_estimate_is_within_a_quarter_of_the_measured_peak(tmp_path, data):
 def test_a_long_run_formatted_in_slices_gives_the_same_bytes_and_kept_columns(keep):
     import numpy as np
 
+    from ledger.csvtext import LedgerFormatter
     from ledger.read import DIGEST_COLUMNS
-    from mission import ledger
     from mission.config import Scenario
     from mission.engine.choose import run_engine
     from mission.study.worker import _format_in_slices
@@ -130,9 +130,9 @@ def test_a_long_run_formatted_in_slices_gives_the_same_bytes_and_kept_columns(ke
     scenario = Scenario.from_dict({**BLOCK, "clock": {"duration_days": 0.5}, "runs": 1})
     result = run_engine(scenario, 0)
     wanted = DIGEST_COLUMNS if keep else ()
-    whole = _format_in_slices(ledger.LedgerFormatter(), result.columns, result.n_rows, wanted)
+    whole = _format_in_slices(LedgerFormatter(), result.columns, result.n_rows, wanted)
     sliced = _format_in_slices(
-        ledger.LedgerFormatter(), result.columns, result.n_rows, wanted, slice_rows=97
+        LedgerFormatter(), result.columns, result.n_rows, wanted, slice_rows=97
     )
     assert result.n_rows > 3 * 97
     assert sliced[0] == whole[0]
@@ -150,16 +150,16 @@ def test_a_long_run_formatted_in_slices_gives_the_same_bytes_and_kept_columns(ke
 
 def test_the_trace_formatted_in_slices_is_the_file_pandas_writes():
     from ledger.contract import FLOAT_FORMAT
-    from mission import ledger
     from mission.actors import LOCATIONS
     from mission.config import Scenario
     from mission.engine.choose import run_engine
+    from mission.run_frames import trace_frame
     from mission.study.worker import _trace_text
 
     scenario = Scenario.from_dict({**BLOCK, "clock": {"duration_days": 0.5}, "runs": 1})
     trace = run_engine(scenario, 0).trace
     kinds = tuple(a.kind for a in scenario.actors)
-    frame = ledger.trace_frame(trace, scenario.actor_names, kinds, LOCATIONS)
+    frame = trace_frame(trace, scenario.actor_names, kinds, LOCATIONS)
     whole = frame.to_csv(index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
     assert len(frame) > 3 * 97
     assert _trace_text(scenario, trace, slice_rows=97) == whole.encode()

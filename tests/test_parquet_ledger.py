@@ -24,9 +24,10 @@ pq = pytest.importorskip("pyarrow.parquet")
 from ledger import parquet as ledger_parquet  # noqa: E402
 from ledger.checked import LedgerError, read_checked_chunks  # noqa: E402
 from ledger.contract import LEDGER_FILE_PARQUET, PARTS_DIR, parse_part_name, part_name  # noqa: E402
+from ledger.csvtext import header_line  # noqa: E402
 from ledger.parquet import dataset_files  # noqa: E402
+from ledger.prior import read_prior  # noqa: E402
 from ledger.read import DIGEST_COLUMNS, FIGURE_COLUMNS, frame_from_columns, load  # noqa: E402
-from mission import ledger  # noqa: E402
 from mission.cli import main  # noqa: E402
 from mission.config import ScenarioError  # noqa: E402
 from mission.study import run_study  # noqa: E402
@@ -110,7 +111,7 @@ def test_parquet_parts_follow_the_csv_parts_naming_and_resume(tmp_path):
     (out / "ledger.record.json").unlink()
     parts = out / PARTS_DIR
     parts.mkdir()
-    header = ledger.header_line(_columns(scenario, 0)).encode()
+    header = header_line(_columns(scenario, 0)).encode()
     (parts / "header.csv").write_bytes(header)
     from mission.study.folder import part_digest
 
@@ -234,8 +235,8 @@ def test_warm_start_reads_a_parquet_prior_as_the_csv_one(tmp_path):
         shared_features=("season", "light"),
         actor_features=("time_awake", "time_in_location", "time_since_food", "stress"),
     )
-    a = ledger.read_prior(str(csv_out / "ledger.csv"), setting)[0]
-    b = ledger.read_prior(str(pq_out / LEDGER_FILE_PARQUET), setting)[0]
+    a = read_prior(str(csv_out / "ledger.csv"), setting)[0]
+    b = read_prior(str(pq_out / LEDGER_FILE_PARQUET), setting)[0]
     assert a.actor == b.actor and a.subtask == b.subtask and a.event == b.event
     np.testing.assert_allclose(b.shared, a.shared, rtol=TEN_DIGITS)
     np.testing.assert_allclose(b.observed_reward, a.observed_reward, rtol=TEN_DIGITS)

@@ -24,7 +24,8 @@ from hypothesis import strategies as st
 
 from ledger.contract import LEDGER_RECORD_FILE, parse_part_name
 from ledger.contract import PARTS_DIR as PARTS
-from mission import ledger, study
+from ledger.files import atomic_write
+from mission import study
 from mission.cli import main
 from mission.config import Cell
 from mission.study import (
@@ -270,7 +271,7 @@ def test_a_study_without_its_ledger_does_not_report_success(tmp_path, monkeypatc
     scenario.write_text(yaml.safe_dump(_small_yaml(), sort_keys=False))
     out = tmp_path / "out"
     # a join that returns without a word and without a file
-    monkeypatch.setattr(ledger, "concatenate", lambda *args, **kwargs: None)
+    monkeypatch.setattr("mission.study.report.concatenate", lambda *args, **kwargs: None)
     assert main([str(scenario), "--out", str(out), "--jobs", "1", "--no-figures"]) == 1
     err = capsys.readouterr().err
     assert f"{out}: the study is incomplete: ledger.csv is missing; continue with: " in err
@@ -297,7 +298,7 @@ def test_a_full_disk_while_joining_keeps_the_parts_and_says_how_to_resume(
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(ledger, "concatenate", full)
+    monkeypatch.setattr("mission.study.report.concatenate", full)
     assert main([str(scenario), "--out", str(out), "--jobs", "1", "--no-figures"]) == 1
     err = capsys.readouterr().err
     assert "Traceback" not in err
@@ -316,7 +317,7 @@ def test_a_full_disk_while_writing_parts_stops_the_study(reference, tmp_path, mo
     scenario = tmp_path / "small.yaml"
     scenario.write_text(yaml.safe_dump(_small_yaml(), sort_keys=False))
     out = tmp_path / "out"
-    real = ledger.atomic_write
+    real = atomic_write
     refused: list[str] = []
 
     def fills_up(path, data, **options):
@@ -325,7 +326,7 @@ def test_a_full_disk_while_writing_parts_stops_the_study(reference, tmp_path, mo
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(path, data, **options)
 
-    monkeypatch.setattr(ledger, "atomic_write", fills_up)
+    monkeypatch.setattr("mission.study.worker.atomic_write", fills_up)
     assert main([str(scenario), "--out", str(out), "--jobs", "1", "--no-figures"]) == 1
     err = capsys.readouterr().err
     assert "Traceback" not in err

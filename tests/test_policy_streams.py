@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from conftest import small_scenario
 
-from mission import ledger
+from ledger.csvtext import LedgerFormatter
 from mission.engine.choose import run_engine
 from mission.world import policy_stream, run_seed
 from policies import registry
@@ -47,7 +47,7 @@ def rows_by_policy(text: str) -> dict[str, list[str]]:
 @cache
 def ledger_rows(mode: str, names: tuple[str, ...], run: int) -> dict[str, list[str]]:
     return rows_by_policy(
-        ledger.LedgerFormatter().rows(run_engine(scenario(mode, list(names)), run).columns)
+        LedgerFormatter().rows(run_engine(scenario(mode, list(names)), run).columns)
     )
 
 

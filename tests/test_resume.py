@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from ledger.contract import PARTS_DIR as PARTS
-from mission import ledger
+from ledger.files import atomic_write, concatenate
 from mission.cli import main
 from mission.config import load_scenario
 from mission.study import StudyError, finished_runs, run_study
@@ -213,14 +213,14 @@ def test_never_deletes_a_folder_that_is_not_a_study(tmp_path):
 
 def test_atomic_write_keeps_old_content_on_failure(tmp_path, monkeypatch):
     target = tmp_path / "summary.csv"
-    ledger.atomic_write(target, "old\n")
+    atomic_write(target, "old\n")
 
     def broken_replace(src, dst):
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", broken_replace)
     with pytest.raises(OSError, match="disk full"):
-        ledger.atomic_write(target, "new but never complete\n")
+        atomic_write(target, "new but never complete\n")
     monkeypatch.undo()
     assert target.read_text() == "old\n"
     assert [p.name for p in tmp_path.iterdir()] == ["summary.csv"]  # no temporary left
@@ -231,7 +231,7 @@ def test_concatenate_failure_leaves_no_truncated_ledger(tmp_path):
     good.write_text("0,a\n")
     target = tmp_path / "ledger.csv"
     with pytest.raises(FileNotFoundError):
-        ledger.concatenate(target, "h\n", [good, tmp_path / "missing.csv"], compress=False)
+        concatenate(target, "h\n", [good, tmp_path / "missing.csv"], compress=False)
     assert not target.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run-0.csv"]
 
@@ -254,7 +254,7 @@ def test_concatenate_joins_header_and_parts_in_order(tmp_path, monkeypatch, kern
         parts.append(tmp_path / f"run-{i}.csv")
         parts[-1].write_text(text)
     target = tmp_path / "ledger.csv"
-    ledger.concatenate(target, "run,x\n", parts, compress=False)
+    concatenate(target, "run,x\n", parts, compress=False)
     assert target.read_text() == "run,x\n" + "".join(texts)
     assert bool(calls) == kernel_copy
 

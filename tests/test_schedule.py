@@ -7,7 +7,7 @@ import hashlib
 import numpy as np
 from conftest import small_scenario
 
-from mission import ledger
+from ledger.csvtext import LedgerFormatter
 from mission.actors import EVA, HABITAT, SLEEPING
 from mission.engine.choose import run_engine
 from mission.schedule import ScheduledCrew, location_at
@@ -81,9 +81,9 @@ def test_only_listed_crew_follow_the_schedule():
 def test_schedule_changes_the_ledger_and_null_schedule_does_not():
     plain = small_scenario()
     explicit = small_scenario(schedule=None)
-    a = ledger.LedgerFormatter().rows(run_engine(plain, 0).columns)
-    assert a == ledger.LedgerFormatter().rows(run_engine(explicit, 0).columns)
-    b = ledger.LedgerFormatter().rows(
+    a = LedgerFormatter().rows(run_engine(plain, 0).columns)
+    assert a == LedgerFormatter().rows(run_engine(explicit, 0).columns)
+    b = LedgerFormatter().rows(
         run_engine(small_scenario(schedule={"timeline": TIMELINE}), 0).columns
     )
     assert hashlib.sha256(a.encode()).digest() != hashlib.sha256(b.encode()).digest()

@@ -14,8 +14,9 @@ from conftest import small_scenario
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ledger.contract import TASK_COLUMNS
-from mission import ledger
+from ledger.contract import TASK_COLUMNS, column_order
+from ledger.csvtext import LedgerFormatter, header_line
+from mission import run_frames
 from mission.config import Scenario, ScenarioError
 from mission.engine.choose import run_engine
 from mission.engine.kernel import OnlineDecisions
@@ -109,7 +110,7 @@ def test_waiting_by_hand_one_actor_two_robots():
         actors={"crew": 1},
         assistance={"duration": {"crew": {"distribution": "fixed", "mean_minutes": 30}}},
     )
-    frame = ledger.frame(run_tasks(scenario, 0).columns)
+    frame = run_frames.frame(run_tasks(scenario, 0).columns)
     got = frame[["robot", "request_hours", "start_hours", "end_hours", "wait_hours"]].head(5)
     minutes = [
         (0, 10, 10, 40),
@@ -134,9 +135,9 @@ def test_ledger_wait_equals_start_minus_request_and_columns_are_last():
         light_time={"phase_days": 200},
     )
     cols = run_engine(scenario, 1).columns
-    order = ledger.column_order(cols)
+    order = column_order(cols)
     assert tuple(order[-len(TASK_COLUMNS) :]) == TASK_COLUMNS
-    f = ledger.frame(cols)
+    f = run_frames.frame(cols)
     assert (f["wait_hours"] > 0).any()
     np.testing.assert_allclose(f["wait_hours"], f["start_hours"] - f["request_hours"], atol=1e-12)
     np.testing.assert_allclose(
@@ -152,7 +153,7 @@ def test_ground_help_waits_for_the_round_trip():
         assistance={"duration": {"ground": {"distribution": "fixed", "mean_minutes": 15}}},
         light_time={"phase_days": 779.94 / 2},  # conjunction: ~21 min one way
     )
-    f = ledger.frame(run_tasks(scenario, 0).columns)
+    f = run_frames.frame(run_tasks(scenario, 0).columns)
     trip = 2 * one_way_minutes(scenario.light_time, f["request_hours"].to_numpy()) / 60
     np.testing.assert_allclose(f["delay_hours"], trip, rtol=1e-12)
     assert 41.9 < f["delay_hours"].iloc[0] * 60 < 42.0
@@ -171,7 +172,7 @@ def test_idle_time_enters_the_cost_as_documented():
     durations = {"crew": {"mean_minutes": 30}, "ground": {"mean_minutes": 12}}
     idle = task_scenario(**over, assistance={"duration": durations, "idle_cost_per_hour": 2.0})
     plain = task_scenario(**over, assistance={"duration": durations})
-    f, g = (ledger.frame(run_tasks(s, 0).columns) for s in (idle, plain))
+    f, g = (run_frames.frame(run_tasks(s, 0).columns) for s in (idle, plain))
     # the first request is the same in both worlds; one robot, so it never waits
     assert f["request_hours"].iloc[0] == g["request_hours"].iloc[0]
     for frame, weight in ((f, 2.0), (g, 0.0)):
@@ -194,7 +195,7 @@ def test_policies_face_the_same_first_requests():
         subtasks=[dict(s, failure_probability=0.5) for s in SUBTASKS],
         assistance={"duration": {"crew": {"mean_minutes": 20}, "ground": {"mean_minutes": 20}}},
     )
-    f = ledger.frame(run_tasks(scenario, 0).columns)
+    f = run_frames.frame(run_tasks(scenario, 0).columns)
     firsts = f[f["event"] < 2].groupby("policy", observed=True)
     reqs = {p: g["request_hours"].tolist() for p, g in firsts}
     subs = {p: g["subtask"].astype(str).tolist() for p, g in firsts}
@@ -310,7 +311,7 @@ def test_baseline_ledger_is_unchanged_with_the_features_absent(explicit):
     cases[("mixed", 0)] = _mixed(**absent)
     for (name, run), scenario in cases.items():
         columns = run_engine(scenario, run).columns
-        text = ledger.header_line(columns) + ledger.LedgerFormatter().rows(columns)
+        text = header_line(columns) + LedgerFormatter().rows(columns)
         now = pd.read_csv(io.StringIO(text), keep_default_na=False)
         stored = pd.read_csv(GOLDEN / f"{name}-{run}.csv.gz", keep_default_na=False)
         assert list(now.columns) == list(stored.columns), name
@@ -328,8 +329,8 @@ def test_resolved_task_scenario_round_trips(tmp_path: Path):
     )
     again = Scenario.model_validate(scenario.resolved())
     assert again.resolved() == scenario.resolved()
-    a = ledger.LedgerFormatter().rows(run_engine(scenario, 0).columns)
-    assert a == ledger.LedgerFormatter().rows(run_engine(again, 0).columns)
+    a = LedgerFormatter().rows(run_engine(scenario, 0).columns)
+    assert a == LedgerFormatter().rows(run_engine(again, 0).columns)
 
 
 @pytest.mark.slow

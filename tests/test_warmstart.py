@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mission.ledger import read_prior
+from ledger.prior import read_prior
 from policies import registry
 from policies.base import Decision, Request, Setting
 from policies.warmstart import ledger_requests
@@ -218,18 +218,16 @@ def test_engines_hand_the_prior_to_the_policy(tmp_path: Path) -> None:
     # engine primes the policy before its first decision
     from conftest import small_scenario
 
-    from mission import ledger
+    from ledger.csvtext import LedgerFormatter, header_line
     from mission.engine.lockstep import run_block
     from mission.engine.model import RequestModel
 
     logging = small_scenario(policies=[{"name": "random"}], runs=1)
     result = run_block(logging, [0], RequestModel(logging))[0]
     path = tmp_path / "ledger.csv"
-    path.write_text(
-        ledger.header_line(result.columns) + ledger.LedgerFormatter().rows(result.columns)
-    )
+    path.write_text(header_line(result.columns) + LedgerFormatter().rows(result.columns))
     plain = small_scenario(policies=[{"name": "linucb_hybrid"}], runs=1)
     primed = small_scenario(policies=[{"name": "linucb_hybrid", "prior": str(path)}], runs=1)
-    fresh = ledger.LedgerFormatter().rows(run_block(plain, [0], RequestModel(plain))[0].columns)
-    block = ledger.LedgerFormatter().rows(run_block(primed, [0], RequestModel(primed))[0].columns)
+    fresh = LedgerFormatter().rows(run_block(plain, [0], RequestModel(plain))[0].columns)
+    block = LedgerFormatter().rows(run_block(primed, [0], RequestModel(primed))[0].columns)
     assert block != fresh  # priming changed the decisions

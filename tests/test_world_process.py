@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 from conftest import small_scenario
 
-from mission import ledger
+from mission import run_frames
 from mission.config import ScenarioError
 from mission.engine.choose import run_engine
 from mission.processes import world_process
@@ -53,7 +53,7 @@ def _study(process: dict | None) -> pd.DataFrame:
         crew={"transitions": EVA_OFTEN},
         world_processes=[{"name": "test_storm", **process}] if process is not None else [],
     )
-    return ledger.frame(run_engine(scenario, 0).columns)
+    return run_frames.frame(run_engine(scenario, 0).columns)
 
 
 def _in_storm(frame: pd.DataFrame) -> pd.Series:
@@ -118,8 +118,8 @@ TASKS = {
 
 
 def test_a_task_mode_process_acts_on_each_policys_world():
-    calm = ledger.frame(run_engine(small_scenario(**TASKS), 0).columns)
-    down = ledger.frame(
+    calm = run_frames.frame(run_engine(small_scenario(**TASKS), 0).columns)
+    down = run_frames.frame(
         run_engine(
             small_scenario(**TASKS, world_processes=[{"name": "test_storm", "link_down": True}]),
             0,

@@ -133,7 +133,7 @@ def _publish(folder: Path, out: Console, report, own: bool):
     """``report`` printed, and its summary.csv, paired.csv and anova.csv written."""
     from analysis.tables import render, summary_matches
     from ledger.contract import SUMMARY_BESIDE_FILE, SUMMARY_FILE
-    from mission.ledger import atomic_write
+    from ledger.files import atomic_write
 
     render(report, out)
     summary = getattr(report, "summary", None)

@@ -98,7 +98,7 @@ def _render(result, out: Console) -> None:
 def _write(result, folder: Path, out: Console) -> int:
     from analysis.comparison import write_compare_figure
     from ledger.contract import COMPARE_FILE
-    from mission.ledger import atomic_write
+    from ledger.files import atomic_write
 
     try:
         folder.mkdir(parents=True, exist_ok=True)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ledger.prior import hand_prior
 from mission.actors import read_conditions
 from mission.config import Scenario
 from mission.drift import drifted
@@ -31,7 +32,6 @@ from mission.engine.model import (
     observation_noise,
 )
 from mission.engine.rows import PolicyRows, RunResult, assemble, trace
-from mission.ledger import hand_prior
 from mission.world import policy_stream, run_seed, simulate_world
 from policies import registry
 from policies.lanes import LaneSelector, lanes_of

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ledger.prior import hand_prior
 from mission.actors import ASLEEP_CODES, EVA, History, read_histories
 from mission.clock import environment
 from mission.config import REWARD_ACTOR_FEATURES, Scenario
-from mission.ledger import hand_prior
 from mission.rewards import (
     N_REWARD_FEATURES,
     Population,

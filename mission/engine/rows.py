@@ -1,4 +1,4 @@
-"""One run's ledger and trace columns, from each policy's records (see ``mission.ledger``)."""
+"""One run's ledger and trace columns, from each policy's records (see ``mission.run_frames``)."""
 
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ from mission.engine.model import EventArrays, RequestModel
 
 @dataclass(frozen=True)
 class RunResult:
-    """One run's ledger rows in columnar form (see ``mission.ledger``)."""
+    """One run's ledger rows in columnar form (see ``mission.run_frames``)."""
 
     run: int
     seed: int

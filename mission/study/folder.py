@@ -45,7 +45,7 @@ from ledger.contract import (
     parse_part_name,
     part_glob,
 )
-from mission import ledger
+from ledger.files import atomic_write
 from mission.config import Cell, Scenario, expand_sweep
 from mission.study.errors import StudyError
 from mission.study.lock import NOT_A_STUDY, check_output_folder, held_elsewhere
@@ -414,7 +414,7 @@ def prepare_output(scenario: Scenario, out: Path, resume: bool, force: bool) -> 
                 child.unlink()
     try:
         out.mkdir(parents=True, exist_ok=True)
-        ledger.atomic_write(manifest_path, json.dumps(mine, indent=2) + "\n")
+        atomic_write(manifest_path, json.dumps(mine, indent=2) + "\n")
     except OSError as exc:
         raise StudyError(
             f"{out}: cannot write into the output folder: {exc.strerror} "
@@ -443,7 +443,7 @@ def top_resolved_yaml(scenario: Scenario) -> str:
 def write_cell_metadata(c: CellOutput) -> None:
     """Create the cell's folder with its resolved scenario, the file that repeats it."""
     c.folder.mkdir(parents=True, exist_ok=True)
-    ledger.atomic_write(c.folder / RESOLVED_SCENARIO_FILE, c.cell.scenario.resolved_yaml())
+    atomic_write(c.folder / RESOLVED_SCENARIO_FILE, c.cell.scenario.resolved_yaml())
 
 
 def write_sweep_index(out: Path, cells: list[CellOutput]) -> None:
@@ -466,6 +466,4 @@ def write_sweep_index(out: Path, cells: list[CellOutput]) -> None:
                 N_SUBTASKS: len(s.subtasks),
             }
         )
-    ledger.atomic_write(
-        out / SWEEP_FILE, pd.DataFrame(rows).to_csv(index=False, lineterminator="\n")
-    )
+    atomic_write(out / SWEEP_FILE, pd.DataFrame(rows).to_csv(index=False, lineterminator="\n"))

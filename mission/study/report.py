@@ -17,8 +17,9 @@ from ledger.contract import (
     PARTS_HEADER_FILE,
     parse_part_name,
 )
+from ledger.files import atomic_write, concatenate
 from ledger.record import SIDE_TABLES, file_entry, write_record
-from mission import ledger
+from mission.run_frames import ColumnStore
 from mission.study.errors import StudyIncomplete, os_error_text
 from mission.study.folder import COMPLETIONS_HEADER, CellOutput
 from mission.study.lock import FolderLock
@@ -44,7 +45,7 @@ class StudyReport:
     #: why the study stopped early, when the disk refused a part (``StudyIncomplete``)
     disk_error: str | None = None
     #: cell -> the columns ``run_study(keep=...)`` asked for (see ``take_kept``)
-    kept: dict[str, ledger.ColumnStore] = field(default_factory=dict, repr=False)
+    kept: dict[str, ColumnStore] = field(default_factory=dict, repr=False)
     _finisher: LedgerJoiner | None = field(default=None, repr=False)
 
     @property
@@ -169,7 +170,7 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
         if not header_path.exists():
             raise FileNotFoundError(errno.ENOENT, "the parts' header is missing", str(header_path))
         parts = [c.parts / c.verified[r] for r in runs]
-        digest = ledger.concatenate(c.ledger_path, header_path.read_text(), parts, c.compress)
+        digest = concatenate(c.ledger_path, header_path.read_text(), parts, c.compress)
         if not c.ledger_path.exists():
             return  # no record, parts kept: ``check`` says the ledger is missing
         files = [
@@ -224,12 +225,12 @@ def _join_completions(c: CellOutput, runs: list[int]) -> int:
         )
     target = c.folder / COMPLETIONS_FILE
     parts = [c.parts / c.completions[r] for r in runs]
-    ledger.concatenate(target, COMPLETIONS_HEADER.decode(), parts, compress=False)
+    concatenate(target, COMPLETIONS_HEADER.decode(), parts, compress=False)
     return target.stat().st_size
 
 
 def _write_failures(c: CellOutput, report: StudyReport) -> None:
-    ledger.atomic_write(
+    atomic_write(
         c.folder / FAILED_RUNS_FILE,
         ",".join(FAILED_RUNS_COLUMNS)
         + "\n"

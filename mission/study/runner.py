@@ -24,9 +24,11 @@ from ledger.contract import (
     RESOLVED_SCENARIO_FILE,
     parse_part_name,
 )
-from mission import ledger, provenance
+from ledger.files import atomic_write
+from mission import provenance
 from mission.config import Scenario, expand_sweep
 from mission.memory import KEEP_BYTES
+from mission.run_frames import ColumnStore
 from mission.study.errors import StudyError, StudyIncomplete, os_error_text
 from mission.study.folder import (
     CellOutput,
@@ -113,7 +115,7 @@ def _run_study(
     compress, format = scenario.output.compress, scenario.output.format
     outputs = [CellOutput(c, out / c.name if c.name else out, compress, format) for c in cells]
     try:
-        ledger.atomic_write(out / RESOLVED_SCENARIO_FILE, top_resolved_yaml(scenario))
+        atomic_write(out / RESOLVED_SCENARIO_FILE, top_resolved_yaml(scenario))
         for c in outputs:
             write_cell_metadata(c)
         if scenario.sweep is not None:
@@ -134,8 +136,7 @@ def _run_study(
         keep = ()
     if keep:
         report.kept = {
-            c.cell.name: ledger.ColumnStore(KEEP_BYTES, rows_estimate(c.cell.scenario))
-            for c in outputs
+            c.cell.name: ColumnStore(KEEP_BYTES, rows_estimate(c.cell.scenario)) for c in outputs
         }
     for c in outputs:
         trusted = False
@@ -213,7 +214,7 @@ def _disk_token(c: CellOutput, executor: cf.Executor | None) -> str | None:
         return None
     token = secrets.token_hex(16)
     try:
-        ledger.atomic_write(c.parts / DISK_TOKEN_FILE, token, durable=False)
+        atomic_write(c.parts / DISK_TOKEN_FILE, token, durable=False)
     except OSError:
         return None  # every part then comes back to this process, as before
     return token

@@ -24,11 +24,13 @@ from ledger.contract import (
     completion_part_name,
     part_name,
 )
-from mission import ledger
+from ledger.csvtext import LedgerFormatter, header_line
+from ledger.files import atomic_write
 from mission.actors import LOCATIONS
 from mission.config import Scenario
 from mission.engine.choose import iter_runs
 from mission.engine.model import RequestModel
+from mission.run_frames import trace_frame
 from mission.study.folder import COMPLETIONS_HEADER, part_digest
 from mission.study.plan import WorkItem, WorkResult
 from policies import registry
@@ -45,7 +47,7 @@ class _PreparedScenario:
     model: RequestModel
     #: one per process: formatting a study's runs one after another reuses the text of
     #: the columns they share (request times, shared context)
-    formatter: ledger.LedgerFormatter
+    formatter: LedgerFormatter
 
 
 #: one scenario at a time is enough (a sweep's cells come one after another); keeps memory flat
@@ -57,7 +59,7 @@ def _prepared(item: WorkItem) -> _PreparedScenario:
     if prepared is None:
         registry.import_plugins(item.plugins)  # before validation: it looks policies up
         scenario = Scenario.model_validate(item.scenario)
-        prepared = _PreparedScenario(scenario, RequestModel(scenario), ledger.LedgerFormatter())
+        prepared = _PreparedScenario(scenario, RequestModel(scenario), LedgerFormatter())
         _PREPARED.clear()
         _PREPARED[item.fingerprint] = prepared
     return prepared
@@ -141,7 +143,7 @@ def _commit_block(
         block.add(result.columns)
         columns = result.columns
         if result.trace is not None:
-            ledger.atomic_write(folder / TRACE_FILE, _trace_text(prepared.scenario, result.trace))
+            atomic_write(folder / TRACE_FILE, _trace_text(prepared.scenario, result.trace))
         kept = ledger_parquet.kept(result.columns, item.keep) if item.keep else None
         done.append(
             WorkResult(
@@ -159,16 +161,16 @@ def _commit_block(
     if columns is None:
         return done
     data = block.finish(columns)
-    header = ledger.header_line(columns).encode()
+    header = header_line(columns).encode()
     parts = folder / PARTS_DIR
     parts.mkdir(parents=True, exist_ok=True)
     if not (parts / PARTS_HEADER_FILE).exists():
-        ledger.atomic_write(parts / PARTS_HEADER_FILE, header)
+        atomic_write(parts / PARTS_HEADER_FILE, header)
     first = done[0].run
     digest = part_digest(item.fingerprint, item.cell, first, header, data)
     name = part_name(first, block.rows, digest, "parquet")
     # no fsync, as for a run's part: the digest in its name, then the record, vouch for it
-    ledger.atomic_write(folder / LEDGER_FILE_PARQUET / name, data, durable=False)
+    atomic_write(folder / LEDGER_FILE_PARQUET / name, data, durable=False)
     return [dataclasses.replace(r, written=True, part=name) for r in done]
 
 
@@ -191,7 +193,7 @@ def _formatted(
         result.seed,
         result.n_rows,
         csv,
-        ledger.header_line(result.columns),
+        header_line(result.columns),
         trace_csv,
         kept=kept,
         format=format,
@@ -207,7 +209,7 @@ FORMAT_SLICE_ROWS = 1 << 15
 
 
 def _format_in_slices(
-    formatter: ledger.LedgerFormatter,
+    formatter: LedgerFormatter,
     columns: dict,
     rows: int,
     keep: tuple[str, ...],
@@ -243,7 +245,7 @@ def _trace_text(scenario: Scenario, trace: dict, slice_rows: int | None = None) 
     texts = []
     for start in range(0, max(rows, 1), step):
         part = {k: v[start : start + step] for k, v in trace.items()}
-        frame = ledger.trace_frame(part, scenario.actor_names, kinds, LOCATIONS)
+        frame = trace_frame(part, scenario.actor_names, kinds, LOCATIONS)
         text = frame.to_csv(
             index=False, header=start == 0, float_format=FLOAT_FORMAT, lineterminator="\n"
         )
@@ -275,9 +277,9 @@ def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResul
     parts.mkdir(parents=True, exist_ok=True)
     header = (result.header or "").encode()
     if not (parts / PARTS_HEADER_FILE).exists():
-        ledger.atomic_write(parts / PARTS_HEADER_FILE, header)
+        atomic_write(parts / PARTS_HEADER_FILE, header)
     if result.trace_csv is not None:
-        ledger.atomic_write(folder / TRACE_FILE, result.trace_csv)
+        atomic_write(folder / TRACE_FILE, result.trace_csv)
     done = None
     if result.completions is not None:
         # before the ledger part, whose rename commits the run: a committed run always
@@ -285,7 +287,7 @@ def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResul
         lines = result.completions.encode()
         check = part_digest(fingerprint, result.cell, result.run, COMPLETIONS_HEADER, lines)
         done = completion_part_name(result.run, lines.count(b"\n"), check)
-        ledger.atomic_write(parts / done, lines, durable=False)
+        atomic_write(parts / done, lines, durable=False)
     data = result.csv if isinstance(result.csv, bytes) else (result.csv or "").encode()
     digest = part_digest(fingerprint, result.cell, result.run, header, data)
     name = part_name(result.run, result.rows, digest, result.format)
@@ -295,7 +297,7 @@ def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResul
     # disk lost or cut short in a power loss is run again; the joined CSV ledger is
     # fsynced, a Parquet dataset's files are not (the record's sha256 vouches for them).
     # Two workers waiting on each part's fsync spent more time there than formatting.
-    ledger.atomic_write(where / name, data, durable=False)
+    atomic_write(where / name, data, durable=False)
     return dataclasses.replace(
         result,
         csv=None,

@@ -1,9 +1,8 @@
-"""The ledger as the simulator sees it: a run's columns as a frame, the runs' kept
-columns, the trace, and the warm-start rows handed to policies.
+"""A run's columns as the simulator hands them on: one run's ledger columns and its trace
+as DataFrames, and the runs' kept columns joined for an analysis in memory (``ColumnStore``).
 
-The files themselves (contract, CSV and Parquet writers, atomic writes, the record)
-are the ``ledger`` package's, which ``analysis`` imports too; the names re-exported
-here keep ``mission.ledger.LedgerFormatter`` and friends where callers found them.
+The ledger's files (contract, CSV and Parquet writers, atomic writes, the record, the
+readers) are the ``ledger`` package's.
 """
 
 from __future__ import annotations
@@ -14,22 +13,8 @@ import numpy as np
 import pandas as pd
 
 from ledger.contract import ACTOR, KIND, LOCATION, column_order
-from ledger.csvtext import LedgerFormatter, header_line
-from ledger.files import atomic_write, concatenate
-from ledger.prior import read_prior
-from policies.base import Setting
 
-__all__ = [
-    "ColumnStore",
-    "LedgerFormatter",
-    "atomic_write",
-    "concatenate",
-    "frame",
-    "hand_prior",
-    "header_line",
-    "read_prior",
-    "trace_frame",
-]
+__all__ = ["ColumnStore", "frame", "trace_frame"]
 
 
 def frame(columns: dict) -> pd.DataFrame:
@@ -144,17 +129,3 @@ class ColumnStore:
             out[name] = (values, self.labels[name]) if name in self.labels else values
         self.drop()
         return out
-
-
-# --------------------------------------------------------------------------- warm start
-
-
-def hand_prior(selector: object, setting: Setting) -> None:
-    """Read the ledger(s) of ``selector.prior``, if any, and hand their rows to it.
-
-    Policies do not read files (the column names are stated in ``ledger.contract``,
-    which ``policies`` may not import), so the engine calls this before ``bind``.
-    """
-    prior = getattr(selector, "prior", None)
-    if prior is not None:
-        selector.hand_prior(read_prior(prior, setting))
