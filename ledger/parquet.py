@@ -157,12 +157,12 @@ def runs_of(path: Path) -> tuple[int, ...] | None:
 
 
 def kept(columns: dict, keep: Iterable[str]) -> dict:
-    """The ``keep`` columns as a reader of the Parquet ledger gets them (exact values,
-    in ``ledger.read_back``'s shape: labelled columns as ``(codes, labels)``)."""
+    """The ``keep`` columns as a reader of the Parquet ledger gets them (exact values, in
+    ``LedgerFormatter.rows_and_read_back``'s shape: labelled columns as ``(codes, labels)``)."""
     labels = columns.get("_labels", {})
     out: dict = {}
     wanted = set(keep)
-    for name in column_order(columns):  # in ledger order, as ``read_back`` gives them
+    for name in column_order(columns):  # in ledger order, as ``rows_and_read_back`` gives them
         if name not in wanted:
             continue
         values = np.asarray(columns[name])

@@ -38,7 +38,7 @@ class WorkItem:
     #: worker on a machine sharing the disk: ``disk_token``) commits each run's part
     #: itself, so a block's rows never cross processes nor sit in memory all at once
     folder: str | None = None
-    #: ledger columns the worker also returns as values (``ledger.read_back``)
+    #: ledger columns the worker also returns as values (``LedgerFormatter.rows_and_read_back``)
     keep: tuple[str, ...] = ()
     #: plugin modules the worker imports before it reads the scenario (their policies
     #: register themselves): ``policies.registry.plugin_modules()`` of the submitter
