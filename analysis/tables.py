@@ -43,19 +43,27 @@ from analysis.stats import (
 )
 from analysis.task_outcomes import (
     HORIZON_NOTE,
+    TaskRuns,
     completion_outcomes,
     read_completions,
-    read_task_outcomes,
+    read_task_runs,
     with_task_outcomes,
 )
 from ledger.contract import (
     ANOVA_COLUMNS,
     ANOVA_FILE,
     CELL,
+    GOALS_DONE,
     PAIRED_FILE,
     POLICY,
     RUN,
+    RUNS_COLUMNS,
+    RUNS_COMPLETION_COLUMNS,
+    RUNS_FILE,
+    RUNS_TASK_COLUMNS,
+    SUBTASKS_DONE,
     SUMMARY_FILE,
+    TASKS_DONE,
 )
 from ledger.read import is_sweep, ledger_file
 
@@ -93,10 +101,14 @@ class Report:
     # and why (absent from an older study, damaged) in `completions_note`.
     completions: pd.DataFrame | None = field(default=None, repr=False)
     completions_note: str | None = None
+    # runs.csv: one row per policy and run (``runs_table``); None for a sweep
+    runs: pd.DataFrame | None = field(default=None, repr=False)
 
     def statistics_files(self) -> dict[str, str]:
         """File name -> text of the statistics files beside summary.csv (a study only)."""
         files = {}
+        if self.runs is not None:
+            files[RUNS_FILE] = self.runs.to_csv(index=False, lineterminator="\n")
         if self.paired is not None:
             files[PAIRED_FILE] = paired_csv(self.paired)
         rows = [a for a in (self.anova, self.anova_event) if a is not None]
@@ -160,7 +172,8 @@ def analyze(
     means = dict(zip(summary[POLICY], summary["regret_per_event"], strict=True))
     folder = path if path.is_dir() else path.parent
     # task outcomes need columns the digest does not keep; task ledgers are small
-    task = read_task_outcomes(path) if _has_ledger(path) else None
+    task_runs = read_task_runs(path) if _has_ledger(path) else None
+    task = None if task_runs is None else task_runs.outcomes()
     completions, note, completed = None, None, None
     if task is not None:
         completions, note = read_completions(
@@ -187,7 +200,61 @@ def analyze(
         task_mode=task is not None,
         completions=completions,
         completions_note=note,
+        runs=runs_table(runs, task_runs, completions),
     )
+
+
+def runs_table(
+    runs: pd.DataFrame, task: TaskRuns | None = None, completions: pd.DataFrame | None = None
+) -> pd.DataFrame:
+    """runs.csv: one row per policy and run (policies in the study's order, then runs).
+
+    ``RUNS_COLUMNS`` always; in task mode ``RUNS_TASK_COLUMNS`` (from ``task``, the
+    ledger's per-run outcomes) and, where the folder's tasks.csv checks,
+    ``RUNS_COMPLETION_COLUMNS`` (summed over robots). ``earth_share`` is empty where
+    the actors' kinds are unknown.
+    """
+    events = runs["events"].to_numpy(dtype=float)
+    table = pd.DataFrame(
+        {
+            POLICY: runs[POLICY].astype(str).to_numpy(),
+            RUN: runs[RUN].astype(np.int64).to_numpy(),
+            "events": runs["events"].astype(np.int64).to_numpy(),
+            "final_regret": runs["final_cum_regret"].to_numpy(),
+            "total_reward": runs["reward_sum"].to_numpy(),
+            "regret_per_event": runs["final_cum_regret"].to_numpy() / events,
+            "reward_per_event": runs["reward_sum"].to_numpy() / events,
+        }
+    )
+    columns = list(RUNS_COLUMNS)
+    if task is not None:
+        t = task.runs.assign(**{POLICY: task.runs[POLICY].astype(str)})
+        t["regret_per_hour"] = (
+            t["regret_sum"] / task.mission_hours if task.mission_hours else math.nan
+        )
+        t["earth_share"] = t["ground"] / t["events"] if task.ground_known else math.nan
+        keep = [POLICY, RUN, *RUNS_TASK_COLUMNS]
+        table = table.merge(t[keep], on=[POLICY, RUN], how="left", sort=False)
+        columns += RUNS_TASK_COLUMNS
+        if completions is not None:
+            done = (
+                completions.assign(**{POLICY: completions[POLICY].astype(str)})
+                .groupby([POLICY, RUN], sort=False)[[SUBTASKS_DONE, TASKS_DONE, GOALS_DONE]]
+                .sum()
+                .reset_index()
+                .rename(
+                    columns=dict(
+                        zip(
+                            (SUBTASKS_DONE, TASKS_DONE, GOALS_DONE),
+                            RUNS_COMPLETION_COLUMNS,
+                            strict=True,
+                        )
+                    )
+                )
+            )
+            table = table.merge(done, on=[POLICY, RUN], how="left", sort=False)
+            columns += RUNS_COMPLETION_COLUMNS
+    return table[columns]
 
 
 def _has_ledger(path: Path) -> bool:

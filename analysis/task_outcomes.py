@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -179,14 +180,34 @@ def task_outcomes(
     return pd.DataFrame(rows, columns=[POLICY, *TASK_SUMMARY_COLUMNS])
 
 
-def read_task_outcomes(folder: str | Path) -> pd.DataFrame | None:
-    """``task_outcomes`` of a study folder's ledger; None when it is not a task-mode ledger."""
+@dataclass(frozen=True)
+class TaskRuns:
+    """A task-mode ledger's ``per_run_outcomes`` and the scenario facts they are read with."""
+
+    runs: pd.DataFrame
+    mission_hours: float | None
+    ground_known: bool
+
+    def outcomes(self) -> pd.DataFrame:
+        """``task_outcomes`` of these runs: one row per policy."""
+        return task_outcomes(self.runs, self.mission_hours, self.ground_known)
+
+
+def read_task_runs(folder: str | Path) -> TaskRuns | None:
+    """The per-run task outcomes of a study folder's ledger; None when it is not a
+    task-mode ledger."""
     folder = Path(folder)
     if not is_task_ledger(folder):
         return None
     ground, hours = scenario_facts(folder if folder.is_dir() else folder.parent)
     runs = per_run_outcomes(read_ledger_chunks(folder, OUTCOME_COLUMNS), ground)
-    return task_outcomes(runs, hours, ground is not None)
+    return TaskRuns(runs, hours, ground is not None)
+
+
+def read_task_outcomes(folder: str | Path) -> pd.DataFrame | None:
+    """``task_outcomes`` of a study folder's ledger; None when it is not a task-mode ledger."""
+    task = read_task_runs(folder)
+    return None if task is None else task.outcomes()
 
 
 def with_task_outcomes(

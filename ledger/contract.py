@@ -298,6 +298,28 @@ PAIRED_COLUMNS = (
     "wilcoxon_p",  # Wilcoxon signed-rank p (NaN when every difference is 0)
     "note",  # "identical" when every difference is 0, else empty
 )
+#: runs.csv: one row per policy and run, the table an analyst's own tests start from
+#: (``analysis.tables.runs_table``); the task-mode columns only in task mode, and the
+#: completion columns only where tasks.csv is recorded and checks
+RUNS_FILE = "runs.csv"
+RUNS_COLUMNS = (
+    "policy",
+    "run",
+    "events",  # requests the policy decided in the run
+    "final_regret",  # the run's cumulative regret at its last event
+    "total_reward",  # the run's summed reward
+    "regret_per_event",  # final_regret / events
+    "reward_per_event",  # total_reward / events
+)
+RUNS_TASK_COLUMNS = (
+    "regret_per_hour",  # final_regret / the mission's hours
+    "idle_hours",  # robots' time from request to resumption, summed over the run's requests
+    "wait_hours",
+    "help_hours",
+    "delay_hours",
+    "earth_share",  # share of the run's requests given to ground controllers
+)
+RUNS_COMPLETION_COLUMNS = ("subtasks_completed", "tasks_completed", "goals_completed")
 #: anova.csv: one row per unit of observation (``run``, ``event``)
 ANOVA_FILE = "anova.csv"
 ANOVA_COLUMNS = ("unit", "f", "df_between", "df_within", "p", "eta_squared", "n_groups", "n_obs")
