@@ -8,6 +8,7 @@ re-exported here, where callers have always found them).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -81,6 +82,92 @@ def regret_curves(ledger: pd.DataFrame) -> pd.DataFrame:
     out["regret_se"] = out.pop("regret_std") / root_n
     first = [POLICY, EVENT, "n", "cum_regret_mean", "cum_regret_se", "regret_mean", "regret_se"]
     return out[first + [c for c in out.columns if c not in first]]
+
+
+def min_runs_per_event(runs: int, setting: int | None = None) -> int:
+    """Fewest runs an event index must be reached by to enter per-event statistics.
+
+    ``setting`` is ``analysis.min_runs_per_event`` (at most ``runs``); None: half the
+    runs and at least 5, or all of them where there are fewer than 5. In study mode
+    every run reaches every event, so nothing is ever left out there.
+    """
+    if runs <= 0:
+        return 1
+    if setting is not None:
+        return max(1, min(int(setting), runs))
+    return max(math.ceil(runs / 2), min(5, runs))
+
+
+@dataclass(frozen=True)
+class ReachedCurves:
+    """The regret curves cut to the event indices enough runs reached.
+
+    ``curves``: the rows kept (every policy's events with ``n >= min_runs``);
+    ``runs``: the most runs any event has (the study's runs per policy); ``last``: per
+    policy, the last event index kept; ``cut``: whether any event was left out.
+    """
+
+    curves: pd.DataFrame
+    min_runs: int
+    runs: int
+    cut: bool
+
+    def note(self) -> str:
+        """What was left out, in words ('' when nothing was)."""
+        if not self.cut:
+            return ""
+        return (
+            f"events reached by at least {self.min_runs} of {self.runs} runs "
+            "(analysis.min_runs_per_event)"
+        )
+
+
+def reached_curves(curves: pd.DataFrame, setting: int | None = None) -> ReachedCurves:
+    """``curves`` (``regret_curves``) without the event indices too few runs reached."""
+    if "n" not in curves.columns:  # hand-made curves: runs unknown, nothing to cut
+        return ReachedCurves(curves, 1, 0, False)
+    runs = int(curves["n"].max()) if len(curves) else 0
+    need = min_runs_per_event(runs, setting)
+    keep = curves["n"].to_numpy() >= need
+    kept = curves if keep.all() else curves[keep].reset_index(drop=True)
+    return ReachedCurves(kept, need, runs, not keep.all())
+
+
+def hours_curves(bins: pd.DataFrame, width: float) -> pd.DataFrame:
+    """Mean cumulative regret over runs at the end of each time bin of ``width`` hours.
+
+    ``bins`` is a digest's per (policy, run, bin) table. Every run is observed at every
+    bin end (its cumulative regret is the sum over the bins up to it, 0 where it had
+    no request), so every point has all the runs: unlike event indices, which in task
+    mode fewer runs reach the further they go. Columns as ``regret_curves`` (``event``
+    is the bin index, ``hours_mean`` its end, in hours).
+    """
+    rows = []
+    last_bin = int(bins["bin"].max()) + 1 if len(bins) else 0
+    for policy, group in bins.groupby(POLICY, sort=False, observed=True):
+        per_run = group.pivot_table(
+            index=RUN, columns="bin", values=REGRET, aggfunc="sum", fill_value=0.0
+        ).reindex(columns=range(last_bin), fill_value=0.0)
+        cum = per_run.to_numpy(dtype=float).cumsum(axis=1)
+        n = cum.shape[0]
+        sd = cum.std(axis=0, ddof=1) if n > 1 else np.full(last_bin, np.nan)
+        rows.append(
+            pd.DataFrame(
+                {
+                    POLICY: str(policy),
+                    EVENT: np.arange(last_bin),
+                    "n": n,
+                    "cum_regret_mean": cum.mean(axis=0),
+                    "cum_regret_se": sd / math.sqrt(n),
+                    "hours_mean": (np.arange(last_bin) + 1) * width,
+                }
+            )
+        )
+    if not rows:
+        return pd.DataFrame(columns=[POLICY, EVENT, "n", "cum_regret_mean", "cum_regret_se"])
+    out = pd.concat(rows, ignore_index=True)
+    out[POLICY] = pd.Categorical(out[POLICY], categories=list(dict.fromkeys(out[POLICY])))
+    return out
 
 
 # --------------------------------------------------------------------------- summary
@@ -160,12 +247,18 @@ class Crossover:
     z: float
     hours: float | None = None
     absent: tuple[str, ...] = ()
+    #: "event" (the test at each event index) or "hours" (at each time bin's end:
+    #: ``crossover_on_hours``, whose ``event`` is a bin index)
+    unit: str = "event"
 
     def verdict(self) -> str:
-        """'event N', 'never crossed' or 'not computed' (a policy of the pair is absent)."""
+        """'event N' ('hour H' on mission time), 'never crossed' or 'not computed' (a
+        policy of the pair is absent)."""
         if self.absent:
             return "not computed"
-        return "never crossed" if self.event is None else f"event {self.event}"
+        if self.event is None:
+            return "never crossed"
+        return f"hour {self.hours:g}" if self.unit == "hours" else f"event {self.event}"
 
 
 #: how a crossover reason starts when a policy of the pair is not in the study
@@ -186,17 +279,57 @@ def crossover(
     policy: str = DEFAULT_POLICY,
     reference: str = DEFAULT_REFERENCE,
     z: float = DEFAULT_Z,
+    min_runs: int | None = None,
 ) -> Crossover:
-    """First event e such that, for every event from e to the last one,
+    """First event e such that, for every event from e to the last one compared,
     mean_p + z*se_p < mean_r - z*se_r (cumulative regret, bands of z standard errors).
 
     `curves` is `regret_curves(...)` output (a ledger is also accepted). Only events
-    both policies reached are compared. An earlier spell below the reference that is
-    later lost does not count: the crossing must be permanent.
+    both policies reached, each by at least ``min_runs_per_event(runs, min_runs)`` runs,
+    are compared (in task mode the runs end at different events, and an event a few
+    runs reached says little). An earlier spell below the reference that is later lost
+    does not count: the crossing must be permanent.
     """
     if "cum_regret_mean" not in curves.columns:
         curves = regret_curves(curves)
-    present = policy_order(curves) if len(curves) else []
+    reached = reached_curves(curves, min_runs)
+    return _crossing(reached.curves, policy, reference, z, reached.note(), _at_event, curves)
+
+
+def crossover_on_hours(
+    bins: pd.DataFrame,
+    width: float,
+    policy: str = DEFAULT_POLICY,
+    reference: str = DEFAULT_REFERENCE,
+    z: float = DEFAULT_Z,
+) -> Crossover:
+    """The crossover on mission time: the same test at the end of each time bin
+    (``hours_curves``), where every run is observed (task mode: runs have the same
+    horizon, not the same number of events). ``hours`` is the bin's end; ``event`` None
+    means never crossed, otherwise the bin index."""
+    curves = hours_curves(bins, width)
+    result = _crossing(curves, policy, reference, z, "", _at_hour, curves)
+    return dataclasses.replace(result, unit="hours")
+
+
+def _at_event(row: pd.Series, event: int) -> str:
+    return f"event {event}"
+
+
+def _at_hour(row: pd.Series, event: int) -> str:
+    return f"hour {float(row['hours_mean']):g}"
+
+
+def _crossing(
+    curves: pd.DataFrame,
+    policy: str,
+    reference: str,
+    z: float,
+    note: str,
+    at,
+    everything: pd.DataFrame,
+) -> Crossover:
+    present = policy_order(everything) if len(everything) else []
     absent = tuple(name for name in dict.fromkeys((policy, reference)) if name not in present)
     if absent:
         return Crossover(
@@ -211,27 +344,33 @@ def crossover(
     ref = curves[curves[POLICY].astype(str) == reference].set_index(EVENT)
     events = pol.index.intersection(ref.index).sort_values()
     if len(events) == 0:
-        return Crossover(None, "the two policies share no event index", policy, reference, z)
+        why = "the two policies share no event index"
+        return Crossover(None, why + (f" among the {note}" if note else ""), policy, reference, z)
     pol, ref = pol.loc[events], ref.loc[events]
     upper = pol["cum_regret_mean"].to_numpy() + z * pol["cum_regret_se"].to_numpy()
     lower = ref["cum_regret_mean"].to_numpy() - z * ref["cum_regret_se"].to_numpy()
     # NaN bands (a single run) compare False: no significance can be claimed.
     below = upper < lower
     ev = events.to_numpy()
+    scope = f" (compared over the {note}: through event {int(ev[-1])})" if note else ""
+    last = at(pol.iloc[-1], int(ev[-1]))
     if not below[-1]:
         why = (
             "the standard errors are undefined (one run)"
             if np.isnan(upper[-1] + lower[-1])
             else (
-                f"at the last event ({int(ev[-1])}) {policy} mean + {z:g} SE = {upper[-1]:.4g} "
-                f"is not below {reference} mean - {z:g} SE = {lower[-1]:.4g}"
+                f"at the last {last.split()[0]} ({last.split()[1]}) {policy} mean + "
+                f"{z:g} SE = {upper[-1]:.4g} is not below {reference} mean - {z:g} SE = "
+                f"{lower[-1]:.4g}"
             )
         )
         ever = int(below.sum())
-        tail = f"; it was significantly below at {ever} earlier event(s)" if ever else ""
+        tail = (
+            f"; it was significantly below at {ever} earlier {last.split()[0]}(s)" if ever else ""
+        )
         return Crossover(
             None,
-            f"{policy} never stays significantly below {reference}: {why}{tail}",
+            f"{policy} never stays significantly below {reference}: {why}{tail}{scope}",
             policy,
             reference,
             z,
@@ -243,13 +382,14 @@ def crossover(
     if "hours_mean" in pol.columns:
         hours = float(pol["hours_mean"].iloc[start])
     reason = (
-        f"{policy} stays more than {z:g} SE below {reference} from event {event} "
-        f"through the last event ({int(ev[-1])})"
+        f"{policy} stays more than {z:g} SE below {reference} from "
+        f"{at(pol.iloc[start], event)} through the last {last.split()[0]} "
+        f"({last.split()[1]})"
     )
     earlier = int(below[:start].sum())
     if earlier:
-        reason += f"; {earlier} earlier event(s) below did not last"
-    return Crossover(event, reason, policy, reference, z, hours)
+        reason += f"; {earlier} earlier {last.split()[0]}(s) below did not last"
+    return Crossover(event, reason + scope, policy, reference, z, hours)
 
 
 # --------------------------------------------------------------------------- sweeps
@@ -288,6 +428,7 @@ def cell_crossover_row(
     reference: str,
     z: float,
     curves: pd.DataFrame | None = None,
+    min_runs: int | None = None,
 ) -> dict:
     """The crossover of one cell's ledger as a table row (shared by in-memory and on-disk sweeps).
 
@@ -302,7 +443,8 @@ def cell_crossover_row(
     if N_ACTORS not in row and ORACLE_ACTOR in columns and ACTOR in columns:
         actors = pd.concat([ledger[ACTOR].astype(str), ledger[ORACLE_ACTOR].astype(str)])
         row[N_ACTORS] = int(actors.nunique())
-    result = crossover(regret_curves(ledger) if curves is None else curves, policy, reference, z)
+    curves = regret_curves(ledger) if curves is None else curves
+    result = crossover(curves, policy, reference, z, min_runs)
     row["crossover"] = math.nan if result.event is None else float(result.event)
     row["reason"] = result.reason
     return row

@@ -29,12 +29,15 @@ from analysis.stats import (
     SCALING_FACTORS,
     AnovaResult,
     Crossover,
+    ReachedCurves,
     ScalingFit,
     anova,
     cell_crossover_row,
     compact_letters,
     crossover,
+    crossover_on_hours,
     format_p,
+    reached_curves,
     relative_row,
     scaling_fit,
     summary_table,
@@ -101,6 +104,10 @@ class Report:
     # and why (absent from an older study, damaged) in `completions_note`.
     completions: pd.DataFrame | None = field(default=None, repr=False)
     completions_note: str | None = None
+    # task mode: the crossover on mission time (every run has the same horizon)
+    crossover_hours: Crossover | None = None
+    # the per-event statistics' events (those enough runs reached); None for a sweep
+    reached: ReachedCurves | None = field(default=None, repr=False)
     # runs.csv: one row per policy and run (``runs_table``); None for a sweep
     runs: pd.DataFrame | None = field(default=None, repr=False)
 
@@ -154,16 +161,19 @@ def analyze(
     level: float = 0.95,
     ledger: pd.DataFrame | None = None,
     digest: StudyDigest | None = None,
+    min_runs: int | None = None,
 ) -> Report:
     """Summary, ANOVA, Tukey HSD and crossover of a study; per-cell crossovers and fit of a sweep.
 
     A study's ledger is read a group of runs at a time (``analysis.digest``), so memory
     does not grow with the number of runs. ``ledger`` (at least ``DIGEST_COLUMNS``) or
-    its ``digest``: the same when the caller already has it in memory.
+    its ``digest``: the same when the caller already has it in memory. ``min_runs``:
+    ``analysis.min_runs_per_event`` (the per-event statistics use the events that many
+    runs reached; ``analysis.stats.min_runs_per_event``).
     """
     path = Path(result_dir)
     if path.is_dir() and is_sweep(path):
-        return _analyze_sweep(path, policy, reference, z, level)
+        return _analyze_sweep(path, policy, reference, z, level, min_runs)
     if digest is None:
         digest = digest_frame(ledger) if ledger is not None else read_digest(path)
     runs = digest.runs  # shared by the summary, the ANOVA, Tukey and the paired table
@@ -182,18 +192,23 @@ def analyze(
         completed = completion_outcomes(completions, level) if completions is not None else None
     summary = with_task_outcomes(summary, task, completed)
     paired_ref, why = choose_reference(runs, reference)
+    reached = reached_curves(digest.curves, min_runs)
     return Report(
         kind="study",
         path=path,
         summary=summary,
         anova=anova(None, runs),
         tukey=pairs,
-        crossover=crossover(digest.curves, policy, reference, z),
+        crossover=crossover(digest.curves, policy, reference, z, min_runs),
+        crossover_hours=_crossover_hours(digest, policy, reference, z)
+        if task is not None
+        else None,
         letters=compact_letters(means, pairs) if len(pairs) else {},
         summary_matches_file=summary_matches(summary, folder / SUMMARY_FILE),
         digest=digest,
-        anova_event=anova_per_event(digest.curves),
-        autocorrelation=lag1_autocorrelation(digest.curves),
+        anova_event=anova_per_event(reached.curves),
+        autocorrelation=lag1_autocorrelation(reached.curves),
+        reached=reached,
         paired=paired_table(runs, paired_ref, level),
         paired_reference=paired_ref,
         paired_reference_why=why,
@@ -257,6 +272,13 @@ def runs_table(
     return table[columns]
 
 
+def _crossover_hours(digest: StudyDigest, policy: str, reference: str, z: float):
+    """The crossover on mission time (task mode), or None without time bins."""
+    if digest.bins is None or not len(digest.bins) or not math.isfinite(digest.bin_hours):
+        return None
+    return crossover_on_hours(digest.bins, digest.bin_hours, policy, reference, z)
+
+
 def _has_ledger(path: Path) -> bool:
     try:
         ledger_file(path)
@@ -265,13 +287,17 @@ def _has_ledger(path: Path) -> bool:
     return True
 
 
-def _analyze_sweep(path: Path, policy: str, reference: str, z: float, level: float) -> Report:
+def _analyze_sweep(
+    path: Path, policy: str, reference: str, z: float, level: float, min_runs: int | None = None
+) -> Report:
     # One cell's digest at a time, each read a group of runs at a time (analysis.digest)
     rows, summaries, matches = [], [], []
     for cell, digest in cell_digests(path):
         summary = summary_table(None, level, digest.runs)
         matches.append(summary_matches(summary, path / str(cell[CELL]) / SUMMARY_FILE))
-        row = cell_crossover_row(None, cell, policy, reference, z, curves=digest.curves)
+        row = cell_crossover_row(
+            None, cell, policy, reference, z, curves=digest.curves, min_runs=min_runs
+        )
         row.update(relative_row(summary, policy, reference))
         rows.append(row)
         summaries.append(summary.assign(cell=str(cell[CELL])))
@@ -456,11 +482,12 @@ def anova_lines(report: Report) -> list[str]:
     return lines
 
 
-def _crossover_line(result: Crossover) -> str:
-    if result.event is None:
-        return f"[bold]Crossover[/bold]: {result.verdict()} - {result.reason}"
+def _crossover_line(result: Crossover, scale: str = "") -> str:
+    title = "[bold]Crossover[/bold]" + (f" {scale}" if scale else "")
+    if result.event is None or result.unit == "hours":
+        return f"{title}: {result.verdict()} - {result.reason}"
     when = f" (~{result.hours:.1f} h)" if result.hours is not None else ""
-    return f"[bold]Crossover[/bold]: event {result.event}{when} - {result.reason}"
+    return f"{title}: event {result.event}{when} - {result.reason}"
 
 
 # Width of one swept value in the cell table: a 132-column terminal holds a few
@@ -584,6 +611,8 @@ def render(report: Report, console: Console | None = None) -> None:
             console.print(_tukey_table(report.tukey))
         if report.crossover is not None:
             console.print(_crossover_line(report.crossover))
+        if report.crossover_hours is not None:
+            console.print(_crossover_line(report.crossover_hours, "on mission time"))
         return
     if report.cells is not None:
         table, note = _cells_table(report.cells)

@@ -81,6 +81,7 @@ def _digest_figures(
     cross,
     scenario: dict,
     completions: pd.DataFrame | None = None,
+    min_runs: int | None = None,
 ) -> None:
     """Every figure of one study that its digest gives (all but ``draw_test_figure``'s;
     ``completions``: its checked tasks.csv, task mode only)."""
@@ -96,9 +97,17 @@ def _digest_figures(
         cross=cross,
         styles=styles,
         changes=changes,
+        min_runs=min_runs,
     )
     if cross is not None:
-        drawer.draw(regret.crossover_figure, curves=curves, out_dir=out, cross=cross, styles=styles)
+        drawer.draw(
+            regret.crossover_figure,
+            curves=curves,
+            out_dir=out,
+            cross=cross,
+            styles=styles,
+            min_runs=min_runs,
+        )
     drawer.draw(
         regret.single_run, ledger=digest.first_run, out_dir=out, styles=styles, changes=changes
     )
@@ -159,6 +168,7 @@ def draw_study_figures(
     cross=None,
     completions: pd.DataFrame | None = None,
     trace: bool = True,
+    min_runs: int | None = None,
 ) -> None:
     """Every figure of a study folder but ``draw_test_figure``'s, from its digest alone,
     so that they can be drawn while its tests are computed (``cross``: the crossover
@@ -168,10 +178,10 @@ def draw_study_figures(
     out = out if out is not None else result_dir / "figures"
     scenario = read_scenario(result_dir) if result_dir.is_dir() else {}
     if cross is None or (cross.policy, cross.reference, cross.z) != (policy, reference, z):
-        cross = crossover(digest.curves, policy, reference, z)
+        cross = crossover(digest.curves, policy, reference, z, min_runs)
     if completions is None:
         completions = study_completions(result_dir, digest)
-    _digest_figures(drawer, digest, out, cross, scenario, completions)
+    _digest_figures(drawer, digest, out, cross, scenario, completions, min_runs)
     # chosen as analyze() chooses it for paired.csv and the printed table, from this
     # call's reference (a report made for another pair is not reused for this one)
     paired_reference = choose_reference(digest.runs, reference)[0]
@@ -206,6 +216,7 @@ def write_figures(
     ledger: pd.DataFrame | None = None,
     report: Report | None = None,
     drawer: Drawer | None = None,
+    min_runs: int | None = None,
 ) -> list[Path]:
     """Write every figure that applies to a study or sweep folder (default: <dir>/figures).
 
@@ -221,7 +232,9 @@ def write_figures(
     result_dir = Path(result_dir)
     out = Path(out_dir) if out_dir is not None else result_dir / "figures"
     if is_sweep(result_dir):
-        _sweep_figures(drawer, result_dir, out, policy, reference, z, cells=out_dir is None)
+        _sweep_figures(
+            drawer, result_dir, out, policy, reference, z, cells=out_dir is None, min_runs=min_runs
+        )
         return drawer.paths()
     if report is not None and report.digest is not None:
         digest, result, pairs = report.digest, report.anova, report.tukey
@@ -230,7 +243,9 @@ def write_figures(
         result, pairs = None, None
     cross = report.crossover if report is not None else None
     completions = report.completions if report is not None else None
-    draw_study_figures(drawer, result_dir, digest, out, policy, reference, z, cross, completions)
+    draw_study_figures(
+        drawer, result_dir, digest, out, policy, reference, z, cross, completions, min_runs=min_runs
+    )
     draw_test_figure(drawer, digest, out, result, pairs)
     return drawer.paths()
 
@@ -246,14 +261,23 @@ def study_completions(folder: Path, digest: StudyDigest) -> pd.DataFrame | None:
 
 
 def _sweep_figures(
-    drawer: Drawer, result_dir: Path, out: Path, policy: str, reference: str, z: float, cells: bool
+    drawer: Drawer,
+    result_dir: Path,
+    out: Path,
+    policy: str,
+    reference: str,
+    z: float,
+    cells: bool,
+    min_runs: int | None = None,
 ) -> None:
     from analysis.figures import sweep
 
     rows, curves = [], []
     for cell, digest in cell_digests(result_dir):
-        cross = crossover(digest.curves, policy, reference, z)
-        row = cell_crossover_row(None, cell, policy, reference, z, curves=digest.curves)
+        cross = crossover(digest.curves, policy, reference, z, min_runs)
+        row = cell_crossover_row(
+            None, cell, policy, reference, z, curves=digest.curves, min_runs=min_runs
+        )
         row.update(relative_row(summary_table(None, runs=digest.runs), policy, reference))
         row["ratio"], row["ratio_lo"], row["ratio_hi"] = ratio_interval(
             digest.runs, policy, reference
@@ -264,7 +288,13 @@ def _sweep_figures(
             folder = result_dir / str(cell[CELL])
             completions = study_completions(folder, digest)
             _digest_figures(
-                drawer, digest, folder / "figures", cross, read_scenario(folder), completions
+                drawer,
+                digest,
+                folder / "figures",
+                cross,
+                read_scenario(folder),
+                completions,
+                min_runs,
             )
             draw_test_figure(drawer, digest, folder / "figures")
     table = pd.DataFrame(rows)

@@ -30,6 +30,7 @@ from analysis.stats import (
     p_relation,
     per_run,
     policy_order,
+    reached_curves,
     run_mean_ci,
     tukey,
 )
@@ -96,17 +97,28 @@ def cumulative_regret(
     title: str = "Mean cumulative regret",
     name: str = "cumulative_regret",
     changes: Sequence[Change] = (),
+    min_runs: int | None = None,
 ) -> list[Path]:
     """Mean cumulative regret per policy vs event, 95% t bands over runs, crossover marked.
 
     The y axis is symlog (linear only near zero), so a policy whose regret stays near
-    zero is as visible as one a hundred times higher.
+    zero is as visible as one a hundred times higher. Where runs end at different
+    events (task mode), the curves stop at the last event reached by
+    ``min_runs_per_event`` runs (``min_runs``: the scenario's setting), and a panel
+    below shows how many runs reached each event, so that no band is drawn from a few
+    runs.
     """
     order = policy_order(curves)
     styles = styles or Styles(order)
-    fig, ax = plt.subplots(figsize=(8, 5))
+    reached = reached_curves(curves, min_runs)
+    if reached.cut:
+        fig, (ax, left) = plt.subplots(
+            2, 1, figsize=(8, 6.2), sharex=True, gridspec_kw={"height_ratios": [4, 1.3]}
+        )
+    else:
+        fig, ax = plt.subplots(figsize=(8, 5))
     for policy in order:
-        c = curves[curves[POLICY].astype(str) == policy]
+        c = reached.curves[reached.curves[POLICY].astype(str) == policy]
         x, m, se, n = thin(
             c[EVENT].to_numpy(),
             c["cum_regret_mean"].to_numpy(),
@@ -117,18 +129,36 @@ def cumulative_regret(
         colour, line = styles.colour(policy), styles.line(policy)
         ax.plot(x, m, color=colour, ls=line, lw=1.6, label=policy)
         ax.fill_between(x, np.maximum(m - half, 0), m + half, color=colour, alpha=0.2, lw=0)
-    runs = int(curves["n"].max()) if len(curves) else 0
+    runs = reached.runs if reached.runs else (int(curves["n"].max()) if len(curves) else 0)
     ax.set_yscale("symlog", linthresh=symlog_threshold(curves["cum_regret_mean"].to_numpy()))
     ax.set_ylim(bottom=0)
     _mark_crossover(ax, cross)
     mark_changes(ax, _in_events(changes, curves))
+    scope = f", events reached by {reached.min_runs}+ runs" if reached.cut else ""
     _frame(
         fig,
         ax,
-        "assignment event (index within run)",
+        "" if reached.cut else "assignment event (index within run)",
         "cumulative regret (reward units, symlog)",
-        f"{title} ({runs} runs, bands {LEVEL:.0%} CI)",
+        f"{title} ({runs} runs, bands {LEVEL:.0%} CI{scope})",
     )
+    if reached.cut:
+        for policy in order:
+            c = curves[curves[POLICY].astype(str) == policy]
+            left.step(c[EVENT], c["n"], where="post", color=styles.colour(policy), lw=1.2)
+        left.axhline(reached.min_runs, color="black", ls=":", lw=1)
+        left.annotate(
+            f"{reached.min_runs} runs: the statistics stop here",
+            xy=(0.01, reached.min_runs),
+            xycoords=("axes fraction", "data"),
+            ha="left",
+            va="bottom",
+            fontsize=8,
+        )
+        left.set_ylim(0, runs * 1.05)
+        left.set_ylabel("runs reaching\nthe event", fontsize=9)
+        left.set_xlabel("assignment event (index within run)")
+        left.grid(alpha=0.3)
     return save(fig, Path(out_dir), name)
 
 
@@ -152,6 +182,7 @@ def crossover_figure(
     cross: Crossover,
     styles: Styles | None = None,
     name: str = "crossover",
+    min_runs: int | None = None,
 ) -> list[Path]:
     """The crossover pair's mean cumulative regret with the test's own +-z SE bands.
 
@@ -159,6 +190,8 @@ def crossover_figure(
     SE of the other from then on), not confidence intervals; the title says so.
     """
     styles = styles or Styles(policy_order(curves))
+    reached = reached_curves(curves, min_runs)
+    curves = reached.curves
     fig, ax = plt.subplots(figsize=(8, 5))
     z = cross.z
     for policy in (cross.policy, cross.reference):
@@ -184,7 +217,9 @@ def crossover_figure(
         ax,
         "assignment event (index within run)",
         "cumulative regret (reward units, symlog)",
-        f"Crossover test: {cross.policy} vs {cross.reference} ({runs} runs)\n"
+        f"Crossover test: {cross.policy} vs {cross.reference} ({runs} runs"
+        + (f", events reached by {reached.min_runs}+ runs" if reached.cut else "")
+        + ")\n"
         f"bands \u00b1{z:g} SE: the crossover criterion, not a confidence interval",
     )
     return save(fig, Path(out_dir), name)

@@ -187,7 +187,12 @@ def analysis_settings(folder: Path) -> dict:
         block = (yaml.safe_load(resolved.read_text()) or {}).get("analysis") or {}
     except (OSError, yaml.YAMLError, AttributeError):
         return {}
-    names = {"crossover_policy": "policy", "crossover_reference": "reference", "z": "z"}
+    names = {
+        "crossover_policy": "policy",
+        "crossover_reference": "reference",
+        "z": "z",
+        "min_runs_per_event": "min_runs",
+    }
     return {names[k]: v for k, v in block.items() if k in names and v is not None}
 
 

@@ -308,7 +308,10 @@ class Scenario(Strict):
 
 
 #: (key path, default) of every field added after studies were first saved
-FIELDS_ADDED_LATER: tuple[tuple[tuple[str, ...], Any], ...] = ((("output", "format"), "csv"),)
+FIELDS_ADDED_LATER: tuple[tuple[tuple[str, ...], Any], ...] = (
+    (("output", "format"), "csv"),
+    (("analysis", "min_runs_per_event"), None),
+)
 
 
 def events_per_run_bound(s: Scenario) -> float:

@@ -89,6 +89,18 @@ class Analysis(Strict):
         default=5.0,
         unit="standard errors",
     )
+    # per-event statistics over the events most runs reached: in task mode runs have
+    # different numbers of events, and an event index a few runs reached has bands
+    # as wide as its few runs make them
+    min_runs_per_event: int | None = described(
+        "fewest runs an event index must be reached by to enter the per-event statistics "
+        "(the regret curves' bands, the crossover, the per-event ANOVA); 'null': half the "
+        "runs and at least 5 (all of them with fewer than 5)",
+        default=None,
+        ge=1,
+        le=10**9,
+        unit="runs",
+    )
 
 
 class Sweep(Strict):
