@@ -253,6 +253,8 @@ def compare(paths: Sequence[Path], reference: str | None = None, level: float = 
             if policy == ref:
                 continue
             for metric, column in METRICS:
+                if column not in runs.columns:
+                    continue  # tasks completed: not in a folder's per-run table
                 a = runs.loc[runs[POLICY] == policy, column].to_numpy(float)
                 b = runs.loc[runs[POLICY] == ref, column].to_numpy(float)
                 rows.append(

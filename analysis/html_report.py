@@ -217,14 +217,21 @@ def study_page(
     summary = report.summary
     paired = paired if paired is not None else read_paired(folder)
     runs = int(summary["runs"].max()) if "runs" in summary and len(summary) else 0
+    lead = getattr(report, "primary", None)
+    ranked = summary.sort_values("rank", kind="stable") if "rank" in summary else summary
     body = [
         f"<h1>{esc(name)}</h1>",
         f'<p class="meta">{esc(folder)}: {runs} runs per policy</p>',
         "<h2>Scenario</h2>",
         scenario,
         "<h2>Summary</h2>",
-        table_html(summary),
     ]
+    if lead is not None:
+        body.append(
+            f"<p>Ranked by {esc(lead.metric.words)} (analysis.primary: {esc(lead.name)}): "
+            f"{esc(lead.why)}.</p>"
+        )
+    body.append(table_html(ranked))
     if paired is not None:
         body += ["<h2>Paired comparison</h2>", table_html(paired)]
     body.append(_statistics_html(report))

@@ -24,28 +24,41 @@ import pandas as pd
 import analysis.labels as labels_module
 from analysis.figure_files import save
 from analysis.runs import t_interval
-from ledger.contract import PAIRED_COLUMNS, PAIRED_FILE, POLICY, RUN
+from ledger.contract import PAIRED_COLUMNS, PAIRED_FILE, POLICY, RUN, TASKS_DONE
 
-#: per-run metrics compared, as (name in paired.csv, column of the per-run table)
-METRICS = (("final_cum_regret", "final_cum_regret"), ("total_reward", "reward_sum"))
+#: per-run metrics compared, as (name in paired.csv, column of the per-run table); tasks
+#: completed only where a task-mode folder's tasks.csv gives them (``analysis.primary``)
+METRICS = (
+    ("final_cum_regret", "final_cum_regret"),
+    ("total_reward", "reward_sum"),
+    ("tasks_completed", TASKS_DONE),
+)
 #: the word paired.csv's ``note`` holds when every per-run difference is exactly 0
 IDENTICAL = "identical"
 
 
-def choose_reference(runs: pd.DataFrame, preferred: str | None = None) -> tuple[str, str]:
+def choose_reference(
+    runs: pd.DataFrame, preferred: str | None = None, primary=None
+) -> tuple[str, str]:
     """(reference policy, why it was chosen).
 
     ``preferred`` (the scenario's ``analysis.crossover_reference``) when the study has
-    it; else the policy with the lowest mean final cumulative regret.
+    it; else the best policy by the primary metric (``analysis.primary.Primary``;
+    default: the lowest mean final cumulative regret).
     """
     names = [str(p) for p in pd.unique(runs[POLICY].astype(str))]
     if not names:
         raise ValueError("no policies to compare")
     if preferred is not None and preferred in names:
         return preferred, "the scenario's analysis.crossover_reference"
-    means = runs.groupby(runs[POLICY].astype(str), sort=False)["final_cum_regret"].mean()
-    best = str(means.idxmin())
-    why = "the lowest mean final cumulative regret"
+    column, lower, words = "final_cum_regret", True, "the lowest mean final cumulative regret"
+    if primary is not None and primary.metric.column in runs.columns:
+        m = primary.metric
+        column, lower = m.column, m.lower_is_better
+        words = f"the {'lowest' if lower else 'highest'} mean {m.words}"
+    means = runs.groupby(runs[POLICY].astype(str), sort=False)[column].mean()
+    best = str(means.idxmin() if lower else means.idxmax())
+    why = words
     if preferred is not None:
         why += f" ({preferred!r}, the crossover reference, is not in the study)"
     return best, why
@@ -123,11 +136,13 @@ def paired_table(
     reference: str | None = None,
     level: float = 0.95,
     differences: pd.DataFrame | None = None,
+    first: str | None = None,
 ) -> pd.DataFrame:
     """paired.csv: one row per (policy, metric) against ``reference`` (PAIRED_COLUMNS).
 
     ``reference`` None: ``choose_reference(runs)``. ``differences``: the
-    ``per_run_differences`` when the caller has them.
+    ``per_run_differences`` when the caller has them. ``first``: the metric each
+    policy's rows start with (the primary metric's name in paired.csv).
     """
     if reference is None:
         reference = choose_reference(runs)[0]
@@ -135,6 +150,8 @@ def paired_table(
         differences = per_run_differences(runs, reference)
     rows = []
     metrics = [name for name, _ in METRICS if name in differences.columns]
+    if first in metrics:
+        metrics = [first, *(m for m in metrics if m != first)]
     for policy, group in differences.groupby(POLICY, observed=True, sort=True):
         for metric in metrics:
             values = group[metric].to_numpy(dtype=float)
@@ -232,7 +249,9 @@ def write_paired_figure(
         )
         ax.set_yticks(range(len(policies)), policies)
         ax.set_ylim(len(policies) - 0.5, -0.5)
-        label = "final cumulative regret" if metric == "final_cum_regret" else "total reward"
+        label = {"final_cum_regret": "final cumulative regret", "total_reward": "total reward"}.get(
+            metric, "tasks completed"
+        )
         ax.set_xlabel(f"{label}\npolicy - {reference}, per run")
         ax.grid(axis="x", alpha=0.3)
     runs_n = int(differences[RUN].nunique())

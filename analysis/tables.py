@@ -21,6 +21,7 @@ from analysis.labels import (
 )
 from analysis.oneway import TUKEY_P_FLOOR, anova_per_event, lag1_autocorrelation
 from analysis.paired import IDENTICAL, choose_reference, paired_csv, paired_table
+from analysis.primary import Primary, choose_primary, rank_by, with_tasks
 from analysis.stats import (
     ABSENT,
     DEFAULT_POLICY,
@@ -108,6 +109,8 @@ class Report:
     crossover_hours: Crossover | None = None
     # the per-event statistics' events (those enough runs reached); None for a sweep
     reached: ReachedCurves | None = field(default=None, repr=False)
+    # the metric the report leads with, and why (``analysis.primary``); None for a sweep
+    primary: Primary | None = None
     # runs.csv: one row per policy and run (``runs_table``); None for a sweep
     runs: pd.DataFrame | None = field(default=None, repr=False)
 
@@ -162,6 +165,7 @@ def analyze(
     ledger: pd.DataFrame | None = None,
     digest: StudyDigest | None = None,
     min_runs: int | None = None,
+    primary: str | None = None,
 ) -> Report:
     """Summary, ANOVA, Tukey HSD and crossover of a study; per-cell crossovers and fit of a sweep.
 
@@ -169,7 +173,8 @@ def analyze(
     does not grow with the number of runs. ``ledger`` (at least ``DIGEST_COLUMNS``) or
     its ``digest``: the same when the caller already has it in memory. ``min_runs``:
     ``analysis.min_runs_per_event`` (the per-event statistics use the events that many
-    runs reached; ``analysis.stats.min_runs_per_event``).
+    runs reached; ``analysis.stats.min_runs_per_event``). ``primary``:
+    ``analysis.primary`` (``analysis.primary.choose_primary`` resolves None).
     """
     path = Path(result_dir)
     if path.is_dir() and is_sweep(path):
@@ -191,7 +196,10 @@ def analyze(
         )
         completed = completion_outcomes(completions, level) if completions is not None else None
     summary = with_task_outcomes(summary, task, completed)
-    paired_ref, why = choose_reference(runs, reference)
+    lead = choose_primary(primary, task is not None, completions is not None)
+    runs_plus = with_tasks(runs, completions)  # tasks completed per run, where known
+    summary = rank_by(summary, runs_plus, lead)
+    paired_ref, why = choose_reference(runs_plus, reference, lead)
     reached = reached_curves(digest.curves, min_runs)
     return Report(
         kind="study",
@@ -209,13 +217,14 @@ def analyze(
         anova_event=anova_per_event(reached.curves),
         autocorrelation=lag1_autocorrelation(reached.curves),
         reached=reached,
-        paired=paired_table(runs, paired_ref, level),
+        paired=paired_table(runs_plus, paired_ref, level, first=lead.metric.paired),
         paired_reference=paired_ref,
         paired_reference_why=why,
         task_mode=task is not None,
         completions=completions,
         completions_note=note,
         runs=runs_table(runs, task_runs, completions),
+        primary=lead,
     )
 
 
@@ -329,7 +338,12 @@ def _num(value: float, digits: int = 4) -> str:
     return f"{value:.{digits}g}"
 
 
-def _summary_table(summary: pd.DataFrame, letters: dict[str, str], title: str) -> Table:
+def _summary_table(
+    summary: pd.DataFrame,
+    letters: dict[str, str],
+    title: str,
+    lead: tuple[str, dict[str, float]] | None = None,
+) -> Table:
     runs, events = summary["runs"], summary["events_per_run"]
     caption = (
         f"{runs.iloc[0]} runs, {_num(events.iloc[0], 6)} events per run"
@@ -339,6 +353,8 @@ def _summary_table(summary: pd.DataFrame, letters: dict[str, str], title: str) -
     table = Table(title=title, caption=caption)
     table.add_column("#", justify="right", min_width=2, no_wrap=True)
     table.add_column("policy", no_wrap=True)
+    if lead is not None:  # the primary metric, when it is not regret: next to the rank
+        table.add_column(lead[0], justify="right", no_wrap=True, style="bold")
     if caption.startswith("runs and"):
         table.add_column("runs", justify="right")
         table.add_column("events/run", justify="right")
@@ -351,6 +367,7 @@ def _summary_table(summary: pd.DataFrame, letters: dict[str, str], title: str) -
         cells = [
             str(row.rank),
             str(row.policy),
+            *([_num(lead[1].get(str(row.policy), math.nan))] if lead is not None else []),
             *(
                 [str(row.runs), _num(row.events_per_run, 6)]
                 if caption.startswith("runs and")
@@ -366,6 +383,19 @@ def _summary_table(summary: pd.DataFrame, letters: dict[str, str], title: str) -
             cells.append(letters.get(str(row.policy), ""))
         table.add_row(*cells)
     return table
+
+
+def _lead_column(report: Report) -> tuple[str, dict[str, float]] | None:
+    """(header, policy -> mean over runs) of the primary metric, when it is not regret
+    (the table shows final regret already)."""
+    lead, runs = report.primary, report.runs
+    if lead is None or lead.name == "regret" or runs is None:
+        return None
+    column = {"reward": "total_reward", "tasks_completed": "tasks_completed"}[lead.name]
+    if column not in runs.columns:
+        return None
+    header = {"reward": "reward/run", "tasks_completed": "tasks/run"}[lead.name]
+    return header, runs.groupby("policy", sort=False)[column].mean().to_dict()
 
 
 def _tukey_table(pairs: pd.DataFrame) -> Table:
@@ -588,7 +618,19 @@ def render(report: Report, console: Console | None = None) -> None:
             f"[yellow]{SUMMARY_FILE} differs from the summary recomputed from the ledger[/yellow]"
         )
     if report.kind == "study":
-        console.print(_summary_table(report.summary, report.letters, "Policies ranked by regret"))
+        lead = report.primary
+        words = "regret" if lead is None else lead.metric.words
+        console.print(
+            _summary_table(
+                report.summary, report.letters, f"Policies ranked by {words}", _lead_column(report)
+            )
+        )
+        if lead is not None:
+            console.print(
+                f"Primary metric: {lead.metric.words} (analysis.primary: {lead.name}): {lead.why}",
+                markup=False,
+                highlight=False,
+            )
         if report.task_mode:
             console.print(_task_table(report.summary))
             if report.completions_note is not None:
@@ -610,7 +652,8 @@ def render(report: Report, console: Console | None = None) -> None:
         if report.tukey is not None and len(report.tukey):
             console.print(_tukey_table(report.tukey))
         if report.crossover is not None:
-            console.print(_crossover_line(report.crossover))
+            on = "" if lead is None or lead.name == "regret" else "on cumulative regret"
+            console.print(_crossover_line(report.crossover, on))
         if report.crossover_hours is not None:
             console.print(_crossover_line(report.crossover_hours, "on mission time"))
         return

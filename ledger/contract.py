@@ -289,7 +289,8 @@ REPORT_FILE = "report.html"
 PAIRED_COLUMNS = (
     "policy",
     "reference",
-    "metric",  # final_cum_regret or total_reward (per run)
+    "metric",  # final_cum_regret, total_reward or (task mode) tasks_completed, per run
+    # each policy's rows start with analysis.primary's metric
     "runs",  # runs paired (both policies have the run)
     "mean_diff",  # mean over runs of policy - reference
     "ci_low",  # two-sided 95% t interval of mean_diff

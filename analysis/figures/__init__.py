@@ -32,6 +32,7 @@ from analysis.figures.inputs import (
 )
 from analysis.labels import cell_labels, label_styles
 from analysis.paired import choose_reference, write_paired_figure
+from analysis.primary import choose_primary, with_tasks
 from analysis.stats import (
     DEFAULT_POLICY,
     DEFAULT_REFERENCE,
@@ -169,6 +170,7 @@ def draw_study_figures(
     completions: pd.DataFrame | None = None,
     trace: bool = True,
     min_runs: int | None = None,
+    primary: str | None = None,
 ) -> None:
     """Every figure of a study folder but ``draw_test_figure``'s, from its digest alone,
     so that they can be drawn while its tests are computed (``cross``: the crossover
@@ -184,11 +186,13 @@ def draw_study_figures(
     _digest_figures(drawer, digest, out, cross, scenario, completions, min_runs)
     # chosen as analyze() chooses it for paired.csv and the printed table, from this
     # call's reference (a report made for another pair is not reused for this one)
-    paired_reference = choose_reference(digest.runs, reference)[0]
+    runs = with_tasks(digest.runs, completions)
+    lead = choose_primary(primary, digest.tasks is not None, completions is not None)
+    paired_reference = choose_reference(runs, reference, lead)[0]
     drawer.draw(
         write_paired_figure,
         folder=result_dir,
-        runs=digest.runs,
+        runs=runs,
         reference=paired_reference,
         name="paired",
         figures_dir=out,
@@ -217,6 +221,7 @@ def write_figures(
     report: Report | None = None,
     drawer: Drawer | None = None,
     min_runs: int | None = None,
+    primary: str | None = None,
 ) -> list[Path]:
     """Write every figure that applies to a study or sweep folder (default: <dir>/figures).
 
@@ -244,7 +249,17 @@ def write_figures(
     cross = report.crossover if report is not None else None
     completions = report.completions if report is not None else None
     draw_study_figures(
-        drawer, result_dir, digest, out, policy, reference, z, cross, completions, min_runs=min_runs
+        drawer,
+        result_dir,
+        digest,
+        out,
+        policy,
+        reference,
+        z,
+        cross,
+        completions,
+        min_runs=min_runs,
+        primary=primary,
     )
     draw_test_figure(drawer, digest, out, result, pairs)
     return drawer.paths()

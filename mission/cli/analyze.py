@@ -192,6 +192,7 @@ def analysis_settings(folder: Path) -> dict:
         "crossover_reference": "reference",
         "z": "z",
         "min_runs_per_event": "min_runs",
+        "primary": "primary",
     }
     return {names[k]: v for k, v in block.items() if k in names and v is not None}
 

@@ -225,6 +225,20 @@ class Scenario(Strict):
         return self
 
     @model_validator(mode="after")
+    def _primary_metric(self) -> Scenario:
+        if self.analysis.primary == "tasks_completed" and self.failures.mode != "tasks":
+            raise FieldIssues(
+                [
+                    (
+                        ("analysis", "primary"),
+                        "got 'tasks_completed' in study mode (expected regret or reward: "
+                        "tasks are counted in task mode only, failures.mode: tasks)",
+                    )
+                ]
+            )
+        return self
+
+    @model_validator(mode="after")
     def _priors(self) -> Scenario:
         issues = []
         for i, policy in enumerate(self.policies):
@@ -311,6 +325,7 @@ class Scenario(Strict):
 FIELDS_ADDED_LATER: tuple[tuple[tuple[str, ...], Any], ...] = (
     (("output", "format"), "csv"),
     (("analysis", "min_runs_per_event"), None),
+    (("analysis", "primary"), None),
 )
 
 

@@ -89,6 +89,12 @@ class Analysis(Strict):
         default=5.0,
         unit="standard errors",
     )
+    primary: Literal["regret", "reward", "tasks_completed"] | None = described(
+        "the metric that answers the study's question: the summary is ranked by it and the "
+        "paired table and the report lead with it; 'null': regret in study mode, "
+        "tasks_completed in task mode (tasks_completed exists in task mode only)",
+        default=None,
+    )
     # per-event statistics over the events most runs reached: in task mode runs have
     # different numbers of events, and an event index a few runs reached has bands
     # as wide as its few runs make them
