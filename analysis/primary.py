@@ -45,9 +45,29 @@ class Primary:
         return self.metric.name
 
 
+#: ``analysis.primary`` of a folder whose saved scenario predates the field: regret,
+#: as the version that wrote it ranked (``mission.cli.analyze.analysis_settings``)
+PREDATES = "predates"
+
+
 def choose_primary(setting: str | None, task_mode: bool, has_tasks: bool) -> Primary:
     """``analysis.primary`` resolved for a study: the scenario's choice, else regret in
-    study mode and tasks completed in task mode (regret where tasks.csv is missing)."""
+    study mode and tasks completed in task mode (regret where tasks.csv is missing);
+    ``PREDATES``: regret, the ranking of the version that wrote the folder."""
+    if setting == PREDATES:
+        return Primary(
+            METRICS["regret"],
+            "the folder's scenario predates analysis.primary, so it is ranked as it was "
+            "written (set analysis.primary in its scenario.resolved.yaml to choose)",
+        )
+    if setting is not None and setting not in METRICS:
+        # a hand-edited scenario file (the analysis reads it without validating it)
+        fallback = choose_primary(None, task_mode, has_tasks)
+        return Primary(
+            fallback.metric,
+            f"analysis.primary {setting!r} in the folder's scenario is not one of "
+            f"{', '.join(METRICS)}; {fallback.why}",
+        )
     if setting == "tasks_completed" and not has_tasks:
         return Primary(
             METRICS["regret"],

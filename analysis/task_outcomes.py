@@ -122,7 +122,10 @@ def scenario_facts(folder: str | Path) -> tuple[frozenset[str] | None, float | N
     clock = doc.get("clock")
     if isinstance(clock, dict):
         try:
-            hours = float(clock["duration_days"]) * float(clock.get("hours_per_day", 24.0))
+            if clock.get("duration_hours") is not None:
+                hours = float(clock["duration_hours"])
+            else:
+                hours = float(clock["duration_days"]) * float(clock.get("hours_per_day", 24.0))
         except (KeyError, TypeError, ValueError):
             hours = None
     return ground, hours

@@ -40,14 +40,16 @@ class DriftPath:
         clock = scenario.clock
         self.hours_per_tick = clock.hours_per_tick
         # task-mode help can end after the mission; the tail keeps the walk going
-        end = clock.duration_days * clock.hours_per_day + tail_hours
+        end = clock.mission_hours + tail_hours
         n_walk = int(math.ceil(end / drift.step_hours)) + 1
         events: dict[float, list] = {g * drift.step_hours: [] for g in range(n_walk)}
         for step in drift.steps:
-            events.setdefault(step.sol * clock.hours_per_day, []).append(step)
+            # a step's sol and the walk's rate count the crew's days (drift is the
+            # humans'): on Mars the sol, on the Moon 24 hours
+            events.setdefault(step.sol * clock.crew_day, []).append(step)
         walk_at = {g * drift.step_hours for g in range(1, n_walk)}
         rng = stream(seed, DRIFT)
-        sd = drift.sd_per_sol * math.sqrt(drift.step_hours / clock.hours_per_day)
+        sd = drift.sd_per_sol * math.sqrt(drift.step_hours / clock.crew_day)
         names = scenario.actor_names
         shape = population.weights.shape
         hours = sorted(events)

@@ -39,4 +39,6 @@ def round_trip_hours(lt: LightTime | None, hours: float) -> float:
     at the request: the geometry changes by seconds over one round trip."""
     if lt is None or not lt.enabled:
         return 0.0
+    if lt.one_way_seconds is not None:  # a body whose distance barely changes
+        return 2.0 * lt.one_way_seconds / 3600.0
     return 2.0 * float(one_way_minutes(lt, hours)) / 60.0

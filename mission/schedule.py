@@ -68,7 +68,8 @@ class ScheduledCrew(Human):
         schedule = scenario.schedule
         assert schedule is not None
         self.schedule = schedule
-        self.hours_per_day = scenario.clock.hours_per_day
+        # the crew's day, not the body's: a lunar crew keeps a 24-hour timeline
+        self.hours_per_day = scenario.clock.crew_day
         self.offset_hours = float(schedule.offset_hours.get(name, 0.0))
         start = location_at(schedule, self.hours_per_day, self.offset_hours, 0.0)
         super().__init__(env, name, scenario, start, meal_rng, stress_rng)

@@ -1,7 +1,8 @@
 """Every shipped scenario's CSV ledger, read back, equals 74641ee's to 10 significant
 digits: run 0 of every cell, sampled rows and column sums stored from the ``%.10g``
 text of that commit (``tests/make_ledger_values.py``), compared as numbers with a
-tolerance, not as bytes (the bytes changed once, with pyarrow's CSV writer)."""
+tolerance, not as bytes (the bytes changed once, with pyarrow's CSV writer). A scenario
+added since (lunar_outpost.yaml) is held to the values stored by the commit that added it."""
 
 from __future__ import annotations
 

@@ -94,3 +94,24 @@ def test_task_mode_leads_with_tasks_completed(tmp_path, capsys) -> None:
     ref = runs[runs.policy == one.reference].set_index("run")["tasks_completed"]
     assert one.mean_diff == pytest.approx((mine - ref).mean())
     assert "Ranked by tasks completed per run" in (out / "report.html").read_text()
+
+
+def test_a_folder_that_predates_the_field_keeps_its_ranking(study, tmp_path, capsys) -> None:
+    import shutil
+
+    import yaml
+
+    folder = tmp_path / "old"
+    shutil.copytree(study, folder)
+    resolved = folder / "scenario.resolved.yaml"
+    doc = yaml.safe_load(resolved.read_text())
+    del doc["analysis"]["primary"]
+    resolved.write_text(yaml.safe_dump(doc))
+    assert main(["analyze", str(folder), "--no-figures", "--no-report"]) == 0
+    printed = " ".join(capsys.readouterr().out.split())
+    assert "predates analysis.primary, so it is ranked as it was written" in printed
+    doc["analysis"]["primary"] = "speed"  # hand-edited: not a metric
+    resolved.write_text(yaml.safe_dump(doc))
+    assert main(["analyze", str(folder), "--no-figures", "--no-report"]) == 0
+    printed = " ".join(capsys.readouterr().out.split())
+    assert "analysis.primary 'speed' in the folder's scenario is not one of" in printed

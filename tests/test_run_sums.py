@@ -1,4 +1,6 @@
-"""Every shipped scenario keeps the per-run sums of regret and reward it had at 74641ee.
+"""Every shipped scenario keeps the per-run sums of regret and reward it had at 74641ee
+(a scenario added since, such as lunar_outpost.yaml, keeps those stored by the commit
+that added it: ``tests/make_run_sums.py``'s ``run_sums`` of that scenario alone).
 
 The engine was rebuilt (issue 26: the world on SimPy's calendar in study mode, one
 implementation of each concept): its numbers must not move. Compared to 1e-8 relative,

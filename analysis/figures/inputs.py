@@ -172,7 +172,8 @@ def drift_changes(scenario: dict | None) -> list[Change]:
     scenario = scenario or {}
     drift = scenario.get("drift") or {}
     clock = scenario.get("clock") or {}
-    per_day = float(clock.get("hours_per_day", 24.66) or 24.66)
+    # a step's sol is the crew's day (mission.drift)
+    per_day = float(clock.get("crew_day_hours") or clock.get("hours_per_day", 24.66) or 24.66)
     out = []
     for step in drift.get("steps") or []:
         if not isinstance(step, dict) or "sol" not in step:

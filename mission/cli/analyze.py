@@ -187,6 +187,13 @@ def analysis_settings(folder: Path) -> dict:
         block = (yaml.safe_load(resolved.read_text()) or {}).get("analysis") or {}
     except (OSError, yaml.YAMLError, AttributeError):
         return {}
+    if not isinstance(block, dict):
+        return {}
+    from analysis.primary import PREDATES
+
+    if "primary" not in block and resolved.is_file():
+        # a folder written before analysis.primary existed keeps the ranking it had
+        block = {**block, "primary": PREDATES}
     names = {
         "crossover_policy": "policy",
         "crossover_reference": "reference",

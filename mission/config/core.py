@@ -44,13 +44,22 @@ POLICY_ACTOR_FEATURES = (
 
 
 class Clock(Strict):
-    """Time (model-spec section 2)."""
+    """Time (model-spec section 2).
+
+    Two days are kept apart: the body's solar day (``hours_per_day``: a Mars sol, a
+    lunar day of 708.7 hours), which sets the light and the season, and the crew's day
+    (``crew_day_hours``: the rhythm of their schedules and of drift steps), which on
+    Mars is the sol and on the Moon 24 hours. The mission lasts ``duration_days`` solar
+    days or ``duration_hours`` hours (one of the two).
+    """
 
     # a tick: from 6 seconds to a day
     tick_minutes: bounded(0.1, 1440.0) = described("minutes per tick", default=5.0, unit="minutes")
     # a day: an hour to a year (Venus's is 2,802 hours)
     hours_per_day: bounded(1.0, HOURS_MAX) = described(
-        "length of a day, a Mars sol", default=24.66, unit="hours"
+        "length of the body's solar day (a Mars sol; light and season follow it)",
+        default=24.66,
+        unit="hours",
     )
     days_per_year: bounded(1.0, 100_000.0) = described(
         "length of a year (Mars)", default=668.6, unit="days"
@@ -58,20 +67,62 @@ class Clock(Strict):
     start_day: bounded(0.0, 1_000_000.0) = described(
         "day of the year at t = 0 (shifts season and light)", default=0.0, unit="days"
     )
-    duration_days: bounded(0.0, 100_000.0, lo_open=True) = described(
-        "length of the mission", default=7.0, unit="days (sols)"
+    duration_days: bounded(0.0, 100_000.0, lo_open=True) | None = described(
+        "length of the mission in solar days (exclusive with duration_hours)",
+        default=7.0,
+        unit="days (sols)",
     )
+    duration_hours: bounded(0.0, 100_000.0 * HOURS_MAX, lo_open=True) | None = described(
+        "length of the mission in hours (exclusive with duration_days; 'null': use it)",
+        default=None,
+        unit="hours",
+    )
+    crew_day_hours: bounded(1.0, HOURS_MAX) | None = described(
+        "length of the crew's day: the day of schedule timelines and of drift steps "
+        "('null': the solar day, hours_per_day; 24 on the Moon)",
+        default=None,
+        unit="hours",
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _one_duration(cls, data):
+        if isinstance(data, dict) and data.get("duration_hours") is not None:
+            if data.get("duration_days") is not None:
+                raise ValueError(
+                    "duration_days and duration_hours are both given (expected one of them: "
+                    "duration_days counts solar days of hours_per_day, duration_hours hours)"
+                )
+            data = {**data, "duration_days": None}
+        return data
 
     @model_validator(mode="after")
     def _ticks(self) -> Clock:
-        ticks = self.duration_days * self.hours_per_day * self.ticks_per_hour
+        ticks = self.mission_hours * self.ticks_per_hour
         if ticks > MAX_TICKS:
+            length = (
+                "duration_hours"
+                if self.duration_hours is not None
+                else ("duration_days x hours_per_day")
+            )
             raise ValueError(
-                f"duration_days x hours_per_day / tick_minutes is {ticks:.4g} ticks "
+                f"{length} / tick_minutes is {ticks:.4g} ticks "
                 f"(expected at most {MAX_TICKS:,} ticks per run: shorten the mission "
                 "or lengthen tick_minutes)"
             )
         return self
+
+    @property
+    def mission_hours(self) -> float:
+        """The mission's length in hours."""
+        if self.duration_hours is not None:
+            return self.duration_hours
+        return self.duration_days * self.hours_per_day
+
+    @property
+    def crew_day(self) -> float:
+        """The crew's day in hours (``crew_day_hours``, else the solar day)."""
+        return self.crew_day_hours if self.crew_day_hours is not None else self.hours_per_day
 
     @property
     def ticks_per_hour(self) -> float:
@@ -83,7 +134,7 @@ class Clock(Strict):
 
     @property
     def duration_ticks(self) -> int:
-        return int(round(self.duration_days * self.hours_per_day * self.ticks_per_hour))
+        return int(round(self.mission_hours * self.ticks_per_hour))
 
 
 class SubtaskType(Strict):

@@ -172,7 +172,8 @@ class Assistance(Strict):
 class LightTime(Strict):
     """Round-trip signal delay to ground controllers.
 
-    Circular coplanar orbits: the synodic angle is
+    ``one_way_seconds``: a constant delay (the Moon: about 1.3 s), and the orbit fields
+    are not used. Otherwise Earth-Mars on circular coplanar orbits: the synodic angle is
     ``theta(t) = 2 pi (phase_days + t / 24 h) / synodic_period_days`` (Earth days;
     ``phase_days = 0`` is opposition, ``synodic_period_days / 2`` conjunction), the
     distance ``d = sqrt(r_e^2 + r_m^2 - 2 r_e r_m cos theta)`` in AU, and the one-way
@@ -188,6 +189,13 @@ class LightTime(Strict):
     )
     earth_radius_au: Radius = described("Earth's orbit radius 'r_e'", default=1.0, unit="AU")
     mars_radius_au: Radius = described("Mars's orbit radius 'r_m'", default=1.524, unit="AU")
+    # up to a light-day: beyond any body a crew would be sent to
+    one_way_seconds: bounded(0.0, 86_400.0) | None = described(
+        "a constant one-way delay instead of the Earth-Mars orbits (the Moon: 1.3); "
+        "'null': the orbit model",
+        default=None,
+        unit="seconds",
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -226,7 +234,9 @@ class Drift(Strict):
 
 class ScheduleEntry(Strict):
     start_hour: Hours = described(
-        "hour from the start of the sol (below 'clock.hours_per_day')", unit="hours"
+        "hour from the start of the crew's day (below 'clock.crew_day_hours', by default "
+        "'clock.hours_per_day')",
+        unit="hours",
     )
     location: Literal["sleeping", "habitat", "eva"] = described("'sleeping', 'habitat' or 'eva'")
 
@@ -303,10 +313,11 @@ def check_options(s: Scenario) -> None:
         for name in [*(s.schedule.crew or []), *s.schedule.offset_hours]:
             if actors.get(name) != "crew":
                 problems.append(f"schedule: {name!r} is not a crew member")
-        if s.schedule.timeline[-1].start_hour >= s.clock.hours_per_day:
+        if s.schedule.timeline[-1].start_hour >= s.clock.crew_day:
+            which = "crew_day_hours" if s.clock.crew_day_hours is not None else "hours_per_day"
             problems.append(
-                f"schedule.timeline: start_hour must be < clock.hours_per_day "
-                f"({s.clock.hours_per_day:g})"
+                f"schedule.timeline: start_hour must be < the crew's day, clock.{which} "
+                f"({s.clock.crew_day:g})"
             )
     if problems:
         raise ValueError("; ".join(dict.fromkeys(problems)))

@@ -326,6 +326,9 @@ FIELDS_ADDED_LATER: tuple[tuple[tuple[str, ...], Any], ...] = (
     (("output", "format"), "csv"),
     (("analysis", "min_runs_per_event"), None),
     (("analysis", "primary"), None),
+    (("clock", "duration_hours"), None),
+    (("clock", "crew_day_hours"), None),
+    (("light_time", "one_way_seconds"), None),
 )
 
 
