@@ -120,6 +120,14 @@ class ScalarLanes:
         ):
             selector.update(request, decision, reward)
 
+    def held(self) -> tuple[list[Request], list[Decision]]:
+        """The last ``select_lanes``' requests and decisions, for a reward told later
+        (``restore`` before ``update_lanes``): each ``update`` then gets its own request."""
+        return self._requests, self._decisions
+
+    def restore(self, held: tuple[list[Request], list[Decision]]) -> None:
+        self._requests, self._decisions = held
+
 
 def lane_fault(
     actors: np.ndarray,

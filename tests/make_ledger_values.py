@@ -20,8 +20,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mission.config import load_scenario
 from mission.config.grid import expand_sweep
+
+# loaded as a saved scenario: fields added since 74641ee that change the model take
+# the behaviour 74641ee had (tests/make_run_sums.py says why)
+from mission.config.loading import load_saved_scenario
 from mission.engine.choose import iter_runs
 
 SCENARIOS = sorted(Path("scenarios").glob("*.yaml"))
@@ -57,7 +60,7 @@ def ledger_text(columns: dict) -> str:
 
 def values(path: Path) -> dict:
     out = {}
-    for cell in expand_sweep(load_scenario(path)):
+    for cell in expand_sweep(load_saved_scenario(path)):
         (result,) = iter_runs(cell.scenario, [0])
         out[cell.name] = sample(read_back(ledger_text(result.columns)))
     return out

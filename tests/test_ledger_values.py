@@ -2,7 +2,7 @@
 digits: run 0 of every cell, sampled rows and column sums stored from the ``%.10g``
 text of that commit (``tests/make_ledger_values.py``), compared as numbers with a
 tolerance, not as bytes (the bytes changed once, with pyarrow's CSV writer). A scenario
-added since (lunar_outpost.yaml) is held to the values stored by the commit that added it."""
+added since (lunar_outpost.yaml, feedback_delay.yaml) is held to the values stored by the commit that added it."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from make_ledger_values import SCENARIOS, ledger_text, read_back
 
-from mission.config import load_scenario
 from mission.config.grid import expand_sweep
+from mission.config.loading import load_saved_scenario
 from mission.engine.choose import iter_runs
 
 STORED = json.loads((Path(__file__).parent / "data" / "ledger_values.json").read_text())
@@ -27,7 +27,7 @@ RTOL = 1.0001e-9
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
 def test_ledger_read_back_equals_74641ee_to_ten_digits(path: Path) -> None:
     stored = STORED[path.name]
-    cells = expand_sweep(load_scenario(path))
+    cells = expand_sweep(load_saved_scenario(path))
     assert sorted(c.name for c in cells) == sorted(stored)
     for cell in cells:
         (result,) = iter_runs(cell.scenario, [0])

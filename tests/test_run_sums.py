@@ -26,6 +26,7 @@ STORED = json.loads((Path(__file__).parent / "data" / "run_sums.json").read_text
 #: does not simulate every sweep twice (about 40 s)
 SWEEPS = {
     "beat_static.yaml",
+    "feedback_delay.yaml",
     "robustness.yaml",
     "scaling.yaml",
     "scaling_no_learning.yaml",

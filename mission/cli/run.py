@@ -115,7 +115,14 @@ def run_command(args: argparse.Namespace, out: Console, err: Console) -> int:
                 "(expected the output folder of a mission-sim study to resume)"
             )
             return EXIT_BAD_INPUT
-    scenario = load_scenario(source, _overrides(args))
+    if args.scenario is None:
+        # the folder's own scenario: a field an earlier version did not write means
+        # that version's behaviour, so the study resumes as it was run
+        from mission.config.loading import load_saved_scenario
+
+        scenario = load_saved_scenario(source, _overrides(args))
+    else:
+        scenario = load_scenario(source, _overrides(args))
     folder = args.out or Path(scenario.output.dir or Path("results") / scenario.name)
     if args.out is None:
         # the file chose the folder: it must stay below the current one, links included

@@ -53,6 +53,27 @@ def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> 
     raise ScenarioError(problems)
 
 
+#: fields whose default changed the model's behaviour when they were added, with the
+#: behaviour before them: a saved scenario written by an earlier version lacks them,
+#: and means that behaviour (``load_saved_scenario``)
+BEHAVIOUR_BEFORE: dict[tuple[str, ...], Any] = {("assistance", "feedback"): "immediate"}
+
+
+def load_saved_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """``load_scenario`` of a study folder's own ``scenario.resolved.yaml``: a field it
+    lacks because an earlier version wrote it takes the behaviour of that version, so
+    that the folder resumes as it was run (and keeps its fingerprint)."""
+    data, _ = read_yaml(Path(path))
+    before = dict(overrides or {})
+    for (*parents, last), value in BEHAVIOUR_BEFORE.items():
+        block = data
+        for key in parents:
+            block = block.get(key) if isinstance(block, dict) else None
+        if isinstance(block, dict) and last not in block:
+            before.setdefault(".".join((*parents, last)), value)
+    return load_scenario(path, before)
+
+
 def _load_data(data: dict[str, Any], path: Path, lines: dict) -> Scenario:
     scenario = validate_data(data, str(path), lines)
     if scenario.sweep is not None:

@@ -160,6 +160,12 @@ class Assistance(Strict):
     idle_cost_per_hour: NonNegativeFloat = described(
         "cost per hour of the robot's expected idle time", default=0.0, unit="reward units per hour"
     )
+    feedback: Literal["on_completion", "immediate"] = described(
+        "when the policy learns a request's reward: 'on_completion', when the help and its "
+        "light round trip end (requests decided meanwhile are decided without it), or "
+        "'immediate', at the decision, as the study assumed",
+        default="on_completion",
+    )
 
     def help_time(self, subtask: str, kind: str) -> HelpTime:
         return getattr(self.by_subtask.get(subtask, self.duration), kind)

@@ -329,6 +329,9 @@ FIELDS_ADDED_LATER: tuple[tuple[tuple[str, ...], Any], ...] = (
     (("clock", "duration_hours"), None),
     (("clock", "crew_day_hours"), None),
     (("light_time", "one_way_seconds"), None),
+    # the behaviour of the versions before the field (a folder they wrote resumes with
+    # it: mission.config.loading.load_saved_scenario); on_completion is new
+    (("assistance", "feedback"), "immediate"),
 )
 
 

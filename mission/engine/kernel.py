@@ -55,6 +55,8 @@ class DecisionKernel:
         self._proficiency = np.full((n_lanes, J, A), h.proficiency_start)
         self.n_subtasks = J
         self.n_decisions = 0
+        #: what the last ``decide(learn=False)`` held back from the policy
+        self.last_feedback: tuple | None = None
         self._lane_index = np.arange(n_lanes)
         self._lane_task = np.arange(n_lanes) * J  # + subtask: flat (lane, subtask)
         self._lane_actor = np.arange(n_lanes) * A  # + actor: flat (lane, actor)
@@ -120,8 +122,14 @@ class DecisionKernel:
         hours: float,
         noise: np.ndarray | None = None,
         available: np.ndarray | None = None,
+        learn: bool = True,
     ) -> np.ndarray:
         """Resolve one request in every lane; returns the chosen actors ``(R,)``.
+
+        ``learn=False``: the policy is not told the reward now; ``last_feedback`` holds
+        what it would have been told, for ``tell`` when the assistance ends (task mode's
+        ``assistance.feedback: on_completion``). Proficiency grows now either way: the
+        help is given now.
 
         ``subtasks`` ``(R,)``, each a known type (:meth:`check_subtasks`); ``base``,
         ``cost``, ``noise`` and ``available`` ``(R, A)`` (None: no noise, every actor
@@ -168,7 +176,20 @@ class DecisionKernel:
         else:
             observed = np.add(reward, noise.take(at_actor), out=rows["observed_reward"][n])
         if lanes is not None:
-            lanes.update_lanes(subtasks, z, context, actors, observed)
+            if learn:
+                lanes.update_lanes(subtasks, z, context, actors, observed)
+            else:  # copies: the record buffers are reused by the next request
+                self.last_feedback = (
+                    (
+                        subtasks.copy(),
+                        None if z is None else z.copy(),
+                        None if context is None else context.copy(),
+                        actors.copy(),
+                        observed.copy(),
+                    ),
+                    # an ordinary selector's update gets the request it answered
+                    lanes.held() if hasattr(lanes, "held") else None,
+                )
         chosen_prof = prof.take(at_actor, out=rows["proficiency"][n])
         rows["subtask"][n] = subtasks
         rows["actor"][n] = actors
@@ -180,6 +201,14 @@ class DecisionKernel:
             grown if self.cap is None else np.minimum(grown, self.cap)
         )
         return actors
+
+    def tell(self, feedback: tuple) -> None:
+        """Hand the policy a reward ``decide(learn=False)`` held back (``last_feedback``)."""
+        if self.lanes is not None:
+            arguments, requests = feedback
+            if requests is not None:
+                self.lanes.restore(requests)
+            self.lanes.update_lanes(*arguments)
 
     def records(self, tape: EventArrays) -> dict[str, np.ndarray]:
         """Each lane's ledger records ``(R, n)`` (``context`` ``(R, n, d)``).
@@ -255,11 +284,13 @@ class OnlineDecisions:
         hours: float,
         available: np.ndarray | None = None,
         noise: np.ndarray | None = None,
+        learn: bool = True,
     ) -> int:
         """Resolve request ``row`` of ``arrays``; returns the chosen actor.
 
         ``available`` ``(A,)`` masks the busy actors; ``noise`` ``(A,)`` is added to
-        the chosen actor's reward to give the observed one.
+        the chosen actor's reward to give the observed one. ``learn=False``: the reward
+        is held back (``held``) until ``tell``, when the assistance ends.
         """
         one = slice(row, row + 1)
         if not 0 <= subtask < self.kernel.n_subtasks:
@@ -274,11 +305,21 @@ class OnlineDecisions:
             hours,
             None if noise is None else noise[None],
             None if available is None else available[None],
+            learn,
         )
         if len(arrays.base) > 1:
             arrays = EventArrays(*(getattr(arrays, f)[one] for f in EventArrays.__slots__))
         self._requests.append(arrays)
         return int(actors[0])
+
+    @property
+    def held(self) -> tuple | None:
+        """The reward the last ``assign(learn=False)`` held back from the policy."""
+        return self.kernel.last_feedback
+
+    def tell(self, feedback: tuple) -> None:
+        """Hand the policy a held-back reward (the assistance it was for has ended)."""
+        self.kernel.tell(feedback)
 
     def tape(self) -> EventArrays:
         """The requests answered, in order of decision."""

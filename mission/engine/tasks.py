@@ -233,9 +233,13 @@ class Dispatcher:
         e = self.events
         self.events += 1
         hours = now * self.s.clock.hours_per_tick
+        # on_completion: the policy hears the reward when the robot hears back, so the
+        # requests decided meanwhile are decided without it
+        later = a is not None and a.feedback == "on_completion"
         actor = self.decisions.assign(
-            e, p.subtask, arrays, 0, hours, available=self._free(), noise=p.noise
+            e, p.subtask, arrays, 0, hours, available=self._free(), noise=p.noise, learn=not later
         )
+        held = self.decisions.held if later else None
         self.busy[actor] = True
         end = now + duration[actor] + delay[actor]
         self.log.helps.append(
@@ -251,10 +255,12 @@ class Dispatcher:
                 "delay": delay[actor],
             }
         )
-        self.env.process(self._release(actor, end, p.done))
+        self.env.process(self._release(actor, end, p.done, held))
 
-    def _release(self, actor: int, end: float, done: simpy.Event):
+    def _release(self, actor: int, end: float, done: simpy.Event, held: tuple | None = None):
         yield self.env.timeout(end - self.env.now)
+        if held is not None:  # before the actor frees up: the next decision knows it
+            self.decisions.tell(held)
         self.busy[actor] = False
         done.succeed()
         self._serve()
