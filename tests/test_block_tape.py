@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from conftest import small_scenario
 
+from mission.engine import model as engine_model
 from mission.engine.kernel import DecisionKernel
 from mission.engine.model import EventArrays, RequestModel, block_tape, build_tape
 from mission.world import run_seed, simulate_world
@@ -15,7 +17,11 @@ def stack_arrays(parts: list[EventArrays]) -> EventArrays:
     return EventArrays(*(np.stack([getattr(p, f) for p in parts]) for f in EventArrays.__slots__))
 
 
-def test_block_tape_is_the_stack_of_run_tapes() -> None:
+@pytest.mark.parametrize("window", [None, 7], ids=["whole runs", "windows of 7 requests"])
+def test_block_tape_is_the_stack_of_run_tapes(window, monkeypatch) -> None:
+    # a long run's tape is read a window of requests at a time: the same bytes
+    if window is not None:
+        monkeypatch.setattr(engine_model, "TAPE_WINDOW", window)
     scenario = small_scenario(
         actors={"crew": 3, "ground": 2},
         clock={"duration_days": 0.5},
@@ -31,6 +37,7 @@ def test_block_tape_is_the_stack_of_run_tapes() -> None:
         worlds.append(world.histories())
         types.append(run_types)
     one_pass = block_tape(model, worlds, ticks, np.stack(types))
+    assert window is None or len(ticks) > 3 * window
     stacked = stack_arrays(
         [build_tape(model, w, ticks, t) for w, t in zip(worlds, types, strict=True)]
     )

@@ -13,6 +13,7 @@ request e of every run of the block, then request e + 1.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -177,17 +178,77 @@ def iter_block(
     The whole block is simulated and decided at the first ``next``; each run's rows
     are then assembled as they are asked for, so a caller that writes and drops each
     run holds one run's columns at a time instead of the block's (255 MiB for 128
-    runs of mars_sol, a quarter of the memory budget of ``--jobs 1``).
+    runs of mars_sol, a quarter of the memory budget of ``--jobs 1``). Once every
+    policy has decided, the tape is dropped but for what the rows read of it (its
+    location codes, who is asleep, the shared context: 52 of its 388 bytes per
+    request of four actors), and the records once the last run is assembled.
     """
     if scenario.failures.mode != "periodic":
         raise ValueError("the block engine runs study mode (failures.mode: periodic) only")
     model = model or RequestModel(scenario)
     block = simulate_block(scenario, model, runs)
     seeds, ticks, robots, all_types = block.seeds, block.ticks, block.robots, block.types
-    stacked, noise, available = block.tape, block.noise, block.available
-    tapes = [block.run_tape(i) for i in range(len(runs))]
-    hours = block.hours
+    per_policy = _decide(scenario, model, block)
+    traced = runs.index(scenario.output.trace_run) if scenario.output.trace_run in runs else None
+    codes, asleep, policy_z = block.tape.codes, block.tape.asleep, block.tape.policy_z
+    #: the traced run's actor features, handed over (popped) with its rows
+    states = {}
+    if traced is not None:
+        state = block.tape.state[traced]
+        states[traced] = state.copy() if len(runs) > 1 else state  # not a view of the block's
+        del state
+    del block
 
+    for i, (run, seed) in enumerate(zip(runs, seeds, strict=True)):
+        # built by a call, not named here: the caller holds the only references to
+        # the run's columns and trace (and can drop each as soon as it is written)
+        yield _run_result(
+            scenario,
+            model,
+            run,
+            seed,
+            PolicyRows(ticks, robots, all_types[i], codes[i], asleep[i], policy_z[i], {}),
+            per_policy,
+            i,
+            i == len(runs) - 1,
+            states.pop(i, None),
+        )
+
+
+def _run_result(
+    scenario: Scenario,
+    model: RequestModel,
+    run: int,
+    seed: int,
+    requests: PolicyRows,
+    per_policy: list[dict[str, np.ndarray]],
+    i: int,
+    last: bool,
+    state: np.ndarray | None,
+) -> RunResult:
+    """Run ``i``'s result from its requests and each policy's records ``(R, E)`` of
+    the block (emptied at the last run, so that only its rows hold what they need)."""
+    rows = [
+        dataclasses.replace(requests, records={k: v[i] for k, v in rec.items()}, state=state)
+        for rec in per_policy
+    ]
+    if last:
+        per_policy.clear()
+    return RunResult(
+        run,
+        seed,
+        assemble(scenario, model, run, seed, rows),
+        trace(scenario, run, rows[0]) if state is not None else None,
+    )
+
+
+def _decide(
+    scenario: Scenario, model: RequestModel, block: BlockWorld
+) -> list[dict[str, np.ndarray]]:
+    """Each policy's records ``(R, E)`` of the block (``DecisionKernel.records``), in
+    scenario order; a policy's kernel is dropped once its records are taken."""
+    runs, stacked, all_types = block.runs, block.tape, block.types
+    noise, available, hours = block.noise, block.available, block.hours
     informed = [None] * len(runs)
     if needs_informed(scenario):
         informed = list(
@@ -200,20 +261,11 @@ def iter_block(
         needs = getattr(selector, "requires", ())
         settings = [model.setting({k: kn[k] for k in needs}) for kn in told]
         hand_prior(selector, settings[0])
-        rngs = [policy_stream(seed, spec.display) for seed in seeds]
+        rngs = [policy_stream(seed, spec.display) for seed in block.seeds]
         lanes = lanes_of(selector, settings, rngs)
         kernel = replay(
             model, stacked, all_types, hours, noise, lanes, spec.display, runs, available=available
         )
         per_policy.append(kernel.records(stacked))
-
-    for i, (run, seed) in enumerate(zip(runs, seeds, strict=True)):
-        rows = [
-            PolicyRows(ticks, robots, all_types[i], tapes[i], {k: v[i] for k, v in rec.items()})
-            for rec in per_policy
-        ]
-        columns = assemble(scenario, model, run, seed, rows)
-        run_trace = (
-            trace(scenario, run, ticks, tapes[i]) if scenario.output.trace_run == run else None
-        )
-        yield RunResult(run, seed, columns, run_trace)
+        del kernel, lanes, selector
+    return per_policy

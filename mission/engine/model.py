@@ -159,6 +159,11 @@ def build_tape(
     return model.event_arrays(ticks, codes, state, types)
 
 
+#: requests of one run read from its histories at a time into the block's arrays: the
+#: reading's temporaries (a few times the tape's own bytes) are a window's, not the run's
+TAPE_WINDOW = 1 << 16
+
+
 def block_tape(
     model: RequestModel,
     histories: list[list[History]],
@@ -171,18 +176,25 @@ def block_tape(
     Each run's tape (``build_tape``, then ``adjust(r, tape)`` if given) is copied into
     the block's arrays as soon as it is made, so a block holds one copy of its tapes,
     not two; run by run, because one pass over the whole block is slower (its
-    temporaries do not fit in the cache).
+    temporaries do not fit in the cache). A long run is read ``TAPE_WINDOW`` requests
+    at a time (every number of a request is its own: the same bytes as one call);
+    with ``adjust`` (drift, which reads the run's requests as a whole) in one piece.
     """
     out: dict[str, np.ndarray] = {}
+    n = len(ticks)
+    step = n if adjust is not None else TAPE_WINDOW
     for r, run in enumerate(histories):
-        tape = build_tape(model, run, ticks, types[r])
-        if adjust is not None:
-            tape = adjust(r, tape)
-        for field in EventArrays.__slots__:
-            value = getattr(tape, field)
-            if field not in out:
-                out[field] = np.empty((len(histories), *value.shape), dtype=value.dtype)
-            out[field][r] = value
+        for start in range(0, max(n, 1), max(step, 1)):
+            window = slice(start, start + step)
+            tape = build_tape(model, run, ticks[window], types[r][window])
+            if adjust is not None:
+                tape = adjust(r, tape)
+            for field in EventArrays.__slots__:
+                value = getattr(tape, field)
+                if field not in out:
+                    out[field] = np.empty((len(histories), n, *value.shape[1:]), value.dtype)
+                out[field][r, window] = value
+            del tape
     return EventArrays(**out)
 
 

@@ -32,7 +32,7 @@ from ledger.contract import (
 )
 from mission.actors import LOCATIONS
 from mission.config import Scenario
-from mission.engine.model import EventArrays, RequestModel
+from mission.engine.model import RequestModel
 
 
 @dataclass(frozen=True)
@@ -56,6 +56,10 @@ class RunResult:
 class PolicyRows:
     """One policy's decisions in one run and the ``n`` requests they answered.
 
+    ``codes``, ``asleep`` ``(n, A)`` and ``policy_z`` ``(n, k)`` are the requests'
+    (``EventArrays``): all of the tape that the rows read, so that the rest of it
+    (most of its bytes) can be dropped before they are assembled. ``state``
+    ``(n, A, 4)``: the actors' features, for the trace (None where none is drawn).
     ``records`` are the kernel's, each ``(n,)`` (``context`` ``(n, d)``); ``extra``
     are columns of the engine's own, written after the context columns.
     """
@@ -63,17 +67,27 @@ class PolicyRows:
     ticks: np.ndarray
     robots: np.ndarray
     types: np.ndarray
-    tape: EventArrays
+    codes: np.ndarray
+    asleep: np.ndarray
+    policy_z: np.ndarray
     records: dict[str, np.ndarray]
     extra: dict[str, np.ndarray] = field(default_factory=dict)
+    state: np.ndarray | None = None
 
 
 def assemble(
     scenario: Scenario, model: RequestModel, run: int, seed: int, policies: list[PolicyRows]
 ) -> dict:
-    """Columnar ledger rows of one run, policies in scenario order."""
+    """Columnar ledger rows of one run, policies in scenario order.
+
+    One policy's columns are the run's as they are (many are its records, not
+    copies); several policies' are written into the run's columns one policy at a
+    time, so that only one policy's temporaries exist beside them.
+    """
     hpt = scenario.clock.hours_per_tick
-    parts: dict[str, list[np.ndarray]] = {}
+    out: dict = {}
+    total = sum(len(rows.records["event"]) for rows in policies)
+    offset = 0
     for p, rows in enumerate(policies):
         r = rows.records
         events = np.asarray(r["event"], dtype=np.int64)
@@ -93,8 +107,8 @@ def assemble(
             ROBOT: np.asarray(rows.robots, dtype=np.int64),
             SUBTASK: np.asarray(rows.types, dtype=np.int64),
             ACTOR: actor,
-            LOCATION: rows.tape.codes[np.arange(n), actor],
-            ASLEEP: rows.tape.asleep[np.arange(n), actor],
+            LOCATION: rows.codes[np.arange(n), actor],
+            ASLEEP: rows.asleep[np.arange(n), actor],
             PROBABILITY: np.asarray(r["probability"], dtype=float),
             BENEFIT: np.asarray(r["benefit"], dtype=float),
             COST: np.asarray(r["cost"], dtype=float),
@@ -105,16 +119,26 @@ def assemble(
             REGRET: regret,
             CUM_REGRET: np.cumsum(regret),
         }
-        z = rows.tape.policy_z
+        z = rows.policy_z
         for k, name in enumerate(scenario.context.shared):
             cols[shared_column(name)] = z[:, k]
         ctx = np.asarray(r["context"]).reshape(n, len(model.actor_features))
         for k, name in enumerate(model.actor_features):
             cols[actor_column(name)] = ctx[:, k]
         cols.update(rows.extra)
+        if len(policies) == 1:
+            out.update(cols)
+            break
         for key, value in cols.items():
-            parts.setdefault(key, []).append(value)
-    out: dict = {k: np.concatenate(v) for k, v in parts.items()}
+            column = out.get(key)
+            if column is None:
+                column = np.empty((total, *value.shape[1:]), dtype=value.dtype)
+            elif column.dtype != value.dtype:  # as np.concatenate would promote them
+                column = column.astype(np.result_type(column, value))
+            out[key] = column
+            column[offset : offset + n] = value
+        offset += n
+        del cols
     out["_labels"] = {
         POLICY: scenario.policy_labels,
         ROBOT: tuple(scenario.failures.robots),
@@ -126,18 +150,19 @@ def assemble(
     return out
 
 
-def trace(scenario: Scenario, run: int, ticks: np.ndarray, tape: EventArrays) -> dict:
-    """Every actor's state at every request of ``tape`` (for the actor-trace figure)."""
-    n, A = tape.codes.shape
-    ticks = np.asarray(ticks, dtype=float)
+def trace(scenario: Scenario, run: int, rows: PolicyRows) -> dict:
+    """Every actor's state at every request of ``rows`` (for the actor-trace figure)."""
+    n, A = rows.codes.shape
+    ticks = np.asarray(rows.ticks, dtype=float)
+    state = rows.state
     return {
         RUN: np.full(n * A, run),
         TICK: np.repeat(ticks, A),
         HOURS: np.repeat(ticks * scenario.clock.hours_per_tick, A),
         ACTOR: np.tile(np.arange(A), n),
-        LOCATION: tape.codes.reshape(-1),
-        "time_awake": tape.state[:, :, 0].reshape(-1),
-        "time_in_location": tape.state[:, :, 1].reshape(-1),
-        "time_since_food": tape.state[:, :, 2].reshape(-1),
-        "stress": tape.state[:, :, 3].reshape(-1),
+        LOCATION: rows.codes.reshape(-1),
+        "time_awake": state[:, :, 0].reshape(-1),
+        "time_in_location": state[:, :, 1].reshape(-1),
+        "time_since_food": state[:, :, 2].reshape(-1),
+        "stress": state[:, :, 3].reshape(-1),
     }

@@ -365,7 +365,7 @@ def run_tasks(scenario: Scenario, run: int, model: RequestModel | None = None) -
     columns = assemble(scenario, model, run, seed, rows)
     run_trace = None
     if scenario.output.trace_run == run and rows:
-        run_trace = trace(scenario, run, rows[0].ticks, rows[0].tape)
+        run_trace = trace(scenario, run, rows[0])
     return RunResult(run, seed, columns, run_trace, tuple(done))
 
 
@@ -388,11 +388,15 @@ def policy_rows(scenario: Scenario, decisions: OnlineDecisions, log: TaskLog) ->
         HELP_HOURS: col("help") * hpt,
         DELAY_HOURS: col("delay") * hpt,
     }
+    tape = decisions.tape()
     return PolicyRows(
         start,
         col("robot", np.int64),
         col("subtask", np.int64),
-        decisions.tape(),
+        tape.codes,
+        tape.asleep,
+        tape.policy_z,
         decisions.columns(),
         extra,
+        tape.state,
     )
