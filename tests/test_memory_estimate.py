@@ -164,3 +164,52 @@ def test_the_trace_formatted_in_slices_is_the_file_pandas_writes():
     assert len(frame) > 3 * 97
     assert _trace_text(scenario, trace, slice_rows=97) == whole.encode()
     assert _trace_text(scenario, trace) == whole.encode()
+
+
+@pytest.mark.parametrize("keep", [(), "digest"])
+def test_a_long_run_written_a_slice_at_a_time_is_the_part_of_its_whole_text(
+    tmp_path, monkeypatch, keep
+):
+    """A run longer than a slice goes to its part as it is formatted (never held as
+    one text): the same part file, name (its checksum), trace and kept columns."""
+    import numpy as np
+
+    from analysis.load import DIGEST_COLUMNS
+    from ledger.contract import PARTS_DIR, PARTS_HEADER_FILE, TRACE_FILE
+    from mission import ledger
+    from mission.config import Scenario
+    from mission.engine.choose import run_engine
+    from mission.engine.model import RequestModel
+    from mission.study import worker
+    from mission.study.plan import WorkItem
+
+    scenario = Scenario.from_dict({**BLOCK, "clock": {"duration_days": 0.5}, "runs": 1})
+    wanted = DIGEST_COLUMNS if keep else ()
+    item = WorkItem("cell", (0,), scenario.model_dump(mode="json"), "print", str(tmp_path), wanted)
+
+    def prepared():
+        formatter = ledger.LedgerFormatter()
+        return worker._PreparedScenario(scenario, RequestModel(scenario), formatter)
+
+    result = run_engine(scenario, 0)
+    assert result.trace is not None and result.n_rows > 3 * 97
+    whole_dir, sliced_dir = tmp_path / "whole", tmp_path / "sliced"
+    whole = worker.commit_part(
+        whole_dir, worker._formatted("cell", prepared(), result, wanted), "print"
+    )
+    monkeypatch.setattr(worker, "FORMAT_SLICE_ROWS", 97)
+    sliced = worker._stream_commit(sliced_dir, item, prepared(), run_engine(scenario, 0))
+    assert sliced.part == whole.part and sliced.rows == whole.rows == result.n_rows
+    for name in (f"{PARTS_DIR}/{whole.part}", f"{PARTS_DIR}/{PARTS_HEADER_FILE}", TRACE_FILE):
+        assert (sliced_dir / name).read_bytes() == (whole_dir / name).read_bytes(), name
+    assert not list((sliced_dir / PARTS_DIR).glob(".*"))  # no temporary file left
+    if not keep:
+        assert whole.kept is None and sliced.kept is None
+        return
+    assert set(sliced.kept) == set(whole.kept)
+    for name, value in whole.kept.items():
+        got = sliced.kept[name]
+        if isinstance(value, tuple):
+            assert got[1] == value[1], name
+            value, got = value[0], got[0]
+        assert got.dtype == value.dtype and np.array_equal(got, value, equal_nan=True), name

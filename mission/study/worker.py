@@ -6,13 +6,16 @@ import collections
 import concurrent.futures as cf
 import dataclasses
 import errno
+import os
+import threading
 import traceback
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ledger import files as ledger_files
 from ledger import parquet as ledger_parquet
 from ledger.contract import (
     DISK_TOKEN_FILE,
@@ -24,12 +27,13 @@ from ledger.contract import (
     completion_part_name,
     part_name,
 )
+from ledger.links import refuse_link_write
 from mission import ledger
 from mission.actors import LOCATIONS
 from mission.config import Scenario
 from mission.engine.choose import iter_runs
 from mission.engine.model import RequestModel
-from mission.study.folder import COMPLETIONS_HEADER, part_digest
+from mission.study.folder import COMPLETIONS_HEADER, part_digest, part_hash
 from mission.study.plan import WorkItem, WorkResult
 from policies import registry
 
@@ -120,12 +124,39 @@ def _format_and_commit(
     with cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="mission-sim-commit") as writer:
         waiting: collections.deque[cf.Future] = collections.deque()
         for result in results:
+            if scenario.output.format == "csv" and result.n_rows > FORMAT_SLICE_ROWS:
+                # a long run: its text is written as it is formatted, a slice at a
+                # time, never held whole (after the runs before it, in run order)
+                out.extend(future.result() for future in waiting)
+                waiting.clear()
+                out.append(_stream_commit(folder, item, prepared, result))
+                continue
             formatted = _formatted(item.cell, prepared, result, item.keep)
             waiting.append(writer.submit(commit_part, folder, formatted, item.fingerprint))
             if len(waiting) > 2:
                 out.append(waiting.popleft().result())
         out.extend(future.result() for future in waiting)
     return out
+
+
+def _stream_commit(folder: Path, item: WorkItem, prepared: _PreparedScenario, result) -> WorkResult:
+    """``commit_part`` of a long CSV run whose text goes to its part a slice at a time
+    (the same bytes and checksum as ``_formatted``'s whole text)."""
+    if result.trace is not None:
+        # as commit_part writes a run's trace, without its whole text; its arrays
+        # (about 256 bytes per request of four actors) are released once written
+        with ledger_files.atomic_file(folder / TRACE_FILE) as fh:
+            for piece in _trace_slices(prepared.scenario, result.trace):
+                fh.write(piece)
+        result.trace.clear()
+        result = dataclasses.replace(result, trace=None)
+    run = _formatted(item.cell, prepared, result, (), text=False)
+    kept: dict[str, list] = {}
+    slices = _text_slices(prepared.formatter, result.columns, result.n_rows, item.keep, kept)
+    done = commit_part(folder, run, item.fingerprint, slices)
+    if item.keep:
+        done = dataclasses.replace(done, kept={k: _joined(v) for k, v in kept.items()})
+    return done
 
 
 def _commit_block(
@@ -173,17 +204,24 @@ def _commit_block(
 
 
 def _formatted(
-    cell: str, prepared: _PreparedScenario, result, keep: tuple[str, ...] = ()
+    cell: str,
+    prepared: _PreparedScenario,
+    result,
+    keep: tuple[str, ...] = (),
+    text: bool = True,
 ) -> WorkResult:
+    """The run's ``WorkResult``; ``text=False``: without the part's bytes (its rows
+    are written a slice at a time, ``_stream_commit``)."""
     scenario = prepared.scenario
     trace_csv = None if result.trace is None else _trace_text(scenario, result.trace)
     kept = None
     format = scenario.output.format
+    csv: str | bytes | None = None
     if format == "parquet":
         # no text at all: the part is the run's columns as a Parquet file
-        csv: str | bytes = ledger_parquet.part_bytes(result.columns)
+        csv = ledger_parquet.part_bytes(result.columns)
         kept = ledger_parquet.kept(result.columns, keep) if keep else None
-    else:
+    elif text:
         csv, kept = _format_in_slices(prepared.formatter, result.columns, result.n_rows, keep)
     return WorkResult(
         cell,
@@ -215,40 +253,58 @@ def _format_in_slices(
 ) -> tuple[bytes, dict | None]:
     """The run's CSV rows (and its ``keep`` columns as read back), formatted a slice of
     rows at a time: CSV rows are independent, so the bytes are those of one call."""
-    step = slice_rows or FORMAT_SLICE_ROWS
-    if rows <= step:
-        if keep:
-            return formatter.rows_and_read_back(columns, keep)
-        return formatter.rows_bytes(columns), None
-    texts: list[bytes] = []
     kept: dict[str, list] = {}
-    for start in range(0, rows, step):
-        part = {k: v if k.startswith("_") else v[start : start + step] for k, v in columns.items()}
+    text = b"".join(_text_slices(formatter, columns, rows, keep, kept, slice_rows))
+    return text, ({k: _joined(v) for k, v in kept.items()} if keep else None)
+
+
+def _text_slices(
+    formatter: ledger.LedgerFormatter,
+    columns: dict,
+    rows: int,
+    keep: tuple[str, ...],
+    kept: dict[str, list],
+    slice_rows: int | None = None,
+) -> Iterator[bytes]:
+    """The run's CSV rows a slice at a time; each slice's ``keep`` columns, as read
+    back, are appended to ``kept`` (column -> its slices, ``_joined`` gives the whole)."""
+    step = slice_rows or FORMAT_SLICE_ROWS
+    for start in range(0, max(rows, 1), step):
+        if rows <= step:
+            part = columns
+        else:
+            part = {
+                k: v if k.startswith("_") else v[start : start + step] for k, v in columns.items()
+            }
         if keep:
             text, values = formatter.rows_and_read_back(part, keep)
             for name, value in values.items():
                 kept.setdefault(name, []).append(value)
         else:
             text = formatter.rows_bytes(part)
-        texts.append(text)
-    return b"".join(texts), ({k: _joined(v) for k, v in kept.items()} if keep else None)
+        yield text
 
 
 def _trace_text(scenario: Scenario, trace: dict, slice_rows: int | None = None) -> bytes:
+    """``trace.csv`` of the traced run (``_trace_slices`` joined)."""
+    return b"".join(_trace_slices(scenario, trace, slice_rows))
+
+
+def _trace_slices(
+    scenario: Scenario, trace: dict, slice_rows: int | None = None
+) -> Iterator[bytes]:
     """``trace.csv`` of the traced run, a slice of rows at a time (as the ledger's
     rows): pandas' text of a million-row frame took about 1 KB per ledger row."""
     step = slice_rows or FORMAT_SLICE_ROWS
     rows = len(next(iter(trace.values())))
     kinds = tuple(a.kind for a in scenario.actors)
-    texts = []
     for start in range(0, max(rows, 1), step):
         part = {k: v[start : start + step] for k, v in trace.items()}
         frame = ledger.trace_frame(part, scenario.actor_names, kinds, LOCATIONS)
         text = frame.to_csv(
             index=False, header=start == 0, float_format=FLOAT_FORMAT, lineterminator="\n"
         )
-        texts.append(text.encode())
-    return b"".join(texts)
+        yield text.encode()
 
 
 def _joined(values: list):
@@ -265,11 +321,14 @@ def completion_rows(run: int, completions: tuple | None) -> str | None:
     return "".join(f"{run},{','.join(map(str, row))}\n" for row in completions)
 
 
-def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResult:
+def commit_part(
+    folder: Path, result: WorkResult, fingerprint: str, slices: Iterable[bytes] | None = None
+) -> WorkResult:
     """Write one finished run's part (and header, trace) atomically; drop its text.
 
     The checksum is taken once, of the bytes about to be written; the row count is
-    the run's (one line per row), not counted again.
+    the run's (one line per row), not counted again. ``slices``: the part's bytes a
+    piece at a time, instead of ``result.csv`` (hashed and written as they come).
     """
     parts = folder / PARTS_DIR
     parts.mkdir(parents=True, exist_ok=True)
@@ -286,16 +345,19 @@ def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResul
         check = part_digest(fingerprint, result.cell, result.run, COMPLETIONS_HEADER, lines)
         done = completion_part_name(result.run, lines.count(b"\n"), check)
         ledger.atomic_write(parts / done, lines, durable=False)
-    data = result.csv if isinstance(result.csv, bytes) else (result.csv or "").encode()
-    digest = part_digest(fingerprint, result.cell, result.run, header, data)
-    name = part_name(result.run, result.rows, digest, result.format)
     # a Parquet run's part is a file of the dataset folder, where it stays: no join
     where = folder / LEDGER_FILE_PARQUET if result.format == "parquet" else parts
     # no fsync: resume trusts a part only once its checksum verifies, so a part the
     # disk lost or cut short in a power loss is run again; the joined CSV ledger is
     # fsynced, a Parquet dataset's files are not (the record's sha256 vouches for them).
     # Two workers waiting on each part's fsync spent more time there than formatting.
-    ledger.atomic_write(where / name, data, durable=False)
+    if slices is None:
+        data = result.csv if isinstance(result.csv, bytes) else (result.csv or "").encode()
+        digest = part_digest(fingerprint, result.cell, result.run, header, data)
+        name = part_name(result.run, result.rows, digest, result.format)
+        ledger.atomic_write(where / name, data, durable=False)
+    else:
+        name = _write_slices(where, result, fingerprint, header, slices)
     return dataclasses.replace(
         result,
         csv=None,
@@ -306,3 +368,25 @@ def commit_part(folder: Path, result: WorkResult, fingerprint: str) -> WorkResul
         completions=None,
         completions_part=done,
     )
+
+
+def _write_slices(
+    where: Path, result: WorkResult, fingerprint: str, header: bytes, slices: Iterable[bytes]
+) -> str:
+    """A part written from its bytes a piece at a time; its name (which holds their
+    checksum, ``part_digest``) is known only at the end, so the whole file is renamed
+    to it from a temporary name (one that a resume removes: ``_clean_stale``)."""
+    digest = part_hash(fingerprint, result.cell, result.run, header)
+    staging = where / f".run-{result.run:06d}.{os.getpid()}.{threading.get_ident()}.tmp"
+    try:
+        with ledger_files.atomic_file(staging, durable=False) as fh:
+            for piece in slices:
+                digest.update(piece)
+                fh.write(piece)
+        name = part_name(result.run, result.rows, digest.hexdigest()[:32], result.format)
+        refuse_link_write(where / name)
+        os.replace(staging, where / name)
+    except BaseException:
+        staging.unlink(missing_ok=True)
+        raise
+    return name
