@@ -143,12 +143,7 @@ def _stream_commit(folder: Path, item: WorkItem, prepared: _PreparedScenario, re
     """``commit_part`` of a long CSV run whose text goes to its part a slice at a time
     (the same bytes and checksum as ``_formatted``'s whole text)."""
     if result.trace is not None:
-        # as commit_part writes a run's trace, without its whole text; its arrays
-        # (about 256 bytes per request of four actors) are released once written
-        with ledger_files.atomic_file(folder / TRACE_FILE) as fh:
-            for piece in _trace_slices(prepared.scenario, result.trace):
-                fh.write(piece)
-        result.trace.clear()
+        _write_trace(folder, prepared.scenario, result.trace)
         result = dataclasses.replace(result, trace=None)
     run = _formatted(item.cell, prepared, result, (), text=False)
     kept: dict[str, list] = {}
@@ -172,7 +167,7 @@ def _commit_block(
         block.add(result.columns)
         columns = result.columns
         if result.trace is not None:
-            ledger.atomic_write(folder / TRACE_FILE, _trace_text(prepared.scenario, result.trace))
+            _write_trace(folder, prepared.scenario, result.trace)
         kept = ledger_parquet.kept(result.columns, item.keep) if item.keep else None
         done.append(
             WorkResult(
@@ -305,6 +300,16 @@ def _trace_slices(
             index=False, header=start == 0, float_format=FLOAT_FORMAT, lineterminator="\n"
         )
         yield text.encode()
+
+
+def _write_trace(folder: Path, scenario: Scenario, trace: dict) -> None:
+    """``trace.csv`` as ``commit_part`` writes it, a slice at a time (never its whole
+    text); the trace's arrays (about 256 bytes per request of four actors) are
+    released once written, emptying ``trace``."""
+    with ledger_files.atomic_file(folder / TRACE_FILE) as fh:
+        for piece in _trace_slices(scenario, trace):
+            fh.write(piece)
+    trace.clear()
 
 
 def _joined(values: list):
