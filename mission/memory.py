@@ -30,16 +30,22 @@ TAPE_BYTES_PER_EVENT_ACTOR = 90
 KEEP_BYTES = 256 * 2**20
 
 # A worker's peak, measured with ru_maxrss on one core of the development machine
-# (2 to 16 actors, 1 to 3 policies, 1 to 8 runs, 7,400 to 340,000 requests per run):
+# (2 to 16 actors, 1 to 3 policies, 1 to 8 runs, 7,400 to 1,020,000 requests per run):
 # the process with numpy, pandas, the engine and the formatter imported (no Numba
 # since issue 26: 190 MiB, not 262); each request of the block's runs, per actor (the
-# tape, the world's histories) and per policy (the policy's records, held for the block);
-# each ledger row of the run being written (its columns, its text, a slice of the
-# formatter's working text, the kept columns).
+# tape: 97 bytes per actor and request, its noise; the world's histories while it is
+# read) and per policy (the kernel's buffers and records, then the run's columns,
+# most of which are those records); each ledger row of the run being written (the
+# columns of the engine's own, the kept columns). A long run's text and trace are
+# written a slice at a time and never held whole (``mission.study.worker``), and its
+# tape is dropped once decided but for what the rows read of it
+# (``mission.engine.lockstep.iter_block``). Fitted to the peaks of a 1,020,924-row
+# run (819 MB), of a 136,123-row run (310 MB) and of a block of eight 3-policy runs
+# (279 MB): within 10% of each.
 WORKER_BASE_BYTES = 190 * 2**20
-REQUEST_ACTOR_BYTES = 250
-REQUEST_POLICY_BYTES = 500
-ROW_BYTES = 400
+REQUEST_ACTOR_BYTES = 75
+REQUEST_POLICY_BYTES = 300
+ROW_BYTES = 50
 
 
 def _block_size(count: int, jobs: int, lockstep: bool, events_x_actors: int) -> int:
@@ -110,8 +116,8 @@ class MemoryEstimate:
         return self.workers * self.worker_bytes + self.parent_bytes
 
     def text(self) -> str:
-        """``ledger about 255 MB (1,020,924 rows); peak memory about 3.2 GB per worker,
-        3.2 GB in all with 1 worker``"""
+        """``ledger about 255 MB (1,020,924 rows); peak memory about 863 MB per worker,
+        863 MB in all with 1 worker``"""
         workers = "1 worker" if self.workers == 1 else f"{self.workers} workers"
         return (
             f"ledger about {size_text(self.ledger_bytes)} ({self.rows:,} rows); peak memory "
