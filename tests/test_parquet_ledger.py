@@ -284,6 +284,11 @@ def test_the_csv_default_of_output_format_leaves_the_fingerprint_as_before(tmp_p
     scenario = load_scenario(root / "scenarios" / "mars_sol.yaml")
     before = scenario.resolved()
     del before["output"]["format"]
+    # as the fields added after it are, at their defaults (each leaves the hash alone)
+    for later in ("duration_hours", "crew_day_hours"):
+        del before["clock"][later]
+    for later in ("primary", "min_runs_per_event"):
+        del before["analysis"][later]
     old = hashlib.sha256(json.dumps(before, sort_keys=True).encode()).hexdigest()[:16]
     assert scenario.fingerprint() == old
     parquet = load_scenario(root / "scenarios" / "mars_sol.yaml", {"output.format": "parquet"})
