@@ -194,8 +194,11 @@ class Dispatcher:
         return ~self.busy & np.array([h.available for h in self.world.humans])
 
     def _serve(self) -> None:
-        while self.queue and self._free().any():
-            self._resolve(self.queue.popleft())
+        while self.queue:
+            free = self._free()  # once per request: it reads every human
+            if not free.any():
+                return
+            self._resolve(self.queue.popleft(), free)
 
     def _help_ticks(self, p: Pending) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Help duration, light delay and mean help duration of each actor (ticks)."""
@@ -213,7 +216,7 @@ class Dispatcher:
         delay = np.array([trip if k == "ground" else 0.0 for k in self.kinds])
         return duration, delay, mean
 
-    def _resolve(self, p: Pending) -> None:
+    def _resolve(self, p: Pending, free: np.ndarray) -> None:
         now = self.env.now
         codes, state = states_now(self.world.humans, now)
         weights = None if self.drift_path is None else self.drift_path.weights([now], [p.subtask])
@@ -237,7 +240,7 @@ class Dispatcher:
         # requests decided meanwhile are decided without it
         later = a is not None and a.feedback == "on_completion"
         actor = self.decisions.assign(
-            e, p.subtask, arrays, 0, hours, available=self._free(), noise=p.noise, learn=not later
+            e, p.subtask, arrays, 0, hours, available=free, noise=p.noise, learn=not later
         )
         held = self.decisions.held if later else None
         self.busy[actor] = True
