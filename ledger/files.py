@@ -53,7 +53,7 @@ def atomic_file(path: Path, durable: bool = True) -> Iterator[IO[bytes]]:
         raise
 
 
-def atomic_write(path: Path, data: bytes | str, durable: bool = True) -> None:
+def atomic_write(path: Path, data: bytes | memoryview | str, durable: bool = True) -> None:
     """Write ``path`` so that it either has the new content whole or is untouched.
 
     ``durable=False``: no fsync. Whole or untouched still holds for a killed process;
@@ -88,7 +88,7 @@ def concatenate(target: Path, header: str, parts: Iterable[Path], compress: bool
     with atomic_file(target) as raw:
         if compress:
             # the record is of the file's bytes, the compressed ones
-            sink: IO[bytes] = _HashingWriter(raw, digest)
+            sink: IO[bytes] = HashingWriter(raw, digest)
             zipped = gzip.GzipFile(fileobj=sink, mode="wb", compresslevel=6, mtime=0)
             zipped.write(header.encode())
             for part in parts:
@@ -112,8 +112,11 @@ def concatenate(target: Path, header: str, parts: Iterable[Path], compress: bool
     return digest.hexdigest()
 
 
-class _HashingWriter:
-    """A binary sink that hashes what passes through it on its way to ``raw``."""
+class HashingWriter:
+    """A binary sink that hashes what passes through it on its way to ``raw`` (a
+    Parquet writer's sink too: it asks where it is, ``tell``)."""
+
+    closed = False
 
     def __init__(self, raw: IO[bytes], digest: hashlib._Hash) -> None:
         self.raw, self.digest = raw, digest
@@ -124,6 +127,9 @@ class _HashingWriter:
 
     def flush(self) -> None:
         self.raw.flush()
+
+    def tell(self) -> int:
+        return self.raw.tell()
 
 
 def _copy_in_kernel(source: IO[bytes], sink: IO[bytes]) -> bool:

@@ -104,7 +104,10 @@ class BlockFile:
     file loses no finished run to a kill that a file per run would have kept.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, sink: Any = None) -> None:
+        """``sink``: a binary file object the file is written to as its row groups are
+        encoded (``finish`` then returns None); None: in memory (``finish`` returns it)."""
+        self._target = sink
         self._writer: Any = None
         self._sink: Any = None
         self._waiting: list[Any] = []
@@ -112,11 +115,20 @@ class BlockFile:
         self.rows = 0
 
     def add(self, columns: dict) -> None:
-        """One run's columns (``RunResult.columns``), after those added before."""
+        """One run's columns (``RunResult.columns``), after those added before.
+
+        A run longer than a row group (a single long mission) is written a row group
+        at a time as it comes, so the writer never buffers the whole run encoded.
+        """
         table = arrow_table(columns)
+        self.rows += table.num_rows
+        if table.num_rows > GROUP_ROWS:
+            self._flush(columns)
+            for start in range(0, table.num_rows, GROUP_ROWS):
+                self._write(table.slice(start, GROUP_ROWS), columns)
+            return
         self._waiting.append(table)
         self._held += table.num_rows
-        self.rows += table.num_rows
         if self._held >= GROUP_ROWS:
             self._flush(columns)
 
@@ -124,10 +136,19 @@ class BlockFile:
         pa, pq = _arrow()
         if not self._waiting:
             return
-        table = pa.concat_tables(self._waiting)
+        self._write(pa.concat_tables(self._waiting), columns)
+        self._waiting, self._held = [], 0
+
+    def _write(self, table: Any, columns: dict) -> None:
+        """``table`` as the file's next row group (the writer made with the first)."""
+        pa, pq = _arrow()
         if self._writer is None:
             order = column_order(columns)
-            self._sink = pa.BufferOutputStream()
+            self._sink = (
+                pa.BufferOutputStream()
+                if self._target is None
+                else pa.PythonFile(self._target, "w")
+            )
             self._writer = pq.ParquetWriter(
                 self._sink,
                 table.schema,
@@ -136,13 +157,13 @@ class BlockFile:
                 write_statistics=[k for k in STATISTICS if k in order],
             )
         self._writer.write_table(table, row_group_size=max(GROUP_ROWS, table.num_rows))
-        self._waiting, self._held = [], 0
 
-    def finish(self, columns: dict) -> bytes:
-        """The file's bytes (``columns``: any of its runs', for the encoding)."""
+    def finish(self, columns: dict) -> memoryview | None:
+        """The file's bytes (``columns``: any of its runs', for the encoding), as a view
+        of the writer's buffer, not copied; None when it went to the ``sink``."""
         self._flush(columns)
         self._writer.close()
-        return self._sink.getvalue().to_pybytes()
+        return memoryview(self._sink.getvalue()) if self._target is None else None
 
 
 def runs_of(path: Path) -> tuple[int, ...] | None:

@@ -80,7 +80,12 @@ def test_parquet_ledger_is_a_dataset_folder_of_dictionary_encoded_work_items(tmp
         for name in ("policy", "actor", "location", "subtask", "robot", "oracle_actor"):
             assert pa.types.is_dictionary(schema.field(name).type), name
         assert schema.field("run").type == pa.int32() and schema.field("seed").type == pa.int64()
-        assert file.metadata.num_row_groups == 2  # a run's rows passed GROUP_ROWS
+        # a run longer than a row group is cut into row groups of GROUP_ROWS rows, as it
+        # is written (a long mission is never buffered whole by the writer)
+        per_run = pq.read_table(path, columns=["run"]).column(0).to_pandas().value_counts()
+        assert file.metadata.num_row_groups == sum(-(-int(n) // rows) for n in per_run)
+        sizes = [file.metadata.row_group(g).num_rows for g in range(file.metadata.num_row_groups)]
+        assert max(sizes) == rows
     assert not (out / PARTS_DIR).exists()  # nothing to join: the header went with the study
     record = json.loads((out / "ledger.record.json").read_text())
     assert record["rows"] == sum(pq.ParquetFile(f).metadata.num_rows for f in files)
@@ -318,3 +323,25 @@ def test_a_part_has_required_fields_and_statistics_by_run_and_seed_only(tmp_path
     group = file.metadata.row_group(0)
     with_stats = {n for j, n in enumerate(file.schema_arrow.names) if group.column(j).is_stats_set}
     assert with_stats == {"run", "seed"}
+
+
+def test_a_work_items_file_written_to_disk_as_encoded_has_its_checksum_name(tmp_path, monkeypatch):
+    # the file goes to disk as its row groups are encoded (never held whole): its name's
+    # checksum is still that of its bytes, and no temporary file is left behind
+    from ledger import parquet as ledger_parquet
+    from ledger.contract import LEDGER_FILE_PARQUET
+    from ledger.csvtext import header_line
+    from mission.config.scenario import Scenario
+    from mission.study.folder import part_digest
+
+    monkeypatch.setattr(ledger_parquet, "GROUP_ROWS", 50)  # runs longer than a group
+    out = tmp_path / "pq"
+    scenario = small_scenario(policies=POLICIES, runs=2, output={"format": "parquet"})
+    assert run_study(scenario, out, jobs=1).ok
+    folder = out / LEDGER_FILE_PARQUET
+    assert not [p for p in folder.iterdir() if p.name.startswith(".")]
+    fingerprint = Scenario.from_dict(scenario.resolved()).fingerprint()
+    for path in dataset_files(folder):
+        run, _, digest = parse_part_name(path.name)[:3]
+        header = header_line(pq.read_table(path).column_names).encode()
+        assert part_digest(fingerprint, "", run, header, path.read_bytes()) == digest

@@ -6,6 +6,7 @@ import collections
 import concurrent.futures as cf
 import dataclasses
 import errno
+import itertools
 import os
 import threading
 import traceback
@@ -160,43 +161,61 @@ def _commit_block(
     item: WorkItem, prepared: _PreparedScenario, results: Iterable
 ) -> list[WorkResult]:
     """A Parquet study's work item as one file of the dataset folder (``BlockFile``),
-    committed once its last run is in (a block's runs finish together)."""
+    committed once its last run is in (a block's runs finish together).
+
+    The file is written to disk as its row groups are encoded, under a temporary name,
+    and hashed on the way (``part_digest`` of the same bytes); the name that holds the
+    checksum is given by one rename at the end. Nothing holds the whole file.
+    """
     folder = Path(item.folder)
-    block = ledger_parquet.BlockFile()
-    done: list[WorkResult] = []
-    columns = None
-    for result in results:
-        block.add(result.columns)
-        columns = result.columns
-        if result.trace is not None:
-            _write_trace(folder, prepared.scenario, result.trace)
-        kept = ledger_parquet.kept(result.columns, item.keep) if item.keep else None
-        done.append(
-            WorkResult(
-                item.cell,
-                result.run,
-                result.seed,
-                result.n_rows,
-                None,
-                None,
-                None,
-                kept=kept,
-                format="parquet",
-            )
-        )
-    if columns is None:
-        return done
-    data = block.finish(columns)
-    header = header_line(columns).encode()
+    where = folder / LEDGER_FILE_PARQUET
+    results = iter(results)
+    first_result = next(results, None)
+    if first_result is None:
+        return []
+    header = header_line(first_result.columns).encode()
     parts = folder / PARTS_DIR
     parts.mkdir(parents=True, exist_ok=True)
     if not (parts / PARTS_HEADER_FILE).exists():
         atomic_write(parts / PARTS_HEADER_FILE, header)
-    first = done[0].run
-    digest = part_digest(item.fingerprint, item.cell, first, header, data)
-    name = part_name(first, block.rows, digest, "parquet")
-    # no fsync, as for a run's part: the digest in its name, then the record, vouch for it
-    atomic_write(folder / LEDGER_FILE_PARQUET / name, data, durable=False)
+    first = first_result.run
+    digest = part_hash(item.fingerprint, item.cell, first, header)
+    staging = where / f".run-{first:06d}.{os.getpid()}.{threading.get_ident()}.tmp"
+    done: list[WorkResult] = []
+    try:
+        # no fsync, as for a run's part: the digest in its name, then the record, vouch for it
+        with ledger_files.atomic_file(staging, durable=False) as fh:
+            block = ledger_parquet.BlockFile(ledger_files.HashingWriter(fh, digest))
+            columns = None
+            for result in itertools.chain([first_result], results):
+                block.add(result.columns)
+                # the names and labels are all that finish needs: a long run's columns
+                # themselves are dropped once written
+                columns = {k: (v if k == "_labels" else None) for k, v in result.columns.items()}
+                if result.trace is not None:
+                    _write_trace(folder, prepared.scenario, result.trace)
+                kept = ledger_parquet.kept(result.columns, item.keep) if item.keep else None
+                done.append(
+                    WorkResult(
+                        item.cell,
+                        result.run,
+                        result.seed,
+                        result.n_rows,
+                        None,
+                        None,
+                        None,
+                        kept=kept,
+                        format="parquet",
+                    )
+                )
+            first_result = result = None  # the last run's columns: no longer needed
+            block.finish(columns)
+        name = part_name(first, block.rows, digest.hexdigest()[:32], "parquet")
+        refuse_link_write(where / name)
+        os.replace(staging, where / name)
+    except BaseException:
+        staging.unlink(missing_ok=True)
+        raise
     return [dataclasses.replace(r, written=True, part=name) for r in done]
 
 
