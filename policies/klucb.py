@@ -136,13 +136,13 @@ def _bounds(
     m = interior.size
     Pi = interior_columns(interior)
     vi, gi = sup.v, sup.gap
-    # support points no interior row uses would only add zeros (M, in the policy)
-    used = Pi.any(axis=1)
-    if 8 * used.sum() < 7 * used.size:
-        Pi, vi, gi = Pi[used], vi[used], gi[used]
+    # M's terms are zeros when no interior row has mass there (always, in the
+    # policy): dropping them keeps every sum's bits and every Y = mu - v positive
+    if not np.logical_or.reduce(pM[interior] > 0):
+        Pi, vi, gi = Pi[:-1], vi[:-1], gi[:-1]  # leading rows: still C-contiguous
     Kc = Pi.shape[0]
-    G = np.empty((Kc, m))
-    G[:] = gi[:, None]
+    gap = gi[:, None]  # broadcast against the working set's s in every step
+    s_lo = -gi.min()
     ei = eps[interior]
     # start: the asymptotic root f(mu) ~ var / (2 (mu - mean)^2), or the caller's
     var = S2[interior] - mean[interior] ** 2
@@ -154,63 +154,100 @@ def _bounds(
         s = np.where(good, start, s)
 
     # Work arrays are carved C-contiguous out of flat buffers, at the working
-    # set's width w: ufuncs then run as one flat loop.
-    Yflat, Lflat, Sflat = np.empty(Kc * m), np.empty(Kc * m), np.empty(3 * Kc * m)
-
-    def shifted(Pa: np.ndarray, Ga: np.ndarray, sa: np.ndarray) -> np.ndarray:
-        """``Y = mu - v`` for the rows of ``Pa``, or 1 at a zero mass if that is unsafe."""
-        Y = Yflat[: Pa.size].reshape(Pa.shape)
-        np.add(Ga, sa, out=Y)
-        if not (sa.min() > sup.s_lo and sa.max() < sup.s_hi):  # nan fails too
-            np.copyto(Y, 1.0, where=Pa == 0.0)
-        return Y
+    # set's width w: ufuncs then run as one flat loop. A step's cost here is as
+    # much its count of numpy calls as its arithmetic, so a step makes few: the
+    # views are made when w changes, results go to out= buffers, the bracket moves
+    # in place (where=), and the per-row state (s, lo, hi, eps) is one (4, w)
+    # array, shrunk by one take.
+    Yflat, Tflat, Sums = np.empty(Kc * m), np.empty(3 * Kc * m), np.empty(3 * m)
+    state = np.empty((4, m))
+    # lo = 0: f(M + lo) > eps holds at 0 for interior rows; hi = inf: no bound yet
+    state[0], state[1], state[2], state[3] = s, 0.0, np.inf, ei
+    # s >= 0 throughout (every step stays in [lo, hi] or grows s), so only s = 0
+    # can fall below s_lo, and only when M, gap 0, is kept
+    check_lo = s_lo >= 0.0
+    s_hi = sup.s_hi
 
     # The rows still iterating form a shrinking working set: each row's arithmetic
     # is the same whatever the others do, so dropping converged rows keeps every bit.
+    # A last row keeps a finished one beside it (padded): at w = 1 the sums would
+    # leave numpy's reduce for np.bincount (see _sums), which costs several calls.
     s_final = np.empty(m)
     rows = np.arange(m)
-    Pa, Ga, ea = Pi, G, ei
-    lo = np.zeros_like(s)  # f(M + lo) > eps: true at 0 for interior rows
-    hi = np.full_like(s, np.inf)
+    Pa = Pi
+    padded = False
+    w = 0
     # One errstate for the whole loop (entering one costs as much as a step here);
     # it silences the divisions of a degenerate Newton step, which the bracket
     # then replaces, as the narrower contexts of the reference did.
     with np.errstate(divide="ignore", invalid="ignore"):
         for _ in range(max_iter):
-            Y = shifted(Pa, Ga, s)
-            terms = Sflat[: 3 * Pa.size].reshape(3, *Pa.shape)
-            np.divide(Pa, Y, out=terms[0])
-            np.divide(terms[0], Y, out=terms[1])
-            np.multiply(Pa, np.log(Y, out=Lflat[: Pa.size].reshape(Pa.shape)), out=terms[2])
-            B, C, A = _sums(terms)
-            g = A + np.log(B) - ea
-            hi = np.where(g < 0, np.minimum(hi, s), hi)
-            lo = np.where(g > 0, np.maximum(lo, s), lo)
-            fp = B - C / B  # < 0 unless p is a point mass, excluded above
-            new = s - g / fp
-            inside = (new > lo) & (new < hi)
-            if not inside.all():
+            if Pa.shape[1] != w:
+                w = Pa.shape[1]
+                Y = Yflat[: Kc * w].reshape(Kc, w)
+                terms = Tflat[: 3 * Kc * w].reshape(3, Kc, w)
+                sums = Sums[: 3 * w].reshape(3, w)
+                t0, t1, t2 = terms
+                B, C, A = sums
+                s, lo, hi, ea = state
+            np.add(gap, s, out=Y)
+            if not (
+                np.maximum.reduce(s) < s_hi and (not check_lo or np.minimum.reduce(s) > s_lo)
+            ):  # nan fails too
+                np.copyto(Y, 1.0, where=Pa == 0.0)  # zero masses: terms 0, never nan
+            np.divide(Pa, Y, out=t0)
+            np.divide(t0, Y, out=t1)
+            np.multiply(Pa, np.log(Y, out=Y), out=t2)  # Y is not read again
+            if w > 1:
+                np.add.reduce(terms, axis=1, out=sums, initial=0.0)  # in order (_sums)
+            else:
+                sums[...] = _sums(terms)
+            g = np.log(B)
+            g += A  # A + log(B): the same sum
+            g -= ea
+            np.minimum(hi, s, out=hi, where=g < 0)
+            np.maximum(lo, s, out=lo, where=g > 0)
+            # new = s - g / (B - C / B), in C's memory; B - C/B < 0 unless p is a
+            # point mass, excluded above
+            np.divide(C, B, out=C)
+            np.subtract(B, C, out=C)
+            np.divide(g, C, out=C)
+            new = np.subtract(s, C, out=C)
+            inside = new > lo
+            inside &= new < hi
+            if not np.logical_and.reduce(inside):
                 finite_hi = np.isfinite(hi)
                 geometric = np.sqrt(lo * np.where(finite_hi, hi, 1.0))
                 bisect = np.where(
                     lo > 0, np.where(hi > 4 * lo, geometric, 0.5 * (lo + hi)), 1e-3 * hi
                 )
                 new = np.where(inside, new, np.where(finite_hi, bisect, 4.0 * s))
-            done = np.abs(new - s) <= rtol * new
+            step = np.subtract(new, s, out=A)  # A and B are not read again
+            done = np.abs(step, out=step) <= np.multiply(new, rtol, out=B)
             done |= g == 0
-            s = new
-            if done.any():
+            np.copyto(s, new)
+            if padded:
+                done[-1] = False
+            if np.logical_or.reduce(done):
                 s_final[rows[done]] = s[done]
-                going = (~done).nonzero()[0]
-                if going.size == 0:
+                going = np.flatnonzero(~done)
+                if going.size == padded:
                     break
-                rows, s, lo, hi, ea = rows[going], s[going], lo[going], hi[going], ea[going]
-                Pa, Ga = Pa.take(going, axis=1), np.ascontiguousarray(Ga[:, : going.size])
+                if going.size == 1:
+                    going = np.append(going, done.argmax())
+                    padded = True
+                rows, state = rows.take(going), state.take(going, axis=1)
+                Pa = Pa.take(going, axis=1)
+                w = 0  # new state: new views, even at the same width
         else:
-            s_final[rows] = s
+            live = rows.size - padded
+            s_final[rows[:live]] = state[0, :live]
     s = s_final
-    Y = shifted(Pi, G, s)
-    terms = Sflat[: 2 * Pi.size].reshape(2, *Pi.shape)
+    Y = Yflat.reshape(Kc, m)
+    np.add(gap, s, out=Y)
+    if not (np.maximum.reduce(s) < s_hi and (not check_lo or np.minimum.reduce(s) > s_lo)):
+        np.copyto(Y, 1.0, where=Pi == 0.0)
+    terms = Tflat[: 2 * Pi.size].reshape(2, *Pi.shape)
     np.divide(Pi, Y, out=terms[0])
     np.multiply(terms[0], vi[:, None], out=terms[1])
     den, num = _sums(terms)
@@ -344,42 +381,50 @@ class KLLanes:
         self.mu = np.full((R, S, n), np.nan)  # previous dual solutions, warm starts
         self.last_scores = np.full((R, n), np.inf)
         self.rr = np.arange(R)
-        # _row_stats of each (lane, subtask, actor) distribution, flat, valid where
-        # fresh: an update changes one distribution per lane, the others are reused
+        # Each (lane, subtask, actor) distribution, flat, as a column (so that a
+        # take along axis 1 gives the solver its C-contiguous (K, m) block), and its
+        # _row_stats; both valid where fresh: an update changes one distribution
+        # per lane, the others are reused
+        self.dist = np.empty((bins + 1, R * S * n))
         self.stats = np.empty((5, R * S * n))
         self.fresh = np.zeros(R * S * n, dtype=bool)
+        self._actor_cells = np.arange(n)
+        self._everyone = np.ones((R, n), dtype=bool)
 
-    def _distributions(self, cells: np.ndarray, N_safe: np.ndarray) -> np.ndarray:
-        """The empirical distributions of flat cells as columns, shape ``(K, len(cells))``."""
+    def _refresh(self, cells: np.ndarray, N: np.ndarray) -> None:
+        """Recompute the cached distributions of flat cells (pulls ``N``, all >= 1) and their sums."""
         counts = self.counts.reshape(-1, self.bins + 1).take(cells, axis=0)
-        return np.ascontiguousarray((counts / N_safe[:, None]).T)
+        PT = np.ascontiguousarray((counts / N[:, None]).T)
+        self.dist[:, cells] = PT
+        self.stats[:, cells] = _row_stats(PT, self._support)
+        self.fresh[cells] = True
 
     def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
         S, n = self.pulls.shape[1:]
         lane_task = self.rr * S + subtasks  # flat (lane, subtask)
         pulls = self.pulls.reshape(-1, n).take(lane_task, axis=0)  # (R, n)
+        untried = pulls == 0
         if available is None:
-            available = np.ones(pulls.shape, dtype=bool)
-        untried = available & (pulls == 0)
-        exploring = untried.any(axis=1)
+            available = self._everyone
+        else:
+            untried &= available
+        exploring = np.logical_or.reduce(untried, axis=1)
         scores = np.where(untried, np.inf, -np.inf)
         actors = untried.argmax(axis=1)  # lowest-index untried available actor
         known = np.flatnonzero(~exploring)
         if known.size:
-            cells = ((lane_task[known] * n)[:, None] + np.arange(n)).ravel()
+            lt_known = lane_task[known]
+            cells = ((lt_known * n)[:, None] + self._actor_cells).ravel()
             N = pulls[known].astype(float)  # (m, n), all >= 1 where available
             N_safe = np.maximum(N, 1.0)
-            eps = self.c * np.log(self.t.reshape(-1)[lane_task[known]])[:, None] / N_safe
-            N_safe = N_safe.ravel()
+            eps = self.c * np.log(self.t.reshape(-1)[lt_known])[:, None] / N_safe
             stale = np.flatnonzero(~self.fresh[cells])
             if stale.size:
-                PT = self._distributions(cells[stale], N_safe[stale])
-                self.stats[:, cells[stale]] = _row_stats(PT, self._support)
-                self.fresh[cells[stale]] = True
+                self._refresh(cells[stale], N_safe.ravel()[stale])
             mu_flat = self.mu.reshape(-1)
             U, mu = _bounds(
-                self.stats[:, cells],
-                lambda rows: self._distributions(cells[rows], N_safe[rows]),
+                self.stats.take(cells, axis=1),
+                lambda rows: self.dist.take(cells[rows], axis=1),
                 self._support,
                 eps.ravel(),
                 mu_start=mu_flat[cells],
