@@ -66,7 +66,8 @@ class _Support:
         self.top = np.flatnonzero(~self.below)
         self.safe_gap = np.where(self.below, self.gap, 1.0)
         with np.errstate(divide="ignore"):
-            self.factors = np.stack([v, v * v, np.log(self.safe_gap)], axis=1)  # (K, 3)
+            # (3, K, 1): one broadcast product gives three of _row_stats' terms
+            self.factors = np.stack([v, v * v, np.log(self.safe_gap)])[:, :, None]
         # Zero-mass terms are exact zeros as long as their other factor is finite:
         # always so in the sums of _row_stats when v * v is finite, and in the
         # iteration when moreover mu - M stays in (s_lo, s_hi), so Y = mu - v is
@@ -87,10 +88,9 @@ def _row_stats(PT: np.ndarray, sup: _Support) -> np.ndarray:
     """
     K, n = PT.shape
     terms = np.empty((4, K, n))
-    for i in range(3):
-        np.multiply(PT, sup.factors[:, i : i + 1], out=terms[i])
+    np.multiply(sup.factors, PT, out=terms[:3])
     np.divide(PT, sup.safe_gap[:, None], out=terms[3])
-    terms[2:, ~sup.below] = 0.0
+    terms[2:, sup.top] = 0.0
     if not sup.finite:
         np.copyto(terms, 0.0, where=PT == 0.0)
     stats = np.empty((5, n))
@@ -121,14 +121,16 @@ def _bounds(
     M = sup.M
     U = mean.copy()
     mu = np.full(n, np.nan)
-    with np.errstate(divide="ignore"):
-        f_M = np.where(pM > 0, np.inf, A_M + np.log(B_M))
     positive = eps > 0
     at_top = positive & (pM >= 1.0)
     U[at_top] = M
     open_ = positive & ~at_top
-    boundary = open_ & (f_M <= eps)
-    U[boundary] = M - np.exp(A_M[boundary] - eps[boundary])
+    # the closed form on every row, kept on the boundary rows (one copy, not
+    # three boolean gathers): the others may overflow, harmlessly
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        f_M = np.where(pM > 0, np.inf, A_M + np.log(B_M))
+        boundary = open_ & (f_M <= eps)
+        np.copyto(U, M - np.exp(A_M - eps), where=boundary)
     interior = np.flatnonzero(open_ & ~boundary)
     if interior.size == 0:
         return U, mu
@@ -412,10 +414,11 @@ class KLLanes:
         scores = np.where(untried, np.inf, -np.inf)
         actors = untried.argmax(axis=1)  # lowest-index untried available actor
         known = np.flatnonzero(~exploring)
+        every = known.size == len(lane_task)  # the usual case: no lane explores
         if known.size:
-            lt_known = lane_task[known]
+            lt_known = lane_task if every else lane_task[known]
             cells = ((lt_known * n)[:, None] + self._actor_cells).ravel()
-            N = pulls[known].astype(float)  # (m, n), all >= 1 where available
+            N = (pulls if every else pulls[known]).astype(float)  # (m, n), >= 1 where available
             N_safe = np.maximum(N, 1.0)
             eps = self.c * np.log(self.t.reshape(-1)[lt_known])[:, None] / N_safe
             stale = np.flatnonzero(~self.fresh[cells])
@@ -431,16 +434,20 @@ class KLLanes:
             )
             tried = np.flatnonzero(N.ravel() > 0)
             mu_flat[cells[tried]] = mu[tried]
-            U = np.where(available[known], U.reshape(-1, n), -np.inf)
-            scores[known] = U
+            U = np.where(available if every else available[known], U.reshape(-1, n), -np.inf)
             # ties: lowest index (argmax returns the first maximum)
-            actors[known] = U.argmax(axis=1)
+            if every:
+                scores, actors = U, U.argmax(axis=1)
+            else:
+                scores[known] = U
+                actors[known] = U.argmax(axis=1)
         self.last_scores = scores
         return actors, np.ones(len(actors))
 
     def update_lanes(self, subtasks, z, contexts, actors, rewards):
         rr, j, a = self.rr, subtasks, actors
-        r = np.clip(np.asarray(rewards, dtype=float), 0.0, self.reward_max)
+        # np.clip's values through its two ufuncs, without its Python wrapper
+        r = np.minimum(np.maximum(np.asarray(rewards, dtype=float), 0.0), self.reward_max)
         i = np.minimum((r * self.bins / self.reward_max).astype(np.int64), self.bins - 1)
         S, n = self.pulls.shape[1:]
         lane_task = rr * S + j

@@ -303,15 +303,20 @@ class HybridLanes(ArgmaxLanes):
         bandits = self._bandits[: k * k + k].take(lt, axis=1)
         A0inv, beta = bandits[: k * k].reshape(k, k, R), bandits[k * k :]
         # x^T A^-1 (A^-1 symmetric), u = B^T A^-1 x and x . A^-1 b: (d + k + 1, R, n)
-        xM = add(X[:, None] * M, axis=0)
+        # the products in the gathered copy's own memory (nothing else reads it)
+        xM = add(np.multiply(X[:, None], M, out=M), axis=0)
         Ax, u, mean = xM[:d], xM[d : d + k], xM[d + k]
         w = zT[:, :, None] - u
-        wA = add(w[:, None] * A0inv[:, :, :, None], axis=0)  # (k, R, n)
-        s = add(Ax * X, axis=0) + add(wA * w, axis=0)
+        wA = add(np.multiply(w[:, None], A0inv[:, :, :, None]), axis=0)  # (k, R, n)
+        s = add(np.multiply(Ax, X, out=Ax), axis=0)  # Ax is not read again
+        s += add(np.multiply(wA, w, out=wA), axis=0)
         np.maximum(s, 0.0, out=s)
         mean += add(zT * beta, axis=0)[:, None]
-        mean -= add(u * beta[:, :, None], axis=0)
-        return mean + self.alpha * np.sqrt(s, out=s)
+        mean -= add(np.multiply(u, beta[:, :, None], out=u), axis=0)
+        s = np.sqrt(s, out=s)
+        s *= self.alpha
+        s += mean  # mean + alpha sqrt(s): the same sum
+        return s
 
     def update_lanes(self, subtasks, z, contexts, actors, rewards):
         R, n, d, k, add = len(self.rr), self.n, self.d, self.k, self._add
