@@ -94,7 +94,10 @@ def _row_stats(PT: np.ndarray, sup: _Support) -> np.ndarray:
     if not sup.finite:
         np.copyto(terms, 0.0, where=PT == 0.0)
     stats = np.empty((5, n))
-    stats[:4] = _sums(terms)
+    if n > 1:
+        np.add.reduce(terms, axis=-2, initial=0.0, out=stats[:4])  # _sums, in place
+    else:
+        stats[:4] = _sums(terms)
     stats[4] = 0.0
     for k in sup.top:  # in support order, like the other sums
         stats[4] += PT[k]
@@ -138,17 +141,18 @@ def _bounds(
     m = interior.size
     Pi = interior_columns(interior)
     vi, gi = sup.v, sup.gap
+    mean_i, S2_i, _, _, pM_i = stats.take(interior, axis=1)
     # M's terms are zeros when no interior row has mass there (always, in the
     # policy): dropping them keeps every sum's bits and every Y = mu - v positive
-    if not np.logical_or.reduce(pM[interior] > 0):
+    if not np.logical_or.reduce(pM_i > 0):
         Pi, vi, gi = Pi[:-1], vi[:-1], gi[:-1]  # leading rows: still C-contiguous
     Kc = Pi.shape[0]
     gap = gi[:, None]  # broadcast against the working set's s in every step
     s_lo = -gi.min()
     ei = eps[interior]
     # start: the asymptotic root f(mu) ~ var / (2 (mu - mean)^2), or the caller's
-    var = S2[interior] - mean[interior] ** 2
-    s = mean[interior] + np.sqrt(np.maximum(var, 0.0) / (2.0 * ei)) - M
+    var = S2_i - mean_i**2
+    s = mean_i + np.sqrt(np.maximum(var, 0.0) / (2.0 * ei)) - M
     s = np.maximum(s, 1e-3 * (M - sup.v[0]))
     if mu_start is not None:
         start = np.asarray(mu_start, dtype=float)[interior] - M
@@ -396,7 +400,7 @@ class KLLanes:
     def _refresh(self, cells: np.ndarray, N: np.ndarray) -> None:
         """Recompute the cached distributions of flat cells (pulls ``N``, all >= 1) and their sums."""
         counts = self.counts.reshape(-1, self.bins + 1).take(cells, axis=0)
-        PT = np.ascontiguousarray((counts / N[:, None]).T)
+        PT = np.divide(counts.T, N, out=np.empty(counts.shape[::-1]))  # (K, cells), C order
         self.dist[:, cells] = PT
         self.stats[:, cells] = _row_stats(PT, self._support)
         self.fresh[cells] = True
