@@ -175,13 +175,15 @@ def _bounds(
     s_hi = sup.s_hi
 
     # The rows still iterating form a shrinking working set: each row's arithmetic
-    # is the same whatever the others do, so dropping converged rows keeps every bit.
-    # A last row keeps a finished one beside it (padded): at w = 1 the sums would
-    # leave numpy's reduce for np.bincount (see _sums), which costs several calls.
+    # is the same whatever the others do, so dropping converged rows keeps every bit,
+    # and so does keeping them, finished (alive False: never read again). The set
+    # shrinks once a quarter of it is finished (a take costs several steps' calls
+    # at a few rows); a last row keeps a finished one beside it: at w = 1 the sums
+    # would leave numpy's reduce for np.bincount (see _sums), several calls more.
     s_final = np.empty(m)
     rows = np.arange(m)
     Pa = Pi
-    padded = False
+    alive = None  # None: every row of the working set is still iterating
     w = 0
     # One errstate for the whole loop (entering one costs as much as a step here);
     # it silences the divisions of a degenerate Newton step, which the bracket
@@ -232,22 +234,29 @@ def _bounds(
             done = np.abs(step, out=step) <= np.multiply(new, rtol, out=B)
             done |= g == 0
             np.copyto(s, new)
-            if padded:
-                done[-1] = False
+            if alive is not None:
+                done &= alive
             if np.logical_or.reduce(done):
                 s_final[rows[done]] = s[done]
-                going = np.flatnonzero(~done)
-                if going.size == padded:
+                left = ~done if alive is None else alive & ~done
+                going = np.flatnonzero(left)
+                if going.size == 0:
                     break
-                if going.size == 1:
-                    going = np.append(going, done.argmax())
-                    padded = True
-                rows, state = rows.take(going), state.take(going, axis=1)
-                Pa = Pa.take(going, axis=1)
-                w = 0  # new state: new views, even at the same width
+                if going.size == 1 and w <= 2:
+                    alive = left  # already the last row and a finished one
+                elif 4 * going.size > 3 * w:
+                    alive = left
+                else:
+                    alive = None
+                    if going.size == 1:
+                        going = np.append(going, done.argmax())
+                        alive = np.array([True, False])
+                    rows, state = rows.take(going), state.take(going, axis=1)
+                    Pa = Pa.take(going, axis=1)
+                    w = 0  # new state: new views, even at the same width
         else:
-            live = rows.size - padded
-            s_final[rows[:live]] = state[0, :live]
+            keep = slice(None) if alive is None else alive
+            s_final[rows[keep]] = state[0, keep]
     s = s_final
     Y = Yflat.reshape(Kc, m)
     np.add(gap, s, out=Y)
