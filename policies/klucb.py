@@ -414,11 +414,41 @@ class KLLanes:
         self.stats[:, cells] = _row_stats(PT, self._support)
         self.fresh[cells] = True
 
+    def _solve(self, lane_task: np.ndarray, N: np.ndarray, N_safe: np.ndarray) -> np.ndarray:
+        """The indices ``(len(lane_task), n)`` of those bandits' actors, pulled ``N``
+        times (``N_safe`` where zero counts as one); keeps the tried actors' duals."""
+        n = N.shape[1]
+        cells = ((lane_task * n)[:, None] + self._actor_cells).ravel()
+        eps = self.c * np.log(self.t.reshape(-1).take(lane_task))[:, None] / N_safe
+        stale = np.flatnonzero(~self.fresh[cells])
+        if stale.size:
+            self._refresh(cells[stale], N_safe.ravel()[stale])
+        mu_flat = self.mu.reshape(-1)
+        U, mu = _bounds(
+            self.stats.take(cells, axis=1),
+            lambda rows: self.dist.take(cells[rows], axis=1),
+            self._support,
+            eps.ravel(),
+            mu_start=mu_flat[cells],
+        )
+        if N is N_safe:
+            mu_flat[cells] = mu
+        else:
+            tried = np.flatnonzero(N.ravel() > 0)
+            mu_flat[cells[tried]] = mu[tried]
+        return U.reshape(-1, n)
+
     def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
         S, n = self.pulls.shape[1:]
         lane_task = self.rr * S + subtasks  # flat (lane, subtask)
         pulls = self.pulls.reshape(-1, n).take(lane_task, axis=0)  # (R, n)
         untried = pulls == 0
+        if available is None and not np.logical_or.reduce(untried, axis=None):
+            # the usual case: every actor available and tried (N >= 1) in every lane
+            N = pulls.astype(float)
+            scores = self._solve(lane_task, N, N)
+            self.last_scores = scores
+            return scores.argmax(axis=1), np.ones(len(scores))
         if available is None:
             available = self._everyone
         else:
@@ -427,33 +457,13 @@ class KLLanes:
         scores = np.where(untried, np.inf, -np.inf)
         actors = untried.argmax(axis=1)  # lowest-index untried available actor
         known = np.flatnonzero(~exploring)
-        every = known.size == len(lane_task)  # the usual case: no lane explores
         if known.size:
-            lt_known = lane_task if every else lane_task[known]
-            cells = ((lt_known * n)[:, None] + self._actor_cells).ravel()
-            N = (pulls if every else pulls[known]).astype(float)  # (m, n), >= 1 where available
-            N_safe = np.maximum(N, 1.0)
-            eps = self.c * np.log(self.t.reshape(-1)[lt_known])[:, None] / N_safe
-            stale = np.flatnonzero(~self.fresh[cells])
-            if stale.size:
-                self._refresh(cells[stale], N_safe.ravel()[stale])
-            mu_flat = self.mu.reshape(-1)
-            U, mu = _bounds(
-                self.stats.take(cells, axis=1),
-                lambda rows: self.dist.take(cells[rows], axis=1),
-                self._support,
-                eps.ravel(),
-                mu_start=mu_flat[cells],
-            )
-            tried = np.flatnonzero(N.ravel() > 0)
-            mu_flat[cells[tried]] = mu[tried]
-            U = np.where(available if every else available[known], U.reshape(-1, n), -np.inf)
+            N = pulls[known].astype(float)  # (m, n), all >= 1 where available
+            U = self._solve(lane_task[known], N, np.maximum(N, 1.0))
+            U = np.where(available[known], U, -np.inf)
+            scores[known] = U
             # ties: lowest index (argmax returns the first maximum)
-            if every:
-                scores, actors = U, U.argmax(axis=1)
-            else:
-                scores[known] = U
-                actors[known] = U.argmax(axis=1)
+            actors[known] = U.argmax(axis=1)
         self.last_scores = scores
         return actors, np.ones(len(actors))
 
