@@ -118,6 +118,14 @@ def _bounds(
     ``interior_columns(rows)`` gives the distributions of those rows as columns,
     shape ``(K, len(rows))``, C-contiguous: only the rows without a closed form
     need them.
+
+    What it costs (mars_sol's 125-run block: 500 rows a call, about 240 of them
+    interior, K = 50 with mass, 5.3 steps a call, 2,071 calls): under a third of
+    the policy's time is the (K, w) arithmetic of the steps (one add, two divides,
+    a log, a product and the ordered sums); most of the rest is numpy calls on
+    vectors of w numbers, here and in the policy around it, so the code is written
+    for few calls rather than for few operations. Most rows converge in the third
+    or fourth step; a few need thirty.
     """
     mean, S2, A_M, B_M, pM = stats
     n = mean.size
