@@ -269,6 +269,25 @@ class HybridLanes(ArgmaxLanes):
         self.A0inv[np.arange(k), np.arange(k)] = 1.0 / lam
         self.Ainv[np.arange(d), np.arange(d)] = 1.0 / lam
         self.last_scores = np.zeros((R, n))
+        # an update's gathered rows, [z; r], x and products: buffers and views made
+        # once (at these sizes a view or a temporary costs what its arithmetic does)
+        self._all_cells = self._cells.reshape(len(self._cells), -1)  # (rows, LT * n)
+        self._u_cells = np.empty((len(self._cells), R))
+        self._u_bandits = np.empty((len(self._bandits), R))
+        d0 = d - bool(intercept)
+        self._x = np.ones((d, R))  # row d0 stays 1: the intercept
+        self._x_in = self._x[:d0].T  # (R, d0)
+        self._zr = np.empty((k + 1, R))
+        self._BC = np.empty((d, k + 1, k, R))
+        self._BCsum = np.empty((k + 1, k, R))
+        self._zz = np.empty((k + 1, k, R))
+        self._dd = np.empty((d, d, R))
+        self._u = np.empty((d, R))
+        self._xu = np.empty((d, R))
+        self._den = np.empty(R)
+        self._xzr = np.empty((d, k + 1, R))
+        self._ABb = np.empty((d, d, k + 1, R))
+        self._kk = np.empty((k, k, R))
 
     def _cell_blocks(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``[Ainv | C | Ab]`` ``(d, d + k + 1, ...)`` and ``[B | b]`` ``(d, k + 1, ...)``,
@@ -319,34 +338,37 @@ class HybridLanes(ArgmaxLanes):
         return s
 
     def update_lanes(self, subtasks, z, contexts, actors, rewards):
-        R, n, d, k, add = len(self.rr), self.n, self.d, self.k, self._add
+        n, d, k, add = self.n, self.d, self.k, self._add
         lt = self._first_bandit + subtasks
         cell = lt * n + actors
-        chosen = np.asarray(contexts, dtype=float)[self.rr, actors]  # (R, d0)
-        x = np.ascontiguousarray(chosen.T)
-        if self.intercept:
-            x = np.concatenate([x, np.ones((1, R))])
-        zT = np.asarray(z, dtype=float).T  # (k, R)
-        zr = np.concatenate([zT, np.asarray(rewards, dtype=float)[None]])  # [z; r] (k + 1, R)
-        all_cells = self._cells.reshape(len(self._cells), -1)
-        cells = all_cells.take(cell, axis=1)  # (rows, R), updated in place below
-        bandits = self._bandits.take(lt, axis=1)
+        x, zr, cells, bandits = self._x, self._zr, self._u_cells, self._u_bandits
+        np.copyto(self._x_in, np.asarray(contexts)[self.rr, actors])  # x: (d, R)
+        np.copyto(zr[:k], np.asarray(z).T)
+        np.copyto(zr[k], rewards)  # [z; r] (k + 1, R)
+        zT = zr[:k]
+        all_cells = self._all_cells
+        np.take(all_cells, cell, axis=1, out=cells)  # (rows, R), updated in place below
+        np.take(self._bandits, lt, axis=1, out=bandits)
         M, Bb = self._cell_blocks(cells)
         Ainv, C = M[:, :d], M[:, d : d + k]
         A0inv, beta, A0b0 = self._bandit_blocks(bandits)
         # Algorithm 2, lines 17-22; [A0; b0] and [B | b] step together
         # (B^T A^-1 B with b^T A^-1 B, x z^T with x r)
-        A0b0 += add(Bb[:, :, None] * C[:, None, :], axis=0)
-        u = add(Ainv * x[None], axis=1)
-        xu = add(x * u, axis=0)
-        Ainv -= (u[:, None] * u[None, :]) / (1.0 + xu)
-        Bb += x[:, None] * zr[None]
-        add(Ainv[:, :, None] * Bb[None], axis=1, out=M[:, d:])  # [C | Ab]
-        A0b0 += zr[:, None] * zT[None] - add(Bb[:, :, None] * C[:, None, :], axis=0)
+        BC, BCsum = self._BC, self._BCsum
+        A0b0 += add(np.multiply(Bb[:, :, None], C[:, None, :], out=BC), axis=0, out=BCsum)
+        u = add(np.multiply(Ainv, x[None], out=self._dd), axis=1, out=self._u)
+        xu = add(np.multiply(x, u, out=self._xu), axis=0, out=self._den)
+        uu = np.multiply(u[:, None], u[None, :], out=self._dd)
+        Ainv -= np.divide(uu, np.add(1.0, xu, out=xu), out=uu)
+        Bb += np.multiply(x[:, None], zr[None], out=self._xzr)
+        add(np.multiply(Ainv[:, :, None], Bb[None], out=self._ABb), axis=1, out=M[:, d:])
+        zz = np.multiply(zr[:, None], zT[None], out=self._zz)  # [C | Ab] above
+        zz -= add(np.multiply(Bb[:, :, None], C[:, None, :], out=BC), axis=0, out=BCsum)
+        A0b0 += zz
         all_cells[:, cell] = cells
         if k:
             _sym_inverse(A0b0[:k], out=A0inv)
-            add(A0inv * A0b0[k][None], axis=1, out=beta)
+            add(np.multiply(A0inv, A0b0[k][None], out=self._kk), axis=1, out=beta)
         self._bandits[:, lt] = bandits
 
 
