@@ -404,22 +404,21 @@ class KLLanes:
         self.mu = np.full((R, S, n), np.nan)  # previous dual solutions, warm starts
         self.last_scores = np.full((R, n), np.inf)
         self.rr = np.arange(R)
-        # Each (lane, subtask, actor) distribution, flat, as a column (so that a
-        # take along axis 1 gives the solver its C-contiguous (K, m) block), and its
-        # _row_stats; both valid where fresh: an update changes one distribution
-        # per lane, the others are reused
-        self.dist = np.empty((bins + 1, R * S * n))
+        # _row_stats of each (lane, subtask, actor) distribution, flat, valid where
+        # fresh: an update changes one distribution per lane, the others are reused
         self.stats = np.empty((5, R * S * n))
         self.fresh = np.zeros(R * S * n, dtype=bool)
         self._actor_cells = np.arange(n)
         self._everyone = np.ones((R, n), dtype=bool)
 
+    def _columns(self, cells: np.ndarray, N: np.ndarray) -> np.ndarray:
+        """The distributions of flat cells (pulls ``N``) as C-contiguous columns ``(K, cells)``."""
+        counts = self.counts.reshape(-1, self.bins + 1).take(cells, axis=0)
+        return np.divide(counts.T, N, out=np.empty(counts.shape[::-1]))
+
     def _refresh(self, cells: np.ndarray, N: np.ndarray) -> None:
         """Recompute the cached distributions of flat cells (pulls ``N``, all >= 1) and their sums."""
-        counts = self.counts.reshape(-1, self.bins + 1).take(cells, axis=0)
-        PT = np.divide(counts.T, N, out=np.empty(counts.shape[::-1]))  # (K, cells), C order
-        self.dist[:, cells] = PT
-        self.stats[:, cells] = _row_stats(PT, self._support)
+        self.stats[:, cells] = _row_stats(self._columns(cells, N), self._support)
         self.fresh[cells] = True
 
     def _solve(self, lane_task: np.ndarray, N: np.ndarray, N_safe: np.ndarray) -> np.ndarray:
@@ -434,7 +433,7 @@ class KLLanes:
         mu_flat = self.mu.reshape(-1)
         U, mu = _bounds(
             self.stats.take(cells, axis=1),
-            lambda rows: self.dist.take(cells[rows], axis=1),
+            lambda rows: self._columns(cells[rows], N_safe.ravel()[rows]),
             self._support,
             eps.ravel(),
             mu_start=mu_flat[cells],
