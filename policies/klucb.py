@@ -70,10 +70,10 @@ class _Support:
             self.factors = np.stack([v, v * v, np.log(self.safe_gap)])[:, :, None]
         # Zero-mass terms are exact zeros as long as their other factor is finite:
         # always so in the sums of _row_stats when v * v is finite, and in the
-        # iteration when moreover mu - M stays in (s_lo, s_hi), so Y = mu - v is
-        # finite and positive. Outside that (never in practice) they are zeroed.
+        # iteration when moreover mu - M stays above minus the smallest gap of the
+        # support points summed and below s_hi, so Y = mu - v is finite and
+        # positive. Outside that (never in practice) they are zeroed.
         self.finite = bool(np.isfinite(v * v).all())
-        self.s_lo = -self.gap.min()
         self.s_hi = 2.0**1000 if self.finite else -np.inf
 
 
@@ -156,7 +156,7 @@ def _bounds(
         Pi, vi, gi = Pi[:-1], vi[:-1], gi[:-1]  # leading rows: still C-contiguous
     Kc = Pi.shape[0]
     gap = gi[:, None]  # broadcast against the working set's s in every step
-    s_lo = -gi.min()
+    s_lo = -gi.min()  # 0 with M kept, below 0 without
     ei = eps[interior]
     # start: the asymptotic root f(mu) ~ var / (2 (mu - mean)^2), or the caller's
     var = S2_i - mean_i**2
