@@ -66,13 +66,14 @@ class _Support:
         self.top = np.flatnonzero(~self.below)
         self.safe_gap = np.where(self.below, self.gap, 1.0)
         with np.errstate(divide="ignore"):
-            self.factors = np.stack([v, v * v, np.log(self.safe_gap)], axis=1)  # (K, 3)
+            # (3, K, 1): one broadcast product gives three of _row_stats' terms
+            self.factors = np.stack([v, v * v, np.log(self.safe_gap)])[:, :, None]
         # Zero-mass terms are exact zeros as long as their other factor is finite:
         # always so in the sums of _row_stats when v * v is finite, and in the
-        # iteration when moreover mu - M stays in (s_lo, s_hi), so Y = mu - v is
-        # finite and positive. Outside that (never in practice) they are zeroed.
+        # iteration when moreover mu - M stays above minus the smallest gap of the
+        # support points summed and below s_hi, so Y = mu - v is finite and
+        # positive. Outside that (never in practice) they are zeroed.
         self.finite = bool(np.isfinite(v * v).all())
-        self.s_lo = -self.gap.min()
         self.s_hi = 2.0**1000 if self.finite else -np.inf
 
 
@@ -87,14 +88,16 @@ def _row_stats(PT: np.ndarray, sup: _Support) -> np.ndarray:
     """
     K, n = PT.shape
     terms = np.empty((4, K, n))
-    for i in range(3):
-        np.multiply(PT, sup.factors[:, i : i + 1], out=terms[i])
+    np.multiply(sup.factors, PT, out=terms[:3])
     np.divide(PT, sup.safe_gap[:, None], out=terms[3])
-    terms[2:, ~sup.below] = 0.0
+    terms[2:, sup.top] = 0.0
     if not sup.finite:
         np.copyto(terms, 0.0, where=PT == 0.0)
     stats = np.empty((5, n))
-    stats[:4] = _sums(terms)
+    if n > 1:
+        np.add.reduce(terms, axis=-2, initial=0.0, out=stats[:4])  # _sums, in place
+    else:
+        stats[:4] = _sums(terms)
     stats[4] = 0.0
     for k in sup.top:  # in support order, like the other sums
         stats[4] += PT[k]
@@ -115,20 +118,30 @@ def _bounds(
     ``interior_columns(rows)`` gives the distributions of those rows as columns,
     shape ``(K, len(rows))``, C-contiguous: only the rows without a closed form
     need them.
+
+    What it costs (mars_sol's 125-run block: 500 rows a call, about 240 of them
+    interior, K = 50 with mass, 5.3 steps a call, 2,071 calls): under a third of
+    the policy's time is the (K, w) arithmetic of the steps (one add, two divides,
+    a log, a product and the ordered sums); most of the rest is numpy calls on
+    vectors of w numbers, here and in the policy around it, so the code is written
+    for few calls rather than for few operations. Most rows converge in the third
+    or fourth step; a few need thirty.
     """
     mean, S2, A_M, B_M, pM = stats
     n = mean.size
     M = sup.M
     U = mean.copy()
     mu = np.full(n, np.nan)
-    with np.errstate(divide="ignore"):
-        f_M = np.where(pM > 0, np.inf, A_M + np.log(B_M))
     positive = eps > 0
     at_top = positive & (pM >= 1.0)
     U[at_top] = M
     open_ = positive & ~at_top
-    boundary = open_ & (f_M <= eps)
-    U[boundary] = M - np.exp(A_M[boundary] - eps[boundary])
+    # the closed form on every row, kept on the boundary rows (one copy, not
+    # three boolean gathers): the others may overflow, harmlessly
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        f_M = np.where(pM > 0, np.inf, A_M + np.log(B_M))
+        boundary = open_ & (f_M <= eps)
+        np.copyto(U, M - np.exp(A_M - eps), where=boundary)
     interior = np.flatnonzero(open_ & ~boundary)
     if interior.size == 0:
         return U, mu
@@ -136,17 +149,18 @@ def _bounds(
     m = interior.size
     Pi = interior_columns(interior)
     vi, gi = sup.v, sup.gap
-    # support points no interior row uses would only add zeros (M, in the policy)
-    used = Pi.any(axis=1)
-    if 8 * used.sum() < 7 * used.size:
-        Pi, vi, gi = Pi[used], vi[used], gi[used]
+    mean_i, S2_i, _, _, pM_i = stats.take(interior, axis=1)
+    # M's terms are zeros when no interior row has mass there (always, in the
+    # policy): dropping them keeps every sum's bits and every Y = mu - v positive
+    if not np.logical_or.reduce(pM_i > 0):
+        Pi, vi, gi = Pi[:-1], vi[:-1], gi[:-1]  # leading rows: still C-contiguous
     Kc = Pi.shape[0]
-    G = np.empty((Kc, m))
-    G[:] = gi[:, None]
+    gap = gi[:, None]  # broadcast against the working set's s in every step
+    s_lo = -gi.min()  # 0 with M kept, below 0 without
     ei = eps[interior]
     # start: the asymptotic root f(mu) ~ var / (2 (mu - mean)^2), or the caller's
-    var = S2[interior] - mean[interior] ** 2
-    s = mean[interior] + np.sqrt(np.maximum(var, 0.0) / (2.0 * ei)) - M
+    var = S2_i - mean_i**2
+    s = mean_i + np.sqrt(np.maximum(var, 0.0) / (2.0 * ei)) - M
     s = np.maximum(s, 1e-3 * (M - sup.v[0]))
     if mu_start is not None:
         start = np.asarray(mu_start, dtype=float)[interior] - M
@@ -154,63 +168,109 @@ def _bounds(
         s = np.where(good, start, s)
 
     # Work arrays are carved C-contiguous out of flat buffers, at the working
-    # set's width w: ufuncs then run as one flat loop.
-    Yflat, Lflat, Sflat = np.empty(Kc * m), np.empty(Kc * m), np.empty(3 * Kc * m)
-
-    def shifted(Pa: np.ndarray, Ga: np.ndarray, sa: np.ndarray) -> np.ndarray:
-        """``Y = mu - v`` for the rows of ``Pa``, or 1 at a zero mass if that is unsafe."""
-        Y = Yflat[: Pa.size].reshape(Pa.shape)
-        np.add(Ga, sa, out=Y)
-        if not (sa.min() > sup.s_lo and sa.max() < sup.s_hi):  # nan fails too
-            np.copyto(Y, 1.0, where=Pa == 0.0)
-        return Y
+    # set's width w: ufuncs then run as one flat loop. A step's cost here is as
+    # much its count of numpy calls as its arithmetic, so a step makes few: the
+    # views are made when w changes, results go to out= buffers, the bracket moves
+    # in place (where=), and the per-row state (s, lo, hi, eps) is one (4, w)
+    # array, shrunk by one take.
+    Yflat, Tflat, Sums = np.empty(Kc * m), np.empty(3 * Kc * m), np.empty(3 * m)
+    state = np.empty((4, m))
+    # lo = 0: f(M + lo) > eps holds at 0 for interior rows; hi = inf: no bound yet
+    state[0], state[1], state[2], state[3] = s, 0.0, np.inf, ei
+    # s >= 0 throughout (every step stays in [lo, hi] or grows s), so only s = 0
+    # can fall below s_lo, and only when M, gap 0, is kept
+    check_lo = s_lo >= 0.0
+    s_hi = sup.s_hi
 
     # The rows still iterating form a shrinking working set: each row's arithmetic
-    # is the same whatever the others do, so dropping converged rows keeps every bit.
+    # is the same whatever the others do, so dropping converged rows keeps every bit,
+    # and so does keeping them, finished (alive False: never read again). The set
+    # shrinks once a quarter of it is finished (a take costs several steps' calls
+    # at a few rows); a last row keeps a finished one beside it: at w = 1 the sums
+    # would leave numpy's reduce for np.bincount (see _sums), several calls more.
     s_final = np.empty(m)
     rows = np.arange(m)
-    Pa, Ga, ea = Pi, G, ei
-    lo = np.zeros_like(s)  # f(M + lo) > eps: true at 0 for interior rows
-    hi = np.full_like(s, np.inf)
+    Pa = Pi
+    alive = None  # None: every row of the working set is still iterating
+    w = 0
     # One errstate for the whole loop (entering one costs as much as a step here);
     # it silences the divisions of a degenerate Newton step, which the bracket
     # then replaces, as the narrower contexts of the reference did.
     with np.errstate(divide="ignore", invalid="ignore"):
         for _ in range(max_iter):
-            Y = shifted(Pa, Ga, s)
-            terms = Sflat[: 3 * Pa.size].reshape(3, *Pa.shape)
-            np.divide(Pa, Y, out=terms[0])
-            np.divide(terms[0], Y, out=terms[1])
-            np.multiply(Pa, np.log(Y, out=Lflat[: Pa.size].reshape(Pa.shape)), out=terms[2])
-            B, C, A = _sums(terms)
-            g = A + np.log(B) - ea
-            hi = np.where(g < 0, np.minimum(hi, s), hi)
-            lo = np.where(g > 0, np.maximum(lo, s), lo)
-            fp = B - C / B  # < 0 unless p is a point mass, excluded above
-            new = s - g / fp
-            inside = (new > lo) & (new < hi)
-            if not inside.all():
+            if Pa.shape[1] != w:
+                w = Pa.shape[1]
+                Y = Yflat[: Kc * w].reshape(Kc, w)
+                terms = Tflat[: 3 * Kc * w].reshape(3, Kc, w)
+                sums = Sums[: 3 * w].reshape(3, w)
+                t0, t1, t2 = terms
+                B, C, A = sums
+                s, lo, hi, ea = state
+            np.add(gap, s, out=Y)
+            if not (
+                np.maximum.reduce(s) < s_hi and (not check_lo or np.minimum.reduce(s) > s_lo)
+            ):  # nan fails too
+                np.copyto(Y, 1.0, where=Pa == 0.0)  # zero masses: terms 0, never nan
+            np.divide(Pa, Y, out=t0)
+            np.divide(t0, Y, out=t1)
+            np.multiply(Pa, np.log(Y, out=Y), out=t2)  # Y is not read again
+            if w > 1:
+                np.add.reduce(terms, axis=1, out=sums, initial=0.0)  # in order (_sums)
+            else:
+                sums[...] = _sums(terms)
+            g = np.log(B)
+            g += A  # A + log(B): the same sum
+            g -= ea
+            np.minimum(hi, s, out=hi, where=g < 0)
+            np.maximum(lo, s, out=lo, where=g > 0)
+            # new = s - g / (B - C / B), in C's memory; B - C/B < 0 unless p is a
+            # point mass, excluded above
+            np.divide(C, B, out=C)
+            np.subtract(B, C, out=C)
+            np.divide(g, C, out=C)
+            new = np.subtract(s, C, out=C)
+            inside = new > lo
+            inside &= new < hi
+            if not np.logical_and.reduce(inside):
                 finite_hi = np.isfinite(hi)
                 geometric = np.sqrt(lo * np.where(finite_hi, hi, 1.0))
                 bisect = np.where(
                     lo > 0, np.where(hi > 4 * lo, geometric, 0.5 * (lo + hi)), 1e-3 * hi
                 )
                 new = np.where(inside, new, np.where(finite_hi, bisect, 4.0 * s))
-            done = np.abs(new - s) <= rtol * new
+            step = np.subtract(new, s, out=A)  # A and B are not read again
+            done = np.abs(step, out=step) <= np.multiply(new, rtol, out=B)
             done |= g == 0
-            s = new
-            if done.any():
+            np.copyto(s, new)
+            if alive is not None:
+                done &= alive
+            if np.logical_or.reduce(done):
                 s_final[rows[done]] = s[done]
-                going = (~done).nonzero()[0]
+                left = ~done if alive is None else alive & ~done
+                going = np.flatnonzero(left)
                 if going.size == 0:
                     break
-                rows, s, lo, hi, ea = rows[going], s[going], lo[going], hi[going], ea[going]
-                Pa, Ga = Pa.take(going, axis=1), np.ascontiguousarray(Ga[:, : going.size])
+                if going.size == 1 and w <= 2:
+                    alive = left  # already the last row and a finished one
+                elif 4 * going.size > 3 * w:
+                    alive = left
+                else:
+                    alive = None
+                    if going.size == 1:
+                        going = np.append(going, done.argmax())
+                        alive = np.array([True, False])
+                    rows, state = rows.take(going), state.take(going, axis=1)
+                    Pa = Pa.take(going, axis=1)
+                    w = 0  # new state: new views, even at the same width
         else:
-            s_final[rows] = s
+            keep = slice(None) if alive is None else alive
+            s_final[rows[keep]] = state[0, keep]
     s = s_final
-    Y = shifted(Pi, G, s)
-    terms = Sflat[: 2 * Pi.size].reshape(2, *Pi.shape)
+    Y = Yflat.reshape(Kc, m)
+    np.add(gap, s, out=Y)
+    if not (np.maximum.reduce(s) < s_hi and (not check_lo or np.minimum.reduce(s) > s_lo)):
+        np.copyto(Y, 1.0, where=Pi == 0.0)
+    terms = Tflat[: 2 * Pi.size].reshape(2, *Pi.shape)
     np.divide(Pi, Y, out=terms[0])
     np.multiply(terms[0], vi[:, None], out=terms[1])
     den, num = _sums(terms)
@@ -348,45 +408,66 @@ class KLLanes:
         # fresh: an update changes one distribution per lane, the others are reused
         self.stats = np.empty((5, R * S * n))
         self.fresh = np.zeros(R * S * n, dtype=bool)
+        self._actor_cells = np.arange(n)
+        self._everyone = np.ones((R, n), dtype=bool)
 
-    def _distributions(self, cells: np.ndarray, N_safe: np.ndarray) -> np.ndarray:
-        """The empirical distributions of flat cells as columns, shape ``(K, len(cells))``."""
+    def _columns(self, cells: np.ndarray, N: np.ndarray) -> np.ndarray:
+        """The distributions of flat cells (pulls ``N``) as C-contiguous columns ``(K, cells)``."""
         counts = self.counts.reshape(-1, self.bins + 1).take(cells, axis=0)
-        return np.ascontiguousarray((counts / N_safe[:, None]).T)
+        return np.divide(counts.T, N, out=np.empty(counts.shape[::-1]))
+
+    def _refresh(self, cells: np.ndarray, N: np.ndarray) -> None:
+        """Recompute the cached distributions of flat cells (pulls ``N``, all >= 1) and their sums."""
+        self.stats[:, cells] = _row_stats(self._columns(cells, N), self._support)
+        self.fresh[cells] = True
+
+    def _solve(self, lane_task: np.ndarray, N: np.ndarray, N_safe: np.ndarray) -> np.ndarray:
+        """The indices ``(len(lane_task), n)`` of those bandits' actors, pulled ``N``
+        times (``N_safe`` where zero counts as one); keeps the tried actors' duals."""
+        n = N.shape[1]
+        cells = ((lane_task * n)[:, None] + self._actor_cells).ravel()
+        eps = self.c * np.log(self.t.reshape(-1).take(lane_task))[:, None] / N_safe
+        stale = np.flatnonzero(~self.fresh[cells])
+        if stale.size:
+            self._refresh(cells[stale], N_safe.ravel()[stale])
+        mu_flat = self.mu.reshape(-1)
+        U, mu = _bounds(
+            self.stats.take(cells, axis=1),
+            lambda rows: self._columns(cells[rows], N_safe.ravel()[rows]),
+            self._support,
+            eps.ravel(),
+            mu_start=mu_flat[cells],
+        )
+        if N is N_safe:
+            mu_flat[cells] = mu
+        else:
+            tried = np.flatnonzero(N.ravel() > 0)
+            mu_flat[cells[tried]] = mu[tried]
+        return U.reshape(-1, n)
 
     def select_lanes(self, subtasks, z, contexts, event, hours, available=None):
         S, n = self.pulls.shape[1:]
         lane_task = self.rr * S + subtasks  # flat (lane, subtask)
         pulls = self.pulls.reshape(-1, n).take(lane_task, axis=0)  # (R, n)
+        untried = pulls == 0
+        if available is None and not np.logical_or.reduce(untried, axis=None):
+            # the usual case: every actor available and tried (N >= 1) in every lane
+            N = pulls.astype(float)
+            scores = self._solve(lane_task, N, N)
+            self.last_scores = scores
+            return scores.argmax(axis=1), np.ones(len(scores))
         if available is None:
-            available = np.ones(pulls.shape, dtype=bool)
-        untried = available & (pulls == 0)
-        exploring = untried.any(axis=1)
+            available = self._everyone
+        else:
+            untried &= available
+        exploring = np.logical_or.reduce(untried, axis=1)
         scores = np.where(untried, np.inf, -np.inf)
         actors = untried.argmax(axis=1)  # lowest-index untried available actor
         known = np.flatnonzero(~exploring)
         if known.size:
-            cells = ((lane_task[known] * n)[:, None] + np.arange(n)).ravel()
             N = pulls[known].astype(float)  # (m, n), all >= 1 where available
-            N_safe = np.maximum(N, 1.0)
-            eps = self.c * np.log(self.t.reshape(-1)[lane_task[known]])[:, None] / N_safe
-            N_safe = N_safe.ravel()
-            stale = np.flatnonzero(~self.fresh[cells])
-            if stale.size:
-                PT = self._distributions(cells[stale], N_safe[stale])
-                self.stats[:, cells[stale]] = _row_stats(PT, self._support)
-                self.fresh[cells[stale]] = True
-            mu_flat = self.mu.reshape(-1)
-            U, mu = _bounds(
-                self.stats[:, cells],
-                lambda rows: self._distributions(cells[rows], N_safe[rows]),
-                self._support,
-                eps.ravel(),
-                mu_start=mu_flat[cells],
-            )
-            tried = np.flatnonzero(N.ravel() > 0)
-            mu_flat[cells[tried]] = mu[tried]
-            U = np.where(available[known], U.reshape(-1, n), -np.inf)
+            U = self._solve(lane_task[known], N, np.maximum(N, 1.0))
+            U = np.where(available[known], U, -np.inf)
             scores[known] = U
             # ties: lowest index (argmax returns the first maximum)
             actors[known] = U.argmax(axis=1)
@@ -395,7 +476,8 @@ class KLLanes:
 
     def update_lanes(self, subtasks, z, contexts, actors, rewards):
         rr, j, a = self.rr, subtasks, actors
-        r = np.clip(np.asarray(rewards, dtype=float), 0.0, self.reward_max)
+        # np.clip's values through its two ufuncs, without its Python wrapper
+        r = np.minimum(np.maximum(np.asarray(rewards, dtype=float), 0.0), self.reward_max)
         i = np.minimum((r * self.bins / self.reward_max).astype(np.int64), self.bins - 1)
         S, n = self.pulls.shape[1:]
         lane_task = rr * S + j
