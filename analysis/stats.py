@@ -103,8 +103,8 @@ class ReachedCurves:
     """The regret curves cut to the event indices enough runs reached.
 
     ``curves``: the rows kept (every policy's events with ``n >= min_runs``);
-    ``runs``: the most runs any event has (the study's runs per policy); ``last``: per
-    policy, the last event index kept; ``cut``: whether any event was left out.
+    ``runs``: the most runs any event has (the study's runs per policy); ``cut``:
+    whether any event was left out.
     """
 
     curves: pd.DataFrame
