@@ -39,6 +39,7 @@ _BUILTIN_MODULES = (
     "policies.greedy",
     "policies.exploit",
     "policies.softmax",
+    "policies.conservative",
 )
 _loaded = False
 
@@ -297,6 +298,11 @@ BUILTIN_BOUNDS: dict[str, dict[str, Bound]] = {
         "reward_max": Bound(0.0, 1e6, lo_open=True),
         # the state holds bins + 1 counts per (subtask, actor)
         "bins": Bound(1, 10_000),
+    },
+    "conservative_linucb": {
+        "alpha": Bound(0.0, 1.0),
+        "beta": Bound(0.0, 1e3, lo_open=True),
+        "lambda_": Bound(0.0, 1e6, lo_open=True),
     },
 }
 

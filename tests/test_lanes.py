@@ -28,6 +28,8 @@ ALL_POLICIES = [
     {"name": "proficiency_ucb"},
     {"name": "softmax"},
     {"name": "softmax_table"},
+    {"name": "conservative_linucb"},
+    {"name": "conservative_linucb", "label": "conservative_sf", "baseline": "uninformed_static"},
 ]
 
 
@@ -74,6 +76,7 @@ def test_native_lanes_match_scalar_lanes_on_a_random_stream():
         {"name": "epsilon_greedy", "epsilon": 0.3},
         {"name": "softmax", "temperature": 0.5},
         {"name": "softmax_table", "table": "sf_ratio"},
+        {"name": "conservative_linucb", "alpha": 0.5, "beta": 0.5},
     ):
         template = make(spec["name"], {k_: v for k_, v in spec.items() if k_ != "name"})
         native = lanes_of(

@@ -1,0 +1,140 @@
+"""conservative_linucb (Kazerouni et al. 2017, CLUCB2): it plays the baseline until a
+pessimistic bound says its own choice keeps the cumulative reward above (1 - alpha)
+times the baseline's, and its bookkeeping survives rewards told late and out of order."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import small_scenario
+
+from mission.config import ScenarioError
+from mission.engine.choose import run_engine
+from policies import registry
+from policies.base import Request, Setting
+
+N, D = 3, 2
+SETTING = Setting(
+    actor_names=("a", "b", "c"),
+    actor_kinds=("crew", "crew", "ground"),
+    subtask_names=("drill",),
+    shared_features=(),
+    actor_features=("f1", "f2"),
+    knowledge={"informed_table": np.array([[5.0, 1.0, 0.0]])},  # the table says "a"
+)
+# a linear world: reward = x . theta of the actor; "c" is best, "b" worst, the table's "a" between
+THETA = np.array([[0.5, 0.4], [0.05, 0.02], [1.0, 0.8]])
+
+
+def requests(steps: int, seed: int):
+    rng = np.random.default_rng(seed)
+    for t in range(steps):
+        contexts = rng.uniform(0.5, 1.5, size=(N, D))
+        yield Request(0, np.zeros(0), contexts, np.ones(N, dtype=bool), event=t)
+
+
+def play(policy, steps: int = 400, seed: int = 0, delay: int = 0):
+    """Run ``policy`` in the linear world; each reward is told ``delay`` requests late.
+
+    Returns the rewards earned and those the table would have earned, per request.
+    """
+    earned, table, outstanding = [], [], []
+    for request in requests(steps, seed):
+        decision = policy.select(request)
+        assert decision.probability == 1.0
+        means = (request.contexts * THETA).sum(axis=1)
+        earned.append(means[decision.actor])
+        table.append(means[0])
+        outstanding.append((request, decision, float(means[decision.actor])))
+        while len(outstanding) > delay:
+            # the oldest reward first, except every third one overtaken by a newer one
+            i = min(1, len(outstanding) - 1) if request.event % 3 == 0 else 0
+            policy.update(*outstanding.pop(i))
+    for item in outstanding:
+        policy.update(*item)
+    return np.array(earned), np.array(table)
+
+
+def bound(**params):
+    policy = registry.make("conservative_linucb", params)
+    policy.bind(SETTING, np.random.default_rng(0))
+    return policy
+
+
+def test_it_starts_on_the_table_and_learns_to_leave_it_safely() -> None:
+    policy = bound(alpha=0.1)
+    earned, table = play(policy)
+    ratio = np.cumsum(earned) / np.cumsum(table)
+    assert ratio.min() >= 0.9  # the constraint at every request, from the first
+    assert earned[0] == table[0]  # no slack yet: the table's choice
+    assert policy.learner_share > 0.5  # the better actor found and played
+    assert ratio[-1] > 1.5
+
+
+def test_a_loose_alpha_spends_its_budget_but_no_more() -> None:
+    earned, table = play(bound(alpha=0.5))
+    ratio = np.cumsum(earned) / np.cumsum(table)
+    assert 0.5 <= ratio.min() < 0.95  # it tried the worst actor, within its budget
+
+
+@pytest.mark.parametrize("delay", [1, 5])
+def test_late_rewards_keep_the_constraint_and_clear_the_pending_plays(delay: int) -> None:
+    policy = bound(alpha=0.1)
+    earned, table = play(policy, delay=delay)
+    assert (np.cumsum(earned) / np.cumsum(table)).min() >= 0.9
+    assert policy.lane.pending == {}
+    # every baseline play's reward has arrived: nothing of it is left in the functional
+    # but the learner's plays (no alpha * phi_b terms of pending plays)
+    assert policy.learner_share > 0.3
+
+
+def test_a_smaller_alpha_explores_less() -> None:
+    shares = [bound(alpha=a) for a in (0.01, 0.1, 0.5)]
+    for policy in shares:
+        play(policy, steps=150)
+    got = [p.learner_share for p in shares]
+    assert got == sorted(got) and got[0] < got[-1]
+
+
+def test_alpha_zero_never_leaves_a_table_it_cannot_prove_worse() -> None:
+    policy = bound(alpha=0.0)
+    earned, table = play(policy, steps=100)
+    assert (earned >= table).all()
+
+
+def test_the_known_sum_is_alpha_times_the_baseline_rewards_observed() -> None:
+    policy = bound(alpha=0.2)
+    earned, table = play(policy, steps=200)
+    baseline_plays = earned == table  # where the table's actor was chosen
+    lane = policy.lane
+    assert lane.known[0] == pytest.approx(0.2 * earned[baseline_plays].sum(), rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("baseline", "why"),
+    [("nope", "not a registered policy"), ("linucb_hybrid", "must be a fixed policy")],
+)
+def test_a_baseline_that_is_not_a_fixed_deterministic_policy_is_refused(
+    baseline: str, why: str
+) -> None:
+    with pytest.raises(ScenarioError, match=why):
+        small_scenario(policies=[{"name": "conservative_linucb", "baseline": baseline}])
+
+
+def test_it_gets_the_baselines_knowledge_and_follows_it_at_first() -> None:
+    scenario = small_scenario(
+        policies=[
+            {"name": "informed_static"},
+            {"name": "conservative_linucb"},
+            {"name": "conservative_linucb", "label": "c_sf", "baseline": "uninformed_static"},
+            {"name": "uninformed_static"},
+        ]
+    )
+    columns = run_engine(scenario, 0).columns
+    policy, actor, event = columns["policy"], columns["actor"], columns["event"]
+    for table, mine in (("informed_static", "conservative_linucb"), ("uninformed_static", "c_sf")):
+        first = (event < 3) & (policy == table)
+        assert actor[first].tolist() == actor[(event < 3) & (policy == mine)].tolist()
+    assert registry.make("conservative_linucb", {"baseline": "uninformed_static"}).requires == {
+        "success_failure_ratio"
+    }
