@@ -3,7 +3,8 @@
     python benchmarks/safe_learning.py scenarios/mars_sol.yaml --runs 30 \
         --policy conservative_linucb --policy conservative_linucb:beta=5
 
-For each extra policy (``name[:param=value,...]``; a label ``name@label`` tells two
+``--policy bench_table_deviating:q=0.05`` is the informed table leaving itself at random
+in a share q of requests (defined here, not shipped). For each extra policy (``name[:param=value,...]``; a label ``name@label`` tells two
 apart), run in the same worlds as ``informed_static`` and ``linucb_hybrid``: the share
 of runs whose cumulative reward stays >= (1 - alpha) x the informed table's at every
 event from the 50th, the worst ratio, the final regret (mean and 95% interval), and the
@@ -21,8 +22,32 @@ from scipy import stats
 
 import mission
 from mission.config.policy_specs import PolicySpec
+from policies import BaseSelector, Decision, Request, register
 
 REFERENCES = ("informed_static", "linucb_hybrid")
+
+
+@register("bench_table_deviating")
+class TableDeviating(BaseSelector):
+    """informed_static's choice, or with probability ``q`` a uniform other available actor:
+    the cheapest exploration there is (it learns nothing), to price exploration itself.
+
+    Parameters:
+        q: the chance of leaving the table at a request, default 0.05.
+    """
+
+    requires = frozenset({"informed_table"})
+
+    def __init__(self, q: float = 0.05):
+        self.q = q
+
+    def select(self, request: Request) -> Decision:
+        counts = self.setting.knowledge["informed_table"][request.subtask]
+        table = int(np.argmax(np.where(request.available, counts, -np.inf)))
+        others = np.flatnonzero(request.available & (np.arange(len(counts)) != table))
+        if others.size == 0 or self.rng.random() >= self.q:
+            return Decision(table, 1.0 - self.q if others.size else 1.0)
+        return Decision(int(self.rng.choice(others)), self.q / others.size)
 
 
 def spec(text: str) -> PolicySpec:
