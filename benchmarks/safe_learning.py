@@ -67,6 +67,20 @@ def proficiency_before(frame, actor, humans) -> np.ndarray:
     return p if humans.proficiency_cap is None else np.minimum(p, humans.proficiency_cap)
 
 
+def interval(per_run) -> str:
+    """Mean +- the half-width of its 95% t interval."""
+    half = stats.t.ppf(0.975, len(per_run) - 1) * per_run.std(ddof=1) / np.sqrt(len(per_run))
+    return f"{per_run.mean():10.1f} +- {half:7.1f}"
+
+
+def after(frame, hours: float) -> str:
+    """Each run's regret after ``hours``, as :func:`interval`."""
+    late = frame[frame["hours"] > hours]
+    return interval(
+        late.groupby("run")["regret"].sum().reindex(frame["run"].unique(), fill_value=0)
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario")
@@ -74,6 +88,9 @@ def main() -> None:
     parser.add_argument("--policy", action="append", default=[], type=spec)
     parser.add_argument("--alpha", type=float, default=0.1)
     parser.add_argument("--from-event", type=int, default=50)
+    parser.add_argument(
+        "--after-hours", type=float, default=None, help="also the regret after this hour"
+    )
     args = parser.parse_args()
     scenario = mission.load_scenario(args.scenario)
     kept = [p for p in scenario.policies if p.name in REFERENCES]
@@ -102,6 +119,7 @@ def main() -> None:
     print(
         f"{'policy':24} {'runs ok':>8} {'worst':>7} {'final ratio':>11} "
         f"{'own-path ok':>11} {'worst':>7} {'regret':>20} {'off-table':>9}"
+        + (f" {'regret after':>20}" if args.after_hours is not None else "")
     )
     for label in [p.display for p in scenario.policies]:
         g = by[label]
@@ -120,6 +138,7 @@ def main() -> None:
             f"{label:24} {ok:8.0%} {ratio.min(axis=1).min():7.3f} "
             f"{ratio.iloc[:, -1].mean():11.3f} {own_ok:11.0%} {own_ratio.min(axis=1).min():7.3f} "
             f"{final.mean():10.1f} +- {half:7.1f} {off:9.1%}"
+            + (f" {after(g, args.after_hours)}" if args.after_hours is not None else "")
         )
 
 

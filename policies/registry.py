@@ -40,6 +40,7 @@ _BUILTIN_MODULES = (
     "policies.exploit",
     "policies.softmax",
     "policies.conservative",
+    "policies.drift_aware",
 )
 _loaded = False
 
@@ -303,6 +304,18 @@ BUILTIN_BOUNDS: dict[str, dict[str, Bound]] = {
         "alpha": Bound(0.0, 1.0),
         "beta": Bound(0.0, 1e3, lo_open=True),
         "lambda_": Bound(0.0, 1e6, lo_open=True),
+    },
+    # a window's rows are held per subtask type: 10,000 x features floats each
+    "sliding_linucb": {
+        "window": Bound(1, 10_000),
+        "alpha": Bound(0.0, 1e3, lo_open=True),
+        "lambda_": Bound(0.0, 1e6, lo_open=True),
+    },
+    "m_ucb": {
+        "window": Bound(2, 10_000),
+        "threshold": Bound(0.0, 1e6, lo_open=True),
+        "gamma": Bound(0.0, 1.0),
+        "reward_max": Bound(0.0, 1e6, lo_open=True),
     },
 }
 

@@ -30,6 +30,8 @@ ALL_POLICIES = [
     {"name": "softmax_table"},
     {"name": "conservative_linucb"},
     {"name": "conservative_linucb", "label": "conservative_sf", "baseline": "uninformed_static"},
+    {"name": "sliding_linucb", "window": 20},
+    {"name": "m_ucb", "window": 10, "threshold": 1.0},
 ]
 
 

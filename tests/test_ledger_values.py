@@ -2,7 +2,7 @@
 digits: run 0 of every cell, sampled rows and column sums stored from the ``%.10g``
 text of that commit (``tests/make_ledger_values.py``), compared as numbers with a
 tolerance, not as bytes (the bytes changed once, with pyarrow's CSV writer). A scenario
-added since (lunar_outpost.yaml, feedback_delay.yaml) is held to the values stored by the commit that added it."""
+added since (lunar_outpost.yaml, feedback_delay.yaml, crew_injury.yaml) is held to the values stored by the commit that added it."""
 
 from __future__ import annotations
 
