@@ -138,3 +138,48 @@ def test_it_gets_the_baselines_knowledge_and_follows_it_at_first() -> None:
     assert registry.make("conservative_linucb", {"baseline": "uninformed_static"}).requires == {
         "success_failure_ratio"
     }
+
+
+def test_in_task_mode_with_late_rewards_every_baseline_play_is_credited() -> None:
+    """Four robots, help that takes time and rewards told on completion: requests are
+    decided with rewards outstanding; at the end of the run none is left pending, and
+    the known sum is alpha times the observed rewards of the baseline's plays."""
+    from mission.engine.model import RequestModel, knowledge, make_selector
+    from mission.engine.tasks import OnlineDecisions, simulate_policy
+    from mission.world import run_seed
+
+    scenario = small_scenario(
+        failures={"mode": "tasks", "robots": ["R1", "R2", "R3", "R4"]},
+        subtasks=[
+            {"name": s, "duration_minutes": 10.0, "failure_probability": 0.7}
+            for s in ("navigate", "manipulate", "handle_sample")
+        ],
+        tasks={"default": {"queue": ["navigate", "manipulate", "handle_sample"]}},
+        assistance={"duration": {"crew": {"distribution": "fixed", "mean_minutes": 30}}},
+        policies=[{"name": "conservative_linucb", "baseline": "uninformed_static"}],
+        clock={"duration_days": 0.5},
+    )
+    assert scenario.assistance.feedback == "on_completion"
+    model = RequestModel(scenario)
+    seed = run_seed(scenario.seed, 0)
+    selector = make_selector(scenario, model, 0, seed, knowledge(model, None))
+    outstanding, credited = [], []
+    update = selector.update
+
+    def counting(request, decision, reward):
+        outstanding.append(len(selector.lane.pending))
+        waiting = selector.lane.pending[request.event][0]  # this decision's, by its event
+        credited.append(reward if waiting[0] else 0.0)
+        update(request, decision, reward)
+
+    selector.update = counting
+    decisions = OnlineDecisions(model, selector)
+    simulate_policy(scenario, model, seed, decisions)
+    records = decisions.records
+    assert len(records["actor"]) > 20 and max(outstanding) >= 2  # rewards came late
+    told = len(outstanding)
+    assert told <= len(records["actor"])
+    # plays whose help had not ended by the end of the run are still pending, no others
+    assert len(selector.lane.pending) == len(records["actor"]) - told
+    assert selector.lane.known[0] == pytest.approx(0.1 * sum(credited), rel=1e-12)
+    assert sum(credited) > 0
