@@ -10,6 +10,7 @@ from conftest import small_scenario
 
 from mission.config import ScenarioError
 from mission.engine.choose import run_engine
+from mission.run_frames import frame
 from policies import registry
 from policies.base import Request, Setting
 
@@ -130,11 +131,12 @@ def test_it_gets_the_baselines_knowledge_and_follows_it_at_first() -> None:
             {"name": "uninformed_static"},
         ]
     )
-    columns = run_engine(scenario, 0).columns
-    policy, actor, event = columns["policy"], columns["actor"], columns["event"]
-    for table, mine in (("informed_static", "conservative_linucb"), ("uninformed_static", "c_sf")):
-        first = (event < 3) & (policy == table)
-        assert actor[first].tolist() == actor[(event < 3) & (policy == mine)].tolist()
+    ledger = frame(run_engine(scenario, 0).columns)
+    first = ledger[ledger["event"] < 3]
+    actor = first.groupby("policy", observed=True)["actor"].agg(lambda a: a.astype(str).tolist())
+    assert actor["informed_static"] != actor["uninformed_static"]  # the check can fail
+    assert actor["conservative_linucb"] == actor["informed_static"]
+    assert actor["c_sf"] == actor["uninformed_static"]
     assert registry.make("conservative_linucb", {"baseline": "uninformed_static"}).requires == {
         "success_failure_ratio"
     }

@@ -202,6 +202,14 @@ class DecisionKernel:
         )
         return actors
 
+    def last_records(self) -> dict[str, np.ndarray]:
+        """The last decision's records, one entry per lane for each record (``actor``,
+        ``reward``, ``observed_reward``, ``oracle_actor``, ``oracle_reward``, ...), copies."""
+        n = self.n_decisions - 1
+        if n < 0:
+            raise IndexError("no decision yet")
+        return {k: v[n].copy() for k, v in self._rows.items()}
+
     def tell(self, feedback: tuple) -> None:
         """Hand the policy a reward ``decide(learn=False)`` held back (``last_feedback``)."""
         if self.lanes is not None:

@@ -1,0 +1,84 @@
+"""mission.gym: the study's world as a Gymnasium environment (an optional extra), on the
+ask/tell API of mission.asktell: an episode of run s is run s of a study."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from conftest import small_scenario
+
+from mission.asktell import StudyRun
+from mission.engine.choose import run_engine
+from mission.run_frames import frame
+from policies import registry
+from policies.base import Request
+
+gymnasium = pytest.importorskip("gymnasium")
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+
+import mission.gym  # noqa: E402 - registers the environment, needs gymnasium
+
+SCENARIO = small_scenario(
+    policies=[{"name": "linucb_hybrid"}, {"name": "uninformed_static"}],
+    rewards={"noise_sd": 0.1},
+    context={"actor": ["time_awake", "stress", "proficiency"]},
+)
+
+
+def test_the_environment_passes_gymnasiums_checker() -> None:
+    env = gymnasium.make(mission.gym.ENV_ID, scenario=SCENARIO)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # only the unbounded Box's advice
+        check_env(env.unwrapped, skip_render_check=True)
+
+
+@pytest.mark.parametrize("run", [0, 2])
+def test_an_episode_of_run_s_is_run_s_of_the_study(run: int) -> None:
+    """linucb_hybrid driven through the environment makes the study's choices and gets
+    its rewards, regrets and observed (noisy) rewards, proficiency context included."""
+    ledger = frame(run_engine(SCENARIO, run).columns)
+    mine = ledger[ledger["policy"] == "linucb_hybrid"]
+    assert len(mine) > 50
+    env = gymnasium.make(mission.gym.ENV_ID, scenario=SCENARIO).unwrapped
+    policy = registry.make("linucb_hybrid")
+    setting = env.model.setting({})
+    policy.bind(setting, np.random.default_rng(0))
+    observation, info = env.reset(seed=run)
+    actors, regrets, told = [], [], []
+    terminated = False
+    while not terminated:
+        request = Request(
+            observation["subtask"], observation["z"], observation["contexts"], info["available"]
+        )
+        decision = policy.select(request)
+        observation_next, reward, terminated, _, info = env.step(decision.actor)
+        policy.update(request, decision, reward)
+        actors.append(decision.actor)
+        regrets.append(info["regret"])
+        told.append(reward)
+        observation = observation_next
+    names = list(setting.actor_names)
+    assert [names[a] for a in actors] == mine["actor"].astype(str).tolist()
+    np.testing.assert_allclose(regrets, mine["regret"], rtol=1e-12)
+    np.testing.assert_allclose(told, mine["observed_reward"], rtol=1e-12)
+
+
+def test_reset_without_a_seed_plays_the_next_run_and_a_busy_actor_is_refused() -> None:
+    env = gymnasium.make(mission.gym.ENV_ID, scenario=SCENARIO).unwrapped
+    assert env.reset()[1]["run"] == 0 and env.reset()[1]["run"] == 1
+    with pytest.raises(ValueError, match="cannot be asked now"):
+        env.step(7)
+
+
+def test_task_mode_is_refused_with_a_message() -> None:
+    scenario = small_scenario(
+        failures={"mode": "tasks", "robots": ["R1"]},
+        subtasks=[{"name": "drill", "duration_minutes": 10.0, "failure_probability": 0.5}],
+        tasks={"default": {"queue": ["drill"]}},
+    )
+    with pytest.raises(ValueError, match="study mode"):
+        StudyRun(scenario, 0)
+    with pytest.raises(ValueError, match="study mode"):
+        mission.gym.AssistEnv(scenario)
