@@ -82,3 +82,22 @@ def test_task_mode_is_refused_with_a_message() -> None:
         StudyRun(scenario, 0)
     with pytest.raises(ValueError, match="study mode"):
         mission.gym.AssistEnv(scenario)
+
+
+@pytest.mark.slow
+def test_the_example_drives_the_environment_with_mabwiser(tmp_path) -> None:
+    pytest.importorskip("mabwiser")
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "examples" / "gym" / "mabwiser_linucb.py"
+    spec = importlib.util.spec_from_file_location("mabwiser_linucb", path)
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    scenario = tmp_path / "small.yaml"
+    scenario.write_text(
+        "name: small\nactors: {crew: 2, ground: 2}\nclock: {duration_days: 0.5}\nruns: 2\n"
+    )
+    out = example.compare(str(scenario), 2)
+    assert [len(v) for v in out.values()] == [2, 2]
+    assert all(r >= 0 for v in out.values() for r in v)
