@@ -8,6 +8,7 @@ rebound the package attribute to the module, and a second call in a notebook rai
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import pkgutil
 
 import mission
@@ -18,6 +19,8 @@ def _import_every_submodule() -> list[str]:
         info.name
         for info in pkgutil.walk_packages(mission.__path__, prefix=f"{mission.__name__}.")
         if not info.name.endswith(".__main__")  # `python -m` entry points run on import
+        # an optional extra's module, without its extra installed
+        and not (info.name == "mission.gym" and importlib.util.find_spec("gymnasium") is None)
     ]
     for name in names:
         importlib.import_module(name)
