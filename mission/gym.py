@@ -7,17 +7,20 @@
     observation, info = env.reset(seed=0)  # run 0 of the scenario's study
     observation, reward, terminated, truncated, info = env.step(info["available"].argmax())
 
-One episode is one run of a study-mode scenario (``mission.asktell.StudyRun``), one step
-one request. ``reset(seed=s)`` plays run ``s``: the same world as run ``s`` of a study of
+One episode is one run of the scenario (``mission.asktell.open_run``: study mode or task
+mode), one step one request. ``reset(seed=s)`` plays run ``s``: the same world as run ``s`` of a study of
 the scenario (``reset()`` without a seed plays the next run, from 0). The observation is a
 dict: ``subtask`` (the failed subtask's type), ``z`` (the shared context) and
 ``contexts`` (one row per actor, the features of ``context.actor``, with the run's
-proficiency where it is one of them). The action is an actor's index; the reward is the
-reward the policy is told (``observed_reward``, with the scenario's noise). ``info`` has
-the chosen actor's expected ``reward``, ``oracle_actor``, ``oracle_reward``, ``regret``,
-``event`` and ``run``, and ``available``, the mask of actors that can be asked at the
-next request (an action outside it raises ``ValueError``). Task mode is refused for
-now (see ``mission.asktell``).
+proficiency where it is one of them). The action is an actor's index. The reward is
+what a policy is told in that step: the request's own observed reward (with the
+scenario's noise) in study mode and with ``assistance.feedback: immediate``; with
+``on_completion`` (task mode's default) the rewards of the helps that ended since the
+previous step, summed, and ``info["told"]`` names them (``{event: reward}``). ``info``
+also has the answered request's ``event``, the chosen actor's expected ``reward``,
+``oracle_actor``, ``oracle_reward``, ``regret``, the ``run``, and ``available``, the mask
+of actors that can be asked at the next request (busy or unreachable ones are not; an
+action outside it raises ``ValueError``).
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
         "mission.gym needs gymnasium: pip install 'mission-sim[gym]' (or pip install gymnasium)"
     ) from exc
 
-from mission.asktell import StudyRun
+from mission.asktell import open_run
 from mission.config import Scenario, load_scenario
 from mission.engine.model import RequestModel
 from policies.base import Request
@@ -50,10 +53,9 @@ class AssistEnv(gymnasium.Env):
 
     def __init__(self, scenario: str | Path | Scenario):
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        if self.scenario.failures.mode != "periodic":
+        if self.scenario.sweep is not None:
             raise ValueError(
-                f"{self.scenario.name}: {ENV_ID} runs study mode (failures.mode: periodic) "
-                f"only; got failures.mode: {self.scenario.failures.mode}"
+                f"{self.scenario.name}: a sweep has many scenarios; {ENV_ID} takes one"
             )
         self.model = RequestModel(self.scenario)
         setting = self.model.setting({})
@@ -68,7 +70,7 @@ class AssistEnv(gymnasium.Env):
         )
         self.action_space = spaces.Discrete(A)
         self._next_run = 0
-        self._run: StudyRun | None = None
+        self._run = None
         self._last: dict[str, Any] | None = None
 
     @staticmethod
@@ -85,7 +87,11 @@ class AssistEnv(gymnasium.Env):
         super().reset(seed=seed)
         run = self._next_run if seed is None else int(seed)
         self._next_run = run + 1
-        self._run = StudyRun(self.scenario, run, self.model)
+        if self._run is not None:
+            self._run.close()
+        self._run = open_run(self.scenario, run, self.model)
+        if self._run.done:
+            raise ValueError(f"{self.scenario.name}: run {run} raises no request")
         request = self._run.ask()
         self._last = self._observation(request)
         return self._last, {"run": run, "event": 0, "available": request.available}
@@ -101,6 +107,7 @@ class AssistEnv(gymnasium.Env):
             self._last = self._observation(request)
             available = request.available
         info = {
+            "told": dict(outcome.told),
             "run": self._run.run,
             "event": outcome.event,
             "reward": outcome.reward,
@@ -109,7 +116,13 @@ class AssistEnv(gymnasium.Env):
             "regret": outcome.regret,
             "available": available,
         }
-        return self._last, outcome.observed_reward, terminated, False, info
+        reward = float(sum(r for _, r in outcome.told))
+        return self._last, reward, terminated, False, info
+
+    def close(self) -> None:
+        if self._run is not None:
+            self._run.close()
+        super().close()
 
 
 if ENV_ID not in gymnasium.registry:

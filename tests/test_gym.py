@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from conftest import small_scenario
 
-from mission.asktell import StudyRun
 from mission.engine.choose import run_engine
 from mission.run_frames import frame
 from policies import registry
@@ -27,8 +26,23 @@ SCENARIO = small_scenario(
 )
 
 
-def test_the_environment_passes_gymnasiums_checker() -> None:
-    env = gymnasium.make(mission.gym.ENV_ID, scenario=SCENARIO)
+TASKS = small_scenario(
+    failures={"mode": "tasks", "robots": ["R1", "R2", "R3"]},
+    subtasks=[
+        {"name": s, "duration_minutes": 10.0, "failure_probability": 0.7}
+        for s in ("navigate", "manipulate", "handle_sample")
+    ],
+    tasks={"default": {"queue": ["navigate", "manipulate", "handle_sample"]}},
+    assistance={"duration": {"crew": {"distribution": "fixed", "mean_minutes": 30}}},
+    policies=[{"name": "linucb_hybrid"}],
+    rewards={"noise_sd": 0.1},
+    clock={"duration_days": 0.5},
+)
+
+
+@pytest.mark.parametrize("mode", ["study", "tasks"])
+def test_the_environment_passes_gymnasiums_checker(mode: str) -> None:
+    env = gymnasium.make(mission.gym.ENV_ID, scenario=SCENARIO if mode == "study" else TASKS)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # only the unbounded Box's advice
         check_env(env.unwrapped, skip_render_check=True)
@@ -72,16 +86,49 @@ def test_reset_without_a_seed_plays_the_next_run_and_a_busy_actor_is_refused() -
         env.step(7)
 
 
-def test_task_mode_is_refused_with_a_message() -> None:
-    scenario = small_scenario(
-        failures={"mode": "tasks", "robots": ["R1"]},
-        subtasks=[{"name": "drill", "duration_minutes": 10.0, "failure_probability": 0.5}],
-        tasks={"default": {"queue": ["drill"]}},
+@pytest.mark.parametrize("feedback", ["on_completion", "immediate"])
+def test_a_task_mode_episode_is_the_study_run_with_rewards_told_when_help_ends(
+    feedback: str,
+) -> None:
+    """linucb_hybrid, updated with the rewards as ``info["told"]`` hands them over (by
+    request), makes the task-mode study's choices in its world, busy actors included."""
+    scenario = TASKS.model_copy(
+        update={"assistance": TASKS.assistance.model_copy(update={"feedback": feedback})}
     )
-    with pytest.raises(ValueError, match="study mode"):
-        StudyRun(scenario, 0)
-    with pytest.raises(ValueError, match="study mode"):
-        mission.gym.AssistEnv(scenario)
+    ledger = frame(run_engine(scenario, 1).columns)
+    env = gymnasium.make(mission.gym.ENV_ID, scenario=scenario).unwrapped
+    policy = registry.make("linucb_hybrid")
+    policy.bind(env.model.setting({}), np.random.default_rng(0))
+    observation, info = env.reset(seed=1)
+    asked, actors, late, busy, terminated = {}, [], 0, 0, False
+    while not terminated:
+        request = Request(
+            observation["subtask"], observation["z"], observation["contexts"], info["available"]
+        )
+        busy += not info["available"].all()
+        decision = policy.select(request)
+        asked[len(actors)] = (request, decision)
+        actors.append(decision.actor)
+        observation, reward, terminated, _, info = env.step(decision.actor)
+        late += any(event != info["event"] for event in info["told"])
+        assert reward == pytest.approx(sum(info["told"].values()))
+        for event, told in info["told"].items():
+            policy.update(*asked[event], told)
+    names = list(env.model.setting({}).actor_names)
+    assert [names[a] for a in actors] == ledger["actor"].astype(str).tolist()
+    assert busy > 0  # the mask was in play
+    assert (late > 0) == (feedback == "on_completion")
+
+
+def test_giving_up_a_task_mode_episode_unwinds_its_world() -> None:
+    env = gymnasium.make(mission.gym.ENV_ID, scenario=TASKS).unwrapped
+    env.reset(seed=0)
+    thread = env._run._thread
+    env.step(int(np.argmax(env._run.available())))
+    env.reset(seed=0)
+    thread.join(timeout=5)
+    assert not thread.is_alive()
+    env.close()
 
 
 @pytest.mark.slow
