@@ -185,3 +185,34 @@ def test_in_task_mode_with_late_rewards_every_baseline_play_is_credited() -> Non
     assert len(selector.lane.pending) == len(records["actor"]) - told
     assert selector.lane.known[0] == pytest.approx(0.1 * sum(credited), rel=1e-12)
     assert sum(credited) > 0
+
+
+def test_a_warm_start_trains_the_model_and_grants_no_slack() -> None:
+    """Logged rows are not this run's requests: they teach the model, but the baseline's
+    observed rewards of this run (the constraint's known sum) start from zero. What the
+    model learnt can prove a choice safe without any slack: "c", seen paying 1.8 on
+    rows of ones, beats 0.9 times the most the table's "a" may pay (its prior width)."""
+    from policies.warmstart import LoggedRows
+
+    n = 30
+    rows = LoggedRows(
+        subtask=["drill"] * n,
+        actor=["c"] * n,
+        observed_reward=[1.8] * n,
+        shared=np.zeros((n, 0)),
+        chosen_context=np.ones((n, D)),
+        probability=[1.0] * n,
+        event=list(range(n)),
+        hours=[0.0] * n,
+    )
+    policy = registry.make("conservative_linucb", {"prior": "logged.csv"})
+    policy.hand_prior([rows])
+    policy.bind(SETTING, np.random.default_rng(0))
+    lane = policy.lane
+    assert lane.model.theta[0, 0, 2] @ np.ones(D) == pytest.approx(1.8 * n / (n + 0.5), rel=1e-6)
+    assert lane.known[0] == 0.0 and not lane.v.any() and lane.pending == {}
+    request = next(requests(1, 0))
+    assert policy.select(request).actor == 2
+    assert lane.last_safety[0] > 0.0
+    cold = bound()
+    assert cold.select(request).actor == 0 and cold.lane.last_safety[0] < 0.0
