@@ -279,7 +279,7 @@ class TaskRun:
         self.done = True
 
 
-def open_run(scenario: Scenario, run: int, model: RequestModel | None = None):
+def open_run(scenario: Scenario, run: int, model: RequestModel | None = None) -> StudyRun | TaskRun:
     """``StudyRun`` or ``TaskRun`` for the scenario's mode."""
     kind = TaskRun if scenario.failures.mode == "tasks" else StudyRun
     return kind(scenario, run, model)
