@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from analysis.tables import anova_lines
+from analysis.numbers import fmt
+from analysis.tables import TUKEY_NOTE, anova_lines, ranked_paired
 from ledger.contract import CELL, PAIRED_FILE, POLICY, REPORT_FILE, RESOLVED_SCENARIO_FILE
 from ledger.links import refuse_link_write
 
@@ -31,7 +32,8 @@ FIGURE_CAPTIONS = {
     "cumulative_regret": "Mean cumulative regret per policy (symlog axis, bands: 95% CI).",
     "crossover": "The crossover pair with the crossover test's own \u00b1z SE bands "
     "(the criterion, not a confidence interval).",
-    "regret_per_event": "Mean regret per event over runs (95% CI), ANOVA and Tukey letters.",
+    "regret_per_event": "Mean regret per event over runs: a dot per policy at its mean with "
+    "its 95% CI on a linear axis (lowest regret on top), ANOVA and Tukey letters.",
     "outcomes_over_time": "Reward, cost and share of requests sent to a sleeping or "
     "off-duty actor over mission time (95% CI over runs).",
     "actor_share": "Each actor's share of a policy's requests over mission time.",
@@ -42,7 +44,8 @@ FIGURE_CAPTIONS = {
     "the 24 h before and after each change (95% CI).",
     "single_run": "One run's cumulative regret, choices of an asleep actor marked.",
     "actor_trace": "One actor's state over run 0.",
-    "paired": "Per-run differences against the reference policy.",
+    "paired": "Per-run differences against the reference policy: a dot per run, the black "
+    "diamond the mean of the runs with its 95% CI (symlog axis).",
     "relative_regret": "Final regret ratio per cell (log axis, 95% CI over paired runs).",
     "sweep_regret_curves": "Mean cumulative regret of every cell.",
     "sweep_quantity": "Swept quantity against the final ratio and the crossover.",
@@ -68,12 +71,23 @@ figure svg { display: block; width: 100%; height: auto; max-width: 100%; }
 figcaption { color: var(--muted); font-size: 0.9rem; }
 pre { background: #f6f6f6; padding: 0.75rem; overflow-x: auto; font-size: 0.8rem; }
 nav a { margin-right: 1rem; }
+figcaption a { color: inherit; }
 @media (max-width: 600px) { body { font-size: 15px; } main { padding: 0.5rem; }
   th, td { padding: 0.2rem 0.35rem; }
-  /* a figure scaled to 390 px has unreadable text: it keeps 640 px and scrolls in its
-     own box, as wide tables do; the page itself never scrolls sideways */
-  figure { overflow-x: auto; -webkit-overflow-scrolling: touch; }
-  figure svg { width: 640px; max-width: none; } }
+  /* a figure fits the phone's width (its PNG, linked below it, is there to zoom into);
+     the key tables become one card per row, each number beside its name, so that
+     nothing needs scrolling sideways */
+  table.cards, table.cards tbody { display: block; width: 100%; }
+  table.cards thead { display: none; }
+  table.cards tr { display: grid; grid-template-columns: 1fr 1fr; grid-auto-flow: dense;
+    column-gap: 1rem; border: 1px solid var(--rule); border-radius: 4px;
+    margin: 0 0 0.5rem; padding: 0.2rem 0.5rem; }
+  table.cards td { display: flex; justify-content: space-between; gap: 0.5rem;
+    border: none; white-space: normal; text-align: right; padding: 0.05rem 0; }
+  table.cards td::before { content: attr(data-label); color: var(--muted);
+    text-align: left; }
+  table.cards td[data-label="policy"] { grid-column: 1 / -1; font-weight: 600; }
+  table.cards caption { text-align: left; } }
 """
 
 
@@ -82,25 +96,48 @@ def esc(value: object) -> str:
 
 
 def _number(value: object) -> str:
-    if isinstance(value, float):
-        if math.isnan(value):
-            return ""
-        return f"{value:.4g}"
-    return str(value)
+    if isinstance(value, float) and math.isnan(value):
+        return ""
+    return fmt(value)
 
 
-def table_html(frame: pd.DataFrame | None, caption: str | None = None) -> str:
-    """A DataFrame as an escaped HTML table (floats to 4 significant digits)."""
+#: the summary's and paired table's columns as the page names them
+HEADINGS = {
+    "rank": "#",
+    "events_per_run": "events/run",
+    "final_cum_regret": "final regret",
+    "ci_low": "95% CI low",
+    "ci_high": "95% CI high",
+    "regret_per_event": "regret/event",
+    "mean_reward": "reward/event",
+    "asleep_share": "asleep share",
+    "mean_diff": "mean \u0394",
+    "share_lower": "share lower",
+    "wilcoxon_p": "Wilcoxon p",
+}
+
+
+def table_html(frame: pd.DataFrame | None, caption: str | None = None, cards: bool = False) -> str:
+    """A DataFrame as an escaped HTML table (numbers as ``analysis.numbers.fmt`` writes
+    them). ``cards``: at phone width, one card per row, each cell labelled with its
+    column (``HEADINGS`` names the known ones)."""
     if frame is None or not len(frame):
         return "<p>none</p>"
-    head = "".join(f"<th>{esc(c)}</th>" for c in frame.columns)
+    names = [HEADINGS.get(str(c), str(c)) if cards else str(c) for c in frame.columns]
+    head = "".join(f"<th>{esc(c)}</th>" for c in names)
     rows = []
     for record in frame.itertuples(index=False):
-        cells = "".join(f"<td>{esc(_number(v))}</td>" for v in record)
+        cells = "".join(
+            f'<td data-label="{esc(n)}">{esc(_number(v))}</td>'
+            if cards
+            else f"<td>{esc(_number(v))}</td>"
+            for n, v in zip(names, record, strict=True)
+        )
         rows.append(f"<tr>{cells}</tr>")
     cap = f"<caption>{esc(caption)}</caption>" if caption else ""
+    kind = ' class="cards"' if cards else ""
     return (
-        f'<div class="scroll"><table>{cap}<thead><tr>{head}</tr></thead>'
+        f'<div class="scroll"><table{kind}>{cap}<thead><tr>{head}</tr></thead>'
         f"<tbody>{''.join(rows)}</tbody></table></div>"
     )
 
@@ -127,9 +164,12 @@ def figures_html(paths: Iterable[Path]) -> str:
     parts = []
     for path in paths:
         caption = FIGURE_CAPTIONS.get(path.stem, path.stem.replace("_", " "))
+        png = path.with_suffix(".png")
+        # relative to the page: figures/ beside report.html
+        link = f' <a href="figures/{esc(png.name)}">full-size PNG</a>' if png.is_file() else ""
         parts.append(
             f'<figure id="fig-{esc(path.stem)}">{inline_svg(path)}'
-            f"<figcaption>{esc(caption)} ({esc(path.name)})</figcaption></figure>"
+            f"<figcaption>{esc(caption)} ({esc(path.name)}){link}</figcaption></figure>"
         )
     return "\n".join(parts)
 
@@ -215,10 +255,12 @@ def study_page(
     """The HTML text of a study folder's report."""
     name, scenario = _scenario_html(folder)
     summary = report.summary
-    paired = paired if paired is not None else read_paired(folder)
+    if paired is None:  # the folder's paired.csv, else the report's own table
+        paired = read_paired(folder)
+        paired = paired if paired is not None else report.paired
     runs = int(summary["runs"].max()) if "runs" in summary and len(summary) else 0
     lead = getattr(report, "primary", None)
-    ranked = summary.sort_values("rank", kind="stable") if "rank" in summary else summary
+    ranked = summary_view(report)
     body = [
         f"<h1>{esc(name)}</h1>",
         f'<p class="meta">{esc(folder)}: {runs} runs per policy</p>',
@@ -231,13 +273,48 @@ def study_page(
             f"<p>Ranked by {esc(lead.metric.words)} (analysis.primary: {esc(lead.name)}): "
             f"{esc(lead.why)}.</p>"
         )
-    body.append(table_html(ranked))
+    body.append(table_html(ranked, cards=True))
+    if report.letters:
+        body.append(f'<p class="meta">{esc(TUKEY_NOTE)}.</p>')
     if paired is not None:
-        body += ["<h2>Paired comparison</h2>", table_html(paired)]
+        paired, against = paired_view(ranked_paired(paired, report.summary))
+        body += [f"<h2>Paired comparison{esc(against)}</h2>", table_html(paired, cards=True)]
     body.append(_statistics_html(report))
     body += list(extra)
     body += ["<h2>Figures</h2>", figures_html(figure_files(folder / "figures"))]
     return page(f"{name}: mission-sim report", "\n".join(body))
+
+
+def summary_view(report: Report) -> pd.DataFrame:
+    """The summary as the page shows it: ranked by the primary metric, rank first, the
+    Tukey letters beside each policy."""
+    summary = report.summary
+    if "rank" not in summary:
+        return summary
+    ranked = summary.sort_values("rank", kind="stable")
+    ranked = ranked[["rank", *[c for c in ranked.columns if c != "rank"]]]
+    if report.letters:
+        ranked = ranked.assign(Tukey=[report.letters.get(str(p), "") for p in ranked[POLICY]])
+    return ranked.reset_index(drop=True)
+
+
+#: the paired table's metrics as the page names them
+METRIC_WORDS = {"final_cum_regret": "final regret", "total_reward": "total reward"}
+
+
+def paired_view(paired: pd.DataFrame) -> tuple[pd.DataFrame, str]:
+    """The paired table as the page shows it, and the heading's tail: a reference
+    common to every row goes into the heading, an empty note column goes, metrics
+    are named in words."""
+    against = ""
+    if "reference" in paired and paired["reference"].nunique() == 1:
+        against = f": policy \u2212 {paired['reference'].iloc[0]}, per run"
+        paired = paired.drop(columns=["reference"])
+    if "note" in paired and not (paired["note"].astype("string").fillna("") != "").any():
+        paired = paired.drop(columns=["note"])
+    if "metric" in paired:
+        paired = paired.assign(metric=paired["metric"].map(lambda m: METRIC_WORDS.get(m, m)))
+    return paired, against
 
 
 def outcome_tables(report: Report, scenario: dict | None) -> list[str]:

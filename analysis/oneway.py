@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from analysis.numbers import fmt
 from analysis.runs import per_run
 from ledger.contract import EVENT, POLICY
 
@@ -43,7 +44,7 @@ class AnovaResult:
 
     def text(self) -> str:
         return (
-            f"F({self.df_between}, {self.df_within}) = {self.f:.4g}, "
+            f"F({self.df_between}, {self.df_within}) = {fmt(self.f)}, "
             f"p {p_relation(self.p)}, eta\u00b2 = {self.eta_squared:.3f}"
         )
 

@@ -236,7 +236,13 @@ def write_paired_figure(
             mean, low, high = t_interval(values, level)
             if np.isfinite(low):
                 ax.errorbar(
-                    mean, i, xerr=[[mean - low], [high - mean]], fmt="o", ms=4, color="black"
+                    mean,
+                    i,
+                    xerr=[[mean - low], [high - mean]],
+                    fmt="D",
+                    ms=5,
+                    color="black",
+                    label=f"mean of the runs, {level:.0%} t CI" if i == 0 else None,
                 )
         ax.axvline(0.0, color="black", lw=0.8, ls="--")
         every = differences[metric].to_numpy(float)
@@ -255,6 +261,21 @@ def write_paired_figure(
         ax.set_xlabel(f"{label}\npolicy - {reference}, per run")
         ax.grid(axis="x", alpha=0.3)
     runs_n = int(differences[RUN].nunique())
+    # the mean of a cloud in two clusters lies between them, where no run is: the
+    # legend says what the black mark is, so it is not read as a typical run
+    dot = plt.Line2D([], [], marker="o", ls="", color="grey", alpha=0.6, label="one run")
+    handles = [dot, *axes[0][0].get_legend_handles_labels()[0]]
+    fig.legend(
+        handles=handles,
+        labels=[h.get_label() for h in handles],
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.0),
+        ncol=2,
+        frameon=False,
+        fontsize=8,
+        title="the mean may lie between clusters of runs, where no run is",
+        title_fontsize=8,
+    )
     fig.suptitle(
         title
         or f"Paired per-run differences from {reference} ({runs_n} runs; mean, {level:.0%} CI)",

@@ -19,6 +19,7 @@ from analysis.labels import (
     label_columns,
     value_labels,
 )
+from analysis.numbers import fmt
 from analysis.oneway import TUKEY_P_FLOOR, anova_per_event, lag1_autocorrelation
 from analysis.paired import IDENTICAL, choose_reference, paired_csv, paired_table
 from analysis.primary import Primary, choose_primary, rank_by, with_tasks
@@ -332,10 +333,26 @@ def _analyze_sweep(
 # --------------------------------------------------------------------------- rendering
 
 
+#: what the summary's Tukey column means (letters from ``compact_letters``)
+TUKEY_NOTE = (
+    "Tukey: policies sharing a letter do not differ significantly in mean regret per "
+    "event (Tukey HSD, 95%); reward/ev: the mean reward per event"
+)
+
+
+def ranked_paired(paired: pd.DataFrame | None, summary: pd.DataFrame) -> pd.DataFrame | None:
+    """The paired table with its policies in the summary's rank order (others last), so
+    that the two tables of a report read alike (paired.csv keeps the study's order)."""
+    if paired is None or not len(paired) or "rank" not in summary or POLICY not in paired:
+        return paired
+    rank = dict(zip(summary[POLICY].astype(str), summary["rank"], strict=True))
+    key = paired[POLICY].astype(str).map(rank).fillna(len(rank) + 1)
+    order = np.argsort(key.to_numpy(), kind="stable")
+    return paired.iloc[order].reset_index(drop=True)
+
+
 def _num(value: float, digits: int = 4) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "-"
-    return f"{value:.{digits}g}"
+    return fmt(value, digits)
 
 
 def _summary_table(
@@ -350,6 +367,7 @@ def _summary_table(
         if runs.nunique() == 1 and events.nunique() == 1
         else "runs and events per run differ between policies"
     )
+    caption += f"\n{TUKEY_NOTE}" if letters else "\nreward/ev: the mean reward per event"
     table = Table(title=title, caption=caption)
     table.add_column("#", justify="right", min_width=2, no_wrap=True)
     table.add_column("policy", no_wrap=True)
@@ -358,7 +376,7 @@ def _summary_table(
     if caption.startswith("runs and"):
         table.add_column("runs", justify="right")
         table.add_column("events/run", justify="right")
-    for name in ("final regret", "95% CI", "regret/ev", "reward"):
+    for name in ("final regret", "95% CI", "regret/ev", "reward/ev"):
         table.add_column(name, justify="right", no_wrap=True)
     table.add_column("asleep", justify="right", min_width=6, no_wrap=True)
     if letters:
@@ -640,7 +658,7 @@ def render(report: Report, console: Console | None = None) -> None:
         if report.paired is not None and len(report.paired):
             console.print(
                 paired_rich_table(
-                    report.paired,
+                    ranked_paired(report.paired, report.summary),
                     f"Paired per-run differences from {report.paired_reference} "
                     f"({report.paired_reference_why})",
                     "policy - reference per run (common random numbers); lower in = share of "

@@ -46,8 +46,9 @@ def open_page(path: Path, width: int, height: int):
 
 
 def inspect(path: Path, shots: Path | None = None) -> dict:
-    """Load ``path`` at each of ``SIZES``: console errors, each <svg>'s box, screenshots."""
-    found: dict = {"errors": [], "boxes": {}, "shots": [], "overflow": {}}
+    """Load ``path`` at each of ``SIZES``: console errors, each figure's <svg> box, the
+    key tables' cells' right edges, screenshots."""
+    found: dict = {"errors": [], "boxes": {}, "shots": [], "overflow": {}, "cells": {}}
     for name, width, height in SIZES:
         chrome = open_page(path, width, height)
         try:
@@ -55,8 +56,13 @@ def inspect(path: Path, shots: Path | None = None) -> dict:
                 e for e in chrome.get_log("browser") if e.get("level") in ("SEVERE", "ERROR")
             ]
             found["boxes"][name] = chrome.execute_script(
-                "return Array.from(document.querySelectorAll('svg')).map(s => {"
+                "return Array.from(document.querySelectorAll('figure > svg')).map(s => {"
                 "const r = s.getBoundingClientRect(); return [r.width, r.height];})"
+            )
+            # the key tables' cells: each must end inside the window (readable as is)
+            found["cells"][name] = chrome.execute_script(
+                "return Array.from(document.querySelectorAll('table.cards td')).map("
+                "c => c.getBoundingClientRect().right)"
             )
             # a page wider than the window scrolls sideways: unreadable on a phone
             found["overflow"][name] = chrome.execute_script(

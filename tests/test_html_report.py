@@ -92,6 +92,8 @@ def test_the_report_in_headless_chromium(study, tmp_path):
         from tests.browser import inspect
 
     (page,) = _report(study)
+    # every figure links to its PNG, relative to the page, to zoom into on a phone
+    assert 'href="figures/regret_per_event.png"' in page.read_text()
     found = inspect(page, tmp_path / "shots")
     assert found["errors"] == []
     n = len(list((study / "figures").glob("*.svg")))
@@ -100,8 +102,33 @@ def test_the_report_in_headless_chromium(study, tmp_path):
         assert all(w > 0 and h > 0 for w, h in boxes), (size, boxes)
         # no sideways scrolling of the page itself (wide tables scroll in their box)
         assert found["overflow"][size] <= 0, size
-    # on the phone a figure keeps a readable width and scrolls inside its own box
-    # (the page's own sideways overflow is 0, above); on the laptop it fits the page
-    assert min(w for w, _ in found["boxes"]["phone"]) >= 600
+    # every figure fits the window's width: no box to scroll, no legend cut off
+    assert max(w for w, _ in found["boxes"]["phone"]) <= 390
     assert max(w for w, _ in found["boxes"]["laptop"]) <= 1366
+    # the summary's and paired table's numbers are on screen at 390 px, unscrolled
+    for size, width in (("phone", 390), ("laptop", 1366)):
+        assert found["cells"][size] and max(found["cells"][size]) <= width, size
     assert all(p.stat().st_size > 10_000 for p in found["shots"])
+
+
+def test_the_page_ranks_both_tables_by_the_primary_metric_and_explains_the_letters(study):
+    report = analyze(study)
+    (page,) = write_report(study, report)
+    text = page.read_text()
+    ranked = report.summary.sort_values("rank")["policy"].astype(str).tolist()
+    assert ranked != report.summary["policy"].astype(str).tolist() or len(ranked) < 2
+    summary, paired = text.split("<h2>Paired comparison")[:2]
+    summary = summary.split("<h2>Summary</h2>")[1]
+
+    def order(part):
+        cells = re.findall(r'<td data-label="policy">([^<]*)</td>', part)
+        return list(dict.fromkeys(cells))  # the paired table has a row per metric
+
+    assert order(summary) == ranked
+    # the paired table: every policy but the reference, in the same order
+    assert order(paired) == [p for p in ranked if p in order(paired)]
+    assert len(order(paired)) == len(ranked) - 1
+    assert "policies sharing a letter do not differ" in text
+    assert 'data-label="Tukey"' in text and 'data-label="reward/event"' in text
+    # one way to write numbers: no exponent for a number of a thousand or more
+    assert not re.search(r">-?\d\.\d+e\+\d+<", text)

@@ -116,46 +116,79 @@ def actor_share(
     name: str = "actor_share",
 ) -> list[Path]:
     """Who gets asked as the mission goes on: each actor's share of a policy's requests
-    per time bin (over all runs), one stacked panel per policy."""
+    per time bin (over all runs), one stacked panel per policy.
+
+    Each bin is drawn as a step over its whole width, from the mission's start to the
+    last bin's end, so that no strip is left blank at either end (a curve through the
+    bins' centres would leave half a bin empty there, which reads as missing data).
+    Two panels a row at fonts readable once the page scales the figure down; when the
+    last row has a free slot, the legend takes it.
+    """
     order = _policies(actors)
     names = [str(a) for a in pd.unique(actors[ACTOR].astype(str))]
     colours = {a: PALETTE_ACTORS[i % len(PALETTE_ACTORS)] for i, a in enumerate(names)}
     hatches = {a: ("" if i < len(PALETTE_ACTORS) else "//") for i, a in enumerate(names)}
-    cols = min(3, len(order))
+    cols = min(2, len(order))
     rows = math.ceil(len(order) / cols)
+    spare = rows * cols > len(order)
     fig, axes = plt.subplots(
-        rows, cols, figsize=(4.2 * cols + 1.6, 2.6 * rows + 0.8), sharex=True, sharey=True
+        rows,
+        cols,
+        figsize=(4.6 * cols + (0 if spare else 1.8), 2.7 * rows + 0.7),
+        sharex=True,
+        sharey=True,
+        squeeze=False,
     )
-    axes = np.atleast_1d(axes).ravel()
+    axes = axes.ravel()
+    end = float((actors["bin"].max() + 1) * width) if len(actors) else width
     for ax, policy in zip(axes, order, strict=False):
         one = actors[actors[POLICY].astype(str) == policy]
         wide = one.pivot_table(index="bin", columns=ACTOR, values="n", aggfunc="sum", observed=True)
         wide.columns = [str(c) for c in wide.columns]
         wide = wide.reindex(columns=names).fillna(0.0)
         share = wide.div(wide.sum(axis=1), axis=0)
-        x = (share.index.to_numpy() + 0.5) * width
+        # the bins' left edges and the last one's right edge, the last value repeated
+        edges = np.r_[share.index.to_numpy() * width, (share.index.to_numpy()[-1] + 1) * width]
         ax.stackplot(
-            x,
-            *(share[a].to_numpy() for a in names),
+            edges,
+            *(np.r_[share[a].to_numpy(), share[a].to_numpy()[-1]] for a in names),
             colors=[colours[a] for a in names],
             hatch=[hatches[a] for a in names],
             labels=names,
             alpha=0.9,
             lw=0,
+            step="post",
         )
         mark_changes(ax, changes, label=False)
-        ax.set_title(policy, fontsize=10)
+        ax.set_title(policy, fontsize=12)
         ax.set_ylim(0, 1)
-        ax.set_xlim(left=0)
+        ax.set_xlim(0, end)
+        ax.tick_params(labelsize=10)
     for ax in axes[len(order) :]:
-        ax.set_visible(False)
-    for ax in axes[(rows - 1) * cols :]:
-        ax.set_xlabel("mission time (hours)")
+        ax.set_axis_off()
+    for ax in axes[len(order) - cols : len(order)]:
+        ax.set_xlabel("mission time (hours)", fontsize=11)
+        ax.xaxis.set_tick_params(labelbottom=True)
     for ax in axes[::cols]:
-        ax.set_ylabel("share of requests")
+        ax.set_ylabel("share of requests", fontsize=11)
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1.0, 0.5), frameon=False)
-    fig.suptitle(f"Who gets asked: each actor's share of requests (bins of {width:g} h)", y=1.0)
+    if spare:
+        axes[-1].legend(
+            handles, labels, loc="center", frameon=False, fontsize=11, title="actor asked"
+        )
+    else:
+        fig.legend(
+            handles,
+            labels,
+            loc="center left",
+            bbox_to_anchor=(1.0, 0.5),
+            frameon=False,
+            fontsize=11,
+            title="actor asked",
+        )
+    fig.suptitle(
+        f"Who gets asked: each actor's share of requests (bins of {width:g} h)", fontsize=13
+    )
     fig.tight_layout()
     return save(fig, Path(out_dir), name)
 
@@ -172,6 +205,13 @@ _TASK_PANELS = (
 )
 
 
+def _same_counts(table: pd.DataFrame, a: str, b: str) -> bool:
+    """Whether columns ``a`` and ``b`` are both there and equal in every row."""
+    if a not in table.columns or b not in table.columns:
+        return False
+    return bool(np.array_equal(table[a].to_numpy(float), table[b].to_numpy(float), equal_nan=True))
+
+
 def task_outcomes(
     table: pd.DataFrame,
     out_dir: str | Path,
@@ -180,8 +220,18 @@ def task_outcomes(
 ) -> list[Path]:
     """Task mode: idle hours, requests, wait, help, light-time delay, Earth share and,
     when ``table`` has them (``with_completions``), tasks and goals completed per policy
-    (means over runs, 95% t intervals)."""
+    (means over runs, 95% t intervals). Goals are left out when they equal the tasks in
+    every run (one task per goal), the tasks panel saying so."""
     panels = [(c, label) for c, label in _TASK_PANELS if c in table.columns]
+    if _same_counts(table, TASKS_DONE, GOALS_DONE):
+        # one task per goal (e.g. the traverse): two panels would draw the same bars
+        panels = [
+            (c, "tasks = goals completed per run\n(one task per goal; over robots)")
+            if c == TASKS_DONE
+            else (c, label)
+            for c, label in panels
+            if c != GOALS_DONE
+        ]
     order = _policies(table)
     styles = styles or Styles(order)
     cols = 3

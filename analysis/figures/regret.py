@@ -1,6 +1,6 @@
 """Regret figures: cumulative regret (Fig. 6a/c) on a symlog axis with 95% bands, the
-crossover pair on a linear axis with the crossover test's +-z SE bands, regret per event
-with ANOVA and Tukey (Fig. 6b/d), and one run's regret and poor choices (Fig. 7)."""
+crossover pair with the crossover test's +-z SE bands, regret per event as dots with 95%
+intervals on a linear axis with ANOVA and Tukey (Fig. 6b/d), and one run's regret and poor choices (Fig. 7)."""
 
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ from analysis.figures.style import (
     t_factor,
     thin,
 )
+from analysis.numbers import fmt
 from analysis.stats import (
     AnovaResult,
     Crossover,
@@ -240,8 +241,12 @@ def regret_per_event(
 ) -> list[Path]:
     """Mean regret per event per policy with t CIs over runs, ANOVA and Tukey letters.
 
-    ``runs`` is ``per_run(ledger)`` when the caller has it already (``ledger`` may
-    then be None).
+    One dot per policy at its mean with its interval, on a linear axis from zero, so
+    that a mark's position is its value (a bar on a log axis has a length that means
+    nothing). Policies are ranked from the lowest regret (top) down, and each row
+    prints its mean, interval and Tukey letters, so that values too small to tell
+    apart on the axis are still read exactly. ``runs`` is ``per_run(ledger)`` when the
+    caller has it already (``ledger`` may then be None).
     """
     runs = per_run(ledger) if runs is None else runs
     table = run_mean_ci(ledger, level, runs)
@@ -252,24 +257,65 @@ def regret_per_event(
         if len(pairs)
         else {}
     )
-    fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(table) + 2), 4.8))
-    x = np.arange(len(table))
-    means = table["mean"].to_numpy()
-    low = np.nan_to_num(means - table["ci_low"].to_numpy())
-    high = np.nan_to_num(table["ci_high"].to_numpy() - means)
+    table = table.sort_values("mean", kind="stable").reset_index(drop=True)
     styles = styles or Styles(list(table[POLICY]))
-    colours = [styles.colour(p) for p in table[POLICY]]
-    ax.bar(x, means, color=colours, alpha=0.85, width=0.6)
-    ax.errorbar(x, means, yerr=[low, high], fmt="none", ecolor="black", capsize=5, lw=1.2)
+    fig, ax = plt.subplots(figsize=(6.5, 1.9 + 0.48 * len(table)))
+    y = np.arange(len(table))
+    means = table["mean"].to_numpy(dtype=float)
+    low = np.nan_to_num(means - table["ci_low"].to_numpy(dtype=float))
+    high = np.nan_to_num(table["ci_high"].to_numpy(dtype=float) - means)
+    for yi, policy, m, lo, hi in zip(y, table[POLICY], means, low, high, strict=True):
+        ax.errorbar(
+            m,
+            yi,
+            xerr=[[lo], [hi]],
+            fmt="o",
+            ms=7,
+            color=styles.colour(policy),
+            ecolor=styles.colour(policy),
+            capsize=4,
+            lw=1.6,
+        )
     top = float(np.nanmax(means + high)) if len(means) else 1.0
-    # symlog: a static table's bar (regret per event near 0) is visible beside random's
-    ax.set_yscale("symlog", linthresh=symlog_threshold(means))
-    for xi, policy, m, h in zip(x, table[POLICY], means, high, strict=True):
-        if policy in letters:
-            ax.text(xi, (m + h) * 1.15, letters[policy], ha="center", va="bottom", fontsize=10)
-    ax.set_xticks(x, table[POLICY], rotation=20, ha="right")
-    ax.set_ylabel("mean regret per event (reward units, symlog)")
-    ax.set_ylim(0, top * 12)  # room above the bars for the ANOVA text and the letters
+    top = top if np.isfinite(top) and top > 0 else 1.0
+    bottom = min(0.0, float(np.nanmin(means - low))) if len(means) else 0.0
+    margin = 0.04 * (top - bottom)
+    ax.set_xlim(bottom - margin, top + margin)
+    if bottom < 0:
+        ax.axvline(0.0, color="black", lw=0.8)
+    # each row's numbers in a column right of the axes, clear of every interval
+    ax.annotate(
+        f"mean [{level:.0%} CI]  Tukey",
+        xy=(1.0, -0.5),
+        xycoords=("axes fraction", "data"),
+        xytext=(8, 0),
+        textcoords="offset points",
+        ha="left",
+        va="center",
+        fontsize=9,
+        fontweight="bold",
+    )
+    for yi, policy, row in zip(y, table[POLICY], table.itertuples(index=False), strict=True):
+        ci = (
+            f"[{fmt(row.ci_low)}, {fmt(row.ci_high)}]"
+            if np.isfinite(row.ci_low)
+            else "(one run: no CI)"
+        )
+        letter = f"  {letters[policy]}" if policy in letters else ""
+        ax.annotate(
+            f"{fmt(row.mean)} {ci}{letter}",
+            xy=(1.0, yi),
+            xycoords=("axes fraction", "data"),
+            xytext=(8, 0),
+            textcoords="offset points",
+            ha="left",
+            va="center",
+            fontsize=9,
+            family="monospace",
+        )
+    ax.set_yticks(y, table[POLICY])
+    ax.set_ylim(len(table) - 0.5, -0.5)  # the lowest regret on top
+    ax.set_xlabel(f"mean regret per event (reward units; dot: mean over runs, bar: {level:.0%} CI)")
     anova_text = (
         f"ANOVA: F({result.df_between}, {result.df_within}) = {result.f:.4g}, "
         f"p {p_relation(result.p)}, \u03b7\u00b2 = {result.eta_squared:.3f}"
@@ -280,10 +326,12 @@ def regret_per_event(
         if len(pairs)
         else "Tukey HSD: not applicable"
     )
-    ax.text(0.02, 0.97, f"{anova_text}\n{tukey_text}", transform=ax.transAxes, va="top", fontsize=9)
-    runs = int(table["runs"].max()) if len(table) else 0
-    ax.set_title(f"Mean regret per event, {level:.0%} CI over {runs} runs")
-    ax.grid(axis="y", alpha=0.3)
+    runs_n = int(table["runs"].max()) if len(table) else 0
+    ax.set_title(
+        f"Mean regret per event, {level:.0%} CI over {runs_n} runs\n{anova_text}\n{tukey_text}",
+        fontsize=10,
+    )
+    ax.grid(axis="x", alpha=0.3)
     return save(fig, Path(out_dir), name)
 
 
@@ -310,25 +358,27 @@ def single_run(
     order = policy_order(one)
     styles = styles or Styles(order)
     fig, ax = plt.subplots(figsize=(8, 5))
-    shown = []
+    thinned = False
     for policy in order:
         p = one[one[POLICY].astype(str) == policy].sort_values(EVENT)
         x = p[HOURS].to_numpy() if use_hours else p[EVENT].to_numpy()
         y = p[CUM_REGRET].to_numpy()
         colour, line = styles.colour(policy), styles.line(policy)
         xs, ys = thin(x, y)
-        ax.plot(xs, ys, color=colour, ls=line, lw=1.5, label=policy)
-        if ASLEEP in p.columns:
-            bad = np.flatnonzero(p[ASLEEP].to_numpy(dtype=bool))
-            if len(bad):
-                step = max(1, -(-len(bad) // MAX_MARKERS))
-                pick = bad[::step]
-                shown.append(step)
-                ax.scatter(x[pick], y[pick], marker="x", s=20, color=colour, lw=0.9, zorder=3)
-    if shown:
-        every = max(shown)
-        text = "asleep / off-duty actor chosen" + (
-            f" (one mark per {every} choices or fewer)" if every > 1 else ""
+        bad = np.flatnonzero(p[ASLEEP].to_numpy(dtype=bool)) if ASLEEP in p.columns else []
+        # the policy's own count in its label: the marks alone may stand for many
+        label = f"{policy}: {len(bad):,} asleep choices" if ASLEEP in p.columns else policy
+        ax.plot(xs, ys, color=colour, ls=line, lw=1.5, label=label)
+        if len(bad):
+            step = max(1, -(-len(bad) // MAX_MARKERS))
+            thinned = thinned or step > 1
+            pick = bad[::step]
+            ax.scatter(x[pick], y[pick], marker="x", s=20, color=colour, lw=0.9, zorder=3)
+    if ASLEEP in one.columns:
+        text = "\u00d7 a choice of an asleep /\noff-duty actor" + (
+            f"\n(at most {MAX_MARKERS} \u00d7 per policy,\nevenly spaced among them)"
+            if thinned
+            else ""
         )
         ax.scatter([], [], marker="x", color="black", label=text)
     ax.set_yscale("symlog", linthresh=symlog_threshold(one[CUM_REGRET].to_numpy()))
