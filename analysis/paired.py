@@ -228,13 +228,17 @@ def write_paired_figure(
     fig, axes = plt.subplots(
         1, len(metrics), figsize=figure_size(policies, len(metrics)), squeeze=False
     )
+    mean_label = f"mean of the runs, {level:.0%} t CI"
     for ax, metric in zip(axes[0], metrics, strict=True):
+        ends = []  # the dots and the intervals: the axis must hold both
         for i, policy in enumerate(policies):
             values = differences.loc[differences[POLICY] == policy, metric].to_numpy(float)
             y = i + rng.uniform(-0.22, 0.22, len(values))
-            ax.scatter(values, y, s=8, alpha=0.5, color=colour[policy], lw=0)
+            ax.scatter(values, y, s=14, alpha=0.55, color=colour[policy], lw=0)
+            ends.append(values)
             mean, low, high = t_interval(values, level)
             if np.isfinite(low):
+                labelled = mean_label in ax.get_legend_handles_labels()[1]
                 ax.errorbar(
                     mean,
                     i,
@@ -242,14 +246,16 @@ def write_paired_figure(
                     fmt="D",
                     ms=5,
                     color="black",
-                    label=f"mean of the runs, {level:.0%} t CI" if i == 0 else None,
+                    label=None if labelled else mean_label,
                 )
+                ends.append(np.array([low, high]))
         ax.axvline(0.0, color="black", lw=0.8, ls="--")
         every = differences[metric].to_numpy(float)
         linthresh = _symlog_threshold(every)
         ax.set_xscale("symlog", linthresh=linthresh)
-        # a factor of 2 beyond the extremes, on a log axis, keeps every dot inside
-        low_end, high_end = min(np.nanmin(every), 0.0), max(np.nanmax(every), 0.0)
+        # a factor of 2 beyond the extremes, on a log axis, keeps every mark inside
+        shown = np.concatenate(ends) if ends else every
+        low_end, high_end = min(np.nanmin(shown), 0.0), max(np.nanmax(shown), 0.0)
         ax.set_xlim(
             low_end * 2 if low_end < 0 else -linthresh, high_end * 2 if high_end > 0 else linthresh
         )
@@ -264,7 +270,7 @@ def write_paired_figure(
     # the mean of a cloud in two clusters lies between them, where no run is: the
     # legend says what the black mark is, so it is not read as a typical run
     dot = plt.Line2D([], [], marker="o", ls="", color="grey", alpha=0.6, label="one run")
-    handles = [dot, *axes[0][0].get_legend_handles_labels()[0]]
+    handles = [dot, *axes[0][0].get_legend_handles_labels()[0][:1]]
     fig.legend(
         handles=handles,
         labels=[h.get_label() for h in handles],

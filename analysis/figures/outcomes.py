@@ -108,6 +108,10 @@ def outcomes_over_time(
     return save(fig, Path(out_dir), name)
 
 
+#: at most this many actors' legend fits a panel's slot of ``actor_share``
+LEGEND_IN_PANEL = 8
+
+
 def actor_share(
     actors: pd.DataFrame,
     width: float,
@@ -130,11 +134,13 @@ def actor_share(
     hatches = {a: ("" if i < len(PALETTE_ACTORS) else "//") for i, a in enumerate(names)}
     cols = min(2, len(order))
     rows = math.ceil(len(order) / cols)
-    spare = rows * cols > len(order)
+    # the spare slot holds a legend of up to LEGEND_IN_PANEL actors; a longer one
+    # would stretch its row, so it goes right of the panels in columns instead
+    spare = rows * cols > len(order) and len(names) <= LEGEND_IN_PANEL
     fig, axes = plt.subplots(
         rows,
         cols,
-        figsize=(4.6 * cols + (0 if spare else 1.8), 2.7 * rows + 0.7),
+        figsize=(4.6 * cols, 2.7 * rows + 0.7),
         sharex=True,
         sharey=True,
         squeeze=False,
@@ -185,6 +191,7 @@ def actor_share(
             frameon=False,
             fontsize=11,
             title="actor asked",
+            ncol=math.ceil(len(names) / (4 * rows)),
         )
     fig.suptitle(
         f"Who gets asked: each actor's share of requests (bins of {width:g} h)", fontsize=13
