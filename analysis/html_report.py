@@ -72,6 +72,12 @@ figcaption { color: var(--muted); font-size: 0.9rem; }
 pre { background: #f6f6f6; padding: 0.75rem; overflow-x: auto; font-size: 0.8rem; }
 nav a { margin-right: 1rem; }
 figcaption a { color: inherit; }
+svg.timeline { display: block; width: 100%; height: auto; }
+.timeline-box { overflow-x: auto; -webkit-overflow-scrolling: touch; }
+details { margin: 0.5rem 0; } details > summary { cursor: pointer; font-weight: 600; }
+p.legend { font-size: 0.85rem; } .key { white-space: nowrap; margin-right: 0.6rem; }
+.swatch { display: inline-block; width: 0.8em; height: 0.8em; margin-right: 0.25em;
+  vertical-align: -0.05em; border: 1px solid #0003; }
 @media (max-width: 600px) { body { font-size: 15px; } main { padding: 0.5rem; }
   th, td { padding: 0.2rem 0.35rem; }
   /* a figure fits the phone's width (its PNG, linked below it, is there to zoom into);
@@ -87,7 +93,10 @@ figcaption a { color: inherit; }
   table.cards td::before { content: attr(data-label); color: var(--muted);
     text-align: left; }
   table.cards td[data-label="policy"] { grid-column: 1 / -1; font-weight: 600; }
-  table.cards caption { text-align: left; } }
+  table.cards caption { text-align: left; }
+  /* a timeline's lanes need room: it scrolls in its own box, and says so */
+  svg.timeline { min-width: 760px; } .timeline-box::before { content: "scroll sideways \2192";
+    color: var(--muted); font-size: 0.8rem; } }
 """
 
 
@@ -370,8 +379,12 @@ def write_study_report(
     scenario: dict | None = None,
 ) -> Path:
     """Write ``folder/report.html`` for a study (atomically) and return its path."""
+    from analysis.timeline import timeline_section
+
     folder = Path(folder)
     extra = outcome_tables(report, scenario)
+    policies = [str(p) for p in summary_view(report)[POLICY]]
+    extra.append(timeline_section(folder, scenario or {}, policies))
     return write_atomic(folder / REPORT_FILE, study_page(folder, report, paired, extra))
 
 

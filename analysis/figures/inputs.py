@@ -35,6 +35,27 @@ from ledger.contract import (
 #: the confidence level of every band and error bar but the crossover figure's
 LEVEL = 0.95
 
+#: actors' colours (Paul Tol's "muted" scheme), apart from the policies' palette
+PALETTE_ACTORS = (
+    "#332288",
+    "#88CCEE",
+    "#44AA99",
+    "#117733",
+    "#999933",
+    "#DDCC77",
+    "#CC6677",
+    "#882255",
+    "#AA4499",
+)
+
+LOCATION_COLOURS = {
+    "sleeping": "#3b4cc0",
+    "off_duty": "#3b4cc0",
+    "habitat": "#b0d7a8",
+    "on_duty": "#b0d7a8",
+    "eva": "#f4a582",
+}
+
 
 class Styles:
     """Colour and line style per policy label for one study (``labels.label_styles``)."""

@@ -19,6 +19,8 @@ import numpy as np  # noqa: E402
 from analysis.figure_files import save  # noqa: E402, F401 - the figures' one writer
 from analysis.figures.inputs import (  # noqa: E402, F401 - where the figures find them
     LEVEL,
+    LOCATION_COLOURS,
+    PALETTE_ACTORS,
     Change,
     Styles,
     over_runs,
@@ -29,27 +31,6 @@ from analysis.figures.inputs import (  # noqa: E402, F401 - where the figures fi
 MAX_POINTS = 600
 #: at most this many markers of one kind per policy in a single-run figure
 MAX_MARKERS = 60
-
-#: actors' colours (Paul Tol's "muted" scheme), apart from the policies' palette
-PALETTE_ACTORS = (
-    "#332288",
-    "#88CCEE",
-    "#44AA99",
-    "#117733",
-    "#999933",
-    "#DDCC77",
-    "#CC6677",
-    "#882255",
-    "#AA4499",
-)
-
-LOCATION_COLOURS = {
-    "sleeping": "#3b4cc0",
-    "off_duty": "#3b4cc0",
-    "habitat": "#b0d7a8",
-    "on_duty": "#b0d7a8",
-    "eva": "#f4a582",
-}
 
 
 def thin(x: np.ndarray, *ys: np.ndarray, limit: int = MAX_POINTS) -> tuple[np.ndarray, ...]:
