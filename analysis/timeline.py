@@ -417,5 +417,9 @@ def timelines_html(run: Run, policies: list[str]) -> str:
 
 def timeline_section(folder: Path, scenario: dict, policies: list[str]) -> str:
     """The timeline section of a study folder's page ("" when it traced no run)."""
-    run = read_run(folder, scenario)
+    try:
+        run = read_run(folder, scenario)
+    except (OSError, ValueError, KeyError) as error:  # LedgerError is a ValueError
+        # a damaged trace.csv costs the page its timeline, not the rest of the report
+        return f"<h2>Run timeline</h2><p>The traced run cannot be shown: {_esc(error)}</p>"
     return timelines_html(run, policies) if run is not None else ""

@@ -131,3 +131,13 @@ def test_a_study_folder_gets_its_traced_run_and_one_without_a_trace_none(tmp_pat
     assert text.count("<details") == len(policies)
     plain = write_study(tmp_path / "plain", ledger)
     assert timeline_section(plain, {}, policies) == ""
+
+
+def test_a_damaged_trace_costs_the_page_its_timeline_only(tmp_path):
+    ledger = make_ledger(runs=2, events=60)
+    folder = write_study(tmp_path / "traced", ledger, make_trace())
+    trace = folder / "trace.csv"
+    trace.write_text("run,hours\n0,not-a-number,1\n")
+    text = timeline_section(folder, {}, ["random"])
+    assert text.startswith("<h2>Run timeline</h2><p>The traced run cannot be shown: ")
+    assert "<svg" not in text
