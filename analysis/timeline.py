@@ -421,5 +421,9 @@ def timeline_section(folder: Path, scenario: dict, policies: list[str]) -> str:
         run = read_run(folder, scenario)
     except (OSError, ValueError, KeyError) as error:  # LedgerError is a ValueError
         # a damaged trace.csv costs the page its timeline, not the rest of the report
-        return f"<h2>Run timeline</h2><p>The traced run cannot be shown: {_esc(error)}</p>"
+        return (
+            "<h2>Run timeline</h2><p>The traced run cannot be shown: "
+            f"{_esc(folder / 'trace.csv')} or the run's ledger rows cannot be read "
+            f"({_esc(error)})</p>"
+        )
     return timelines_html(run, policies) if run is not None else ""

@@ -140,4 +140,5 @@ def test_a_damaged_trace_costs_the_page_its_timeline_only(tmp_path):
     trace.write_text("run,hours\n0,not-a-number,1\n")
     text = timeline_section(folder, {}, ["random"])
     assert text.startswith("<h2>Run timeline</h2><p>The traced run cannot be shown: ")
+    assert f"{trace} or the run's ledger rows cannot be read (" in text
     assert "<svg" not in text
