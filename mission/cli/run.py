@@ -95,8 +95,6 @@ def _overrides(args: argparse.Namespace) -> dict:
 
 
 def run_command(args: argparse.Namespace, out: Console, err: Console) -> int:
-    from mission.study import StudyError, lock_folder
-
     if args.jobs is not None and args.jobs < 1:
         say(f"--jobs: got {args.jobs} (expected a whole number >= 1)")
         return EXIT_BAD_INPUT
@@ -123,6 +121,16 @@ def run_command(args: argparse.Namespace, out: Console, err: Console) -> int:
         scenario = load_saved_scenario(source, _overrides(args))
     else:
         scenario = load_scenario(source, _overrides(args))
+    return run_scenario(args, scenario, source, out)
+
+
+def run_scenario(args: argparse.Namespace, scenario, source: object, out: Console) -> int:
+    """The study of a loaded ``scenario`` (``source``: where it came from, for messages)
+    into ``args.out`` (default: its output.dir or results/<name>), then its analysis:
+    what ``mission-sim run`` does once the scenario is read, and what ``mission.run``
+    and ``mission.run_study`` call. Returns the exit code."""
+    from mission.study import StudyError, lock_folder
+
     folder = args.out or Path(scenario.output.dir or Path("results") / scenario.name)
     if args.out is None:
         # the file chose the folder: it must stay below the current one, links included
