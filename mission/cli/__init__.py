@@ -43,6 +43,7 @@ from mission.cli.shared import (
     say,
     sigterm_as_interrupt,
     stopped,
+    unrecognized,
 )
 
 __all__ = [
@@ -71,7 +72,9 @@ def _parser_and_handlers() -> tuple[argparse.ArgumentParser, dict[str, Callable]
     import importlib
 
     parser = Parser(
-        prog="mission-sim", description="Robots on a Mars mission: whom to ask for help."
+        prog="mission-sim",
+        description="Robots on a Mars mission: whom to ask for help.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,  # the epilog's own lines
     )
     parser.add_argument("--version", action="version", version=f"mission-sim {_version()}")
     parser.add_argument(
@@ -87,6 +90,15 @@ def _parser_and_handlers() -> tuple[argparse.ArgumentParser, dict[str, Callable]
     handlers: dict[str, Callable] = {}
     for name in _COMMAND_MODULES:
         handlers.update(importlib.import_module(f"mission.cli.{name}").add_commands(sub))
+    parser.commands = sub.choices  # each command's own parser, for its options' names
+    # `mission-sim SCENARIO.yaml ...` is `run`: its options belong in the first help
+    run = sub.choices["run"]
+    options = run.format_help().partition("\n\n")[2]
+    parser.epilog = (
+        "mission-sim SCENARIO.yaml [options] runs a scenario ('run' is the default "
+        f"command); its options:\n\n{options}"
+        "\nEach command's own options: mission-sim COMMAND --help"
+    )
     return parser, handlers
 
 
@@ -147,7 +159,12 @@ def main(argv: list[str] | None = None) -> int:
     parser, handlers = _parser_and_handlers()
     if argv and argv[0] not in handlers and argv[0] not in _ANSWERING:
         argv.insert(0, "run")  # also `mission-sim --resume --out DIR`
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        command = parser.commands[args.command]
+        say(unrecognized(extra, command.option_names()))
+        command.print_usage(sys.stderr)
+        return EXIT_BAD_INPUT
     if "" in plugins:
         say("--import: expected a module name or a .py file after it")
         return EXIT_BAD_INPUT

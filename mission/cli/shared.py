@@ -15,9 +15,43 @@ EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_TERMINATED = 1, 2, 130,
 
 
 class Parser(argparse.ArgumentParser):
+    """argparse, refusing abbreviations: ``--run 5`` was taken as ``--runs 5``, and an
+    abbreviation that one more option would make ambiguous breaks scripts later."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str):  # argparse's own exit code 2 is ours for bad input too
         self.print_usage(sys.stderr)
         self.exit(EXIT_BAD_INPUT, f"mission-sim: error: {message}\n")
+
+    def option_names(self) -> list[str]:
+        """Every option string this parser takes (``--runs``, ``-h``, ...)."""
+        return [o for action in self._actions for o in action.option_strings]
+
+
+def unrecognized(extra: list[str], known: list[str]) -> str:
+    """What argparse left over, said with the option meant where one is close:
+    ``unrecognized option --jobz (did you mean --jobs?)``."""
+    import difflib
+
+    parts = []
+    after_option = False
+    for token in extra:
+        if not token.startswith("-") or token == "-":
+            if not after_option:  # else the unknown option's value, said with it
+                parts.append(f"unrecognized argument {token!r}")
+            after_option = False
+            continue
+        after_option = "=" not in token
+        name = token.partition("=")[0]
+        # an abbreviation is a prefix of the option meant: offer that one first
+        close = [o for o in known if o.startswith(name) and name.startswith("--")]
+        close = close or difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+        hint = f" (did you mean {close[0]}?)" if len(close) >= 1 else ""
+        parts.append(f"unrecognized option {name}{hint}")
+    return "; ".join(parts)
 
 
 @contextlib.contextmanager
