@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import pandas as pd
 
 from analysis.numbers import fmt
-from analysis.tables import TUKEY_NOTE, anova_lines, ranked_paired
+from analysis.tables import TUKEY_NOTE, anova_lines, lead_column, ranked_paired
 from ledger.contract import CELL, PAIRED_FILE, POLICY, REPORT_FILE, RESOLVED_SCENARIO_FILE
 from ledger.links import refuse_link_write
 
@@ -65,7 +65,7 @@ p.meta { color: var(--muted); }
 table { border-collapse: collapse; font-size: 0.9rem; margin: 0.5rem 0; }
 th, td { padding: 0.25rem 0.6rem; border-bottom: 1px solid var(--rule); text-align: right;
   white-space: nowrap; }
-th:first-child, td:first-child { text-align: left; }
+th:first-child, td:first-child, .name { text-align: left; }
 figure { margin: 1.5rem 0; }
 figure svg { display: block; width: 100%; height: auto; max-width: 100%; }
 figcaption { color: var(--muted); font-size: 0.9rem; }
@@ -123,6 +123,19 @@ HEADINGS = {
     "mean_diff": "mean \u0394",
     "share_lower": "share lower",
     "wilcoxon_p": "Wilcoxon p",
+    "tasks_per_run": "tasks/run",
+    "tasks_ci_low": "tasks 95% CI low",
+    "tasks_ci_high": "tasks 95% CI high",
+    "regret_per_hour": "regret/hour",
+    "idle_hours": "idle hours",
+    "wait_hours": "wait hours",
+    "help_hours": "help hours",
+    "delay_hours": "delay hours",
+    "earth_share": "Earth share",
+    "subtasks_per_run": "subtasks/run",
+    "goals_per_run": "goals/run",
+    "goals_ci_low": "goals 95% CI low",
+    "goals_ci_high": "goals 95% CI high",
 }
 
 
@@ -133,14 +146,16 @@ def table_html(frame: pd.DataFrame | None, caption: str | None = None, cards: bo
     if frame is None or not len(frame):
         return "<p>none</p>"
     names = [HEADINGS.get(str(c), str(c)) if cards else str(c) for c in frame.columns]
-    head = "".join(f"<th>{esc(c)}</th>" for c in names)
+    # the policy's name reads left-aligned wherever its column stands
+    named = [' class="name"' if str(c) == POLICY else "" for c in frame.columns]
+    head = "".join(f"<th{k}>{esc(c)}</th>" for c, k in zip(names, named, strict=True))
     rows = []
     for record in frame.itertuples(index=False):
         cells = "".join(
-            f'<td data-label="{esc(n)}">{esc(_number(v))}</td>'
+            f'<td{k} data-label="{esc(n)}">{esc(_number(v))}</td>'
             if cards
-            else f"<td>{esc(_number(v))}</td>"
-            for n, v in zip(names, record, strict=True)
+            else f"<td{k}>{esc(_number(v))}</td>"
+            for n, k, v in zip(names, named, record, strict=True)
         )
         rows.append(f"<tr>{cells}</tr>")
     cap = f"<caption>{esc(caption)}</caption>" if caption else ""
@@ -301,7 +316,15 @@ def summary_view(report: Report) -> pd.DataFrame:
     if "rank" not in summary:
         return summary
     ranked = summary.sort_values("rank", kind="stable")
-    ranked = ranked[["rank", *[c for c in ranked.columns if c != "rank"]]]
+    # the rank, the policy and the primary metric first: on screen without scrolling
+    lead = lead_column(report)
+    first = ["rank", POLICY]
+    if lead is not None and lead[0] == "tasks/run":
+        first += [c for c in ("tasks_per_run", "tasks_ci_low", "tasks_ci_high") if c in ranked]
+    elif lead is not None:
+        ranked = ranked.assign(**{lead[0]: ranked[POLICY].astype(str).map(lead[1])})
+        first.append(lead[0])
+    ranked = ranked[[*first, *[c for c in ranked.columns if c not in first]]]
     if report.letters:
         ranked = ranked.assign(Tukey=[report.letters.get(str(p), "") for p in ranked[POLICY]])
     return ranked.reset_index(drop=True)

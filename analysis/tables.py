@@ -403,7 +403,7 @@ def _summary_table(
     return table
 
 
-def _lead_column(report: Report) -> tuple[str, dict[str, float]] | None:
+def lead_column(report: Report) -> tuple[str, dict[str, float]] | None:
     """(header, policy -> mean over runs) of the primary metric, when it is not regret
     (the table shows final regret already)."""
     lead, runs = report.primary, report.runs
@@ -640,7 +640,7 @@ def render(report: Report, console: Console | None = None) -> None:
         words = "regret" if lead is None else lead.metric.words
         console.print(
             _summary_table(
-                report.summary, report.letters, f"Policies ranked by {words}", _lead_column(report)
+                report.summary, report.letters, f"Policies ranked by {words}", lead_column(report)
             )
         )
         if lead is not None:

@@ -121,7 +121,7 @@ def test_the_page_ranks_both_tables_by_the_primary_metric_and_explains_the_lette
     summary = summary.split("<h2>Summary</h2>")[1]
 
     def order(part):
-        cells = re.findall(r'<td data-label="policy">([^<]*)</td>', part)
+        cells = re.findall(r'<td class="name" data-label="policy">([^<]*)</td>', part)
         return list(dict.fromkeys(cells))  # the paired table has a row per metric
 
     assert order(summary) == ranked
@@ -132,3 +132,48 @@ def test_the_page_ranks_both_tables_by_the_primary_metric_and_explains_the_lette
     assert 'data-label="Tukey"' in text and 'data-label="reward/event"' in text
     # one way to write numbers: no exponent for a number of a thousand or more
     assert not re.search(r">-?\d\.\d+e\+\d+<", text)
+
+
+@pytest.mark.parametrize(
+    ("primary", "lead"),
+    [
+        ("tasks_completed", ["tasks_per_run", "tasks_ci_low", "tasks_ci_high"]),
+        ("reward", ["reward/run"]),
+    ],
+)
+def test_the_primary_metric_stands_next_to_the_policy(primary, lead):
+    from types import SimpleNamespace
+
+    from analysis.html_report import summary_view
+    from analysis.primary import METRICS, Primary
+
+    summary = pd.DataFrame(
+        {
+            "policy": ["a", "b"],
+            "runs": [2, 2],
+            "final_cum_regret": [5.0, 1.0],
+            "rank": [1, 2],
+            "tasks_per_run": [9.0, 7.0],
+            "tasks_ci_low": [8.0, 6.0],
+            "tasks_ci_high": [10.0, 8.0],
+        }
+    )
+    runs = pd.DataFrame(
+        {
+            "policy": ["a", "a", "b", "b"],
+            "tasks_completed": [8, 10, 6, 8],
+            "total_reward": [3.0, 5.0, 1.0, 1.0],
+        }
+    )
+    report = SimpleNamespace(
+        summary=summary,
+        letters={"a": "a", "b": "b"},
+        primary=Primary(METRICS[primary], "x"),
+        runs=runs,
+    )
+    view = summary_view(report)
+    # on screen at once, without scrolling the table: rank, policy, the metric ranked by
+    assert list(view.columns[: 2 + len(lead)]) == ["rank", "policy", *lead]
+    assert list(view["policy"]) == ["a", "b"] and list(view["Tukey"]) == ["a", "b"]
+    if primary == "reward":
+        assert list(view["reward/run"]) == [4.0, 1.0]
