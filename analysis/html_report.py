@@ -422,6 +422,9 @@ def write_sweep_report(folder: str | Path, report: Report) -> list[Path]:
         if not sub.is_dir():
             continue
         block = report.summary[report.summary[CELL].astype(str) == cell].drop(columns=[CELL])
+        if "rank" in block:  # as a study's page: ranked, rank first, cards on a phone
+            block = block.sort_values("rank", kind="stable")
+            block = block[["rank", *[c for c in block.columns if c != "rank"]]]
         name, scenario = _scenario_html(sub)
         body = [
             f'<nav><a href="../{REPORT_FILE}">\u2190 sweep index</a></nav>',
@@ -429,7 +432,7 @@ def write_sweep_report(folder: str | Path, report: Report) -> list[Path]:
             "<h2>Scenario</h2>",
             scenario,
             "<h2>Summary</h2>",
-            table_html(block),
+            table_html(block, cards=True),
             "<h2>Figures</h2>",
             figures_html(figure_files(sub / "figures")),
         ]

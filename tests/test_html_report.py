@@ -82,6 +82,9 @@ def test_a_sweep_gets_an_index_linking_each_cells_page(tmp_path):
         assert f'href="{cell}/{REPORT_FILE}"' in text
         sub = (folder / cell / REPORT_FILE).read_text()
         assert f'href="../{REPORT_FILE}"' in sub and "<svg" in sub
+        # a cell's summary ranked as a study's is, one card per policy on a phone
+        ranks = re.findall(r'<td data-label="#">(\d+)</td>', sub)
+        assert ranks == sorted(ranks, key=int) and len(ranks) >= 2
 
 
 @pytest.mark.slow
