@@ -11,12 +11,20 @@ from analysis import analyze, write_figures
 from analysis.html_report import REPORT_FILE, write_report
 
 try:
-    from analysis_fixtures import CONTEXTS, HUMANS, make_ledger, write_study, write_value_sweep
+    from analysis_fixtures import (
+        CONTEXTS,
+        HUMANS,
+        make_ledger,
+        make_trace,
+        write_study,
+        write_value_sweep,
+    )
 except ImportError:  # tests/ imported as a package
     from tests.analysis_fixtures import (
         CONTEXTS,
         HUMANS,
         make_ledger,
+        make_trace,
         write_study,
         write_value_sweep,
     )
@@ -88,13 +96,16 @@ def test_a_sweep_gets_an_index_linking_each_cells_page(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_report_in_headless_chromium(study, tmp_path):
+def test_the_report_in_headless_chromium(tmp_path):
     try:
         from browser import inspect
     except ImportError:  # tests/ imported as a package
         from tests.browser import inspect
 
+    # with a trace: the run timeline's SVGs are on the page too, in their own boxes
+    study = write_study(tmp_path / "traced", make_ledger(runs=3, events=60), make_trace())
     (page,) = _report(study)
+    assert 'class="timeline"' in page.read_text()
     # every figure links to its PNG, relative to the page, to zoom into on a phone
     assert 'href="figures/regret_per_event.png"' in page.read_text()
     found = inspect(page, tmp_path / "shots")
