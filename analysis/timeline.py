@@ -163,8 +163,16 @@ def _binned_states(hours: np.ndarray, states: np.ndarray, axis: _Axis, bins: int
     edges = np.linspace(axis.start, axis.stop, bins + 1)
     which = np.clip(np.searchsorted(edges, hours, side="right") - 1, 0, bins - 1)
     frame = pd.DataFrame({"bin": which, "state": states})
-    top = frame.groupby("bin")["state"].agg(lambda s: s.value_counts().index[0])
+    top = _mode(frame["bin"], frame["state"])
     return edges[top.index.to_numpy()], top.to_numpy().astype(str)
+
+
+def _mode(keys: pd.Series, values: pd.Series) -> pd.Series:
+    """Per key, its most frequent value (the first in order of appearance on a tie),
+    counted in one pass rather than a Python call per key."""
+    counts = pd.DataFrame({"k": keys.to_numpy(), "v": values.to_numpy()}).value_counts(sort=False)
+    best = counts.groupby(level="k").idxmax()
+    return pd.Series([v for _, v in best], index=best.index)
 
 
 def _lanes(run: Run, axis: _Axis, top: float, binned: bool, marks: bool) -> tuple[list[str], float]:
@@ -279,8 +287,8 @@ def _request_bins(
     grouped = frame.groupby("bin")
     regret = grouped["regret"].sum()
     count = grouped.size()
-    chosen = grouped["chosen"].agg(lambda s: s.value_counts().index[0])
-    oracle = grouped["oracle"].agg(lambda s: s.value_counts().index[0])
+    chosen = _mode(frame["bin"], frame["chosen"])
+    oracle = _mode(frame["bin"], frame["oracle"])
     agree = (frame["chosen"] == frame["oracle"]).groupby(frame["bin"]).mean()
     top = float(regret.max()) if len(regret) and regret.max() > 0 else 1.0
     step = (axis.stop - axis.start) / bins
@@ -327,9 +335,14 @@ def _panel(
     colours: dict[str, str],
     large: bool,
     outline: tuple[float, float] | None = None,
+    lanes: list[str] | None = None,
+    lanes_end: float = 0.0,
 ) -> str:
-    """One SVG: the lanes, the chosen and oracle rows, a time axis."""
-    parts, y = _lanes(run, axis, 4.0, binned=not large, marks=large)
+    """One SVG: the lanes (``lanes``, ``lanes_end``: already drawn, and where they end),
+    the chosen, oracle and regret rows, a time axis."""
+    if lanes is None:
+        lanes, lanes_end = _lanes(run, axis, 4.0, binned=not large, marks=large)
+    parts, y = list(lanes), lanes_end
     inside = requests[(requests[HOURS] >= axis.start) & (requests[HOURS] < axis.stop)]
     parts.append(f'<text x="{_LEFT - 4}" y="{y + _ROW - 2:.1f}" text-anchor="end">chosen</text>')
     parts.append(f'<text x="{_LEFT - 4}" y="{y + 2 * _ROW:.1f}" text-anchor="end">oracle</text>')
@@ -400,6 +413,9 @@ def timelines_html(run: Run, policies: list[str]) -> str:
         f"{OVERVIEW_BINS} columns (a bar's height: its regret).</p>",
         _legend(colours, states),
     ]
+    # the actors' lanes are the run's, not a policy's: drawn once for every panel
+    whole_lanes, whole_end = _lanes(run, whole, 4.0, binned=True, marks=False)
+    large_lanes, large_end = _lanes(run, large, 4.0, binned=False, marks=True)
     for i, policy in enumerate(policies):
         mine = run.requests[run.requests[POLICY].astype(str) == policy]
         if not len(mine):
@@ -408,8 +424,8 @@ def timelines_html(run: Run, policies: list[str]) -> str:
         out.append(
             f"<details{' open' if i == 0 else ''}><summary>{_esc(policy)}: {len(mine):,} "
             f"requests, regret {fmt(total)}</summary>"
-            f'<p class="meta">The whole run</p>{_panel(run, mine, whole, colours, False, (start, stop))}'
-            f'<p class="meta">Sol {sol + 1}</p>{_panel(run, mine, large, colours, True)}'
+            f'<p class="meta">The whole run</p>{_panel(run, mine, whole, colours, False, (start, stop), whole_lanes, whole_end)}'
+            f'<p class="meta">Sol {sol + 1}</p>{_panel(run, mine, large, colours, True, None, large_lanes, large_end)}'
             "</details>"
         )
     return "\n".join(out)
