@@ -95,7 +95,7 @@ p.legend { font-size: 0.85rem; } .key { white-space: nowrap; margin-right: 0.6re
   table.cards td[data-label="policy"] { grid-column: 1 / -1; font-weight: 600; }
   table.cards caption { text-align: left; }
   /* a timeline's lanes need room: it scrolls in its own box, and says so */
-  svg.timeline { min-width: 760px; } .timeline-box::before { content: "scroll sideways \2192";
+  svg.timeline { min-width: 760px; } .timeline-box::before { content: "scroll sideways →";
     color: var(--muted); font-size: 0.8rem; } }
 """
 

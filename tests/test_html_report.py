@@ -191,3 +191,11 @@ def test_the_primary_metric_stands_next_to_the_policy(primary, lead):
     assert list(view["policy"]) == ["a", "b"] and list(view["Tukey"]) == ["a", "b"]
     if primary == "reward":
         assert list(view["reward/run"]) == [4.0, 1.0]
+
+
+def test_the_style_sheet_holds_no_control_character():
+    # a CSS escape in a Python string ("\2192") became chr(0o21) and "92" on the page
+    from analysis.html_report import _CSS
+
+    assert all(ch >= " " or ch == "\n" for ch in _CSS)
+    assert "scroll sideways \u2192" in _CSS
