@@ -156,3 +156,14 @@ def test_paired_figure_says_what_the_black_mark_is(digest, drawn, tmp_path):
     texts = [t.get_text() for t in legend.get_texts()]
     assert "one run" in texts and any(t.startswith("mean of the runs") for t in texts)
     assert "no run" in legend.get_title().get_text()
+
+
+@pytest.mark.slow  # draws every figure of a study (about 3 s)
+def test_no_crossover_figure_when_its_pair_is_absent_from_the_study(tmp_path):
+    from analysis import write_figures
+
+    # mars_sol_ope's policies: neither linucb_hybrid nor informed_static
+    ledger = make_ledger(runs=3, events=60, policies=("random", "eg01"))
+    folder = write_study(tmp_path / "study", ledger)
+    names = {p.stem for p in write_figures(folder)}
+    assert "crossover" not in names and "cumulative_regret" in names

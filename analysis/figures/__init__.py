@@ -100,7 +100,9 @@ def _digest_figures(
         changes=changes,
         min_runs=min_runs,
     )
-    if cross is not None:
+    # a pair with a policy absent from the study has no curves to draw: the empty
+    # panel said only what the cumulative-regret figure already says
+    if cross is not None and not cross.absent:
         drawer.draw(
             regret.crossover_figure,
             curves=curves,
