@@ -11,12 +11,20 @@ from analysis import analyze, write_figures
 from analysis.html_report import REPORT_FILE, write_report
 
 try:
-    from analysis_fixtures import CONTEXTS, HUMANS, make_ledger, write_study, write_value_sweep
+    from analysis_fixtures import (
+        CONTEXTS,
+        HUMANS,
+        make_ledger,
+        make_trace,
+        write_study,
+        write_value_sweep,
+    )
 except ImportError:  # tests/ imported as a package
     from tests.analysis_fixtures import (
         CONTEXTS,
         HUMANS,
         make_ledger,
+        make_trace,
         write_study,
         write_value_sweep,
     )
@@ -82,16 +90,24 @@ def test_a_sweep_gets_an_index_linking_each_cells_page(tmp_path):
         assert f'href="{cell}/{REPORT_FILE}"' in text
         sub = (folder / cell / REPORT_FILE).read_text()
         assert f'href="../{REPORT_FILE}"' in sub and "<svg" in sub
+        # a cell's summary ranked as a study's is, one card per policy on a phone
+        ranks = re.findall(r'<td data-label="#">(\d+)</td>', sub)
+        assert ranks == sorted(ranks, key=int) and len(ranks) >= 2
 
 
 @pytest.mark.slow
-def test_the_report_in_headless_chromium(study, tmp_path):
+def test_the_report_in_headless_chromium(tmp_path):
     try:
         from browser import inspect
     except ImportError:  # tests/ imported as a package
         from tests.browser import inspect
 
+    # with a trace: the run timeline's SVGs are on the page too, in their own boxes
+    study = write_study(tmp_path / "traced", make_ledger(runs=3, events=60), make_trace())
     (page,) = _report(study)
+    assert 'class="timeline"' in page.read_text()
+    # every figure links to its PNG, relative to the page, to zoom into on a phone
+    assert 'href="figures/regret_per_event.png"' in page.read_text()
     found = inspect(page, tmp_path / "shots")
     assert found["errors"] == []
     n = len(list((study / "figures").glob("*.svg")))
@@ -100,8 +116,86 @@ def test_the_report_in_headless_chromium(study, tmp_path):
         assert all(w > 0 and h > 0 for w, h in boxes), (size, boxes)
         # no sideways scrolling of the page itself (wide tables scroll in their box)
         assert found["overflow"][size] <= 0, size
-    # on the phone a figure keeps a readable width and scrolls inside its own box
-    # (the page's own sideways overflow is 0, above); on the laptop it fits the page
-    assert min(w for w, _ in found["boxes"]["phone"]) >= 600
+    # every figure fits the window's width: no box to scroll, no legend cut off
+    assert max(w for w, _ in found["boxes"]["phone"]) <= 390
     assert max(w for w, _ in found["boxes"]["laptop"]) <= 1366
+    # the summary's and paired table's numbers are on screen at 390 px, unscrolled
+    for size, width in (("phone", 390), ("laptop", 1366)):
+        assert found["cells"][size] and max(found["cells"][size]) <= width, size
     assert all(p.stat().st_size > 10_000 for p in found["shots"])
+
+
+def test_the_page_ranks_both_tables_by_the_primary_metric_and_explains_the_letters(study):
+    report = analyze(study)
+    (page,) = write_report(study, report)
+    text = page.read_text()
+    ranked = report.summary.sort_values("rank")["policy"].astype(str).tolist()
+    assert ranked != report.summary["policy"].astype(str).tolist() or len(ranked) < 2
+    summary, paired = text.split("<h2>Paired comparison")[:2]
+    summary = summary.split("<h2>Summary</h2>")[1]
+
+    def order(part):
+        cells = re.findall(r'<td class="name" data-label="policy">([^<]*)</td>', part)
+        return list(dict.fromkeys(cells))  # the paired table has a row per metric
+
+    assert order(summary) == ranked
+    # the paired table: every policy but the reference, in the same order
+    assert order(paired) == [p for p in ranked if p in order(paired)]
+    assert len(order(paired)) == len(ranked) - 1
+    assert "policies sharing a letter do not differ" in text
+    assert 'data-label="Tukey"' in text and 'data-label="reward/event"' in text
+    # one way to write numbers: no exponent for a number of a thousand or more
+    assert not re.search(r">-?\d\.\d+e\+\d+<", text)
+
+
+@pytest.mark.parametrize(
+    ("primary", "lead"),
+    [
+        ("tasks_completed", ["tasks_per_run", "tasks_ci_low", "tasks_ci_high"]),
+        ("reward", ["reward/run"]),
+    ],
+)
+def test_the_primary_metric_stands_next_to_the_policy(primary, lead):
+    from types import SimpleNamespace
+
+    from analysis.html_report import summary_view
+    from analysis.primary import METRICS, Primary
+
+    summary = pd.DataFrame(
+        {
+            "policy": ["a", "b"],
+            "runs": [2, 2],
+            "final_cum_regret": [5.0, 1.0],
+            "rank": [1, 2],
+            "tasks_per_run": [9.0, 7.0],
+            "tasks_ci_low": [8.0, 6.0],
+            "tasks_ci_high": [10.0, 8.0],
+        }
+    )
+    runs = pd.DataFrame(
+        {
+            "policy": ["a", "a", "b", "b"],
+            "tasks_completed": [8, 10, 6, 8],
+            "total_reward": [3.0, 5.0, 1.0, 1.0],
+        }
+    )
+    report = SimpleNamespace(
+        summary=summary,
+        letters={"a": "a", "b": "b"},
+        primary=Primary(METRICS[primary], "x"),
+        runs=runs,
+    )
+    view = summary_view(report)
+    # on screen at once, without scrolling the table: rank, policy, the metric ranked by
+    assert list(view.columns[: 2 + len(lead)]) == ["rank", "policy", *lead]
+    assert list(view["policy"]) == ["a", "b"] and list(view["Tukey"]) == ["a", "b"]
+    if primary == "reward":
+        assert list(view["reward/run"]) == [4.0, 1.0]
+
+
+def test_the_style_sheet_holds_no_control_character():
+    # a CSS escape in a Python string ("\2192") became chr(0o21) and "92" on the page
+    from analysis.html_report import _CSS
+
+    assert all(ch >= " " or ch == "\n" for ch in _CSS)
+    assert "scroll sideways \u2192" in _CSS
