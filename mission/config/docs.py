@@ -39,6 +39,7 @@ SECTIONS = {
     "Analysis": "analysis",
     "Executor": "executor",
     "Sweep": "sweep",
+    "SweepRange": "sweep.ranges.<field>",
     "Tasks": "tasks",
     "Plan": "tasks.plans.<robot>",
     "GoalSpec": "tasks.plans.<robot>.goals[]",

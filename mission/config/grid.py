@@ -1,4 +1,4 @@
-"""Sweeps: a scenario's factorial grid expanded into cells, each a validated
+"""Sweeps: a scenario's design (a factorial grid, a list, sampled ranges) expanded into cells, each a validated
 scenario with a folder name (slug) that is safe, short and distinct on every
 file system, and stable so that existing sweep folders still resume.
 """
@@ -8,9 +8,12 @@ from __future__ import annotations
 import copy
 import itertools
 import json
+import math
 import re
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from mission.config.paths import set_path
 from mission.config.scenario import Scenario, validate_data
@@ -97,29 +100,37 @@ def grid_slugs(values: list[Any]) -> list[str]:
 
 
 def expand_sweep(scenario: Scenario) -> list[Cell]:
-    """The factorial grid of a scenario's ``sweep`` block, one ``Cell`` per combination.
+    """The cells of a scenario's ``sweep`` block (``sweep.design``), one ``Cell`` each.
 
-    Without a sweep, one cell named ``""`` (the scenario itself). Cells are ordered
-    with the first grid key varying slowest.
+    Without a sweep, one cell named ``""`` (the scenario itself). A grid's cells are
+    ordered with the first grid key varying slowest and named by their values, as
+    they always were; a list's cells in its order, named by their values; sampled
+    cells ``sample-NNN`` (after their grid cell's name when crossed with a grid).
+    Every cell has the study's seed: the cells share their worlds (common random
+    numbers), and only the swept fields differ.
     """
     if scenario.sweep is None:
         return [Cell("", {}, scenario)]
-    grid = scenario.sweep.grid
-    keys = list(grid)
-    slugs = {k: grid_slugs(grid[k]) for k in keys}
+    sweep = scenario.sweep
+    if sweep.design == "list":
+        points = _list_points(sweep.cells or [])
+    else:
+        points = _grid_points(sweep.grid or {})
+        if sweep.design in ("lhs", "sobol"):
+            samples = sample_ranges(scenario)
+            width = len(str(len(samples) - 1))
+            points = [
+                ("__".join(p for p in (name, f"sample-{j:0{width}d}") if p), {**values, **s})
+                for name, values in points
+                for j, s in enumerate(samples)
+            ]
     cells = []
     seen: set[str] = set()
-    # Indices rather than values: the same value may appear twice in a key's list.
-    for n, combo in enumerate(itertools.product(*(range(len(grid[k])) for k in keys))):
+    for n, (name, values) in enumerate(points):
         data = copy.deepcopy(scenario._source)
         data.pop("sweep", None)
-        values = {k: grid[k][i] for k, i in zip(keys, combo, strict=True)}
         for dotted, value in values.items():
             set_path(data, dotted, value)
-        name = "__".join(
-            f"{_slug_text(k.split('.')[-1]) or 'x'}={slugs[k][i]}"
-            for k, i in zip(keys, combo, strict=True)
-        )
         # Too long for a folder name (many keys): the cell's position names it.
         if not cell_name_is_safe(name):
             name = f"cell-{n}"
@@ -131,3 +142,94 @@ def expand_sweep(scenario: Scenario) -> list[Cell]:
         data["name"] = scenario.name
         cells.append(Cell(name, values, validate_data(data, f"{scenario.name} cell {name}", {})))
     return cells
+
+
+def _field_slug(dotted: str) -> str:
+    return _slug_text(dotted.split(".")[-1]) or "x"
+
+
+def _grid_points(grid: dict[str, list[Any]]) -> list[tuple[str, dict[str, Any]]]:
+    """(name, values) of every grid combination; one unnamed point for no grid."""
+    keys = list(grid)
+    slugs = {k: grid_slugs(grid[k]) for k in keys}
+    points = []
+    # Indices rather than values: the same value may appear twice in a key's list.
+    for combo in itertools.product(*(range(len(grid[k])) for k in keys)):
+        values = {k: grid[k][i] for k, i in zip(keys, combo, strict=True)}
+        name = "__".join(
+            f"{_field_slug(k)}={slugs[k][i]}" for k, i in zip(keys, combo, strict=True)
+        )
+        points.append((name, values))
+    return points
+
+
+def _list_points(cells: list[dict[str, Any]]) -> list[tuple[str, dict[str, Any]]]:
+    """(name, values) of each listed cell, named by its values (``base``: no field set)."""
+    points = []
+    for n, values in enumerate(cells):
+        slugs = [value_slug(v) for v in values.values()]
+        if any(len(s) > _SLUG_MAX for s in slugs):
+            name = f"cell-{n}"
+        else:
+            name = "__".join(f"{_field_slug(k)}={s}" for k, s in zip(values, slugs, strict=True))
+        points.append((name or "base", dict(values)))
+    return points
+
+
+#: the design's own random stream, apart from every stream of the runs (which the
+#: study's seed also roots): a design never shifts a run's draws
+_DESIGN_STREAM = 0x5EED_DE51
+
+
+def unit_samples(design: str, dims: int, n: int, seed: int) -> np.ndarray:
+    """``n`` points in ``[0, 1)^dims`` of a Latin hypercube or a scrambled Sobol
+    sequence (``scipy.stats.qmc``), the same for the same seed."""
+    from scipy.stats import qmc
+
+    rng = np.random.default_rng(np.random.SeedSequence([seed, _DESIGN_STREAM]))
+    kind = {"lhs": qmc.LatinHypercube, "sobol": qmc.Sobol}[design]
+    try:
+        sampler = kind(d=dims, rng=rng)
+    except TypeError:  # scipy before 1.15 names it seed
+        sampler = kind(d=dims, seed=rng)
+    return sampler.random(n)
+
+
+#: sampled floats keep this many significant digits: folder files and sweep.csv stay
+#: readable, and the design moves by less than a part in a million
+_SAMPLE_DIGITS = 6
+
+
+def range_value(u: float, low: float, high: float, log: bool, integer: bool) -> int | float:
+    """The point ``u`` of ``[0, 1)`` on one range: linear or logarithmic; a whole-number
+    field takes each whole number of ``[low, high]`` equally often (linear) or the
+    nearest one (logarithmic)."""
+    if integer and not log:
+        lo, hi = math.ceil(low), math.floor(high)
+        return int(min(hi, lo + math.floor(u * (hi - lo + 1))))
+    value = (
+        math.exp(math.log(low) + u * (math.log(high) - math.log(low)))
+        if log
+        else (low + u * (high - low))
+    )
+    if integer:
+        return int(min(math.floor(high), max(math.ceil(low), round(value))))
+    return float(f"{value:.{_SAMPLE_DIGITS}g}")
+
+
+def sample_ranges(scenario: Scenario) -> list[dict[str, Any]]:
+    """The sampled points of ``sweep.ranges`` (``lhs`` or ``sobol``), field -> value."""
+    from mission.config.scenario import field_is_integer
+
+    sweep = scenario.sweep
+    assert sweep is not None and sweep.ranges and sweep.samples
+    keys = list(sweep.ranges)
+    unit = unit_samples(sweep.design, len(keys), sweep.samples, scenario.seed)
+    integer = {k: field_is_integer(k) for k in keys}
+    return [
+        {
+            k: range_value(float(u), r.low, r.high, r.log, integer[k])
+            for k, r, u in zip(keys, sweep.ranges.values(), row, strict=True)
+        }
+        for row in unit
+    ]

@@ -78,7 +78,9 @@ def _load_data(data: dict[str, Any], path: Path, lines: dict) -> Scenario:
     scenario = validate_data(data, str(path), lines)
     if scenario.sweep is not None:
         # every cell is validated now, so that no combination fails after runs started
-        line = lines.get(("sweep", "grid")) or lines.get(("sweep",))
+        # the block whose values made the cell (a grid combination, a listed cell, a sample)
+        block = {"grid": "grid", "list": "cells"}.get(scenario.sweep.design, "ranges")
+        line = lines.get(("sweep", block)) or lines.get(("sweep",))
         try:
             expand_sweep(scenario)
         except ScenarioError as exc:
@@ -87,7 +89,7 @@ def _load_data(data: dict[str, Any], path: Path, lines: dict) -> Scenario:
                     Problem(
                         str(path),
                         line,
-                        "sweep.grid",
+                        f"sweep.{block}",
                         f"cell {p.file.split(' cell ', 1)[-1]}: {p.path}: {p.message}",
                     )
                     for p in exc.problems

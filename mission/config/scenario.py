@@ -9,7 +9,9 @@ import copy
 import difflib
 import hashlib
 import json
-from typing import Annotated, Any
+import math
+from types import UnionType
+from typing import Annotated, Any, Union, get_args, get_origin
 
 from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
 
@@ -31,6 +33,7 @@ from mission.config.options import (
     Tasks,
     check_options,
 )
+from mission.config.paths import dotted as dotted_path
 from mission.config.paths import first_model, set_path
 from mission.config.policy_specs import PolicySpec, default_policies, prior_problem
 from mission.config.problems import Problem, ScenarioError, dedupe, problems_from_error
@@ -104,7 +107,9 @@ class Scenario(Strict):
         "refused: a scenario cannot choose where it runs (use --scheduler)",
         default_factory=Executor,
     )
-    sweep: Sweep | None = described("a factorial grid of studies", default=None)
+    sweep: Sweep | None = described(
+        "cells, each a study: a factorial grid, a list, or sampled ranges", default=None
+    )
     # beyond the study (mission.config.options): each absent by default, the study's model
     tasks: Tasks | None = described(
         "task mode's plans (required when 'failures.mode' is 'tasks')", default=None
@@ -332,6 +337,10 @@ FIELDS_ADDED_LATER: tuple[tuple[tuple[str, ...], Any], ...] = (
     # the behaviour of the versions before the field (a folder they wrote resumes with
     # it: mission.config.loading.load_saved_scenario); on_completion is new
     (("assistance", "feedback"), "immediate"),
+    (("sweep", "design"), "grid"),
+    (("sweep", "cells"), None),
+    (("sweep", "ranges"), None),
+    (("sweep", "samples"), None),
 )
 
 
@@ -368,14 +377,8 @@ def validate_data(data: dict[str, Any], source: str, lines: dict) -> Scenario:
         for err in exc.errors():
             problems.extend(problems_from_error(Scenario, err, source, lines, origins))
     sweep = data.get("sweep") if isinstance(data, dict) else None
-    grid = sweep.get("grid") if isinstance(sweep, dict) else None
-    if isinstance(grid, dict):
-        for dotted, values in grid.items():
-            problems.extend(
-                _check_sweep_path(
-                    data, str(dotted), values, source, lines, check_values=scenario is not None
-                )
-            )
+    if isinstance(sweep, dict):
+        problems.extend(_check_sweep(data, sweep, source, lines, scenario is not None))
     if problems:
         raise ScenarioError(dedupe(problems))
     assert scenario is not None
@@ -409,11 +412,115 @@ def _path_problem(dotted: str) -> str | None:
     return None
 
 
-def _check_sweep_path(
-    data: dict, dotted: str, values: Any, source: str, lines: dict, check_values: bool = True
+def _check_sweep(
+    data: dict, sweep: dict, source: str, lines: dict, check_values: bool
 ) -> list[Problem]:
-    line = lines.get(("sweep", "grid", dotted)) or lines.get(("sweep", "grid"))
-    where = f"sweep.grid.{dotted}"
+    """Problems of the fields a sweep names (grid, cells, ranges): each must name a
+    model field, and each value (a range's two ends) must make a valid scenario."""
+    problems = []
+    grid = sweep.get("grid")
+    if isinstance(grid, dict):
+        for dotted, values in grid.items():
+            problems.extend(
+                _check_sweep_path(data, str(dotted), values, source, lines, check_values)
+            )
+    cells = sweep.get("cells")
+    if isinstance(cells, list):
+        for i, cell in enumerate(cells):
+            if not isinstance(cell, dict):
+                continue  # the model says what a cell must be
+            for dotted, value in cell.items():
+                problems.extend(
+                    _check_sweep_path(
+                        data,
+                        str(dotted),
+                        [value],
+                        source,
+                        lines,
+                        check_values,
+                        ("sweep", "cells", i, str(dotted)),
+                    )
+                )
+    ranges = sweep.get("ranges")
+    if isinstance(ranges, dict):
+        for dotted, bounds in ranges.items():
+            dotted = str(dotted)
+            ends = _range_ends(bounds)
+            at = ("sweep", "ranges", dotted)
+            if ends is not None and field_is_integer(dotted):
+                # a whole-number field is sampled at whole numbers: its ends are those
+                low, high = math.ceil(ends[0]), math.floor(ends[1])
+                if low > high:
+                    problems.append(
+                        Problem(
+                            source,
+                            lines.get(at) or lines.get(at[:2]),
+                            dotted_path(at),
+                            f"got [{ends[0]:g}, {ends[1]:g}] (expected a range holding a whole "
+                            "number: the field takes whole numbers)",
+                        )
+                    )
+                    continue
+                ends = [low, high]
+            problems.extend(_check_sweep_path(data, dotted, ends, source, lines, check_values, at))
+    return problems
+
+
+def _range_ends(bounds: Any) -> list[Any] | None:
+    """A range's two ends as written, if they are numbers (the model checks the rest);
+    whole-number ends of a range over a whole-number field stay whole."""
+    if isinstance(bounds, dict):
+        bounds = [bounds.get("low"), bounds.get("high")]
+    if not isinstance(bounds, list | tuple) or len(bounds) != 2:
+        return None
+    if not all(isinstance(b, int | float) and not isinstance(b, bool) for b in bounds):
+        return None
+    if not all(math.isfinite(b) for b in bounds) or not bounds[0] < bounds[1]:
+        return None
+    return list(bounds)
+
+
+def field_is_integer(dotted: str) -> bool:
+    """Whether the field at ``dotted`` takes whole numbers only (a sampled range over it
+    is rounded): an ``int`` field, or an actor count."""
+    parts = dotted.split(".")
+    if parts[0] == "actors" and len(parts) == 2:
+        return True
+    model: Any = Scenario
+    ann: Any = None
+    for i, part in enumerate(parts):
+        fields = getattr(model, "model_fields", None) or {}
+        if part not in fields:
+            return False
+        ann = fields[part].annotation
+        if i < len(parts) - 1:
+            model = first_model(ann)
+            if model is None:
+                return False
+    return _int_annotation(ann)
+
+
+def _int_annotation(ann: Any) -> bool:
+    if ann is int:
+        return True
+    if get_origin(ann) is Annotated:
+        return _int_annotation(get_args(ann)[0])
+    args = [a for a in get_args(ann) if a is not type(None)]
+    return get_origin(ann) in (Union, UnionType) and bool(args) and all(map(_int_annotation, args))
+
+
+def _check_sweep_path(
+    data: dict,
+    dotted: str,
+    values: Any,
+    source: str,
+    lines: dict,
+    check_values: bool = True,
+    at: tuple | None = None,
+) -> list[Problem]:
+    at = at or ("sweep", "grid", dotted)
+    line = lines.get(at) or lines.get(at[:-1]) or lines.get(at[:2])
+    where = dotted_path(at)
     if dotted.split(".")[0] in ("sweep", "runs", "seed", "output", "executor", "name"):
         return [
             Problem(
@@ -427,7 +534,7 @@ def _check_sweep_path(
     if why is not None:
         return [Problem(source, line, where, why)]
     if not check_values or not isinstance(values, list):
-        return []  # the grid's own type errors come from the model
+        return []  # the sweep's own type errors come from the model
     problems = []
     if dotted.startswith("actors.") and not isinstance(data.get("actors"), dict):
         return [

@@ -8,7 +8,7 @@ import importlib.util
 import math
 from typing import Any, Literal
 
-from pydantic import field_validator
+from pydantic import field_validator, model_validator
 
 from ledger.contract import PARQUET_EXTRA_HINT
 from mission.config.strict import (
@@ -109,14 +109,85 @@ class Analysis(Strict):
     )
 
 
-class Sweep(Strict):
-    """A factorial grid: each key a dotted field path, each value the list of values."""
+#: the sweep designs: a full grid, a list of cells, and two samplers of ``ranges``
+DESIGNS = ("grid", "list", "lhs", "sobol")
 
-    grid: dict[str, list[Any]] = described("dotted field path -> list of values")
+
+class SweepRange(Strict):
+    """One sampled field's interval: ``[low, high]``, or this mapping with ``log: true``."""
+
+    low: float = described("lowest value sampled")
+    high: float = described("highest value sampled")
+    log: bool = described(
+        "sample the logarithm uniformly (both ends > 0): each decade as often", default=False
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _pair(cls, v: Any) -> Any:
+        # [low, high] is the short form; anything else is read as the mapping
+        if isinstance(v, list | tuple):
+            if len(v) != 2 or not all(_is_number(x) for x in v):
+                raise ValueError(
+                    f"got {list(v)} (expected [low, high], two numbers, or "
+                    "{low: L, high: H, log: true})"
+                )
+            return {"low": v[0], "high": v[1]}
+        return v
+
+    @model_validator(mode="after")
+    def _ordered(self) -> SweepRange:
+        if not (math.isfinite(self.low) and math.isfinite(self.high)):
+            raise ValueError(
+                f"got [{self.low:g}, {self.high:g}] (expected finite numbers low < high)"
+            )
+        if not self.low < self.high:
+            raise ValueError(f"got [{self.low:g}, {self.high:g}] (expected low < high)")
+        if self.log and self.low <= 0:
+            raise ValueError(
+                f"got low {self.low:g} with log: true (expected low > 0: a logarithmic "
+                "range cannot reach 0 or below; use log: false, or a small positive low)"
+            )
+        return self
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+class Sweep(Strict):
+    """The cells of a sweep: a factorial grid, a list, or samples of ranges (docs/model.md)."""
+
+    design: Literal["grid", "list", "lhs", "sobol"] = described(
+        "'grid' every combination of grid values; 'list' the mappings in 'cells'; 'lhs' "
+        "(Latin hypercube) or 'sobol' (scrambled Sobol points) 'samples' points of 'ranges', "
+        "crossed with 'grid' if given; seeded from the study's seed",
+        default="grid",
+    )
+    grid: dict[str, list[Any]] | None = described(
+        "dotted field path -> list of values", default=None
+    )
+    cells: list[dict[str, Any]] | None = described(
+        "design 'list': one mapping (dotted field path -> value) per cell", default=None
+    )
+    ranges: dict[str, SweepRange] | None = described(
+        "designs 'lhs' and 'sobol': dotted field path -> [low, high] or {low, high, log}; "
+        "whole-number fields take whole numbers",
+        default=None,
+    )
+    samples: int | None = described(
+        "designs 'lhs' and 'sobol': the number of sampled points (sobol: a power of 2)",
+        default=None,
+        ge=1,
+        le=MAX_CELLS,
+        unit="cells",
+    )
 
     @field_validator("grid")
     @classmethod
-    def _nonempty(cls, v: dict[str, list[Any]]) -> dict[str, list[Any]]:
+    def _nonempty(cls, v: dict[str, list[Any]] | None) -> dict[str, list[Any]] | None:
+        if v is None:
+            return v
         if not v:
             raise ValueError("the grid names no field (expected field.path: [values, ...])")
         issues = [
@@ -126,11 +197,89 @@ class Sweep(Strict):
         ]
         if issues:
             raise FieldIssues(issues)
-        cells = math.prod(len(values) for values in v.values())
-        if cells > MAX_CELLS:
-            # every cell is validated at load, and each is a study of its own
-            raise ValueError(f"got {cells} cells (expected at most {MAX_CELLS} cells per sweep)")
         return v
+
+    @field_validator("cells")
+    @classmethod
+    def _cells(cls, v: list[dict[str, Any]] | None) -> list[dict[str, Any]] | None:
+        if v is not None and not v:
+            raise ValueError(
+                "no cells (expected a list of mappings, field.path: value, one a cell)"
+            )
+        return v
+
+    @model_validator(mode="after")
+    def _design(self) -> Sweep:
+        d = self.design
+        sampled = d in ("lhs", "sobol")
+        needs = {"grid": d == "grid", "cells": d == "list", "ranges": sampled}
+        allowed = {"grid": d in ("grid", "lhs", "sobol"), "cells": d == "list"}
+        allowed["ranges"] = allowed["samples"] = sampled
+        issues = []
+        for name, needed in needs.items():
+            if needed and getattr(self, name) is None:
+                what = {
+                    "grid": "field.path: [values, ...]",
+                    "cells": "a list of mappings, field.path: value, one a cell",
+                    "ranges": "field.path: [low, high]",
+                }[name]
+                issues.append(((name,), f"missing: design {d!r} needs it (expected {what})"))
+        if sampled and self.samples is None:
+            issues.append(
+                (("samples",), f"missing: design {d!r} needs it (expected a count of cells)")
+            )
+        for name, ok in allowed.items():
+            if not ok and getattr(self, name) is not None:
+                users = {
+                    "grid": "designs grid, lhs and sobol",
+                    "cells": "design list",
+                    "ranges": "designs lhs and sobol",
+                    "samples": "designs lhs and sobol",
+                }[name]
+                hint = (
+                    "; to sample ranges in each grid cell, set design: lhs or sobol"
+                    if name == "ranges"
+                    else ""
+                )
+                issues.append(
+                    ((name,), f"not used by design {d!r} (expected it only with {users}{hint})")
+                )
+        if issues:
+            raise FieldIssues(issues)
+        if self.ranges is not None and not self.ranges:
+            raise FieldIssues([(("ranges",), "names no field (expected field.path: [low, high])")])
+        both = sorted(set(self.grid or {}) & set(self.ranges or {}))
+        if both:
+            raise FieldIssues(
+                [
+                    (
+                        ("ranges", k),
+                        "also in grid (expected each field in grid or ranges, not both)",
+                    )
+                    for k in both
+                ]
+            )
+        if d == "sobol" and self.samples & (self.samples - 1):
+            lo = 1 << (self.samples.bit_length() - 1)
+            raise FieldIssues(
+                [
+                    (
+                        ("samples",),
+                        f"got {self.samples} (expected a power of 2 for design sobol, such as "
+                        f"{lo} or {2 * lo}: Sobol points are balanced only in those; lhs takes "
+                        "any number)",
+                    )
+                ]
+            )
+        grid_cells = math.prod(len(values) for values in (self.grid or {}).values())
+        total = len(self.cells) if d == "list" else grid_cells * (self.samples or 1)
+        if total > MAX_CELLS:
+            # every cell is validated at load, and each is a study of its own
+            where = {"grid": "grid", "list": "cells"}.get(d, "samples")
+            raise FieldIssues(
+                [((where,), f"got {total} cells (expected at most {MAX_CELLS} cells per sweep)")]
+            )
+        return self
 
 
 class Executor(Strict):

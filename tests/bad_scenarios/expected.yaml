@@ -70,3 +70,32 @@ many_errors.yaml:
   - "many_errors.yaml:7: runs: got 0 (expected a whole number >= 1 and <= 1000000)"
   - "many_errors.yaml:8: seed: got 'abc' (expected a whole number >= 0 and <= 2**63 - 1)"
   - "many_errors.yaml:10: clock.tick_minutes: got -5 (expected a finite number >= 0.1 and <= 1440)"
+sweep_design_unknown.yaml:
+  - "sweep_design_unknown.yaml:4: sweep.design: got 'random' (expected one of 'grid', 'list', 'lhs' or 'sobol')"
+sweep_list_without_cells.yaml:
+  - "sweep_list_without_cells.yaml:3: sweep.cells: missing: design 'list' needs it (expected a list of mappings, field.path: value, one a cell)"
+  - "sweep_list_without_cells.yaml:5: sweep.grid: not used by design 'list' (expected it only with designs grid, lhs and sobol)"
+sweep_list_bad_cell.yaml:
+  - "sweep_list_bad_cell.yaml:7: sweep.cells[1].humans.meal_hours: names no field: humans has no 'meal_hours' (did you mean 'humans.meal_mean_hours'?)"
+  - "sweep_list_bad_cell.yaml:8: sweep.cells[2].clock.duration_days: value -1: clock.duration_days: got -1 (expected a finite number > 0 and <= 100000)"
+sweep_range_order.yaml:
+  - "sweep_range_order.yaml:7: sweep.ranges.humans.proficiency_step: got [0.1, 0.01] (expected low < high)"
+  - "sweep_range_order.yaml:8: sweep.ranges.humans.proficiency_cap: got low 0 with log: true (expected low > 0: a logarithmic range cannot reach 0 or below; use log: false, or a small positive low)"
+  - "sweep_range_order.yaml:9: sweep.ranges.rewards.noise_sd: got [0.1] (expected [low, high], two numbers, or {low: L, high: H, log: true})"
+sweep_range_values.yaml:
+  - "sweep_range_values.yaml:7: sweep.ranges.humans.proficiency_step: value -1: humans.proficiency_step: got -1 (expected a finite number >= 0 and <= 1000000)"
+  - "sweep_range_values.yaml:8: sweep.ranges.humans.meal_hours: names no field: humans has no 'meal_hours' (did you mean 'humans.meal_mean_hours'?)"
+  - "sweep_range_values.yaml:9: sweep.ranges.actors.crew: got [1.2, 1.8] (expected a range holding a whole number: the field takes whole numbers)"
+  - "sweep_range_values.yaml:10: sweep.ranges.runs: this field cannot be swept (expected a model field such as clock.duration_days)"
+sweep_sampled_needs.yaml:
+  - "sweep_sampled_needs.yaml:3: sweep.ranges: missing: design 'lhs' needs it (expected field.path: [low, high])"
+  - "sweep_sampled_needs.yaml:3: sweep.samples: missing: design 'lhs' needs it (expected a count of cells)"
+  - "sweep_sampled_needs.yaml:5: sweep.cells: not used by design 'lhs' (expected it only with design list)"
+sweep_grid_with_ranges.yaml:
+  - "sweep_grid_with_ranges.yaml:6: sweep.ranges: not used by design 'grid' (expected it only with designs lhs and sobol; to sample ranges in each grid cell, set design: lhs or sobol)"
+sweep_sobol_samples.yaml:
+  - "sweep_sobol_samples.yaml:5: sweep.samples: got 20 (expected a power of 2 for design sobol, such as 16 or 32: Sobol points are balanced only in those; lhs takes any number)"
+sweep_field_twice.yaml:
+  - "sweep_field_twice.yaml:9: sweep.ranges.humans.proficiency_step: also in grid (expected each field in grid or ranges, not both)"
+sweep_too_many_samples.yaml:
+  - "sweep_too_many_samples.yaml:5: sweep.samples: got 1200 cells (expected at most 1000 cells per sweep)"
