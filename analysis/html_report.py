@@ -47,6 +47,9 @@ FIGURE_CAPTIONS = {
     "sweep_regret_curves": "Mean cumulative regret of every cell.",
     "sweep_quantity": "Swept quantity against the final ratio and the crossover.",
     "crossover_scaling": "Crossover event against the counts that vary, with the linear fit.",
+    "regimes": "Regime map: the winner of each cell by the primary metric (grey: a tie, the "
+    "paired 95% CI of the best against the second best holds 0) and the paired difference "
+    "of the compared policy from the reference (sweep.csv).",
 }
 
 _CSS = """
@@ -334,6 +337,16 @@ def write_sweep_report(folder: str | Path, report: Report) -> list[Path]:
     ]
     if report.fit is not None:
         body.append(f"<p>Scaling fit: {esc(report.fit.text())}</p>")
+    if report.regimes is not None and len(report.regimes):
+        shown = ["cell", "primary", "winner", "best", "runner_up", "compared", "reference"]
+        shown += ["difference", "difference_ci_low", "difference_ci_high"]
+        body += [
+            "<h2>Regimes</h2>",
+            "<p>Per cell: the winner by the primary metric (tie: the paired 95% CI of the "
+            "best against the second best holds 0) and the paired difference of the compared "
+            "policy from the reference; every policy's value is in sweep.csv.</p>",
+            table_html(report.regimes[[c for c in shown if c in report.regimes]]),
+        ]
     body += [
         "<h2>Scenario</h2>",
         scenario,

@@ -22,6 +22,7 @@ from analysis.labels import (
 from analysis.oneway import TUKEY_P_FLOOR, anova_per_event, lag1_autocorrelation
 from analysis.paired import IDENTICAL, choose_reference, paired_csv, paired_table
 from analysis.primary import Primary, choose_primary, rank_by, with_tasks
+from analysis.regimes import cell_primary, cell_regime, with_results
 from analysis.stats import (
     ABSENT,
     DEFAULT_POLICY,
@@ -67,9 +68,10 @@ from ledger.contract import (
     RUNS_TASK_COLUMNS,
     SUBTASKS_DONE,
     SUMMARY_FILE,
+    SWEEP_FILE,
     TASKS_DONE,
 )
-from ledger.read import is_sweep, ledger_file
+from ledger.read import is_sweep, ledger_file, read_sweep_index
 
 
 @dataclass(frozen=True)
@@ -113,10 +115,18 @@ class Report:
     primary: Primary | None = None
     # runs.csv: one row per policy and run (``runs_table``); None for a sweep
     runs: pd.DataFrame | None = field(default=None, repr=False)
+    # a sweep: per cell, the primary metric per policy, paired differences and the
+    # winner (``analysis.regimes.cell_regime``; sweep.csv's result columns)
+    regimes: pd.DataFrame | None = field(default=None, repr=False)
 
     def statistics_files(self) -> dict[str, str]:
-        """File name -> text of the statistics files beside summary.csv (a study only)."""
+        """File name -> text of the statistics files beside summary.csv (a sweep: its
+        sweep.csv, the index of cells with each cell's results)."""
         files = {}
+        if self.kind == "sweep" and self.regimes is not None and self.path.is_dir():
+            index = read_sweep_index(self.path)
+            table = with_results(index, self.regimes)
+            files[SWEEP_FILE] = table.to_csv(index=False, lineterminator="\n")
         if self.runs is not None:
             files[RUNS_FILE] = self.runs.to_csv(index=False, lineterminator="\n")
         if self.paired is not None:
@@ -178,7 +188,7 @@ def analyze(
     """
     path = Path(result_dir)
     if path.is_dir() and is_sweep(path):
-        return _analyze_sweep(path, policy, reference, z, level, min_runs)
+        return _analyze_sweep(path, policy, reference, z, level, min_runs, primary)
     if digest is None:
         digest = digest_frame(ledger) if ledger is not None else read_digest(path)
     runs = digest.runs  # shared by the summary, the ANOVA, Tukey and the paired table
@@ -297,11 +307,21 @@ def _has_ledger(path: Path) -> bool:
 
 
 def _analyze_sweep(
-    path: Path, policy: str, reference: str, z: float, level: float, min_runs: int | None = None
+    path: Path,
+    policy: str,
+    reference: str,
+    z: float,
+    level: float,
+    min_runs: int | None = None,
+    primary: str | None = None,
 ) -> Report:
     # One cell's digest at a time, each read a group of runs at a time (analysis.digest)
-    rows, summaries, matches = [], [], []
+    rows, summaries, matches, regimes = [], [], [], []
     for cell, digest in cell_digests(path):
+        lead, runs_plus = cell_primary(path / str(cell[CELL]), digest, primary)
+        regimes.append(
+            {CELL: str(cell[CELL]), **cell_regime(runs_plus, lead, reference, policy, level)}
+        )
         summary = summary_table(None, level, digest.runs)
         matches.append(summary_matches(summary, path / str(cell[CELL]) / SUMMARY_FILE))
         row = cell_crossover_row(
@@ -326,6 +346,7 @@ def _analyze_sweep(
         fit=scaling_fit(cells, factors) if factors else None,
         scaling_factors=tuple(factors),
         summary_matches_file=all(known) if known else None,
+        regimes=pd.DataFrame(regimes),
     )
 
 

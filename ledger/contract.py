@@ -258,6 +258,11 @@ N_CREW = "n_crew"
 N_GROUND = "n_ground"
 N_SUBTASKS = "n_subtasks"
 SWEEP_COUNT_COLUMNS = (N_ACTORS, N_CREW, N_GROUND, N_SUBTASKS)
+#: sweep.csv after its analysis: the first of the result columns (the primary metric's
+#: name, ``analysis.regimes``); the study's index of cells is every column before it
+SWEEP_RESULT_START = "primary"
+#: sweep.csv's ``winner`` where the best policy and the second best cannot be told apart
+TIE = "tie"
 #: failed_runs.csv: the run and its error message (JSON text), one row per failed run
 ERROR = "error"
 FAILED_RUNS_COLUMNS = (RUN, ERROR)

@@ -30,6 +30,7 @@ from ledger.contract import (
     REWARD,
     RUN,
     SWEEP_FILE,
+    SWEEP_RESULT_START,
     TASK_COLUMNS,
     TRACE_CATEGORY_COLUMNS,
     TRACE_NAMES,
@@ -219,11 +220,15 @@ def frame_from_columns(columns: dict[str, Any]) -> pd.DataFrame:
 
 
 def read_sweep_index(path: str | Path) -> pd.DataFrame:
-    """The sweep's cell table: cell, swept field columns, n_actors, n_subtasks."""
+    """The sweep's cell table: cell, swept field columns, n_actors, n_subtasks (without
+    the result columns its analysis writes after them)."""
     index = pd.read_csv(Path(path) / SWEEP_FILE)
     if CELL not in index.columns:
         raise ValueError(f"{path}/{SWEEP_FILE} has no {CELL!r} column")
     index[CELL] = index[CELL].astype(str)
+    if SWEEP_RESULT_START in index.columns:
+        # the results the analysis added are not the study's index of cells
+        index = index.iloc[:, : list(index.columns).index(SWEEP_RESULT_START)]
     return index
 
 

@@ -62,6 +62,7 @@ def test_sweep_figures(tmp_path):
     out = tmp_path / "out"
     paths = write_figures(folder, out)
     stems = ["crossover_scaling", "relative_regret", "sweep_regret_curves", "sweep_quantity"]
+    stems.append("regimes")  # actors.crew varies: the regime map against it
     assert _names(paths) == {f"{s}.{ext}" for s in stems for ext in ("png", "svg")}
     assert all(p.parent == out for p in paths)
     _check(paths)

@@ -45,7 +45,7 @@ from analysis.stats import (
 )
 from analysis.task_outcomes import read_completions
 from ledger.contract import CELL, POLICY, RUN
-from ledger.read import is_sweep, trace_file
+from ledger.read import is_sweep, read_sweep_index, trace_file
 
 if TYPE_CHECKING:
     from analysis.tables import Report
@@ -238,7 +238,15 @@ def write_figures(
     out = Path(out_dir) if out_dir is not None else result_dir / "figures"
     if is_sweep(result_dir):
         _sweep_figures(
-            drawer, result_dir, out, policy, reference, z, cells=out_dir is None, min_runs=min_runs
+            drawer,
+            result_dir,
+            out,
+            policy,
+            reference,
+            z,
+            cells=out_dir is None,
+            min_runs=min_runs,
+            primary=primary,
         )
         return drawer.paths()
     if report is not None and report.digest is not None:
@@ -284,11 +292,15 @@ def _sweep_figures(
     z: float,
     cells: bool,
     min_runs: int | None = None,
+    primary: str | None = None,
 ) -> None:
     from analysis.figures import sweep
+    from analysis.regimes import cell_primary, cell_regime, regime_fields, with_results
 
-    rows, curves = [], []
+    rows, curves, regimes = [], [], []
     for cell, digest in cell_digests(result_dir):
+        lead, runs_plus = cell_primary(result_dir / str(cell[CELL]), digest, primary)
+        regimes.append({CELL: str(cell[CELL]), **cell_regime(runs_plus, lead, reference, policy)})
         cross = crossover(digest.curves, policy, reference, z, min_runs)
         row = cell_crossover_row(
             None, cell, policy, reference, z, curves=digest.curves, min_runs=min_runs
@@ -330,3 +342,12 @@ def _sweep_figures(
             cells=table,
         )
     drawer.draw(sweep.swept_quantity, cells=table, out_dir=out, policy=policy, reference=reference)
+    index = read_sweep_index(result_dir)
+    fields = regime_fields(index)
+    if fields:
+        drawer.draw(
+            sweep.regimes,
+            table=with_results(index, pd.DataFrame(regimes)),
+            out_dir=out,
+            fields=fields,
+        )

@@ -1,0 +1,152 @@
+"""Where each policy wins: per sweep cell, every policy's final value of the primary
+metric (``analysis.primary``) with its 95% interval, the paired difference of each from
+the reference with its interval, and the winner, or ``tie`` where the paired interval of
+the best against the second best holds 0 (docs/ledger.md, "sweep.csv").
+
+The cells of a sweep run the same worlds (the study's seed in every cell) and, within a
+cell, every policy sees the same worlds run by run, so differences within a cell are
+paired by run, as in paired.csv. Everything here starts from the per-run table
+(``StudyDigest.runs``), never from a ledger.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from analysis.digest import StudyDigest
+from analysis.paired import choose_reference
+from analysis.primary import Primary, choose_primary, with_tasks
+from analysis.runs import t_interval
+from analysis.task_outcomes import read_completions
+from ledger.contract import POLICY, RUN, SWEEP_RESULT_START, TIE
+
+#: per policy, the column name is ``<stat>:<policy>`` (a colon is in no field path and
+#: no policy name, so the two never mix)
+POLICY_STATS = ("mean", "ci_low", "ci_high", "diff", "diff_ci_low", "diff_ci_high")
+
+
+def policy_column(stat: str, policy: str) -> str:
+    """The sweep.csv column of one policy's statistic (``mean:linucb_hybrid``)."""
+    return f"{stat}:{policy}"
+
+
+def _wide(runs: pd.DataFrame, column: str) -> pd.DataFrame:
+    order = [str(p) for p in pd.unique(runs[POLICY].astype(str))]
+    frame = runs[[RUN, column]].assign(**{POLICY: runs[POLICY].astype(str)})
+    return frame.pivot(index=RUN, columns=POLICY, values=column)[order]
+
+
+def _paired(a: pd.Series, b: pd.Series, level: float) -> tuple[float, float, float]:
+    """Mean and t interval of ``a - b`` over the runs both have."""
+    diff = (a - b).dropna().to_numpy(dtype=float)
+    if len(diff) and not np.any(diff):
+        return 0.0, 0.0, 0.0  # identical in every run: the interval is the point 0
+    return t_interval(diff, level)
+
+
+def cell_regime(
+    runs: pd.DataFrame,
+    primary: Primary,
+    reference: str | None = None,
+    compared: str | None = None,
+    level: float = 0.95,
+) -> dict[str, Any]:
+    """One cell's result columns of sweep.csv, from its per-run table.
+
+    ``reference``: ``analysis.crossover_reference`` (else the best policy by the primary
+    metric, ``analysis.paired.choose_reference``); ``compared``: the policy whose paired
+    difference is the cell's ``difference`` (``analysis.crossover_policy``, else the
+    best policy other than the reference).
+    """
+    m = primary.metric
+    if m.column not in runs.columns:
+        raise ValueError(f"the per-run table has no {m.column!r} column for {m.name}")
+    wide = _wide(runs, m.column)
+    names = list(wide.columns)
+    ref, _ = choose_reference(runs, reference, primary)
+    means = {p: float(wide[p].mean()) for p in names}
+    ranked = sorted(names, key=lambda p: means[p], reverse=not m.lower_is_better)
+    best = ranked[0]
+    second = ranked[1] if len(ranked) > 1 else None
+    winner = best
+    margin = (math.nan, math.nan, math.nan)
+    if second is not None:
+        margin = _paired(wide[best], wide[second], level)
+        low, high = margin[1], margin[2]
+        # an interval holding 0 (or none at all: fewer than 2 runs) cannot tell them apart
+        if not (low > 0 or high < 0):
+            winner = TIE
+    others = [p for p in ranked if p != ref]
+    if compared is None or compared not in names or compared == ref:
+        compared = others[0] if others else ref
+    row: dict[str, Any] = {
+        SWEEP_RESULT_START: m.name,
+        "lower_is_better": m.lower_is_better,
+        "runs": int(wide.notna().all(axis=1).sum()),
+        "reference": ref,
+        "compared": compared,
+        "winner": winner,
+        "best": best,
+        "runner_up": second if second is not None else "",
+        # the best minus the runner-up, paired by run: the interval that decides a tie
+        "margin": margin[0],
+        "margin_ci_low": margin[1],
+        "margin_ci_high": margin[2],
+    }
+    diff = _paired(wide[compared], wide[ref], level) if compared != ref else (0.0, 0.0, 0.0)
+    row["difference"], row["difference_ci_low"], row["difference_ci_high"] = diff
+    for p in names:
+        mean, low, high = t_interval(wide[p].dropna().to_numpy(dtype=float), level)
+        row[policy_column("mean", p)] = mean
+        row[policy_column("ci_low", p)] = low
+        row[policy_column("ci_high", p)] = high
+    for p in names:
+        d = _paired(wide[p], wide[ref], level) if p != ref else (math.nan,) * 3
+        row[policy_column("diff", p)] = d[0]
+        row[policy_column("diff_ci_low", p)] = d[1]
+        row[policy_column("diff_ci_high", p)] = d[2]
+    return row
+
+
+def cell_primary(
+    folder: Path, digest: StudyDigest, setting: str | None
+) -> tuple[Primary, pd.DataFrame]:
+    """A study's (or sweep cell's) primary metric and its per-run table with tasks
+    completed merged in where its tasks.csv gives them."""
+    runs = digest.runs
+    completions = None
+    if digest.tasks is not None and folder.is_dir():
+        completions = read_completions(
+            folder, runs[RUN].astype(int).unique(), runs[POLICY].astype(str).unique()
+        )[0]
+    lead = choose_primary(setting, digest.tasks is not None, completions is not None)
+    return lead, with_tasks(runs, completions)
+
+
+def with_results(index: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame:
+    """sweep.csv: the study's index of cells (cell, swept fields, counts), then the
+    result columns of each cell (``results``: ``cell`` and ``cell_regime``'s columns;
+    a cell without results keeps empty fields)."""
+    from ledger.contract import CELL
+
+    if not len(results):
+        return index
+    merged = index.merge(results, on=CELL, how="left", sort=False)
+    return merged[[*index.columns, *[c for c in results.columns if c != CELL]]]
+
+
+def regime_fields(index: pd.DataFrame) -> list[str]:
+    """The swept fields of a sweep's index that take more than one value (the regime
+    map's axes), in sweep.csv's order."""
+    from analysis.labels import DERIVED_COLUMNS, META_COLUMNS
+
+    return [
+        c
+        for c in index.columns
+        if c not in META_COLUMNS and c not in DERIVED_COLUMNS and index[c].astype(str).nunique() > 1
+    ]

@@ -1,0 +1,168 @@
+"""sweep.csv's result columns (analysis.regimes) and the regime map (figures/regimes):
+each policy's primary metric with its 95% CI, paired differences from the reference,
+and the winner, or a tie where the best and the second best cannot be told apart."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from analysis_fixtures import write_sweep
+from scipy import stats
+
+from analysis.primary import METRICS, Primary
+from analysis.regimes import cell_regime, policy_column, regime_fields, with_results
+from ledger.contract import SWEEP_RESULT_START, TIE
+from ledger.read import read_sweep_index
+
+REGRET = Primary(METRICS["regret"], "test")
+REWARD = Primary(METRICS["reward"], "test")
+
+
+def _runs(values: dict[str, np.ndarray]) -> pd.DataFrame:
+    """A per-run table: one row per policy and run, final regret and reward sum."""
+    rows = []
+    for policy, vals in values.items():
+        for run, v in enumerate(vals):
+            rows.append({"policy": policy, "run": run, "final_cum_regret": v, "reward_sum": -v})
+    return pd.DataFrame(rows)
+
+
+def _t_interval(x: np.ndarray) -> tuple[float, float]:
+    """The oracle: scipy's own t interval of a mean."""
+    return stats.t.interval(0.95, len(x) - 1, loc=x.mean(), scale=stats.sem(x))
+
+
+def test_winner_means_and_paired_intervals():
+    rng = np.random.default_rng(1)
+    world = rng.normal(100, 30, 12)  # shared by the policies run by run
+    a = world + rng.normal(0, 1, 12)
+    b = world + 10 + rng.normal(0, 1, 12)
+    c = world + 40 + rng.normal(0, 1, 12)
+    row = cell_regime(_runs({"b": b, "a": a, "c": c}), REGRET, reference="b", compared="c")
+    assert row[SWEEP_RESULT_START] == "regret"
+    assert (row["winner"], row["best"], row["runner_up"]) == ("a", "a", "b")
+    assert row["reference"] == "b" and row["compared"] == "c" and row["runs"] == 12
+    assert row[policy_column("mean", "a")] == pytest.approx(a.mean())
+    assert (row[policy_column("ci_low", "c")], row[policy_column("ci_high", "c")]) == (
+        pytest.approx(_t_interval(c))
+    )
+    # paired: the shared world cancels, so the interval is that of the differences
+    low, high = _t_interval(a - b)
+    assert row[policy_column("diff", "a")] == pytest.approx((a - b).mean())
+    assert row[policy_column("diff_ci_low", "a")] == pytest.approx(low)
+    assert row[policy_column("diff_ci_high", "a")] == pytest.approx(high)
+    assert high < 0  # far narrower than the unpaired spread of 30
+    assert np.isnan(row[policy_column("diff", "b")])  # the reference itself
+    assert row["difference"] == pytest.approx((c - b).mean())
+    assert (row["margin_ci_low"], row["margin_ci_high"]) == pytest.approx(_t_interval(a - b))
+
+
+def test_a_paired_interval_holding_zero_is_a_tie():
+    rng = np.random.default_rng(2)
+    world = rng.normal(100, 30, 10)
+    noise = rng.normal(0, 5, 10)
+    row = cell_regime(_runs({"a": world + noise, "b": world - noise, "c": world + 50}), REGRET, "a")
+    assert row["winner"] == TIE
+    assert {row["best"], row["runner_up"]} == {"a", "b"}
+    assert row["margin_ci_low"] < 0 < row["margin_ci_high"]
+
+
+def test_identical_policies_tie_and_one_run_cannot_decide():
+    same = np.array([3.0, 5.0, 4.0])
+    assert cell_regime(_runs({"a": same, "b": same}), REGRET)["winner"] == TIE
+    assert cell_regime(_runs({"a": [1.0], "b": [2.0]}), REGRET)["winner"] == TIE
+
+
+def test_higher_is_better_metric_and_absent_reference():
+    a = np.array([10.0, 11.0, 12.0, 13.0])
+    # reward is higher-better: 'b' (regret lower) has the higher reward_sum = -regret
+    row = cell_regime(_runs({"a": a, "b": a - 5}), REWARD, reference="missing")
+    assert row[SWEEP_RESULT_START] == "reward"
+    assert row["winner"] == "b"
+    # an absent reference: the best policy by the primary metric, as paired.csv does
+    assert row["reference"] == "b" and row["compared"] == "a"
+    assert row["difference"] == pytest.approx(-5.0)
+
+
+def test_sweep_csv_gains_results_and_still_reads_as_the_index(tmp_path):
+    import analysis
+
+    folder, index = write_sweep(tmp_path / "sweep", actors=(4, 8), subtasks=(3,), runs=3)
+    report = analysis.analyze(folder)
+    text = report.statistics_files()["sweep.csv"]
+    (folder / "sweep.csv").write_text(text)
+    table = pd.read_csv(folder / "sweep.csv")
+    assert list(table.columns[: len(index.columns)]) == list(index.columns)
+    assert table.columns[len(index.columns)] == SWEEP_RESULT_START
+    assert set(table["winner"]) <= {"random", "informed_static", "linucb_hybrid", TIE}
+    assert table["reference"].eq("informed_static").all()
+    pd.testing.assert_frame_equal(read_sweep_index(folder), index.astype({"cell": str}))
+    # analysed again: the same file (the results replace themselves, never pile up)
+    assert analysis.analyze(folder).statistics_files()["sweep.csv"] == text
+
+
+def test_with_results_keeps_cells_without_results():
+    index = pd.DataFrame({"cell": ["x", "y"], "f": [1, 2]})
+    results = pd.DataFrame([{"cell": "y", "primary": "regret", "winner": "a"}])
+    merged = with_results(index, results)
+    assert list(merged.columns) == ["cell", "f", "primary", "winner"]
+    assert merged["winner"].isna().tolist() == [True, False]
+
+
+def test_regime_fields_are_the_swept_fields_that_vary():
+    index = pd.DataFrame(
+        {
+            "cell": ["a", "b"],
+            "humans": [json.dumps({}), json.dumps({})],
+            "humans.proficiency_step": [0.0, 0.1],
+            "n_actors": [4, 6],
+        }
+    )
+    assert regime_fields(index) == ["humans.proficiency_step"]
+
+
+def _table(fields: dict[str, list], winners: list[str]) -> pd.DataFrame:
+    n = len(winners)
+    diff = np.linspace(-20, 20, n)
+    return pd.DataFrame(
+        {
+            "cell": [f"c{i}" for i in range(n)],
+            **fields,
+            "primary": "regret",
+            "reference": "informed_static",
+            "compared": "linucb_hybrid",
+            "winner": winners,
+            "best": [w if w != TIE else "linucb_hybrid" for w in winners],
+            "runner_up": ["informed_static"] * n,
+            "difference": diff,
+            "difference_ci_low": diff - 5,
+            "difference_ci_high": diff + 5,
+        }
+    )
+
+
+@pytest.mark.parametrize("n_fields", [1, 2, 3])
+def test_regime_map_writes_png_and_svg_for_any_number_of_fields(tmp_path, n_fields):
+    from analysis.figures.sweep import regimes
+
+    winners = ["linucb_hybrid", TIE, "informed_static", "informed_static", TIE, "linucb_hybrid"]
+    fields = {
+        "humans.proficiency_step": [0.0, 0.02, 0.04, 0.06, 0.08, 0.1],
+        "humans.proficiency_cap": [1.5, 3.0, 10.0, 30.0, 100.0, 200.0],
+        "actors.crew": [1, 2, 3, 1, 2, 3],
+    }
+    fields = dict(list(fields.items())[:n_fields])
+    paths = regimes(_table(fields, winners), tmp_path, list(fields))
+    assert [p.name for p in paths] == ["regimes.png", "regimes.svg"]
+    assert all(p.stat().st_size > 1000 for p in paths)
+    svg = paths[1].read_text()
+    assert "tie" in svg and "linucb_hybrid wins" in svg
+
+
+def test_regime_map_of_no_varying_field_is_not_drawn(tmp_path):
+    from analysis.figures.sweep import regimes
+
+    assert regimes(_table({}, ["a"]), tmp_path, []) == []
