@@ -150,3 +150,21 @@ def regime_fields(index: pd.DataFrame) -> list[str]:
         for c in index.columns
         if c not in META_COLUMNS and c not in DERIVED_COLUMNS and index[c].astype(str).nunique() > 1
     ]
+
+
+def range_scales(folder: Path) -> dict[str, bool]:
+    """Field -> whether the sweep sampled it on a log scale, for the fields of its
+    ``sweep.ranges`` (from the folder's saved scenario; ``{}`` when it has none)."""
+    import yaml
+
+    from ledger.contract import RESOLVED_SCENARIO_FILE
+
+    try:
+        data = yaml.safe_load((Path(folder) / RESOLVED_SCENARIO_FILE).read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return {}
+    sweep = data.get("sweep") if isinstance(data, dict) else None
+    ranges = sweep.get("ranges") if isinstance(sweep, dict) else None
+    if not isinstance(ranges, dict):
+        return {}
+    return {str(k): isinstance(v, dict) and v.get("log") is True for k, v in ranges.items()}

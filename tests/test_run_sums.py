@@ -27,6 +27,7 @@ STORED = json.loads((Path(__file__).parent / "data" / "run_sums.json").read_text
 SWEEPS = {
     "beat_static.yaml",
     "feedback_delay.yaml",
+    "regimes.yaml",
     "robustness.yaml",
     "scaling.yaml",
     "scaling_no_learning.yaml",

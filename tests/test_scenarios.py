@@ -69,6 +69,16 @@ def test_validates_and_expands(path: Path):
     if scenario.sweep is None:
         assert len(cells) == 1 and cells[0].name == ""
         return
+    if scenario.sweep.design != "grid":
+        # sampled or listed cells (tests/test_sweep_designs.py): each value is applied
+        assert len({c.name for c in cells}) == len(cells), "two cells share a folder name"
+        per_grid_cell = math.prod(len(v) for v in (scenario.sweep.grid or {}).values())
+        expected = (scenario.sweep.samples or 0) * per_grid_cell or len(scenario.sweep.cells or [])
+        assert len(cells) == expected
+        for cell in cells:
+            for dotted, value in cell.values.items():
+                _check_applied(cell, dotted, value)
+        return
     grid = scenario.sweep.grid
     keys = list(grid)
     combos = list(itertools.product(*(grid[k] for k in keys)))

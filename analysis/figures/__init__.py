@@ -295,7 +295,13 @@ def _sweep_figures(
     primary: str | None = None,
 ) -> None:
     from analysis.figures import sweep
-    from analysis.regimes import cell_primary, cell_regime, regime_fields, with_results
+    from analysis.regimes import (
+        cell_primary,
+        cell_regime,
+        range_scales,
+        regime_fields,
+        with_results,
+    )
 
     rows, curves, regimes = [], [], []
     for cell, digest in cell_digests(result_dir):
@@ -350,4 +356,5 @@ def _sweep_figures(
             table=with_results(index, pd.DataFrame(regimes)),
             out_dir=out,
             fields=fields,
+            log_scales=range_scales(result_dir),
         )

@@ -482,13 +482,18 @@ _TIE_COLOUR = "#bdbdbd"
 _ANNOTATE_MAX = 40
 
 
-def _positions(column: pd.Series) -> tuple[np.ndarray, list[float] | None, list[str] | None, bool]:
+def _positions(
+    column: pd.Series, log: bool | None = None
+) -> tuple[np.ndarray, list[float] | None, list[str] | None, bool]:
     """(x of each cell, tick positions, tick labels, log axis) of one swept field: its
-    numbers (a log axis when they span two decades or more), else its values in order."""
+    numbers, else its values in order. ``log``: the scale the field was sampled on
+    (None: a log axis when the numbers are positive and span a decade or more)."""
     x = _numeric(column)
     if x is not None and np.isfinite(x).all():
         positive = bool((x > 0).all())
-        log = positive and float(x.max()) / float(x.min()) >= 10
+        if log is None:
+            log = positive and float(x.max()) / float(x.min()) >= 10
+        log = bool(log and positive)
         distinct = np.unique(x)
         # a grid's few values are its ticks; sampled values (each once) get the locator's
         ticks = list(distinct) if len(distinct) <= 8 and len(distinct) < len(x) else None
@@ -528,6 +533,7 @@ def regimes(
     out_dir: str | Path,
     fields: Sequence[str],
     name: str = "regimes",
+    log_scales: dict[str, bool] | None = None,
 ) -> list[Path]:
     """The regime map: which policy wins each cell by the primary metric, and by how much.
 
@@ -536,9 +542,12 @@ def regimes(
     winner (grey: a tie, the paired 95% interval of the best against the second best
     holding 0), beside the same cells coloured by the paired difference of the compared
     policy from the reference. One or more than two: that difference against each field,
-    with its interval, coloured by winner. Nothing is written (``[]``) without fields.
+    with its interval, coloured by winner. ``log_scales``: field -> whether it was sampled
+    on a log scale (``sweep.ranges``), its axis' scale. Nothing is written (``[]``)
+    without fields.
     """
     fields = list(fields)
+    scales = log_scales or {}
     if not fields or not len(table):
         return []
     winners = table["winner"].astype(str).to_numpy()
@@ -576,7 +585,9 @@ def regimes(
     tie = winners == TIE
     if len(fields) == 2:
         fig, axes = plt.subplots(1, 2, figsize=(12.5, 5.2), squeeze=False)
-        (xs, xt, xl, xlog), (ys, yt, yl, ylog) = (_positions(table[f]) for f in fields)
+        (xs, xt, xl, xlog), (ys, yt, yl, ylog) = (
+            _positions(table[f], scales.get(f)) for f in fields
+        )
         left, right = axes[0]
         left.scatter(
             xs[~tie],
@@ -639,12 +650,12 @@ def regimes(
             for x, y, d in zip(xs, ys, diff, strict=True):
                 if np.isfinite(d):
                     right.annotate(
-                        f"{d:+.3g}",
+                        f"{d:+.0f}" if abs(d) >= 100 else f"{d:+.3g}",
                         (x, y),
                         textcoords="offset points",
-                        xytext=(0, 9),
+                        xytext=(0, 8),
                         ha="center",
-                        fontsize=7,
+                        fontsize=6.5,
                     )
         for ax in (left, right):
             _set_axis(ax, "x", xt, xl, xlog)
@@ -662,7 +673,7 @@ def regimes(
         yerr = np.vstack([np.nan_to_num(diff - lo), np.nan_to_num(hi - diff)])
         for k, column in enumerate(fields):
             ax = axes[k // ncols][k % ncols]
-            xs, xt, xl, xlog = _positions(table[column])
+            xs, xt, xl, xlog = _positions(table[column], scales.get(column))
             ax.errorbar(xs, diff, yerr=yerr, fmt="none", ecolor="#777777", lw=0.8, zorder=1)
             ax.scatter(
                 xs[~tie],
