@@ -12,6 +12,7 @@ paired by run, as in paired.csv. Everything here starts from the per-run table
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -152,9 +153,30 @@ def regime_fields(index: pd.DataFrame) -> list[str]:
     ]
 
 
-def range_scales(folder: Path) -> dict[str, bool]:
-    """Field -> whether the sweep sampled it on a log scale, for the fields of its
-    ``sweep.ranges`` (from the folder's saved scenario; ``{}`` when it has none)."""
+# --------------------------------------------------------------------------- sensitivity
+
+#: what to install for sensitivity.csv (an optional extra: SALib is not needed otherwise)
+SENSITIVITY_HINT = "pip install 'mission-sim[sensitivity]'"
+#: fewest sampled cells (per grid cell) the indices are estimated from: RBD-FAST's
+#: estimate of a first-order index from fewer points is mostly its bias
+MIN_SENSITIVITY_CELLS = 16
+#: the bootstrap of the indices' intervals has its own fixed seed: the same sweep.csv
+#: gives the same sensitivity.csv
+_BOOTSTRAP_SEED = 20260
+
+
+@dataclass(frozen=True)
+class SweepDesign:
+    """What the analysis needs of a sweep's design, read from its saved scenario."""
+
+    design: str
+    ranges: dict[str, tuple[float, float, bool]]  # field -> (low, high, log)
+    grid: tuple[str, ...]
+
+
+def read_design(folder: Path) -> SweepDesign | None:
+    """The design of the sweep in ``folder`` (its top ``scenario.resolved.yaml``, the
+    sweep as written), or None when it cannot be read."""
     import yaml
 
     from ledger.contract import RESOLVED_SCENARIO_FILE
@@ -162,9 +184,102 @@ def range_scales(folder: Path) -> dict[str, bool]:
     try:
         data = yaml.safe_load((Path(folder) / RESOLVED_SCENARIO_FILE).read_text()) or {}
     except (OSError, yaml.YAMLError):
-        return {}
+        return None
     sweep = data.get("sweep") if isinstance(data, dict) else None
-    ranges = sweep.get("ranges") if isinstance(sweep, dict) else None
-    if not isinstance(ranges, dict):
-        return {}
-    return {str(k): isinstance(v, dict) and v.get("log") is True for k, v in ranges.items()}
+    if not isinstance(sweep, dict):
+        return None
+    ranges = {}
+    for field, r in (sweep.get("ranges") or {}).items():
+        if isinstance(r, dict):
+            ranges[str(field)] = (float(r["low"]), float(r["high"]), r.get("log") is True)
+        elif isinstance(r, list) and len(r) == 2:
+            ranges[str(field)] = (float(r[0]), float(r[1]), False)
+    return SweepDesign(
+        str(sweep.get("design", "grid")), ranges, tuple(map(str, sweep.get("grid") or {}))
+    )
+
+
+def range_scales(folder: Path) -> dict[str, bool]:
+    """Field -> whether the sweep sampled it on a log scale, for the fields of its
+    ``sweep.ranges`` (``{}`` when it has none)."""
+    design = read_design(folder)
+    return {} if design is None else {f: r[2] for f, r in design.ranges.items()}
+
+
+def sensitivity_table(table: pd.DataFrame, design: SweepDesign) -> tuple[pd.DataFrame | None, str]:
+    """sensitivity.csv and a line saying what it holds (or why there is none).
+
+    First-order Sobol indices of each sampled field (``sweep.ranges``) for each cell
+    result (the paired ``difference`` and every ``mean:<policy>``), estimated by
+    RBD-FAST (SALib's ``rbd_fast``, Plischke 2010; valid for any sample, so for the
+    design's own Latin hypercube or Sobol points) with bootstrap 95% intervals; one
+    block per grid cell when the design crosses a grid. Total-order indices need a
+    design of their own (Saltelli's) and are not estimated.
+    """
+    from ledger.contract import SENSITIVITY_FILE
+
+    if design.design not in ("lhs", "sobol") or not design.ranges:
+        return None, (
+            f"{SENSITIVITY_FILE}: not written: design {design.design!r} samples no ranges "
+            "(sensitivity indices need sweep.design lhs or sobol)"
+        )
+    try:
+        from SALib.analyze import rbd_fast
+    except ImportError:
+        return None, (
+            f"{SENSITIVITY_FILE}: not written: SALib is not installed (expected it for "
+            f"the indices: {SENSITIVITY_HINT})"
+        )
+    fields = [f for f in design.ranges if f in table.columns]
+    outputs = ["difference", *[c for c in table.columns if str(c).startswith("mean:")]]
+    groups = [g for g in design.grid if g in table.columns]
+    blocks = (
+        table.groupby([table[g].astype(str) for g in groups], sort=False)
+        if groups
+        else [((), table)]
+    )
+    rows = []
+    smallest = len(table)
+    for key, block in blocks:
+        block = block.dropna(subset=[*fields, "difference"])
+        smallest = min(smallest, len(block))
+        if len(block) < MIN_SENSITIVITY_CELLS or not fields:
+            continue
+        x = block[fields].to_numpy(dtype=float)
+        problem = {
+            "num_vars": len(fields),
+            "names": fields,
+            "bounds": [list(design.ranges[f][:2]) for f in fields],
+        }
+        # harmonics: about one per 10 points (RBD-FAST's bias grows with them at small N)
+        harmonics = max(2, min(10, len(block) // 10))
+        key = key if isinstance(key, tuple) else (key,)
+        for output in outputs:
+            y = block[output].to_numpy(dtype=float)
+            if not np.isfinite(y).all() or np.ptp(y) == 0:
+                continue
+            with np.errstate(all="ignore"):
+                result = rbd_fast.analyze(problem, x, y, M=harmonics, seed=_BOOTSTRAP_SEED)
+            for field, s1, conf in zip(fields, result["S1"], result["S1_conf"], strict=True):
+                rows.append(
+                    {
+                        **dict(zip(groups, key, strict=True)),
+                        "output": output,
+                        "field": field,
+                        "method": "rbd_fast",
+                        "S1": float(s1),
+                        "S1_conf": float(conf),
+                        "cells": len(block),
+                        "harmonics": harmonics,
+                    }
+                )
+    if not rows:
+        return None, (
+            f"{SENSITIVITY_FILE}: not written: {smallest} sampled cells"
+            f"{' per grid cell' if groups else ''} (expected at least {MIN_SENSITIVITY_CELLS} "
+            "for RBD-FAST indices)"
+        )
+    return pd.DataFrame(rows), (
+        f"{SENSITIVITY_FILE}: first-order Sobol indices (RBD-FAST, SALib) of "
+        f"{', '.join(fields)} for the paired difference and each policy's mean"
+    )

@@ -22,7 +22,13 @@ from analysis.labels import (
 from analysis.oneway import TUKEY_P_FLOOR, anova_per_event, lag1_autocorrelation
 from analysis.paired import IDENTICAL, choose_reference, paired_csv, paired_table
 from analysis.primary import Primary, choose_primary, rank_by, with_tasks
-from analysis.regimes import cell_primary, cell_regime, with_results
+from analysis.regimes import (
+    cell_primary,
+    cell_regime,
+    read_design,
+    sensitivity_table,
+    with_results,
+)
 from analysis.stats import (
     ABSENT,
     DEFAULT_POLICY,
@@ -66,6 +72,7 @@ from ledger.contract import (
     RUNS_COMPLETION_COLUMNS,
     RUNS_FILE,
     RUNS_TASK_COLUMNS,
+    SENSITIVITY_FILE,
     SUBTASKS_DONE,
     SUMMARY_FILE,
     SWEEP_FILE,
@@ -118,6 +125,10 @@ class Report:
     # a sweep: per cell, the primary metric per policy, paired differences and the
     # winner (``analysis.regimes.cell_regime``; sweep.csv's result columns)
     regimes: pd.DataFrame | None = field(default=None, repr=False)
+    # a sampled sweep: first-order indices of its fields (sensitivity.csv), and what
+    # that file holds or why there is none
+    sensitivity: pd.DataFrame | None = field(default=None, repr=False)
+    sensitivity_note: str | None = None
 
     def statistics_files(self) -> dict[str, str]:
         """File name -> text of the statistics files beside summary.csv (a sweep: its
@@ -127,6 +138,8 @@ class Report:
             index = read_sweep_index(self.path)
             table = with_results(index, self.regimes)
             files[SWEEP_FILE] = table.to_csv(index=False, lineterminator="\n")
+        if self.sensitivity is not None:
+            files[SENSITIVITY_FILE] = self.sensitivity.to_csv(index=False, lineterminator="\n")
         if self.runs is not None:
             files[RUNS_FILE] = self.runs.to_csv(index=False, lineterminator="\n")
         if self.paired is not None:
@@ -338,6 +351,13 @@ def _analyze_sweep(
     # sweep.csv always has the counts; fitting against counts that are the same in
     # every cell (a sweep over a model parameter) would report a meaningless fit.
     factors = varying_factors(cells) if len(cells) else []
+    regime_table = pd.DataFrame(regimes)
+    design = read_design(path)
+    sensitivity, note = None, None
+    if design is not None and len(regime_table):
+        sensitivity, note = sensitivity_table(
+            with_results(read_sweep_index(path), regime_table), design
+        )
     return Report(
         kind="sweep",
         path=path,
@@ -346,7 +366,9 @@ def _analyze_sweep(
         fit=scaling_fit(cells, factors) if factors else None,
         scaling_factors=tuple(factors),
         summary_matches_file=all(known) if known else None,
-        regimes=pd.DataFrame(regimes),
+        regimes=regime_table,
+        sensitivity=sensitivity,
+        sensitivity_note=note,
     )
 
 
@@ -692,3 +714,13 @@ def render(report: Report, console: Console | None = None) -> None:
     line = _fit_line(report)
     if line is not None:
         console.print(line)
+    if report.regimes is not None and len(report.regimes):
+        wins = report.regimes["winner"].astype(str).value_counts()
+        console.print(
+            "[bold]Regimes[/bold] (sweep.csv, figures/regimes): winner by "
+            f"{report.regimes['primary'].iloc[0]} in "
+            + ", ".join(f"{n} cell(s) {w}" for w, n in wins.items())
+            + " (tie: the paired 95% CI of the best against the second best holds 0)"
+        )
+    if report.sensitivity_note is not None:
+        console.print(report.sensitivity_note, markup=False, highlight=False)

@@ -261,6 +261,8 @@ SWEEP_COUNT_COLUMNS = (N_ACTORS, N_CREW, N_GROUND, N_SUBTASKS)
 #: sweep.csv after its analysis: the first of the result columns (the primary metric's
 #: name, ``analysis.regimes``); the study's index of cells is every column before it
 SWEEP_RESULT_START = "primary"
+#: a sampled sweep's first-order sensitivity indices (analysis.regimes.sensitivity_table)
+SENSITIVITY_FILE = "sensitivity.csv"
 #: sweep.csv's ``winner`` where the best policy and the second best cannot be told apart
 TIE = "tie"
 #: failed_runs.csv: the run and its error message (JSON text), one row per failed run

@@ -166,3 +166,81 @@ def test_regime_map_of_no_varying_field_is_not_drawn(tmp_path):
     from analysis.figures.sweep import regimes
 
     assert regimes(_table({}, ["a"]), tmp_path, []) == []
+
+
+# -- sensitivity.csv (SALib's RBD-FAST, an optional extra) ----------------------------
+
+
+def _sampled_table(n: int, seed: int = 0) -> pd.DataFrame:
+    """A sampled sweep's table whose difference depends on field a only."""
+    from scipy.stats import qmc
+
+    u = qmc.LatinHypercube(d=2, rng=np.random.default_rng(seed)).random(n)
+    noise = np.random.default_rng(seed + 1).normal(0, 0.05, n)
+    return pd.DataFrame(
+        {
+            "cell": [f"sample-{j}" for j in range(n)],
+            "a": u[:, 0],
+            "b": 10 * u[:, 1],
+            "difference": 10 * u[:, 0] + noise,
+            "mean:p": 3 + 10 * u[:, 0] + noise,
+        }
+    )
+
+
+def _design(kind: str = "lhs", grid: tuple[str, ...] = ()):
+    from analysis.regimes import SweepDesign
+
+    return SweepDesign(kind, {"a": (0.0, 1.0, False), "b": (0.0, 10.0, False)}, grid)
+
+
+def test_sensitivity_indices_find_the_field_that_matters():
+    pytest.importorskip("SALib")
+    from analysis.regimes import sensitivity_table
+
+    table, note = sensitivity_table(_sampled_table(64), _design())
+    assert "first-order Sobol indices" in note
+    got = table.set_index(["output", "field"])
+    # Y = 10 a + noise: a explains all of its variance, b none
+    assert got.loc[("difference", "a"), "S1"] > 0.8
+    assert abs(got.loc[("difference", "b"), "S1"]) < got.loc[("difference", "b"), "S1_conf"] + 0.2
+    assert set(got.index.get_level_values("output")) == {"difference", "mean:p"}
+    assert (table["cells"] == 64).all() and (table["method"] == "rbd_fast").all()
+    # a fixed bootstrap seed: the same table gives the same file
+    again, _ = sensitivity_table(_sampled_table(64), _design())
+    pd.testing.assert_frame_equal(table, again)
+
+
+def test_sensitivity_indices_are_per_grid_cell_when_a_grid_is_crossed():
+    pytest.importorskip("SALib")
+    from analysis.regimes import sensitivity_table
+
+    table = pd.concat([_sampled_table(32).assign(g=g) for g in ("off", "on")], ignore_index=True)
+    got, _ = sensitivity_table(table, _design(grid=("g",)))
+    assert list(got.columns[:1]) == ["g"] and set(got["g"]) == {"off", "on"}
+    assert (got["cells"] == 32).all()
+
+
+def test_no_sensitivity_file_without_a_sampled_design_or_enough_cells():
+    pytest.importorskip("SALib")
+    from analysis.regimes import sensitivity_table
+
+    table, note = sensitivity_table(_sampled_table(64), _design("grid"))
+    assert table is None and "need sweep.design lhs or sobol" in note
+    table, note = sensitivity_table(_sampled_table(8), _design())
+    assert table is None and "8 sampled cells (expected at least 16" in note
+
+
+def test_without_salib_the_file_is_skipped_with_the_install_hint(monkeypatch):
+    import sys
+
+    from analysis.regimes import sensitivity_table
+
+    monkeypatch.setitem(sys.modules, "SALib", None)  # import SALib raises ImportError
+    monkeypatch.setitem(sys.modules, "SALib.analyze", None)
+    table, note = sensitivity_table(_sampled_table(64), _design())
+    assert table is None
+    assert note == (
+        "sensitivity.csv: not written: SALib is not installed "
+        "(expected it for the indices: pip install 'mission-sim[sensitivity]')"
+    )
