@@ -56,13 +56,16 @@ def cell_regime(
     reference: str | None = None,
     compared: str | None = None,
     level: float = 0.95,
+    sequential: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """One cell's result columns of sweep.csv, from its per-run table.
 
     ``reference``: ``analysis.crossover_reference`` (else the best policy by the primary
     metric, ``analysis.paired.choose_reference``); ``compared``: the policy whose paired
     difference is the cell's ``difference`` (``analysis.crossover_policy``, else the
-    best policy other than the reference).
+    best policy other than the reference). ``sequential``: ``analysis.sequential``
+    (half_width, min_runs, block, relative): the runs the cell needed by that rule
+    (``analysis.sequential``), in ``runs_needed`` and the columns after it.
     """
     m = primary.metric
     if m.column not in runs.columns:
@@ -106,6 +109,8 @@ def cell_regime(
         row[policy_column("mean", p)] = mean
         row[policy_column("ci_low", p)] = low
         row[policy_column("ci_high", p)] = high
+    if sequential is not None:
+        row.update(_stop_columns(wide, ref, sequential))
     for p in names:
         d = _paired(wide[p], wide[ref], level) if p != ref else (math.nan,) * 3
         row[policy_column("diff", p)] = d[0]
@@ -127,6 +132,28 @@ def cell_primary(
         )[0]
     lead = choose_primary(setting, digest.tasks is not None, completions is not None)
     return lead, with_tasks(runs, completions)
+
+
+def _stop_columns(wide: pd.DataFrame, ref: str, rule: dict[str, Any]) -> dict[str, Any]:
+    """``runs_needed``, ``stop_reached``, ``stop_half_width``, ``stop_target`` of a cell."""
+    from analysis.sequential import stopping_point
+
+    paired = wide.dropna().sort_index()  # run order: the rule's looks never see the future
+    others = [p for p in paired.columns if p != ref]
+    diffs = paired[others].sub(paired[ref], axis=0).to_numpy(dtype=float)
+    stop = stopping_point(
+        diffs,
+        float(rule["half_width"]),
+        int(rule.get("min_runs", 10)),
+        int(rule.get("block", 10)),
+        paired[ref].to_numpy(dtype=float) if rule.get("relative") else None,
+    )
+    return {
+        "runs_needed": stop.runs,
+        "stop_reached": stop.reached,
+        "stop_half_width": stop.half_width,
+        "stop_target": stop.target,
+    }
 
 
 def with_results(index: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame:
@@ -172,6 +199,8 @@ class SweepDesign:
     design: str
     ranges: dict[str, tuple[float, float, bool]]  # field -> (low, high, log)
     grid: tuple[str, ...]
+    # analysis.sequential as written (None: not asked)
+    sequential: dict[str, Any] | None = None
 
 
 def read_design(folder: Path) -> SweepDesign | None:
@@ -194,8 +223,13 @@ def read_design(folder: Path) -> SweepDesign | None:
             ranges[str(field)] = (float(r["low"]), float(r["high"]), r.get("log") is True)
         elif isinstance(r, list) and len(r) == 2:
             ranges[str(field)] = (float(r[0]), float(r[1]), False)
+    analysis = data.get("analysis") if isinstance(data.get("analysis"), dict) else {}
+    rule = analysis.get("sequential")
     return SweepDesign(
-        str(sweep.get("design", "grid")), ranges, tuple(map(str, sweep.get("grid") or {}))
+        str(sweep.get("design", "grid")),
+        ranges,
+        tuple(map(str, sweep.get("grid") or {})),
+        rule if isinstance(rule, dict) and "half_width" in rule else None,
     )
 
 

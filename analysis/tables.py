@@ -330,11 +330,12 @@ def _analyze_sweep(
 ) -> Report:
     # One cell's digest at a time, each read a group of runs at a time (analysis.digest)
     rows, summaries, matches, regimes = [], [], [], []
+    design = read_design(path)
+    rule = design.sequential if design is not None else None
     for cell, digest in cell_digests(path):
         lead, runs_plus = cell_primary(path / str(cell[CELL]), digest, primary)
-        regimes.append(
-            {CELL: str(cell[CELL]), **cell_regime(runs_plus, lead, reference, policy, level)}
-        )
+        regime = cell_regime(runs_plus, lead, reference, policy, level, rule)
+        regimes.append({CELL: str(cell[CELL]), **regime})
         summary = summary_table(None, level, digest.runs)
         matches.append(summary_matches(summary, path / str(cell[CELL]) / SUMMARY_FILE))
         row = cell_crossover_row(
@@ -352,7 +353,6 @@ def _analyze_sweep(
     # every cell (a sweep over a model parameter) would report a meaningless fit.
     factors = varying_factors(cells) if len(cells) else []
     regime_table = pd.DataFrame(regimes)
-    design = read_design(path)
     sensitivity, note = None, None
     if design is not None and len(regime_table):
         sensitivity, note = sensitivity_table(
@@ -721,6 +721,17 @@ def render(report: Report, console: Console | None = None) -> None:
             f"{report.regimes['primary'].iloc[0]} in "
             + ", ".join(f"{n} cell(s) {w}" for w, n in wins.items())
             + " (tie: the paired 95% CI of the best against the second best holds 0)"
+        )
+    if report.regimes is not None and "runs_needed" in report.regimes:
+        r = report.regimes
+        ran = int(r["runs"].sum())
+        needed = int(r["runs_needed"].sum())
+        console.print(
+            f"[bold]Sequential rule[/bold] (analysis.sequential, runs in run order): "
+            f"{int(r['stop_reached'].sum())} of {len(r)} cells reached the half-width; "
+            f"{needed} of the {ran} runs were needed ({1 - needed / ran:.0%} fewer)"
+            if ran
+            else "[bold]Sequential rule[/bold]: no runs"
         )
     if report.sensitivity_note is not None:
         console.print(report.sensitivity_note, markup=False, highlight=False)

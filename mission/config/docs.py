@@ -37,6 +37,7 @@ SECTIONS = {
     "Context": "context",
     "Output": "output",
     "Analysis": "analysis",
+    "Sequential": "analysis.sequential",
     "Executor": "executor",
     "Sweep": "sweep",
     "SweepRange": "sweep.ranges.<field>",

@@ -337,6 +337,7 @@ FIELDS_ADDED_LATER: tuple[tuple[tuple[str, ...], Any], ...] = (
     # the behaviour of the versions before the field (a folder they wrote resumes with
     # it: mission.config.loading.load_saved_scenario); on_completion is new
     (("assistance", "feedback"), "immediate"),
+    (("analysis", "sequential"), None),
     (("sweep", "design"), "grid"),
     (("sweep", "cells"), None),
     (("sweep", "ranges"), None),

@@ -74,6 +74,23 @@ class Output(Strict):
     )
 
 
+class Sequential(Strict):
+    """A stopping rule evaluated on a sweep's runs in run order (analysis.sequential)."""
+
+    half_width: bounded(0.0, 1e12, lo_open=True) = described(
+        "the half-width every paired difference of the primary metric from the reference "
+        "must reach (its 95% confidence sequence)",
+        unit="primary metric (relative: fraction of the reference's mean)",
+    )
+    min_runs: bounded_int(2, MAX_RUNS) = described(
+        "the first look, after this many runs", default=10, unit="runs"
+    )
+    block: bounded_int(1, MAX_RUNS) = described("runs between looks", default=10, unit="runs")
+    relative: bool = described(
+        "half_width is a fraction of the absolute mean of the reference", default=False
+    )
+
+
 class Analysis(Strict):
     """Which comparison the crossover statistic makes."""
 
@@ -106,6 +123,12 @@ class Analysis(Strict):
         ge=1,
         le=10**9,
         unit="runs",
+    )
+    sequential: Sequential | None = described(
+        "a sweep: the runs each cell needed before every paired difference from the "
+        "reference had a 95% confidence-sequence half-width <= half_width, looked at in "
+        "run order (sweep.csv's runs_needed); the study itself runs all its runs",
+        default=None,
     )
 
 

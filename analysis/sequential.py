@@ -1,0 +1,99 @@
+"""How many runs a study needs before its answer is known (``analysis.sequential``).
+
+A study that looks at its paired differences after every block of runs and stops once
+their 95% intervals are narrow enough looks many times: with a fixed-sample t interval
+at each look, the chance that some look excludes the true difference is far above 5%
+(tests/test_sequential.py measures it). The interval here is an asymptotic confidence
+sequence (Waudby-Smith, Wu, Ramdas, Karampatziakis and Howard, "Time-uniform central
+limit theory and asymptotic confidence sequences", Annals of Statistics 2024;
+the normal-mixture boundary of Howard, Ramdas, McAuliffe and Sekhon, Annals of
+Statistics 2021): with probability about 95% it holds the true mean at every number of
+runs at once, so a rule that stops at any look keeps its coverage.
+
+The rule is applied to the runs in run order, a block at a time, so the runs it keeps
+are the first ``n`` whatever ``--jobs`` was; and since run ``i``'s worlds depend on its
+index only, the first ``n`` runs of a study of ``runs`` runs are the runs a study that
+stopped at ``n`` would have made. This module says how many runs each cell needed; the
+study itself runs all of its ``runs``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def mixture_rho(alpha: float, target_runs: int) -> float:
+    """The mixture's width parameter that makes the sequence narrowest near
+    ``target_runs`` runs (as Waudby-Smith et al. tune it)."""
+    log_term = -2.0 * math.log(alpha)
+    return math.sqrt((log_term + math.log(log_term + 1.0)) / max(target_runs, 1))
+
+
+def cs_half_width(
+    sd: np.ndarray | float, n: np.ndarray | float, alpha: float = 0.05, rho: float = 1.0
+) -> np.ndarray | float:
+    """Half-width of the asymptotic confidence sequence of a mean after ``n`` values of
+    standard deviation ``sd``: ``sd * sqrt(2 (n rho^2 + 1) / (n^2 rho^2) * log(sqrt(n
+    rho^2 + 1) / alpha))``."""
+    n = np.asarray(n, dtype=float)
+    r2 = rho * rho
+    return np.asarray(sd) * np.sqrt(
+        2.0 * (n * r2 + 1.0) / (n * n * r2) * np.log(np.sqrt(n * r2 + 1.0) / alpha)
+    )
+
+
+@dataclass(frozen=True)
+class Stop:
+    """Where the rule stops one cell: after ``runs`` runs, and why."""
+
+    runs: int  # runs needed (all of them when the half-width was never reached)
+    reached: bool  # every half-width <= the target at ``runs``
+    half_width: float  # the widest of the differences' half-widths at ``runs``
+    target: float  # the half-width asked for at ``runs`` (relative: times the mean)
+
+    def reason(self) -> str:
+        if self.reached:
+            return f"every paired half-width <= {self.target:.4g} after {self.runs} runs"
+        return (
+            f"not reached in {self.runs} runs (widest half-width {self.half_width:.4g}, "
+            f"target {self.target:.4g})"
+        )
+
+
+def stopping_point(
+    differences: np.ndarray,
+    half_width: float,
+    min_runs: int,
+    block: int,
+    relative_to: np.ndarray | None = None,
+    alpha: float = 0.05,
+) -> Stop:
+    """The first look (``min_runs``, then every ``block`` runs, and the last run) at
+    which every column of ``differences`` (runs x comparisons, in run order) has a
+    confidence-sequence half-width <= ``half_width``; ``relative_to`` (the reference's
+    per-run values): the target is ``half_width`` times the absolute value of the
+    reference's running mean."""
+    d = np.asarray(differences, dtype=float)
+    if d.ndim == 1:
+        d = d[:, None]
+    total = len(d)
+    rho = mixture_rho(alpha, min_runs)
+    looks = list(range(max(min_runs, 2), total + 1, max(block, 1)))
+    if not looks or looks[-1] != total:
+        looks.append(total)
+    widest, target = math.inf, half_width
+    for n in looks:
+        if n < 2:
+            continue
+        sd = d[:n].std(axis=0, ddof=1)
+        widths = cs_half_width(sd, n, alpha, rho)
+        widest = float(np.max(widths)) if widths.size else 0.0
+        target = half_width
+        if relative_to is not None:
+            target = half_width * abs(float(np.mean(relative_to[:n])))
+        if widest <= target:
+            return Stop(n, True, widest, target)
+    return Stop(total, False, widest, target)
