@@ -1,6 +1,7 @@
-"""Sweeps: a scenario's design (a factorial grid, a list, sampled ranges) expanded into cells, each a validated
-scenario with a folder name (slug) that is safe, short and distinct on every
-file system, and stable so that existing sweep folders still resume.
+"""Sweeps: a scenario's design (a factorial grid, a list, sampled ranges) expanded
+into cells, each a validated scenario with a folder name (slug) that is safe, short
+and distinct on every file system, and stable so that existing sweep folders still
+resume.
 """
 
 from __future__ import annotations
