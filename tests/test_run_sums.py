@@ -28,6 +28,7 @@ SWEEPS = {
     "beat_static.yaml",
     "feedback_delay.yaml",
     "regimes.yaml",
+    "regimes_4d.yaml",
     "robustness.yaml",
     "scaling.yaml",
     "scaling_no_learning.yaml",

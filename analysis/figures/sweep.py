@@ -528,6 +528,16 @@ def _set_axis(ax: plt.Axes, which: str, ticks, labels, log: bool) -> None:
             axis.set_minor_formatter(NullFormatter())
 
 
+def _symlog_threshold(values: np.ndarray) -> float | None:
+    """The linear range of a symlog axis for ``values`` when their sizes span more than
+    a factor of 20 (a round number near the smaller sizes), else None (a linear axis)."""
+    size = np.abs(values[np.isfinite(values) & (values != 0)])
+    if len(size) < 2 or size.max() <= 20 * np.percentile(size, 25):
+        return None
+    low = float(np.percentile(size, 25))
+    return float(10 ** math.floor(math.log10(low)))
+
+
 def regimes(
     table: pd.DataFrame,
     out_dir: str | Path,
@@ -702,6 +712,17 @@ def regimes(
                 ax.set_ylabel(f"{compared} \u2212 {reference}\n({LEVEL:.0%} CI, paired runs)")
         for k in range(len(fields), nrows * ncols):
             axes[k // ncols][k % ncols].set_visible(False)
+        linear = _symlog_threshold(diff)
+        if linear is not None:
+            # differences of many sizes (a cell of 4 crew against 1): near 0, where the
+            # winner changes, stays readable beside the largest
+            for ax in axes.flat:
+                ax.set_yscale("symlog", linthresh=linear)
+            for row in axes:
+                row[0].set_ylabel(
+                    f"{compared} \u2212 {reference}\n({LEVEL:.0%} CI, paired runs; "
+                    f"symlog, linear within \u00b1{linear:g})"
+                )
         axes[0][0].legend(handles=handles, fontsize=8, frameon=False, loc="best")
     fig.suptitle(f"Regime map: {len(table)} cells, {what}", fontsize=11)
     fig.tight_layout()

@@ -22,7 +22,8 @@ def json_schema(policy_names: list[str] | None = None) -> dict[str, Any]:
     The models' schema plus the shorthands the validators accept: ``actors`` as
     ``{crew: N | [names], ground: ...}``, ``subtasks`` as a count or a list of
     names, ``policies`` as a list of names or of ``{name: ..., parameters}`` objects,
-    one schema per registered policy (``policy_names``: only those).
+    one schema per registered policy (``policy_names``: only those), and a sweep's
+    ranges as ``[low, high]``.
     """
     schema = Scenario.model_json_schema()
     _describe(schema)
@@ -81,6 +82,15 @@ def json_schema(policy_names: list[str] | None = None) -> dict[str, Any]:
             ]
         },
     }
+    # a sampled range is also written [low, high] (SweepRange's short form)
+    for option in schema["$defs"]["Sweep"]["properties"]["ranges"].get("anyOf", []):
+        if "additionalProperties" in option:
+            option["additionalProperties"] = {
+                "anyOf": [
+                    option["additionalProperties"],
+                    {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
+                ]
+            }
     schema["$defs"].pop("PolicySpec", None)
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     return schema
