@@ -21,7 +21,7 @@ import pandas as pd
 
 from analysis.digest import StudyDigest
 from analysis.paired import choose_reference
-from analysis.primary import Primary, choose_primary, with_tasks
+from analysis.primary import PREDATES, Primary, choose_primary, with_tasks
 from analysis.runs import t_interval
 from analysis.task_outcomes import read_completions
 from ledger.contract import POLICY, RUN, SWEEP_RESULT_START, TIE
@@ -123,7 +123,13 @@ def cell_primary(
     folder: Path, digest: StudyDigest, setting: str | None
 ) -> tuple[Primary, pd.DataFrame]:
     """A study's (or sweep cell's) primary metric and its per-run table with tasks
-    completed merged in where its tasks.csv gives them."""
+    completed merged in where its tasks.csv gives them.
+
+    ``PREDATES`` (the sweep's file as written names no ``analysis.primary``): the
+    cell's own saved scenario, which is resolved, decides; only a cell saved before
+    the field existed keeps regret."""
+    if setting == PREDATES:
+        setting = _saved_primary(folder)
     runs = digest.runs
     completions = None
     if digest.tasks is not None and folder.is_dir():
@@ -132,6 +138,23 @@ def cell_primary(
         )[0]
     lead = choose_primary(setting, digest.tasks is not None, completions is not None)
     return lead, with_tasks(runs, completions)
+
+
+def _saved_primary(folder: Path) -> str | None:
+    """``analysis.primary`` of ``folder``'s saved (resolved) scenario; ``PREDATES``
+    when it has none (a folder written before the field existed)."""
+    import yaml
+
+    from ledger.contract import RESOLVED_SCENARIO_FILE
+
+    try:
+        data = yaml.safe_load((Path(folder) / RESOLVED_SCENARIO_FILE).read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return PREDATES
+    block = data.get("analysis") if isinstance(data, dict) else None
+    if not isinstance(block, dict) or "primary" not in block:
+        return PREDATES
+    return block["primary"]
 
 
 def _stop_columns(wide: pd.DataFrame, ref: str, rule: dict[str, Any]) -> dict[str, Any]:

@@ -244,3 +244,20 @@ def test_without_salib_the_file_is_skipped_with_the_install_hint(monkeypatch):
         "sensitivity.csv: not written: SALib is not installed "
         "(expected it for the indices: pip install 'mission-sim[sensitivity]')"
     )
+
+
+def test_a_sweep_written_without_analysis_primary_takes_each_cells_saved_setting(tmp_path):
+    import analysis
+    from analysis.primary import PREDATES
+
+    folder, index = write_sweep(tmp_path / "sweep", actors=(4, 8), subtasks=(3,), runs=3)
+    first, second = index["cell"]
+    # the cells' saved scenarios are resolved: one says reward, the other predates the field
+    (folder / first / "scenario.resolved.yaml").write_text(
+        "name: synthetic\nanalysis:\n  primary: reward\n"
+    )
+    # mission.cli.analyze passes PREDATES when the sweep's file names no primary
+    regimes = analysis.analyze(folder, primary=PREDATES).regimes.set_index("cell")
+    assert regimes.loc[first, "primary"] == "reward"
+    assert not regimes.loc[first, "lower_is_better"]
+    assert regimes.loc[second, "primary"] == "regret"
