@@ -619,14 +619,6 @@ def regimes(
             zorder=3,
         )
         left.set_title(f"winner by {words.get(metric, metric)}", fontsize=10)
-        left.legend(
-            handles=handles,
-            fontsize=8,
-            loc="upper left",
-            bbox_to_anchor=(0, -0.14),
-            frameon=False,
-            ncol=2,
-        )
         finite = diff[np.isfinite(diff)]
         span = float(np.abs(finite).max()) if len(finite) else 1.0
         norm = matplotlib.colors.TwoSlopeNorm(0.0, -span or -1.0, span or 1.0)
@@ -674,6 +666,10 @@ def regimes(
             ax.set_ylabel(field_name(fields[1]))
             ax.grid(alpha=0.3, which="major")
             ax.margins(0.08)
+        if xl is not None and not xlog:
+            fig.tight_layout()
+            for ax in (left, right):
+                fit_tick_labels(fig, ax)  # category labels (mappings, lists) can be long
     else:
         ncols = min(len(fields), 3)
         nrows = math.ceil(len(fields) / ncols)
@@ -708,6 +704,8 @@ def regimes(
             _set_axis(ax, "x", xt, xl, xlog)
             ax.set_xlabel(field_name(column))
             ax.grid(alpha=0.3)
+            if xl is not None and _numeric(table[column]) is None:
+                fit_tick_labels(fig, ax)
             if k % ncols == 0:
                 ax.set_ylabel(f"{compared} \u2212 {reference}\n({LEVEL:.0%} CI, paired runs)")
         for k in range(len(fields), nrows * ncols):
@@ -726,4 +724,15 @@ def regimes(
         axes[0][0].legend(handles=handles, fontsize=8, frameon=False, loc="best")
     fig.suptitle(f"Regime map: {len(table)} cells, {what}", fontsize=11)
     fig.tight_layout()
+    if len(fields) == 2:
+        # below everything, tick labels included (the saved box grows to hold it)
+        bottom = min(ax.get_tightbbox().y0 for ax in fig.axes)
+        fig.legend(
+            handles=handles,
+            fontsize=8,
+            loc="upper center",
+            bbox_to_anchor=(0.5, bottom / fig.bbox.height - 0.01),
+            frameon=False,
+            ncol=len(handles),
+        )
     return save(fig, Path(out_dir), name)
