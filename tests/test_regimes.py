@@ -261,3 +261,54 @@ def test_a_sweep_written_without_analysis_primary_takes_each_cells_saved_setting
     assert regimes.loc[first, "primary"] == "reward"
     assert not regimes.loc[first, "lower_is_better"]
     assert regimes.loc[second, "primary"] == "regret"
+
+
+def test_the_sweep_page_shows_the_regimes_table(tmp_path):
+    import analysis
+    from analysis.html_report import write_sweep_report
+
+    folder, _ = write_sweep(tmp_path / "sweep", actors=(4, 8), subtasks=(3,), runs=3)
+    report = analysis.analyze(folder)
+    write_sweep_report(folder, report)
+    page = (folder / "report.html").read_text()
+    assert "<h2>Regimes</h2>" in page
+    for winner in report.regimes["winner"]:
+        assert f"<td>{winner}</td>" in page
+
+
+@pytest.mark.slow
+def test_a_sampled_sweep_runs_resumes_and_analyses_again(tmp_path):
+    """The whole path: an lhs sweep's cells run on the study's seed, sweep.csv gets its
+    results, a resume keeps the finished cells, and analyze rewrites the same file."""
+    import yaml
+
+    from mission.cli import main
+
+    scenario = {
+        "name": "sampled",
+        "clock": {"duration_days": 0.3},
+        "actors": {"crew": 2, "ground": 2},
+        "policies": ["informed_static", "linucb_hybrid"],
+        "runs": 3,
+        "seed": 5,
+        "output": {"trace_run": None},
+        "analysis": {"sequential": {"half_width": 50.0, "min_runs": 2, "block": 1}},
+        "sweep": {
+            "design": "lhs",
+            "samples": 3,
+            "ranges": {"humans.proficiency_step": [0.0, 0.1], "actors.crew": [1, 3]},
+        },
+    }
+    path = tmp_path / "sampled.yaml"
+    path.write_text(yaml.safe_dump(scenario))
+    out = tmp_path / "out"
+    assert main([str(path), "--out", str(out), "--no-figures", "--jobs", "1"]) == 0
+    table = pd.read_csv(out / "sweep.csv")
+    assert list(table["cell"]) == ["sample-0", "sample-1", "sample-2"]
+    assert sorted(table["actors.crew"]) == [1, 2, 3]  # one per stratum of [1, 3]
+    assert table["runs"].eq(3).all() and table["runs_needed"].between(2, 3).all()
+    assert set(table["winner"]) <= {"informed_static", "linucb_hybrid", TIE}
+    text = (out / "sweep.csv").read_text()
+    assert main([str(path), "--out", str(out), "--resume", "--no-figures"]) == 0
+    assert main(["analyze", str(out), "--no-figures"]) == 0
+    assert (out / "sweep.csv").read_text() == text
