@@ -104,13 +104,13 @@ def cell_regime(
     }
     diff = _paired(wide[compared], wide[ref], level) if compared != ref else (0.0, 0.0, 0.0)
     row["difference"], row["difference_ci_low"], row["difference_ci_high"] = diff
+    if sequential is not None:
+        row.update(_stop_columns(wide, ref, sequential))
     for p in names:
         mean, low, high = t_interval(wide[p].dropna().to_numpy(dtype=float), level)
         row[policy_column("mean", p)] = mean
         row[policy_column("ci_low", p)] = low
         row[policy_column("ci_high", p)] = high
-    if sequential is not None:
-        row.update(_stop_columns(wide, ref, sequential))
     for p in names:
         d = _paired(wide[p], wide[ref], level) if p != ref else (math.nan,) * 3
         row[policy_column("diff", p)] = d[0]
