@@ -23,6 +23,7 @@ from analysis.digest import StudyDigest
 from analysis.paired import choose_reference
 from analysis.primary import PREDATES, Primary, choose_primary, with_tasks
 from analysis.runs import t_interval
+from analysis.sequential import Stop
 from analysis.task_outcomes import read_completions
 from ledger.contract import POLICY, RUN, SWEEP_RESULT_START, TIE
 
@@ -159,24 +160,50 @@ def _saved_primary(folder: Path) -> str | None:
 
 def _stop_columns(wide: pd.DataFrame, ref: str, rule: dict[str, Any]) -> dict[str, Any]:
     """``runs_needed``, ``stop_reached``, ``stop_half_width``, ``stop_target`` of a cell."""
-    from analysis.sequential import stopping_point
-
-    paired = wide.dropna().sort_index()  # run order: the rule's looks never see the future
-    others = [p for p in paired.columns if p != ref]
-    diffs = paired[others].sub(paired[ref], axis=0).to_numpy(dtype=float)
-    stop = stopping_point(
-        diffs,
-        float(rule["half_width"]),
-        int(rule.get("min_runs", 10)),
-        int(rule.get("block", 10)),
-        paired[ref].to_numpy(dtype=float) if rule.get("relative") else None,
-    )
+    stop = stop_of(wide, ref, rule)
     return {
         "runs_needed": stop.runs,
         "stop_reached": stop.reached,
         "stop_half_width": stop.half_width,
         "stop_target": stop.target,
     }
+
+
+def study_stop(runs: pd.DataFrame, primary: Primary, reference: str, rule: dict[str, Any]) -> Stop:
+    """Where ``analysis.sequential``'s rule stops a study, from its per-run table."""
+    return stop_of(_wide(runs, primary.metric.column), reference, rule)
+
+
+def stop_of(wide: pd.DataFrame, ref: str, rule: dict[str, Any]) -> Stop:
+    """The rule (``analysis.sequential``'s mapping) on runs x policies of the primary
+    metric: every other policy's paired difference from ``ref``, in run order."""
+    from analysis.sequential import stopping_point
+
+    paired = wide.dropna().sort_index()  # run order: the rule's looks never see the future
+    others = [p for p in paired.columns if p != ref]
+    diffs = paired[others].sub(paired[ref], axis=0).to_numpy(dtype=float)
+    return stopping_point(
+        diffs,
+        float(rule["half_width"]),
+        int(rule.get("min_runs", 10)),
+        int(rule.get("block", 10)),
+        paired[ref].to_numpy(dtype=float) if rule.get("relative") else None,
+    )
+
+
+def read_sequential(folder: Path) -> dict[str, Any] | None:
+    """``analysis.sequential`` of ``folder``'s saved scenario (None: not asked)."""
+    import yaml
+
+    from ledger.contract import RESOLVED_SCENARIO_FILE
+
+    try:
+        data = yaml.safe_load((Path(folder) / RESOLVED_SCENARIO_FILE).read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return None
+    block = data.get("analysis") if isinstance(data, dict) else None
+    rule = block.get("sequential") if isinstance(block, dict) else None
+    return rule if isinstance(rule, dict) and "half_width" in rule else None
 
 
 def with_results(index: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame:
@@ -246,13 +273,11 @@ def read_design(folder: Path) -> SweepDesign | None:
             ranges[str(field)] = (float(r["low"]), float(r["high"]), r.get("log") is True)
         elif isinstance(r, list) and len(r) == 2:
             ranges[str(field)] = (float(r[0]), float(r[1]), False)
-    analysis = data.get("analysis") if isinstance(data.get("analysis"), dict) else {}
-    rule = analysis.get("sequential")
     return SweepDesign(
         str(sweep.get("design", "grid")),
         ranges,
         tuple(map(str, sweep.get("grid") or {})),
-        rule if isinstance(rule, dict) and "half_width" in rule else None,
+        read_sequential(folder),
     )
 
 

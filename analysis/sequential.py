@@ -8,7 +8,10 @@ sequence (Waudby-Smith, Wu, Ramdas, Karampatziakis and Howard, "Time-uniform cen
 limit theory and asymptotic confidence sequences", Annals of Statistics 2024;
 the normal-mixture boundary of Howard, Ramdas, McAuliffe and Sekhon, Annals of
 Statistics 2021): with probability about 95% it holds the true mean at every number of
-runs at once, so a rule that stops at any look keeps its coverage.
+runs at once, so a rule that stops at any look keeps its coverage. Its width is
+scaled by the ratio of the t and normal quantiles for the runs so far (a stated
+small-sample correction, ``sequence_half_width``), since the standard deviation is
+estimated from those runs.
 
 The rule is applied to the runs in run order, a block at a time, so the runs it keeps
 are the first ``n`` whatever ``--jobs`` was; and since run ``i``'s worlds depend on its
@@ -43,6 +46,25 @@ def cs_half_width(
     return np.asarray(sd) * np.sqrt(
         2.0 * (n * r2 + 1.0) / (n * n * r2) * np.log(np.sqrt(n * r2 + 1.0) / alpha)
     )
+
+
+def sequence_half_width(
+    sd: np.ndarray | float, n: np.ndarray | float, alpha: float = 0.05, rho: float = 1.0
+) -> np.ndarray | float:
+    """``cs_half_width`` with a small-sample correction: times ``t(n - 1) / z``, the
+    ratio of the t and normal quantiles at ``1 - alpha / 2``, which tends to 1 as runs
+    accumulate (so the sequence stays asymptotically valid) and makes up for ``sd``
+    being estimated from few runs. Without it, looks after 4, 6, ..., 60 runs excluded
+    the true mean of normal sequences somewhere in 10.2% of them; with it 4.8%
+    (tests/test_sequential.py)."""
+    from scipy import special
+
+    from analysis.runs import t_quantile
+
+    ratio = np.asarray(t_quantile(1 - alpha / 2, np.asarray(n, dtype=float) - 1)) / float(
+        special.ndtri(1 - alpha / 2)
+    )
+    return cs_half_width(sd, n, alpha, rho) * ratio
 
 
 @dataclass(frozen=True)
@@ -89,7 +111,7 @@ def stopping_point(
         if n < 2:
             continue
         sd = d[:n].std(axis=0, ddof=1)
-        widths = cs_half_width(sd, n, alpha, rho)
+        widths = sequence_half_width(sd, n, alpha, rho)
         widest = float(np.max(widths)) if widths.size else 0.0
         target = half_width
         if relative_to is not None:

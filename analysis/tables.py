@@ -26,9 +26,12 @@ from analysis.regimes import (
     cell_primary,
     cell_regime,
     read_design,
+    read_sequential,
     sensitivity_table,
+    study_stop,
     with_results,
 )
+from analysis.sequential import Stop
 from analysis.stats import (
     ABSENT,
     DEFAULT_POLICY,
@@ -129,6 +132,8 @@ class Report:
     # that file holds or why there is none
     sensitivity: pd.DataFrame | None = field(default=None, repr=False)
     sensitivity_note: str | None = None
+    # a study with analysis.sequential: where its rule stops (a sweep: sweep.csv's columns)
+    stop: Stop | None = None
 
     def statistics_files(self) -> dict[str, str]:
         """File name -> text of the statistics files beside summary.csv (a sweep: its
@@ -224,6 +229,8 @@ def analyze(
     summary = rank_by(summary, runs_plus, lead)
     paired_ref, why = choose_reference(runs_plus, reference, lead)
     reached = reached_curves(digest.curves, min_runs)
+    rule = read_sequential(folder)
+    stop = study_stop(runs_plus, lead, paired_ref, rule) if rule is not None else None
     return Report(
         kind="study",
         path=path,
@@ -248,6 +255,7 @@ def analyze(
         completions_note=note,
         runs=runs_table(runs, task_runs, completions),
         primary=lead,
+        stop=stop,
     )
 
 
@@ -699,6 +707,13 @@ def render(report: Report, console: Console | None = None) -> None:
             console.print(_crossover_line(report.crossover, on))
         if report.crossover_hours is not None:
             console.print(_crossover_line(report.crossover_hours, "on mission time"))
+        if report.stop is not None:
+            total = len(report.runs[RUN].unique()) if report.runs is not None else report.stop.runs
+            console.print(
+                f"[bold]Sequential rule[/bold] (analysis.sequential, runs in run order, "
+                f"differences from {report.paired_reference}): {report.stop.reason()}"
+                + (f" of {total}" if report.stop.reached else "")
+            )
         return
     if report.cells is not None:
         table, note = _cells_table(report.cells)

@@ -13,7 +13,7 @@
 # paired difference linucb_hybrid - informed_static. Measured result: docs/model.md
 # section 12.
 # analysis.sequential: the runs each cell needed before both paired differences were
-# known to +-300 (a 95% confidence sequence, looked at after 4, 6, 8 and 10 runs).
+# known to +-300 (a 95% confidence sequence, looked at after 5, 6, ..., 10 runs).
 # Deviation from the study: 10 runs per cell (it used 500), two policies, to keep the
 # 24 cells within a few minutes on a 2-core machine.
 name: regimes
@@ -32,7 +32,7 @@ seed: 2018
 output:
   trace_run: null
 analysis:
-  sequential: {half_width: 300, min_runs: 4, block: 2}
+  sequential: {half_width: 300, min_runs: 5, block: 1}
 sweep:
   design: lhs
   samples: 24

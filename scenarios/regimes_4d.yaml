@@ -28,7 +28,7 @@ seed: 2018
 output:
   trace_run: null
 analysis:
-  sequential: {half_width: 300, min_runs: 4, block: 2}
+  sequential: {half_width: 300, min_runs: 5, block: 1}
 sweep:
   design: lhs
   samples: 64

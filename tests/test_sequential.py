@@ -13,7 +13,12 @@ import pytest
 from analysis.primary import METRICS, Primary
 from analysis.regimes import cell_regime
 from analysis.runs import t_quantile
-from analysis.sequential import cs_half_width, mixture_rho, stopping_point
+from analysis.sequential import (
+    cs_half_width,
+    mixture_rho,
+    sequence_half_width,
+    stopping_point,
+)
 
 ALPHA = 0.05
 MIN_RUNS, BLOCK, RUNS = 10, 5, 200
@@ -27,12 +32,16 @@ def _running(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return n, mean, np.sqrt(np.maximum(var, 0.0))
 
 
-def _misses(x: np.ndarray, mu: float) -> tuple[float, float]:
-    """Share of sequences that some look (MIN_RUNS, then every BLOCK runs) excludes
-    ``mu`` from: with the confidence sequence, and with the fixed-sample t interval."""
+def _misses(
+    x: np.ndarray, mu: float, min_runs: int = MIN_RUNS, block: int = BLOCK, width=None
+) -> tuple[float, float]:
+    """Share of sequences that some look (``min_runs``, then every ``block`` runs)
+    excludes ``mu`` from: with the confidence sequence (``width``: default the
+    corrected one), and with the fixed-sample t interval."""
+    width = width or sequence_half_width
     n, mean, sd = _running(x)
-    looks = np.arange(MIN_RUNS, x.shape[1] + 1, BLOCK) - 1
-    cs = cs_half_width(sd[:, looks], n[looks], ALPHA, mixture_rho(ALPHA, MIN_RUNS))
+    looks = np.arange(min_runs, x.shape[1] + 1, block) - 1
+    cs = width(sd[:, looks], n[looks], ALPHA, mixture_rho(ALPHA, min_runs))
     t = np.array([t_quantile(1 - ALPHA / 2, k - 1) for k in n[looks]])
     fixed = t * sd[:, looks] / np.sqrt(n[looks])
     off = np.abs(mean[:, looks] - mu)
@@ -51,17 +60,26 @@ def _misses(x: np.ndarray, mu: float) -> tuple[float, float]:
 def test_the_confidence_sequence_keeps_its_coverage_over_every_look(draw, mu):
     x = draw(np.random.default_rng(5), (2000, RUNS))
     cs_miss, fixed_miss = _misses(x, mu)
-    # measured here: 3.5% (normal) and 4.2% (gamma 16) over 39 looks; 2000 sequences
+    # measured here: 2.4% (normal) and 3.0% (gamma 16) over 39 looks; 2000 sequences
     # give a standard error of about 0.5%
-    assert cs_miss <= ALPHA + 0.015
+    assert cs_miss <= ALPHA + 0.01
     # the fixed interval looked at 39 times: 28% of sequences are excluded somewhere
     assert fixed_miss > 4 * ALPHA
+
+
+def test_the_small_sample_correction_keeps_an_early_first_look_covered():
+    x = np.random.default_rng(6).normal(0.0, 1.0, (2000, 60))
+    corrected, _ = _misses(x, 0.0, min_runs=4, block=2)
+    plain, _ = _misses(x, 0.0, min_runs=4, block=2, width=cs_half_width)
+    # measured here: 4.8% with the correction, 10.2% without (looks after 4, 6, ... 60)
+    assert corrected <= ALPHA + 0.01
+    assert plain > ALPHA + 0.02  # the uncorrected sequence is not valid this early
 
 
 def test_the_sequence_is_wider_than_a_fixed_interval_but_not_by_much():
     rho = mixture_rho(ALPHA, MIN_RUNS)
     for n in (10, 100, 1000):
-        ratio = cs_half_width(1.0, n, ALPHA, rho) / (t_quantile(0.975, n - 1) / math.sqrt(n))
+        ratio = sequence_half_width(1.0, n, ALPHA, rho) / (t_quantile(0.975, n - 1) / math.sqrt(n))
         assert 1.0 < ratio < 2.5, n
 
 
@@ -74,7 +92,7 @@ def test_a_rule_that_stops_at_its_first_narrow_look_keeps_its_coverage():
         x = rng.normal(1.0, 4.0, RUNS)
         stop = stopping_point(x, 1.2, MIN_RUNS, BLOCK)
         n = stop.runs
-        half = cs_half_width(x[:n].std(ddof=1), n, ALPHA, rho)
+        half = sequence_half_width(x[:n].std(ddof=1), n, ALPHA, rho)
         covered += abs(x[:n].mean() - 1.0) <= half
     assert covered / sequences >= 1 - ALPHA - 0.02
 
@@ -86,7 +104,9 @@ def _oracle(d: np.ndarray, h: float, min_runs: int, block: int, ref=None) -> int
     looks = sorted({*range(min_runs, n + 1, block), n})
     for k in looks:
         target = h * abs(ref[:k].mean()) if ref is not None else h
-        widths = [cs_half_width(d[:k, j].std(ddof=1), k, ALPHA, rho) for j in range(d.shape[1])]
+        widths = [
+            sequence_half_width(d[:k, j].std(ddof=1), k, ALPHA, rho) for j in range(d.shape[1])
+        ]
         if max(widths) <= target:
             return k
     return n
@@ -118,8 +138,33 @@ def test_a_cell_reports_the_runs_it_needed():
         for r in range(40)
     ]
     runs = pd.DataFrame(rows).sample(frac=1.0, random_state=1)  # any order: run order is used
-    rule = {"half_width": 2.0, "min_runs": 10, "block": 5}
+    rule = {"half_width": 2.0, "min_runs": 10, "block": 5}  # (the bound is min_runs >= 5)
     row = cell_regime(runs, Primary(METRICS["regret"], "t"), "b", sequential=rule)
     assert row["runs_needed"] == _oracle((a - b)[:, None], 2.0, 10, 5)
     assert row["stop_reached"] and row["stop_half_width"] <= 2.0
     assert "runs_needed" not in cell_regime(runs, Primary(METRICS["regret"], "t"), "b")
+
+
+def test_a_study_reports_where_its_rule_stops(tmp_path):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from analysis_fixtures import make_ledger, write_study
+
+    import analysis
+    from analysis.digest import read_digest
+
+    folder = write_study(tmp_path / "study", make_ledger(runs=12, events=60, seed=3))
+    assert analysis.analyze(folder).stop is None  # not asked
+    (folder / "scenario.resolved.yaml").write_text(
+        "name: synthetic\nanalysis:\n  sequential: {half_width: 2.0, min_runs: 5, block: 2}\n"
+    )
+    stop = analysis.analyze(folder).stop
+    runs = read_digest(folder).runs
+    wide = runs.pivot(index="run", columns="policy", values="final_cum_regret")
+    ref = "informed_static"  # the default crossover reference
+    others = ["random", "linucb_hybrid"]
+    want = stopping_point(wide[others].sub(wide[ref], axis=0).to_numpy(), 2.0, 5, 2)
+    assert (stop.runs, stop.reached) == (want.runs, want.reached)
+    assert stop.half_width == pytest.approx(want.half_width)

@@ -75,14 +75,16 @@ class Output(Strict):
 
 
 class Sequential(Strict):
-    """A stopping rule evaluated on a sweep's runs in run order (analysis.sequential)."""
+    """A stopping rule evaluated on a study's runs in run order (analysis.sequential)."""
 
     half_width: bounded(0.0, 1e12, lo_open=True) = described(
         "the half-width every paired difference of the primary metric from the reference "
         "must reach (its 95% confidence sequence)",
         unit="primary metric (relative: fraction of the reference's mean)",
     )
-    min_runs: bounded_int(2, MAX_RUNS) = described(
+    # fewer runs estimate the standard deviation too roughly for the sequence's
+    # coverage (docs/model.md section 12)
+    min_runs: bounded_int(5, MAX_RUNS) = described(
         "the first look, after this many runs", default=10, unit="runs"
     )
     block: bounded_int(1, MAX_RUNS) = described("runs between looks", default=10, unit="runs")
@@ -125,9 +127,9 @@ class Analysis(Strict):
         unit="runs",
     )
     sequential: Sequential | None = described(
-        "a sweep: the runs each cell needed before every paired difference from the "
-        "reference had a 95% confidence-sequence half-width <= half_width, looked at in "
-        "run order (sweep.csv's runs_needed); the study itself runs all its runs",
+        "the runs the study (a sweep: each cell, sweep.csv's runs_needed) needed before "
+        "every paired difference from the reference had a 95% confidence-sequence "
+        "half-width <= half_width, looked at in run order; the study itself runs all its runs",
         default=None,
     )
 

@@ -101,4 +101,4 @@ sweep_too_many_samples.yaml:
   - "sweep_too_many_samples.yaml:5: sweep.samples: got 1200 cells (expected at most 1000 cells per sweep)"
 sequential_bounds.yaml:
   - "sequential_bounds.yaml:5: analysis.sequential.half_width: got 0 (expected a finite number > 0 and <= 1000000000000)"
-  - "sequential_bounds.yaml:6: analysis.sequential.min_runs: got 1 (expected a whole number >= 2 and <= 1000000)"
+  - "sequential_bounds.yaml:6: analysis.sequential.min_runs: got 1 (expected a whole number >= 5 and <= 1000000)"
