@@ -289,10 +289,10 @@ def test_a_sampled_sweep_runs_resumes_and_analyses_again(tmp_path):
         "clock": {"duration_days": 0.3},
         "actors": {"crew": 2, "ground": 2},
         "policies": ["informed_static", "linucb_hybrid"],
-        "runs": 3,
+        "runs": 6,
         "seed": 5,
         "output": {"trace_run": None},
-        "analysis": {"sequential": {"half_width": 50.0, "min_runs": 2, "block": 1}},
+        "analysis": {"sequential": {"half_width": 50.0, "min_runs": 5, "block": 1}},
         "sweep": {
             "design": "lhs",
             "samples": 3,
@@ -306,7 +306,7 @@ def test_a_sampled_sweep_runs_resumes_and_analyses_again(tmp_path):
     table = pd.read_csv(out / "sweep.csv")
     assert list(table["cell"]) == ["sample-0", "sample-1", "sample-2"]
     assert sorted(table["actors.crew"]) == [1, 2, 3]  # one per stratum of [1, 3]
-    assert table["runs"].eq(3).all() and table["runs_needed"].between(2, 3).all()
+    assert table["runs"].eq(6).all() and table["runs_needed"].between(5, 6).all()
     assert set(table["winner"]) <= {"informed_static", "linucb_hybrid", TIE}
     text = (out / "sweep.csv").read_text()
     assert main([str(path), "--out", str(out), "--resume", "--no-figures"]) == 0
