@@ -287,7 +287,7 @@ def test_the_csv_default_of_output_format_leaves_the_fingerprint_as_before(tmp_p
     # as the fields added after it are, at their defaults (each leaves the hash alone)
     for later in ("duration_hours", "crew_day_hours"):
         del before["clock"][later]
-    for later in ("primary", "min_runs_per_event"):
+    for later in ("primary", "min_runs_per_event", "sequential"):
         del before["analysis"][later]
     old = hashlib.sha256(json.dumps(before, sort_keys=True).encode()).hexdigest()[:16]
     assert scenario.fingerprint() == old
