@@ -23,6 +23,16 @@ from analysis.numbers import fmt
 from analysis.oneway import TUKEY_P_FLOOR, anova_per_event, lag1_autocorrelation
 from analysis.paired import IDENTICAL, choose_reference, paired_csv, paired_table
 from analysis.primary import Primary, choose_primary, rank_by, with_tasks
+from analysis.regimes import (
+    cell_primary,
+    cell_regime,
+    read_design,
+    read_sequential,
+    sensitivity_table,
+    study_stop,
+    with_results,
+)
+from analysis.sequential import Stop
 from analysis.stats import (
     ABSENT,
     DEFAULT_POLICY,
@@ -66,11 +76,13 @@ from ledger.contract import (
     RUNS_COMPLETION_COLUMNS,
     RUNS_FILE,
     RUNS_TASK_COLUMNS,
+    SENSITIVITY_FILE,
     SUBTASKS_DONE,
     SUMMARY_FILE,
+    SWEEP_FILE,
     TASKS_DONE,
 )
-from ledger.read import is_sweep, ledger_file
+from ledger.read import is_sweep, ledger_file, read_sweep_index
 
 
 @dataclass(frozen=True)
@@ -114,10 +126,26 @@ class Report:
     primary: Primary | None = None
     # runs.csv: one row per policy and run (``runs_table``); None for a sweep
     runs: pd.DataFrame | None = field(default=None, repr=False)
+    # a sweep: per cell, the primary metric per policy, paired differences and the
+    # winner (``analysis.regimes.cell_regime``; sweep.csv's result columns)
+    regimes: pd.DataFrame | None = field(default=None, repr=False)
+    # a sampled sweep: first-order indices of its fields (sensitivity.csv), and what
+    # that file holds or why there is none
+    sensitivity: pd.DataFrame | None = field(default=None, repr=False)
+    sensitivity_note: str | None = None
+    # a study with analysis.sequential: where its rule stops (a sweep: sweep.csv's columns)
+    stop: Stop | None = None
 
     def statistics_files(self) -> dict[str, str]:
-        """File name -> text of the statistics files beside summary.csv (a study only)."""
+        """File name -> text of the statistics files beside summary.csv (a sweep: its
+        sweep.csv, the index of cells with each cell's results)."""
         files = {}
+        if self.kind == "sweep" and self.regimes is not None and self.path.is_dir():
+            index = read_sweep_index(self.path)
+            table = with_results(index, self.regimes)
+            files[SWEEP_FILE] = table.to_csv(index=False, lineterminator="\n")
+        if self.sensitivity is not None:
+            files[SENSITIVITY_FILE] = self.sensitivity.to_csv(index=False, lineterminator="\n")
         if self.runs is not None:
             files[RUNS_FILE] = self.runs.to_csv(index=False, lineterminator="\n")
         if self.paired is not None:
@@ -179,7 +207,7 @@ def analyze(
     """
     path = Path(result_dir)
     if path.is_dir() and is_sweep(path):
-        return _analyze_sweep(path, policy, reference, z, level, min_runs)
+        return _analyze_sweep(path, policy, reference, z, level, min_runs, primary)
     if digest is None:
         digest = digest_frame(ledger) if ledger is not None else read_digest(path)
     runs = digest.runs  # shared by the summary, the ANOVA, Tukey and the paired table
@@ -202,6 +230,8 @@ def analyze(
     summary = rank_by(summary, runs_plus, lead)
     paired_ref, why = choose_reference(runs_plus, reference, lead)
     reached = reached_curves(digest.curves, min_runs)
+    rule = read_sequential(folder)
+    stop = study_stop(runs_plus, lead, paired_ref, rule) if rule is not None else None
     return Report(
         kind="study",
         path=path,
@@ -226,6 +256,7 @@ def analyze(
         completions_note=note,
         runs=runs_table(runs, task_runs, completions),
         primary=lead,
+        stop=stop,
     )
 
 
@@ -298,11 +329,22 @@ def _has_ledger(path: Path) -> bool:
 
 
 def _analyze_sweep(
-    path: Path, policy: str, reference: str, z: float, level: float, min_runs: int | None = None
+    path: Path,
+    policy: str,
+    reference: str,
+    z: float,
+    level: float,
+    min_runs: int | None = None,
+    primary: str | None = None,
 ) -> Report:
     # One cell's digest at a time, each read a group of runs at a time (analysis.digest)
-    rows, summaries, matches = [], [], []
+    rows, summaries, matches, regimes = [], [], [], []
+    design = read_design(path)
+    rule = design.sequential if design is not None else None
     for cell, digest in cell_digests(path):
+        lead, runs_plus = cell_primary(path / str(cell[CELL]), digest, primary)
+        regime = cell_regime(runs_plus, lead, reference, policy, level, rule)
+        regimes.append({CELL: str(cell[CELL]), **regime})
         summary = summary_table(None, level, digest.runs)
         matches.append(summary_matches(summary, path / str(cell[CELL]) / SUMMARY_FILE))
         row = cell_crossover_row(
@@ -319,6 +361,12 @@ def _analyze_sweep(
     # sweep.csv always has the counts; fitting against counts that are the same in
     # every cell (a sweep over a model parameter) would report a meaningless fit.
     factors = varying_factors(cells) if len(cells) else []
+    regime_table = pd.DataFrame(regimes)
+    sensitivity, note = None, None
+    if design is not None and len(regime_table):
+        sensitivity, note = sensitivity_table(
+            with_results(read_sweep_index(path), regime_table), design
+        )
     return Report(
         kind="sweep",
         path=path,
@@ -327,6 +375,9 @@ def _analyze_sweep(
         fit=scaling_fit(cells, factors) if factors else None,
         scaling_factors=tuple(factors),
         summary_matches_file=all(known) if known else None,
+        regimes=regime_table,
+        sensitivity=sensitivity,
+        sensitivity_note=note,
     )
 
 
@@ -674,6 +725,13 @@ def render(report: Report, console: Console | None = None) -> None:
             console.print(_crossover_line(report.crossover, on))
         if report.crossover_hours is not None:
             console.print(_crossover_line(report.crossover_hours, "on mission time"))
+        if report.stop is not None:
+            total = len(report.runs[RUN].unique()) if report.runs is not None else report.stop.runs
+            console.print(
+                f"[bold]Sequential rule[/bold] (analysis.sequential, runs in run order, "
+                f"differences from {report.paired_reference}): {report.stop.reason()}"
+                + (f" of {total}" if report.stop.reached else "")
+            )
         return
     if report.cells is not None:
         table, note = _cells_table(report.cells)
@@ -689,3 +747,24 @@ def render(report: Report, console: Console | None = None) -> None:
     line = _fit_line(report)
     if line is not None:
         console.print(line)
+    if report.regimes is not None and len(report.regimes):
+        wins = report.regimes["winner"].astype(str).value_counts()
+        console.print(
+            "[bold]Regimes[/bold] (sweep.csv, figures/regimes): winner by "
+            f"{report.regimes['primary'].iloc[0]} in "
+            + ", ".join(f"{n} cell(s) {w}" for w, n in wins.items())
+            + " (tie: the paired 95% CI of the best against the second best holds 0)"
+        )
+    if report.regimes is not None and "runs_needed" in report.regimes:
+        r = report.regimes
+        ran = int(r["runs"].sum())
+        needed = int(r["runs_needed"].sum())
+        console.print(
+            f"[bold]Sequential rule[/bold] (analysis.sequential, runs in run order): "
+            f"{int(r['stop_reached'].sum())} of {len(r)} cells reached the half-width; "
+            f"{needed} of the {ran} runs were needed ({1 - needed / ran:.0%} fewer)"
+            if ran
+            else "[bold]Sequential rule[/bold]: no runs"
+        )
+    if report.sensitivity_note is not None:
+        console.print(report.sensitivity_note, markup=False, highlight=False)

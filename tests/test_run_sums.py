@@ -27,6 +27,8 @@ STORED = json.loads((Path(__file__).parent / "data" / "run_sums.json").read_text
 SWEEPS = {
     "beat_static.yaml",
     "feedback_delay.yaml",
+    "regimes.yaml",
+    "regimes_4d.yaml",
     "robustness.yaml",
     "scaling.yaml",
     "scaling_no_learning.yaml",
