@@ -273,6 +273,12 @@ def _statistics_html(report: Report) -> str:
             f"<h2>Crossover</h2><p>{esc(cross.policy)} vs {esc(cross.reference)}, "
             f"\u00b1{cross.z:g} SE: {esc(when + hours)}: {esc(cross.reason)}</p>"
         )
+    on_hours = getattr(report, "crossover_hours", None)
+    if on_hours is not None:  # task mode: the same test on mission time
+        parts.append(
+            f"<p>On mission time (every run seen at each time bin's end): "
+            f"{esc(on_hours.verdict())}: {esc(on_hours.reason)}</p>"
+        )
     return "\n".join(parts)
 
 

@@ -255,13 +255,7 @@ def verify_once(path: Path) -> Verified:
     """``verify``, remembered while the files stay as they were; its note, if any, is
     logged once (the ``mission-sim`` logger: one line on stderr when nothing else is
     configured)."""
-    path = Path(path)
-    folder = path.parent if (path.name in LEDGER_NAMES or is_parquet(path)) else path
-    key_files = [folder / LEDGER_RECORD_FILE, *(folder / n for n in LEDGER_NAMES)]
-    for dataset in [f for f in key_files if f.is_dir()]:
-        key_files += sorted(dataset.iterdir())  # a file edited in place leaves the folder's
-    key_files += [folder / n for n in SIDE_TABLES]
-    key = (str(folder.resolve()), *(_stamp(p) for p in key_files))
+    key = _key(path)
     if key not in _CHECKED:
         verified = verify(path)
         if verified.note is not None:
@@ -270,6 +264,27 @@ def verify_once(path: Path) -> Verified:
             logging.getLogger("mission-sim").warning(verified.note)
         _CHECKED[key] = verified
     return _CHECKED[key]
+
+
+def remember_verified(folder: Path) -> None:
+    """Count ``folder``'s ledger as verified in this process, as its files stand now:
+    for the study that just wrote it, whose record was made from the very bytes it
+    wrote (the CSV hashed as it was joined, each Parquet file as it was listed), so
+    that its own analysis does not hash a 1.2 GB ledger a second time."""
+    record = read_record(Path(folder)) or {}
+    _CHECKED[_key(Path(folder))] = Verified(record.get("format_version", 1), record)
+
+
+def _key(path: Path) -> tuple:
+    """What ``verify_once`` remembers a verification by: the folder, and the size and
+    modification time of the record and of every file it may list."""
+    path = Path(path)
+    folder = path.parent if (path.name in LEDGER_NAMES or is_parquet(path)) else path
+    key_files = [folder / LEDGER_RECORD_FILE, *(folder / n for n in LEDGER_NAMES)]
+    for dataset in [f for f in key_files if f.is_dir()]:
+        key_files += sorted(dataset.iterdir())  # a file edited in place leaves the folder's
+    key_files += [folder / n for n in SIDE_TABLES]
+    return (str(folder.resolve()), *(_stamp(p) for p in key_files))
 
 
 def _stamp(path: Path) -> tuple[int, int] | None:

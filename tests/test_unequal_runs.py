@@ -143,5 +143,6 @@ def test_a_task_mode_study_reports_both_crossovers_and_draws_the_runs_left(tmp_p
     assert runs["events"].nunique() > 1  # the runs end at different events
     # so the last events are reached by fewer than 5 of the 8 runs and are left out
     assert "(compared over the events reached by at least 5 of 8 runs" in printed
+    assert "On mission time (every run seen" in (out / "report.html").read_text()
     svg = Path(out / "figures" / "cumulative_regret.svg").read_text()
     assert "runs reaching" in svg and "the statistics stop here" in svg

@@ -383,7 +383,9 @@ def _dask_logs_without_tracebacks() -> None:
 #: what the analysis after a study imports first: the digest. Not scipy.stats (the
 #: ANOVA, Tukey and Wilcoxon): its second of CPU here would be taken from the runs'
 #: workers; it is imported after the runs, by the tests that need it
-_STATISTICS = ("analysis.digest",)
+#: scipy.stats too: about a second, imported after the runs it was most of the wait for
+#: the first table (Tukey HSD)
+_STATISTICS = ("analysis.digest", "scipy.stats")
 
 
 def _statistics_imported_meanwhile(

@@ -18,7 +18,7 @@ from ledger.contract import (
     parse_part_name,
 )
 from ledger.files import atomic_write, concatenate
-from ledger.record import SIDE_TABLES, file_entry, write_record
+from ledger.record import SIDE_TABLES, file_entry, remember_verified, write_record
 from mission.run_frames import ColumnStore
 from mission.study.errors import StudyIncomplete, os_error_text
 from mission.study.folder import COMPLETIONS_HEADER, CellOutput
@@ -191,6 +191,7 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
     if not missing:
         (c.folder / FAILED_RUNS_FILE).unlink(missing_ok=True)
         shutil.rmtree(c.parts, ignore_errors=True)
+    remember_verified(c.folder)
 
 
 def _dataset_entries(c: CellOutput, runs: list[int]) -> list[dict]:
