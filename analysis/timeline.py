@@ -100,6 +100,7 @@ def read_run(folder: Path, scenario: dict) -> Run | None:
     """The traced run of a study folder, or None when it has no trace or its run has
     no rows in the ledger (nothing to show)."""
     from ledger.checked import read_checked_chunks
+    from ledger.contract import is_parquet
     from ledger.read import ledger_file, load_trace, trace_file
 
     if trace_file(folder) is None:
@@ -109,9 +110,16 @@ def read_run(folder: Path, scenario: dict) -> Run | None:
         return None
     run = int(trace[RUN].iloc[0]) if RUN in trace.columns else 0
     trace = trace[trace[RUN] == run] if RUN in trace.columns else trace
+    path = ledger_file(folder)
+    if is_parquet(path):
+        rows = [_parquet_run(path, run)]
+        if not len(rows[0]):
+            return None
+        requests = rows[0].sort_values(HOURS, kind="stable")
+        return Run(run, trace.sort_values(HOURS, kind="stable"), requests, day_hours(scenario))
     rows, found = [], False
     # the ledger a chunk at a time: only the traced run's rows are kept
-    for chunk in read_checked_chunks(ledger_file(folder), TIMELINE_COLUMNS, 200_000):
+    for chunk in read_checked_chunks(path, TIMELINE_COLUMNS, 200_000):
         mine = chunk[chunk[RUN] == run]
         if len(mine):
             rows.append(mine)
@@ -122,6 +130,23 @@ def read_run(folder: Path, scenario: dict) -> Run | None:
         return None
     requests = pd.concat(rows, ignore_index=True).sort_values(HOURS, kind="stable")
     return Run(run, trace.sort_values(HOURS, kind="stable"), requests, day_hours(scenario))
+
+
+def _parquet_run(path: Path, run: int) -> pd.DataFrame:
+    """The traced run's rows of a Parquet ledger, the timeline's columns only, read with
+    a filter on ``run`` (a dataset file holds a whole block of runs: reading one whole,
+    checked a row group at a time, took 380 MB for the 500-run baseline's timeline).
+    The record vouches for the bytes (verified first, as the checked reader does)."""
+    import pyarrow.dataset as ds
+
+    from ledger.checked import verify_record
+    from ledger.parquet import dataset_files
+    from ledger.read import parquet_frame, tidy
+
+    verify_record(path)
+    dataset = ds.dataset([str(f) for f in dataset_files(path)], format="parquet")
+    table = dataset.to_table(columns=list(TIMELINE_COLUMNS), filter=ds.field(RUN) == run)
+    return tidy(parquet_frame(table)).reset_index(drop=True)
 
 
 def actor_colours(actors: list[str]) -> dict[str, str]:

@@ -142,3 +142,28 @@ def test_a_damaged_trace_costs_the_page_its_timeline_only(tmp_path):
     assert text.startswith("<h2>Run timeline</h2><p>The traced run cannot be shown: ")
     assert f"{trace} or the run's ledger rows cannot be read (" in text
     assert "<svg" not in text
+
+
+def test_a_parquet_study_reads_only_its_traced_runs_rows_and_draws_the_same(tmp_path):
+    # the traced run's rows come from the dataset with a filter on run (a file holds a
+    # block of runs): the same requests as the CSV ledger of the same study
+    from analysis.timeline import read_run
+    from mission.study import run_study
+    from tests.conftest import small_scenario
+
+    runs = {}
+    for fmt in ("csv", "parquet"):
+        out = tmp_path / fmt
+        assert run_study(small_scenario(runs=3, output={"format": fmt}), out, jobs=1).ok
+        runs[fmt] = read_run(out, {})
+    csv, parquet = runs["csv"], runs["parquet"]
+    assert csv is not None and parquet is not None and csv.run == parquet.run == 0
+    from analysis.timeline import TIMELINE_COLUMNS
+
+    a, b = (r.requests[list(TIMELINE_COLUMNS)].reset_index(drop=True) for r in (csv, parquet))
+    assert len(a) == len(b) and len(a)
+    for column in TIMELINE_COLUMNS:
+        if a[column].dtype.kind == "f":
+            assert np.allclose(a[column], b[column], rtol=1e-9)
+        else:
+            assert a[column].astype(str).tolist() == b[column].astype(str).tolist()
