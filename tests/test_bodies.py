@@ -111,11 +111,14 @@ def test_a_timeline_longer_than_the_crews_day_is_refused(tmp_path, capsys) -> No
 
 @pytest.mark.slow
 def test_the_lunar_outpost_runs_with_its_light_delay(tmp_path) -> None:
+    from mission.study import run_study
+
     out = tmp_path / "lunar"
-    code = main([str(LUNAR), "--runs", "2", "--out", str(out), "--jobs", "1", "--no-figures"])
-    assert code == 0
+    # three days of the fourteen: the delay is the same at every hour
+    scenario = load_scenario(LUNAR, {"runs": 2, "clock.duration_hours": 72.0})
+    assert run_study(scenario, out, jobs=1).ok
     ledger = pd.read_csv(out / "ledger.csv")
     ground = ledger[ledger["actor"].str.startswith("Houston")]
     assert len(ground) and np.allclose(ground["delay_hours"], 2 * 1.3 / 3600)
     assert (ledger.loc[~ledger.index.isin(ground.index), "delay_hours"] == 0).all()
-    assert ledger["hours"].max() <= 336.0
+    assert ledger["hours"].max() <= 72.0

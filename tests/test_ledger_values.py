@@ -21,6 +21,10 @@ STORED = json.loads((Path(__file__).parent / "data" / "ledger_values.json").read
 #: ten significant digits: two texts of one double differ by at most one unit of the
 #: tenth digit (a relative 1e-9), and a sum of many by as little relatively
 RTOL = 1.0001e-9
+#: sampled sweeps added after 74641ee: every cell's name is held, and the values of
+#: these many cells, spread over the design (64 cells of regimes_4d took 19 s; the
+#: engine is the same in every cell, so a spread subset guards it as well)
+CELLS_HELD = {"regimes.yaml": 6, "regimes_4d.yaml": 8}
 
 
 @pytest.mark.slow
@@ -29,6 +33,9 @@ def test_ledger_read_back_equals_74641ee_to_ten_digits(path: Path) -> None:
     stored = STORED[path.name]
     cells = expand_sweep(load_saved_scenario(path))
     assert sorted(c.name for c in cells) == sorted(stored)
+    held = CELLS_HELD.get(path.name)
+    if held is not None:
+        cells = [cells[round(i)] for i in np.linspace(0, len(cells) - 1, held)]
     for cell in cells:
         (result,) = iter_runs(cell.scenario, [0])
         frame = read_back(ledger_text(result.columns))

@@ -11,6 +11,10 @@ from policies import registry
 from policies.base import Decision, Request, Setting
 
 NAMES = [n for n in registry.names() if not n.startswith("test_")]
+#: deterministic policies whose ``select`` moves their own state on (m_ucb's forced
+#: exploration schedule counts selections; conservative_linucb keeps every play whose
+#: reward is still outstanding): repeating a select is not repeating one draw
+SELECT_ADVANCES = {"conservative_linucb", "m_ucb"}
 N_ACTORS, REPEATS = 5, 3000
 
 
@@ -52,6 +56,8 @@ def learnt(name: str, seed: int):
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.slow
 def test_logged_probability_is_the_choice_frequency(name: str, mask: str) -> None:
+    if name in SELECT_ADVANCES:
+        pytest.skip("select moves the policy's state on: test_deterministic_ones_log_one")
     policy = learnt(name, seed=3)
     rng = np.random.default_rng(5)
     available = np.ones(N_ACTORS, dtype=bool)
@@ -129,3 +135,20 @@ def test_deterministic_policies_log_one_and_ignore_their_stream(name: str) -> No
         assert da == db and da.probability == 1.0
         a.update(request, da, 0.4)
         b.update(request, Decision(db.actor, db.probability), 0.4)
+
+
+@pytest.mark.parametrize("name", sorted(SELECT_ADVANCES))
+def test_deterministic_ones_log_one_and_choose_alike_from_one_state(name: str) -> None:
+    import copy
+
+    policy = learnt(name, seed=3)
+    rng = np.random.default_rng(5)
+    request = Request(
+        0,
+        rng.normal(size=1),
+        rng.normal(size=(N_ACTORS, 2)),
+        np.ones(N_ACTORS, dtype=bool),
+        event=40,
+    )
+    a, b = copy.deepcopy(policy).select(request), copy.deepcopy(policy).select(request)
+    assert a == b and a.probability == 1.0
