@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import pandas as pd
 
+from analysis.task_outcomes import completions_per_run
 from ledger.contract import POLICY, RUN, TASKS_DONE
 
 
@@ -94,12 +95,7 @@ def with_tasks(runs: pd.DataFrame, completions: pd.DataFrame | None) -> pd.DataF
     """The per-run table with each run's tasks completed (summed over robots), when known."""
     if completions is None:
         return runs
-    done = (
-        completions.assign(**{POLICY: completions[POLICY].astype(str)})
-        .groupby([POLICY, RUN], sort=False)[TASKS_DONE]
-        .sum()
-        .reset_index()
-    )
+    done = completions_per_run(completions)[[POLICY, RUN, TASKS_DONE]]
     key = runs[[POLICY, RUN]].assign(**{POLICY: runs[POLICY].astype(str)})
     merged = key.merge(done, on=[POLICY, RUN], how="left", sort=False)
     return runs.assign(**{TASKS_DONE: merged[TASKS_DONE].to_numpy()})

@@ -60,6 +60,7 @@ from analysis.task_outcomes import (
     HORIZON_NOTE,
     TaskRuns,
     completion_outcomes,
+    completions_per_run,
     read_completions,
     read_task_runs,
     with_task_outcomes,
@@ -293,18 +294,12 @@ def runs_table(
         table = table.merge(t[keep], on=[POLICY, RUN], how="left", sort=False)
         columns += RUNS_TASK_COLUMNS
         if completions is not None:
-            done = (
-                completions.assign(**{POLICY: completions[POLICY].astype(str)})
-                .groupby([POLICY, RUN], sort=False)[[SUBTASKS_DONE, TASKS_DONE, GOALS_DONE]]
-                .sum()
-                .reset_index()
-                .rename(
-                    columns=dict(
-                        zip(
-                            (SUBTASKS_DONE, TASKS_DONE, GOALS_DONE),
-                            RUNS_COMPLETION_COLUMNS,
-                            strict=True,
-                        )
+            done = completions_per_run(completions).rename(
+                columns=dict(
+                    zip(
+                        (SUBTASKS_DONE, TASKS_DONE, GOALS_DONE),
+                        RUNS_COMPLETION_COLUMNS,
+                        strict=True,
                     )
                 )
             )

@@ -228,12 +228,18 @@ def with_task_outcomes(
     return merged[columns]
 
 
+def completions_per_run(table: pd.DataFrame) -> pd.DataFrame:
+    """A checked ``tasks.csv`` summed over robots: one row per (policy, run), in the
+    table's order, with ``policy`` as text and the three counts."""
+    table = table.assign(**{POLICY: table[POLICY].astype(str)})
+    counts = [SUBTASKS_DONE, TASKS_DONE, GOALS_DONE]
+    return table.groupby([POLICY, RUN], sort=False)[counts].sum().reset_index()
+
+
 def completion_outcomes(table: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
     """One row per policy (in ``table``'s order): COMPLETION_SUMMARY_COLUMNS, from a
     checked ``tasks.csv`` (``read_completions``)."""
-    per_run = table.groupby([POLICY, RUN], sort=False)[
-        [SUBTASKS_DONE, TASKS_DONE, GOALS_DONE]
-    ].sum()
+    per_run = completions_per_run(table).set_index([POLICY, RUN])
     rows = []
     for policy, group in per_run.groupby(level=0, sort=False):
         row = {POLICY: str(policy), "subtasks_per_run": float(group[SUBTASKS_DONE].mean())}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures as cf
+import contextlib
 import dataclasses
 import errno
 import itertools
@@ -13,6 +14,7 @@ import traceback
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -179,43 +181,35 @@ def _commit_block(
     if not (parts / PARTS_HEADER_FILE).exists():
         atomic_write(parts / PARTS_HEADER_FILE, header)
     first = first_result.run
-    digest = part_hash(item.fingerprint, item.cell, first, header)
-    staging = where / f".run-{first:06d}.{os.getpid()}.{threading.get_ident()}.tmp"
+    part = _StagedPart(where, first, part_hash(item.fingerprint, item.cell, first, header))
     done: list[WorkResult] = []
-    try:
-        # no fsync, as for a run's part: the digest in its name, then the record, vouch for it
-        with ledger_files.atomic_file(staging, durable=False) as fh:
-            block = ledger_parquet.BlockFile(ledger_files.HashingWriter(fh, digest))
-            columns = None
-            for result in itertools.chain([first_result], results):
-                block.add(result.columns)
-                # the names and labels are all that finish needs: a long run's columns
-                # themselves are dropped once written
-                columns = {k: (v if k == "_labels" else None) for k, v in result.columns.items()}
-                if result.trace is not None:
-                    _write_trace(folder, prepared.scenario, result.trace)
-                kept = ledger_parquet.kept(result.columns, item.keep) if item.keep else None
-                done.append(
-                    WorkResult(
-                        item.cell,
-                        result.run,
-                        result.seed,
-                        result.n_rows,
-                        None,
-                        None,
-                        None,
-                        kept=kept,
-                        format="parquet",
-                    )
+    with part.writing() as sink:
+        block = ledger_parquet.BlockFile(sink)
+        columns = None
+        for result in itertools.chain([first_result], results):
+            block.add(result.columns)
+            # the names and labels are all that finish needs: a long run's columns
+            # themselves are dropped once written
+            columns = {k: (v if k == "_labels" else None) for k, v in result.columns.items()}
+            if result.trace is not None:
+                _write_trace(folder, prepared.scenario, result.trace)
+            kept = ledger_parquet.kept(result.columns, item.keep) if item.keep else None
+            done.append(
+                WorkResult(
+                    item.cell,
+                    result.run,
+                    result.seed,
+                    result.n_rows,
+                    None,
+                    None,
+                    None,
+                    kept=kept,
+                    format="parquet",
                 )
-            first_result = result = None  # the last run's columns: no longer needed
-            block.finish(columns)
-        name = part_name(first, block.rows, digest.hexdigest()[:32], "parquet")
-        refuse_link_write(where / name)
-        os.replace(staging, where / name)
-    except BaseException:
-        staging.unlink(missing_ok=True)
-        raise
+            )
+        first_result = result = None  # the last run's columns: no longer needed
+        block.finish(columns)
+    name = part.commit(block.rows, "parquet")
     return [dataclasses.replace(r, written=True, part=name) for r in done]
 
 
@@ -399,20 +393,42 @@ def commit_part(
 def _write_slices(
     where: Path, result: WorkResult, fingerprint: str, header: bytes, slices: Iterable[bytes]
 ) -> str:
-    """A part written from its bytes a piece at a time; its name (which holds their
-    checksum, ``part_digest``) is known only at the end, so the whole file is renamed
-    to it from a temporary name (one that a resume removes: ``_clean_stale``)."""
-    digest = part_hash(fingerprint, result.cell, result.run, header)
-    staging = where / f".run-{result.run:06d}.{os.getpid()}.{threading.get_ident()}.tmp"
-    try:
-        with ledger_files.atomic_file(staging, durable=False) as fh:
-            for piece in slices:
-                digest.update(piece)
-                fh.write(piece)
-        name = part_name(result.run, result.rows, digest.hexdigest()[:32], result.format)
-        refuse_link_write(where / name)
-        os.replace(staging, where / name)
-    except BaseException:
-        staging.unlink(missing_ok=True)
-        raise
-    return name
+    """A part written from its bytes a piece at a time (``_StagedPart``)."""
+    part = _StagedPart(where, result.run, part_hash(fingerprint, result.cell, result.run, header))
+    with part.writing() as sink:
+        for piece in slices:
+            sink.write(piece)
+    return part.commit(result.rows, result.format)
+
+
+class _StagedPart:
+    """A part written a piece at a time under a temporary name (one that a resume
+    removes: ``_clean_stale``) and hashed on the way: its name, which holds the
+    checksum (``part_digest``), is known only at the end, so ``commit`` renames the
+    whole file to it. On any error the temporary file goes."""
+
+    def __init__(self, where: Path, run: int, digest: Any) -> None:
+        self.where, self.run, self.digest = where, run, digest
+        self.staging = where / f".run-{run:06d}.{os.getpid()}.{threading.get_ident()}.tmp"
+
+    @contextlib.contextmanager
+    def writing(self) -> Iterator[ledger_files.HashingWriter]:
+        """A sink whose writes are hashed, then written (no fsync, as for every part:
+        the checksum in its name, then the record, vouch for it)."""
+        try:
+            with ledger_files.atomic_file(self.staging, durable=False) as fh:
+                yield ledger_files.HashingWriter(fh, self.digest)
+        except BaseException:
+            self.staging.unlink(missing_ok=True)
+            raise
+
+    def commit(self, rows: int, format: str) -> str:
+        """The part renamed to its checksummed name; that name."""
+        name = part_name(self.run, rows, self.digest.hexdigest()[:32], format)
+        try:
+            refuse_link_write(self.where / name)
+            os.replace(self.staging, self.where / name)
+        except BaseException:
+            self.staging.unlink(missing_ok=True)
+            raise
+        return name
