@@ -43,6 +43,11 @@ KEEP_BYTES = 256 * 2**20
 # run (819 MB), of a 136,123-row run (310 MB) and of a block of eight 3-policy runs
 # (279 MB): within 10% of each.
 WORKER_BASE_BYTES = 190 * 2**20
+#: what report.html's timeline of the traced run adds to the study's own process after
+#: the runs, per row of that run's trace (a request times an actor): measured 162 and
+#: 158 bytes on 92- and 690-day runs of 1-minute ticks (analysis/timeline.py reads and
+#: bins the whole trace at once)
+TIMELINE_BYTES_PER_TRACE_ROW = 160
 REQUEST_ACTOR_BYTES = 75
 REQUEST_POLICY_BYTES = 300
 ROW_BYTES = 50
@@ -149,7 +154,7 @@ def estimate_memory(
     """The study's memory with ``jobs`` workers (default: one per core); ``keep``: the
     columns the study hands back in memory (``run_study(keep=...)``)."""
     jobs = jobs or os.cpu_count() or 1
-    worker = rows = kept = items = 0
+    worker = rows = kept = items = timeline = 0
     for cell in expand_sweep(scenario):
         s = cell.scenario
         lockstep = s.failures.mode == "periodic"
@@ -163,8 +168,10 @@ def estimate_memory(
         rows += per_run * s.runs
         kept += kept_bytes_estimate(s, keep)
         items += -(-s.runs // block)
+        if s.output.trace_run is not None and lockstep and scenario.sweep is None:
+            timeline = max(timeline, requests * actors * TIMELINE_BYTES_PER_TRACE_ROW)
     workers = max(1, min(jobs, items))
-    parent = min(kept, KEEP_BYTES) + (WORKER_BASE_BYTES if workers > 1 else 0)
+    parent = min(kept, KEEP_BYTES) + timeline + (WORKER_BASE_BYTES if workers > 1 else 0)
     return MemoryEstimate(worker, workers, parent, rows, rows * LEDGER_ROW_BYTES)
 
 
