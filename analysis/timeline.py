@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import html
 import math
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -65,21 +66,40 @@ _LANE, _GAP, _ROW = 14.0, 3.0, 12.0
 
 
 @dataclass(frozen=True)
+class Lane:
+    """One actor's lane in one view: its spans' starts and states (binned: its
+    columns' starts and most frequent states), and in the large view its samples
+    inside the view, for meals and stress events."""
+
+    actor: str
+    hours: np.ndarray
+    states: np.ndarray
+    samples: pd.DataFrame | None = None
+
+
+@dataclass(frozen=True)
 class Run:
-    """The traced run: every actor's samples and every policy's requests."""
+    """The traced run: every policy's requests and the actors' lanes, in the whole run
+    (binned) and in its sol of most regret (``largest_sol``)."""
 
     run: int
-    trace: pd.DataFrame  # one run of trace.csv
     requests: pd.DataFrame  # the run's ledger rows, TIMELINE_COLUMNS
     day_hours: float  # the crew's day: a "sol" of the large view
+    actors: list[str]  # in order of their first sample
+    end: float  # the last hour of a sample or a request
+    states: list[str]  # the states the actors take, in STATE_WORDS' order
+    sol: int
+    whole: list[Lane]
+    large: list[Lane]
 
-    @property
-    def actors(self) -> list[str]:
-        return [str(a) for a in pd.unique(self.trace[ACTOR].astype(str))]
 
-    @property
-    def end(self) -> float:
-        return float(max(self.trace[HOURS].max(), self.requests[HOURS].max()))
+#: trace.csv is read this many rows at a time (twice: the views' edges depend on the
+#: last sample): what the timeline holds of a long run's trace besides its lanes
+TRACE_CHUNK_ROWS = 131_072
+#: the trace columns a timeline reads
+TRACE_COLUMNS = (RUN, HOURS, ACTOR, LOCATION, "time_since_food", "stress")
+# a sample's place in the trace, for ties on its hour (the trace as sorted stably)
+_POS = "_pos"
 
 
 def _esc(value: object) -> str:
@@ -98,25 +118,35 @@ def day_hours(scenario: dict) -> float:
 
 def read_run(folder: Path, scenario: dict) -> Run | None:
     """The traced run of a study folder, or None when it has no trace or its run has
-    no rows in the ledger (nothing to show)."""
+    no rows in the ledger (nothing to show). trace.csv is read a chunk at a time
+    (``TRACE_CHUNK_ROWS``) and only the lanes are kept: a 690-day run's four million
+    samples, read whole, took 650 MB."""
     from ledger.checked import read_checked_chunks
     from ledger.contract import is_parquet
-    from ledger.read import ledger_file, load_trace, trace_file
+    from ledger.read import ledger_file, load_trace_chunks, trace_file
 
     if trace_file(folder) is None:
         return None
-    trace = load_trace(folder)
-    if not len(trace):
+
+    def chunks(columns: Iterable[str]) -> Iterator[pd.DataFrame]:
+        return load_trace_chunks(folder, columns, TRACE_CHUNK_ROWS)
+
+    pieces = chunks(TRACE_COLUMNS)
+    try:
+        first = next((c for c in pieces if len(c)), None)
+    finally:
+        pieces.close()
+    if first is None:
         return None
-    run = int(trace[RUN].iloc[0]) if RUN in trace.columns else 0
-    trace = trace[trace[RUN] == run] if RUN in trace.columns else trace
+    run = int(first[RUN].iloc[0]) if RUN in first.columns else 0
     path = ledger_file(folder)
     if is_parquet(path):
-        rows = [_parquet_run(path, run)]
-        if not len(rows[0]):
+        requests = _parquet_run(path, run)
+        if not len(requests):
             return None
-        requests = rows[0].sort_values(HOURS, kind="stable")
-        return Run(run, trace.sort_values(HOURS, kind="stable"), requests, day_hours(scenario))
+        return trace_run(
+            run, chunks, requests.sort_values(HOURS, kind="stable"), day_hours(scenario)
+        )
     rows, found = [], False
     # the ledger a chunk at a time: only the traced run's rows are kept
     for chunk in read_checked_chunks(path, TIMELINE_COLUMNS, 200_000):
@@ -129,7 +159,7 @@ def read_run(folder: Path, scenario: dict) -> Run | None:
     if not rows:
         return None
     requests = pd.concat(rows, ignore_index=True).sort_values(HOURS, kind="stable")
-    return Run(run, trace.sort_values(HOURS, kind="stable"), requests, day_hours(scenario))
+    return trace_run(run, chunks, requests, day_hours(scenario))
 
 
 def _parquet_run(path: Path, run: int) -> pd.DataFrame:
@@ -149,6 +179,210 @@ def _parquet_run(path: Path, run: int) -> pd.DataFrame:
     return tidy(parquet_frame(table)).reset_index(drop=True)
 
 
+#: gives a trace's samples a chunk at a time, in its order, with those of the columns
+#: asked for that it has
+Chunks = Callable[[Iterable[str]], Iterable[pd.DataFrame]]
+
+
+def frame_chunks(trace: pd.DataFrame, rows: int | None = None) -> Chunks:
+    """A trace in memory as ``trace_run`` reads one: ``rows`` rows at a time
+    (default ``TRACE_CHUNK_ROWS``)."""
+
+    def chunks(columns: Iterable[str]) -> Iterator[pd.DataFrame]:
+        step = max(int(rows or TRACE_CHUNK_ROWS), 1)
+        wanted = [c for c in trace.columns if c in set(columns)]
+        for at in range(0, len(trace), step):
+            yield trace.iloc[at : at + step][wanted]
+
+    return chunks
+
+
+def trace_run(
+    run: int,
+    chunks: Chunks,
+    requests: pd.DataFrame,
+    day_hours: float,
+) -> Run:
+    """The traced run ``run`` drawn from its trace, read twice a chunk at a time from
+    ``chunks``, and its ``requests``.
+
+    The lanes are what reading the whole trace sorted stably by hour would give: a
+    view's samples and the last one before it (its state when the view opens), the
+    overview's columns by their most frequent state (on a tie the state first seen in
+    the column), counted a chunk at a time."""
+    sol = _largest_sol(requests, day_hours)
+    sol_start, sol_stop = sol * day_hours, (sol + 1) * day_hours
+    names, seen = _Names(), _First()
+    inside, before, states, last = [], _Last(), set(), -math.inf
+    for chunk in _positioned(chunks(TRACE_COLUMNS), run, names):
+        if not len(chunk):
+            continue
+        hours = chunk[HOURS].to_numpy(float)
+        last = max(last, float(hours.max()))
+        seen.add(chunk)
+        if LOCATION in chunk:
+            states.update(np.unique(chunk[LOCATION].to_numpy()).tolist())
+        before.add(chunk[hours < sol_start])
+        inside.append(chunk[(hours >= sol_start) & (hours < sol_stop)])
+    actors = seen.actors()
+    end = float(max(last, requests[HOURS].max()))
+    whole, large = _Axis(0.0, end), _Axis(sol_start, min(sol_stop, end))
+    sol_rows = pd.concat(inside)
+    sol_rows = sol_rows[sol_rows[HOURS].to_numpy(float) < large.stop]
+    large_lanes = [_lane(names, a, sol_rows, before.get(a), large.start) for a in actors]
+    counts, ahead = _Counts(whole, OVERVIEW_BINS), _Last()
+    for chunk in _positioned(chunks((RUN, HOURS, ACTOR, LOCATION)), run, names):
+        hours = chunk[HOURS].to_numpy(float)
+        ahead.add(chunk[hours < whole.start])
+        counts.add(chunk[(hours >= whole.start) & (hours < whole.stop)])
+    whole_lanes = [counts.lane(names, a, ahead.get(a)) for a in actors]
+    return Run(
+        run,
+        requests,
+        day_hours,
+        [names.text[a] for a in actors],
+        end,
+        [s for s in STATE_WORDS if s in {names.text[k] for k in states}],
+        sol,
+        whole_lanes,
+        large_lanes,
+    )
+
+
+class _Names:
+    """The actors' and states' names of a trace read a chunk at a time, as one code
+    each (each chunk's categories are its own): text for a few names, not per sample."""
+
+    def __init__(self) -> None:
+        self.text: list[str] = []
+        self.code: dict[str, int] = {}
+
+    def codes(self, column: pd.Series) -> np.ndarray:
+        column = column.astype("category")
+        # a missing name reads as "nan", as text of the column would (code -1: the last)
+        words = [str(c) for c in column.cat.categories] + [str(np.nan)]
+        for word in words:
+            if word not in self.code:
+                self.code[word] = len(self.text)
+                self.text.append(word)
+        return np.array([self.code[w] for w in words])[column.cat.codes.to_numpy()]
+
+    def words(self, codes: np.ndarray) -> np.ndarray:
+        return np.asarray(self.text, dtype=object)[codes.astype(int)].astype(str)
+
+
+def _positioned(chunks: Iterable[pd.DataFrame], run: int, names: _Names) -> Iterator[pd.DataFrame]:
+    """The run's samples a chunk at a time, names as ``names``' codes, each with its
+    place in the trace (ties on an hour keep the trace's order, as a stable sort does)."""
+    at = 0
+    for chunk in chunks:
+        n = len(chunk)
+        mine = {c: chunk[c].to_numpy() for c in chunk.columns if c not in (RUN, ACTOR, LOCATION)}
+        mine[ACTOR] = names.codes(chunk[ACTOR])
+        if LOCATION in chunk.columns:
+            mine[LOCATION] = names.codes(chunk[LOCATION])
+        mine[_POS] = np.arange(at, at + n)
+        frame = pd.DataFrame(mine)
+        at += n
+        if RUN in chunk.columns:
+            frame = frame[chunk[RUN].to_numpy() == run]
+        yield frame.reset_index(drop=True)
+
+
+class _First:
+    """Each actor's first sample (by hour, then place), to order the lanes."""
+
+    def __init__(self) -> None:
+        self.first: pd.DataFrame | None = None
+
+    def add(self, chunk: pd.DataFrame) -> None:
+        mine = chunk[[ACTOR, HOURS, _POS]]
+        both = mine if self.first is None else pd.concat([self.first, mine])
+        self.first = both.sort_values([HOURS, _POS], kind="stable").drop_duplicates(ACTOR)
+
+    def actors(self) -> list[int]:
+        if self.first is None:
+            return []
+        return self.first.sort_values([HOURS, _POS], kind="stable")[ACTOR].tolist()
+
+
+class _Last:
+    """Each actor's last sample (by hour, then place) of the chunks given: its state."""
+
+    def __init__(self) -> None:
+        self.rows: pd.DataFrame | None = None
+
+    def add(self, chunk: pd.DataFrame) -> None:
+        if not len(chunk) or LOCATION not in chunk:
+            return
+        mine = chunk[[ACTOR, HOURS, _POS, LOCATION]]
+        both = mine if self.rows is None else pd.concat([self.rows, mine])
+        ordered = both.sort_values([HOURS, _POS], kind="stable")
+        self.rows = ordered.drop_duplicates(ACTOR, keep="last")
+
+    def get(self, actor: int) -> int | None:
+        if self.rows is None:
+            return None
+        found = self.rows[self.rows[ACTOR] == actor]
+        return int(found[LOCATION].iloc[0]) if len(found) else None
+
+
+def _lane(names: _Names, actor: int, rows: pd.DataFrame, before: int | None, start: float) -> Lane:
+    """An actor's lane of the large view: its samples inside it, sorted stably by hour,
+    after its state when the view opens."""
+    one = rows[rows[ACTOR] == actor].sort_values([HOURS, _POS], kind="stable")
+    one = one.drop(columns=_POS).reset_index(drop=True)
+    one[ACTOR] = names.words(one[ACTOR].to_numpy())
+    hours = one[HOURS].to_numpy(float)
+    states = names.words(one[LOCATION].to_numpy()) if LOCATION in one else np.array([])
+    if before is not None and LOCATION in one:
+        hours = np.r_[start, hours]
+        states = np.concatenate([[names.text[before]], states])
+    return Lane(names.text[actor], hours, np.asarray(states, dtype=str), one)
+
+
+class _Counts:
+    """Samples counted per actor, column of ``axis`` and state, with each count's first
+    sample (by hour, then place): a column's most frequent state, a chunk at a time."""
+
+    def __init__(self, axis: _Axis, bins: int) -> None:
+        self.edges = np.linspace(axis.start, axis.stop, bins + 1)
+        self.bins = bins
+        self.table: pd.DataFrame | None = None
+
+    def add(self, chunk: pd.DataFrame) -> None:
+        if not len(chunk) or LOCATION not in chunk:
+            return
+        which = np.searchsorted(self.edges, chunk[HOURS].to_numpy(float), side="right") - 1
+        frame = chunk[[ACTOR, LOCATION, HOURS, _POS]].assign(
+            bin=np.clip(which, 0, self.bins - 1), n=1
+        )
+        keys = [ACTOR, "bin", LOCATION]
+        both = frame if self.table is None else pd.concat([self.table, frame])
+        ordered = both.sort_values([HOURS, _POS], kind="stable")
+        first = ordered.drop_duplicates(keys).set_index(keys)[[HOURS, _POS]]
+        self.table = first.join(both.groupby(keys)["n"].sum()).reset_index()
+
+    def lane(self, names: _Names, actor: int, before: int | None) -> Lane:
+        if self.table is None:
+            mine = pd.DataFrame(columns=["bin", LOCATION, "n", HOURS, _POS])
+        else:
+            mine = self.table[self.table[ACTOR] == actor].drop(columns=ACTOR)
+        if before is not None:
+            # the state when the view opens is its first column's first sample
+            ahead = {"bin": 0, LOCATION: before, "n": 1, HOURS: -math.inf, _POS: -1}
+            mine = pd.concat([pd.DataFrame([ahead]), mine]).groupby(
+                ["bin", LOCATION], as_index=False
+            )
+            mine = mine.agg({"n": "sum", HOURS: "min", _POS: "min"})
+        if not len(mine):
+            return Lane(names.text[actor], np.array([]), np.array([], dtype=str))
+        top = mine.assign(less=-mine["n"]).sort_values(["bin", "less", HOURS, _POS])
+        top = top.drop_duplicates("bin")
+        bins = top["bin"].to_numpy(int)
+        return Lane(names.text[actor], self.edges[bins], names.words(top[LOCATION].to_numpy()))
+
+
 def actor_colours(actors: list[str]) -> dict[str, str]:
     """The colour of each actor: ``actor_share``'s palette, by name as the ledger's
     categories order them."""
@@ -157,8 +391,12 @@ def actor_colours(actors: list[str]) -> dict[str, str]:
 
 def largest_sol(run: Run) -> int:
     """The sol (0-based, of ``run.day_hours``) in which the policies' regret sums highest."""
-    sols = np.floor(run.requests[HOURS].to_numpy(float) / run.day_hours).astype(int)
-    sums = pd.Series(run.requests[REGRET].to_numpy(float)).groupby(sols).sum()
+    return run.sol
+
+
+def _largest_sol(requests: pd.DataFrame, day_hours: float) -> int:
+    sols = np.floor(requests[HOURS].to_numpy(float) / day_hours).astype(int)
+    sums = pd.Series(requests[REGRET].to_numpy(float)).groupby(sols).sum()
     return int(sums.idxmax()) if len(sums) else 0
 
 
@@ -183,15 +421,6 @@ def _spans(hours: np.ndarray, states: np.ndarray, stop: float) -> list[tuple[flo
     return [(float(hours[s]), float(e), str(states[s])) for s, e in zip(starts, ends, strict=True)]
 
 
-def _binned_states(hours: np.ndarray, states: np.ndarray, axis: _Axis, bins: int) -> tuple:
-    """Each column's most frequent state, as (hours, states) of the columns' starts."""
-    edges = np.linspace(axis.start, axis.stop, bins + 1)
-    which = np.clip(np.searchsorted(edges, hours, side="right") - 1, 0, bins - 1)
-    frame = pd.DataFrame({"bin": which, "state": states})
-    top = _mode(frame["bin"], frame["state"])
-    return edges[top.index.to_numpy()], top.to_numpy().astype(str)
-
-
 def _mode(keys: pd.Series, values: pd.Series) -> pd.Series:
     """Per key, its most frequent value (the first in order of appearance on a tie),
     counted in one pass rather than a Python call per key."""
@@ -200,35 +429,24 @@ def _mode(keys: pd.Series, values: pd.Series) -> pd.Series:
     return pd.Series([v for _, v in best], index=best.index)
 
 
-def _lanes(run: Run, axis: _Axis, top: float, binned: bool, marks: bool) -> tuple[list[str], float]:
+def _lanes(lanes: list[Lane], axis: _Axis, top: float, marks: bool) -> tuple[list[str], float]:
     """The actors' state lanes (and, in the large view, meals and stress events)."""
     parts = []
     y = top
-    for actor in run.actors:
-        every = run.trace[run.trace[ACTOR].astype(str) == actor]
-        one = every[(every[HOURS] >= axis.start) & (every[HOURS] < axis.stop)]
-        hours = one[HOURS].to_numpy(float)
-        states = one[LOCATION].astype(str).to_numpy() if LOCATION in one else np.array([])
-        before = every[every[HOURS] < axis.start]
-        if len(before) and LOCATION in one:
-            # the state held when the window opens: its last sample before, from the start
-            hours = np.r_[axis.start, hours]
-            states = np.concatenate([[str(before[LOCATION].astype(str).iloc[-1])], states])
-        if binned and len(hours):
-            hours, states = _binned_states(hours, states, axis, OVERVIEW_BINS)
+    for lane in lanes:
         parts.append(
-            f'<text x="{_LEFT - 4}" y="{y + _LANE - 3:.1f}" text-anchor="end">{_esc(actor)}</text>'
+            f'<text x="{_LEFT - 4}" y="{y + _LANE - 3:.1f}" text-anchor="end">{_esc(lane.actor)}</text>'
         )
-        for start, end, state in _spans(hours, states, axis.stop):
+        for start, end, state in _spans(lane.hours, lane.states, axis.stop):
             x0, x1 = axis.x(start), axis.x(end)
             word = STATE_WORDS.get(state, state)
             parts.append(
                 f'<rect x="{x0:.1f}" y="{y:.1f}" width="{max(x1 - x0, 0.3):.1f}" '
                 f'height="{_LANE}" fill="{LOCATION_COLOURS.get(state, "#dddddd")}">'
-                f"<title>{_esc(actor)}: {_esc(word)}, {fmt(start)}-{fmt(end)} h</title></rect>"
+                f"<title>{_esc(lane.actor)}: {_esc(word)}, {fmt(start)}-{fmt(end)} h</title></rect>"
             )
-        if marks and len(one):
-            parts += _events(one, axis, y)
+        if marks and lane.samples is not None and len(lane.samples):
+            parts += _events(lane.samples, axis, y)
         y += _LANE + _GAP
     return parts, y
 
@@ -354,19 +572,16 @@ def _nice_step(span: float, ticks: int = 8) -> float:
 
 
 def _panel(
-    run: Run,
     requests: pd.DataFrame,
     axis: _Axis,
     colours: dict[str, str],
     large: bool,
-    outline: tuple[float, float] | None = None,
-    lanes: list[str] | None = None,
-    lanes_end: float = 0.0,
+    outline: tuple[float, float] | None,
+    lanes: list[str],
+    lanes_end: float,
 ) -> str:
     """One SVG: the lanes (``lanes``, ``lanes_end``: already drawn, and where they end),
     the chosen, oracle and regret rows, a time axis."""
-    if lanes is None:
-        lanes, lanes_end = _lanes(run, axis, 4.0, binned=not large, marks=large)
     parts, y = list(lanes), lanes_end
     inside = requests[(requests[HOURS] >= axis.start) & (requests[HOURS] < axis.stop)]
     parts.append(f'<text x="{_LEFT - 4}" y="{y + _ROW - 2:.1f}" text-anchor="end">chosen</text>')
@@ -419,13 +634,8 @@ def _legend(colours: dict[str, str], states: list[str]) -> str:
 def timelines_html(run: Run, policies: list[str]) -> str:
     """The section of report.html: one ``<details>`` per policy (the first open)."""
     colours = actor_colours(run.actors)
-    sol = largest_sol(run)
+    sol, states = run.sol, run.states
     start, stop = sol * run.day_hours, min((sol + 1) * run.day_hours, run.end)
-    states = (
-        [s for s in STATE_WORDS if s in set(run.trace[LOCATION].astype(str))]
-        if LOCATION in run.trace
-        else []
-    )
     whole = _Axis(0.0, run.end)
     large = _Axis(start, stop)
     out = [
@@ -439,8 +649,8 @@ def timelines_html(run: Run, policies: list[str]) -> str:
         _legend(colours, states),
     ]
     # the actors' lanes are the run's, not a policy's: drawn once for every panel
-    whole_lanes, whole_end = _lanes(run, whole, 4.0, binned=True, marks=False)
-    large_lanes, large_end = _lanes(run, large, 4.0, binned=False, marks=True)
+    whole_lanes, whole_end = _lanes(run.whole, whole, 4.0, marks=False)
+    large_lanes, large_end = _lanes(run.large, large, 4.0, marks=True)
     for i, policy in enumerate(policies):
         mine = run.requests[run.requests[POLICY].astype(str) == policy]
         if not len(mine):
@@ -449,8 +659,8 @@ def timelines_html(run: Run, policies: list[str]) -> str:
         out.append(
             f"<details{' open' if i == 0 else ''}><summary>{_esc(policy)}: {len(mine):,} "
             f"requests, regret {fmt(total)}</summary>"
-            f'<p class="meta">The whole run</p>{_panel(run, mine, whole, colours, False, (start, stop), whole_lanes, whole_end)}'
-            f'<p class="meta">Sol {sol + 1}</p>{_panel(run, mine, large, colours, True, None, large_lanes, large_end)}'
+            f'<p class="meta">The whole run</p>{_panel(mine, whole, colours, False, (start, stop), whole_lanes, whole_end)}'
+            f'<p class="meta">Sol {sol + 1}</p>{_panel(mine, large, colours, True, None, large_lanes, large_end)}'
             "</details>"
         )
     return "\n".join(out)

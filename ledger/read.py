@@ -317,12 +317,31 @@ def load_trace(path: str | Path) -> pd.DataFrame:
     found = trace_file(path)
     if found is None:
         raise FileNotFoundError(f"no {' or '.join(TRACE_NAMES)} in {path}")
-    header = _read_header(found)
-    dtype = {c: "category" for c in TRACE_CATEGORY_COLUMNS if c in header}
-    if RUN in header:
-        dtype[RUN] = INT_DTYPES[RUN]
-    frame = pd.read_csv(found, dtype=dtype)
+    frame = pd.read_csv(found, dtype=_trace_dtypes(_read_header(found)))
     for c in TRACE_CATEGORY_COLUMNS:
         if c in frame.columns:
             frame[c] = _in_appearance_order(frame[c])
     return frame
+
+
+def _trace_dtypes(header: Iterable[str]) -> dict[str, Any]:
+    dtype: dict[str, Any] = {c: "category" for c in TRACE_CATEGORY_COLUMNS if c in header}
+    if RUN in header:
+        dtype[RUN] = INT_DTYPES[RUN]
+    return dtype
+
+
+def load_trace_chunks(
+    path: str | Path, columns: Iterable[str], rows: int
+) -> Iterator[pd.DataFrame]:
+    """trace.csv (a file or a study folder) ``rows`` rows at a time, in file order, with
+    those of ``columns`` it has, parsed as ``load_trace`` parses them (each chunk's
+    categories are its own): a long run's trace (four million rows for 690 days of
+    1-minute ticks) need not be held whole."""
+    found = trace_file(path)
+    if found is None:
+        raise FileNotFoundError(f"no {' or '.join(TRACE_NAMES)} in {path}")
+    header = _read_header(found)
+    wanted = [c for c in header if c in set(columns)]
+    with pd.read_csv(found, usecols=wanted, dtype=_trace_dtypes(wanted), chunksize=rows) as reader:
+        yield from reader

@@ -13,9 +13,11 @@ from analysis.timeline import (
     OVERVIEW_BINS,
     SOL_MARKS,
     Run,
+    frame_chunks,
     largest_sol,
     timeline_section,
     timelines_html,
+    trace_run,
 )
 
 try:
@@ -69,7 +71,7 @@ def _run(days: float, per_hour: float, policies=("a", "b"), step_hours: float = 
                 }
             )
         )
-    return Run(0, trace, pd.concat(requests, ignore_index=True), 24.0)
+    return trace_run(0, frame_chunks(trace), pd.concat(requests, ignore_index=True), 24.0)
 
 
 def test_one_details_per_policy_with_titles_and_no_script():
@@ -167,3 +169,119 @@ def test_a_parquet_study_reads_only_its_traced_runs_rows_and_draws_the_same(tmp_
             assert np.allclose(a[column], b[column], rtol=1e-9)
         else:
             assert a[column].astype(str).tolist() == b[column].astype(str).tolist()
+
+
+def _whole_trace_lanes(trace: pd.DataFrame, requests: pd.DataFrame, day: float):
+    """The oracle: each view's lanes from the whole trace at once, as the timeline drew
+    them before it read the trace a chunk at a time: the trace sorted stably by hour;
+    per actor its samples inside the view after its last state before it; the
+    overview's columns by their most frequent state, the first seen on a tie."""
+    trace = trace.sort_values("hours", kind="stable")
+    actors = [str(a) for a in pd.unique(trace["actor"].astype(str))]
+    end = max(trace["hours"].max(), requests["hours"].max())
+    sols = np.floor(requests["hours"].to_numpy(float) / day).astype(int)
+    sol = int(pd.Series(requests["regret"].to_numpy(float)).groupby(sols).sum().idxmax())
+    views = {"whole": (0.0, end), "large": (sol * day, min((sol + 1) * day, end))}
+    lanes = {}
+    for view, (start, stop) in views.items():
+        stop = max(stop, start + 1e-9)
+        for actor in actors:
+            every = trace[trace["actor"].astype(str) == actor]
+            one = every[(every["hours"] >= start) & (every["hours"] < stop)]
+            hours = one["hours"].to_numpy(float)
+            states = one["location"].astype(str).tolist()
+            before = every[every["hours"] < start]
+            if len(before):
+                hours = np.r_[start, hours]
+                states = [str(before["location"].astype(str).iloc[-1]), *states]
+            if view == "whole" and len(hours):
+                edges = np.linspace(start, stop, OVERVIEW_BINS + 1)
+                which = np.searchsorted(edges, hours, side="right") - 1
+                counts: dict[int, dict[str, int]] = {}
+                for b, state in zip(np.clip(which, 0, OVERVIEW_BINS - 1), states, strict=True):
+                    seen = counts.setdefault(int(b), {})
+                    seen[state] = seen.get(state, 0) + 1
+                tops = sorted(counts)
+                hours = edges[tops]
+                # max() keeps the first of equal counts: the state first seen
+                states = [max(counts[b], key=counts[b].get) for b in tops]
+            lanes[view, actor] = (hours, states, one)
+    return actors, sol, lanes
+
+
+def _shuffled_trace(rows: int = 2_000, seed: int = 3) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Three actors' random states at hours with repeats, out of order: columns of a few
+    samples with equal counts of two states, ties on an hour, a trace not sorted."""
+    rng = np.random.default_rng(seed)
+    hours = np.round(rng.uniform(0, 72, rows), 1)
+    trace = pd.DataFrame(
+        {
+            "run": 0,
+            "hours": hours,
+            "actor": rng.choice(["Hab-2", "Hab-1", "Earth-1"], rows),
+            "location": rng.choice(["habitat", "eva", "sleeping"], rows),
+            "time_since_food": rng.uniform(0, 5, rows),
+            "stress": rng.uniform(0, 1, rows),
+        }
+    )
+    n = 300
+    requests = pd.DataFrame(
+        {
+            "run": 0,
+            "policy": "a",
+            "hours": np.sort(rng.uniform(0, 70, n)),
+            "subtask": "navigate",
+            "actor": "Hab-1",
+            "oracle_actor": "Hab-1",
+            "reward": 1.0,
+            "regret": rng.uniform(0, 1, n),
+        }
+    )
+    return trace, requests
+
+
+def _assert_the_lanes_of_the_whole_trace(run: Run, trace: pd.DataFrame) -> int:
+    """``run``'s lanes are the oracle's; returns the overview's columns drawn."""
+    actors, sol, lanes = _whole_trace_lanes(trace, run.requests, run.day_hours)
+    assert run.actors == actors and run.sol == sol
+    for view, drawn in (("whole", run.whole), ("large", run.large)):
+        assert [lane.actor for lane in drawn] == actors
+        for lane in drawn:
+            hours, states, one = lanes[view, lane.actor]
+            assert np.array_equal(lane.hours, hours), (view, lane.actor)
+            assert lane.states.tolist() == states, (view, lane.actor)
+            if view == "large":
+                # meals and stress events come from the same samples, in the same order
+                for column in ("hours", "time_since_food", "stress"):
+                    assert np.array_equal(lane.samples[column], one[column]), column
+    return sum(len(lane.hours) for lane in run.whole)
+
+
+@pytest.mark.parametrize("rows", [1, 97, 10**9])
+def test_the_lanes_read_a_chunk_at_a_time_are_those_of_the_whole_trace(rows):
+    trace, requests = _shuffled_trace()
+    run = trace_run(0, frame_chunks(trace, rows), requests, 24.0)
+    assert run.sol > 0  # the large sol opens with each actor's state from before it
+    # about two samples per column of three states: many columns are ties
+    assert _assert_the_lanes_of_the_whole_trace(run, trace) > 2 * OVERVIEW_BINS
+
+
+def test_a_traced_run_read_in_small_chunks_draws_the_same_timeline(tmp_path, monkeypatch):
+    # a real study's trace.csv, read a few hundred rows at a time: the lanes of the
+    # whole trace (the oracle above) and the same page as read in one chunk
+    import analysis.timeline as timeline
+    from ledger.read import load_trace
+    from mission.study import run_study
+    from tests.conftest import small_scenario
+
+    out = tmp_path / "study"
+    scenario = small_scenario(runs=1, clock={"duration_days": 3}, policies=["random"])
+    assert run_study(scenario, out, jobs=1).ok
+    trace = load_trace(out)
+    pages = {}
+    for rows in (250, 10**9):
+        monkeypatch.setattr(timeline, "TRACE_CHUNK_ROWS", rows)
+        pages[rows] = timeline_section(out, {}, ["random"])
+        _assert_the_lanes_of_the_whole_trace(timeline.read_run(out, {}), trace)
+    assert len(trace) > 8 * 250 and pages[250] == pages[10**9]
+    assert pages[250].count('<svg class="timeline"') == 2
