@@ -39,15 +39,21 @@ KEEP_BYTES = 256 * 2**20
 # columns of the engine's own, the kept columns). A long run's text and trace are
 # written a slice at a time and never held whole (``mission.study.worker``), and its
 # tape is dropped once decided but for what the rows read of it
-# (``mission.engine.lockstep.iter_block``). Fitted to the peaks of a 1,020,924-row
-# run (819 MB), of a 136,123-row run (310 MB) and of a block of eight 3-policy runs
-# (279 MB): within 10% of each.
+# (``mission.engine.lockstep.iter_block``). With ``ANALYSIS_BYTES``, fitted to the
+# peaks of whole studies (analysis and report.html included, 1 worker): a
+# 1,020,924-row run (820 MB, 899 MB with output.format parquet; estimated 937 MB), a
+# 136,123-row run (319 and 312 MB; 320 MB) and a block of eight 3-policy runs
+# (307 MB; 279 MB): within 15% of each.
 WORKER_BASE_BYTES = 190 * 2**20
-#: what report.html's timeline of the traced run adds to the study's own process after
-#: the runs, per row of that run's trace (a request times an actor): measured 162 and
-#: 158 bytes on 92- and 690-day runs of 1-minute ticks (analysis/timeline.py reads and
-#: bins the whole trace at once)
-TIMELINE_BYTES_PER_TRACE_ROW = 160
+#: what the study's own process adds after the runs, over their peak: the statistics and
+#: report.html, whose timeline of the traced run reads trace.csv a chunk at a time
+#: (analysis/timeline.py: a chunk, the run's requests and its lanes, whatever the run's
+#: length). Measured with the peaks above: 38 MB over the runs' for the block of eight
+#: 3-policy runs (the statistics 24 MB, the timeline 14 MB), under it for a 690-day run
+#: (its process rose from 518 MB after the runs to 600 MB while drawing the timeline,
+#: its runs' peak 783 MB; read whole, the trace took 160 bytes per request and actor
+#: and set the peak at 1.48 GB)
+ANALYSIS_BYTES = 25 * 2**20
 REQUEST_ACTOR_BYTES = 75
 REQUEST_POLICY_BYTES = 300
 ROW_BYTES = 50
@@ -108,8 +114,8 @@ class MemoryEstimate:
     worker_bytes: int
     #: processes running runs at once
     workers: int
-    #: the study's own process beside its workers: the kept columns (and, with a
-    #: process pool, its own imports)
+    #: the study's own process beside its workers: the kept columns, its analysis after
+    #: the runs (and, with a process pool, its own imports)
     parent_bytes: int
     #: ledger rows of the whole study (task mode: its expected count)
     rows: int
@@ -122,7 +128,7 @@ class MemoryEstimate:
 
     def text(self) -> str:
         """``ledger about 255 MB (1,020,924 rows); peak memory about 863 MB per worker,
-        863 MB in all with 1 worker``"""
+        889 MB in all with 1 worker``"""
         workers = "1 worker" if self.workers == 1 else f"{self.workers} workers"
         return (
             f"ledger about {size_text(self.ledger_bytes)} ({self.rows:,} rows); peak memory "
@@ -154,7 +160,7 @@ def estimate_memory(
     """The study's memory with ``jobs`` workers (default: one per core); ``keep``: the
     columns the study hands back in memory (``run_study(keep=...)``)."""
     jobs = jobs or os.cpu_count() or 1
-    worker = rows = kept = items = timeline = 0
+    worker = rows = kept = items = 0
     for cell in expand_sweep(scenario):
         s = cell.scenario
         lockstep = s.failures.mode == "periodic"
@@ -168,10 +174,8 @@ def estimate_memory(
         rows += per_run * s.runs
         kept += kept_bytes_estimate(s, keep)
         items += -(-s.runs // block)
-        if s.output.trace_run is not None and lockstep and scenario.sweep is None:
-            timeline = max(timeline, requests * actors * TIMELINE_BYTES_PER_TRACE_ROW)
     workers = max(1, min(jobs, items))
-    parent = min(kept, KEEP_BYTES) + timeline + (WORKER_BASE_BYTES if workers > 1 else 0)
+    parent = min(kept, KEEP_BYTES) + ANALYSIS_BYTES + (WORKER_BASE_BYTES if workers > 1 else 0)
     return MemoryEstimate(worker, workers, parent, rows, rows * LEDGER_ROW_BYTES)
 
 
