@@ -209,11 +209,13 @@ def _whole_trace_lanes(trace: pd.DataFrame, requests: pd.DataFrame, day: float):
     return actors, sol, lanes
 
 
-def _shuffled_trace(rows: int = 2_000, seed: int = 3) -> tuple[pd.DataFrame, pd.DataFrame]:
+def _shuffled_trace(
+    rows: int = 2_000, days: float = 3, seed: int = 3
+) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Three actors' random states at hours with repeats, out of order: columns of a few
     samples with equal counts of two states, ties on an hour, a trace not sorted."""
     rng = np.random.default_rng(seed)
-    hours = np.round(rng.uniform(0, 72, rows), 1)
+    hours = np.round(rng.uniform(0, 24 * days, rows), 1)
     trace = pd.DataFrame(
         {
             "run": 0,
@@ -229,7 +231,7 @@ def _shuffled_trace(rows: int = 2_000, seed: int = 3) -> tuple[pd.DataFrame, pd.
         {
             "run": 0,
             "policy": "a",
-            "hours": np.sort(rng.uniform(0, 70, n)),
+            "hours": np.sort(rng.uniform(0, 24 * days - 2, n)),
             "subtask": "navigate",
             "actor": "Hab-1",
             "oracle_actor": "Hab-1",
@@ -285,3 +287,31 @@ def test_a_traced_run_read_in_small_chunks_draws_the_same_timeline(tmp_path, mon
         _assert_the_lanes_of_the_whole_trace(timeline.read_run(out, {}), trace)
     assert len(trace) > 8 * 250 and pages[250] == pages[10**9]
     assert pages[250].count('<svg class="timeline"') == 2
+
+
+@pytest.mark.slow
+def test_the_timeline_holds_a_chunk_of_the_trace_not_the_whole_trace(tmp_path, monkeypatch):
+    # the memory trace_run allocates while reading a trace.csv is bounded by the chunk:
+    # the same for a trace four times as long, and far under reading it in one chunk
+    import tracemalloc
+
+    import analysis.timeline as timeline
+    from ledger.read import load_trace_chunks
+
+    def peak(rows: int, chunk: int) -> int:
+        trace, requests = _shuffled_trace(rows, days=rows / 1_000)  # 1,000 samples a sol
+        path = tmp_path / f"{rows}" / "trace.csv"
+        path.parent.mkdir(exist_ok=True)
+        trace.to_csv(path, index=False)
+        del trace
+        monkeypatch.setattr(timeline, "TRACE_CHUNK_ROWS", chunk)
+        tracemalloc.start()
+        try:
+            trace_run(0, lambda c: load_trace_chunks(path, c, chunk), requests, 24.0)
+            return tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+
+    short, long = peak(100_000, 5_000), peak(400_000, 5_000)
+    assert long < 1.5 * short
+    assert 4 * long < peak(400_000, 10**9)
