@@ -227,9 +227,11 @@ def trace_run(
     actors = seen.actors()
     end = float(max(last, requests[HOURS].max()))
     whole, large = _Axis(0.0, end), _Axis(sol_start, min(sol_stop, end))
-    sol_rows = pd.concat(inside)
-    sol_rows = sol_rows[sol_rows[HOURS].to_numpy(float) < large.stop]
-    large_lanes = [_lane(names, a, sol_rows, before.get(a), large.start) for a in actors]
+    large_lanes = []
+    if inside:  # none only for a trace without samples of the run: no actors either
+        sol_rows = pd.concat(inside)
+        sol_rows = sol_rows[sol_rows[HOURS].to_numpy(float) < large.stop]
+        large_lanes = [_lane(names, a, sol_rows, before.get(a), large.start) for a in actors]
     counts, ahead = _Counts(whole, OVERVIEW_BINS), _Last()
     for chunk in _positioned(chunks((RUN, HOURS, ACTOR, LOCATION)), run, names):
         hours = chunk[HOURS].to_numpy(float)
