@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.runs import from_kept_runs
 from analysis.stats import event_moments, per_run, regret_curves
 from ledger.checked import read_checked_chunks
 from ledger.contract import (
@@ -44,9 +45,14 @@ from ledger.contract import (
     REQUEST_HOURS,
     REWARD,
     RUN,
+    RUNS_COLUMNS,
+    RUNS_FILE,
+    RUNS_KEPT_COLUMNS,
     WAIT_HOURS,
+    runs_only,
 )
 from ledger.read import DIGEST_COLUMNS, read_sweep_index, tidy, unify_categories
+from ledger.rules import LedgerError
 
 #: rows of whole runs analysed at a time (about 90 MB of analysis columns)
 GROUP_ROWS = 2_000_000
@@ -78,6 +84,9 @@ class StudyDigest:
     tasks: pd.DataFrame | None = None
     #: width of a time bin (hours); bin b covers [b * width, (b + 1) * width)
     bin_hours: float = float("nan")
+    #: ``output.keep: runs``: ``runs`` only, read from runs.csv; the per-event tables
+    #: (``curves``, ``first_run``) are empty and the outcome tables None
+    runs_only: bool = False
 
 
 def bin_width(hours: float, bins: int = TIME_BINS) -> float:
@@ -372,8 +381,36 @@ def _join(frames: list[pd.DataFrame]) -> pd.DataFrame:
 
 
 def read_digest(path: str | Path) -> StudyDigest:
-    """Digest of a study's ledger file, read in groups of whole runs."""
+    """Digest of a study's ledger file, read in groups of whole runs (a folder that
+    kept runs only: ``read_runs_digest``)."""
+    if runs_only(Path(path)):
+        return read_runs_digest(Path(path))
     return digest_groups(file_groups(path))
+
+
+def read_runs_digest(folder: Path) -> StudyDigest:
+    """The digest of a folder that kept runs only (``output.keep: runs``): its runs.csv,
+    checked against the folder's record first (``LedgerError`` naming the file that
+    differs), as ``per_run`` gives it from a ledger."""
+    from ledger.checked import verify_record
+
+    path = Path(folder) / RUNS_FILE
+    verify_record(Path(folder))
+    expected = [*RUNS_COLUMNS, *RUNS_KEPT_COLUMNS]
+    try:
+        # round_trip: the floats runs.csv holds, to the last bit (pandas' default parser
+        # may miss by one unit in the last place)
+        table = pd.read_csv(path, float_precision="round_trip")
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise LedgerError(path, None, f"not a readable runs table ({exc})") from None
+    if list(table.columns) != expected:
+        raise LedgerError(
+            path, 1, f"columns {list(table.columns)} (expected {', '.join(expected)})"
+        )
+    if not len(table):
+        raise LedgerError(path, None, "holds no runs")
+    empty = pd.DataFrame()
+    return StudyDigest(from_kept_runs(table), empty, empty, runs_only=True)
 
 
 def cell_digests(path: str | Path) -> Iterator[tuple[dict, StudyDigest]]:

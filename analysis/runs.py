@@ -12,7 +12,17 @@ import numpy as np
 import pandas as pd
 from scipy import special
 
-from ledger.contract import ASLEEP, CUM_REGRET, EVENT, POLICY, REGRET, REWARD, RUN
+from ledger.contract import (
+    ASLEEP,
+    CUM_REGRET,
+    EVENT,
+    POLICY,
+    REGRET,
+    REWARD,
+    RUN,
+    RUNS_COLUMNS,
+    RUNS_KEPT_COLUMNS,
+)
 
 
 def policy_order(ledger: pd.DataFrame) -> list[str]:
@@ -59,6 +69,53 @@ def per_run(ledger: pd.DataFrame) -> pd.DataFrame:
         out["final_cum_regret"] = out["regret_sum"]
     out["mean_regret"] = out["regret_sum"] / out["events"]
     return out.reset_index()
+
+
+def run_rows(runs: pd.DataFrame) -> pd.DataFrame:
+    """runs.csv's ``RUNS_COLUMNS`` of ``per_run``'s rows (in their order)."""
+    events = runs["events"].to_numpy(dtype=float)
+    return pd.DataFrame(
+        {
+            POLICY: runs[POLICY].astype(str).to_numpy(),
+            RUN: runs[RUN].astype(np.int64).to_numpy(),
+            "events": runs["events"].astype(np.int64).to_numpy(),
+            "final_regret": runs["final_cum_regret"].to_numpy(),
+            "total_reward": runs["reward_sum"].to_numpy(),
+            "regret_per_event": runs["final_cum_regret"].to_numpy() / events,
+            "reward_per_event": runs["reward_sum"].to_numpy() / events,
+        }
+    )[list(RUNS_COLUMNS)]
+
+
+def kept_runs(runs: pd.DataFrame) -> pd.DataFrame:
+    """runs.csv of a folder that keeps runs only (``output.keep: runs``): ``run_rows``
+    and the sums ``RUNS_KEPT_COLUMNS``, from which ``from_kept_runs`` gives ``runs``
+    back. A worker calls it with ``per_run`` of its run's columns in memory."""
+    table = run_rows(runs)
+    table["regret_sum"] = runs["regret_sum"].to_numpy(dtype=float)
+    asleep = runs["asleep_sum"] if "asleep_sum" in runs else np.zeros(len(runs))
+    table["asleep_sum"] = np.asarray(asleep).astype(np.int64)
+    return table[[*RUNS_COLUMNS, *RUNS_KEPT_COLUMNS]]
+
+
+def from_kept_runs(table: pd.DataFrame) -> pd.DataFrame:
+    """``per_run``'s frame from a runs-only folder's runs.csv (``kept_runs``): the same
+    columns and values (``mean_regret`` by the same division), policies as a category
+    in their order of appearance."""
+    order = list(dict.fromkeys(table[POLICY].astype(str)))
+    out = pd.DataFrame(
+        {
+            POLICY: pd.Categorical(table[POLICY].astype(str), categories=order),
+            RUN: table[RUN].to_numpy(dtype=np.int64),
+            "events": table["events"].to_numpy(dtype=np.int64),
+            "regret_sum": table["regret_sum"].to_numpy(dtype=float),
+            "reward_sum": table["total_reward"].to_numpy(dtype=float),
+            "asleep_sum": table["asleep_sum"].to_numpy(dtype=np.int64),
+            "final_cum_regret": table["final_regret"].to_numpy(dtype=float),
+        }
+    )
+    out["mean_regret"] = out["regret_sum"] / out["events"]
+    return out.sort_values([POLICY, RUN], kind="stable").reset_index(drop=True)
 
 
 def t_quantile(q: float, df: np.ndarray | float) -> np.ndarray | float:

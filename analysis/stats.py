@@ -450,6 +450,15 @@ def cell_crossover_row(
     return row
 
 
+#: a cell's crossover where it kept runs only (``output.keep: runs``): never computed
+RUNS_ONLY_REASON = "not computed: output.keep: runs keeps no per-event ledger"
+
+
+def runs_only_row(cell: dict) -> dict:
+    """``cell_crossover_row`` of a cell that kept runs only: no crossover, and why."""
+    return {**cell, "crossover": math.nan, "reason": RUNS_ONLY_REASON}
+
+
 # The counts a sweep's crossover is fitted against (columns of sweep.csv).
 SCALING_FACTORS = (N_ACTORS, N_SUBTASKS)
 

@@ -32,6 +32,7 @@ from analysis.regimes import (
     study_stop,
     with_results,
 )
+from analysis.runs import run_rows
 from analysis.sequential import Stop
 from analysis.stats import (
     ABSENT,
@@ -51,6 +52,7 @@ from analysis.stats import (
     format_p,
     reached_curves,
     relative_row,
+    runs_only_row,
     scaling_fit,
     summary_table,
     tukey,
@@ -76,6 +78,7 @@ from ledger.contract import (
     RUNS_COLUMNS,
     RUNS_COMPLETION_COLUMNS,
     RUNS_FILE,
+    RUNS_ONLY_NOTE,
     RUNS_TASK_COLUMNS,
     SENSITIVITY_FILE,
     SUBTASKS_DONE,
@@ -136,6 +139,9 @@ class Report:
     sensitivity_note: str | None = None
     # a study with analysis.sequential: where its rule stops (a sweep: sweep.csv's columns)
     stop: Stop | None = None
+    # output.keep: runs: runs.csv is the folder's (or every cell's) recorded ledger,
+    # and the per-event statistics are not computed (``RUNS_ONLY_NOTE`` says so)
+    runs_only: bool = False
 
     def statistics_files(self) -> dict[str, str]:
         """File name -> text of the statistics files beside summary.csv (a sweep: its
@@ -147,7 +153,7 @@ class Report:
             files[SWEEP_FILE] = table.to_csv(index=False, lineterminator="\n")
         if self.sensitivity is not None:
             files[SENSITIVITY_FILE] = self.sensitivity.to_csv(index=False, lineterminator="\n")
-        if self.runs is not None:
+        if self.runs is not None and not self.runs_only:  # else runs.csv is the ledger
             files[RUNS_FILE] = self.runs.to_csv(index=False, lineterminator="\n")
         if self.paired is not None:
             files[PAIRED_FILE] = paired_csv(self.paired)
@@ -230,7 +236,9 @@ def analyze(
     runs_plus = with_tasks(runs, completions)  # tasks completed per run, where known
     summary = rank_by(summary, runs_plus, lead)
     paired_ref, why = choose_reference(runs_plus, reference, lead)
-    reached = reached_curves(digest.curves, min_runs)
+    # a folder that kept runs only has no per-event curves: those statistics are skipped
+    per_event = not digest.runs_only
+    reached = reached_curves(digest.curves, min_runs) if per_event else None
     rule = read_sequential(folder)
     stop = study_stop(runs_plus, lead, paired_ref, rule) if rule is not None else None
     return Report(
@@ -239,15 +247,15 @@ def analyze(
         summary=summary,
         anova=anova(None, runs),
         tukey=pairs,
-        crossover=crossover(digest.curves, policy, reference, z, min_runs),
+        crossover=crossover(digest.curves, policy, reference, z, min_runs) if per_event else None,
         crossover_hours=_crossover_hours(digest, policy, reference, z)
         if task is not None
         else None,
         letters=compact_letters(means, pairs) if len(pairs) else {},
         summary_matches_file=summary_matches(summary, folder / SUMMARY_FILE),
         digest=digest,
-        anova_event=anova_per_event(reached.curves),
-        autocorrelation=lag1_autocorrelation(reached.curves),
+        anova_event=anova_per_event(reached.curves) if per_event else None,
+        autocorrelation=lag1_autocorrelation(reached.curves) if per_event else {},
         reached=reached,
         paired=paired_table(runs_plus, paired_ref, level, first=lead.metric.paired),
         paired_reference=paired_ref,
@@ -258,6 +266,7 @@ def analyze(
         runs=runs_table(runs, task_runs, completions),
         primary=lead,
         stop=stop,
+        runs_only=digest.runs_only,
     )
 
 
@@ -271,18 +280,7 @@ def runs_table(
     ``RUNS_COMPLETION_COLUMNS`` (summed over robots). ``earth_share`` is empty where
     the actors' kinds are unknown.
     """
-    events = runs["events"].to_numpy(dtype=float)
-    table = pd.DataFrame(
-        {
-            POLICY: runs[POLICY].astype(str).to_numpy(),
-            RUN: runs[RUN].astype(np.int64).to_numpy(),
-            "events": runs["events"].astype(np.int64).to_numpy(),
-            "final_regret": runs["final_cum_regret"].to_numpy(),
-            "total_reward": runs["reward_sum"].to_numpy(),
-            "regret_per_event": runs["final_cum_regret"].to_numpy() / events,
-            "reward_per_event": runs["reward_sum"].to_numpy() / events,
-        }
-    )
+    table = run_rows(runs)
     columns = list(RUNS_COLUMNS)
     if task is not None:
         t = task.runs.assign(**{POLICY: task.runs[POLICY].astype(str)})
@@ -336,14 +334,20 @@ def _analyze_sweep(
     rows, summaries, matches, regimes = [], [], [], []
     design = read_design(path)
     rule = design.sequential if design is not None else None
+    runs_only = False
     for cell, digest in cell_digests(path):
+        runs_only = runs_only or digest.runs_only
         lead, runs_plus = cell_primary(path / str(cell[CELL]), digest, primary)
         regime = cell_regime(runs_plus, lead, reference, policy, level, rule)
         regimes.append({CELL: str(cell[CELL]), **regime})
         summary = summary_table(None, level, digest.runs)
         matches.append(summary_matches(summary, path / str(cell[CELL]) / SUMMARY_FILE))
-        row = cell_crossover_row(
-            None, cell, policy, reference, z, curves=digest.curves, min_runs=min_runs
+        row = (
+            runs_only_row(cell)
+            if digest.runs_only
+            else cell_crossover_row(
+                None, cell, policy, reference, z, curves=digest.curves, min_runs=min_runs
+            )
         )
         row.update(relative_row(summary, policy, reference))
         rows.append(row)
@@ -373,6 +377,7 @@ def _analyze_sweep(
         regimes=regime_table,
         sensitivity=sensitivity,
         sensitivity_note=note,
+        runs_only=runs_only,
     )
 
 
@@ -713,6 +718,8 @@ def render(report: Report, console: Console | None = None) -> None:
             )
         for line in anova_lines(report):
             console.print(line)
+        if report.runs_only:
+            console.print(RUNS_ONLY_NOTE, style="yellow", markup=False, highlight=False)
         if report.tukey is not None and len(report.tukey):
             console.print(_tukey_table(report.tukey))
         if report.crossover is not None:
@@ -729,12 +736,20 @@ def render(report: Report, console: Console | None = None) -> None:
             )
         return
     if report.cells is not None:
-        table, note = _cells_table(report.cells)
+        cells = report.cells
+        if report.runs_only:
+            # no cell has a crossover: one line says why, not a line per cell
+            cells = cells.drop(columns=["crossover", "reason"], errors="ignore")
+        table, note = _cells_table(cells)
         console.print(table)
         if note:
             console.print(f"  {note}")
+        if report.runs_only:
+            console.print(RUNS_ONLY_NOTE, style="yellow", markup=False, highlight=False)
         numbered = not _show_names(report.cells)
         for i, row in enumerate(report.cells.itertuples(index=False)):
+            if report.runs_only:
+                break
             if not np.isfinite(row.crossover):
                 where = f"#{i} {row.cell}" if numbered else str(row.cell)
                 verdict = "not computed" if str(row.reason).startswith(ABSENT) else "never crossed"

@@ -328,6 +328,37 @@ RUNS_TASK_COLUMNS = (
     "earth_share",  # share of the run's requests given to ground controllers
 )
 RUNS_COMPLETION_COLUMNS = ("subtasks_completed", "tasks_completed", "goals_completed")
+#: ``output.keep: runs``: runs.csv is the folder's recorded ledger (no per-event one),
+#: each row summed by its worker (``analysis.runs.per_run``); after ``RUNS_COLUMNS``
+#: it holds the two sums the summary pools that they do not give back
+RUNS_KEPT_COLUMNS = (
+    "regret_sum",  # the run's summed regret (final_regret, summed in event order)
+    "asleep_sum",  # the run's events whose chosen actor was asleep
+)
+#: what ``analyze`` and ``report.html`` say instead of the per-event statistics and
+#: figures of a folder that kept runs only
+RUNS_ONLY_NOTE = (
+    "output.keep: runs: no per-event ledger is kept, so the per-event statistics and "
+    "figures (cumulative regret curves, the crossover, the per-event ANOVA, the single "
+    "run's outcomes) are skipped; every per-run statistic comes from runs.csv"
+)
+
+
+def runs_only(folder: Path) -> bool:
+    """Whether ``folder`` kept runs only (``output.keep: runs``): no per-event ledger,
+    and a record whose ledger is runs.csv."""
+    import json
+
+    folder = Path(folder)
+    if ledger_in(folder) is not None or not (folder / RUNS_FILE).is_file():
+        return False
+    try:
+        record = json.loads((folder / LEDGER_RECORD_FILE).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(record, dict) and record.get("ledger") == RUNS_FILE
+
+
 #: anova.csv: one row per unit of observation (``run``, ``event``)
 ANOVA_FILE = "anova.csv"
 ANOVA_COLUMNS = ("unit", "f", "df_between", "df_within", "p", "eta_squared", "n_groups", "n_obs")

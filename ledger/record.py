@@ -26,6 +26,7 @@ from ledger.contract import (
     LEDGER_NAMES,
     LEDGER_RECORD_FILE,
     MANIFEST_FILE,
+    RUNS_FILE,
     TRACE_FILE,
     is_parquet,
     ledger_in,
@@ -281,6 +282,10 @@ def _key(path: Path) -> tuple:
     path = Path(path)
     folder = path.parent if (path.name in LEDGER_NAMES or is_parquet(path)) else path
     key_files = [folder / LEDGER_RECORD_FILE, *(folder / n for n in LEDGER_NAMES)]
+    if not any(f.exists() for f in key_files[1:]):
+        # a runs-only folder (``output.keep: runs``): runs.csv is its ledger (beside a
+        # per-event ledger it is the analysis' output, rewritten after the check)
+        key_files.append(folder / RUNS_FILE)
     for dataset in [f for f in key_files if f.is_dir()]:
         key_files += sorted(dataset.iterdir())  # a file edited in place leaves the folder's
     key_files += [folder / n for n in SIDE_TABLES]

@@ -40,6 +40,7 @@ from analysis.stats import (
     cell_crossover_row,
     crossover,
     relative_row,
+    runs_only_row,
     summary_table,
     varying_factors,
 )
@@ -85,8 +86,12 @@ def _digest_figures(
     min_runs: int | None = None,
 ) -> None:
     """Every figure of one study that its digest gives (all but ``draw_test_figure``'s;
-    ``completions``: its checked tasks.csv, task mode only)."""
+    ``completions``: its checked tasks.csv, task mode only). None of a folder that kept
+    runs only: each needs the per-event rows (``RUNS_ONLY_NOTE``)."""
     from analysis.figures import outcomes, regret
+
+    if digest.runs_only:
+        return
 
     styles = Styles([str(p) for p in digest.runs["policy"].cat.categories])
     changes = drift_changes(scenario)
@@ -181,7 +186,9 @@ def draw_study_figures(
     result_dir = Path(result_dir)
     out = out if out is not None else result_dir / "figures"
     scenario = read_scenario(result_dir) if result_dir.is_dir() else {}
-    if cross is None or (cross.policy, cross.reference, cross.z) != (policy, reference, z):
+    if digest.runs_only:
+        cross = None
+    elif cross is None or (cross.policy, cross.reference, cross.z) != (policy, reference, z):
         cross = crossover(digest.curves, policy, reference, z, min_runs)
     if completions is None:
         completions = study_completions(result_dir, digest)
@@ -306,19 +313,25 @@ def _sweep_figures(
     )
 
     rows, curves, regimes = [], [], []
+    runs_only = False
     for cell, digest in cell_digests(result_dir):
         lead, runs_plus = cell_primary(result_dir / str(cell[CELL]), digest, primary)
         regimes.append({CELL: str(cell[CELL]), **cell_regime(runs_plus, lead, reference, policy)})
-        cross = crossover(digest.curves, policy, reference, z, min_runs)
-        row = cell_crossover_row(
-            None, cell, policy, reference, z, curves=digest.curves, min_runs=min_runs
-        )
+        runs_only = runs_only or digest.runs_only
+        if digest.runs_only:
+            cross, row = None, runs_only_row(cell)
+        else:
+            cross = crossover(digest.curves, policy, reference, z, min_runs)
+            row = cell_crossover_row(
+                None, cell, policy, reference, z, curves=digest.curves, min_runs=min_runs
+            )
         row.update(relative_row(summary_table(None, runs=digest.runs), policy, reference))
         row["ratio"], row["ratio_lo"], row["ratio_hi"] = ratio_interval(
             digest.runs, policy, reference
         )
         rows.append(row)
-        curves.append(digest.curves)
+        if not digest.runs_only:
+            curves.append(digest.curves)
         if cells:
             folder = result_dir / str(cell[CELL])
             completions = study_completions(folder, digest)
@@ -334,14 +347,15 @@ def _sweep_figures(
             draw_test_figure(drawer, digest, folder / "figures")
     table = pd.DataFrame(rows)
     # A sweep over anything but the counts has nothing to plot against them.
-    factors = varying_factors(table)
+    # a cell that kept runs only has no crossover to fit nor curves to overlay
+    factors = [] if runs_only else varying_factors(table)
     if factors:
         drawer.draw(sweep.scaling, cells=table, out_dir=out, factors=factors)
     drawer.draw(sweep.relative_regret, cells=table, out_dir=out, policy=policy, reference=reference)
     labels = cell_labels(table, sep=", ")
     present = {str(p) for c in curves for p in c["policy"].unique()}
     pair = [p for p in (policy, reference) if p in present]
-    if pair:
+    if pair and not runs_only:
         drawer.draw(
             sweep.overlaid_regret,
             curves=list(zip(labels, curves, strict=True)),

@@ -232,10 +232,10 @@ def analyze_command(args: argparse.Namespace, out: Console, err: Console) -> int
 
 def _analyze_locked(args: argparse.Namespace, result: Path, out: Console) -> int:
     from ledger.checked import LedgerError
-    from ledger.contract import LEDGER_NAMES, PARTS_DIR, SWEEP_FILE, ledger_in
+    from ledger.contract import LEDGER_NAMES, PARTS_DIR, SWEEP_FILE, ledger_in, runs_only
     from ledger.read import is_sweep
 
-    if not is_sweep(result) and ledger_in(result) is None:
+    if not is_sweep(result) and ledger_in(result) is None and not runs_only(result):
         hint = (
             f"; its finished runs are under {PARTS_DIR}/ (the study did not finish: continue "
             f"it with --resume: mission-sim resume {shlex.quote(str(result))})"

@@ -170,7 +170,8 @@ def _memory_problem(scenario, jobs: int | None) -> str | None:
     from ledger.read import DIGEST_COLUMNS
     from mission.memory import available_memory, estimate_memory, memory_problem
 
-    keep = () if scenario.sweep is not None else DIGEST_COLUMNS
+    runs_only = scenario.output.keep == "runs"  # its analysis reads runs.csv, not columns
+    keep = () if scenario.sweep is not None or runs_only else DIGEST_COLUMNS
     return memory_problem(estimate_memory(scenario, jobs, keep), available_memory())
 
 
@@ -192,7 +193,8 @@ def _run_locked(
     # not parse the ledger just written (a 500-run ledger is 1.2 GB of text)
     from ledger.read import DIGEST_COLUMNS
 
-    keep = () if scenario.sweep is not None else DIGEST_COLUMNS
+    runs_only = scenario.output.keep == "runs"  # its analysis reads runs.csv, not columns
+    keep = () if scenario.sweep is not None or runs_only else DIGEST_COLUMNS
     total = sum(c.scenario.runs for c in expand_sweep(scenario))
     try:
         with progress:

@@ -244,6 +244,35 @@ class Scenario(Strict):
         return self
 
     @model_validator(mode="after")
+    def _runs_only(self) -> Scenario:
+        if self.output.keep != "runs":
+            return self
+        issues = []
+        if self.failures.mode == "tasks":
+            # task mode's per-run outcomes (idle hours, Earth share) and tasks.csv are
+            # read from the per-event ledger
+            issues.append(
+                (
+                    ("output", "keep"),
+                    "got 'runs' in task mode (expected 'events': task mode's outcomes are "
+                    "read from the per-event ledger; output.keep: runs is for study mode, "
+                    "failures.mode: periodic)",
+                )
+            )
+        if self.output.format != "csv" or self.output.compress:
+            what = "output.format: parquet" if self.output.format != "csv" else "output.compress"
+            issues.append(
+                (
+                    ("output", "keep"),
+                    f"got 'runs' with {what} (expected the default CSV: both choose how the "
+                    "per-event ledger is written, and output.keep: runs writes none)",
+                )
+            )
+        if issues:
+            raise FieldIssues(issues)
+        return self
+
+    @model_validator(mode="after")
     def _priors(self) -> Scenario:
         issues = []
         for i, policy in enumerate(self.policies):
@@ -338,6 +367,7 @@ FIELDS_ADDED_LATER: tuple[tuple[tuple[str, ...], Any], ...] = (
     # it: mission.config.loading.load_saved_scenario); on_completion is new
     (("assistance", "feedback"), "immediate"),
     (("analysis", "sequential"), None),
+    (("output", "keep"), "events"),
     (("sweep", "design"), "grid"),
     (("sweep", "cells"), None),
     (("sweep", "ranges"), None),

@@ -72,6 +72,15 @@ class Output(Strict):
         default=0,
         unit="run index",
     )
+    # a sweep of 64 cells x 100 runs keeps about 15 GB of per-event CSV: most designs
+    # only ever read the per-run table
+    keep: Literal["events", "runs"] = described(
+        "what a study keeps: 'events' (the per-event ledger, with runs.csv and every "
+        "figure) or 'runs' (runs.csv only, one row per policy and run: no per-event "
+        "ledger, no per-event curves, crossover or figures; trace.csv still kept; "
+        "study mode and CSV only)",
+        default="events",
+    )
 
 
 class Sequential(Strict):

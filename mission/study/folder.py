@@ -41,6 +41,7 @@ from ledger.contract import (
     PARTS_DIR,
     PARTS_HEADER_FILE,
     RESOLVED_SCENARIO_FILE,
+    RUNS_FILE,
     SWEEP_FILE,
     parse_part_name,
     part_glob,
@@ -104,7 +105,15 @@ class CellOutput:
         return self.ledger_path if self.format == "parquet" else self.parts
 
     @property
+    def runs_only(self) -> bool:
+        """``output.keep: runs``: the parts are runs.csv's rows, joined into it (the
+        cell's recorded ledger); no per-event ledger is written."""
+        return self.cell.scenario.output.keep == "runs"
+
+    @property
     def ledger_path(self) -> Path:
+        if self.runs_only:
+            return self.folder / RUNS_FILE
         if self.format == "parquet":
             return self.folder / LEDGER_FILE_PARQUET
         return self.folder / (LEDGER_FILE_GZ if self.compress else LEDGER_FILE)
@@ -333,12 +342,16 @@ def finished_runs(scenario: Scenario, out: Path) -> int:
 
 
 def _manifest(scenario: Scenario) -> dict[str, Any]:
-    return {
+    manifest = {
         "scenario": scenario.name,
         "fingerprint": scenario.fingerprint(),
         "seed": scenario.seed,
         "runs": scenario.runs,
     }
+    if scenario.output.keep != "events":
+        # only when not the default: a study keeping events writes what it always did
+        manifest["keep"] = scenario.output.keep
+    return manifest
 
 
 def prepare_output(scenario: Scenario, out: Path, resume: bool, force: bool) -> None:
@@ -365,6 +378,14 @@ def prepare_output(scenario: Scenario, out: Path, resume: bool, force: bool) -> 
             raise StudyError(f"{out}: nothing to resume (no {MANIFEST_FILE} in this folder)")
         if existing.get("fingerprint") != mine["fingerprint"]:
             what = "scenario"
+            kept, keep = existing.get("keep", "events"), mine.get("keep", "events")
+            if kept != keep:
+                raise StudyError(
+                    f"{out}: cannot resume: this study keeps {kept} (output.keep: {kept}) "
+                    f"and the scenario now says output.keep: {keep}; a folder keeps one or "
+                    f"the other (resume with output.keep: {kept}, use a new --out, or "
+                    "--force to start over)"
+                )
             if existing.get("seed") != mine["seed"]:
                 what = f"seed (was {existing.get('seed')}, now {mine['seed']})"
             elif existing.get("runs") != mine["runs"]:

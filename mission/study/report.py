@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import hashlib
 import json
 import shutil
 import threading
@@ -170,7 +171,10 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
         if not header_path.exists():
             raise FileNotFoundError(errno.ENOENT, "the parts' header is missing", str(header_path))
         parts = [c.parts / c.verified[r] for r in runs]
-        digest = concatenate(c.ledger_path, header_path.read_text(), parts, c.compress)
+        if c.runs_only:
+            digest = _join_runs(c.ledger_path, header_path.read_bytes(), parts)
+        else:
+            digest = concatenate(c.ledger_path, header_path.read_text(), parts, c.compress)
         if not c.ledger_path.exists():
             return  # no record, parts kept: ``check`` says the ledger is missing
         files = [
@@ -192,6 +196,21 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
         (c.folder / FAILED_RUNS_FILE).unlink(missing_ok=True)
         shutil.rmtree(c.parts, ignore_errors=True)
     remember_verified(c.folder)
+
+
+def _join_runs(target: Path, header: bytes, parts: list[Path]) -> str:
+    """A runs-only cell's runs.csv from its runs' parts (in run order, each a line per
+    policy in the study's order): written policy by policy, then run by run, as
+    ``runs_table`` orders it; the sha256 of the file written. The parts are a few
+    hundred bytes a run: the whole table is made in memory."""
+    by_policy: dict[bytes, list[bytes]] = {}
+    for part in parts:
+        for line in part.read_bytes().splitlines(keepends=True):
+            # a policy's label is a name, never quoted: the text before the first comma
+            by_policy.setdefault(line.split(b",", 1)[0], []).append(line)
+    data = header + b"".join(b"".join(lines) for lines in by_policy.values())
+    atomic_write(target, data)
+    return hashlib.sha256(data).hexdigest()
 
 
 def _dataset_entries(c: CellOutput, runs: list[int]) -> list[dict]:

@@ -22,15 +22,17 @@ from ledger import files as ledger_files
 from ledger import parquet as ledger_parquet
 from ledger.contract import (
     DISK_TOKEN_FILE,
+    EVENT,
     FLOAT_FORMAT,
     LEDGER_FILE_PARQUET,
     PARTS_DIR,
     PARTS_HEADER_FILE,
+    POLICY,
     TRACE_FILE,
     completion_part_name,
     part_name,
 )
-from ledger.csvtext import LedgerFormatter, header_line
+from ledger.csvtext import LedgerFormatter, header_line, round_significant
 from ledger.files import atomic_write
 from ledger.links import refuse_link_write
 from mission.actors import LOCATIONS
@@ -78,6 +80,8 @@ def execute(item: WorkItem) -> list[WorkResult]:
         prepared = _prepared(item)
         # one run's columns at a time: each is formatted, committed and dropped
         results = iter_runs(prepared.scenario, list(item.runs), prepared.model)
+        if prepared.scenario.output.keep == "runs":
+            return _runs_only(item, prepared, results)
         if not shares_disk(item):
             return [_formatted(item.cell, prepared, r, item.keep) for r in results]
         return _format_and_commit(item, prepared, results)
@@ -211,6 +215,62 @@ def _commit_block(
         block.finish(columns)
     name = part.commit(block.rows, "parquet")
     return [dataclasses.replace(r, written=True, part=name) for r in done]
+
+
+def _runs_only(item: WorkItem, prepared: _PreparedScenario, results: Iterable) -> list[WorkResult]:
+    """``output.keep: runs``: each run's rows of runs.csv (one per policy) as its part,
+    summed here from its columns in memory; no per-event text is made at all."""
+    folder = Path(item.folder) if shares_disk(item) else None
+    out = []
+    for result in results:
+        trace_csv = None
+        if result.trace is not None and folder is not None:
+            _write_trace(folder, prepared.scenario, result.trace)
+        elif result.trace is not None:
+            trace_csv = _trace_text(prepared.scenario, result.trace)
+        table = run_table(result.columns)
+        done = WorkResult(
+            item.cell,
+            result.run,
+            result.seed,
+            len(table),
+            table.to_csv(index=False, header=False, lineterminator="\n").encode(),
+            ",".join(table.columns) + "\n",
+            trace_csv,
+        )
+        out.append(done if folder is None else commit_part(folder, done, item.fingerprint))
+    return out
+
+
+def run_table(columns: dict) -> Any:
+    """One run's rows of a runs-only runs.csv (``analysis.runs.kept_runs``), from its
+    columns as the CSV ledger would have held them: floats rounded as its text is
+    (``round_significant``), so the sums are those ``runs_table`` gives from the
+    ledger of the same study kept with ``output.keep: events``."""
+    from analysis.runs import kept_runs, per_run
+    from ledger.read import STATS_COLUMNS, frame_from_columns
+
+    labels = columns.get("_labels", {})
+    wanted: dict[str, Any] = {}
+    for name in STATS_COLUMNS:
+        if name not in columns:
+            continue
+        values = np.asarray(columns[name])
+        if name in labels:
+            wanted[name] = (values, tuple(labels[name]))
+        elif values.dtype.kind == "f":
+            wanted[name] = round_significant(values)
+        else:
+            wanted[name] = values
+    frame = frame_from_columns(wanted)
+    if len(labels.get(POLICY, ())) > 1:
+        # the policies' rows interleaved by event (each policy's still in event order):
+        # pandas then sums each (policy, run) as it does in a ledger of several runs,
+        # by its compensated group sum; a frame sorted by group is summed by
+        # np.add.reduceat instead, which differs in the last bit
+        order = np.lexsort((frame[POLICY].cat.codes.to_numpy(), frame[EVENT].to_numpy()))
+        frame = frame.iloc[order].reset_index(drop=True)
+    return kept_runs(per_run(frame))
 
 
 def _formatted(
