@@ -47,6 +47,7 @@ from ledger.contract import (
     RUN,
     SWEEP_FILE,
     ledger_in,
+    runs_only,
 )
 
 #: resolved-scenario fields that do not change the worlds a run sees
@@ -115,7 +116,7 @@ def check_folder(path: Path) -> None:
             f"{path}: a sweep ({SWEEP_FILE}); compare takes study folders: give its cells, "
             f"e.g. {path}/<cell> {path}/<other cell>"
         )
-    if ledger_in(path) is None:
+    if ledger_in(path) is None and not runs_only(path):  # runs.csv: its per-run rows
         raise CompareError(f"{path}: no {' or '.join(LEDGER_NAMES)}: not a result folder")
 
 

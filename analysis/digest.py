@@ -398,9 +398,7 @@ def read_runs_digest(folder: Path) -> StudyDigest:
     verify_record(Path(folder))
     expected = [*RUNS_COLUMNS, *RUNS_KEPT_COLUMNS]
     try:
-        # round_trip: the floats runs.csv holds, to the last bit (pandas' default parser
-        # may miss by one unit in the last place)
-        table = pd.read_csv(path, float_precision="round_trip")
+        table = pd.read_csv(path)
     except (ValueError, UnicodeDecodeError) as exc:
         raise LedgerError(path, None, f"not a readable runs table ({exc})") from None
     if list(table.columns) != expected:

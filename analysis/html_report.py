@@ -21,7 +21,14 @@ import pandas as pd
 
 from analysis.numbers import fmt
 from analysis.tables import TUKEY_NOTE, anova_lines, lead_column, ranked_paired
-from ledger.contract import CELL, PAIRED_FILE, POLICY, REPORT_FILE, RESOLVED_SCENARIO_FILE
+from ledger.contract import (
+    CELL,
+    PAIRED_FILE,
+    POLICY,
+    REPORT_FILE,
+    RESOLVED_SCENARIO_FILE,
+    RUNS_ONLY_NOTE,
+)
 from ledger.links import refuse_link_write
 
 if TYPE_CHECKING:
@@ -273,6 +280,8 @@ def _statistics_html(report: Report) -> str:
             f"<h2>Crossover</h2><p>{esc(cross.policy)} vs {esc(cross.reference)}, "
             f"\u00b1{cross.z:g} SE: {esc(when + hours)}: {esc(cross.reason)}</p>"
         )
+    if getattr(report, "runs_only", False):
+        parts.append(f'<p class="meta">{esc(RUNS_ONLY_NOTE)}.</p>')
     on_hours = getattr(report, "crossover_hours", None)
     if on_hours is not None:  # task mode: the same test on mission time
         parts.append(
@@ -455,10 +464,16 @@ def write_sweep_report(folder: str | Path, report: Report) -> list[Path]:
         f'<p class="meta">{esc(folder)}: {len(links)} cells</p>',
         "<h2>Cells</h2>",
         f"<ul>{''.join(links)}</ul>",
-        table_html(cells),
+        table_html(
+            cells.drop(columns=["crossover", "reason"], errors="ignore")
+            if getattr(report, "runs_only", False)
+            else cells
+        ),
     ]
     if report.fit is not None:
         body.append(f"<p>Scaling fit: {esc(report.fit.text())}</p>")
+    if getattr(report, "runs_only", False):
+        body.append(f'<p class="meta">{esc(RUNS_ONLY_NOTE)}.</p>')
     if report.regimes is not None and len(report.regimes):
         shown = ["cell", "primary", "winner", "best", "runner_up", "compared", "reference"]
         shown += ["difference", "difference_ci_low", "difference_ci_high"]

@@ -628,7 +628,7 @@ def _cells_table(cells: pd.DataFrame) -> tuple[Table, str | None]:
             note += ": no scaling fit"
     names = [str(c) for c in cells[CELL]]
     show_names = _show_names(cells)
-    table = Table(title="Crossover per sweep cell")
+    table = Table(title="Crossover per sweep cell" if "crossover" in cells else "Sweep cells")
     if show_names:
         table.add_column(CELL, no_wrap=True, overflow="ellipsis")
     else:

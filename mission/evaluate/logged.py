@@ -32,6 +32,7 @@ from ledger.contract import (
     actor_column,
     is_parquet,
     ledger_in,
+    runs_only,
     shared_column,
 )
 from mission.config import Scenario, ScenarioError, load_scenario
@@ -89,6 +90,12 @@ def _ledger_path(folder: Path) -> Path:
     found = ledger_in(folder)
     if found is not None:
         return found
+    if runs_only(folder):
+        raise EvaluationError(
+            f"{folder}: kept runs only (output.keep: runs: runs.csv, no per-event ledger): "
+            "evaluate needs every event's logged choice, context and reward; run the study "
+            "again with output.keep: events (the default)"
+        )
     raise EvaluationError(
         f"{folder}: no {' or '.join(LEDGER_NAMES)}: not a finished result folder "
         f"(evaluate reads the ledger of a study: mission-sim SCENARIO --out {folder})"
