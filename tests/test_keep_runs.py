@@ -56,10 +56,14 @@ def studies(tmp_path_factory) -> tuple[Path, Path, str]:
     """(a runs-only study folder, the same study keeping events, the runs-only output)."""
     folder = tmp_path_factory.mktemp("keep")
     runs, events = folder / "runs", folder / "events"
-    assert main([str(_write(folder, "events")), "--out", str(events), "--no-figures"]) == 0
+    assert (
+        main([str(_write(folder, "events")), "--out", str(events), "--no-figures", "--jobs", "1"])
+        == 0
+    )
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
-        assert main([str(_write(folder, "runs")), "--out", str(runs), "--jobs", "2"]) == 0
+        path = _write(folder, "runs")
+        assert main([str(path), "--out", str(runs), "--jobs", "2", "--no-figures"]) == 0
     return runs, events, printed.getvalue()
 
 
@@ -99,9 +103,18 @@ def test_per_event_statistics_are_skipped_with_one_line(studies):
     assert anova.iloc[0].equals(pd.read_csv(events / "anova.csv").iloc[0])
     assert "output.keep: runs" in printed and "Traceback" not in printed
     assert "Crossover" not in printed
-    figures = sorted(p.name for p in (runs / "figures").glob("*.png"))
-    assert figures == ["actor_trace.png", "paired.png", "regret_per_event.png"]
     assert RUNS_ONLY_NOTE.split(",")[0] in (runs / "report.html").read_text()
+
+
+@pytest.mark.slow
+def test_a_runs_only_study_draws_the_figures_of_its_runs(studies, tmp_path, capsys):
+    runs, _, _ = studies
+    copy = tmp_path / "copy"
+    shutil.copytree(runs, copy)
+    assert main(["analyze", str(copy)]) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    figures = sorted(p.name for p in (copy / "figures").glob("*.png"))
+    assert figures == ["actor_trace.png", "paired.png", "regret_per_event.png"]
 
 
 def test_analyze_and_compare_read_runs_csv(studies, tmp_path, capsys):
@@ -198,3 +211,31 @@ def test_keep_events_is_the_fingerprint_of_before(tmp_path):
     (tmp_path / "no_output.yaml").write_text(yaml.safe_dump(data))
     assert load_scenario(tmp_path / "no_output.yaml").fingerprint() == plain
     assert load_scenario(_write(tmp_path, "runs")).fingerprint() != plain
+
+
+@pytest.mark.slow
+def test_runs_only_sweep_gives_the_events_sweep_csv_and_map(tmp_path, capsys):
+    sweep = {"grid": {"humans.proficiency_step": [0.0, 0.1], "humans.proficiency_cap": [2.0, 200]}}
+    changes = {
+        "runs": 5,
+        "clock": {"duration_days": 0.1},
+        "policies": SCENARIO["policies"][:2],
+        "output": {"trace_run": None},
+        "sweep": sweep,
+        "analysis": {"sequential": {"half_width": 50, "min_runs": 5}},
+    }
+    events, runs = tmp_path / "events", tmp_path / "runs"
+    path = _write(tmp_path, "events", **changes)
+    assert main([str(path), "--out", str(events), "--no-figures", "--jobs", "1"]) == 0
+    capsys.readouterr()
+    assert main([str(_write(tmp_path, "runs", **changes)), "--out", str(runs)]) == 0
+    out = capsys.readouterr().out
+    assert (runs / "sweep.csv").read_text() == (events / "sweep.csv").read_text()
+    assert "runs_needed" in (runs / "sweep.csv").read_text().splitlines()[0]
+    assert (runs / "summary.csv").read_text() == (events / "summary.csv").read_text()
+    cells = sorted(p for p in runs.iterdir() if p.is_dir() and p.name != "figures")
+    assert len(cells) == 4 and all(runs_only(c) for c in cells)
+    assert not any((c / "ledger.csv").exists() for c in cells)
+    figures = {p.stem for p in (runs / "figures").glob("*.png")}
+    assert "regimes" in figures and "overlaid_regret" not in figures
+    assert out.count("output.keep: runs") == 1 and "never crossed" not in out
