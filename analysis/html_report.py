@@ -425,7 +425,8 @@ def write_study_report(
     folder = Path(folder)
     extra = outcome_tables(report, scenario)
     policies = [str(p) for p in summary_view(report)[POLICY]]
-    extra.append(timeline_section(folder, scenario or {}, policies))
+    if not getattr(report, "runs_only", False):  # the timeline needs the run's requests
+        extra.append(timeline_section(folder, scenario or {}, policies))
     return write_atomic(folder / REPORT_FILE, study_page(folder, report, paired, extra))
 
 

@@ -340,7 +340,7 @@ RUNS_KEPT_COLUMNS = (
 RUNS_ONLY_NOTE = (
     "output.keep: runs: no per-event ledger is kept, so the per-event statistics and "
     "figures (cumulative regret curves, the crossover, the per-event ANOVA, the single "
-    "run's outcomes) are skipped; every per-run statistic comes from runs.csv"
+    "run's figures and timeline) are skipped; every per-run statistic comes from runs.csv"
 )
 
 

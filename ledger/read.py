@@ -29,6 +29,7 @@ from ledger.contract import (
     REGRET,
     REWARD,
     RUN,
+    RUNS_FILE,
     SWEEP_FILE,
     SWEEP_RESULT_START,
     TASK_COLUMNS,
@@ -36,6 +37,7 @@ from ledger.contract import (
     TRACE_NAMES,
     is_parquet,
     ledger_in,
+    runs_only,
 )
 
 #: what a writer may have put for a missing number (ours writes "nan")
@@ -59,6 +61,11 @@ def ledger_file(path: str | Path) -> Path:
     found = ledger_in(path)
     if found is not None:
         return found
+    if runs_only(path):
+        raise FileNotFoundError(
+            f"{path} kept runs only (output.keep: runs): it has no per-event ledger; "
+            f"its per-run table is {path / RUNS_FILE}"
+        )
     raise FileNotFoundError(f"no {' or '.join(LEDGER_NAMES)} in {path}")
 
 

@@ -103,7 +103,9 @@ def test_per_event_statistics_are_skipped_with_one_line(studies):
     assert anova.iloc[0].equals(pd.read_csv(events / "anova.csv").iloc[0])
     assert "output.keep: runs" in printed and "Traceback" not in printed
     assert "Crossover" not in printed
-    assert RUNS_ONLY_NOTE.split(",")[0] in (runs / "report.html").read_text()
+    page = (runs / "report.html").read_text()
+    assert RUNS_ONLY_NOTE.split(",")[0] in page
+    assert "Run timeline" not in page  # it needs the traced run's requests
 
 
 @pytest.mark.slow
@@ -239,3 +241,38 @@ def test_runs_only_sweep_gives_the_events_sweep_csv_and_map(tmp_path, capsys):
     figures = {p.stem for p in (runs / "figures").glob("*.png")}
     assert "regimes" in figures and "overlaid_regret" not in figures
     assert out.count("output.keep: runs") == 1 and "never crossed" not in out
+
+
+def test_validate_says_no_per_event_ledger_is_kept(tmp_path, capsys):
+    assert main(["validate", str(_write(tmp_path, "runs"))]) == 0
+    out = capsys.readouterr().out
+    assert "no per-event ledger kept (output.keep: runs; it would be about " in out
+    assert main(["validate", str(_write(tmp_path, "events"))]) == 0
+    assert "  ledger about " in capsys.readouterr().out
+
+
+def test_a_worker_off_the_study_s_disk_sends_the_runs_rows_back(studies):
+    """A remote worker that cannot write the folder hands back each run's rows of
+    runs.csv (the study commits them): the same rows, and the traced run's trace."""
+    from mission.study.plan import WorkItem
+    from mission.study.worker import execute
+
+    runs, _, _ = studies
+    scenario = load_scenario(runs / "scenario.resolved.yaml")
+    item = WorkItem("", (0, 1), scenario.model_dump(mode="json"), scenario.fingerprint())
+    results = execute(item)
+    assert [r.run for r in results] == [0, 1] and not any(r.written for r in results)
+    assert results[0].trace_csv == (runs / "trace.csv").read_bytes()
+    lines = set(_lines(runs / "runs.csv"))
+    for r in results:
+        assert r.header == _lines(runs / "runs.csv")[0] + "\n"
+        sent = r.csv.decode().splitlines()
+        assert len(sent) == r.rows == 3 and set(sent) <= lines
+
+
+def test_reading_the_ledger_of_a_runs_only_folder_says_where_its_runs_are(studies):
+    from ledger.read import load
+
+    runs, _, _ = studies
+    with pytest.raises(FileNotFoundError, match=r"kept runs only \(output.keep: runs\)"):
+        load(runs)

@@ -43,7 +43,13 @@ def _validate(args: argparse.Namespace, out: Console, err: Console) -> int:
             flush=True,
         )
         estimate = estimate_memory(scenario)
-        print(f"  {estimate.text()}", flush=True)
+        text = estimate.text()
+        if scenario.output.keep == "runs":
+            # the rows are still made (and the memory taken), then summed: none is kept
+            text = text.replace(
+                "ledger about", "no per-event ledger kept (output.keep: runs; it would be about", 1
+            ).replace(" rows);", " rows));", 1)
+        print(f"  {text}", flush=True)
         problem = memory_problem(estimate, available_memory())
         if problem is not None:
             print(f"  warning: {problem.split(' (', 1)[0]}: mission-sim run would refuse it")
