@@ -289,6 +289,7 @@ def test_the_csv_default_of_output_format_leaves_the_fingerprint_as_before(tmp_p
     scenario = load_scenario(root / "scenarios" / "mars_sol.yaml")
     before = scenario.resolved()
     del before["output"]["format"]
+    del before["output"]["keep"]
     # as the fields added after it are, at their defaults (each leaves the hash alone)
     for later in ("duration_hours", "crew_day_hours"):
         del before["clock"][later]
