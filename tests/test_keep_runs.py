@@ -9,6 +9,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
@@ -276,3 +277,26 @@ def test_reading_the_ledger_of_a_runs_only_folder_says_where_its_runs_are(studie
     runs, _, _ = studies
     with pytest.raises(FileNotFoundError, match=r"kept runs only \(output.keep: runs\)"):
         load(runs)
+
+
+def test_the_swept_quantity_figure_of_a_runs_only_sweep_has_no_crossover_row(tmp_path):
+    """Without a crossover column the figure is the ratio's row alone (it drew every
+    cell as "never crossed" when none was computed)."""
+    import matplotlib.image
+
+    from analysis.figures.sweep import swept_quantity
+
+    cells = pd.DataFrame(
+        {
+            "cell": ["a", "b", "c"],
+            "humans.proficiency_step": [0.0, 0.05, 0.1],
+            "ratio": [0.5, 1.0, 2.0],
+            "ratio_lo": [0.4, 0.8, 1.5],
+            "ratio_hi": [0.6, 1.2, 2.5],
+        }
+    )
+    both = swept_quantity(cells.assign(crossover=[10.0, np.nan, 30.0]), tmp_path / "both")
+    alone = swept_quantity(cells, tmp_path / "alone")
+    tall = matplotlib.image.imread(next(p for p in both if p.suffix == ".png")).shape[0]
+    short = matplotlib.image.imread(next(p for p in alone if p.suffix == ".png")).shape[0]
+    assert short < 0.7 * tall

@@ -363,7 +363,9 @@ def _sweep_figures(
             policies=pair,
             cells=table,
         )
-    drawer.draw(sweep.swept_quantity, cells=table, out_dir=out, policy=policy, reference=reference)
+    # a sweep that kept runs only has no crossover to draw (not "never crossed")
+    shown = table.drop(columns=["crossover", "reason"]) if runs_only else table
+    drawer.draw(sweep.swept_quantity, cells=shown, out_dir=out, policy=policy, reference=reference)
     index = read_sweep_index(result_dir)
     fields = regime_fields(index)
     if fields:

@@ -416,19 +416,25 @@ def swept_quantity(
 
     Cells that share the field's value but differ in another field are separate points
     (a line per value of the other fields). Nothing is written (``[]``) when no swept
-    field is a number.
+    field is a number. Cells without a ``crossover`` column (a sweep that kept runs
+    only: none was computed) get the ratio's row alone.
     """
     columns = label_columns(cells)
     numeric = {c: v for c in columns if (v := _numeric(cells[c])) is not None}
     if not numeric:
         return []
+    crossed = "crossover" in cells
     fig, axes = plt.subplots(
-        2, len(numeric), figsize=(5.0 * len(numeric) + 2.0, 7.2), squeeze=False, sharex="col"
+        2 if crossed else 1,
+        len(numeric),
+        figsize=(5.0 * len(numeric) + 2.0, 7.2 if crossed else 4.0),
+        squeeze=False,
+        sharex="col",
     )
     ratio = cells["ratio"].to_numpy(dtype=float)
     lo = cells.get("ratio_lo", pd.Series(np.nan, index=cells.index)).to_numpy(dtype=float)
     hi = cells.get("ratio_hi", pd.Series(np.nan, index=cells.index)).to_numpy(dtype=float)
-    cross = cells["crossover"].to_numpy(dtype=float)
+    cross = cells["crossover"].to_numpy(dtype=float) if crossed else None
     bottom, _ = ratio_limits(np.r_[ratio, lo, hi])
     cmap = plt.get_cmap("viridis")
     for j, (column, x) in enumerate(numeric.items()):
@@ -449,27 +455,30 @@ def swept_quantity(
             axes[0][j].errorbar(
                 xs, r, yerr=yerr, fmt=fmt, color=colour, capsize=4, lw=1.2, label=level or None
             )
-            cx = cross[mask][order]
-            ok = np.isfinite(cx)
-            axes[1][j].plot(xs[ok], cx[ok], fmt, color=colour, lw=1.2)
-            if (~ok).any():
-                axes[1][j].plot(xs[~ok], np.zeros((~ok).sum()), "v", color="#D55E00", ms=7)
+            if cross is not None:
+                cx = cross[mask][order]
+                ok = np.isfinite(cx)
+                axes[1][j].plot(xs[ok], cx[ok], fmt, color=colour, lw=1.2)
+                if (~ok).any():
+                    axes[1][j].plot(xs[~ok], np.zeros((~ok).sum()), "v", color="#D55E00", ms=7)
         axes[0][j].axhline(1.0, color="black", lw=1, ls="--")
         _log_ratio_axis(axes[0][j], np.r_[ratio, lo, hi])
         axes[0][j].grid(alpha=0.3, which="both")
-        axes[1][j].grid(alpha=0.3)
-        axes[1][j].set_xlabel(field_name(column))
+        axes[-1][j].set_xlabel(field_name(column))
         if np.all(x == np.round(x)):  # counts and seeds: no ticks at 2.5
-            axes[1][j].xaxis.set_major_locator(MaxNLocator(integer=True))
-        axes[1][j].set_ylim(
-            bottom=-0.05 * max(1.0, float(np.nanmax(cross)) if np.isfinite(cross).any() else 1.0)
-        )
+            axes[-1][j].xaxis.set_major_locator(MaxNLocator(integer=True))
+        if cross is not None:
+            axes[1][j].grid(alpha=0.3)
+            top = float(np.nanmax(cross)) if np.isfinite(cross).any() else 1.0
+            axes[1][j].set_ylim(bottom=-0.05 * max(1.0, top))
         if len(levels) > 1:
             legend_outside(axes[0][j], fontsize=8)
     axes[0][0].set_ylabel(f"final regret ratio\n{policy} / {reference} (log)")
-    axes[1][0].set_ylabel("crossover (event)\n\u25bc: never crossed")
+    if cross is not None:
+        axes[1][0].set_ylabel("crossover (event)\n\u25bc: never crossed")
     fig.suptitle(
-        f"Swept quantity vs final regret ratio ({LEVEL:.0%} CI, paired runs) and crossover",
+        f"Swept quantity vs final regret ratio ({LEVEL:.0%} CI, paired runs)"
+        + (" and crossover" if cross is not None else ""),
         fontsize=11,
     )
     fig.tight_layout()
