@@ -300,3 +300,30 @@ def test_the_swept_quantity_figure_of_a_runs_only_sweep_has_no_crossover_row(tmp
     tall = matplotlib.image.imread(next(p for p in both if p.suffix == ".png")).shape[0]
     short = matplotlib.image.imread(next(p for p in alone if p.suffix == ".png")).shape[0]
     assert short < 0.7 * tall
+
+
+def test_a_failed_run_is_left_out_of_runs_csv_and_resume_runs_it(tmp_path, monkeypatch):
+    from mission.study import worker
+
+    scenario = load_scenario(_write(tmp_path, "runs", runs=4, clock={"duration_days": 0.1}))
+    real = worker.iter_runs
+
+    def fails_on_run_1(scenario, runs, model):
+        if 1 in runs:
+            raise RuntimeError("run 1 is broken")
+        return real(scenario, runs, model)
+
+    monkeypatch.setattr(worker, "iter_runs", fails_on_run_1)
+    report = run_study(scenario, tmp_path / "a", jobs=1)
+    assert [run for _, run, _ in report.failures] == [1]
+    record = json.loads((tmp_path / "a" / LEDGER_RECORD_FILE).read_text())
+    assert record["missing"] == [1] and record["joined"] == 3
+    kept = pd.read_csv(tmp_path / "a" / "runs.csv")
+    assert sorted(kept["run"].unique()) == [0, 2, 3]
+    assert (tmp_path / "a" / "failed_runs.csv").is_file()
+    monkeypatch.setattr(worker, "iter_runs", real)
+    report = run_study(scenario, tmp_path / "a", jobs=1, resume=True)
+    assert report.ok and report.runs_done == 4
+    assert not (tmp_path / "a" / "failed_runs.csv").exists()
+    run_study(scenario, tmp_path / "b", jobs=1)
+    assert (tmp_path / "a" / "runs.csv").read_bytes() == (tmp_path / "b" / "runs.csv").read_bytes()
