@@ -40,6 +40,7 @@ if TYPE_CHECKING:
 _PRELOAD = [
     "__main__",
     "analysis.figures.outcomes",
+    "analysis.figures.regimes",
     "analysis.figures.regret",
     "analysis.figures.sweep",
     "analysis.figures.trace",

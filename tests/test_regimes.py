@@ -146,7 +146,7 @@ def _table(fields: dict[str, list], winners: list[str]) -> pd.DataFrame:
 
 @pytest.mark.parametrize("n_fields", [1, 2, 3])
 def test_regime_map_writes_png_and_svg_for_any_number_of_fields(tmp_path, n_fields):
-    from analysis.figures.sweep import regimes
+    from analysis.figures.regimes import regimes
 
     winners = ["linucb_hybrid", TIE, "informed_static", "informed_static", TIE, "linucb_hybrid"]
     fields = {
@@ -163,7 +163,7 @@ def test_regime_map_writes_png_and_svg_for_any_number_of_fields(tmp_path, n_fiel
 
 
 def test_regime_map_of_no_varying_field_is_not_drawn(tmp_path):
-    from analysis.figures.sweep import regimes
+    from analysis.figures.regimes import regimes
 
     assert regimes(_table({}, ["a"]), tmp_path, []) == []
 

@@ -303,7 +303,7 @@ def _sweep_figures(
     min_runs: int | None = None,
     primary: str | None = None,
 ) -> None:
-    from analysis.figures import sweep
+    from analysis.figures import regimes, sweep
     from analysis.regimes import (
         cell_primary,
         cell_regime,
@@ -312,11 +312,13 @@ def _sweep_figures(
         with_results,
     )
 
-    rows, curves, regimes = [], [], []
+    rows, curves, cell_regimes = [], [], []
     runs_only = False
     for cell, digest in cell_digests(result_dir):
         lead, runs_plus = cell_primary(result_dir / str(cell[CELL]), digest, primary)
-        regimes.append({CELL: str(cell[CELL]), **cell_regime(runs_plus, lead, reference, policy)})
+        cell_regimes.append(
+            {CELL: str(cell[CELL]), **cell_regime(runs_plus, lead, reference, policy)}
+        )
         runs_only = runs_only or digest.runs_only
         if digest.runs_only:
             cross, row = None, runs_only_row(cell)
@@ -370,8 +372,8 @@ def _sweep_figures(
     fields = regime_fields(index)
     if fields:
         drawer.draw(
-            sweep.regimes,
-            table=with_results(index, pd.DataFrame(regimes)),
+            regimes.regimes,
+            table=with_results(index, pd.DataFrame(cell_regimes)),
             out_dir=out,
             fields=fields,
             log_scales=range_scales(result_dir),
