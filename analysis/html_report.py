@@ -282,6 +282,14 @@ def _statistics_html(report: Report) -> str:
     return "\n".join(parts)
 
 
+def _stop_html(report: Report) -> str:
+    """The report's line on ``stop:`` (the terminal summary's, ``stop_line``)."""
+    from analysis.tables import stop_line
+
+    line = stop_line(report, bold=False)
+    return f"<p>{esc(line)}.</p>" if line else ""
+
+
 def study_page(
     folder: Path, report: Report, paired: pd.DataFrame | None = None, extra: Sequence[str] = ()
 ) -> str:
@@ -307,6 +315,9 @@ def study_page(
             f"{esc(lead.why)}.</p>"
         )
     body.append(table_html(ranked, cards=True))
+    stopping = _stop_html(report)
+    if stopping:
+        body.append(stopping)
     if report.letters:
         body.append(f'<p class="meta">{esc(TUKEY_NOTE)}.</p>')
     if paired is not None:
@@ -462,12 +473,14 @@ def write_sweep_report(folder: str | Path, report: Report) -> list[Path]:
     if report.regimes is not None and len(report.regimes):
         shown = ["cell", "primary", "winner", "best", "runner_up", "compared", "reference"]
         shown += ["difference", "difference_ci_low", "difference_ci_high"]
+        shown += ["runs", "runs_asked", "stop_reason"]
         body += [
             "<h2>Regimes</h2>",
             "<p>Per cell: the winner by the primary metric (tie: the paired 95% CI of the "
             "best against the second best holds 0) and the paired difference of the compared "
             "policy from the reference; every policy's value is in sweep.csv.</p>",
             table_html(report.regimes[[c for c in shown if c in report.regimes]]),
+            _stop_html(report),
         ]
     body += [
         "<h2>Scenario</h2>",

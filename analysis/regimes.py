@@ -64,9 +64,9 @@ def cell_regime(
     ``reference``: ``analysis.crossover_reference`` (else the best policy by the primary
     metric, ``analysis.paired.choose_reference``); ``compared``: the policy whose paired
     difference is the cell's ``difference`` (``analysis.crossover_policy``, else the
-    best policy other than the reference). ``sequential``: ``analysis.sequential``
-    (half_width, min_runs, block, relative): the runs the cell needed by that rule
-    (``analysis.sequential``), in ``runs_needed`` and the columns after it.
+    best policy other than the reference). ``sequential``: the ``stop:`` rule
+    (half_width, min_runs, block, relative): the runs the cell needed by that rule, in
+    ``runs_needed`` and the columns after it (a cell the rule stopped: its runs).
     """
     m = primary.metric
     if m.column not in runs.columns:
@@ -106,7 +106,7 @@ def cell_regime(
     diff = _paired(wide[compared], wide[ref], level) if compared != ref else (0.0, 0.0, 0.0)
     row["difference"], row["difference_ci_low"], row["difference_ci_high"] = diff
     if sequential is not None:
-        row.update(_stop_columns(wide, ref, sequential))
+        row.update(_stop_columns(wide, reference, sequential, m.lower_is_better))
     for p in names:
         mean, low, high = t_interval(wide[p].dropna().to_numpy(dtype=float), level)
         row[policy_column("mean", p)] = mean
@@ -158,9 +158,11 @@ def _saved_primary(folder: Path) -> str | None:
     return block["primary"]
 
 
-def _stop_columns(wide: pd.DataFrame, ref: str, rule: dict[str, Any]) -> dict[str, Any]:
+def _stop_columns(
+    wide: pd.DataFrame, reference: str | None, rule: dict[str, Any], lower_is_better: bool
+) -> dict[str, Any]:
     """``runs_needed``, ``stop_reached``, ``stop_half_width``, ``stop_target`` of a cell."""
-    stop = stop_of(wide, ref, rule)
+    stop = stop_of(wide, reference, rule, lower_is_better)
     return {
         "runs_needed": stop.runs,
         "stop_reached": stop.reached,
@@ -169,30 +171,40 @@ def _stop_columns(wide: pd.DataFrame, ref: str, rule: dict[str, Any]) -> dict[st
     }
 
 
-def study_stop(runs: pd.DataFrame, primary: Primary, reference: str, rule: dict[str, Any]) -> Stop:
-    """Where ``analysis.sequential``'s rule stops a study, from its per-run table."""
-    return stop_of(_wide(runs, primary.metric.column), reference, rule)
+def study_stop(
+    runs: pd.DataFrame, primary: Primary, reference: str | None, rule: dict[str, Any]
+) -> Stop:
+    """Where the ``stop:`` rule stops a study, from its per-run table (a study that it
+    stopped: at the runs it holds)."""
+    m = primary.metric
+    return stop_of(_wide(runs, m.column), reference, rule, m.lower_is_better)
 
 
-def stop_of(wide: pd.DataFrame, ref: str, rule: dict[str, Any]) -> Stop:
-    """The rule (``analysis.sequential``'s mapping) on runs x policies of the primary
-    metric: every other policy's paired difference from ``ref``, in run order."""
-    from analysis.sequential import stopping_point
+def stop_of(
+    wide: pd.DataFrame, reference: str | None, rule: dict[str, Any], lower_is_better: bool
+) -> Stop:
+    """The rule (``stop:``'s mapping) on runs x policies of the primary metric: every
+    other policy's paired difference from the reference (``reference`` when the study
+    runs it, else the best at each look), in run order: ``rule_stop``, the function that
+    stops a study as it runs (``mission.study.stopping``)."""
+    from analysis.sequential import rule_stop
 
     paired = wide.dropna().sort_index()  # run order: the rule's looks never see the future
-    others = [p for p in paired.columns if p != ref]
-    diffs = paired[others].sub(paired[ref], axis=0).to_numpy(dtype=float)
-    return stopping_point(
-        diffs,
+    return rule_stop(
+        paired.to_numpy(dtype=float),
+        [str(p) for p in paired.columns],
+        reference,
+        lower_is_better,
         float(rule["half_width"]),
         int(rule.get("min_runs", 10)),
         int(rule.get("block", 10)),
-        paired[ref].to_numpy(dtype=float) if rule.get("relative") else None,
+        bool(rule.get("relative")),
     )
 
 
 def read_sequential(folder: Path) -> dict[str, Any] | None:
-    """``analysis.sequential`` of ``folder``'s saved scenario (None: not asked)."""
+    """The ``stop:`` rule of ``folder``'s saved scenario (a folder an earlier version
+    wrote: its ``analysis.sequential``, which only reported), or None when not asked."""
     import yaml
 
     from ledger.contract import RESOLVED_SCENARIO_FILE
@@ -201,9 +213,29 @@ def read_sequential(folder: Path) -> dict[str, Any] | None:
         data = yaml.safe_load((Path(folder) / RESOLVED_SCENARIO_FILE).read_text()) or {}
     except (OSError, yaml.YAMLError):
         return None
-    block = data.get("analysis") if isinstance(data, dict) else None
-    rule = block.get("sequential") if isinstance(block, dict) else None
+    if not isinstance(data, dict):
+        return None
+    rule = data.get("stop")
+    if not isinstance(rule, dict):
+        block = data.get("analysis")
+        rule = block.get("sequential") if isinstance(block, dict) else None
     return rule if isinstance(rule, dict) and "half_width" in rule else None
+
+
+def read_stops(folder: Any) -> dict[str, dict[str, Any]]:
+    """study.json's ``stopped`` (``mission.study.stopping.record_stops``) (cell name, "" for a study without a sweep, -> its
+    entry), or {} when the study had no ``stop`` or the file cannot be read."""
+    import json
+    from pathlib import Path
+
+    from ledger.contract import MANIFEST_FILE
+
+    try:
+        data = json.loads((Path(folder) / MANIFEST_FILE).read_text())
+    except (OSError, ValueError):
+        return {}
+    stopped = data.get("stopped") if isinstance(data, dict) else None
+    return stopped if isinstance(stopped, dict) else {}
 
 
 def with_results(index: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame:
@@ -249,7 +281,7 @@ class SweepDesign:
     design: str
     ranges: dict[str, tuple[float, float, bool]]  # field -> (low, high, log)
     grid: tuple[str, ...]
-    # analysis.sequential as written (None: not asked)
+    # the stop: rule as written (an earlier version's analysis.sequential; None: not asked)
     sequential: dict[str, Any] | None = None
 
 

@@ -85,6 +85,33 @@ class Stop:
         )
 
 
+def looks(total: int, min_runs: int, block: int) -> list[int]:
+    """The runs after which the rule looks: ``min_runs``, then every ``block`` runs, and
+    the last of ``total`` (at least 2 runs: a standard deviation needs them)."""
+    at = list(range(max(min_runs, 2), total + 1, max(block, 1)))
+    if total >= 2 and (not at or at[-1] != total):
+        at.append(total)
+    return at
+
+
+def _at_look(
+    d: np.ndarray,
+    n: int,
+    half_width: float,
+    rho: float,
+    relative_to: np.ndarray | None,
+    alpha: float,
+) -> Stop:
+    """The rule after the first ``n`` runs of ``d`` (runs x comparisons)."""
+    sd = d[:n].std(axis=0, ddof=1)
+    widths = sequence_half_width(sd, n, alpha, rho)
+    widest = float(np.max(widths)) if widths.size else 0.0
+    target = half_width
+    if relative_to is not None:
+        target = half_width * abs(float(np.mean(relative_to[:n])))
+    return Stop(n, bool(widest <= target), widest, target)
+
+
 def stopping_point(
     differences: np.ndarray,
     half_width: float,
@@ -103,19 +130,54 @@ def stopping_point(
         d = d[:, None]
     total = len(d)
     rho = mixture_rho(alpha, min_runs)
-    looks = list(range(max(min_runs, 2), total + 1, max(block, 1)))
-    if not looks or looks[-1] != total:
-        looks.append(total)
-    widest, target = math.inf, half_width
-    for n in looks:
-        if n < 2:
-            continue
-        sd = d[:n].std(axis=0, ddof=1)
-        widths = sequence_half_width(sd, n, alpha, rho)
-        widest = float(np.max(widths)) if widths.size else 0.0
-        target = half_width
-        if relative_to is not None:
-            target = half_width * abs(float(np.mean(relative_to[:n])))
-        if widest <= target:
-            return Stop(n, True, widest, target)
-    return Stop(total, False, widest, target)
+    last = Stop(total, False, math.inf, half_width)
+    for n in looks(total, min_runs, block):
+        last = _at_look(d, n, half_width, rho, relative_to, alpha)
+        if last.reached:
+            return last
+    return Stop(total, False, last.half_width, last.target)
+
+
+def rule_stop(
+    values: np.ndarray,
+    names: list[str],
+    preferred: str | None,
+    lower_is_better: bool,
+    half_width: float,
+    min_runs: int,
+    block: int,
+    relative: bool = False,
+    alpha: float = 0.05,
+) -> Stop:
+    """``stopping_point`` of the paired differences of every policy from the reference,
+    ``values`` being runs x policies (``names``) of the primary metric in run order.
+
+    The reference is ``preferred`` (``analysis.crossover_reference``) when the study
+    runs it; else the best policy by the mean of the runs seen at each look (a look
+    never sees later runs, which is what lets a study stop there and keep the same
+    answer: ``stop:``, ``mission.study.stopping``).
+    """
+    v = np.asarray(values, dtype=float)
+    if preferred in names:
+        ref = names.index(preferred)
+        others = [i for i in range(len(names)) if i != ref]
+        return stopping_point(
+            v[:, others] - v[:, [ref]],
+            half_width,
+            min_runs,
+            block,
+            v[:, ref] if relative else None,
+            alpha,
+        )
+    total = len(v)
+    rho = mixture_rho(alpha, min_runs)
+    last = Stop(total, False, math.inf, half_width)
+    for n in looks(total, min_runs, block):
+        means = v[:n].mean(axis=0)
+        ref = int(np.argmin(means) if lower_is_better else np.argmax(means))
+        others = [i for i in range(len(names)) if i != ref]
+        d = v[:n, others] - v[:n, [ref]]
+        last = _at_look(d, n, half_width, rho, v[:n, ref] if relative else None, alpha)
+        if last.reached:
+            return last
+    return Stop(total, False, last.half_width, last.target)

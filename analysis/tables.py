@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -28,6 +29,7 @@ from analysis.regimes import (
     cell_regime,
     read_design,
     read_sequential,
+    read_stops,
     sensitivity_table,
     study_stop,
     with_results,
@@ -134,8 +136,10 @@ class Report:
     # that file holds or why there is none
     sensitivity: pd.DataFrame | None = field(default=None, repr=False)
     sensitivity_note: str | None = None
-    # a study with analysis.sequential: where its rule stops (a sweep: sweep.csv's columns)
+    # a study with stop: where its rule stops (a sweep: sweep.csv's columns)
     stop: Stop | None = None
+    # a study that ran under stop: study.json's account (runs_done, runs_asked, reason)
+    stopped: dict[str, Any] | None = None
 
     def statistics_files(self) -> dict[str, str]:
         """File name -> text of the statistics files beside summary.csv (a sweep: its
@@ -232,7 +236,8 @@ def analyze(
     paired_ref, why = choose_reference(runs_plus, reference, lead)
     reached = reached_curves(digest.curves, min_runs)
     rule = read_sequential(folder)
-    stop = study_stop(runs_plus, lead, paired_ref, rule) if rule is not None else None
+    stop = study_stop(runs_plus, lead, reference, rule) if rule is not None else None
+    stopped = read_stops(folder).get("")
     return Report(
         kind="study",
         path=path,
@@ -258,6 +263,7 @@ def analyze(
         runs=runs_table(runs, task_runs, completions),
         primary=lead,
         stop=stop,
+        stopped=stopped if isinstance(stopped, dict) else None,
     )
 
 
@@ -323,6 +329,15 @@ def _has_ledger(path: Path) -> bool:
     return True
 
 
+def _stopped_columns(stops: dict[str, dict[str, Any]], cell: dict) -> dict[str, Any]:
+    """sweep.csv's ``runs_asked`` and ``stop_reason`` of a cell that ran under ``stop:``
+    (study.json's account; ``runs`` is the runs it holds)."""
+    entry = stops.get(str(cell[CELL]))
+    if not isinstance(entry, dict):
+        return {}
+    return {"runs_asked": entry.get("runs_asked"), "stop_reason": entry.get("reason")}
+
+
 def _analyze_sweep(
     path: Path,
     policy: str,
@@ -336,10 +351,11 @@ def _analyze_sweep(
     rows, summaries, matches, regimes = [], [], [], []
     design = read_design(path)
     rule = design.sequential if design is not None else None
+    stops = read_stops(path)
     for cell, digest in cell_digests(path):
         lead, runs_plus = cell_primary(path / str(cell[CELL]), digest, primary)
         regime = cell_regime(runs_plus, lead, reference, policy, level, rule)
-        regimes.append({CELL: str(cell[CELL]), **regime})
+        regimes.append({CELL: str(cell[CELL]), **regime, **_stopped_columns(stops, cell)})
         summary = summary_table(None, level, digest.runs)
         matches.append(summary_matches(summary, path / str(cell[CELL]) / SUMMARY_FILE))
         row = cell_crossover_row(
@@ -673,6 +689,51 @@ def _fit_line(report: Report) -> str | None:
     return f"[bold]Scaling fit[/bold]{scope}: {report.fit.text()}"
 
 
+def stop_line(report: Report, bold: bool = True) -> str | None:
+    """What ``stop:`` did (the terminal summary and report.html say it): the runs done
+    of those asked and why it stopped; a sweep, over its cells. A folder an earlier
+    version wrote with ``analysis.sequential`` ran every run: where the rule would have
+    stopped it. None without a rule."""
+    head = "[bold]Stopping rule[/bold]" if bold else "Stopping rule"
+    if report.kind == "study":
+        if report.stopped is not None:
+            done, asked = report.stopped.get("runs_done"), report.stopped.get("runs_asked")
+            return (
+                f"{head} (stop:, runs in run order, differences from "
+                f"{report.paired_reference}): {done} of {asked} runs done: "
+                f"{report.stopped.get('reason')}"
+            )
+        if report.stop is None:
+            return None
+        total = len(report.runs[RUN].unique()) if report.runs is not None else report.stop.runs
+        return (
+            f"{head} (analysis.sequential, runs in run order, differences from "
+            f"{report.paired_reference}; every run was done): {report.stop.reason()}"
+            + (f" of {total}" if report.stop.reached else "")
+        )
+    r = report.regimes
+    if r is None or not len(r) or "runs_needed" not in r:
+        return None
+    ran = int(r["runs"].sum())
+    if "runs_asked" in r and r["runs_asked"].notna().all():
+        asked = int(r["runs_asked"].sum())
+        return (
+            f"{head} (stop:, each cell in run order): {int(r['stop_reached'].sum())} of "
+            f"{len(r)} cells stopped at the half-width; {ran} of the {asked} runs asked "
+            f"were done ({1 - ran / asked:.0%} fewer; sweep.csv's stop_reason)"
+            if asked
+            else f"{head}: no runs"
+        )
+    needed = int(r["runs_needed"].sum())
+    return (
+        f"{head} (analysis.sequential, runs in run order; every run was done): "
+        f"{int(r['stop_reached'].sum())} of {len(r)} cells reached the half-width; "
+        f"{needed} of the {ran} runs were needed ({1 - needed / ran:.0%} fewer)"
+        if ran
+        else f"{head}: no runs"
+    )
+
+
 def render(report: Report, console: Console | None = None) -> None:
     """Print the report: ranked policies, ANOVA, Tukey pairs, crossover (or sweep cells)."""
     console = console or Console()
@@ -720,13 +781,9 @@ def render(report: Report, console: Console | None = None) -> None:
             console.print(_crossover_line(report.crossover, on))
         if report.crossover_hours is not None:
             console.print(_crossover_line(report.crossover_hours, "on mission time"))
-        if report.stop is not None:
-            total = len(report.runs[RUN].unique()) if report.runs is not None else report.stop.runs
-            console.print(
-                f"[bold]Sequential rule[/bold] (analysis.sequential, runs in run order, "
-                f"differences from {report.paired_reference}): {report.stop.reason()}"
-                + (f" of {total}" if report.stop.reached else "")
-            )
+        line = stop_line(report)
+        if line is not None:
+            console.print(line)
         return
     if report.cells is not None:
         table, note = _cells_table(report.cells)
@@ -750,16 +807,8 @@ def render(report: Report, console: Console | None = None) -> None:
             + ", ".join(f"{n} cell(s) {w}" for w, n in wins.items())
             + " (tie: the paired 95% CI of the best against the second best holds 0)"
         )
-    if report.regimes is not None and "runs_needed" in report.regimes:
-        r = report.regimes
-        ran = int(r["runs"].sum())
-        needed = int(r["runs_needed"].sum())
-        console.print(
-            f"[bold]Sequential rule[/bold] (analysis.sequential, runs in run order): "
-            f"{int(r['stop_reached'].sum())} of {len(r)} cells reached the half-width; "
-            f"{needed} of the {ran} runs were needed ({1 - needed / ran:.0%} fewer)"
-            if ran
-            else "[bold]Sequential rule[/bold]: no runs"
-        )
+    line = stop_line(report)
+    if line is not None:
+        console.print(line)
     if report.sensitivity_note is not None:
         console.print(report.sensitivity_note, markup=False, highlight=False)

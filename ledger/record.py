@@ -85,10 +85,12 @@ def write_record(
     rows: int,
     files: list[dict[str, Any]],
     side: tuple[str, ...] = SIDE_TABLES,
+    stopped: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Write ``folder``'s record of ``ledger`` (``files``: its files' entries, the CSV's
     or the dataset's, already made), adding those of the ``side`` tables beside it;
-    the record."""
+    the record. ``stopped``: a ledger that ``stop:`` ended early holds the first
+    ``runs`` runs of ``stopped["asked"]``, for ``stopped["stopped"]`` (the reason)."""
     entries = list(files)
     for name in side:
         if (folder / name).is_file():
@@ -102,6 +104,7 @@ def write_record(
         "rows": rows,
         "bytes": sum(e["bytes"] for e in files),
         "files": entries,
+        **(stopped or {}),
     }
     atomic_write(folder / LEDGER_RECORD_FILE, json.dumps(record, indent=1) + "\n")
     return record

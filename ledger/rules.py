@@ -22,6 +22,7 @@ from ledger.contract import (
     EVENT,
     FAILED_RUNS_FILE,
     HOURS,
+    LEDGER_RECORD_FILE,
     POLICY,
     REGRET,
     RESOLVED_SCENARIO_FILE,
@@ -69,6 +70,7 @@ def expected_of(folder: str | Path) -> Expected:
     data = data if isinstance(data, dict) else {}
     runs = data.get("runs")
     runs = runs if isinstance(runs, int) and not isinstance(runs, bool) and runs >= 0 else None
+    runs = _stopped_at(folder, runs)
     policies = None
     listed = data.get("policies")
     if isinstance(listed, list) and listed and all(isinstance(p, dict) for p in listed):
@@ -87,6 +89,21 @@ def expected_of(folder: str | Path) -> Expected:
     except (OSError, UnicodeDecodeError, csv.Error):
         pass
     return Expected(runs, policies, tasks, frozenset(failed))
+
+
+def _stopped_at(folder: Path, runs: int | None) -> int | None:
+    """The runs a ledger that ``stop:`` ended early holds (its record says so: the first
+    ``runs`` of the ``asked``), else ``runs``."""
+    import json
+
+    try:
+        record = json.loads((folder / LEDGER_RECORD_FILE).read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return runs
+    if not isinstance(record, dict) or not record.get("stopped") or record.get("asked") != runs:
+        return runs
+    held = record.get("runs")
+    return held if isinstance(held, int) and not isinstance(held, bool) and held >= 0 else runs
 
 
 class Structure:

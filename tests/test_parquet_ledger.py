@@ -294,6 +294,7 @@ def test_the_csv_default_of_output_format_leaves_the_fingerprint_as_before(tmp_p
         del before["clock"][later]
     for later in ("primary", "min_runs_per_event", "sequential"):
         del before["analysis"][later]
+    del before["stop"]  # never in the hash: when to stop changes no run
     old = hashlib.sha256(json.dumps(before, sort_keys=True).encode()).hexdigest()[:16]
     assert scenario.fingerprint() == old
     parquet = load_scenario(root / "scenarios" / "mars_sol.yaml", {"output.format": "parquet"})

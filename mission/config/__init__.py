@@ -81,7 +81,7 @@ from mission.config.policy_specs import PolicySpec, default_policies, prior_prob
 from mission.config.problems import Problem, ScenarioError
 from mission.config.scenario import Scenario, events_per_run_bound, validate_data
 from mission.config.schema import json_schema
-from mission.config.settings import Analysis, Executor, Output, Sweep
+from mission.config.settings import Analysis, Executor, Output, StopRule, Sweep
 from mission.config.strict import (
     AU_MAX,
     CELL_NAME,
@@ -209,6 +209,7 @@ __all__ = [
     "StepHours",
     "Strict",
     "SubtaskType",
+    "StopRule",
     "Sweep",
     "TaskSpec",
     "Tasks",

@@ -37,7 +37,7 @@ SECTIONS = {
     "Context": "context",
     "Output": "output",
     "Analysis": "analysis",
-    "Sequential": "analysis.sequential",
+    "StopRule": "stop",
     "Executor": "executor",
     "Sweep": "sweep",
     "SweepRange": "sweep.ranges.<field>",

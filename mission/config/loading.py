@@ -16,13 +16,19 @@ from mission.config.scenario import Scenario, validate_data
 from mission.config.yaml_reader import read_yaml
 
 
-def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+def load_scenario(
+    path: str | Path, overrides: dict[str, Any] | None = None, saved: bool = False
+) -> Scenario:
     """Read and validate a scenario file. ``overrides`` maps dotted paths to values.
 
     Raises ``ScenarioError`` with every problem found, each naming file, line and field.
+    ``saved``: a study folder's own file (``load_saved_scenario``), which may hold what
+    an earlier version wrote.
     """
     path = Path(path)
     data, lines = read_yaml(path)
+    if not saved:
+        _refuse_replaced(data, path, lines)
     if not overrides:
         return _load_data(data, path, lines)
     # The file's own values are validated first: an override must not hide an
@@ -71,7 +77,27 @@ def load_saved_scenario(path: str | Path, overrides: dict[str, Any] | None = Non
             block = block.get(key) if isinstance(block, dict) else None
         if isinstance(block, dict) and last not in block:
             before.setdefault(".".join((*parents, last)), value)
-    return load_scenario(path, before)
+    return load_scenario(path, before, saved=True)
+
+
+def _refuse_replaced(data: Any, path: Path, lines: dict) -> None:
+    """Fields an earlier version read that a new scenario must write another way."""
+    analysis = data.get("analysis") if isinstance(data, dict) else None
+    if isinstance(analysis, dict) and analysis.get("sequential") is not None:
+        rule = analysis["sequential"]
+        fields = ", ".join(f"{k}: {v}" for k, v in rule.items()) if isinstance(rule, dict) else ""
+        raise ScenarioError(
+            [
+                Problem(
+                    str(path),
+                    lines.get(("analysis", "sequential")),
+                    "analysis.sequential",
+                    "replaced by the top-level key 'stop', which stops the study (each sweep "
+                    "cell) once the rule is met instead of only reporting where it would "
+                    f"have: write 'stop: {{{fields}}}' (the same fields) and remove this one",
+                )
+            ]
+        )
 
 
 def _load_data(data: dict[str, Any], path: Path, lines: dict) -> Scenario:

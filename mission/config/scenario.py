@@ -37,7 +37,7 @@ from mission.config.paths import dotted as dotted_path
 from mission.config.paths import first_model, set_path
 from mission.config.policy_specs import PolicySpec, default_policies, prior_problem
 from mission.config.problems import Problem, ScenarioError, dedupe, problems_from_error
-from mission.config.settings import Analysis, Executor, Output, Sweep
+from mission.config.settings import Analysis, Executor, Output, StopRule, Sweep
 from mission.config.strict import (
     LEDGER_ROW_BYTES,
     MAX_ACTORS,
@@ -102,6 +102,12 @@ class Scenario(Strict):
     analysis: Analysis = described(
         "the crossover statistic: which two policies, how many standard errors",
         default_factory=Analysis,
+    )
+    stop: StopRule | None = described(
+        "stop the study (a sweep: each cell) after the first look, in run order, at which "
+        "every paired difference of the primary metric from the reference has a 95% "
+        "confidence-sequence half-width <= half_width ('null': run all the runs)",
+        default=None,
     )
     executor: Executor = described(
         "refused: a scenario cannot choose where it runs (use --scheduler)",
@@ -315,6 +321,8 @@ class Scenario(Strict):
         the same as before).
         """
         resolved = self.resolved()
+        # when to stop changes no run: a study resumes under a looser or tighter rule
+        resolved.pop("stop", None)
         for path, default in FIELDS_ADDED_LATER:
             *parents, last = path
             block = resolved

@@ -74,8 +74,13 @@ class Output(Strict):
     )
 
 
-class Sequential(Strict):
-    """A stopping rule evaluated on a study's runs in run order (analysis.sequential)."""
+class StopRule(Strict):
+    """When a study, and each sweep cell, stops (docs/model.md section 12).
+
+    At the first look, in run order, at which every paired difference of the primary
+    metric from the reference is known to +-half_width (its 95% confidence sequence),
+    or at ``runs``.
+    """
 
     half_width: bounded(0.0, 1e12, lo_open=True) = described(
         "the half-width every paired difference of the primary metric from the reference "
@@ -91,6 +96,11 @@ class Sequential(Strict):
     relative: bool = described(
         "half_width is a fraction of the absolute mean of the reference", default=False
     )
+
+
+#: what ``analysis.sequential`` (which only reported where the rule stopped) was, read
+#: from a study folder an earlier version wrote; a new scenario writes ``stop``
+Sequential = StopRule
 
 
 class Analysis(Strict):
@@ -126,10 +136,11 @@ class Analysis(Strict):
         le=10**9,
         unit="runs",
     )
-    sequential: Sequential | None = described(
-        "the runs the study (a sweep: each cell, sweep.csv's runs_needed) needed before "
-        "every paired difference from the reference had a 95% confidence-sequence "
-        "half-width <= half_width, looked at in run order; the study itself runs all its runs",
+    # kept so that a folder written when the rule only reported still resumes with its
+    # fingerprint (mission.config.loading refuses it in a new scenario: use ``stop``)
+    sequential: StopRule | None = described(
+        "written by earlier versions, which only reported where the rule stopped; "
+        "replaced by the top-level 'stop', which stops the study",
         default=None,
     )
 

@@ -87,6 +87,16 @@ class CellOutput:
     verified: dict[int, str] = field(default_factory=dict, repr=False)
     #: task mode: run -> file name of its verified completions part (``tasks.csv`` rows)
     completions: dict[int, str] = field(default_factory=dict, repr=False)
+    #: ``stop:``: the runs the cell keeps once its rule stopped it (None: every run)
+    stop_at: int | None = None
+    #: ``stop:``: why the cell stopped, for its record
+    stop_reason: str | None = None
+
+    @property
+    def runs_kept(self) -> int:
+        """The runs the cell's ledger holds when done: where ``stop:`` stopped it, else
+        every run of the scenario."""
+        return self.cell.scenario.runs if self.stop_at is None else self.stop_at
 
     def note_committed(self, run: int, part: str) -> None:
         """Count ``part`` as run ``run``'s verified part."""
@@ -282,6 +292,8 @@ class CellOutput:
         if found:
             return f"{self.cell.name + '/' if self.cell.name else ''}{found[0].path.relative_to(self.folder)} {found[0].why}"
         runs = self.cell.scenario.runs
+        if record.get("stopped") and record.get("asked") == runs:
+            runs = record.get("runs")  # stop: the first runs, where the rule was met
         if record.get("runs") != runs or joined + len(missing) != runs:
             return f"{where} holds {joined} run(s) of {record.get('runs')}, expected {runs}"
         if set(missing) != set(failed):

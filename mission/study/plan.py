@@ -23,6 +23,7 @@ from mission.memory import (  # the sizes of blocks and of kept columns: one hom
     rows_estimate,
 )
 from mission.study.folder import CellOutput
+from mission.study.stopping import CellStop
 from policies import registry
 
 
@@ -145,28 +146,41 @@ def plan_cell(
     keep: tuple[str, ...],
     local: bool,
     disk_token: str | None = None,
+    stop: CellStop | None = None,
 ) -> None:
     """Add the items of a cell's runs not yet verified, made lazily as they are asked for.
 
     ``local``: the executor's workers are this machine's processes; otherwise parts are
-    committed by the workers that find ``disk_token`` in the cell's folder."""
+    committed by the workers that find ``disk_token`` in the cell's folder. ``stop``:
+    the cell's ``stop:`` rule; no item spans one of its looks, and none is made once the
+    cell has stopped."""
     cell = c.cell.scenario
     done = frozenset(c.verified)
-    count = cell.runs - len(done)
     lockstep = cell.failures.mode == "periodic"
     per_run = requests_per_run(cell) * len(cell.actors)
     folder = str(c.folder) if local or disk_token is not None else None
     token = None if local else disk_token
+    limit = stop.runs if stop is not None and stop.stopped else cell.runs
+    edges = sorted({0, *(b for b in (stop.boundaries() if stop is not None else ()) if b < limit)})
+    # (first, end, runs to make) of each stretch between looks, made lazily
+    segments = [
+        (a, b, b - a - sum(a <= r < b for r in done))
+        for a, b in itertools.pairwise([*edges, limit])
+    ]
 
     plugins = registry.plugin_modules()
 
     def items() -> Iterator[WorkItem]:
         data = cell.model_dump(mode="json")  # shared by the cell's items, not copied
-        todo = (r for r in range(cell.runs) if r not in done)
-        for b in blocks(todo, jobs, lockstep, per_run, count=count):
-            yield WorkItem(c.cell.name, b, data, c.fingerprint, folder, keep, plugins, token)
+        for a, end, n in segments:
+            todo = (r for r in range(a, end) if r not in done)
+            for b in blocks(todo, jobs, lockstep, per_run, count=n):
+                if stop is not None and not stop.wanted(b[0]):
+                    return  # the cell stopped: its later runs are not needed
+                yield WorkItem(c.cell.name, b, data, c.fingerprint, folder, keep, plugins, token)
 
-    plan.add(items, count_blocks(count, jobs, lockstep, per_run))
+    count = sum(count_blocks(n, jobs, lockstep, per_run) for _, _, n in segments if n)
+    plan.add(items, count)
 
 
 __all__ = [

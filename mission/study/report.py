@@ -46,7 +46,16 @@ class StudyReport:
     disk_error: str | None = None
     #: cell -> the columns ``run_study(keep=...)`` asked for (see ``take_kept``)
     kept: dict[str, ColumnStore] = field(default_factory=dict, repr=False)
+    #: cell -> its ``stop:`` rule's state (``mission.study.stopping.CellStop``)
+    stops: dict[str, Any] = field(default_factory=dict, repr=False)
+    #: runs not run because ``stop:`` ended their cells first
+    runs_saved: int = 0
     _finisher: LedgerJoiner | None = field(default=None, repr=False)
+
+    @property
+    def runs_asked_now(self) -> int:
+        """The runs the study will hold: those asked, less those ``stop:`` saved."""
+        return self.runs_total - self.runs_saved
 
     @property
     def ok(self) -> bool:
@@ -63,7 +72,7 @@ class StudyReport:
         unwritten = dict(self.unwritten)
         for c in self.cells:
             failed = frozenset(r for cell, r, _ in self.failures if cell == c.cell.name)
-            if len(failed) >= c.cell.scenario.runs:
+            if len(failed) >= c.runs_kept:
                 continue
             label = f"{c.cell.name}/{c.ledger_path.name}" if c.cell.name else c.ledger_path.name
             if c.cell.name in unwritten:
@@ -145,8 +154,13 @@ def finish_ledgers(outputs: list[CellOutput], report: StudyReport) -> None:
         if not c.verified and c.complete:
             continue  # finished by an earlier invocation (resume)
         failed = {run for cell, run, _ in report.failures if cell == c.cell.name}
-        missing = failed - c.verified.keys()
-        if len(c.verified) + len(missing) < c.cell.scenario.runs:
+        kept = c.runs_kept
+        for run in [r for r in c.verified if r >= kept]:
+            # stop: a run past the point a parallel worker finished is not the study's
+            del c.verified[run]
+            c.completions.pop(run, None)
+        missing = {r for r in failed if r < kept} - c.verified.keys()
+        if len(c.verified) + len(missing) < kept:
             continue  # incomplete: keep the parts for --resume
         try:
             _join(c, report, sorted(missing))
@@ -185,9 +199,11 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
         _join_completions(c, runs)
     # the failure list goes once a whole ledger is recorded: it is not one of its files
     side = SIDE_TABLES if missing else tuple(t for t in SIDE_TABLES if t != FAILED_RUNS_FILE)
-    write_record(
-        c.folder, c.ledger_path, c.cell.scenario.runs, len(runs), missing, rows, files, side
-    )
+    asked = c.cell.scenario.runs
+    stopped = None
+    if c.runs_kept < asked:
+        stopped = {"asked": asked, "stopped": c.stop_reason or "stop: rule met"}
+    write_record(c.folder, c.ledger_path, c.runs_kept, len(runs), missing, rows, files, side, stopped)
     if not missing:
         (c.folder / FAILED_RUNS_FILE).unlink(missing_ok=True)
         shutil.rmtree(c.parts, ignore_errors=True)

@@ -40,6 +40,14 @@ from mission.study.folder import (
 from mission.study.lock import FolderLock, lock_folder
 from mission.study.plan import WorkPlan, WorkResult, kept_bytes_estimate, plan_cell, rows_estimate
 from mission.study.report import StudyReport, disk_refused, finish_ledgers
+from mission.study.stopping import (
+    CellStop,
+    cell_metric,
+    part_values,
+    record_stops,
+    reopen,
+    stopped_record,
+)
 from mission.study.supervisor import DeferredInterrupt, quiet_signals, run_work_items
 from mission.study.worker import commit_part
 
@@ -138,10 +146,15 @@ def _run_study(
         report.kept = {
             c.cell.name: ColumnStore(KEEP_BYTES, rows_estimate(c.cell.scenario)) for c in outputs
         }
+    stops = _cell_stops(scenario, outputs)
+    report.stops = stops
     for c in outputs:
         trusted = False
+        held = reopen(c) if resume and stopped_record(c) is not None else 0
         bad = _finished_problems(c) if resume else None
         if bad is not None and not bad and c.complete:
+            if c.cell.name in stops:
+                stops[c.cell.name].held = c.cell.scenario.runs
             report.runs_resumed += c.cell.scenario.runs
             shutil.rmtree(c.parts, ignore_errors=True)  # left if killed just after the join
             continue
@@ -152,12 +165,18 @@ def _run_study(
         if not resume and c.format == "parquet" and c.ledger_path.is_dir():
             shutil.rmtree(c.ledger_path)  # the dataset folder holds the parts: start afresh
         if resume and not trusted:
-            _verify_cell(c, report, on_notice)
+            _verify_cell(c, report, on_notice, quiet=held > 0)
+        st = stops.get(c.cell.name)
+        if st is not None:
+            st.held = held
+            for run in sorted(c.verified):
+                st.add(run, part_values(c, run, st.column))
+            _look(st, c, report)
         report.runs_resumed += len(c.verified)
-        plan_cell(pending, c, jobs, keep, executor is None, _disk_token(c, executor))
+        plan_cell(pending, c, jobs, keep, executor is None, _disk_token(c, executor), st)
     report.runs_done = report.runs_resumed
     if on_progress:
-        on_progress(report.runs_done, report.runs_total)
+        on_progress(report.runs_done, report.runs_asked_now)
     by_name = {c.cell.name: c for c in outputs}
 
     interrupts = DeferredInterrupt()
@@ -166,10 +185,16 @@ def _run_study(
         interrupts.__enter__()
         for result in results:
             c = by_name[result.cell]
+            st = stops.get(result.cell)
+            if st is not None and not st.wanted(result.run):
+                continue  # past where the cell stopped: a parallel worker's, not kept
             if result.error is not None:
                 if result.storage:
                     raise disk_refused(report, result.error)
                 report.failures.append((result.cell, result.run, result.error))
+                if st is not None:
+                    st.fail(result.run)
+                    _look(st, c, report)
                 continue
             if not result.written:
                 try:
@@ -181,8 +206,11 @@ def _run_study(
                 c.completions[result.run] = result.completions_part
             _keep(report, result)
             report.runs_done += 1
+            if st is not None:
+                st.add(result.run, part_values(c, result.run, st.column))
+                _look(st, c, report)
             if on_progress:
-                on_progress(report.runs_done, report.runs_total)
+                on_progress(report.runs_done, report.runs_asked_now)
     except BaseException:
         # Ctrl-C (or any error): stop the workers now; finished runs are on disk
         report.interrupted = True
@@ -193,6 +221,7 @@ def _run_study(
         interrupts.__exit__()
         if report.interrupted or not background:
             finish_ledgers(outputs, report)
+        record_stops(out, stops)
         outcome = "interrupted" if report.interrupted else "done"
         if report.failures:
             outcome += f", {len(report.failures)} run(s) failed"
@@ -205,6 +234,26 @@ def _run_study(
     else:
         lock.release()
     return report
+
+
+def _cell_stops(scenario: Scenario, outputs: list[CellOutput]) -> dict[str, CellStop]:
+    """Each cell's ``stop:`` rule (none without one)."""
+    if scenario.stop is None:
+        return {}
+    stops = {}
+    for c in outputs:
+        column, lower = cell_metric(c)
+        stops[c.cell.name] = CellStop(c, scenario.stop, column, lower)
+    return stops
+
+
+def _look(st: CellStop, c: CellOutput, report: StudyReport) -> None:
+    """Take the cell's looks that its committed runs allow; once it stops, its ledger
+    will hold only the runs before that point."""
+    if c.stop_at is None and st.look() is not None:
+        c.stop_at = st.runs
+        c.stop_reason = st.record()["reason"]
+        report.runs_saved += c.cell.scenario.runs - st.runs
 
 
 def _disk_token(c: CellOutput, executor: cf.Executor | None) -> str | None:
@@ -283,10 +332,14 @@ def _runs_text(runs: list[int], most: int = 10) -> str:
 
 
 def _verify_cell(
-    c: CellOutput, report: StudyReport, on_notice: Callable[[str], None] | None
+    c: CellOutput,
+    report: StudyReport,
+    on_notice: Callable[[str], None] | None,
+    quiet: bool = False,
 ) -> None:
-    """Resume: keep only the parts that match their records, and say which did not."""
-    if c.ledger_path.exists() and not (c.folder / FAILED_RUNS_FILE).exists():
+    """Resume: keep only the parts that match their records, and say which did not
+    (``quiet``: the ledger of a stopped cell, just reopened into its parts)."""
+    if not quiet and c.ledger_path.exists() and not (c.folder / FAILED_RUNS_FILE).exists():
         problem = c.ledger_problem()
         if problem is not None and on_notice:
             on_notice(f"{problem}; writing it again")

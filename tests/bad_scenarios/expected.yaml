@@ -99,6 +99,10 @@ sweep_field_twice.yaml:
   - "sweep_field_twice.yaml:9: sweep.ranges.humans.proficiency_step: also in grid (expected each field in grid or ranges, not both)"
 sweep_too_many_samples.yaml:
   - "sweep_too_many_samples.yaml:5: sweep.samples: got 1200 cells (expected at most 1000 cells per sweep)"
-sequential_bounds.yaml:
-  - "sequential_bounds.yaml:5: analysis.sequential.half_width: got 0 (expected a finite number > 0 and <= 1000000000000)"
-  - "sequential_bounds.yaml:6: analysis.sequential.min_runs: got 1 (expected a whole number >= 5 and <= 1000000)"
+stop_bounds.yaml:
+  - "stop_bounds.yaml:4: stop.half_width: got 0 (expected a finite number > 0 and <= 1000000000000)"
+  - "stop_bounds.yaml:5: stop.min_runs: got 1 (expected a whole number >= 5 and <= 1000000)"
+  - "stop_bounds.yaml:6: stop.block: got 0 (expected a whole number >= 1 and <= 1000000)"
+  - "stop_bounds.yaml:7: stop.relative:"
+sequential_replaced.yaml:
+  - "sequential_replaced.yaml:4: analysis.sequential: replaced by the top-level key 'stop', which stops the study (each sweep cell) once the rule is met instead of only reporting where it would have: write 'stop: {half_width: 300, min_runs: 5, block: 1}' (the same fields) and remove this one"
