@@ -203,7 +203,9 @@ def _join(c: CellOutput, report: StudyReport, missing: list[int]) -> None:
     stopped = None
     if c.runs_kept < asked:
         stopped = {"asked": asked, "stopped": c.stop_reason or "stop: rule met"}
-    write_record(c.folder, c.ledger_path, c.runs_kept, len(runs), missing, rows, files, side, stopped)
+    write_record(
+        c.folder, c.ledger_path, c.runs_kept, len(runs), missing, rows, files, side, stopped
+    )
     if not missing:
         (c.folder / FAILED_RUNS_FILE).unlink(missing_ok=True)
         shutil.rmtree(c.parts, ignore_errors=True)

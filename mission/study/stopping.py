@@ -97,9 +97,7 @@ class CellStop:
         """Take every look whose runs are all committed; the stop once one is met (or
         the last look is taken), else None."""
         runs = self.c.cell.scenario.runs
-        while self._prefix < runs and (
-            self._prefix in self.values or self._prefix in self.failed
-        ):
+        while self._prefix < runs and (self._prefix in self.values or self._prefix in self.failed):
             self._prefix += 1
         while self.stop is None and self._next < len(self._looks):
             n = self._looks[self._next]
@@ -140,8 +138,7 @@ class CellStop:
         reason = self.stop.reason()
         if self.held > self.stop.runs:
             reason += (
-                f"; the ledger already held {self.held} runs (an earlier, tighter rule), "
-                "kept whole"
+                f"; the ledger already held {self.held} runs (an earlier, tighter rule), kept whole"
             )
         entry.update(
             reason=reason,
@@ -174,9 +171,7 @@ def part_values(c: CellOutput, run: int, column: str) -> dict[str, float]:
     else:
         header = (c.parts / PARTS_HEADER_FILE).read_bytes()
         wanted = [n for n in header.decode().strip().split(",") if n in needed]
-        frame = tidy(
-            pd.read_csv(io.BytesIO(header + path.read_bytes()), **parse_options(wanted))
-        )
+        frame = tidy(pd.read_csv(io.BytesIO(header + path.read_bytes()), **parse_options(wanted)))
     runs = per_run(frame)
     if column == TASKS_DONE:
         rows = (c.parts / c.completions[run]).read_bytes()
@@ -245,7 +240,9 @@ def reopen(c: CellOutput) -> int:
     return held
 
 
-def _split(fh: Any, header: bytes, name: Any, c: CellOutput, fp: str, cell: str, digest: Any) -> None:
+def _split(
+    fh: Any, header: bytes, name: Any, c: CellOutput, fp: str, cell: str, digest: Any
+) -> None:
     """Write each run's lines of ``fh`` (a joined table, run first) as that run's part."""
     from ledger.files import atomic_write
 
