@@ -12,10 +12,13 @@
 # figures/regimes.png is the map: the winner of each cell by final regret, and the
 # paired difference linucb_hybrid - informed_static. Measured result: docs/model.md
 # section 12.
-# analysis.sequential: the runs each cell needed before both paired differences were
-# known to +-300 (a 95% confidence sequence, looked at after 5, 6, ..., 10 runs).
-# Deviation from the study: 10 runs per cell (it used 500), two policies, to keep the
-# 24 cells within a few minutes on a 2-core machine.
+# stop: each cell stops at the first look (after 10, 20, ..., 100 runs, in run order)
+# at which the paired difference linucb_hybrid - informed_static is known to +-300
+# (a 95% confidence sequence, docs/model.md section 12), or at 100 runs: cells where
+# the two are close stop after 10 to 30 runs, cells the table wins by thousands run
+# longer. study.json and sweep.csv (runs, runs_asked, stop_reason) say where each
+# stopped. Deviation from the study: at most 100 runs per cell (it used 500), two
+# policies.
 name: regimes
 description: where hybrid LinUCB beats the informed static table, over proficiency step and cap
 clock:
@@ -27,12 +30,11 @@ policies:
   - informed_static
   - name: linucb_hybrid
     alpha: 1.0
-runs: 10
+runs: 100
 seed: 2018
 output:
   trace_run: null
-analysis:
-  sequential: {half_width: 300, min_runs: 5, block: 1}
+stop: {half_width: 300, min_runs: 10, block: 10}
 sweep:
   design: lhs
   samples: 24

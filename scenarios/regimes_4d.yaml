@@ -27,8 +27,7 @@ runs: 8
 seed: 2018
 output:
   trace_run: null
-analysis:
-  sequential: {half_width: 300, min_runs: 5, block: 1}
+stop: {half_width: 300, min_runs: 5, block: 1}
 sweep:
   design: lhs
   samples: 64

@@ -120,23 +120,60 @@ class WorkPlan:
     """The study's items, made one at a time as the executor asks for them.
 
     Sized (the pool's width depends on how many items there are), but never a list:
-    planning a billion runs takes the memory of planning ten.
+    planning a billion runs takes the memory of planning ten. Cells come one after
+    another, except that a cell under ``stop:`` whose next items lie past a look not
+    yet taken lets the cells after it go first: those runs may not be needed, and
+    another cell's are (the order changes no result, only the work wasted).
     """
 
     def __init__(self) -> None:
-        self._cells: list[Callable[[], Iterator[WorkItem]]] = []
+        self._cells: list[tuple[Callable[[], Iterator[WorkItem]], CellStop | None]] = []
         self._len = 0
 
-    def add(self, items: Callable[[], Iterator[WorkItem]], count: int) -> None:
+    def add(
+        self, items: Callable[[], Iterator[WorkItem]], count: int, stop: CellStop | None = None
+    ) -> None:
         if count:
-            self._cells.append(items)
+            self._cells.append((items, stop))
             self._len += count
 
     def __len__(self) -> int:
         return self._len
 
     def __iter__(self) -> Iterator[WorkItem]:
-        return itertools.chain.from_iterable(make() for make in self._cells)
+        if not any(stop is not None for _, stop in self._cells):
+            return itertools.chain.from_iterable(make() for make, _ in self._cells)
+        return self._by_looks()
+
+    def _by_looks(self) -> Iterator[WorkItem]:
+        # (cell's items, its rule, its next item) for the cells begun and not done;
+        # cells are begun in order, only when every begun one is waiting on a look
+        begun: list[tuple[Iterator[WorkItem], CellStop | None, list[WorkItem]]] = []
+        later = iter(self._cells)
+        while True:
+            chosen = None
+            for entry in list(begun):
+                items, stop, peeked = entry
+                if not peeked:
+                    nxt = next(items, None)
+                    if nxt is None:
+                        begun.remove(entry)
+                        continue
+                    peeked.append(nxt)
+                if stop is None or stop.certain(peeked[0].run):
+                    chosen = entry
+                    break
+            if chosen is None:
+                make = next(later, None)
+                if make is not None:
+                    begun.append((make[0](), make[1], []))
+                    continue
+                if not begun:
+                    return
+                chosen = begun[0]  # every cell waits on a look: run ahead on the first
+            item = chosen[2].pop()
+            if chosen[1] is None or chosen[1].wanted(item.run):
+                yield item
 
 
 def plan_cell(
@@ -180,7 +217,7 @@ def plan_cell(
                 yield WorkItem(c.cell.name, b, data, c.fingerprint, folder, keep, plugins, token)
 
     count = sum(count_blocks(n, jobs, lockstep, per_run) for _, _, n in segments if n)
-    plan.add(items, count)
+    plan.add(items, count, stop)
 
 
 __all__ = [

@@ -254,6 +254,8 @@ def _look(st: CellStop, c: CellOutput, report: StudyReport) -> None:
         c.stop_at = st.runs
         c.stop_reason = st.record()["reason"]
         report.runs_saved += c.cell.scenario.runs - st.runs
+        # runs past the point that finished before the runs it waited for: not kept
+        report.runs_done -= sum(r >= st.runs for r in c.verified)
 
 
 def _disk_token(c: CellOutput, executor: cf.Executor | None) -> str | None:

@@ -80,6 +80,13 @@ class CellStop:
         """Whether ``run`` is still needed (not past the point where the cell stopped)."""
         return self.stop is None or run < self.runs
 
+    def certain(self, run: int) -> bool:
+        """Whether ``run`` is needed whatever the looks not yet taken say: it comes
+        before the next of them (or the cell has stopped, and it is before the point)."""
+        if self.stop is not None:
+            return run < self.runs
+        return self._next >= len(self._looks) or run < self._looks[self._next]
+
     def boundaries(self) -> list[int]:
         """The looks: work items never span one, so a cell that stops there has no run
         past it in a work item it needed."""
@@ -154,12 +161,32 @@ def part_values(c: CellOutput, run: int, column: str) -> dict[str, float]:
     (and, in task mode, its tasks.csv rows): the numbers runs.csv holds for it."""
     import pandas as pd
 
-    from analysis.primary import with_tasks
     from analysis.runs import per_run
+
+    if column == TASKS_DONE:
+        # tasks.csv's rows of the run, summed over robots: runs.csv's tasks_completed
+        from analysis.task_outcomes import completions_per_run
+
+        rows = (c.parts / c.completions[run]).read_bytes()
+        runs = completions_per_run(
+            pd.read_csv(
+                io.BytesIO(COMPLETIONS_HEADER + rows),
+                dtype={POLICY: str, "robot": str},
+                keep_default_na=False,
+            )
+        )
+    else:
+        runs = per_run(_part_frame(c, run))
+    return {str(p): float(v) for p, v in zip(runs[POLICY], runs[column], strict=True)}
+
+
+def _part_frame(c: CellOutput, run: int) -> Any:
+    """Run ``run``'s ledger rows, from its committed part, as ``read_ledger`` reads them."""
+    import pandas as pd
+
     from ledger.read import parquet_frame, parse_options, tidy
 
-    name = c.verified[run]
-    path = c.run_parts / name
+    path = c.run_parts / c.verified[run]
     needed = ["run", "policy", "event", "regret", "cum_regret", "reward"]
     if c.format == "parquet":
         from ledger import parquet
@@ -167,21 +194,10 @@ def part_values(c: CellOutput, run: int, column: str) -> dict[str, float]:
         names = parquet.read_schema(path).names
         table = parquet.read_table(path, columns=[n for n in needed if n in names])
         frame = tidy(parquet_frame(table))
-        frame = frame[frame[RUN] == run]
-    else:
-        header = (c.parts / PARTS_HEADER_FILE).read_bytes()
-        wanted = [n for n in header.decode().strip().split(",") if n in needed]
-        frame = tidy(pd.read_csv(io.BytesIO(header + path.read_bytes()), **parse_options(wanted)))
-    runs = per_run(frame)
-    if column == TASKS_DONE:
-        rows = (c.parts / c.completions[run]).read_bytes()
-        completions = pd.read_csv(
-            io.BytesIO(COMPLETIONS_HEADER + rows),
-            dtype={POLICY: str, "robot": str},
-            keep_default_na=False,
-        )
-        runs = with_tasks(runs, completions)
-    return {str(p): float(v) for p, v in zip(runs[POLICY], runs[column], strict=True)}
+        return frame[frame[RUN] == run]
+    header = (c.parts / PARTS_HEADER_FILE).read_bytes()
+    wanted = [n for n in header.decode().strip().split(",") if n in needed]
+    return tidy(pd.read_csv(io.BytesIO(header + path.read_bytes()), **parse_options(wanted)))
 
 
 def stopped_record(c: CellOutput) -> dict[str, Any] | None:

@@ -297,7 +297,13 @@ def _run_batch(
     unsent: list[WorkItem] = []
 
     def refill() -> None:
-        for item in todo:
+        # the window is checked before an item is taken: taken after, each wait that
+        # timed out with the window full submitted one more, and a study whose items
+        # finish slowly had all of them in the pool (a stopped cell's too: stop:)
+        while len(running) < window:
+            item = next(todo, None)
+            if item is None:
+                return
             marker = str(_marker(markers, item)) if executor is None else None
             try:
                 running[pool.submit(execute_marked, item, marker)] = item
@@ -307,8 +313,6 @@ def _run_batch(
                 unsent.append(item)
                 unsent.extend(todo)
                 return
-            if len(running) >= window:
-                break
 
     watch = _WorkerWatch(executor)
     try:
