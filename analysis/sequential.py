@@ -16,8 +16,9 @@ estimated from those runs.
 The rule is applied to the runs in run order, a block at a time, so the runs it keeps
 are the first ``n`` whatever ``--jobs`` was; and since run ``i``'s worlds depend on its
 index only, the first ``n`` runs of a study of ``runs`` runs are the runs a study that
-stopped at ``n`` would have made. This module says how many runs each cell needed; the
-study itself runs all of its ``runs``.
+stopped at ``n`` makes. It is written once, here: the study runner stops a study (each
+sweep cell) on it as runs commit (``stop:``, ``mission.study.stopping``), and the
+analysis computes sweep.csv's ``runs_needed`` with it (``analysis.regimes.stop_of``).
 """
 
 from __future__ import annotations

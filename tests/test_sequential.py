@@ -168,3 +168,30 @@ def test_a_study_reports_where_its_rule_stops(tmp_path):
     want = stopping_point(wide[others].sub(wide[ref], axis=0).to_numpy(), 2.0, 5, 2)
     assert (stop.runs, stop.reached) == (want.runs, want.reached)
     assert stop.half_width == pytest.approx(want.half_width)
+
+
+def test_the_rule_as_a_study_stops_on_it_keeps_its_coverage():
+    """``rule_stop`` as ``stop:`` uses it: three policies' per-run values (skewed, like a
+    run's final regret), two paired differences from the reference, looks after 10, 20,
+    ..., 100 runs. At the point where it stops, both differences' intervals (the
+    sequence's half-width) hold the true differences in at least 95% of studies."""
+    from analysis.sequential import rule_stop
+
+    rng = np.random.default_rng(11)
+    studies, runs = 1000, 100
+    truth = np.array([0.0, 2.0, -1.0])  # the policies' true means, reference first
+    rho = mixture_rho(ALPHA, 10)
+    covered, stopped_early = 0, 0
+    for _ in range(studies):
+        world = rng.gamma(4.0, 2.0, (runs, 1))  # common random numbers: shared per run
+        values = world + truth + rng.gamma(4.0, 1.0, (runs, 3)) - 4.0
+        stop = rule_stop(values, ["ref", "a", "b"], "ref", True, 1.5, 10, 10)
+        n = stop.runs
+        stopped_early += n < runs
+        d = values[:n, 1:] - values[:n, [0]]
+        half = sequence_half_width(d.std(axis=0, ddof=1), n, ALPHA, rho)
+        covered += bool(np.all(np.abs(d.mean(axis=0) - truth[1:]) <= half))
+    # measured here: 99.2% of 1000 studies covered; every one stopped before 100 runs
+    # (median 50): the sequence holds at every look, so at its stopping point too
+    assert covered / studies >= 1 - ALPHA
+    assert stopped_early / studies > 0.9  # the rule does stop: the coverage is of its stops

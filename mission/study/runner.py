@@ -255,7 +255,12 @@ def _look(st: CellStop, c: CellOutput, report: StudyReport) -> None:
         c.stop_reason = st.record()["reason"]
         report.runs_saved += c.cell.scenario.runs - st.runs
         # runs past the point that finished before the runs it waited for: not kept
-        report.runs_done -= sum(r >= st.runs for r in c.verified)
+        # (their parts go with the join: .parts, or a Parquet file the record lacks)
+        past = [r for r in c.verified if r >= st.runs]
+        for run in past:
+            del c.verified[run]
+            c.completions.pop(run, None)
+        report.runs_done -= len(past)
 
 
 def _disk_token(c: CellOutput, executor: cf.Executor | None) -> str | None:
