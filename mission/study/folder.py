@@ -340,7 +340,12 @@ def finished_runs(scenario: Scenario, out: Path) -> int:
             scenario.output.compress,
             scenario.output.format,
         )
-        total += cell.scenario.runs if c.complete else len(c.done_runs())
+        if c.complete:
+            # a ledger that stop: ended early holds the runs its record says
+            record = ledger_record.read_record(c.folder) or {}
+            total += record.get("runs", cell.scenario.runs)
+        else:
+            total += len(c.done_runs())
     return total
 
 

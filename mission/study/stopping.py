@@ -180,6 +180,10 @@ def part_values(c: CellOutput, run: int, column: str) -> dict[str, float]:
     return {str(p): float(v) for p, v in zip(runs[POLICY], runs[column], strict=True)}
 
 
+#: the Parquet part last read by ``_part_frame`` and its rows
+_LAST_FILE: list[Any] = [None, None]
+
+
 def _part_frame(c: CellOutput, run: int) -> Any:
     """Run ``run``'s ledger rows, from its committed part, as ``read_ledger`` reads them."""
     import pandas as pd
@@ -189,11 +193,14 @@ def _part_frame(c: CellOutput, run: int) -> Any:
     path = c.run_parts / c.verified[run]
     needed = ["run", "policy", "event", "regret", "cum_regret", "reward"]
     if c.format == "parquet":
-        from ledger import parquet
+        # a Parquet part holds a work item's runs: read once for all of them
+        if _LAST_FILE[0] != path:
+            from ledger import parquet
 
-        names = parquet.read_schema(path).names
-        table = parquet.read_table(path, columns=[n for n in needed if n in names])
-        frame = tidy(parquet_frame(table))
+            names = parquet.read_schema(path).names
+            table = parquet.read_table(path, columns=[n for n in needed if n in names])
+            _LAST_FILE[:] = [path, tidy(parquet_frame(table))]
+        frame = _LAST_FILE[1]
         return frame[frame[RUN] == run]
     header = (c.parts / PARTS_HEADER_FILE).read_bytes()
     wanted = [n for n in header.decode().strip().split(",") if n in needed]
