@@ -250,3 +250,22 @@ def test_the_rule_is_not_part_of_the_fingerprint():
     base = scenario(None)
     assert scenario({"half_width": 1.0}).fingerprint() == base.fingerprint()
     assert scenario(None, runs=RUNS + 1).fingerprint() != base.fingerprint()
+
+
+def test_the_run_command_analyses_a_stopped_study_the_same_with_any_jobs(full, tmp_path):
+    """``mission-sim run`` analyses from the columns it kept in memory when it has every
+    run it keeps (a run past the point among them: from the ledger): the same files."""
+    import yaml
+
+    _, wide = full
+    h = target_stopping_at(wide, 15, 5, 5)
+    data = scenario({"half_width": h, "min_runs": 5, "block": 5}).source_data
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(data))
+    texts = []
+    for jobs in ("1", "2"):
+        out = tmp_path / f"out{jobs}"
+        assert main([str(path), "--out", str(out), "--no-figures", "--jobs", jobs]) == 0
+        texts.append([(out / f).read_text() for f in ("runs.csv", "summary.csv", "paired.csv")])
+    assert texts[0] == texts[1]
+    assert sorted(pd.read_csv(tmp_path / "out1" / "runs.csv")["run"].unique()) == list(range(15))

@@ -105,7 +105,8 @@ class StudyReport:
         failed runs, or columns that would pass KEEP_BYTES. Read the ledger then.
         """
         store = self.kept.pop(cell, None)
-        total = next((c.cell.scenario.runs for c in self.cells if c.cell.name == cell), None)
+        # a cell that stop: ended: its first runs (a run past the point kept too: None)
+        total = next((c.runs_kept for c in self.cells if c.cell.name == cell), None)
         return None if store is None or total is None else store.columns(total)
 
 
