@@ -269,3 +269,29 @@ def test_the_run_command_analyses_a_stopped_study_the_same_with_any_jobs(full, t
         texts.append([(out / f).read_text() for f in ("runs.csv", "summary.csv", "paired.csv")])
     assert texts[0] == texts[1]
     assert sorted(pd.read_csv(tmp_path / "out1" / "runs.csv")["run"].unique()) == list(range(15))
+
+
+def test_a_stopped_task_mode_study_resumes_with_its_tasks_csv(tmp_path):
+    """Task mode: the reopened cell's tasks.csv rows go back into their parts too, and the
+    resumed study's ledger and tasks.csv are the first runs of the study run whole."""
+    from test_completions import PLAN, TEN_MINUTES, tasks_scenario
+
+    failing = [{**s, "failure_probability": 0.4} for s in TEN_MINUTES]
+
+    def task_study(h: float | None) -> Scenario:
+        return tasks_scenario(
+            runs=12,
+            subtasks=failing,
+            tasks={"default": PLAN},
+            analysis={"primary": "regret"},  # tasks completed tie here: regret differs
+            policies=["random", "linucb_hybrid", "informed_static"],
+            stop=None if h is None else {"half_width": h, "min_runs": 5, "block": 1},
+        )
+
+    run_study(task_study(None), tmp_path / "whole", jobs=1)
+    out = tmp_path / "out"
+    assert run_study(task_study(1000.0), out, jobs=1).runs_done == 5
+    again = run_study(task_study(0.01), out, jobs=2, resume=True)
+    assert (again.runs_resumed, again.runs_done, again.rejected) == (5, 12, [])
+    for name in ("ledger.csv", "tasks.csv"):
+        assert (out / name).read_bytes() == (tmp_path / "whole" / name).read_bytes()
