@@ -9,6 +9,8 @@
 # difference, figures/regimes.png the difference against each field, sensitivity.csv
 # (with the 'sensitivity' extra) first-order Sobol indices of the four fields.
 # Measured result: docs/model.md section 12.
+# stop: a cell stops once its paired difference is known to +-300 (5 to 8 runs); with
+# 3 and 4 crew a run's final regret varies by thousands, so most cells run all 8.
 # Deviation from the study: 8 runs per cell (it used 500), two policies, to keep the
 # 64 cells near 4 minutes on a 2-core machine (run it with --no-figures: the
 # figures of 64 cells take longer than their runs).
