@@ -295,3 +295,25 @@ def test_a_stopped_task_mode_study_resumes_with_its_tasks_csv(tmp_path):
     assert (again.runs_resumed, again.runs_done, again.rejected) == (5, 12, [])
     for name in ("ledger.csv", "tasks.csv"):
         assert (out / name).read_bytes() == (tmp_path / "whole" / name).read_bytes()
+
+
+def test_an_interrupted_stopped_study_resumes_to_the_same_ledger(full, tmp_path):
+    """Ctrl-C between looks keeps the committed runs; the resumed study stops where the
+    uninterrupted one did, with the same bytes."""
+    whole, wide = full
+    h = target_stopping_at(wide, 15, 5, 5)
+    rule = {"half_width": h, "min_runs": 5, "block": 5}
+    out = tmp_path / "out"
+
+    def interrupt(done: int, total: int) -> None:
+        if done == 12:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(scenario(rule), out, jobs=1, on_progress=interrupt)
+    entry = json.loads((out / MANIFEST_FILE).read_text())["stopped"][""]
+    assert entry["runs_done"] == 12 and "interrupted" in entry["reason"]
+    again = run_study(scenario(rule), out, jobs=2, resume=True)
+    # at least the 12 it had processed (a work item's worker commits all its runs)
+    assert again.runs_resumed >= 12 and again.runs_done == 15
+    assert (out / "ledger.csv").read_bytes() == first_runs(whole / "ledger.csv", 15)

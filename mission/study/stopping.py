@@ -25,9 +25,6 @@ from ledger.contract import PARTS_HEADER_FILE, POLICY, RUN, TASKS_DONE
 from mission.config import StopRule
 from mission.study.folder import COMPLETIONS_HEADER, CellOutput
 
-#: the reason recorded for a cell that ran every run without a rule (``stop`` null)
-NO_RULE = "no stop rule: every run"
-
 
 def cell_metric(c: CellOutput) -> tuple[str, bool]:
     """(the per-run column, lower is better) of the cell's primary metric, as the
@@ -136,11 +133,11 @@ class CellStop:
         asked = self.c.cell.scenario.runs
         entry: dict[str, Any] = {"runs_done": self.runs, "runs_asked": asked}
         if self.stop is None:
-            entry["reason"] = (
-                "every run was done before this invocation"
-                if self.held >= asked
-                else "the rule has not yet looked at every run (interrupted)"
-            )
+            if self.held >= asked:
+                entry["reason"] = "every run was done before this invocation"
+            else:
+                entry["runs_done"] = len(self.values)  # committed so far
+                entry["reason"] = "not yet stopped: the study was interrupted"
             return entry
         reason = self.stop.reason()
         if self.held > self.stop.runs:
