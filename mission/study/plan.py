@@ -211,12 +211,23 @@ def plan_cell(
         data = cell.model_dump(mode="json")  # shared by the cell's items, not copied
         for a, end, n in segments:
             todo = (r for r in range(a, end) if r not in done)
-            for b in blocks(todo, jobs, lockstep, per_run, count=n):
+            # under stop: a whole stretch between looks per item where memory allows
+            # (a lockstep block's runs share their tapes: 10 runs in one item cost
+            # far less than in four), since cells waiting on looks keep the workers busy
+            size_for = n * 2 * max(jobs, 1) if stop is not None else n
+            for b in blocks(todo, jobs, lockstep, per_run, count=size_for):
                 if stop is not None and not stop.wanted(b[0]):
                     return  # the cell stopped: its later runs are not needed
                 yield WorkItem(c.cell.name, b, data, c.fingerprint, folder, keep, plugins, token)
 
-    count = sum(count_blocks(n, jobs, lockstep, per_run) for _, _, n in segments if n)
+    count = sum(
+        -(
+            -n
+            // _block_size(n * 2 * max(jobs, 1) if stop is not None else n, jobs, lockstep, per_run)
+        )
+        for _, _, n in segments
+        if n
+    )
     plan.add(items, count, stop)
 
 
