@@ -43,7 +43,6 @@ from mission.study.report import StudyReport, disk_refused, finish_ledgers
 from mission.study.stopping import (
     CellStop,
     cell_metric,
-    part_values,
     record_stops,
     reopen,
     stopped_record,
@@ -169,8 +168,8 @@ def _run_study(
         st = stops.get(c.cell.name)
         if st is not None:
             st.held = held
-            for run in sorted(c.verified):
-                st.add(run, part_values(c, run, st.column))
+            for run in c.verified:
+                st.add(run)
             _look(st, c, report)
         report.runs_resumed += len(c.verified)
         plan_cell(pending, c, jobs, keep, executor is None, _disk_token(c, executor), st)
@@ -207,7 +206,7 @@ def _run_study(
             _keep(report, result)
             report.runs_done += 1
             if st is not None:
-                st.add(result.run, part_values(c, result.run, st.column))
+                st.add(result.run)
                 _look(st, c, report)
             if on_progress:
                 on_progress(report.runs_done, report.runs_asked_now)

@@ -8,8 +8,10 @@ point that a parallel worker had already finished are left out of the ledger, wh
 therefore holds the first ``n`` runs, the same bytes as the first ``n`` of a study
 that ran them all. Each run's value of the primary metric is read once, from its
 committed part (the rows runs.csv is made from, through the same ``per_run`` and
-``completions_per_run``), as it commits: a look costs a few arithmetic operations on
-those per-run numbers, never a reread of the ledger.
+``completions_per_run``), when the first look that needs it is taken, with the other
+new runs of that look (one table, one ``per_run``: read a run at a time, pandas'
+overhead made the parent the study's bottleneck); a look then costs a few arithmetic
+operations on those per-run numbers, never a reread of the ledger.
 """
 
 from __future__ import annotations
@@ -44,8 +46,10 @@ class CellStop:
     rule: StopRule
     column: str
     lower_is_better: bool
-    #: run -> policy -> value of the primary metric, for committed runs
+    #: run -> policy -> value of the primary metric, for the runs the looks so far read
     values: dict[int, dict[str, float]] = field(default_factory=dict, repr=False)
+    #: committed runs (their values are read when a look needs them, a look's at once)
+    committed: set[int] = field(default_factory=set, repr=False)
     #: runs that failed for good: they hold no value and do not hold the looks back
     failed: set[int] = field(default_factory=set)
     names: list[str] = field(default_factory=list)
@@ -89,10 +93,9 @@ class CellStop:
         past it in a work item it needed."""
         return list(self._looks)
 
-    def add(self, run: int, values: dict[str, float]) -> None:
-        self.values[run] = values
-        if not self.names:
-            self.names = list(values)
+    def add(self, run: int) -> None:
+        """Note ``run`` committed (its part verified)."""
+        self.committed.add(run)
 
     def fail(self, run: int) -> None:
         self.failed.add(run)
@@ -101,13 +104,19 @@ class CellStop:
         """Take every look whose runs are all committed; the stop once one is met (or
         the last look is taken), else None."""
         runs = self.c.cell.scenario.runs
-        while self._prefix < runs and (self._prefix in self.values or self._prefix in self.failed):
+        while self._prefix < runs and (
+            self._prefix in self.committed or self._prefix in self.failed
+        ):
             self._prefix += 1
         while self.stop is None and self._next < len(self._looks):
             n = self._looks[self._next]
             if n > self._prefix:
                 break
             self._next += 1
+            unread = [r for r in range(n) if r in self.committed and r not in self.values]
+            self.values.update(part_values(self.c, unread, self.column))
+            if not self.names and self.values:
+                self.names = list(next(iter(self.values.values())))
             kept = [r for r in range(n) if r in self.values]
             table = np.array([[self.values[r][p] for p in self.names] for r in kept])
             if len(kept) < 2:
@@ -136,7 +145,7 @@ class CellStop:
             if self.held >= asked:
                 entry["reason"] = "every run was done before this invocation"
             else:
-                entry["runs_done"] = len(self.values)  # committed so far
+                entry["runs_done"] = len(self.committed)  # committed so far
                 entry["reason"] = "not yet stopped: the study was interrupted"
             return entry
         reason = self.stop.reason()
@@ -153,19 +162,22 @@ class CellStop:
         return entry
 
 
-def part_values(c: CellOutput, run: int, column: str) -> dict[str, float]:
-    """Run ``run``'s value of the primary metric per policy, from its committed part
-    (and, in task mode, its tasks.csv rows): the numbers runs.csv holds for it."""
+def part_values(c: CellOutput, runs: list[int], column: str) -> dict[int, dict[str, float]]:
+    """Run -> policy -> value of the primary metric of ``runs``, from their committed
+    parts (in task mode, their tasks.csv rows): the numbers runs.csv holds for them.
+    The runs of one look are read together: one table, one ``per_run``."""
     import pandas as pd
 
     from analysis.runs import per_run
 
+    if not runs:
+        return {}
     if column == TASKS_DONE:
-        # tasks.csv's rows of the run, summed over robots: runs.csv's tasks_completed
+        # tasks.csv's rows of the runs, summed over robots: runs.csv's tasks_completed
         from analysis.task_outcomes import completions_per_run
 
-        rows = (c.parts / c.completions[run]).read_bytes()
-        runs = completions_per_run(
+        rows = b"".join((c.parts / c.completions[r]).read_bytes() for r in runs)
+        table = completions_per_run(
             pd.read_csv(
                 io.BytesIO(COMPLETIONS_HEADER + rows),
                 dtype={POLICY: str, "robot": str},
@@ -173,35 +185,37 @@ def part_values(c: CellOutput, run: int, column: str) -> dict[str, float]:
             )
         )
     else:
-        runs = per_run(_part_frame(c, run))
-    return {str(p): float(v) for p, v in zip(runs[POLICY], runs[column], strict=True)}
+        table = per_run(_parts_frame(c, runs))
+    out: dict[int, dict[str, float]] = {r: {} for r in runs}
+    for p, r, v in zip(table[POLICY], table[RUN], table[column], strict=True):
+        out[int(r)][str(p)] = float(v)
+    return out
 
 
-#: the Parquet part last read by ``_part_frame`` and its rows
-_LAST_FILE: list[Any] = [None, None]
-
-
-def _part_frame(c: CellOutput, run: int) -> Any:
-    """Run ``run``'s ledger rows, from its committed part, as ``read_ledger`` reads them."""
+def _parts_frame(c: CellOutput, runs: list[int]) -> Any:
+    """The ledger rows of ``runs``, from their committed parts, as ``read_ledger`` reads
+    them."""
     import pandas as pd
 
     from ledger.read import parquet_frame, parse_options, tidy
 
-    path = c.run_parts / c.verified[run]
     needed = ["run", "policy", "event", "regret", "cum_regret", "reward"]
     if c.format == "parquet":
-        # a Parquet part holds a work item's runs: read once for all of them
-        if _LAST_FILE[0] != path:
-            from ledger import parquet
+        from ledger import parquet
 
+        frames = []
+        # a Parquet part holds a work item's runs: each file is read once
+        for name in dict.fromkeys(c.verified[r] for r in runs):
+            path = c.run_parts / name
             names = parquet.read_schema(path).names
             table = parquet.read_table(path, columns=[n for n in needed if n in names])
-            _LAST_FILE[:] = [path, tidy(parquet_frame(table))]
-        frame = _LAST_FILE[1]
-        return frame[frame[RUN] == run]
+            frame = tidy(parquet_frame(table))
+            frames.append(frame[frame[RUN].isin(runs)])
+        return tidy(pd.concat(frames, ignore_index=True))
     header = (c.parts / PARTS_HEADER_FILE).read_bytes()
     wanted = [n for n in header.decode().strip().split(",") if n in needed]
-    return tidy(pd.read_csv(io.BytesIO(header + path.read_bytes()), **parse_options(wanted)))
+    data = b"".join((c.run_parts / c.verified[r]).read_bytes() for r in runs)
+    return tidy(pd.read_csv(io.BytesIO(header + data), **parse_options(wanted)))
 
 
 def stopped_record(c: CellOutput) -> dict[str, Any] | None:
