@@ -23,6 +23,7 @@ from mission.memory import (  # the sizes of blocks and of kept columns: one hom
     rows_estimate,
 )
 from mission.study.folder import CellOutput
+from mission.study.stopping import CellStop
 from policies import registry
 
 
@@ -119,23 +120,60 @@ class WorkPlan:
     """The study's items, made one at a time as the executor asks for them.
 
     Sized (the pool's width depends on how many items there are), but never a list:
-    planning a billion runs takes the memory of planning ten.
+    planning a billion runs takes the memory of planning ten. Cells come one after
+    another, except that a cell under ``stop:`` whose next items lie past a look not
+    yet taken lets the cells after it go first: those runs may not be needed, and
+    another cell's are (the order changes no result, only the work wasted).
     """
 
     def __init__(self) -> None:
-        self._cells: list[Callable[[], Iterator[WorkItem]]] = []
+        self._cells: list[tuple[Callable[[], Iterator[WorkItem]], CellStop | None]] = []
         self._len = 0
 
-    def add(self, items: Callable[[], Iterator[WorkItem]], count: int) -> None:
+    def add(
+        self, items: Callable[[], Iterator[WorkItem]], count: int, stop: CellStop | None = None
+    ) -> None:
         if count:
-            self._cells.append(items)
+            self._cells.append((items, stop))
             self._len += count
 
     def __len__(self) -> int:
         return self._len
 
     def __iter__(self) -> Iterator[WorkItem]:
-        return itertools.chain.from_iterable(make() for make in self._cells)
+        if not any(stop is not None for _, stop in self._cells):
+            return itertools.chain.from_iterable(make() for make, _ in self._cells)
+        return self._by_looks()
+
+    def _by_looks(self) -> Iterator[WorkItem]:
+        # (cell's items, its rule, its next item) for the cells begun and not done;
+        # cells are begun in order, only when every begun one is waiting on a look
+        begun: list[tuple[Iterator[WorkItem], CellStop | None, list[WorkItem]]] = []
+        later = iter(self._cells)
+        while True:
+            chosen = None
+            for entry in list(begun):
+                items, stop, peeked = entry
+                if not peeked:
+                    nxt = next(items, None)
+                    if nxt is None:
+                        begun.remove(entry)
+                        continue
+                    peeked.append(nxt)
+                if stop is None or stop.certain(peeked[0].run):
+                    chosen = entry
+                    break
+            if chosen is None:
+                make = next(later, None)
+                if make is not None:
+                    begun.append((make[0](), make[1], []))
+                    continue
+                if not begun:
+                    return
+                chosen = begun[0]  # every cell waits on a look: run ahead on the first
+            item = chosen[2].pop()
+            if chosen[1] is None or chosen[1].wanted(item.run):
+                yield item
 
 
 def plan_cell(
@@ -145,28 +183,52 @@ def plan_cell(
     keep: tuple[str, ...],
     local: bool,
     disk_token: str | None = None,
+    stop: CellStop | None = None,
 ) -> None:
     """Add the items of a cell's runs not yet verified, made lazily as they are asked for.
 
     ``local``: the executor's workers are this machine's processes; otherwise parts are
-    committed by the workers that find ``disk_token`` in the cell's folder."""
+    committed by the workers that find ``disk_token`` in the cell's folder. ``stop``:
+    the cell's ``stop:`` rule; no item spans one of its looks, and none is made once the
+    cell has stopped."""
     cell = c.cell.scenario
     done = frozenset(c.verified)
-    count = cell.runs - len(done)
     lockstep = cell.failures.mode == "periodic"
     per_run = requests_per_run(cell) * len(cell.actors)
     folder = str(c.folder) if local or disk_token is not None else None
     token = None if local else disk_token
+    limit = stop.runs if stop is not None and stop.stopped else cell.runs
+    edges = sorted({0, *(b for b in (stop.boundaries() if stop is not None else ()) if b < limit)})
+    # (first, end, runs to make) of each stretch between looks, made lazily
+    segments = [
+        (a, b, b - a - sum(a <= r < b for r in done))
+        for a, b in itertools.pairwise([*edges, limit])
+    ]
 
     plugins = registry.plugin_modules()
 
     def items() -> Iterator[WorkItem]:
         data = cell.model_dump(mode="json")  # shared by the cell's items, not copied
-        todo = (r for r in range(cell.runs) if r not in done)
-        for b in blocks(todo, jobs, lockstep, per_run, count=count):
-            yield WorkItem(c.cell.name, b, data, c.fingerprint, folder, keep, plugins, token)
+        for a, end, n in segments:
+            todo = (r for r in range(a, end) if r not in done)
+            # under stop: a whole stretch between looks per item where memory allows
+            # (a lockstep block's runs share their tapes: 10 runs in one item cost
+            # far less than in four), since cells waiting on looks keep the workers busy
+            size_for = n * 2 * max(jobs, 1) if stop is not None else n
+            for b in blocks(todo, jobs, lockstep, per_run, count=size_for):
+                if stop is not None and not stop.wanted(b[0]):
+                    return  # the cell stopped: its later runs are not needed
+                yield WorkItem(c.cell.name, b, data, c.fingerprint, folder, keep, plugins, token)
 
-    plan.add(items, count_blocks(count, jobs, lockstep, per_run))
+    count = sum(
+        -(
+            -n
+            // _block_size(n * 2 * max(jobs, 1) if stop is not None else n, jobs, lockstep, per_run)
+        )
+        for _, _, n in segments
+        if n
+    )
+    plan.add(items, count, stop)
 
 
 __all__ = [
