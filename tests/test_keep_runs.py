@@ -225,7 +225,7 @@ def test_runs_only_sweep_gives_the_events_sweep_csv_and_map(tmp_path, capsys):
         "policies": SCENARIO["policies"][:2],
         "output": {"trace_run": None},
         "sweep": sweep,
-        "analysis": {"sequential": {"half_width": 50, "min_runs": 5}},
+        "stop": {"half_width": 50, "min_runs": 5},
     }
     events, runs = tmp_path / "events", tmp_path / "runs"
     path = _write(tmp_path, "events", **changes)

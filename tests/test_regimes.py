@@ -292,7 +292,7 @@ def test_a_sampled_sweep_runs_resumes_and_analyses_again(tmp_path):
         "runs": 6,
         "seed": 5,
         "output": {"trace_run": None},
-        "analysis": {"sequential": {"half_width": 50.0, "min_runs": 5, "block": 1}},
+        "stop": {"half_width": 50.0, "min_runs": 5, "block": 1},
         "sweep": {
             "design": "lhs",
             "samples": 3,
@@ -306,7 +306,9 @@ def test_a_sampled_sweep_runs_resumes_and_analyses_again(tmp_path):
     table = pd.read_csv(out / "sweep.csv")
     assert list(table["cell"]) == ["sample-0", "sample-1", "sample-2"]
     assert sorted(table["actors.crew"]) == [1, 2, 3]  # one per stratum of [1, 3]
-    assert table["runs"].eq(6).all() and table["runs_needed"].between(5, 6).all()
+    # stop: each cell ends at its first narrow look (5 or 6 runs), and says how many it ran
+    assert table["runs"].between(5, 6).all() and table["runs_asked"].eq(6).all()
+    assert table["runs_needed"].eq(table["runs"]).all()
     assert set(table["winner"]) <= {"informed_static", "linucb_hybrid", TIE}
     text = (out / "sweep.csv").read_text()
     assert main([str(path), "--out", str(out), "--resume", "--no-figures"]) == 0

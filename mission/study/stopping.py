@@ -334,6 +334,13 @@ def record_stops(out: Any, stops: dict[str, CellStop]) -> None:
         data = json.loads(path.read_text())
         if stops:
             entries = {name: st.record() for name, st in stops.items()}
+            # a cell finished before this invocation keeps the account of the one that
+            # ran it (why it stopped where it did): a resume changes nothing there
+            before = data.get("stopped") if isinstance(data.get("stopped"), dict) else {}
+            for name, st in stops.items():
+                old = before.get(name)
+                if st.stop is None and st.held >= st.c.cell.scenario.runs and old:
+                    entries[name] = old
             data["runs_done"] = sum(e["runs_done"] for e in entries.values())
             data["runs_asked"] = sum(e["runs_asked"] for e in entries.values())
             data["stopped"] = entries
