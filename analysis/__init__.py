@@ -17,7 +17,7 @@ from ledger.read import load, load_trace
 _HOMES = {
     "Report": "analysis.tables",
     "analyze": "analysis.tables",
-    "render": "analysis.tables",
+    "render": "analysis.report_text",
     "write_figures": "analysis.figures",
     "anova": "analysis.stats",
     "crossover": "analysis.stats",

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import pandas as pd
 
 from analysis.numbers import fmt
-from analysis.tables import TUKEY_NOTE, anova_lines, lead_column, ranked_paired
+from analysis.report_text import TUKEY_NOTE, anova_lines, lead_column, ranked_paired
 from ledger.contract import (
     CELL,
     PAIRED_FILE,
@@ -293,7 +293,7 @@ def _statistics_html(report: Report) -> str:
 
 def _stop_html(report: Report) -> str:
     """The report's line on ``stop:`` (the terminal summary's, ``stop_line``)."""
-    from analysis.tables import stop_line
+    from analysis.report_text import stop_line
 
     line = stop_line(report, bold=False)
     return f"<p>{esc(line)}.</p>" if line else ""

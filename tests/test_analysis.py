@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from analysis import anova, crossover, load, load_trace, regret_curves, summary_table, tukey
+from analysis.report_text import render
 from analysis.stats import (
     compact_letters,
     compare_crossover,
@@ -17,7 +18,7 @@ from analysis.stats import (
     poor_choices,
     scaling_fit,
 )
-from analysis.tables import analyze, render
+from analysis.tables import analyze
 
 try:
     from analysis_fixtures import (

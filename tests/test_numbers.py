@@ -10,7 +10,7 @@ from rich.console import Console
 
 from analysis import analyze
 from analysis.numbers import fmt
-from analysis.tables import render
+from analysis.report_text import render
 
 try:
     from analysis_fixtures import make_ledger, write_study

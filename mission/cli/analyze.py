@@ -144,7 +144,8 @@ def _report(folder: Path, out: Console, digest, own: bool, settings: dict):
 
 def _publish(folder: Path, out: Console, report, own: bool):
     """``report`` printed, and its summary.csv, paired.csv and anova.csv written."""
-    from analysis.tables import render, summary_matches
+    from analysis.report_text import render
+    from analysis.tables import summary_matches
     from ledger.contract import SUMMARY_BESIDE_FILE, SUMMARY_FILE
     from ledger.files import atomic_write
 

@@ -73,7 +73,7 @@ def compare_command(args: argparse.Namespace, out: Console, err: Console) -> int
 
 def _render(result, out: Console) -> None:
     from analysis.comparison import runs_per_folder
-    from analysis.tables import paired_rich_table
+    from analysis.report_text import paired_rich_table
 
     runs = ", ".join(f"{name} ({n} runs)" for name, n in runs_per_folder(result).items())
     out.print(f"[bold]Compare[/bold] {runs}", highlight=False)
