@@ -324,8 +324,10 @@ def _fit_line(report: Report) -> str | None:
     """The scaling fit, saying which counts it uses; None for a study."""
     if report.kind != "sweep" or report.cells is None or not len(report.cells):
         return None
-    if report.fit is None:
-        return None  # the line under the cell table says the counts are constant
+    if report.fit is None or report.runs_only:
+        # constant counts: the line under the cell table says so; runs kept only: the
+        # crossover it fits was never computed (RUNS_ONLY_NOTE says so)
+        return None
     fixed = [f for f in SCALING_FACTORS if f not in report.scaling_factors]
     scope = ""
     if fixed:

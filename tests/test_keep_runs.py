@@ -218,7 +218,9 @@ def test_keep_events_is_the_fingerprint_of_before(tmp_path):
 
 @pytest.mark.slow
 def test_runs_only_sweep_gives_the_events_sweep_csv_and_map(tmp_path, capsys):
-    sweep = {"grid": {"humans.proficiency_step": [0.0, 0.1], "humans.proficiency_cap": [2.0, 200]}}
+    # the crew varies: an events sweep fits the crossover's scaling on it, a runs-only
+    # one has no crossover and says nothing of a fit
+    sweep = {"grid": {"humans.proficiency_step": [0.0, 0.1], "actors.crew": [1, 2]}}
     changes = {
         "runs": 5,
         "clock": {"duration_days": 0.1},
@@ -242,6 +244,7 @@ def test_runs_only_sweep_gives_the_events_sweep_csv_and_map(tmp_path, capsys):
     figures = {p.stem for p in (runs / "figures").glob("*.png")}
     assert "regimes" in figures and "overlaid_regret" not in figures
     assert out.count("output.keep: runs") == 1 and "never crossed" not in out
+    assert "Scaling fit" not in out
 
 
 def test_validate_says_no_per_event_ledger_is_kept(tmp_path, capsys):

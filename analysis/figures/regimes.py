@@ -19,6 +19,8 @@ from ledger.contract import TIE
 
 #: how a tie is drawn in the regime map: neither policy's colour
 _TIE_COLOUR = "#bdbdbd"
+#: a tie's mark, one per pair of policies that tie somewhere in the map
+_TIE_MARKERS = ("X", "P", "D", "s", "v")
 #: at most this many cells get their paired difference written beside them
 _ANNOTATE_MAX = 40
 
@@ -120,17 +122,30 @@ def regimes(
         plt.Line2D([], [], marker="o", ls="", color=styles[p][0], ms=8, label=f"{p} wins")
         for p in dict.fromkeys(w for w in winners if w != TIE)
     ]
-    if (winners == TIE).any():
+    # a tie names its pair: with three policies the two learners may tie each other
+    # while both beat the reference, which one grey mark would read as a tie with it
+    pairs = np.array(
+        [
+            " ~ ".join(sorted((str(b), str(r)))) if w == TIE else ""
+            for w, b, r in zip(winners, table["best"], table["runner_up"], strict=True)
+        ],
+        dtype=object,
+    )
+    tie_marks = {
+        pair: _TIE_MARKERS[k % len(_TIE_MARKERS)]
+        for k, pair in enumerate(dict.fromkeys(p for p in pairs if p))
+    }
+    for pair, marker in tie_marks.items():
         handles.append(
             plt.Line2D(
                 [],
                 [],
-                marker="X",
+                marker=marker,
                 ls="",
                 color=_TIE_COLOUR,
                 mec="black",
                 ms=8,
-                label="tie (95% CI of best \u2212 second holds 0)",
+                label=f"tie: {pair}\n(95% CI of their difference holds 0)",
             )
         )
     tie = winners == TIE
@@ -149,16 +164,18 @@ def regimes(
             linewidths=0.5,
             zorder=3,
         )
-        left.scatter(
-            xs[tie],
-            ys[tie],
-            c=_TIE_COLOUR,
-            marker="X",
-            s=110,
-            edgecolors="black",
-            linewidths=0.6,
-            zorder=3,
-        )
+        for pair, marker in tie_marks.items():
+            mine = pairs == pair
+            left.scatter(
+                xs[mine],
+                ys[mine],
+                c=_TIE_COLOUR,
+                marker=marker,
+                s=110,
+                edgecolors="black",
+                linewidths=0.6,
+                zorder=3,
+            )
         left.set_title(f"winner by {words.get(metric, metric)}", fontsize=10)
         finite = diff[np.isfinite(diff)]
         span = float(np.abs(finite).max()) if len(finite) else 1.0
@@ -231,16 +248,18 @@ def regimes(
                 linewidths=0.4,
                 zorder=3,
             )
-            ax.scatter(
-                xs[tie],
-                diff[tie],
-                c=_TIE_COLOUR,
-                marker="X",
-                s=60,
-                edgecolors="black",
-                linewidths=0.5,
-                zorder=3,
-            )
+            for pair, marker in tie_marks.items():
+                mine = pairs == pair
+                ax.scatter(
+                    xs[mine],
+                    diff[mine],
+                    c=_TIE_COLOUR,
+                    marker=marker,
+                    s=60,
+                    edgecolors="black",
+                    linewidths=0.5,
+                    zorder=3,
+                )
             ax.axhline(0.0, color="black", lw=1, ls="--")
             _set_axis(ax, "x", xt, xl, xlog)
             ax.set_xlabel(field_name(column))
@@ -262,7 +281,15 @@ def regimes(
                     f"{compared} \u2212 {reference}\n({LEVEL:.0%} CI, paired runs; "
                     f"symlog, linear within \u00b1{linear:g})"
                 )
-        axes[0][0].legend(handles=handles, fontsize=8, frameon=False, loc="best")
+        spare = len(fields) < nrows * ncols
+        if spare:
+            # the grid's first empty panel holds the legend, clear of every cell's mark
+            first_empty = axes[-1][len(fields) - (nrows - 1) * ncols]
+            first_empty.set_visible(True)
+            first_empty.axis("off")
+            first_empty.legend(handles=handles, fontsize=9, frameon=False, loc="center")
+        else:
+            axes[0][0].legend(handles=handles, fontsize=8, frameon=False, loc="best")
     fig.suptitle(f"Regime map: {len(table)} cells, {what}", fontsize=11)
     fig.tight_layout()
     if len(fields) == 2:
