@@ -22,9 +22,9 @@ STORED = json.loads((Path(__file__).parent / "data" / "ledger_values.json").read
 #: tenth digit (a relative 1e-9), and a sum of many by as little relatively
 RTOL = 1.0001e-9
 #: sampled sweeps added after 74641ee: every cell's name is held, and the values of
-#: these many cells, spread over the design (64 cells of regimes_4d took 19 s; the
+#: these many cells, spread over the design (64 cells of regimes took 19 s; the
 #: engine is the same in every cell, so a spread subset guards it as well)
-CELLS_HELD = {"regimes.yaml": 6, "regimes_4d.yaml": 8}
+CELLS_HELD = {"regimes.yaml": 8, "regimes_2d.yaml": 6}
 
 
 @pytest.mark.slow

@@ -28,7 +28,7 @@ SWEEPS = {
     "beat_static.yaml",
     "feedback_delay.yaml",
     "regimes.yaml",
-    "regimes_4d.yaml",
+    "regimes_2d.yaml",
     "robustness.yaml",
     "scaling.yaml",
     "scaling_no_learning.yaml",
