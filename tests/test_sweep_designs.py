@@ -127,3 +127,18 @@ def test_unit_samples_depend_on_the_seed_only(design):
     assert np.array_equal(a, unit_samples(design, 2, 8, 11))
     assert not np.array_equal(a, unit_samples(design, 2, 8, 12))
     assert a.shape == (8, 2) and (a >= 0).all() and (a < 1).all()
+
+
+def test_a_random_cd_hypercube_pairs_its_strata_with_little_correlation():
+    """regimes.yaml's design: at 64 points and 4 fields a plain Latin hypercube of the
+    study's seed correlates two fields by a Spearman 0.29; scipy's random-cd pairing
+    keeps every stratum (one point per 64th of each field) and the correlations near 0."""
+    from scipy.stats import spearmanr
+
+    plain = unit_samples("lhs", 4, 64, 2018)
+    paired = unit_samples("lhs", 4, 64, 2018, "random-cd")
+    off = np.triu_indices(4, 1)
+    assert np.abs(spearmanr(plain).statistic[off]).max() > 0.25
+    assert np.abs(spearmanr(paired).statistic[off]).max() < 0.1
+    for u in (plain, paired):  # still a Latin hypercube: each stratum once per field
+        assert (np.sort(np.floor(u * 64), axis=0) == np.arange(64)[:, None]).all()

@@ -182,17 +182,21 @@ def _list_points(cells: list[dict[str, Any]]) -> list[tuple[str, dict[str, Any]]
 _DESIGN_STREAM = 0x5EED_DE51
 
 
-def unit_samples(design: str, dims: int, n: int, seed: int) -> np.ndarray:
-    """``n`` points in ``[0, 1)^dims`` of a Latin hypercube or a scrambled Sobol
-    sequence (``scipy.stats.qmc``), the same for the same seed."""
+def unit_samples(
+    design: str, dims: int, n: int, seed: int, optimization: str | None = None
+) -> np.ndarray:
+    """``n`` points in ``[0, 1)^dims`` of a Latin hypercube (its strata paired by
+    ``optimization``, scipy's, or at random) or a scrambled Sobol sequence
+    (``scipy.stats.qmc``), the same for the same seed."""
     from scipy.stats import qmc
 
     rng = np.random.default_rng(np.random.SeedSequence([seed, _DESIGN_STREAM]))
     kind = {"lhs": qmc.LatinHypercube, "sobol": qmc.Sobol}[design]
+    options = {"optimization": optimization} if optimization is not None else {}
     try:
-        sampler = kind(d=dims, rng=rng)
+        sampler = kind(d=dims, rng=rng, **options)
     except TypeError:  # scipy before 1.15 names it seed
-        sampler = kind(d=dims, seed=rng)
+        sampler = kind(d=dims, seed=rng, **options)
     return sampler.random(n)
 
 
@@ -225,7 +229,7 @@ def sample_ranges(scenario: Scenario) -> list[dict[str, Any]]:
     sweep = scenario.sweep
     assert sweep is not None and sweep.ranges and sweep.samples
     keys = list(sweep.ranges)
-    unit = unit_samples(sweep.design, len(keys), sweep.samples, scenario.seed)
+    unit = unit_samples(sweep.design, len(keys), sweep.samples, scenario.seed, sweep.optimization)
     integer = {k: field_is_integer(k) for k in keys}
     return [
         {

@@ -380,6 +380,7 @@ FIELDS_ADDED_LATER: tuple[tuple[tuple[str, ...], Any], ...] = (
     (("sweep", "cells"), None),
     (("sweep", "ranges"), None),
     (("sweep", "samples"), None),
+    (("sweep", "optimization"), None),
 )
 
 

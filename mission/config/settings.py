@@ -227,6 +227,16 @@ class Sweep(Strict):
         le=MAX_CELLS,
         unit="cells",
     )
+    # a Latin hypercube leaves its columns' pairing to chance: at 64 points two fields
+    # can correlate (regimes.yaml's crew and step: Spearman 0.29, every 4-crew cell a
+    # fast learner's), which confounds them on the map; scipy's random-cd optimisation
+    # permutes the strata to a low centred discrepancy (there 0.04 at most)
+    optimization: Literal["random-cd"] | None = described(
+        "design 'lhs': 'random-cd' pairs the strata to a low centred discrepancy "
+        "(scipy.stats.qmc.LatinHypercube's optimization: the fields' correlations near 0); "
+        "'null': the strata paired at random",
+        default=None,
+    )
 
     @field_validator("grid")
     @classmethod
@@ -260,6 +270,7 @@ class Sweep(Strict):
         needs = {"grid": d == "grid", "cells": d == "list", "ranges": sampled}
         allowed = {"grid": d in ("grid", "lhs", "sobol"), "cells": d == "list"}
         allowed["ranges"] = allowed["samples"] = sampled
+        allowed["optimization"] = d == "lhs"
         issues = []
         for name, needed in needs.items():
             if needed and getattr(self, name) is None:
@@ -280,6 +291,7 @@ class Sweep(Strict):
                     "cells": "design list",
                     "ranges": "designs lhs and sobol",
                     "samples": "designs lhs and sobol",
+                    "optimization": "design lhs",
                 }[name]
                 hint = (
                     "; to sample ranges in each grid cell, set design: lhs or sobol"
