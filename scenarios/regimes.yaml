@@ -1,7 +1,8 @@
 # Where does learning win? The README's headline (the informed static table beats
 # hybrid LinUCB) holds under the study's literal proficiency rule: +0.1 per
 # assignment, no cap. This sweep maps where it flips, over four fields at once: a
-# Latin hypercube of 64 cells (sweep.design: lhs, seeded from the study's seed) over
+# Latin hypercube of 64 cells (sweep.design: lhs, seeded from the study's seed, its
+# strata paired by scipy's random-cd optimisation) over
 #   humans.proficiency_step  0 to 0.1 per assignment (the study's value is the top)
 #   humans.proficiency_cap   1.2 to 200, on a log scale (200 is beyond what 7 sols
 #                            reach: ~70 for one always-asked actor, so the top of the
@@ -48,6 +49,8 @@ stop: {half_width: 300, min_runs: 10, block: 10}
 sweep:
   design: lhs
   samples: 64
+  optimization: random-cd  # strata paired to near-zero correlations (a plain LHS of
+  # this seed correlated crew and step by 0.29: every 4-crew cell a fast learner's)
   ranges:
     humans.proficiency_step: [0.0, 0.1]
     humans.proficiency_cap: {low: 1.2, high: 200, log: true}
