@@ -405,6 +405,10 @@ def numeric_values(column: pd.Series) -> np.ndarray | None:
     return None
 
 
+#: at most this many lines (combinations of the other swept fields) in a swept-quantity panel
+_MAX_LINES = 12
+
+
 def swept_quantity(
     cells: pd.DataFrame,
     out_dir: str | Path,
@@ -415,7 +419,8 @@ def swept_quantity(
     """Each numeric swept field against the final ratio (with error bars) and the crossover.
 
     Cells that share the field's value but differ in another field are separate points
-    (a line per value of the other fields). Nothing is written (``[]``) when no swept
+    (a line per value of the other fields; with more than ``_MAX_LINES`` of those, or a
+    sampled design where each cell is its own, one point a cell in one colour). Nothing is written (``[]``) when no swept
     field is a number. Cells without a ``crossover`` column (a sweep that kept runs
     only: none was computed) get the ratio's row alone.
     """
@@ -443,6 +448,11 @@ def swept_quantity(
         others = [c for c in columns if c != column]
         keys = cell_labels(cells, others, sep=", ") if others else [""] * len(cells)
         levels = list(dict.fromkeys(keys))
+        if len(levels) > _MAX_LINES or len(levels) == len(cells) > 1:
+            # a sampled design (every cell its own combination of the other fields) or
+            # many combinations: one point a cell, one colour, no legend (a line or a
+            # legend entry per cell was 64 labels over the panels)
+            keys, levels, fmt = [""] * len(cells), [""], "o"
         for i, level in enumerate(levels):
             mask = np.array([k == level for k in keys])
             order = np.argsort(x[mask])
