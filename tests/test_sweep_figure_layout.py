@@ -180,3 +180,36 @@ def test_a_swept_seed_gets_integer_ticks_and_no_line_between_seeds(tmp_path, kep
     # the ratio axis of 0.27 to 1 labels more than 0.5 and 1
     labels = [t.get_text() for t in top.get_yticklabels() if t.get_text()]
     assert {"0.3", "0.5", "1"} <= set(labels) and len(labels) >= 4
+
+
+def test_a_sampled_sweep_of_four_fields_draws_points_without_a_legend_per_cell(tmp_path, kept):
+    """regimes.yaml's design: every cell its own combination of the other fields. One
+    point a cell, no legend (64 legend entries a panel covered the data), laid out
+    without matplotlib's tight-layout warning."""
+    rng = np.random.default_rng(3)
+    n = 40
+    cells = pd.DataFrame(
+        {
+            "cell": [f"sample-{i:02d}" for i in range(n)],
+            "humans.proficiency_step": rng.uniform(0, 0.1, n).round(4),
+            "humans.proficiency_cap": rng.uniform(1.2, 200, n).round(3),
+            "actors.crew": rng.integers(1, 5, n),
+            "drift.sd_per_sol": rng.uniform(0, 0.1, n).round(4),
+            "ratio": rng.uniform(0.3, 10, n),
+        }
+    )
+    cells["ratio_lo"], cells["ratio_hi"] = cells["ratio"] * 0.8, cells["ratio"] * 1.2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sweep.swept_quantity(cells, tmp_path, POL, REF)
+    fig = kept["sweep_quantity"]
+    assert len(fig.axes) == 4
+    assert all(ax.get_legend() is None for ax in fig.axes)
+    # one series of n points a panel, in one colour
+    for ax in fig.axes:
+        (points,) = [
+            line
+            for line in ax.get_lines()
+            if len(line.get_xdata()) == n and line.get_marker() == "o"
+        ]
+        assert points.get_linestyle() == "None"
