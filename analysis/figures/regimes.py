@@ -149,33 +149,39 @@ def regimes(
             )
         )
     tie = winners == TIE
+
+    def winner_marks(ax: plt.Axes, x: np.ndarray, y: np.ndarray, size: float) -> None:
+        """Each cell at (x, y): a dot in its winner's colour, a tie by its pair's mark."""
+        edge = 0.5 if size > 60 else 0.4
+        ax.scatter(
+            x[~tie],
+            y[~tie],
+            c=list(colours[~tie]),
+            s=size,
+            edgecolors="black",
+            linewidths=edge,
+            zorder=3,
+        )
+        for pair, marker in tie_marks.items():
+            mine = pairs == pair
+            ax.scatter(
+                x[mine],
+                y[mine],
+                c=_TIE_COLOUR,
+                marker=marker,
+                s=size * 1.25,
+                edgecolors="black",
+                linewidths=edge + 0.1,
+                zorder=3,
+            )
+
     if len(fields) == 2:
         fig, axes = plt.subplots(1, 2, figsize=(12.5, 5.2), squeeze=False)
         (xs, xt, xl, xlog), (ys, yt, yl, ylog) = (
             _positions(table[f], scales.get(f)) for f in fields
         )
         left, right = axes[0]
-        left.scatter(
-            xs[~tie],
-            ys[~tie],
-            c=list(colours[~tie]),
-            s=90,
-            edgecolors="black",
-            linewidths=0.5,
-            zorder=3,
-        )
-        for pair, marker in tie_marks.items():
-            mine = pairs == pair
-            left.scatter(
-                xs[mine],
-                ys[mine],
-                c=_TIE_COLOUR,
-                marker=marker,
-                s=110,
-                edgecolors="black",
-                linewidths=0.6,
-                zorder=3,
-            )
+        winner_marks(left, xs, ys, 90)
         left.set_title(f"winner by {words.get(metric, metric)}", fontsize=10)
         finite = diff[np.isfinite(diff)]
         span = float(np.abs(finite).max()) if len(finite) else 1.0
@@ -239,27 +245,7 @@ def regimes(
             ax = axes[k // ncols][k % ncols]
             xs, xt, xl, xlog = _positions(table[column], scales.get(column))
             ax.errorbar(xs, diff, yerr=yerr, fmt="none", ecolor="#777777", lw=0.8, zorder=1)
-            ax.scatter(
-                xs[~tie],
-                diff[~tie],
-                c=list(colours[~tie]),
-                s=45,
-                edgecolors="black",
-                linewidths=0.4,
-                zorder=3,
-            )
-            for pair, marker in tie_marks.items():
-                mine = pairs == pair
-                ax.scatter(
-                    xs[mine],
-                    diff[mine],
-                    c=_TIE_COLOUR,
-                    marker=marker,
-                    s=60,
-                    edgecolors="black",
-                    linewidths=0.5,
-                    zorder=3,
-                )
+            winner_marks(ax, xs, diff, 45)
             ax.axhline(0.0, color="black", lw=1, ls="--")
             _set_axis(ax, "x", xt, xl, xlog)
             ax.set_xlabel(field_name(column))
