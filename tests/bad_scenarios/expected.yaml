@@ -95,6 +95,8 @@ sweep_grid_with_ranges.yaml:
   - "sweep_grid_with_ranges.yaml:6: sweep.ranges: not used by design 'grid' (expected it only with designs lhs and sobol; to sample ranges in each grid cell, set design: lhs or sobol)"
 sweep_optimization_sobol.yaml:
   - "sweep_optimization_sobol.yaml:6: sweep.optimization: not used by design 'sobol' (expected it only with design lhs)"
+sweep_optimization_unknown.yaml:
+  - "sweep_optimization_unknown.yaml:6: sweep.optimization: got 'lloyd' (expected one of 'random-cd')"
 sweep_sobol_samples.yaml:
   - "sweep_sobol_samples.yaml:5: sweep.samples: got 20 (expected a power of 2 for design sobol, such as 16 or 32: Sobol points are balanced only in those; lhs takes any number)"
 sweep_field_twice.yaml:
