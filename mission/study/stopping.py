@@ -137,12 +137,16 @@ class CellStop:
                 self.stop = Stop(n, found.reached, found.half_width, found.target)
         return self.stop
 
-    def record(self) -> dict[str, Any]:
-        """The cell's entry in study.json's ``stopped``."""
+    def record(self, before: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The cell's entry in study.json's ``stopped``; ``before``: its entry there
+        already (a cell finished before this invocation keeps the account of the one
+        that ran it, why it stopped where it did: a resume changes nothing there)."""
         asked = self.c.cell.scenario.runs
         entry: dict[str, Any] = {"runs_done": self.runs, "runs_asked": asked}
         if self.stop is None:
             if self.held >= asked:
+                if before:
+                    return before
                 entry["reason"] = "every run was done before this invocation"
             else:
                 entry["runs_done"] = len(self.committed)  # committed so far
@@ -256,12 +260,10 @@ def reopen(c: CellOutput) -> int:
     )
     from ledger.csvtext import header_line
     from ledger.files import atomic_write
-    from mission.study.folder import part_digest
 
     record = stopped_record(c)
     held = int(record["runs"]) if record else 0
     c.parts.mkdir(parents=True, exist_ok=True)
-    fp, cell = c.fingerprint, c.cell.name
     if c.format == "parquet":
         from ledger import parquet
 
@@ -279,44 +281,43 @@ def reopen(c: CellOutput) -> int:
             for line in fh:
                 by_run.setdefault(int(line.split(b",")[column]), []).append(line)
         for run in sorted(by_run):
-            data = b"".join(by_run[run])
-            part = part_name(run, len(by_run[run]), part_digest(fp, cell, run, header, data))
-            atomic_write(c.parts / part, data, durable=False)
+            _write_part(c, part_name, header, run, by_run[run])
     else:
         opener = gzip.open if c.compress else open
         with opener(c.ledger_path, "rb") as fh:
             header = fh.readline()
             atomic_write(c.parts / PARTS_HEADER_FILE, header, durable=False)
-            _split(fh, header, part_name, c, fp, cell, part_digest)
+            _split(fh, header, part_name, c)
     if c.task_mode and (c.folder / COMPLETIONS_FILE).exists():
         with open(c.folder / COMPLETIONS_FILE, "rb") as fh:
             fh.readline()
-            _split(fh, COMPLETIONS_HEADER, completion_part_name, c, fp, cell, part_digest)
+            _split(fh, COMPLETIONS_HEADER, completion_part_name, c)
     c.record_path.unlink(missing_ok=True)
     return held
 
 
-def _split(
-    fh: Any, header: bytes, name: Any, c: CellOutput, fp: str, cell: str, digest: Any
-) -> None:
+def _split(fh: Any, header: bytes, name: Any, c: CellOutput) -> None:
     """Write each run's lines of ``fh`` (a joined table, run first) as that run's part."""
-    from ledger.files import atomic_write
-
     run, lines = None, []
-
-    def flush() -> None:
-        if run is not None:
-            data = b"".join(lines)
-            part = name(run, len(lines), digest(fp, cell, run, header, data))
-            atomic_write(c.parts / part, data, durable=False)
-
     for line in fh:
         owner = int(line.split(b",", 1)[0])
         if owner != run:
-            flush()
+            if run is not None:
+                _write_part(c, name, header, run, lines)
             run, lines = owner, []
         lines.append(line)
-    flush()
+    if run is not None:
+        _write_part(c, name, header, run, lines)
+
+
+def _write_part(c: CellOutput, name: Any, header: bytes, run: int, lines: list[bytes]) -> None:
+    """One run's lines as its part, named by ``name`` with the checksum a worker gives it."""
+    from ledger.files import atomic_write
+    from mission.study.folder import part_digest
+
+    data = b"".join(lines)
+    part = name(run, len(lines), part_digest(c.fingerprint, c.cell.name, run, header, data))
+    atomic_write(c.parts / part, data, durable=False)
 
 
 def record_stops(out: Any, stops: dict[str, CellStop]) -> None:
@@ -333,14 +334,8 @@ def record_stops(out: Any, stops: dict[str, CellStop]) -> None:
     try:
         data = json.loads(path.read_text())
         if stops:
-            entries = {name: st.record() for name, st in stops.items()}
-            # a cell finished before this invocation keeps the account of the one that
-            # ran it (why it stopped where it did): a resume changes nothing there
             before = data.get("stopped") if isinstance(data.get("stopped"), dict) else {}
-            for name, st in stops.items():
-                old = before.get(name)
-                if st.stop is None and st.held >= st.c.cell.scenario.runs and old:
-                    entries[name] = old
+            entries = {name: st.record(before.get(name)) for name, st in stops.items()}
             data["runs_done"] = sum(e["runs_done"] for e in entries.values())
             data["runs_asked"] = sum(e["runs_asked"] for e in entries.values())
             data["stopped"] = entries
